@@ -1,0 +1,67 @@
+"""Third-order extended state observer with delayed input (Eq. 9, Zhao & Gao 2014).
+
+.. math::
+    e = z_1 - y_m,\\quad
+    \\dot z_1 = z_2 - \\beta_{01} e,\\quad
+    \\dot z_2 = z_3 - \\beta_{02}\\,\\mathrm{fal}(e, a_2, \\delta) + b_0 u_A(t - \\tau_d),\\quad
+    \\dot z_3 = -\\beta_{03}\\,\\mathrm{fal}(e, a_3, \\delta)
+
+``y_m`` is the measured output (ADRC-DI) or the predicted output ``ŷ`` (PESO-ADRC);
+``τd`` is the *design* delay, which need not equal the plant's.  Integrated by explicit
+Euler at the loop step.  The nonlinear ESO uses ``a2 = 0.5, a3 = 0.25``; the linear
+(bandwidth-parameterised) ESO is the same observer with ``a2 = a3 = 1`` and
+``β = (3ωo, 3ωo², ωo³)`` (:func:`linear_eso_gains`).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import jit
+from .han import fal
+
+#: ESO input selector: ``b0 u_A(t - τd)`` (paper) or the total applied control delayed by τd
+INPUT_UA = 0
+INPUT_APPLIED = 1
+
+
+def linear_eso_gains(omega_o: float) -> tuple[float, float, float]:
+    """Bandwidth parameterisation (Gao 2003): all observer poles at ``-ωo`` [rad/s].
+
+    Returns ``(3 ωo, 3 ωo², ωo³)``.
+    """
+    return 3.0 * omega_o, 3.0 * omega_o**2, omega_o**3
+
+
+@jit
+def eso_step(z: np.ndarray, y_meas: float, u_in: float, dt: float, beta01: float,
+             beta02: float, beta03: float, a2: float, a3: float, delta: float,
+             b0: float) -> None:
+    """Advance the ESO state ``z = (z1, z2, z3)`` by one Euler step, in place.
+
+    Parameters
+    ----------
+    z : ndarray, shape (3,)
+        Observer state: output, its derivative, extended (total disturbance) state.
+    y_meas : float
+        Output the observer tracks (``y`` or ``ŷ``).
+    u_in : float
+        Control input the observer is fed (``u_A(t - τd)`` by default).
+    dt : float
+        Step in seconds.
+    beta01, beta02, beta03 : float
+        Observer gains.
+    a2, a3 : float
+        fal exponents (0.5, 0.25 nonlinear; 1, 1 linear).
+    delta : float
+        fal's linear-zone half-width.
+    b0 : float
+        Input gain estimate.
+    """
+    e = z[0] - y_meas
+    d1 = z[1] - beta01 * e
+    d2 = z[2] - beta02 * fal(e, a2, delta) + b0 * u_in
+    d3 = -beta03 * fal(e, a3, delta)
+    z[0] += dt * d1
+    z[1] += dt * d2
+    z[2] += dt * d3

@@ -1,0 +1,35 @@
+"""Small compiled linear-algebra kernels shared by the plant and the predictor observer.
+
+They are written as explicit loops, in one fixed summation order, so that two blocks fed
+the same matrices and inputs produce the same floating-point numbers (the nominal
+PESO-ADRC invariant relies on it).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ._jit import jit
+
+
+@jit
+def affine_step(Phi: np.ndarray, x: np.ndarray, G1: np.ndarray, u1: float, G2: np.ndarray,
+                u2: float, out: np.ndarray) -> None:
+    """``out = Phi @ x + G1 u1 + G2 u2`` with a fixed summation order (``out`` may not alias ``x``)."""
+    n = x.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += Phi[i, j] * x[j]
+        acc += G1[i] * u1
+        acc += G2[i] * u2
+        out[i] = acc
+
+
+@jit
+def dot(c: np.ndarray, x: np.ndarray) -> float:
+    """``c @ x`` with a fixed summation order."""
+    acc = 0.0
+    for i in range(x.shape[0]):
+        acc += c[i] * x[i]
+    return acc

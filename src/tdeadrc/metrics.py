@@ -1,0 +1,149 @@
+"""Step-response performance indices (Section 4 of the paper; SPEC §13).
+
+All functions take uniformly sampled signals (``y[k] = y(k dt)``) and are compiled, so the
+batch runner evaluates exactly the same code as a single run.  A response that never
+reaches a level, or never settles, gives ``nan``; callers turn that into "not reached".
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from ._jit import jit
+
+
+@jit
+def _window(n: int, dt: float, t0: float, t1: float) -> tuple[int, int]:
+    k0 = max(0, int(math.ceil(t0 / dt - 1e-9)))
+    k1 = min(n - 1, int(math.floor(t1 / dt + 1e-9)))
+    return k0, k1
+
+
+@jit
+def itae(y: np.ndarray, ref: np.ndarray, dt: float, t0: float, t1: float) -> float:
+    """ITAE ``∫ t |r − y| dt`` over ``[t0, t1]`` [s²·unit], trapezoid rule on the grid."""
+    k0, k1 = _window(y.shape[0], dt, t0, t1)
+    acc = 0.0
+    for k in range(k0, k1):
+        f0 = k * dt * abs(ref[k] - y[k])
+        f1 = (k + 1) * dt * abs(ref[k + 1] - y[k + 1])
+        acc += 0.5 * (f0 + f1) * dt
+    return acc
+
+
+@jit
+def iae(y: np.ndarray, ref: np.ndarray, dt: float, t0: float, t1: float) -> float:
+    """IAE ``∫ |r − y| dt`` over ``[t0, t1]`` [s·unit], trapezoid rule."""
+    k0, k1 = _window(y.shape[0], dt, t0, t1)
+    acc = 0.0
+    for k in range(k0, k1):
+        acc += 0.5 * (abs(ref[k] - y[k]) + abs(ref[k + 1] - y[k + 1])) * dt
+    return acc
+
+
+@jit
+def ise(y: np.ndarray, ref: np.ndarray, dt: float, t0: float, t1: float) -> float:
+    """ISE ``∫ (r − y)² dt`` over ``[t0, t1]`` [s·unit²], trapezoid rule."""
+    k0, k1 = _window(y.shape[0], dt, t0, t1)
+    acc = 0.0
+    for k in range(k0, k1):
+        a = ref[k] - y[k]
+        b = ref[k + 1] - y[k + 1]
+        acc += 0.5 * (a * a + b * b) * dt
+    return acc
+
+
+@jit
+def _first_crossing(y: np.ndarray, dt: float, level: float, sgn: float, k_from: int) -> float:
+    # first crossing of `level` in the direction of the step, linearly interpolated
+    for k in range(k_from, y.shape[0]):
+        if sgn * y[k] >= sgn * level:
+            if k == 0 or sgn * y[k - 1] >= sgn * level:
+                return k * dt
+            frac = (level - y[k - 1]) / (y[k] - y[k - 1])
+            return (k - 1 + frac) * dt
+    return math.nan
+
+
+@jit
+def rise_time(y: np.ndarray, dt: float, final: float, low: float, high: float) -> float:
+    """Time from the first crossing of ``low·final`` to the first crossing of ``high·final`` [s].
+
+    Crossing instants are interpolated linearly between samples; a negative ``final`` (a
+    downward step) is measured the same way.  ``nan`` if a level is never reached.
+    """
+    sgn = 1.0 if final > 0.0 else -1.0
+    t_lo = _first_crossing(y, dt, low * final, sgn, 0)
+    if math.isnan(t_lo):
+        return math.nan
+    t_hi = _first_crossing(y, dt, high * final, sgn, int(t_lo / dt))
+    return t_hi - t_lo
+
+
+@jit
+def settling_time(y: np.ndarray, dt: float, final: float, band: float, t0: float) -> float:
+    """Last instant the response enters the band ``|y − final| ≤ band·|final|`` for good [s].
+
+    Looks at ``t ≥ t0`` only.  Returns ``t0`` if it never leaves the band and ``nan`` if
+    the last sample is outside it (not settled).  The entry instant is interpolated.
+    """
+    n = y.shape[0]
+    tol = band * abs(final)
+    k0 = max(0, int(math.ceil(t0 / dt - 1e-9)))
+    if abs(y[n - 1] - final) > tol:
+        return math.nan
+    last_out = -1
+    for k in range(n - 1, k0 - 1, -1):
+        if abs(y[k] - final) > tol:
+            last_out = k
+            break
+    if last_out < 0:
+        return k0 * dt
+    a = abs(y[last_out] - final) - tol
+    b = abs(y[last_out + 1] - final) - tol
+    frac = a / (a - b) if a != b else 1.0
+    return (last_out + frac) * dt
+
+
+@jit
+def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> float:
+    """Peak overshoot ``(max y − final)/|final| · 100`` [%] over ``[t0, t1]``.
+
+    Measured in the direction of the step (a downward step overshoots below ``final``).
+    Negative when the response stays short of ``final`` in the window.
+    """
+    sgn = 1.0 if final > 0.0 else -1.0
+    k0, k1 = _window(y.shape[0], dt, t0, t1)
+    peak = -math.inf
+    for k in range(k0, k1 + 1):
+        if sgn * y[k] > peak:
+            peak = sgn * y[k]
+    return (peak - abs(final)) / abs(final) * 100.0
+
+
+#: order of the entries written by :func:`metric_vector` (overshoot windows follow)
+BASE_METRICS = ("itae", "iae", "ise", "rise_time", "settling_time")
+
+
+@jit
+def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, horizon: float, final: float,
+                  band: float, settle_from: float, rise_low: float, rise_high: float,
+                  windows: np.ndarray, out: np.ndarray) -> None:
+    """Every index of one run into ``out``: :data:`BASE_METRICS`, then one overshoot per
+    row ``(t0, t1)`` of ``windows``.  Used by single runs and batches alike."""
+    out[0] = itae(y, ref, dt, 0.0, horizon)
+    out[1] = iae(y, ref, dt, 0.0, horizon)
+    out[2] = ise(y, ref, dt, 0.0, horizon)
+    out[3] = rise_time(y, dt, final, rise_low, rise_high)
+    out[4] = settling_time(y, dt, final, band, settle_from)
+    for i in range(windows.shape[0]):
+        out[5 + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1])
+
+
+def improvement(p0: float | None, p1: float | None) -> float | None:
+    """Improvement index ``P_i = (P0 − P1)/P0 · 100`` [%] (Eq. 23); ``None`` if undefined."""
+    if p0 is None or p1 is None or not np.isfinite(p0) or not np.isfinite(p1) or p0 == 0:
+        return None
+    return (p0 - p1) / p0 * 100.0

@@ -1,0 +1,133 @@
+"""Scenarios as data: TOML files, the shipped paper experiments, and ``--set`` overrides.
+
+A scenario file is a TOML document that validates as :class:`tdeadrc.config.Scenario`.
+The experiments of the paper ship inside the package (``paper-4.1`` … ``paper-4.6``,
+``paper-fig1``); anywhere a file is accepted, one of these names is accepted too.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any, Iterable
+
+from .config import ConfigError, Scenario, validate_scenario
+
+_PACKAGE_DIR = "scenarios"
+
+
+def shipped_names() -> list[str]:
+    """Names of the scenarios shipped with the package, sorted."""
+    root = resources.files("tdeadrc").joinpath(_PACKAGE_DIR)
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def _shipped_text(name: str) -> str:
+    return resources.files("tdeadrc").joinpath(_PACKAGE_DIR, f"{name}.toml").read_text("utf-8")
+
+
+def read_raw(source: str | Path) -> tuple[dict, str]:
+    """Raw mapping of a scenario file or shipped name, and a label for messages."""
+    src = str(source)
+    if src in shipped_names():
+        text, label = _shipped_text(src), src
+    else:
+        path = Path(src)
+        if not path.is_file():
+            raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario "
+                              f"(shipped: {', '.join(shipped_names())})")
+        text, label = path.read_text("utf-8"), str(path)
+    try:
+        return tomllib.loads(text), label
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"invalid scenario {label}: TOML syntax error: {e}") from None
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: any TOML value (``0.2``, ``true``, ``[1, 2]``, ``"x"``), else a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply ``key.path=value`` to a raw scenario mapping, in place.
+
+    A path segment that meets a list selects an element by index or, for lists of tables
+    such as ``controllers``, by the element's ``name`` or ``structure``:
+    ``controllers.TDE-ADRC.tde.eta=0.01``.
+    """
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment!r}: expected key.path=value")
+    path, _, value = assignment.partition("=")
+    keys = [k for k in path.strip().split(".") if k]
+    if not keys:
+        raise ConfigError(f"--set {assignment!r}: empty key path")
+    node: Any = data
+    for i, key in enumerate(keys[:-1]):
+        node = _child(node, key, keys[: i + 1], create=True)
+    last = keys[-1]
+    if isinstance(node, list):
+        node[_index(node, last, keys)] = parse_value(value.strip())
+    else:
+        node[last] = parse_value(value.strip())
+
+
+def _index(lst: list, key: str, keys: list[str]) -> int:
+    if key.lstrip("-").isdigit():
+        i = int(key)
+        if -len(lst) <= i < len(lst):
+            return i
+    for i, item in enumerate(lst):
+        if isinstance(item, dict) and key in (item.get("name"), item.get("structure")):
+            return i
+    raise ConfigError(f"--set {'.'.join(keys)}: no element {key!r} in this list "
+                      f"({len(lst)} elements)")
+
+
+def _child(node: Any, key: str, keys: list[str], create: bool) -> Any:
+    if isinstance(node, list):
+        return node[_index(node, key, keys)]
+    if not isinstance(node, dict):
+        raise ConfigError(f"--set {'.'.join(keys)}: {keys[-2] if len(keys) > 1 else key!r} "
+                          "is a value, not a table")
+    if key not in node and create:
+        node[key] = {}
+    return node[key]
+
+
+def load_scenario(source: str | Path | dict, overrides: Iterable[str] = ()) -> Scenario:
+    """Load, override and validate a scenario.
+
+    Parameters
+    ----------
+    source : str, Path or dict
+        A TOML file, a shipped scenario name (``paper-4.1`` …) or a raw mapping.
+    overrides : iterable of str
+        ``key.path=value`` assignments applied before validation.
+
+    Raises
+    ------
+    ConfigError
+        With one line per problem, naming the key, the value and the rule.
+    """
+    if isinstance(source, dict):
+        data, label = copy.deepcopy(source), "(mapping)"
+    else:
+        data, label = read_raw(source)
+    for ov in overrides:
+        apply_override(data, ov)
+    return validate_scenario(data, label)
+
+
+def describe_shipped() -> list[tuple[str, str]]:
+    """``(name, one-line description)`` of each shipped scenario."""
+    out = []
+    for name in shipped_names():
+        data = tomllib.loads(_shipped_text(name))
+        out.append((name, str(data.get("description", "")).strip().splitlines()[0]
+                    if data.get("description") else ""))
+    return out
