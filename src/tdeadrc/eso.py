@@ -18,7 +18,7 @@ from __future__ import annotations
 import numpy as np
 
 from ._jit import jit
-from .han import fal
+from .han import fal_scaled
 
 #: ESO input selector: ``b0 u_A(t - τd)`` (paper) or the total applied control delayed by τd
 INPUT_UA = 0
@@ -36,7 +36,7 @@ def linear_eso_gains(omega_o: float) -> tuple[float, float, float]:
 @jit
 def eso_step(z: np.ndarray, y_meas: float, u_in: float, dt: float, beta01: float,
              beta02: float, beta03: float, a2: float, a3: float, delta: float,
-             b0: float) -> None:
+             b0: float, delta_pow2: float, delta_pow3: float) -> None:
     """Advance the ESO state ``z = (z1, z2, z3)`` by one Euler step, in place.
 
     Parameters
@@ -57,11 +57,13 @@ def eso_step(z: np.ndarray, y_meas: float, u_in: float, dt: float, beta01: float
         fal's linear-zone half-width.
     b0 : float
         Input gain estimate.
+    delta_pow2, delta_pow3 : float
+        ``delta ** (1 - a2)`` and ``delta ** (1 - a3)``, computed once per run.
     """
     e = z[0] - y_meas
     d1 = z[1] - beta01 * e
-    d2 = z[2] - beta02 * fal(e, a2, delta) + b0 * u_in
-    d3 = -beta03 * fal(e, a3, delta)
+    d2 = z[2] - beta02 * fal_scaled(e, a2, delta, delta_pow2) + b0 * u_in
+    d3 = -beta03 * fal_scaled(e, a3, delta, delta_pow3)
     z[0] += dt * d1
     z[1] += dt * d2
     z[2] += dt * d3

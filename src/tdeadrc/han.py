@@ -88,6 +88,21 @@ def fhan_han2009(x1: float, x2: float, r: float, h: float) -> float:
 
 
 @jit
+def fal_scaled(e: float, a: float, delta: float, delta_pow: float) -> float:
+    """:func:`fal` with ``delta_pow = delta ** (1 - a)`` precomputed (the loop's hot path)."""
+    ae = abs(e)
+    if ae <= delta:
+        return e / delta_pow
+    if a == 1.0:
+        return e
+    if a == 0.5:
+        return math.sqrt(ae) * sign(e)
+    if a == 0.25:
+        return math.sqrt(math.sqrt(ae)) * sign(e)
+    return ae**a * sign(e)
+
+
+@jit
 def fal(e: float, a: float, delta: float) -> float:
     """Han's power-law gain function (Eq. 11).
 
@@ -105,13 +120,4 @@ def fal(e: float, a: float, delta: float) -> float:
     delta : float
         Half-width of the linear zone, > 0.
     """
-    ae = abs(e)
-    if ae <= delta:
-        return e / delta ** (1.0 - a)
-    if a == 1.0:
-        return e
-    if a == 0.5:
-        return math.sqrt(ae) * sign(e)
-    if a == 0.25:
-        return math.sqrt(math.sqrt(ae)) * sign(e)
-    return ae**a * sign(e)
+    return fal_scaled(e, a, delta, delta ** (1.0 - a))

@@ -33,3 +33,30 @@ def dot(c: np.ndarray, x: np.ndarray) -> float:
     for i in range(x.shape[0]):
         acc += c[i] * x[i]
     return acc
+
+
+@jit
+def affine_step_at(Phi: np.ndarray, G1: np.ndarray, G2: np.ndarray, s: int, x: np.ndarray,
+                   u1: float, u2: float, out: np.ndarray) -> None:
+    """:func:`affine_step` on the ``s``-th matrices of stacked tables ``Phi[s], G1[s], G2[s]``.
+
+    Indexing the stacks directly (instead of slicing out views) keeps the hot loop free of
+    per-step array bookkeeping.
+    """
+    n = x.shape[0]
+    for i in range(n):
+        acc = 0.0
+        for j in range(n):
+            acc += Phi[s, i, j] * x[j]
+        acc += G1[s, i] * u1
+        acc += G2[s, i] * u2
+        out[i] = acc
+
+
+@jit
+def dot_at(c: np.ndarray, s: int, x: np.ndarray) -> float:
+    """``c[s] @ x`` with the same summation order as :func:`dot`."""
+    acc = 0.0
+    for i in range(x.shape[0]):
+        acc += c[s, i] * x[i]
+    return acc

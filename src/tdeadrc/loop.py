@@ -33,7 +33,7 @@ from .disturbance import state_disturbance
 from .eso import INPUT_UA, eso_step
 from .espo import INPUT_UP
 from .hysteresis import duhem_step
-from .linalg import affine_step, dot
+from .linalg import affine_step, dot, dot_at
 from .nlsef import control_law, nlsef
 from .plant import plant_step
 from .td import HAN, td_accel
@@ -167,6 +167,8 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
     dexp = fp[F_DEXP]
     du = fp[F_DU]
     bound = fp[F_BOUND]
+    dpow2 = delta ** (1.0 - a2)
+    dpow3 = delta ** (1.0 - a3)
 
     nd = ip[I_ND]
     nL = ip[I_NL]
@@ -216,7 +218,7 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
         while seg + 1 < S and k >= seg_start[seg + 1]:
             seg += 1
         # 1. measured output
-        ring_write(y_und, k, dot(seg_C[seg], x))
+        ring_write(y_und, k, dot_at(seg_C, seg, x))
         y = ring_read(y_und, k, seg_nout[seg]) + d_out[k]
         if not (abs(y) <= bound):
             return k
@@ -265,7 +267,7 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
         ring_write(u_ring, k, u)
         # 6. ESO
         eso_in = u_a_d if eso_in_kind == INPUT_UA else ring_read(u_ring, k, nd)
-        eso_step(z, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta, b0)
+        eso_step(z, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta, b0, dpow2, dpow3)
         # 7. TD
         if td_kind == HAN:
             v1, v2 = v1 + dt * v2, v2 + dt * fv
@@ -295,7 +297,7 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
         ring_write(u_plant, k, up)
         u_del = ring_read(u_plant, k, seg_nin[seg])
         w_state = w if hyst == H_STATE else 0.0
-        plant_step(seg_Ad[seg], seg_Bd[seg], seg_Ed[seg], x, u_del, w_state, xn)
+        plant_step(seg_Ad, seg_Bd, seg_Ed, seg, x, u_del, w_state, xn)
         for i in range(n):
             x[i] = xn[i]
         if record:

@@ -24,7 +24,7 @@ import numpy as np
 from scipy import linalg, signal
 
 from ._jit import jit
-from .linalg import affine_step, dot
+from .linalg import affine_step_at, dot
 
 
 @dataclass(frozen=True)
@@ -179,10 +179,10 @@ def discretize_segment(plant: LTIPlant, start: int, dt: float, n_in: int, n_out:
 
 
 @jit
-def plant_step(Ad: np.ndarray, Bd: np.ndarray, Ed: np.ndarray, x: np.ndarray, u: float,
-               w_state: float, out: np.ndarray) -> None:
-    """``out = Ad x + Bd u + Ed w_state`` (one ZOH step)."""
-    affine_step(Ad, x, Bd, u, Ed, w_state, out)
+def plant_step(Ad: np.ndarray, Bd: np.ndarray, Ed: np.ndarray, seg: int, x: np.ndarray,
+               u: float, w_state: float, out: np.ndarray) -> None:
+    """``out = Ad[seg] x + Bd[seg] u + Ed[seg] w_state``: one ZOH step of segment ``seg``."""
+    affine_step_at(Ad, Bd, Ed, seg, x, u, w_state, out)
 
 
 @jit
@@ -191,12 +191,14 @@ def _open_loop(Ad: np.ndarray, Bd: np.ndarray, C: np.ndarray, u: np.ndarray, n_i
     n = Ad.shape[0]
     x = np.zeros(n)
     xn = np.zeros(n)
-    zero = np.zeros(n)
+    A3 = Ad.reshape((1, n, n))
+    B2 = Bd.reshape((1, n))
+    zero = np.zeros((1, n))
     N = u.shape[0]
     for k in range(N):
         y[k] = dot(C, x)
         uk = u[k - n_in] if k - n_in >= 0 else 0.0
-        plant_step(Ad, Bd, zero, x, uk, 0.0, xn)
+        plant_step(A3, B2, zero, 0, x, uk, 0.0, xn)
         x[:] = xn
     # output delay: shift the undelayed output n_out samples later
     for k in range(N - 1, -1, -1):
