@@ -421,6 +421,26 @@ class Scenario(_Model):
             self.simulation.t_final
 
 
+class LoopInput(_Model):
+    """Sinusoidal hysteresis input ``v(t) = amplitude · sin(omega t)``."""
+
+    amplitude: PositiveFloat = 3.0
+    omega: PositiveFloat = Field(2.5, description="angular frequency [rad/s]")
+    t_final: PositiveFloat = 10.0
+    dt: PositiveFloat = 0.001
+
+
+class HysteresisLoop(_Model):
+    """An open-loop hysteresis experiment (the paper's Figure 1), ``kind = "hysteresis-loop"``."""
+
+    kind: Literal["hysteresis-loop"]
+    name: str
+    description: str = ""
+    experiment: str | None = None
+    hysteresis: Hysteresis = Hysteresis(enabled=True, gamma=1.0)
+    input: LoopInput = LoopInput()
+
+
 class ConfigError(ValueError):
     """A scenario failed validation; the message has one line per problem."""
 
@@ -449,17 +469,26 @@ def format_errors(err: ValidationError, source: str = "") -> str:
         elif e["type"] == "missing":
             lines.append(f"{key}: required key is missing")
         else:
-            shown = value if not isinstance(value, dict) else "{...}"
-            if isinstance(value, float) and math.isnan(value):
-                shown = "nan"
-            lines.append(f"{key} = {shown!r}: {msg}")
+            if isinstance(value, dict):
+                shown = "{...}"
+            elif isinstance(value, float) and not math.isfinite(value):
+                shown = str(value)
+            else:
+                shown = repr(value)
+            lines.append(f"{key} = {shown}: {msg}")
     head = f"invalid scenario{' ' + source if source else ''}:"
     return head + "\n  " + "\n  ".join(lines)
 
 
-def validate_scenario(data: dict, source: str = "") -> Scenario:
-    """Validate a raw mapping, raising :class:`ConfigError` with readable messages."""
+def validate_scenario(data: dict, source: str = "") -> Scenario | HysteresisLoop:
+    """Validate a raw mapping, raising :class:`ConfigError` with readable messages.
+
+    A mapping with ``kind = "hysteresis-loop"`` validates as :class:`HysteresisLoop`,
+    anything else as :class:`Scenario`.
+    """
     try:
+        if isinstance(data, dict) and data.get("kind") == "hysteresis-loop":
+            return HysteresisLoop.model_validate(data)
         return Scenario.model_validate(data)
     except ValidationError as e:
         raise ConfigError(format_errors(e, source)) from None

@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable
 
-from .config import ConfigError, Scenario, validate_scenario
+from .config import ConfigError, HysteresisLoop, Scenario, validate_scenario
 
 _PACKAGE_DIR = "scenarios"
 
@@ -54,26 +54,37 @@ def parse_value(text: str) -> Any:
 
 
 def apply_override(data: dict, assignment: str) -> None:
-    """Apply ``key.path=value`` to a raw scenario mapping, in place.
+    """Apply ``key.path=value`` (a ``--set`` argument) to a raw scenario mapping, in place.
 
-    A path segment that meets a list selects an element by index or, for lists of tables
-    such as ``controllers``, by the element's ``name`` or ``structure``:
-    ``controllers.TDE-ADRC.tde.eta=0.01``.
+    The value is parsed by :func:`parse_value`; the path as in :func:`set_path`.
     """
     if "=" not in assignment:
         raise ConfigError(f"--set {assignment!r}: expected key.path=value")
     path, _, value = assignment.partition("=")
-    keys = [k for k in path.strip().split(".") if k]
+    set_path(data, path.strip(), parse_value(value.strip()))
+
+
+def set_path(data: dict, path: str, value: Any) -> None:
+    """Set the field at dotted ``path`` of a raw scenario mapping to ``value``, in place.
+
+    A path segment that meets a list selects an element by index or, for lists of tables
+    such as ``controllers``, by the element's ``name`` or ``structure``:
+    ``controllers.TDE-ADRC.tde.eta``.  Missing tables are created, so a misspelt key
+    reaches validation and is reported there as unknown.
+    """
+    keys = [k for k in path.split(".") if k]
     if not keys:
-        raise ConfigError(f"--set {assignment!r}: empty key path")
+        raise ConfigError(f"--set {path!r}: empty key path")
     node: Any = data
     for i, key in enumerate(keys[:-1]):
         node = _child(node, key, keys[: i + 1], create=True)
     last = keys[-1]
     if isinstance(node, list):
-        node[_index(node, last, keys)] = parse_value(value.strip())
+        node[_index(node, last, keys)] = value
+    elif isinstance(node, dict):
+        node[last] = value
     else:
-        node[last] = parse_value(value.strip())
+        raise ConfigError(f"--set {path}: {keys[-2]!r} is a value, not a table")
 
 
 def _index(lst: list, key: str, keys: list[str]) -> int:
@@ -99,7 +110,8 @@ def _child(node: Any, key: str, keys: list[str], create: bool) -> Any:
     return node[key]
 
 
-def load_scenario(source: str | Path | dict, overrides: Iterable[str] = ()) -> Scenario:
+def load_scenario(source: str | Path | dict, overrides: Iterable[str] = ()
+                  ) -> Scenario | HysteresisLoop:
     """Load, override and validate a scenario.
 
     Parameters
@@ -131,3 +143,15 @@ def describe_shipped() -> list[tuple[str, str]]:
         out.append((name, str(data.get("description", "")).strip().splitlines()[0]
                     if data.get("description") else ""))
     return out
+
+
+def with_values(scn: Scenario, assignments: dict[str, Any]) -> Scenario:
+    """A copy of ``scn`` with dotted-path fields set (validated like a file).
+
+    ``assignments`` maps paths as accepted by :func:`set_path`
+    (``"plant.output_delay"``, ``"controllers.TDE-ADRC.tde.eta"``) to values.
+    """
+    data = scn.model_dump(mode="python")
+    for path, value in assignments.items():
+        set_path(data, path, value)
+    return validate_scenario(data, scn.name)
