@@ -1,0 +1,121 @@
+import json
+import subprocess
+import sys
+
+import pytest
+
+from tdeadrc.cli import main
+
+VALID_CONTROLLERS = {"ADRC-DI", "TDE-ADRC", "PESO-ADRC", "TDE-PESO-ADRC"}
+METRICS = {"itae", "rise_time", "settling_time", "overshoot", "overshoot_0_3", "overshoot_20_22"}
+
+
+def test_list(capsys):
+    assert main(["list"]) == 0
+    out = capsys.readouterr().out
+    for name in ("paper-4.1", "paper-4.6", "paper-fig1"):
+        assert name in out
+
+
+def test_run_json(capsys):
+    assert main(["run", "paper-4.1", "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["scenario"] == "paper-4.1"
+    assert [r["controller"] for r in data["runs"]] == ["ADRC-DI", "TDE-ADRC", "PESO-ADRC",
+                                                       "TDE-PESO-ADRC"]
+    for r in data["runs"]:
+        assert r["stable"] is True
+        assert set(r["metrics"]) >= {"itae", "rise_time", "settling_time", "overshoot"}
+
+
+def test_run_json_unstable_is_null_not_nan(capsys):
+    assert main(["run", "paper-4.1", "--json", "--set", "plant.B=[0.0, -2.0]"]) == 0
+    text = capsys.readouterr().out
+    assert "NaN" not in text
+    data = json.loads(text)
+    assert all(r["stable"] is False and r["metrics"]["itae"] is None for r in data["runs"])
+
+
+def test_run_out_writes_files(tmp_path, capsys):
+    out = tmp_path / "o"
+    assert main(["run", "paper-4.2", "--out", str(out)]) == 0
+    names = {p.name for p in out.iterdir()}
+    assert {"ADRC-DI.csv", "TDE-PESO-ADRC.csv", "summary.json", "response.png",
+            "control.png"} <= names
+    header = (out / "TDE-ADRC.csv").read_text().splitlines()[0]
+    assert header.startswith("t,y,u,u_A,u_p,z1,z2,z3,y_hat,delta_hat,zeta_hat,w")
+
+
+def test_bad_input_clear_error_and_nothing_written(tmp_path, capsys):
+    out = tmp_path / "o"
+    rc = main(["run", "paper-4.1", "--set", "hysteresis.gamma=-1", "--out", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 2 and "hysteresis.gamma = -1" in err and "Traceback" not in err
+    assert not out.exists()
+    bad = tmp_path / "bad.toml"
+    bad.write_text("name = 'x'\n[simulation]\ndt = \n")
+    assert main(["run", str(bad), "--out", str(out)]) == 2
+    assert "TOML syntax error" in capsys.readouterr().err
+    bad.write_text("name = 'x'\n[[controllers]]\nstructure = 'ADRC-DI'\n[plant]\nA = 3\n")
+    assert main(["run", str(bad)]) == 2
+    assert "plant.A" in capsys.readouterr().err
+    assert not out.exists()
+    rc = main(["run", "paper-4.1", "--set", "plant.output_delay=0.1005", "--out", str(out)])
+    assert rc == 2 and "not a whole number of steps" in capsys.readouterr().err
+    assert not out.exists()
+
+
+def test_user_scenario_file(tmp_path, capsys):
+    f = tmp_path / "mine.toml"
+    f.write_text("""
+name = "mine"
+description = "third-order plant with a 50 ms delay"
+[simulation]
+t_final = 10.0
+[plant]
+num = [6.0]
+den = [1.0, 6.0, 11.0, 6.0]
+output_delay = 0.05
+[[controllers]]
+structure = "LADRC"
+nlsef = { omega_c = 1.5 }
+eso = { omega_o = 15.0, b0 = 6.0 }
+""")
+    assert main(["run", str(f), "--json"]) == 0
+    data = json.loads(capsys.readouterr().out)
+    assert data["runs"][0]["stable"]
+
+
+def test_console_script_entry_point():
+    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli", "list"], capture_output=True,
+                          text=True, check=True)
+    assert "paper-4.3" in proc.stdout
+
+
+@pytest.mark.slow
+def test_reproduce_end_to_end(tmp_path):
+    out = tmp_path / "repro"
+    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli", "reproduce", "--out", str(out)],
+                          capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    records = json.loads((out / "results.json").read_text())
+    for r in records:
+        if r["experiment"] in ("4.1", "4.2", "4.3", "4.4", "4.6"):
+            assert r["controller"] in VALID_CONTROLLERS and r["metric"] in METRICS
+            assert isinstance(r["stable"], bool)
+            assert r["value"] is None or isinstance(r["value"], float)
+    assert {r["experiment"] for r in records} >= {"4.1", "4.2", "4.3", "4.4", "4.6"}
+    assert all("tau_s" in r for r in records if r["experiment"] == "4.6")
+    t4 = [r for r in records if r["experiment"] == "4.4" and r["controller"] == "PESO-ADRC"
+          and r["metric"] != "settling_time"]  # Table 4 has no settling time
+    assert t4 and all(r["paper"] is None and r["paper_note"] == "unstable" for r in t4)
+    for n in range(1, 7):
+        assert (out / f"table{n}.md").exists() and (out / f"table{n}.csv").exists()
+    for fig in ("fig01_hysteresis_loop", "fig07a", "fig07b", "fig08a", "fig08b", "fig09",
+                "fig10", "fig11", "fig12", "fig13a", "fig13b", "fig13c", "fig13d", "fig14",
+                "fig15"):
+        assert (out / f"{fig}.png").stat().st_size > 10_000, fig
+    report = (out / "report.md").read_text()
+    assert "Table 4" in report and "does **not** reproduce" in report
+    assert "printed 55.93 ≠ 23.81" in (out / "table1.md").read_text()
+    assert not list(out.glob(".*.tmp"))

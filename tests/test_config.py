@@ -1,0 +1,99 @@
+import pytest
+
+import tdeadrc
+from tdeadrc.build import CompileError, compile_run
+from tdeadrc.config import ConfigError
+from tdeadrc.scenario import apply_override, describe_shipped, parse_value, shipped_names
+
+
+def _err(overrides, source="paper-4.1"):
+    with pytest.raises(ConfigError) as e:
+        tdeadrc.load_scenario(source, overrides)
+    return str(e.value)
+
+
+@pytest.mark.parametrize("override, expected", [
+    ("hysteresis.gamma=0", "hysteresis.gamma = 0: Input should be greater than 0"),
+    ("hysteresis.gamma=-1", "hysteresis.gamma = -1"),
+    ("simulation.dt=0", "simulation.dt = 0: Input should be greater than 0"),
+    ("simulation.dt=-0.001", "simulation.dt = -0.001"),
+    ("plant.output_delay=-0.1", "plant.output_delay = -0.1: Input should be greater than or "
+                                "equal to 0"),
+    ("plant.output_delay=nan", "plant.output_delay = nan: Input should be a finite number"),
+    ("controllers.TDE-ADRC.tde.eta=inf", "controllers[1].tde.eta = inf"),
+    ("controllers.0.tde.foo=1", "controllers[0].tde.foo: unknown key"),
+    ("simulaton.dt=0.001", "simulaton: unknown key"),
+    ("controllers.0.structure=\"PID\"", "controllers[0].structure = 'PID'"),
+])
+def test_bad_values_are_named(override, expected):
+    assert expected in _err([override])
+
+
+def test_alpha_must_exceed_beta():
+    msg = _err(["hysteresis.alpha=0.3", "hysteresis.beta=0.35"])
+    assert "alpha = 0.3 must be greater than beta = 0.35" in msg
+
+
+def test_several_problems_reported_together():
+    msg = _err(["hysteresis.gamma=0", "simulation.dt=0"])
+    assert "hysteresis.gamma" in msg and "simulation.dt" in msg
+
+
+def test_structure_and_model_consistency():
+    assert "controller names must be unique" in _err(["controllers.1.name=\"ADRC-DI\""])
+    assert "either as A, B, C or as num, den" in _err(["plant.num=[1.0]", "plant.den=[1.0, 1.0]"])
+    assert "t = 50.0 is after t_final" in _err(["plant.switches.0.t=50.0"], "paper-4.3")
+
+
+def test_delay_not_on_grid_refused_before_running():
+    scn = tdeadrc.load_scenario("paper-4.1", ["plant.output_delay=0.1005"])
+    with pytest.raises(ValueError, match="plant.output_delay = 0.1005 s is not a whole number"):
+        compile_run(scn, scn.controllers[0])
+    scn = tdeadrc.load_scenario("paper-4.1", ["plant.output_delay=0.1005",
+                                              "simulation.delay_rounding=\"round\""])
+    assert compile_run(scn, scn.controllers[0]).plant.n_out[0] in (100, 101)
+
+
+def test_state_index_out_of_range():
+    scn = tdeadrc.load_scenario("paper-4.4", ["disturbance.eq26.state_index=5"])
+    with pytest.raises(CompileError, match="state_index = 5"):
+        compile_run(scn, scn.controllers[0])
+
+
+def test_overrides_by_name_index_and_types():
+    scn = tdeadrc.load_scenario("paper-4.1", [
+        "controllers.TDE-ADRC.tde.eta=0.01", "controllers.3.espo.omega_e=5",
+        "hysteresis.enabled=true", "plant.B=[0.0, 3.0]"])
+    assert scn.controller("TDE-ADRC").tde.eta == 0.01
+    assert scn.controller("TDE-PESO-ADRC").espo.omega_e == 5.0
+    assert scn.hysteresis.enabled and scn.plant.B == [0.0, 3.0]
+    assert parse_value("abc") == "abc" and parse_value("[1, 2]") == [1, 2]
+    with pytest.raises(ConfigError, match="no element 'PID'"):
+        apply_override({"controllers": [{"structure": "ADRC-DI"}]}, "controllers.PID.x=1")
+    with pytest.raises(ConfigError, match="expected key.path=value"):
+        apply_override({}, "novalue")
+
+
+def test_shipped_scenarios():
+    names = shipped_names()
+    for required in ("paper-4.1", "paper-4.2", "paper-4.3", "paper-4.4", "paper-4.6",
+                     "paper-fig1"):
+        assert required in names
+    for name, desc in describe_shipped():
+        assert desc, name
+        tdeadrc.load_scenario(name)
+
+
+def test_unknown_scenario_lists_the_shipped_ones():
+    msg = _err([], "no-such-scenario")
+    assert "not a shipped scenario" in msg and "paper-4.1" in msg
+
+
+def test_tf_plant_and_defaults():
+    scn = tdeadrc.load_scenario({
+        "name": "tf", "plant": {"num": [2.0], "den": [1.0, 3.0, 2.0], "output_delay": 0.1},
+        "controllers": [{"structure": "ADRC-DI"}]})
+    ref = tdeadrc.load_scenario("paper-4.1")
+    a = tdeadrc.simulate(scn).metrics["itae"]
+    b = tdeadrc.simulate(ref, "ADRC-DI").metrics["itae"]
+    assert a == pytest.approx(b, rel=1e-6)  # a different realisation of the same plant

@@ -1,0 +1,79 @@
+import math
+
+import numpy as np
+import pytest
+
+from tdeadrc.metrics import iae, improvement, ise, itae, overshoot, rise_time, settling_time
+
+DT = 0.001
+T = np.arange(0, 20 + DT / 2, DT)
+REF = np.ones_like(T)
+
+
+def test_itae_iae_ise_of_first_order_response():
+    tau = 0.5
+    y = 1 - np.exp(-T / tau)
+    # ∫ t e^{-t/τ} dt = τ² (1 - e^{-T/τ}(1 + T/τ)), ∫ e^{-t/τ} = τ(1 - e^{-T/τ})
+    assert itae(y, REF, DT, 0, 20) == pytest.approx(tau**2, rel=1e-6)
+    assert iae(y, REF, DT, 0, 20) == pytest.approx(tau, rel=1e-6)
+    # trapezoid error: -(dt²/12)(f'(T) - f'(0)) = (dt²/12)(2/τ) for f = e^{-2t/τ}
+    assert ise(y, REF, DT, 0, 20) == pytest.approx(tau / 2 + DT**2 / 12 * 2 / tau, rel=1e-9)
+
+
+def test_itae_window():
+    y = np.zeros_like(T)  # |e| = 1: ∫_a^b t dt
+    assert itae(y, REF, DT, 2.0, 4.0) == pytest.approx((16 - 4) / 2, rel=1e-12)
+
+
+def test_rise_and_settling_of_first_order():
+    tau = 0.5
+    y = 1 - np.exp(-T / tau)
+    assert rise_time(y, DT, 1.0, 0.1, 0.9) == pytest.approx(tau * math.log(9), abs=1e-6)
+    assert settling_time(y, DT, 1.0, 0.02, 0.0) == pytest.approx(tau * math.log(50), abs=1e-6)
+
+
+def test_overshoot_and_settling_of_second_order():
+    zeta, wn = 0.3, 2.0
+    wd = wn * math.sqrt(1 - zeta**2)
+    phi = math.acos(zeta)
+    y = 1 - np.exp(-zeta * wn * T) / math.sqrt(1 - zeta**2) * np.sin(wd * T + phi)
+    expected = 100 * math.exp(-zeta * math.pi / math.sqrt(1 - zeta**2))
+    assert overshoot(y, DT, 1.0, 0, 20) == pytest.approx(expected, rel=1e-4)
+    ts = settling_time(y, DT, 1.0, 0.02, 0.0)
+    # the last exit from the band happens at an extremum-bounded instant inside the envelope
+    env = np.exp(-zeta * wn * ts) / math.sqrt(1 - zeta**2)
+    assert env >= 0.02 * (1 - 1e-3)
+    assert np.all(np.abs(y[T > ts + DT] - 1) <= 0.02)
+
+
+def test_window_overshoot_and_negative_values():
+    y = np.where(T < 10, 1.0, 1.05)
+    y[(T > 1) & (T < 2)] = 1.3
+    assert overshoot(y, DT, 1.0, 0, 3) == pytest.approx(30.0)
+    assert overshoot(y, DT, 1.0, 5, 9) == pytest.approx(0.0)
+    assert overshoot(y, DT, 1.0, 10, 12) == pytest.approx(5.0)
+    assert overshoot(0.5 * REF, DT, 1.0, 0, 20) == pytest.approx(-50.0)
+
+
+def test_downward_step():
+    y = -(1 - np.exp(-T / 0.5))
+    assert rise_time(y, DT, -1.0, 0.1, 0.9) == pytest.approx(0.5 * math.log(9), abs=1e-6)
+    assert overshoot(-1.2 * np.ones_like(T), DT, -1.0, 0, 20) == pytest.approx(20.0)
+
+
+def test_not_reached_and_not_settled_are_nan():
+    y = 0.5 * (1 - np.exp(-T))
+    assert math.isnan(rise_time(y, DT, 1.0, 0.1, 0.9))
+    osc = 1 + 0.1 * np.sin(T)
+    assert math.isnan(settling_time(osc, DT, 1.0, 0.02, 0.0))
+    assert settling_time(REF, DT, 1.0, 0.02, 0.0) == 0.0
+
+
+def test_rise_time_interpolates_between_samples():
+    y = np.clip(T / 1.0, 0, 1)  # a ramp: 10 % at 0.1 s, 90 % at 0.9 s
+    assert rise_time(y, DT, 1.0, 0.1, 0.9) == pytest.approx(0.8, abs=1e-9)
+
+
+def test_improvement_index():
+    assert improvement(0.6492, 0.4946) == pytest.approx(23.814, abs=1e-3)
+    assert improvement(None, 1.0) is None and improvement(0.0, 1.0) is None
