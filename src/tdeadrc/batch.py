@@ -1,0 +1,734 @@
+"""Batch simulation: many parameter sets of one scenario in one parallel kernel call.
+
+:func:`simulate_batch` runs ``B`` variants of a scenario's controller, each variant
+being the scenario with some numeric fields changed (gains, η, L, ωe, plant delay,
+hysteresis, disturbance amplitude …; see :mod:`tdeadrc.fields`).  Each variant is
+compiled by :func:`tdeadrc.build.compile_run`, exactly as a single run is, and the
+compiled kernel :func:`_batch_kernel` runs the closed loop :func:`tdeadrc.loop.run_loop`
+and the indices :func:`tdeadrc.metrics.metric_vector` for all of them inside a numba
+``prange``, so a batch gives, bit for bit, what running each variant alone gives.
+
+Preparation (Python side)
+-------------------------
+*Slow path*: the raw mapping of the scenario is copied with the fields set, validated
+(pydantic) and compiled.  About 0.2–0.3 ms per set.
+
+*Fast path*: fields that only move entries of the packed vectors ``fp``/``ip``
+(:data:`FAST_FIELDS`: NLSEF, ESO and law gains, TD, η and L of the TDE, saturation
+limits, hysteresis parameters, the state-dependent disturbance gains, the divergence
+bound) are patched into a copy of the base run's vectors after validating only the block
+that owns them.  A set that also changes slow fields is compiled once per distinct
+combination of its slow values, and its fast fields are patched on top.  Tests check that
+both paths give identical kernel inputs and results.
+
+Kernel inputs
+-------------
+``fp`` and ``ip`` are stacked per set, shape ``(B, NF)`` and ``(B, NI)``.  Every other
+array of :meth:`~tdeadrc.build.CompiledRun.kernel_args` (plant segments, predictor
+matrices, reference and disturbance samples) and the overshoot windows are
+*deduplicated*: each distinct array is stored once in a stack ``(U, ...)`` and an index
+matrix ``idx[set, argument]`` points each set at its copy.  Arrays of different shapes
+(a different number of plant segments or predictor states, another run length) cannot
+share a stack, so sets are grouped by the shapes of their arrays and each group is one
+kernel call.
+
+Unstable or invalid sets
+------------------------
+A run whose output leaves the divergence bound is a result: ``stable`` is ``False``,
+its metrics are ``NaN`` and ``steps`` tells where it stopped.  A set that fails
+validation or compilation raises :class:`~tdeadrc.config.ConfigError` before any run
+starts, or, with ``on_invalid="mark"`` (what tuning uses), is reported with
+``valid = False`` and its message in ``errors``.
+"""
+
+from __future__ import annotations
+
+import math
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numba
+import numpy as np
+from numba import prange
+
+from . import loop
+from .build import CompileError, CompiledRun, compile_run, time_grid
+from .config import (ESO, NLSEF, TD, TDE, ConfigError, Controller, Eq26, Hysteresis, Law,
+                     Saturation, Scenario, Simulation, format_errors, validate_scenario)
+from .delay import DelayError, delay_samples
+from .fields import FieldRef, resolve_field, set_raw
+from .metrics import BASE_METRICS, metric_vector
+from .timeresp import _controller
+from . import tde as tde_mod
+
+from pydantic import ValidationError
+
+# ---- compiled batch kernel --------------------------------------------------------------
+
+#: positions of the deduplicated arrays in the index matrix (kernel_args order, then windows)
+ARRAY_ARGS = ("seg_start", "seg_Ad", "seg_Bd", "seg_Ed", "seg_C", "seg_nin", "seg_nout",
+              "P_Phi", "P_Gu", "P_Gi", "P_c", "P_g", "ref", "d_in", "d_out", "windows")
+_NA = len(ARRAY_ARGS)
+
+# one launch at a time per process: two concurrent parallel kernels (threads of a Dask
+# worker, or a user's own threads) would only oversubscribe the cores
+_KERNEL_LOCK = threading.Lock()
+
+
+# The single-run path compiles ``run_loop`` as its own entry point, with its blocks inlined
+# into it.  Calling it from this ordinary (non-parallel) function compiles it the same way
+# and keeps its body out of the parallel region, where numba's parfor passes would
+# otherwise re-analyse the whole loop (a 30 s compilation) for nothing.  The error model
+# matches :data:`tdeadrc._jit.jit`'s, since inlined code is lowered with the caller's.
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
+             P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec, windows, m, out):
+    """One closed loop and its indices; returns the completed step count."""
+    d = loop.run_loop(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
+                      P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec)
+    if d == ip[loop.I_N]:
+        metric_vector(y, ref, fp[loop.F_DT], m[0], m[1], m[2], m[3], m[4], m[5], windows,
+                      out)
+    else:
+        for j in range(out.shape[0]):
+            out[j] = np.nan
+    return d
+
+
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
+                  P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, windows, msets,
+                  keep_y, y_keep, keep_rec, rec_keep, done, metrics):
+    """Run ``fp.shape[0]`` closed loops in parallel and measure each.
+
+    Set ``i`` reads ``fp[i]``, ``ip[i]`` and, for array argument ``a``, its copy
+    ``stack_a[idx[i, a]]``.  ``msets[i]`` holds ``(horizon, final, band, settle_from,
+    rise_low, rise_high)``.  Writes the completed step count to ``done[i]`` and the
+    indices to ``metrics[i]`` (``NaN`` when the run did not complete).  With ``keep_y``
+    the output goes to ``y_keep[i]``; with ``keep_rec`` every channel to ``rec_keep[i]``.
+    """
+    B = fp.shape[0]
+    for i in prange(B):
+        N = ip[i, loop.I_N]
+        if keep_y:
+            y = y_keep[i]
+        else:
+            y = np.zeros(N)
+        if keep_rec:
+            rec = rec_keep[i]
+        else:
+            rec = np.zeros((0, loop.NREC))
+        a = idx[i]
+        done[i] = _run_one(fp[i], ip[i], seg_start[a[0]], seg_Ad[a[1]], seg_Bd[a[2]],
+                           seg_Ed[a[3]], seg_C[a[4]], seg_nin[a[5]], seg_nout[a[6]],
+                           P_Phi[a[7]], P_Gu[a[8]], P_Gi[a[9]], P_c[a[10]], P_g[a[11]],
+                           ref[a[12]], d_in[a[13]], d_out[a[14]], y, rec, windows[a[15]],
+                           msets[i], metrics[i])
+
+
+def _arrays_of(run: CompiledRun) -> tuple[np.ndarray, ...]:
+    args = run.kernel_args()
+    return tuple(args[2:]) + (np.ascontiguousarray(run.windows, dtype=float),)
+
+
+# ---- fast path ---------------------------------------------------------------------------
+
+def _pack_td(m: TD, fp, ip, ctx) -> None:
+    fp[loop.F_R0] = m.r0
+    fp[loop.F_H0] = m.h0
+
+
+def _pack_nlsef(m: NLSEF, fp, ip, ctx) -> None:
+    kp, kd = m.pd_gains()
+    fp[loop.F_C] = m.c
+    fp[loop.F_R] = m.r
+    fp[loop.F_H1] = m.h1
+    fp[loop.F_KP] = kp
+    fp[loop.F_KD] = kd
+
+
+def _pack_eso(m: ESO, fp, ip, ctx) -> None:
+    b01, b02, b03, a2, a3 = m.gains()
+    fp[loop.F_B01], fp[loop.F_B02], fp[loop.F_B03] = b01, b02, b03
+    fp[loop.F_A2], fp[loop.F_A3] = a2, a3
+    fp[loop.F_DELTA] = m.delta
+    fp[loop.F_B0] = m.b0
+    nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
+    ip[loop.I_ND] = nd
+    ip[loop.I_NP] = nd
+
+
+def _pack_law(m: Law, fp, ip, ctx) -> None:
+    fp[loop.F_G0] = m.g0
+    fp[loop.F_B0DC] = m.b0dc
+
+
+def _pack_tde(m: TDE, fp, ip, ctx) -> None:
+    fp[loop.F_ETA] = m.eta
+    if ctx.uses_tde:
+        nL = delay_samples(m.L, ctx.dt, "tde.L", ctx.rounding)
+        if m.kind == "classical" and nL < 1:
+            raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
+                               "recursive and needs L >= one step")
+        ip[loop.I_NL] = nL
+        ip[loop.I_TDE] = tde_mod.PAPER if m.kind == "paper" else tde_mod.CLASSICAL
+
+
+def _pack_sat(m: Saturation, fp, ip, ctx) -> None:
+    fp[loop.F_UMIN] = m.u_min
+    fp[loop.F_UMAX] = m.u_max
+
+
+def _pack_hyst(m: Hysteresis, fp, ip, ctx) -> None:
+    fp[loop.F_GAMMA], fp[loop.F_ALPHA], fp[loop.F_BETA] = m.gamma, m.alpha, m.beta
+
+
+def _pack_eq26(m: Eq26, fp, ip, ctx) -> None:
+    fp[loop.F_DEXP] = m.exp_cos_gain
+    fp[loop.F_DU] = m.control_gain
+
+
+def _pack_sim(m: Simulation, fp, ip, ctx) -> None:
+    fp[loop.F_BOUND] = m.divergence_bound
+
+
+#: block → (model class, packer, fields the packer may take from a changed block)
+_FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
+    ("td",): (TD, _pack_td, ("r0", "h0")),
+    ("nlsef",): (NLSEF, _pack_nlsef, ("c", "h1", "r", "kp", "kd", "omega_c")),
+    ("eso",): (ESO, _pack_eso, ("beta01", "beta02", "beta03", "a2", "a3", "delta", "omega_o",
+                                "b0", "design_delay")),
+    ("law",): (Law, _pack_law, ("g0", "b0dc")),
+    ("tde",): (TDE, _pack_tde, ("eta", "L")),
+    ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max")),
+    ("hysteresis",): (Hysteresis, _pack_hyst, ("gamma", "alpha", "beta")),
+    ("disturbance", "eq26"): (Eq26, _pack_eq26, ("exp_cos_gain", "control_gain")),
+    ("simulation",): (Simulation, _pack_sim, ("divergence_bound",)),
+}
+
+#: dotted paths the fast path patches directly (controller blocks relative to the
+#: controller under study); any other numeric field takes the slow path
+FAST_FIELDS: tuple[str, ...] = tuple(".".join(b + (f,)) for b, (_, _, fs) in _FAST_BLOCKS.items()
+                                     for f in fs)
+
+
+def _fast_block(ref: FieldRef, ctrl: Controller) -> tuple[str, ...] | None:
+    """The block the fast path patches for ``ref``, or ``None`` if it needs the slow path."""
+    if ref.controller_block is not None:
+        block, name = ref.controller_block
+        if ctrl.uses_predictor and ctrl.espo.kind == "model_free" and (block, name) == (
+                "eso", "b0"):
+            return None          # the model-free predictor's matrices depend on b0
+        key: tuple[str, ...] = (block,)
+    elif ref.scenario_block is not None:
+        key, name = ref.scenario_block[:-1], ref.scenario_block[-1]
+    else:
+        return None
+    spec = _FAST_BLOCKS.get(key)
+    if spec is None or name not in spec[2]:
+        return None
+    return key
+
+
+def _block_errors(err: ValidationError, key: tuple[str, ...]) -> str:
+    prefix = ".".join(key)
+    lines = []
+    for ln in format_errors(err, "").splitlines()[1:]:
+        ln = ln.strip()
+        lines.append(prefix + (ln[len("(top level)"):] if ln.startswith("(top level)")
+                               else "." + ln))
+    return "; ".join(lines)
+
+
+@dataclass
+class _Ctx:
+    dt: float
+    rounding: str
+    uses_tde: bool
+
+
+def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
+    node: Any = ctrl if key[0] in ("td", "nlsef", "eso", "law", "tde", "saturation") else scn
+    for k in key:
+        node = getattr(node, k)
+    return node
+
+
+# ---- preparation -------------------------------------------------------------------------
+
+@dataclass
+class Prepared:
+    """Kernel inputs of a batch (one entry per valid set), before grouping by shape."""
+
+    fp: np.ndarray                       # (B, NF)
+    ip: np.ndarray                       # (B, NI) int64
+    msets: np.ndarray                    # (B, 6)
+    idx: np.ndarray                      # (B, NA) int64 into `variants`
+    variants: list[list[np.ndarray]]     # per array argument: its distinct arrays
+    window_names: tuple[str, ...]
+    dt: float
+    n_steps: int | None                  # common run length, None if it varies
+
+
+class _Dedup:
+    """Distinct arrays per kernel argument, compared byte for byte."""
+
+    def __init__(self) -> None:
+        self.variants: list[list[np.ndarray]] = [[] for _ in range(_NA)]
+        self._keys: list[dict] = [{} for _ in range(_NA)]
+
+    def add(self, arrays: Sequence[np.ndarray]) -> np.ndarray:
+        out = np.empty(_NA, dtype=np.int64)
+        for a, arr in enumerate(arrays):
+            arr = np.ascontiguousarray(arr)
+            key = (arr.shape, arr.dtype.str, hash(arr.tobytes()))
+            hit = self._keys[a].get(key)
+            if hit is None or not np.array_equal(self.variants[a][hit], arr, equal_nan=True):
+                hit = len(self.variants[a])
+                self.variants[a].append(arr)
+                self._keys[a][key] = hit
+            out[a] = hit
+        return out
+
+
+def _describe(refs: Sequence[FieldRef], row: Sequence[Any]) -> str:
+    return ", ".join(f"{r.name}={v!r}" for r, v in zip(refs, row))
+
+
+def _coerce(ref: FieldRef, v: float) -> Any:
+    v = float(v)
+    if ref.integer and v.is_integer():
+        return int(v)
+    return v
+
+
+def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: np.ndarray,
+            on_invalid: str = "raise", fast: bool = True
+            ) -> tuple[Prepared, np.ndarray, dict[int, str]]:
+    """Compile every parameter set into stacked kernel inputs.
+
+    Parameters
+    ----------
+    scn, ctrl : Scenario, Controller
+        Base scenario and the controller under study (one of ``scn.controllers``).
+    refs : sequence of FieldRef
+        The varied fields (:func:`tdeadrc.fields.resolve_field`).
+    values : ndarray, shape (B, P)
+        One row per set, one column per field.
+    on_invalid : {"raise", "mark"}
+        A set that fails validation or compilation raises :class:`ConfigError`
+        (default) or is left out and reported.
+    fast : bool
+        Use the fast path for :data:`FAST_FIELDS` (``False`` compiles every set fully;
+        the two give identical inputs).
+
+    Returns
+    -------
+    prepared : Prepared
+        Inputs of the valid sets, in order.
+    valid : ndarray of bool, shape (B,)
+    errors : dict
+        Set index → message for the invalid sets.
+    """
+    B = values.shape[0]
+    ci = next(i for i, c in enumerate(scn.controllers) if c is ctrl)
+    fast_keys = [(_fast_block(r, ctrl) if fast else None) for r in refs]
+    slow_cols = [j for j, k in enumerate(fast_keys) if k is None]
+    fast_cols = [j for j, k in enumerate(fast_keys) if k is not None]
+    raw = scn.model_dump() if slow_cols else None
+    ctx = _Ctx(scn.simulation.dt, scn.simulation.delay_rounding, ctrl.uses_tde)
+    # blocks touched by the fast columns, each with the columns that set its fields
+    blocks: dict[tuple[str, ...], list[int]] = {}
+    for j in fast_cols:
+        blocks.setdefault(fast_keys[j], []).append(j)
+
+    dedup = _Dedup()
+    fp_rows, ip_rows, ms_rows, idx_rows = [], [], [], []
+    valid = np.zeros(B, dtype=bool)
+    errors: dict[int, str] = {}
+    base_cache: dict[tuple, tuple[Any, ...] | str] = {}
+    window_names: tuple[str, ...] | None = None
+    n_steps: set[int] = set()
+
+    def fail(i: int, msg: str) -> None:
+        text = f"parameter set {i} ({_describe(refs, values[i])}): {msg}"
+        if on_invalid == "raise":
+            raise ConfigError(text)
+        errors[i] = text
+
+    for i in range(B):
+        row = values[i]
+        skey = tuple(float(row[j]) for j in slow_cols)
+        base = base_cache.get(skey)
+        if base is None:
+            try:
+                if slow_cols:
+                    data = raw
+                    for j in slow_cols:
+                        data = set_raw(data, refs[j].keys, _coerce(refs[j], row[j]))
+                    s_i = validate_scenario(data, "")
+                    c_i = s_i.controllers[ci]
+                else:
+                    s_i, c_i = scn, ctrl
+                run = compile_run(s_i, c_i)
+                base = (s_i, c_i, run, dedup.add(_arrays_of(run)))
+            except (ConfigError, CompileError, DelayError, ValueError) as e:
+                base = str(e)
+            base_cache[skey] = base
+        if isinstance(base, str):
+            fail(i, base)
+            continue
+        s_i, c_i, run, arr_idx = base
+        fp = run.fp.copy()
+        ip = run.ip.copy()
+        try:
+            for key, cols in blocks.items():
+                model_cls, packer, _ = _FAST_BLOCKS[key]
+                block = _block_model(s_i, c_i, key)
+                upd = {refs[j].path.rsplit(".", 1)[-1] if refs[j].controller_block is None
+                       else refs[j].controller_block[1]: _coerce(refs[j], row[j])
+                       for j in cols}
+                try:
+                    m = model_cls.model_validate({**block.model_dump(), **upd})
+                except ValidationError as e:
+                    raise ConfigError(_block_errors(e, key)) from None
+                packer(m, fp, ip, ctx)
+        except (ConfigError, CompileError, DelayError) as e:
+            fail(i, str(e))
+            continue
+        if window_names is None:
+            window_names = run.window_names
+        elif run.window_names != window_names:
+            raise ConfigError("the sets of a batch must share their overshoot windows "
+                              f"(set {i} has {run.window_names}, not {window_names})")
+        valid[i] = True
+        fp_rows.append(fp)
+        ip_rows.append(ip)
+        ms_rows.append(np.array(run.metric_settings, dtype=float))
+        idx_rows.append(arr_idx)
+        n_steps.add(run.n_steps)
+
+    if window_names is None:
+        window_names = tuple(scn.overshoot_windows())
+    nv = len(fp_rows)
+    prep = Prepared(
+        fp=np.array(fp_rows, dtype=float).reshape(nv, loop.NF),
+        ip=np.array(ip_rows, dtype=np.int64).reshape(nv, loop.NI),
+        msets=np.array(ms_rows, dtype=float).reshape(nv, 6),
+        idx=np.array(idx_rows, dtype=np.int64).reshape(nv, _NA),
+        variants=dedup.variants, window_names=window_names, dt=scn.simulation.dt,
+        n_steps=n_steps.pop() if len(n_steps) == 1 else None)
+    return prep, valid, errors
+
+
+# ---- running -----------------------------------------------------------------------------
+
+def _groups(prep: Prepared) -> dict[tuple, np.ndarray]:
+    """Set indices grouped by the shapes of their arrays (one kernel call per group)."""
+    shapes = [[v.shape for v in var] for var in prep.variants]
+    out: dict[tuple, list[int]] = {}
+    for i in range(prep.idx.shape[0]):
+        key = tuple(shapes[a][prep.idx[i, a]] for a in range(_NA))
+        out.setdefault(key, []).append(i)
+    return {k: np.array(v, dtype=np.int64) for k, v in out.items()}
+
+
+def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Run prepared sets through :func:`_batch_kernel`.
+
+    Returns ``(done, metrics, y, rec)``: completed steps ``(B,)``, indices ``(B, M)``
+    (``NaN`` if not completed or undefined) and, if kept, outputs ``(B, N)`` and every
+    channel ``(B, N, NREC)``.
+    """
+    B = prep.fp.shape[0]
+    M = len(BASE_METRICS) + len(prep.window_names)
+    done = np.zeros(B, dtype=np.int64)
+    metrics = np.full((B, M), np.nan)
+    keep_y = keep in ("y", "all")
+    keep_rec = keep == "all"
+    if (keep_y or keep_rec) and B and prep.n_steps is None:
+        raise ConfigError("keeping trajectories needs one run length for every set")
+    N = prep.n_steps or 0
+    y_all = np.zeros((B, N)) if keep_y else None
+    rec_all = np.zeros((B, N, loop.NREC)) if keep_rec else None
+    if B == 0:
+        return done, metrics, y_all, rec_all
+    with _KERNEL_LOCK:
+        old_threads = numba.get_num_threads()
+        if threads is not None:
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+        old_chunk = numba.get_parallel_chunksize()
+        # hand out one set at a time: runs that diverge early finish early
+        numba.set_parallel_chunksize(1)
+        try:
+            for sel in _groups(prep).values():
+                stacks = []
+                idx = np.empty((sel.shape[0], _NA), dtype=np.int64)
+                for a in range(_NA):
+                    used, inv = np.unique(prep.idx[sel, a], return_inverse=True)
+                    stacks.append(np.ascontiguousarray(
+                        np.stack([prep.variants[a][u] for u in used])))
+                    idx[:, a] = inv
+                g_done = np.zeros(sel.shape[0], dtype=np.int64)
+                g_met = np.empty((sel.shape[0], M))
+                y_g = (np.zeros((sel.shape[0], N)) if keep_y else np.zeros((0, 0)))
+                r_g = (np.zeros((sel.shape[0], N, loop.NREC)) if keep_rec
+                       else np.zeros((0, 0, loop.NREC)))
+                _batch_kernel(np.ascontiguousarray(prep.fp[sel]),
+                              np.ascontiguousarray(prep.ip[sel]), idx, *stacks,
+                              np.ascontiguousarray(prep.msets[sel]), keep_y, y_g, keep_rec,
+                              r_g, g_done, g_met)
+                done[sel] = g_done
+                metrics[sel] = g_met
+                if keep_y:
+                    y_all[sel] = y_g
+                if keep_rec:
+                    rec_all[sel] = r_g
+        finally:
+            numba.set_parallel_chunksize(old_chunk)
+            numba.set_num_threads(old_threads)
+    return done, metrics, y_all, rec_all
+
+
+# ---- public API --------------------------------------------------------------------------
+
+@dataclass
+class BatchResult:
+    """Outcome of :func:`simulate_batch`, one row per parameter set (in input order).
+
+    Attributes
+    ----------
+    fields : tuple of str
+        The varied fields, as given.
+    paths : tuple of str
+        Their dotted paths (aliases expanded).
+    values : ndarray, shape (B, P)
+        The parameter sets.
+    valid : ndarray of bool, shape (B,)
+        ``False`` for a set that failed validation or compilation (``on_invalid="mark"``).
+    stable : ndarray of bool, shape (B,)
+        The run completed without leaving the divergence bound.
+    steps : ndarray of int, shape (B,)
+        Completed steps (``n_steps`` when stable; ``-1`` for an invalid set).
+    metric_names : tuple of str
+        :data:`tdeadrc.metrics.BASE_METRICS` followed by the overshoot windows.
+    metrics : ndarray, shape (B, M)
+        The indices; ``NaN`` for unstable or invalid sets and for a level never reached.
+    dt : float
+        Simulation step [s].
+    n_steps : int or None
+        Samples per run when every set has the same length.
+    y : ndarray, shape (B, N), optional
+        Measured outputs (``keep="y"`` or ``"all"``); zero after divergence.
+    signals : ndarray, shape (B, N, NREC), optional
+        Every channel of :data:`tdeadrc.loop.CHANNELS` (``keep="all"``).
+    errors : dict
+        Set index → message for invalid sets.
+    """
+
+    fields: tuple[str, ...]
+    paths: tuple[str, ...]
+    values: np.ndarray
+    valid: np.ndarray
+    stable: np.ndarray
+    steps: np.ndarray
+    metric_names: tuple[str, ...]
+    metrics: np.ndarray
+    dt: float
+    n_steps: int | None
+    y: np.ndarray | None = None
+    signals: np.ndarray | None = None
+    errors: dict[int, str] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return self.values.shape[0]
+
+    def metric(self, name: str) -> np.ndarray:
+        """Column ``name`` of :attr:`metrics`, shape ``(B,)``."""
+        try:
+            return self.metrics[:, self.metric_names.index(name)]
+        except ValueError:
+            raise KeyError(f"no metric {name!r}; have {list(self.metric_names)}") from None
+
+    @property
+    def diverged_at(self) -> np.ndarray:
+        """Time of divergence [s] (``NaN`` for stable or invalid sets)."""
+        out = np.where(self.valid & ~self.stable, self.steps * self.dt, np.nan)
+        return out
+
+    def metrics_dict(self, i: int) -> dict[str, float | None]:
+        """Set ``i``'s indices as :attr:`tdeadrc.timeresp.Result.metrics` gives them."""
+        return {n: (None if not math.isfinite(v) else float(v))
+                for n, v in zip(self.metric_names, self.metrics[i])}
+
+    def t(self) -> np.ndarray:
+        """Sample instants [s] of the kept trajectories."""
+        return np.arange(self.n_steps or 0) * self.dt
+
+    @classmethod
+    def concat(cls, parts: Sequence["BatchResult"]) -> "BatchResult":
+        """Join results of consecutive chunks (in order)."""
+        first = parts[0]
+        errors: dict[int, str] = {}
+        offset = 0
+        for p in parts:
+            errors.update({offset + k: v for k, v in p.errors.items()})
+            offset += len(p)
+        lengths = {p.n_steps for p in parts if len(p)}
+        return cls(
+            fields=first.fields, paths=first.paths,
+            values=np.concatenate([p.values for p in parts]),
+            valid=np.concatenate([p.valid for p in parts]),
+            stable=np.concatenate([p.stable for p in parts]),
+            steps=np.concatenate([p.steps for p in parts]),
+            metric_names=first.metric_names,
+            metrics=np.concatenate([p.metrics for p in parts]),
+            dt=first.dt, n_steps=lengths.pop() if len(lengths) == 1 else None,
+            y=None if first.y is None else np.concatenate([p.y for p in parts]),
+            signals=None if first.signals is None else np.concatenate(
+                [p.signals for p in parts]),
+            errors=errors)
+
+
+def _as_table(params: Mapping[str, Sequence[float]] | None, fields: Sequence[str] | None,
+              values: Any) -> tuple[list[str], np.ndarray]:
+    if params is not None:
+        if fields is not None or values is not None:
+            raise TypeError("give params, or fields and values, not both")
+        names = list(params)
+        cols = [np.asarray(params[n], dtype=float).reshape(-1) for n in names]
+        lengths = {c.shape[0] for c in cols}
+        if len(lengths) > 1:
+            raise ConfigError(f"the parameter columns have different lengths "
+                              f"({dict(zip(names, (c.shape[0] for c in cols)))})")
+        n = lengths.pop() if lengths else 0
+        table = np.column_stack(cols) if cols else np.zeros((n, 0))
+        return names, table.reshape(n, len(names))
+    names = list(fields or [])
+    table = np.asarray(values if values is not None else np.zeros((0, len(names))),
+                       dtype=float)
+    if table.ndim == 1:
+        table = table.reshape(-1, len(names)) if names else table.reshape(-1, 0)
+    if table.ndim != 2 or table.shape[1] != len(names):
+        raise ConfigError(f"values must have shape (sets, {len(names)}), got {table.shape}")
+    return names, table
+
+
+def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.ndarray,
+              keep: str = "none", on_invalid: str = "raise", fast: bool = True,
+              threads: int | None = None) -> BatchResult:
+    """Run one chunk of a batch in this process (the unit of work sent to an executor)."""
+    ctrl = scn.controller(controller)
+    refs = [resolve_field(scn, ctrl, n) for n in names]
+    prep, valid, errors = prepare(scn, ctrl, refs, values, on_invalid, fast)
+    done, met, y, rec = run_prepared(prep, keep, threads)
+    B = values.shape[0]
+    steps = np.full(B, -1, dtype=np.int64)
+    metrics = np.full((B, met.shape[1]), np.nan)
+    steps[valid] = done
+    metrics[valid] = met
+    n_steps = prep.n_steps
+    if n_steps is None:
+        n_steps = int(round(scn.simulation.t_final / scn.simulation.dt)) + 1 if not (
+            valid.any()) else None
+    stable = np.zeros(B, dtype=bool)
+    if valid.any():
+        stable[valid] = done == prep.ip[:, loop.I_N]
+    y_full = rec_full = None
+    if y is not None:
+        y_full = np.zeros((B, y.shape[1]))
+        y_full[valid] = y
+    if rec is not None:
+        rec_full = np.zeros((B,) + rec.shape[1:])
+        rec_full[valid] = rec
+    return BatchResult(tuple(names), tuple(r.path for r in refs), values, valid, stable,
+                       steps, BASE_METRICS + prep.window_names, metrics, prep.dt, n_steps,
+                       y_full, rec_full, errors)
+
+
+def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | None = None,
+                   *, fields: Sequence[str] | None = None, values: Any = None,
+                   controller: str | Controller | None = None, keep: str = "none",
+                   on_invalid: str = "raise", executor: Any = None,
+                   chunk_size: int | None = None, threads: int | None = None,
+                   fast: bool = True) -> BatchResult:
+    """Simulate many parameter sets of one controller in parallel.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated base scenario.
+    params : mapping of str to array-like, optional
+        Field name (alias or dotted path, see :mod:`tdeadrc.fields`) → one value per set.
+    fields, values : optional
+        Alternative to ``params``: field names and a ``(sets, fields)`` array.
+    controller : str or Controller, optional
+        Controller under study (may be omitted when the scenario has one).
+    keep : {"none", "y", "all"}
+        Keep no trajectories (default), the measured output, or every channel.  Memory is
+        ``8 B × sets × samples`` for ``"y"`` and 11× that for ``"all"``.
+    on_invalid : {"raise", "mark"}
+        What to do with a set that fails validation or compilation.
+    executor : optional
+        ``None``/``"local"`` (this machine's cores), a ``dask.distributed.Client``, a
+        scheduler address ``"tcp://host:port"`` or an executor of
+        :mod:`tdeadrc.executor`.
+    chunk_size : int, optional
+        Sets per task on a Dask cluster (default: about four tasks per worker).
+    threads : int, optional
+        Numba threads for the kernel (default: all cores).
+    fast : bool
+        Patch :data:`FAST_FIELDS` directly instead of compiling every set.
+
+    Returns
+    -------
+    BatchResult
+        Identical, set by set, to :func:`tdeadrc.simulate` on each variant.
+
+    Raises
+    ------
+    ConfigError
+        Unknown or non-numeric field, or (``on_invalid="raise"``) a set that does not
+        validate, before any run starts.
+    """
+    from .executor import get_executor
+
+    if keep not in ("none", "y", "all"):
+        raise ConfigError(f"keep = {keep!r}: must be 'none', 'y' or 'all'")
+    if on_invalid not in ("raise", "mark"):
+        raise ConfigError(f"on_invalid = {on_invalid!r}: must be 'raise' or 'mark'")
+    ctrl = _controller(scenario, controller)
+    if not any(c is ctrl for c in scenario.controllers):
+        scenario = scenario.model_copy(update={"controllers": [ctrl]})
+        ctrl = scenario.controllers[0]
+    names, table = _as_table(params, fields, values)
+    for n in names:
+        resolve_field(scenario, ctrl, n)          # refuse bad names before any work
+    with get_executor(executor) as ex:
+        return ex.run_batch(scenario, ctrl.name, names, table, keep=keep,
+                            on_invalid=on_invalid, fast=fast, threads=threads,
+                            chunk_size=chunk_size)
+
+
+def kernel_inputs(scenario: Scenario, controller: str | Controller | None,
+                  params: Mapping[str, Sequence[float]], fast: bool = True
+                  ) -> list[tuple[np.ndarray, ...]]:
+    """Per-set kernel inputs ``(fp, ip, arrays...)`` as the batch would feed them.
+
+    For checking that the fast path and full compilation agree; not needed to run.
+    """
+    ctrl = _controller(scenario, controller)
+    names, table = _as_table(params, None, None)
+    refs = [resolve_field(scenario, ctrl, n) for n in names]
+    prep, _, _ = prepare(scenario, ctrl, refs, table, "raise", fast)
+    out = []
+    for i in range(prep.fp.shape[0]):
+        arrays = tuple(prep.variants[a][prep.idx[i, a]] for a in range(_NA))
+        out.append((prep.fp[i], prep.ip[i], prep.msets[i]) + arrays)
+    return out
+
+
+__all__ = ["ARRAY_ARGS", "BatchResult", "FAST_FIELDS", "kernel_inputs", "prepare",
+           "run_chunk", "run_prepared", "simulate_batch", "time_grid"]

@@ -1,0 +1,152 @@
+"""Where batches run: this machine's cores, or a Dask cluster.
+
+Every batch, tuning generation and sweep goes through an executor's
+:meth:`~LocalExecutor.run_batch`.  :class:`LocalExecutor` runs the whole batch in this
+process, one parallel kernel call over all cores.  :class:`DaskExecutor` splits the
+parameter sets into chunks, runs each chunk with :func:`tdeadrc.batch.run_chunk` on a
+Dask worker (which prepares and runs it with its own cores) and joins the chunks in
+order.  Each set's result depends on nothing but the set, so both give the same numbers.
+
+Dask is optional (``pip install tdeadrc[dask]``).  On a cluster, run one worker process
+per machine (``dask worker ADDRESS --nworkers 1``): each kernel call already uses all
+cores of its machine, and a process runs one kernel at a time.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Sequence
+
+import numpy as np
+
+from .config import Scenario
+
+
+class LocalExecutor:
+    """Run batches in this process on all cores (the default)."""
+
+    name = "local"
+
+    def __enter__(self) -> "LocalExecutor":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+    def close(self) -> None:
+        return None
+
+    def run_batch(self, scn: Scenario, controller: str, names: Sequence[str],
+                  values: np.ndarray, *, keep: str = "none", on_invalid: str = "raise",
+                  fast: bool = True, threads: int | None = None,
+                  chunk_size: int | None = None):
+        """Run the whole batch with :func:`tdeadrc.batch.run_chunk`."""
+        from .batch import run_chunk
+
+        return run_chunk(scn, controller, names, values, keep, on_invalid, fast, threads)
+
+    def describe(self) -> str:
+        import numba
+
+        return f"local ({numba.get_num_threads()} threads)"
+
+
+class DaskExecutor:
+    """Run batches on a Dask cluster, in chunks, results gathered in order.
+
+    Parameters
+    ----------
+    client : dask.distributed.Client or str
+        A connected client, or a scheduler address (``"tcp://host:port"``) to connect to;
+        a client made here is closed by :meth:`close` (or on leaving a ``with`` block).
+    chunk_size : int, optional
+        Sets per task; default about four tasks per worker.
+    """
+
+    name = "dask"
+
+    def __init__(self, client: Any, chunk_size: int | None = None) -> None:
+        try:
+            from dask.distributed import Client
+        except ImportError as e:  # pragma: no cover - depends on the installation
+            raise ImportError("running on a Dask cluster needs dask[distributed]: "
+                              "pip install 'tdeadrc[dask]'") from e
+        self._own = isinstance(client, str)
+        self.client = Client(client) if self._own else client
+        self.chunk_size = chunk_size
+
+    def __enter__(self) -> "DaskExecutor":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self._own and self.client is not None:
+            self.client.close()
+            self.client = None
+
+    def n_workers(self) -> int:
+        return max(1, len(self.client.scheduler_info().get("workers", {})))
+
+    def describe(self) -> str:
+        return f"dask {self.client.scheduler.address} ({self.n_workers()} workers)"
+
+    def chunks(self, n: int, chunk_size: int | None = None) -> list[slice]:
+        """Consecutive slices covering ``n`` sets."""
+        size = chunk_size or self.chunk_size or max(1, math.ceil(n / (4 * self.n_workers())))
+        return [slice(a, min(n, a + size)) for a in range(0, n, size)] or [slice(0, 0)]
+
+    def run_batch(self, scn: Scenario, controller: str, names: Sequence[str],
+                  values: np.ndarray, *, keep: str = "none", on_invalid: str = "raise",
+                  fast: bool = True, threads: int | None = None,
+                  chunk_size: int | None = None):
+        """Run the batch as chunks on the cluster and join them in order."""
+        from .batch import BatchResult, run_chunk
+
+        parts = self.chunks(values.shape[0], chunk_size)
+        scn_f = self.client.scatter(scn, broadcast=False)
+        futures = [self.client.submit(run_chunk, scn_f, controller, list(names),
+                                      np.ascontiguousarray(values[s]), keep, on_invalid,
+                                      fast, threads, pure=False)
+                   for s in parts]
+        results = self.client.gather(futures)
+        return BatchResult.concat(results)
+
+
+def get_executor(spec: Any = None, chunk_size: int | None = None):
+    """An executor for ``spec``.
+
+    Parameters
+    ----------
+    spec : None, "local", str, dask Client, or executor
+        ``None`` or ``"local"``: this machine; ``"tcp://…"`` (any other string): the Dask
+        scheduler at that address; a ``dask.distributed.Client``; or an executor object
+        (returned as is).
+    """
+    if spec is None or (isinstance(spec, str) and spec == "local"):
+        return LocalExecutor()
+    if isinstance(spec, (LocalExecutor, DaskExecutor)):
+        return _Borrowed(spec)
+    if isinstance(spec, str):
+        return DaskExecutor(spec, chunk_size)
+    if type(spec).__name__ == "Client" and hasattr(spec, "submit"):
+        return DaskExecutor(spec, chunk_size)
+    raise TypeError(f"executor {spec!r}: expected None, 'local', a Dask scheduler address, "
+                    "a dask.distributed.Client or an executor")
+
+
+class _Borrowed:
+    """An executor passed in by the caller: used, never closed here."""
+
+    def __init__(self, ex) -> None:
+        self.ex = ex
+
+    def __enter__(self):
+        return self.ex
+
+    def __exit__(self, *exc) -> None:
+        return None
+
+
+__all__ = ["DaskExecutor", "LocalExecutor", "get_executor"]
