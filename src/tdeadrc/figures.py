@@ -91,20 +91,29 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
 
 
 def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path:
-    """Figures 14-15: responses of one controller for several plant delays ``tau_s``."""
-    fig, ax = plt.subplots(figsize=(7.0, 4.2))
+    """Figures 14-15: responses of one controller for several plant delays ``tau_s``.
+
+    Left: the responses on the scale of the reference; right: the full range, so that a
+    run that oscillates or diverges is visible without flattening the others.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 4.2))
     cmap = plt.get_cmap("viridis")
     taus = sorted(results)
-    for i, tau in enumerate(taus):
-        res = results[tau]
-        label = f"τs = {tau:.2f} s" + ("" if res.stable else " (unstable)")
-        ax.plot(res.t, res.y, color=cmap(i / max(1, len(taus) - 1)), lw=1.2, label=label)
     first = results[taus[0]]
-    ax.plot([0, first.scenario.simulation.t_final], [first.scenario.reference.amplitude] * 2,
-            ":", color="k", lw=1, label="reference")
-    ax.set_title(title, fontsize=10)
-    _style(ax, "time (s)", "output y")
-    ax.legend(fontsize=8, ncol=2)
+    amp = first.scenario.reference.amplitude
+    for ax in axes:
+        for i, tau in enumerate(taus):
+            res = results[tau]
+            label = f"τs = {tau:.2f} s" + ("" if res.stable else " (unstable)")
+            ax.plot(res.t, res.y, color=cmap(i / max(1, len(taus) - 1)), lw=1.1, label=label)
+        ax.plot([0, first.scenario.simulation.t_final], [amp] * 2, ":", color="k", lw=1,
+                label="reference")
+        _style(ax, "time (s)", "output y")
+    lo, hi = sorted((-0.1 * amp, 1.8 * amp))
+    axes[0].set_ylim(lo, hi)
+    axes[0].set_title(title, fontsize=10)
+    axes[1].set_title("full range", fontsize=9)
+    axes[0].legend(fontsize=8, ncol=2, loc="lower right")
     return _finish(fig, path)
 
 

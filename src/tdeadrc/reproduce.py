@@ -113,7 +113,8 @@ class Entry:
         if self.paper is None:
             return "not in paper"
         if self.value is None:
-            return "ours undefined"
+            return "ours: never settles" if self.metric == "settling_time" else \
+                "ours: level never reached"
         d = abs(self.rel_diff)
         return "within 5 %" if d <= CLOSE else "within 20 %" if d <= ROUGH else "differs"
 
@@ -224,7 +225,11 @@ EXPLANATIONS = """\
   also larger than Table 5's at τs = 0.11 s (20.15), which a longer delay should not allow.
   Table 4 is reported, not tuned to.
 * **Tables 5–6.** They are run in the conditions of Section 4.4, so they inherit its
-  mismatch; the trend over τs is the comparable part.
+  mismatch; the trend over τs is the comparable part. Where our loop does not settle by
+  the end of the run (for TDE-ADRC at τs = 0.19 s it falls into a sustained oscillation,
+  bounded only by the saturation of fhan), the response time is reported as "never
+  settles": the loop has lost stability there, which is consistent with the small delay
+  margin found by the stability analysis, not with the 1.6 s the paper states.
 """
 
 PAPER_ERRORS = """\
@@ -281,7 +286,7 @@ def reproduce(out: Path, quiet: bool = False) -> dict[str, Any]:
     loop_res = run_loop_experiment(spec)
     figures_written.append(figures.hysteresis_loop(
         loop_res.v, loop_res.w, out / "fig01_hysteresis_loop.png",
-        "Duhem backlash-like hysteresis, γ = 1, α = 1.16, β = 0.35, v = 3 sin(2.5 t)"))
+        "Fig. 1: Duhem hysteresis\nγ = 1, α = 1.16, β = 0.35, v = 3 sin(2.5 t)"))
     loop_summary = loop_res.summary()
 
     # Sections 4.1-4.4
