@@ -18,7 +18,7 @@ from .config import ConfigError
 from .delay import DelayError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
-EXTENSIONS: tuple[str, ...] = ()
+EXTENSIONS: tuple[str, ...] = ("tdeadrc.margins_cli",)
 
 
 class UsageError(Exception):

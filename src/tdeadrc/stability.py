@@ -483,3 +483,276 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "continu
         sweep = simulated_delay_margin(scn, ctrl, predicted_s=pred, **(sweep_kwargs or {}))
     return ControllerStability(ctrl.name, ctrl.structure, m, ps, other, actuator_gain, ss,
                                sweep, PAPER_MARGINS.get(ctrl.structure))
+
+
+# ---- figures ------------------------------------------------------------------------------
+_COLORS = {"ADRC-DI": "#1f77b4", "TDE-ADRC": "#d62728", "PESO-ADRC": "#2ca02c",
+           "TDE-PESO-ADRC": "#9467bd"}
+
+
+def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
+                     paper: dict[str, float] | None = None) -> Path:
+    """Bode plot of ``L`` with every margin marked, and its Nyquist plot with −1.
+
+    The closed-loop ``T_ry`` (what the paper-style numbers are read from) is drawn dashed
+    in the Bode plot for comparison.  Written atomically as PNG.
+    """
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .io import save_figure
+
+    marks = list(margins.gain_crossovers) + list(margins.phase_crossovers[:1])
+    w_top = min(math.pi / loop.dt, max(100.0, 3.0 * max(marks, default=30.0)))
+    w = np.geomspace(1e-2, w_top, 3000)
+    L = loop.loop(w)
+    T = loop.closed_loop(w)
+    col = _COLORS.get(loop.controller.structure, "k")
+    fig = plt.figure(figsize=(11, 5.2))
+    gs = fig.add_gridspec(2, 2, width_ratios=[1.25, 1.0])
+    am, ap, an = fig.add_subplot(gs[0, 0]), fig.add_subplot(gs[1, 0]), fig.add_subplot(gs[:, 1])
+    am.semilogx(w, 20 * np.log10(np.abs(L)), color=col, label="loop L (plant input)")
+    am.semilogx(w, 20 * np.log10(np.abs(T)), color="0.5", ls="--",
+                label="closed loop r→y (paper-style)")
+    am.axhline(0.0, color="k", lw=0.7)
+    ph = np.degrees(np.unwrap(np.angle(L)))
+    # shift the unwrapped phase so that it starts within (-360, 0] like a Bode plot would
+    ph -= 360.0 * math.ceil(ph[0] / 360.0)
+    ap.semilogx(w, ph, color=col)
+    for k in range(int(math.floor(ph.min() / 360.0 - 0.5)), 1):
+        ap.axhline(-180.0 + 360.0 * k, color="k", lw=0.5, alpha=0.5)
+    for wc, pm, dm in zip(margins.gain_crossovers, margins.phase_margins_deg,
+                          margins.delay_margins_s):
+        if w[0] <= wc <= w[-1]:
+            am.axvline(wc, color=col, lw=0.8, ls=":")
+            ap.axvline(wc, color=col, lw=0.8, ls=":")
+            pc = np.interp(np.log(wc), np.log(w), ph)
+            ap.plot([wc, wc], [pc - pm, pc], color="k", lw=2.0)
+            ap.annotate(f"Pm {pm:.1f}° @ {wc:.3g} rad/s\nDM {dm:.3g} s", (wc, pc),
+                        textcoords="offset points", xytext=(6, 6), fontsize=8)
+    for wp, gm in zip(margins.phase_crossovers[:2], margins.gain_margins_db[:2]):
+        if w[0] <= wp <= w[-1] and math.isfinite(gm):
+            am.plot([wp, wp], [0.0, -gm], color="k", lw=2.0)
+            am.annotate(f"Gm {gm:.2f} dB @ {wp:.3g} rad/s", (wp, -gm),
+                        textcoords="offset points", xytext=(6, -12), fontsize=8)
+    am.set_ylabel("|L| [dB]")
+    am.legend(fontsize=8, loc="lower left")
+    ap.set_ylabel("∠L [deg]")
+    ap.set_xlabel("ω [rad/s]")
+    for ax in (am, ap):
+        ax.grid(True, which="both", alpha=0.3)
+    # Nyquist: positive and mirrored negative frequencies, zoomed on the critical region
+    wn = np.concatenate([np.geomspace(1e-3, 1e-2, 50, endpoint=False), w])
+    Ln = loop.loop(wn)
+    an.plot(Ln.real, Ln.imag, color=col, label="ω > 0")
+    an.plot(Ln.real, -Ln.imag, color=col, ls="--", alpha=0.6, label="ω < 0")
+    an.plot([-1.0], [0.0], "r+", ms=14, mew=2, label="−1")
+    th = np.linspace(0, 2 * np.pi, 200)
+    an.plot(np.cos(th), np.sin(th), color="0.6", lw=0.6)
+    lim = 3.0
+    an.set_xlim(-lim, lim)
+    an.set_ylim(-lim, lim)
+    an.set_aspect("equal")
+    an.axhline(0, color="k", lw=0.5)
+    an.axvline(0, color="k", lw=0.5)
+    verdict = ("stable" if margins.closed_loop_stable else
+               "UNSTABLE" if margins.closed_loop_stable is False else "undetermined")
+    an.set_title(f"Nyquist: N = {margins.nyquist_encirclements}, "
+                 f"P = {margins.open_loop_unstable_poles} → closed loop {verdict}", fontsize=9)
+    an.set_xlabel("Re L")
+    an.set_ylabel("Im L")
+    an.legend(fontsize=8, loc="lower right")
+    an.grid(True, alpha=0.3)
+    sub = title
+    if paper:
+        sub += (f"\n(paper: Gm {paper['gain_margin_db']} dB @ {paper['phase_crossover_rad_s']}"
+                f" rad/s, Pm {paper['phase_margin_deg']:g}° @ "
+                f"{paper['gain_crossover_rad_s']} rad/s, DM {paper['delay_margin_s']} s)")
+    fig.suptitle(sub, fontsize=10)
+    fig.tight_layout()
+    out = save_figure(fig, path, dpi=120)
+    plt.close(fig)
+    return out
+
+
+# ---- report part for `tdeadrc reproduce` --------------------------------------------------
+_FIGURES = {"TDE-ADRC": "fig16_tde_adrc_stability.png",
+            "TDE-PESO-ADRC": "fig17_tde_peso_adrc_stability.png",
+            "ADRC-DI": "fig16_adrc_di_stability.png",
+            "PESO-ADRC": "fig17_peso_adrc_stability.png"}
+
+
+def _f(v: float | None, digits: int = 3) -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "–"
+    return f"{v:.{digits}g}" if abs(v) < 1e4 else f"{v:.3e}"
+
+
+def _margin_cells(m: Margins) -> list[str]:
+    return [f"{_f(m.gain_margin_db)} @ {_f(m.phase_crossover_rad_s)}",
+            f"{_f(m.phase_margin_deg)} @ {_f(m.gain_crossover_rad_s)}",
+            _f(m.delay_margin_s)]
+
+
+def report_part(out_dir: Path, progress: Callable[[str], None]):
+    """The "Section 4.7" part of the reproduction report (figures 16 and 17 included).
+
+    For the four controllers of scenarios ``paper-4.1`` and ``paper-4.2``: margins of the
+    linearised loop (exact delays, continuous time; the discrete-time model as a check),
+    the paper-style margins of the closed loop ``r → y``, the paper's numbers, and the
+    extra plant delay at which the nonlinear simulation stops converging (bisection,
+    1 ms resolution).  Writes the Bode/Nyquist figures of ``paper-4.1`` into ``out_dir``.
+
+    Parameters
+    ----------
+    out_dir : Path
+        Output folder.
+    progress : callable
+        Receives one-line progress messages.
+
+    Returns
+    -------
+    tdeadrc.report.ReportPart
+    """
+    from .report import ReportPart, markdown_table
+    from .scenario import load_scenario
+
+    out_dir = Path(out_dir)
+    records: list[dict[str, Any]] = []
+    files: list[Path] = []
+    md = ["Margins of the loop broken at the plant input, every block in its linear zone and "
+          "every delay exact (e^{-jωτ}, no Padé); the Nyquist count includes the open-loop "
+          "poles of the controller (the predictor's integrator of PESO-ADRC sits at s = 0 "
+          "and is passed by indentation).  *Paper-style* feeds the closed-loop r→y response "
+          "to the same margin routine, which is not a stability margin but comes close to "
+          "the paper's phase and delay margins.  *Simulated* is the smallest extra plant "
+          "output delay (whole 1 ms samples, found by a forward scan and bisection) at which "
+          "the nonlinear simulation no longer converges (envelope of |dy/dt| not decaying "
+          "over the last 20 s of a 40 s run).", ""]
+    summary: dict[str, list[tuple[str, ControllerStability]]] = {}
+    for sname in ("paper-4.1", "paper-4.2"):
+        scn = load_scenario(sname)
+        rows = []
+        summary[sname] = []
+        hyst = scn.hysteresis.enabled
+        g_ss = hysteresis_small_signal_gain(scn)
+        for ctrl in scn.controllers:
+            progress(f"4.7: {sname} {ctrl.name}")
+            a = analyse(scn, ctrl, simulate_sweep=True)
+            summary[sname].append((ctrl.name, a))
+            m, ps, d = a.margins, a.paper_style, a.discrete
+            paper = a.paper if sname == "paper-4.1" else None
+            sw = a.sweep
+            sim = sw.simulated_s if sw else None
+            stable_txt = {True: "stable", False: "unstable", None: "?"}[m.closed_loop_stable]
+            cells = _margin_cells(m)
+            if not m.closed_loop_stable:
+                cells[2] = "– (closed loop unstable)"
+            row = [ctrl.name, *cells, f"{m.nyquist_encirclements} / "
+                   f"{m.open_loop_unstable_poles} → {stable_txt}",
+                   _f(d.delay_margin_s) if d.closed_loop_stable else "–"]
+            if hyst:
+                ssm = a.small_signal
+                row.append(_f(ssm.delay_margin_s) if ssm and ssm.closed_loop_stable else
+                           ("unstable" if ssm else "–"))
+            row += [_f(sim), *(_margin_cells(ps))]
+            if not hyst:
+                row.append(" / ".join([f"{_f(paper[k])}" for k in SUMMARY_KEYS])
+                           if paper else "–")
+            rows.append(row)
+            exp = scn.experiment or sname
+            base = {"experiment": f"4.7/{exp}", "controller": ctrl.name}
+            for key in SUMMARY_KEYS:
+                val = getattr(m, key)
+                records.append({**base, "metric": key,
+                                "value": val if val is not None and math.isfinite(val)
+                                else None,
+                                "paper": paper.get(key) if paper else None,
+                                "stable": m.closed_loop_stable})
+                pv = getattr(ps, key)
+                records.append({**base, "metric": f"paper_style_{key}",
+                                "value": pv if pv is not None and math.isfinite(pv) else None,
+                                "paper": paper.get(key) if paper else None, "stable": None})
+            records.append({**base, "metric": "nyquist_encirclements",
+                            "value": m.nyquist_encirclements, "paper": 0 if paper else None,
+                            "stable": m.closed_loop_stable})
+            records.append({**base, "metric": "simulated_extra_delay_at_loss_s", "value": sim,
+                            "paper": paper.get("delay_margin_s") if paper else None,
+                            "stable": sw.nominal.converging if sw else None})
+            if sname == "paper-4.1" and ctrl.structure in _FIGURES:
+                ll = LinearLoop(scn, ctrl)
+                files.append(stability_figure(
+                    ll, m, out_dir / _FIGURES[ctrl.structure],
+                    f"{ctrl.name} (Section 4.1): loop broken at the plant input, exact delays",
+                    paper))
+        head = ["controller", "Gm dB @ rad/s", "Pm deg @ rad/s", "DM s", "N / P → verdict",
+                "DM s (discrete)"]
+        if hyst:
+            head.append(f"DM s (hysteresis gain β = {g_ss:g})")
+        head += ["simulated extra delay at loss s", "paper-style Gm @", "paper-style Pm @",
+                 "paper-style DM s"]
+        if not hyst:
+            head.append("paper: Gm / ω / Pm / ω / DM")
+        md.append(f"**{sname}**" + (" (hysteresis in the simulation; the linear model "
+                                    "ignores it, or replaces it by its small-signal slope β)"
+                                    if hyst else ""))
+        md.append("")
+        md.append(markdown_table(head, rows))
+        md.append("")
+    md.append(_narrative(summary))
+    md.append("")
+    for st, fn in _FIGURES.items():
+        md.append(f"![{st}]({fn})")
+    return ReportPart(title="Section 4.7: stability analysis with exact delays",
+                      markdown="\n".join(md), records=records, files=files)
+
+
+def _narrative(summary: dict[str, list[tuple[str, ControllerStability]]]) -> str:
+    """Sentences that state what the tables show, computed from them."""
+    out = []
+    agree, disagree = [], []
+    for name, a in summary.get("paper-4.1", []):
+        sw = a.sweep
+        if sw is None or sw.simulated_s is None or not sw.predicted_s:
+            disagree.append(f"{name} (no threshold found)")
+            continue
+        rel = 100.0 * sw.relative_difference
+        (agree if sw.agrees(0.03) else disagree).append(
+            f"{name} {sw.simulated_s:.3f} s vs {sw.predicted_s:.4f} s ({rel:+.1f} %)")
+    if agree:
+        out.append("Section 4.1 (no hysteresis): the simulated loss of stability agrees with "
+                   "the linear delay margin within 3 % (plus one sample) for " +
+                   "; ".join(agree) + ".")
+    if disagree:
+        out.append("It does not for " + "; ".join(disagree) + ".")
+    tde = dict(summary.get("paper-4.1", [])).get("TDE-ADRC")
+    if tde is not None and tde.sweep is not None and tde.sweep.simulated_s is not None:
+        from .scenario import load_scenario
+
+        scn_delay = load_scenario("paper-4.1").plant.output_delay + tde.sweep.simulated_s
+        out.append(f"TDE-ADRC loses stability at a plant delay of about {scn_delay:.3f} s, "
+                   "consistent with the heavy oscillation of the paper's Table 5 at 0.19 s and "
+                   "not with the 1.6 s delay margin the paper reports, which is close to the "
+                   "paper-style (closed-loop) reading instead.")
+    inside, outside = [], []
+    for name, a in summary.get("paper-4.2", []):
+        sw, ss = a.sweep, a.small_signal
+        if sw is None or sw.simulated_s is None or ss is None:
+            continue
+        lo = a.margins.delay_margin_s if a.margins.closed_loop_stable else 0.0
+        hi = ss.delay_margin_s if ss.closed_loop_stable else math.inf
+        (inside if min(lo, hi) - sw.resolution_s <= sw.simulated_s <=
+         max(lo, hi) + sw.resolution_s else outside).append(
+            f"{name} {sw.simulated_s:.3f} s in [{lo:.3f}, {hi:.3f}]")
+    if inside:
+        out.append("Section 4.2 (series hysteresis, which the linear model leaves out): the "
+                   "simulated threshold lies between the delay margins for actuator gain 1 and "
+                   "for the hysteresis' small-signal slope β for " + "; ".join(inside) +
+                   ".  Near the threshold the oscillation is large and the Duhem loop's "
+                   "effective gain depends on its amplitude, so the linear numbers are bounds "
+                   "there, not predictions.")
+    if outside:
+        out.append("Outside that bracket: " + "; ".join(outside) + ".")
+    return "  ".join(out)
