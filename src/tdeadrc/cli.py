@@ -18,7 +18,7 @@ from .config import ConfigError
 from .delay import DelayError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
-EXTENSIONS: tuple[str, ...] = ("tdeadrc.margins_cli",)
+EXTENSIONS: tuple[str, ...] = ("tdeadrc.margins_cli", "tdeadrc.cli_batch")
 
 
 class UsageError(Exception):

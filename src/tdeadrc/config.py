@@ -367,6 +367,10 @@ class Sweep(_Model):
     values: list[float] = Field(min_length=1)
     per_controller: dict[str, list[float]] = Field(
         default_factory=dict, description="controller name -> its own list of values")
+    grid: dict[str, list[float] | str] = Field(
+        default_factory=dict,
+        description="further axes for `tdeadrc sweep` (full factorial with path/values): "
+                    "field -> list of values, or 'a:b:n' (linear) / 'a:b:n:log'")
 
 
 class Scenario(_Model):
