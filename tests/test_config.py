@@ -51,7 +51,8 @@ def test_delay_not_on_grid_refused_before_running():
         compile_run(scn, scn.controllers[0])
     scn = tdeadrc.load_scenario("paper-4.1", ["plant.output_delay=0.1005",
                                               "simulation.delay_rounding=\"round\""])
-    assert compile_run(scn, scn.controllers[0]).plant.n_out[0] in (100, 101)
+    with pytest.warns(UserWarning, match="rounded"):
+        assert compile_run(scn, scn.controllers[0]).plant.n_out[0] in (100, 101)
 
 
 def test_state_index_out_of_range():

@@ -1,7 +1,8 @@
 import numpy as np
 import pytest
 
-from tdeadrc.delay import DelayError, delay_samples, new_ring, ring_read, ring_write
+from tdeadrc.delay import (DelayError, RoundedDelayWarning, delay_samples, new_ring, ring_read,
+                           ring_write)
 
 
 def test_delay_samples_exact_and_float_noise():
@@ -13,7 +14,8 @@ def test_delay_samples_exact_and_float_noise():
 def test_delay_not_multiple_rejected_or_rounded():
     with pytest.raises(DelayError, match=r"plant.output_delay = 0.1005"):
         delay_samples(0.1005, 0.001, "plant.output_delay")
-    assert delay_samples(0.1005, 0.001, rounding="round") in (100, 101)
+    with pytest.warns(RoundedDelayWarning, match=r"x = 0.1005 s rounded to 10[01] steps"):
+        assert delay_samples(0.1005, 0.001, "x", rounding="round") in (100, 101)
     with pytest.raises(DelayError, match="must be a finite number >= 0"):
         delay_samples(-0.1, 0.001, "x")
     with pytest.raises(DelayError):

@@ -9,6 +9,7 @@ A delay of ``tau`` seconds is ``n = tau / dt`` samples.  Every delay line in the
 from __future__ import annotations
 
 import math
+import warnings
 
 import numpy as np
 
@@ -20,6 +21,10 @@ SAMPLE_TOLERANCE = 1e-6
 
 class DelayError(ValueError):
     """A delay is negative or not representable on the simulation grid."""
+
+
+class RoundedDelayWarning(UserWarning):
+    """A delay was rounded to the nearest whole number of steps (``delay_rounding = "round"``)."""
 
 
 def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "reject") -> int:
@@ -60,6 +65,8 @@ def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "
                 f"simulation.delay_rounding = \"round\" to round it to {n * dt!r} s")
         if rounding != "round":
             raise DelayError(f"delay_rounding = {rounding!r}: must be 'reject' or 'round'")
+        warnings.warn(f"{field} = {tau!r} s rounded to {n} steps = {n * dt!r} s "
+                      f"(dt = {dt!r} s)", RoundedDelayWarning, stacklevel=2)
     return n
 
 
