@@ -1,0 +1,136 @@
+"""Simulation check of the delay margin, linear-zone report, paper-style mode, CLI, report."""
+
+import json
+import math
+
+import pytest
+
+import tdeadrc
+from tdeadrc import cli
+from tdeadrc.freqresp import LinearLoop, hysteresis_small_signal_gain
+from tdeadrc.stability import (PAPER_MARGINS, convergence, linear_zone_report,
+                               simulated_delay_margin, with_extra_delay)
+
+
+@pytest.mark.parametrize("ctrl", ["ADRC-DI", "TDE-ADRC"])
+def test_simulated_loss_of_stability_matches_delay_margin(paper_scenario, ctrl):
+    scn = paper_scenario("paper-4.1")
+    pred = LinearLoop(scn, ctrl).margins().delay_margin_s
+    sw = simulated_delay_margin(scn, ctrl, predicted_s=pred)
+    assert sw.nominal.converging
+    assert sw.simulated_s is not None and sw.last_converging_s is not None
+    assert sw.simulated_s - sw.last_converging_s == pytest.approx(0.001)
+    # the linear model is exact in the linear zones, which the threshold runs never leave
+    assert sw.zones.inside_at_end
+    assert abs(sw.simulated_s - pred) <= 0.02 * pred + sw.resolution_s
+    assert sw.agrees(0.02)
+
+
+def test_convergence_verdicts(paper_scenario):
+    scn = paper_scenario("paper-4.1")
+    ok = convergence(tdeadrc.simulate(with_extra_delay(scn, 0.0, 30.0), "TDE-ADRC"))
+    bad = convergence(tdeadrc.simulate(with_extra_delay(scn, 0.09, 30.0), "TDE-ADRC"))
+    assert ok.converging and not bad.converging
+    assert bad.growth_rate is None or bad.growth_rate > -1e-3
+
+
+def test_with_extra_delay_rounds_to_samples(paper_scenario):
+    s = with_extra_delay(paper_scenario("paper-4.1"), 0.0123, 5.0)
+    assert s.plant.output_delay == pytest.approx(0.1123)
+    assert s.simulation.delay_rounding == "round" and s.simulation.t_final == 5.0
+
+
+def test_linear_zone_report(paper_results, paper_scenario):
+    res = paper_results("paper-4.1")["ADRC-DI"]
+    z = linear_zone_report(res)
+    names = [x.name for x in z.zones]
+    assert names == ["fal (ESO)", "fhan (NLSEF)", "fhan (TD)"]
+    assert z.inside_at_end
+    # the nominal 4.1 run never leaves any linear zone: the linear analysis is exact for it
+    assert all(x.last_exit_s is None and x.max_excursion <= 1.0 for x in z.zones)
+    # beyond the delay margin the oscillation grows out of fal's zone (|z1 − ŷ| > δ)
+    far = tdeadrc.simulate(with_extra_delay(paper_scenario("paper-4.1"), 0.2, 30.0),
+                           "TDE-PESO-ADRC")
+    fz = linear_zone_report(far)
+    assert not fz.inside_at_end and fz.zones[0].max_excursion > 1.0
+    hz = linear_zone_report(paper_results("paper-4.2")["ADRC-DI"])
+    assert not hz.inside_at_end and hz.nonlinear_blocks == ["hysteresis (series)"]
+    assert hysteresis_small_signal_gain(paper_scenario("paper-4.2")) == 0.35
+
+
+def test_paper_style_is_far_from_loop_margins(paper_scenario):
+    scn = paper_scenario("paper-4.1")
+    for name, paper in PAPER_MARGINS.items():
+        ll = LinearLoop(scn, name)
+        true, ps = ll.margins(), ll.paper_style_margins()
+        # the paper's delay margin is an order of magnitude above the loop's ...
+        assert paper["delay_margin_s"] > 10 * true.delay_margin_s
+        # ... and within 35 % of what the closed-loop reading gives
+        assert abs(ps.delay_margin_s / paper["delay_margin_s"] - 1.0) < 0.35
+        assert ps.phase_margin_deg > 120.0 > true.phase_margin_deg
+
+
+REQUIRED = ("gain_margin_db", "phase_crossover_rad_s", "phase_margin_deg",
+            "gain_crossover_rad_s", "delay_margin_s", "nyquist_encirclements",
+            "closed_loop_stable")
+
+
+def _no_nan(s):
+    def bad(x):
+        raise ValueError(f"non-standard JSON constant {x}")
+    return json.loads(s, parse_constant=bad)
+
+
+def test_cli_json_schema(capsys):
+    assert cli.main(["margins", "paper-4.1", "--json"]) == 0
+    data = _no_nan(capsys.readouterr().out)
+    assert data["scenario"] == "paper-4.1"
+    assert [c["controller"] for c in data["controllers"]] == [
+        "ADRC-DI", "TDE-ADRC", "PESO-ADRC", "TDE-PESO-ADRC"]
+    for c in data["controllers"]:
+        for k in REQUIRED:
+            assert k in c
+        assert isinstance(c["nyquist_encirclements"], int)
+        assert c["closed_loop_stable"] is True
+        # the delay margin is the smallest over all crossovers, so at most that of this one
+        assert 0 < c["delay_margin_s"] <= math.radians(c["phase_margin_deg"] % 360) / \
+            c["gain_crossover_rad_s"] + 1e-12
+
+
+def test_cli_single_controller_with_override(capsys):
+    assert cli.main(["margins", "paper-4.1", "--controller", "TDE-ADRC", "--json",
+                     "--set", "plant.output_delay=0.15"]) == 0
+    c = _no_nan(capsys.readouterr().out)["controllers"][0]
+    base = LinearLoop(tdeadrc.load_scenario("paper-4.1"), "TDE-ADRC").margins()
+    assert c["delay_margin_s"] == pytest.approx(base.delay_margin_s - 0.05, abs=1e-9)
+
+
+@pytest.mark.parametrize("argv,needle", [
+    (["margins", "paper-4.1", "--controller", "NOPE"], "--controller 'NOPE'"),
+    (["margins", "paper-4.1", "--controller", "TDE-ADRC", "--set",
+      "controllers.TDE-ADRC.eso.b0=300"], "never crosses 0 dB"),
+    (["margins", "no-such-file.toml"], "no-such-file.toml"),
+    (["margins", "paper-4.1", "--actuator-gain", "zero"], "--actuator-gain"),
+    (["margins", "paper-4.1", "--set", "controllers.TDE-ADRC.tde.kind=\"classical\""],
+     "tde.kind"),
+])
+def test_cli_bad_input(capsys, argv, needle):
+    assert cli.main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+
+
+def test_report_part(tmp_path):
+    from tdeadrc.stability import report_part
+
+    msgs = []
+    part = report_part(tmp_path, msgs.append)
+    assert len(part.files) == 4 and all(p.exists() and p.stat().st_size > 10_000
+                                        for p in part.files)
+    assert "Section 4.7" in part.title and "paper-style" in part.markdown
+    recs = [r for r in part.records if r["metric"] == "delay_margin_s"
+            and r["controller"] == "TDE-ADRC" and r["experiment"] == "4.7/4.1"]
+    assert recs and recs[0]["paper"] == 1.6 and recs[0]["stable"] is True
+    assert recs[0]["value"] < 0.1
+    json.dumps(part.records, allow_nan=False)
+    assert msgs
