@@ -55,8 +55,7 @@ argument principle on ``det M(jω)/(jω + 1)^{n}``, which tends to 1 along the c
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
-from typing import Any
+from dataclasses import dataclass
 
 import numpy as np
 

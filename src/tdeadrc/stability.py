@@ -523,20 +523,21 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
     ap.semilogx(w, ph, color=col)
     for k in range(int(math.floor(ph.min() / 360.0 - 0.5)), 1):
         ap.axhline(-180.0 + 360.0 * k, color="k", lw=0.5, alpha=0.5)
-    for wc, pm, dm in zip(margins.gain_crossovers, margins.phase_margins_deg,
-                          margins.delay_margins_s):
+    for i, (wc, pm, dm) in enumerate(zip(margins.gain_crossovers, margins.phase_margins_deg,
+                                         margins.delay_margins_s)):
         if w[0] <= wc <= w[-1]:
             am.axvline(wc, color=col, lw=0.8, ls=":")
             ap.axvline(wc, color=col, lw=0.8, ls=":")
             pc = np.interp(np.log(wc), np.log(w), ph)
             ap.plot([wc, wc], [pc - pm, pc], color="k", lw=2.0)
             ap.annotate(f"Pm {pm:.1f}° @ {wc:.3g} rad/s\nDM {dm:.3g} s", (wc, pc),
-                        textcoords="offset points", xytext=(6, 6), fontsize=8)
-    for wp, gm in zip(margins.phase_crossovers[:2], margins.gain_margins_db[:2]):
+                        textcoords="offset points", xytext=(6, 6 - 26 * i), fontsize=8)
+    for i, (wp, gm) in enumerate(zip(margins.phase_crossovers[:2],
+                                     margins.gain_margins_db[:2])):
         if w[0] <= wp <= w[-1] and math.isfinite(gm):
             am.plot([wp, wp], [0.0, -gm], color="k", lw=2.0)
             am.annotate(f"Gm {gm:.2f} dB @ {wp:.3g} rad/s", (wp, -gm),
-                        textcoords="offset points", xytext=(6, -12), fontsize=8)
+                        textcoords="offset points", xytext=(6, -12 - 12 * i), fontsize=8)
     am.set_ylabel("|L| [dB]")
     am.legend(fontsize=8, loc="lower left")
     ap.set_ylabel("∠L [deg]")
