@@ -31,7 +31,7 @@ from .runner import run_cases, run_loop_experiment
 from .scenario import load_scenario
 
 #: "module:function" of report parts added by analysis modules (see tdeadrc.report)
-REPORT_EXTENSIONS: tuple[str, ...] = ("tdeadrc.sweep:report_part",)
+REPORT_EXTENSIONS: tuple[str, ...] = ("tdeadrc.sweep:report_part", "tdeadrc.stability:report_part")
 
 #: the experiments with a results table, in order
 TABLE_EXPERIMENTS = ("4.1", "4.2", "4.3", "4.4")
