@@ -194,8 +194,9 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
     """Smallest extra plant output delay at which the simulated loop stops converging.
 
     The extra delay is raised from 0 in coarse steps (``predicted_s / scan_steps``, or
-    10 ms without a prediction) until a run does not converge (:func:`convergence`); that
-    interval is then bisected down to ``resolution_s``.  Every delay is a whole number of
+    10 ms without a prediction), and from 80 % of the prediction on in steps of 1 % of it,
+    until a run does not converge (:func:`convergence`); that interval is then bisected
+    down to ``resolution_s``.  Every delay is a whole number of
     samples.
 
     Parameters
@@ -246,6 +247,11 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
     else:
         coarse = max(step, int(round(0.01 / dt)))
     coarse = step * max(1, int(round(coarse / step)))
+    # near the prediction the scan steps finely (1 % of it): beyond the first loss of
+    # stability, large nonlinear oscillations can decay again, and a coarse step could
+    # land there and miss the first loss
+    fine = step * max(1, int(round(predicted_s / 100.0 / dt / step))) if predicted_s else coarse
+    fine_from = int(0.8 * predicted_s / dt) if predicted_s else n_max + 1
     lo, hi, hit = 0, None, None
     n = coarse
     while n <= n_max:
@@ -254,7 +260,7 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
             hi, hit = n, v
             break
         lo = n
-        n += coarse
+        n += fine if n >= fine_from else coarse
     if hi is None:
         return DelaySweep(ctrl.name, None, lo * dt, step * dt, lo * dt, predicted_s,
                           nominal, None, runs)
