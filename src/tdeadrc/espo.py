@@ -85,6 +85,38 @@ def _augmented(plant: LTIPlant) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     return Aa, Ba, Ca
 
 
+def continuous(kind: str, omega_e: float, b0: float, model: LTIPlant | None = None
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """Continuous-time predictor ``ξ̇ = Φ ξ + Γu u + Γi (y − c·ξ(t − τd))``, ``δ̂ = g·ξ``.
+
+    Parameters
+    ----------
+    kind : {"model", "model_free"}
+        Model-based (augmented nominal plant, ``model`` required) or model-free (a linear ESO
+        on ``b0/s²``).
+    omega_e : float
+        Observer bandwidth [rad/s]; every pole at ``−ωe``.
+    b0 : float
+        Input gain of the model-free form.
+
+    Returns
+    -------
+    Phi, Gu, Gi, c, g : ndarray
+        State matrix, input column, innovation gains, output row, disturbance row.
+    """
+    if kind == "model_free":
+        Phi = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
+        return (Phi, np.array([0.0, b0, 0.0]),
+                np.array([3.0 * omega_e, 3.0 * omega_e**2, omega_e**3]),
+                np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0 / b0]))
+    if model is None:
+        raise ValueError("espo: the model-based predictor needs a nominal model")
+    Aa, Ba, Ca = _augmented(model)
+    g = np.zeros(model.order + 1)
+    g[-1] = 1.0
+    return Aa, Ba, model_based_gains(model, omega_e), Ca, g
+
+
 @dataclass
 class PredictorMatrices:
     """Discrete predictor observer in the layout the compiled loop reads.
@@ -144,9 +176,7 @@ def model_based(plant: LTIPlant, omega_e: float, dt: float, discretization: str 
 def model_free(b0: float, omega_e: float, dt: float,
                discretization: str = "zoh") -> PredictorMatrices:
     """Discretise the model-free ESPO (a linear ESO on ``b0/s²`` with a delayed output)."""
-    Aa = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-    Ba = np.array([0.0, b0, 0.0])
-    L = np.array([3.0 * omega_e, 3.0 * omega_e**2, omega_e**3])
+    Aa, Ba, L, c, g = continuous("model_free", omega_e, b0)
     if discretization == "euler":
         Phi, Gu, Gi = np.eye(3) + dt * Aa, dt * Ba, dt * L
     elif discretization == "zoh":
@@ -154,8 +184,7 @@ def model_free(b0: float, omega_e: float, dt: float,
         Gu, Gi = G[:, 0].copy(), G[:, 1].copy()
     else:
         raise ValueError(f"espo.discretization = {discretization!r}: must be 'zoh' or 'euler'")
-    return PredictorMatrices(np.ascontiguousarray(Phi), Gu, Gi, np.array([1.0, 0.0, 0.0]),
-                             np.array([0.0, 0.0, 1.0 / b0]), L)
+    return PredictorMatrices(np.ascontiguousarray(Phi), Gu, Gi, c, g, L)
 
 
 def _zoh_matrix(A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray]:

@@ -62,7 +62,7 @@ import numpy as np
 from .build import base_plant, plant_schedule, predictor
 from .config import Controller, Scenario
 from .delay import delay_samples
-from .espo import model_based_gains
+from .espo import continuous as espo_continuous
 from .margins import MarginError, Margins, allmargin, refine_grid, winding_turns
 
 MODES = ("continuous", "discrete")
@@ -624,24 +624,8 @@ class LinearLoop:
 def _continuous_predictor(scn: Scenario, ctrl: Controller, plant) -> tuple:
     """Continuous ESPO ``ξ̇ = Φ ξ + Gu u + Gi (y − c·ξ(t − τd))``, ``δ̂ = g·ξ``."""
     e = ctrl.espo
-    if e.kind == "model_free":
-        w = e.omega_e
-        b0 = ctrl.eso.b0
-        Phi = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, 0.0, 0.0]])
-        return (Phi, np.array([0.0, b0, 0.0]), np.array([3 * w, 3 * w**2, w**3]),
-                np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0 / b0]))
     model = e.model.lti(field="espo.model") if e.model is not None else plant
-    n = model.order
-    Aa = np.zeros((n + 1, n + 1))
-    Aa[:n, :n] = model.A
-    Aa[:n, n] = model.B
-    Ba = np.zeros(n + 1)
-    Ba[:n] = model.B
-    c = np.zeros(n + 1)
-    c[:n] = model.C
-    g = np.zeros(n + 1)
-    g[n] = 1.0
-    return Aa, Ba, model_based_gains(model, e.omega_e), c, g
+    return espo_continuous(e.kind, e.omega_e, ctrl.eso.b0, model)
 
 
 def hysteresis_small_signal_gain(scenario: Scenario) -> float:
