@@ -293,7 +293,7 @@ class _Dedup:
 
 
 def _describe(refs: Sequence[FieldRef], row: Sequence[Any]) -> str:
-    return ", ".join(f"{r.name}={v!r}" for r, v in zip(refs, row))
+    return ", ".join(f"{r.name}={float(v)!r}" for r, v in zip(refs, row))
 
 
 def _coerce(ref: FieldRef, v: float) -> Any:
@@ -304,7 +304,7 @@ def _coerce(ref: FieldRef, v: float) -> Any:
 
 
 def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: np.ndarray,
-            on_invalid: str = "raise", fast: bool = True
+            on_invalid: str = "raise", fast: bool = True, offset: int = 0
             ) -> tuple[Prepared, np.ndarray, dict[int, str]]:
     """Compile every parameter set into stacked kernel inputs.
 
@@ -322,6 +322,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     fast : bool
         Use the fast path for :data:`FAST_FIELDS` (``False`` compiles every set fully;
         the two give identical inputs).
+    offset : int
+        Number of the first set in messages (a chunk's position in its batch).
 
     Returns
     -------
@@ -352,7 +354,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     n_steps: set[int] = set()
 
     def fail(i: int, msg: str) -> None:
-        text = f"parameter set {i} ({_describe(refs, values[i])}): {msg}"
+        text = f"parameter set {i + offset} ({_describe(refs, values[i])}): {msg}"
         if on_invalid == "raise":
             raise ConfigError(text)
         errors[i] = text
@@ -618,11 +620,14 @@ def _as_table(params: Mapping[str, Sequence[float]] | None, fields: Sequence[str
 
 def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.ndarray,
               keep: str = "none", on_invalid: str = "raise", fast: bool = True,
-              threads: int | None = None) -> BatchResult:
-    """Run one chunk of a batch in this process (the unit of work sent to an executor)."""
+              threads: int | None = None, offset: int = 0) -> BatchResult:
+    """Run one chunk of a batch in this process (the unit of work sent to an executor).
+
+    ``offset`` is the index of the chunk's first set in the whole batch (for messages).
+    """
     ctrl = scn.controller(controller)
     refs = [resolve_field(scn, ctrl, n) for n in names]
-    prep, valid, errors = prepare(scn, ctrl, refs, values, on_invalid, fast)
+    prep, valid, errors = prepare(scn, ctrl, refs, values, on_invalid, fast, offset)
     done, met, y, rec = run_prepared(prep, keep, threads)
     B = values.shape[0]
     steps = np.full(B, -1, dtype=np.int64)

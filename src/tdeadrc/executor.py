@@ -105,10 +105,12 @@ class DaskExecutor:
         from .batch import BatchResult, run_chunk
 
         parts = self.chunks(values.shape[0], chunk_size)
-        scn_f = self.client.scatter(scn, broadcast=False)
+        # a random key: a content hash would let the release of an earlier batch's copy
+        # of the same scenario race with this batch's tasks
+        scn_f = self.client.scatter(scn, broadcast=False, hash=False)
         futures = [self.client.submit(run_chunk, scn_f, controller, list(names),
                                       np.ascontiguousarray(values[s]), keep, on_invalid,
-                                      fast, threads, pure=False)
+                                      fast, threads, s.start, pure=False)
                    for s in parts]
         results = self.client.gather(futures)
         return BatchResult.concat(results)

@@ -291,7 +291,8 @@ class SweepResult:
              fixed: Mapping[str, float] | None = None):
         """Line plot (one field) or heatmaps (two fields) of ``metric``; unstable runs marked.
 
-        Default axes: the first swept field (and the second, if any).  Line plots mark
+        Default axes: the first swept field and the second, if any (a heatmap); give only
+        ``x`` for a line plot.  Line plots mark
         unstable points with ``×`` along the top edge; heatmaps grey them out with ``×``.
         """
         import matplotlib
@@ -302,9 +303,10 @@ class SweepResult:
 
         if metric not in self.metric_names:
             raise KeyError(f"no metric {metric!r}; have {list(self.metric_names)}")
+        auto = x is None and y is None
         x = self.axis_name(x) if x else self.axes[0].name
         y = self.axis_name(y) if y else None
-        if y is None and len(self.axes) > 1 and x == self.axes[0].name:
+        if auto and len(self.axes) > 1:
             y = self.axes[1].name
         fixed = {self.axis_name(k): v for k, v in (fixed or {}).items()}
         ctrls = list(controllers or self.controllers)

@@ -86,7 +86,7 @@ def parse_objective(spec: str | Mapping[str, float], metric_names: Sequence[str]
         text = spec.replace(" ", "")
         if not text:
             raise ConfigError("objective: empty")
-        for part in re.split(r"(?<![eE])\+", text):
+        for part in re.split(r"(?<!\d[eE])\+", text):
             m = re.fullmatch(r"(?:([0-9.eE\-]+)\*)?([A-Za-z_][A-Za-z0-9_]*)", part)
             if not m:
                 raise ConfigError(f"objective {spec!r}: cannot read term {part!r} "
@@ -564,6 +564,7 @@ def _check_bound_values(scn: Scenario, ctrl: str, names: list[str], refs, lo: np
     for j, name in enumerate(names):
         for label, v in (("low bound", lo[j]), ("high bound", hi[j]),
                          ("midpoint", 0.5 * (lo[j] + hi[j]))):
+            v = float(v)
             try:
                 prepare(scn, c, [refs[j]], np.array([[v]]), "raise")
             except ConfigError as e:

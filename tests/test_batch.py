@@ -1,0 +1,217 @@
+"""Batch simulation: equal, bit for bit, to running each parameter set alone."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import tdeadrc
+from tdeadrc import loop
+from tdeadrc.batch import FAST_FIELDS, kernel_inputs, simulate_batch
+from tdeadrc.build import compile_run
+from tdeadrc.config import ConfigError, Scenario
+from tdeadrc.fields import ALIASES, resolve_field
+from tdeadrc.scenario import load_scenario, shipped_names, with_values
+
+
+def _single(scn: Scenario, ctrl: str, assignments: dict, record: bool = False):
+    """The reference: the scenario with the fields set, validated and run on its own."""
+    c = scn.controller(ctrl)
+    paths = {}
+    for name, v in assignments.items():
+        ref = resolve_field(scn, c, name)
+        path = ref.path
+        if ref.controller_block is not None:
+            path = f"controllers.{ctrl}.{path}"
+        paths[path] = v
+    return tdeadrc.simulate(with_values(scn, paths), ctrl, record=record)
+
+
+def _assert_same(batch, i, ref):
+    assert bool(batch.stable[i]) == ref.stable
+    assert batch.metrics_dict(i) == ref.metrics
+    done = batch.steps[i]
+    assert done == ref.y.shape[0]
+    if ref.stable:
+        assert np.isnan(batch.diverged_at[i])
+    else:
+        assert batch.diverged_at[i] == ref.diverged_at
+    if batch.y is not None:
+        assert np.array_equal(batch.y[i, :done], ref.y)
+
+
+# Section 4.4 conditions: hysteresis, Eq. 26 disturbance, plant switch at 20 s
+CASES = {
+    "ADRC-DI": {"c": [0.7645, 0.9, 0.7645, 0.7645], "g0": [0.3097, 0.3, -3.0, 0.3097],
+                "tau_s": [0.1, 0.1, 0.1, 0.12]},
+    "PESO-ADRC": {"h1": [1.0831, 1.2, 1.0831], "omega_e": [4.0, 3.0, 4.0],
+                  "g0": [0.3097, 0.3097, -3.0]},
+    "TDE-ADRC": {"eta": [0.001, 0.01, 2.0, 0.001], "L": [0.001, 0.002, 0.001, 0.003],
+                 "hysteresis.gamma": [0.1, 0.1, 0.1, 0.2]},
+    "TDE-PESO-ADRC": {"eta": [0.001, 0.05, 2.0], "b0": [3.1303, 3.0, 3.1303],
+                      "tau_s": [0.1, 0.11, 0.1],
+                      "disturbance.eq26.square_amplitude": [0.2, 0.3, 0.2]},
+}
+
+
+@pytest.mark.parametrize("ctrl", list(CASES))
+def test_batch_equals_single_runs(paper_scenario, ctrl):
+    scn = paper_scenario("paper-4.4")
+    params = CASES[ctrl]
+    res = simulate_batch(scn, params, controller=ctrl, keep="y")
+    n = len(next(iter(params.values())))
+    assert len(res) == n and res.valid.all()
+    for i in range(n):
+        ref = _single(scn, ctrl, {k: v[i] for k, v in params.items()})
+        _assert_same(res, i, ref)
+    if ctrl in ("ADRC-DI", "TDE-ADRC", "TDE-PESO-ADRC"):
+        # each of these cases holds one diverging set: a result, not an exception
+        assert not res.stable.all()
+        bad = ~res.stable
+        assert np.isnan(res.metrics[bad]).all()
+        assert (res.steps[bad] < res.n_steps).all()
+
+
+def test_linear_adrc_batch_equals_single_runs():
+    scn = load_scenario({"name": "ladrc", "hysteresis": {"enabled": True},
+                         "controllers": [{"structure": "TDE-LADRC",
+                                          "tde": {"eta": 0.01, "L": 0.002}}]})
+    params = {"omega_o": [20.0, 30.0], "omega_c": [2.0, 3.0], "eta": [0.01, 0.02]}
+    res = simulate_batch(scn, params, keep="y")
+    for i in range(2):
+        _assert_same(res, i, _single(scn, "TDE-LADRC", {k: v[i] for k, v in params.items()}))
+
+
+def test_keep_all_matches_recorded_channels(paper_scenario):
+    scn = paper_scenario("paper-4.2")
+    res = simulate_batch(scn, {"eta": [0.001, 0.3]}, controller="TDE-PESO-ADRC", keep="all")
+    for i, eta in enumerate([0.001, 0.3]):
+        ref = _single(scn, "TDE-PESO-ADRC", {"eta": eta}, record=True)
+        for k, ch in enumerate(loop.CHANNELS):
+            assert np.array_equal(res.signals[i, :, k], ref.signals[ch]), ch
+        assert np.array_equal(res.t(), ref.t)
+
+
+def test_sets_with_different_array_shapes(paper_scenario):
+    # a delay change apart from the model switch adds a plant segment (3 instead of 2)
+    scn = paper_scenario("paper-4.4")
+    params = {"plant.delay_schedule.0.t": [20.0, 25.0, 20.0], "c": [0.7645, 0.7645, 0.8]}
+    res = simulate_batch(scn, params, controller="TDE-ADRC", keep="y")
+    for i in range(3):
+        _assert_same(res, i, _single(scn, "TDE-ADRC", {k: v[i] for k, v in params.items()}))
+    assert res.metrics_dict(0) != res.metrics_dict(1)
+
+
+# values that each fast field may take in the test (valid for the scenario below)
+FAST_VALUES = {
+    "td.r0": 80.0, "td.h0": 0.08, "nlsef.c": 0.8, "nlsef.h1": 1.1, "nlsef.r": 40.0,
+    "nlsef.kp": 0.9, "nlsef.kd": 1.3, "nlsef.omega_c": 2.5, "eso.beta01": 110.0,
+    "eso.beta02": 310.0, "eso.beta03": 900.0, "eso.a2": 0.6, "eso.a3": 0.3, "eso.delta": 0.02,
+    "eso.omega_o": 25.0, "eso.b0": 3.0, "eso.design_delay": 0.09, "law.g0": 0.31,
+    "law.b0dc": 1.02, "tde.eta": 0.002, "tde.L": 0.003, "saturation.u_min": -5.0,
+    "saturation.u_max": 5.0, "hysteresis.gamma": 0.12, "hysteresis.alpha": 1.2,
+    "hysteresis.beta": 0.3, "disturbance.eq26.exp_cos_gain": 0.25,
+    "disturbance.eq26.control_gain": 0.05, "simulation.divergence_bound": 500.0,
+}
+
+
+def _fast_scenario(espo_kind: str = "model") -> Scenario:
+    return load_scenario({
+        "name": "fast", "simulation": {"t_final": 5.0},
+        "hysteresis": {"enabled": True},
+        "disturbance": {"eq26": {"enabled": True}},
+        "controllers": [
+            {"structure": "TDE-PESO-ADRC", "saturation": {"enabled": True, "u_min": -8,
+                                                          "u_max": 8},
+             "espo": {"kind": espo_kind, "omega_e": 4.0}},
+            {"structure": "TDE-LADRC", "saturation": {"enabled": True}}]})
+
+
+def test_every_fast_field_is_checked():
+    assert set(FAST_VALUES) == set(FAST_FIELDS)
+
+
+@pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "TDE-LADRC"])
+def test_fast_path_equals_slow_path(ctrl):
+    scn = _fast_scenario()
+    for name, v in FAST_VALUES.items():
+        params = {name: [v, v + 0.001 if name in ("eso.design_delay", "tde.L") else v * 1.05]}
+        if name in ("nlsef.kp", "nlsef.kd"):      # a linear law needs both or neither
+            params = {"nlsef.kp": [0.9, 1.0], "nlsef.kd": [1.3, 1.4]}
+        fast = kernel_inputs(scn, ctrl, params, fast=True)
+        slow = kernel_inputs(scn, ctrl, params, fast=False)
+        for a, b in zip(fast, slow):
+            for x, y in zip(a, b):
+                assert x.dtype == y.dtype and np.array_equal(x, y), name
+        rf = simulate_batch(scn, params, controller=ctrl, fast=True)
+        rs = simulate_batch(scn, params, controller=ctrl, fast=False)
+        assert np.array_equal(rf.metrics, rs.metrics, equal_nan=True), name
+        assert np.array_equal(rf.steps, rs.steps), name
+    # the fast path really patches: the vectors differ from the base run
+    base = compile_run(scn, scn.controller(ctrl))
+    moved = kernel_inputs(scn, ctrl, {"tde.eta": [0.5]})[0][0]
+    assert moved[loop.F_ETA] == 0.5 and base.fp[loop.F_ETA] != 0.5
+
+
+def test_mixed_fast_and_slow_fields_and_model_free_b0():
+    # eso.b0 shapes the model-free predictor's matrices: it must not be patched
+    scn = _fast_scenario("model_free")
+    params = {"eso.b0": [3.1303, 2.5], "tau_s": [0.1, 0.12], "eta": [0.001, 0.003]}
+    fast = kernel_inputs(scn, "TDE-PESO-ADRC", params, fast=True)
+    slow = kernel_inputs(scn, "TDE-PESO-ADRC", params, fast=False)
+    for a, b in zip(fast, slow):
+        for x, y in zip(a, b):
+            assert np.array_equal(x, y)
+    res = simulate_batch(scn, params, controller="TDE-PESO-ADRC", keep="y")
+    for i in range(2):
+        _assert_same(res, i, _single(scn, "TDE-PESO-ADRC",
+                                     {k: v[i] for k, v in params.items()}))
+
+
+def test_bad_fields_and_values_are_refused(paper_scenario):
+    scn = paper_scenario("paper-4.1")
+    with pytest.raises(ConfigError, match="nlsef.cc"):
+        simulate_batch(scn, {"nlsef.cc": [1.0]}, controller="ADRC-DI")
+    with pytest.raises(ConfigError, match="unknown field"):
+        simulate_batch(scn, {"speed": [1.0]}, controller="ADRC-DI")
+    with pytest.raises(ConfigError, match="not a numeric field"):
+        simulate_batch(scn, {"tde.kind": [1.0]}, controller="TDE-ADRC")
+    with pytest.raises(ConfigError, match=r"parameter set 1 \(c=-1.0\).*nlsef.c = -1.0"):
+        simulate_batch(scn, {"c": [0.7, -1.0]}, controller="ADRC-DI")
+    with pytest.raises(ConfigError, match="tde.L = 0.0015"):
+        simulate_batch(scn, {"L": [0.0015]}, controller="TDE-ADRC")
+    with pytest.raises(ConfigError, match="alpha"):
+        simulate_batch(scn, {"alpha": [0.2]}, controller="ADRC-DI")
+    with pytest.raises(ConfigError, match="different lengths"):
+        simulate_batch(scn, {"c": [0.7, 0.8], "h1": [1.0]}, controller="ADRC-DI")
+
+
+def test_invalid_sets_can_be_marked(paper_scenario):
+    scn = paper_scenario("paper-4.1")
+    res = simulate_batch(scn, {"c": [0.7645, -1.0, 0.8], "tau_s": [0.1, 0.1, 0.1005]},
+                         controller="ADRC-DI", on_invalid="mark")
+    assert res.valid.tolist() == [True, False, False]
+    assert set(res.errors) == {1, 2} and "nlsef.c" in res.errors[1]
+    assert "plant.output_delay" in res.errors[2]
+    assert res.metrics_dict(0) == _single(scn, "ADRC-DI", {"c": 0.7645}).metrics
+    assert np.isnan(res.metrics[1:]).all() and not res.stable[1:].any()
+
+
+def test_aliases_point_at_numeric_fields(paper_scenario):
+    scn = paper_scenario("paper-4.1")
+    ctrl = scn.controller("TDE-PESO-ADRC")
+    for alias, path in ALIASES.items():
+        ref = resolve_field(scn, ctrl, alias)
+        assert ref.path == path
+
+
+@pytest.mark.parametrize("name", [n for n in shipped_names() if n != "paper-fig1"])
+def test_raw_round_trip_compiles_identically(name):
+    # the slow path re-validates the dumped scenario: it must be the scenario itself
+    scn = load_scenario(name)
+    again = tdeadrc.config.validate_scenario(scn.model_dump())
+    for c, c2 in zip(scn.controllers, again.controllers):
+        a, b = compile_run(scn, c), compile_run(again, c2)
+        for x, y in zip(a.kernel_args(), b.kernel_args()):
+            assert np.array_equal(x, y)
+        assert a.metric_settings == b.metric_settings

@@ -1,0 +1,157 @@
+"""Sweeps: grid syntax, the tidy table, scenario-defined grids, plots, CLI, report part."""
+
+from __future__ import annotations
+
+import csv
+import json
+import math
+
+import numpy as np
+import pytest
+
+import tdeadrc
+from tdeadrc.cli import main
+from tdeadrc.config import ConfigError
+from tdeadrc.metrics import BASE_METRICS
+from tdeadrc.scenario import with_values
+from tdeadrc.sweep import grid_values, parse_grid, report_part, sweep, write_outputs
+
+
+def test_grid_syntax():
+    name, vals, log = parse_grid("eta=1e-4:1:9:log")
+    assert name == "eta" and log and len(vals) == 9
+    assert vals[0] == 1e-4 and vals[-1] == 1.0
+    assert np.allclose(np.diff(np.log10(vals)), 0.5)
+    vals, log = grid_values("0:1:5")
+    assert vals == [0.0, 0.25, 0.5, 0.75, 1.0] and not log
+    assert grid_values("0.001, 0.002,0.005") == ([0.001, 0.002, 0.005], False)
+    assert grid_values("2:2:1") == ([2.0], False)
+    assert grid_values([0.1, 0.2]) == ([0.1, 0.2], False)
+
+
+@pytest.mark.parametrize("spec, msg", [
+    ("1:2:0", "whole number of points"), ("1:2:2.5", "whole number of points"),
+    ("-1:1:3:log", "log grid needs"), ("", "no points"), (" , ", "no points"),
+    ("a,b", "comma list"), ("1:2:1", "one point needs"), ("1:2:3:lin", "expected"),
+    ("1:x:3", "must be numbers"), ("1,1", "repeated"), ("1,nan", "not finite"),
+])
+def test_bad_grids_name_the_field(spec, msg):
+    with pytest.raises(ConfigError, match=msg) as e:
+        parse_grid(f"tde.eta={spec}")
+    assert "tde.eta" in str(e.value)
+
+
+def test_sweep_table_schema_and_values(paper_scenario, tmp_path):
+    scn = paper_scenario("paper-4.1")
+    res = sweep(scn, ["eta=0.001,2.0", "L=0.001,0.002"], controllers=["TDE-ADRC"])
+    path = res.to_csv(tmp_path / "s.csv")
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+        f.seek(0)
+        header = next(csv.reader(f))
+    assert header == ["controller", "eta", "L", "stable", "diverged_at",
+                      *BASE_METRICS, "overshoot"]
+    assert len(rows) == 4
+    # the last field varies fastest
+    assert [(r["eta"], r["L"]) for r in rows] == [("0.001", "0.001"), ("0.001", "0.002"),
+                                                  ("2.0", "0.001"), ("2.0", "0.002")]
+    for r in rows:
+        single = tdeadrc.simulate(with_values(scn, {
+            "controllers.TDE-ADRC.tde.eta": float(r["eta"]),
+            "controllers.TDE-ADRC.tde.L": float(r["L"])}), "TDE-ADRC", record=False)
+        assert r["stable"] == str(single.stable).lower()
+        for m in BASE_METRICS + ("overshoot",):
+            v = single.metrics[m]
+            assert r[m] == ("" if v is None else repr(v))
+        assert r["diverged_at"] == ("" if single.stable else repr(single.diverged_at))
+    assert rows[0]["stable"] == "true" and rows[2]["stable"] == "false"
+
+
+def test_sweep_from_the_scenario_table(paper_scenario):
+    scn = paper_scenario("paper-4.6")
+    res = sweep(scn)
+    assert [a.path for a in res.axes] == ["plant.output_delay"]
+    assert res.batches["TDE-ADRC"].values[:, 0].tolist() == [0.11, 0.13, 0.15, 0.17, 0.19]
+    assert res.batches["TDE-PESO-ADRC"].values[:, 0].tolist() == [0.11, 0.13, 0.15, 0.17]
+    assert len(res.rows()) == 9
+
+
+def test_study_scenarios_define_multi_field_grids():
+    scn = tdeadrc.load_scenario("study-tde-sensitivity")
+    from tdeadrc.sweep import axes_from_scenario
+
+    axes = axes_from_scenario(scn)
+    assert [a.name for a in axes] == ["tde.L", "tde.eta"]
+    assert axes[1].log and len(axes[1].values) == 17
+    scn = tdeadrc.load_scenario("study-delay-robustness")
+    taus = axes_from_scenario(scn)[0].values
+    assert min(taus) == 0.05 and max(taus) == 0.35 and len(taus) == 61
+    # tau_s and 1.2 tau_s (after the switch) stay whole numbers of steps
+    for t in taus:
+        assert abs(t * 1000 - round(t * 1000)) < 1e-9
+        assert abs(1.2 * t * 1000 - round(1.2 * t * 1000)) < 1e-6
+
+
+def test_bad_sweeps_are_refused_before_running(paper_scenario):
+    scn = paper_scenario("paper-4.1")
+    with pytest.raises(ConfigError, match="has no \\[sweep\\] table"):
+        sweep(scn)
+    with pytest.raises(ConfigError, match="'tde.q'"):
+        sweep(scn, ["tde.q=1,2"], controllers=["TDE-ADRC"])
+    with pytest.raises(ConfigError, match="tde.L = 0.0015"):
+        sweep(scn, ["L=0.001,0.0015"], controllers=["TDE-ADRC"])
+    with pytest.raises(ConfigError, match="swept twice"):
+        sweep(scn, ["eta=1,2", "eta=3,4"], controllers=["TDE-ADRC"])
+    with pytest.raises(KeyError, match="PID"):
+        sweep(scn, ["eta=1,2"], controllers=["PID"])
+
+
+def test_plots_and_outputs(paper_scenario, tmp_path):
+    scn = paper_scenario("paper-4.1")
+    res = sweep(scn, {"eta": "1e-3:2:4:log", "L": [0.001, 0.002], "c": [0.7645]},
+                controllers=["TDE-ADRC", "TDE-PESO-ADRC"])
+    files = write_outputs(res, tmp_path, metrics=("itae", "overshoot"), x="eta", y="L")
+    names = {f.name for f in files}
+    assert {"sweep.csv", "sweep.json", "itae.png", "overshoot.png"} <= names
+    meta = json.loads((tmp_path / "sweep.json").read_text())
+    assert [a["path"] for a in meta["axes"]] == ["tde.eta", "tde.L", "nlsef.c"]
+    xs, ys, vals, st = res.grid_of("TDE-ADRC", "itae", "eta", "L")
+    assert vals.shape == (2, 4) and not st[:, -1].any() and st[:, 0].all()
+    assert np.isnan(vals[~st]).all()
+    fig = res.plot("itae", x="eta")
+    assert len(fig.axes[0].lines) >= 2
+    for f in files:
+        assert f.stat().st_size > 0
+
+
+def test_sweep_cli(tmp_path, capsys):
+    out = tmp_path / "s"
+    rc = main(["sweep", "paper-4.1", "--controller", "TDE-ADRC", "--grid", "eta=1e-3:1e-1:3:log",
+               "--grid", "L=0.001,0.002", "--metric", "itae", "--out", str(out), "--quiet"])
+    assert rc == 0
+    assert "6 runs" in capsys.readouterr().out
+    assert (out / "sweep.csv").exists() and (out / "itae.png").exists()
+
+
+@pytest.mark.parametrize("grid, msg", [
+    ("eta=1:2:0", "eta"), ("speed=1,2", "'speed'"), ("eta=", "no points")])
+def test_sweep_cli_bad_input(grid, msg, tmp_path, capsys):
+    rc = main(["sweep", "paper-4.1", "--controller", "TDE-ADRC", "--grid", grid,
+               "--out", str(tmp_path / "s")])
+    assert rc == 2
+    assert msg in capsys.readouterr().err
+    assert not (tmp_path / "s").exists()
+
+
+def test_report_part(tmp_path):
+    msgs = []
+    part = report_part(tmp_path, msgs.append)
+    assert part.title and "TDE sensitivity" in part.markdown
+    assert "Plant-delay robustness" in part.markdown
+    for f in part.files:
+        assert f.exists() and f.stat().st_size > 0
+    assert (tmp_path / "sweeps" / "study-tde-sensitivity-itae.png").exists()
+    assert len(msgs) == 6
+    rec = {(r["study"], r["controller"]): r for r in part.records}
+    best = rec[("study-tde-sensitivity", "TDE-ADRC")]
+    assert best["best_itae"] is not None and math.isfinite(best["best_itae"])
