@@ -193,3 +193,16 @@ def test_tune_cli_bad_input(argv, msg, capsys, tmp_path):
 def test_tune_cli_needs_a_controller(capsys):
     assert main(["tune", "paper-4.1", "--param", "c=0.1:1"]) == 2
     assert "--controller" in capsys.readouterr().err
+
+
+def test_tune_example_runs(tmp_path):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    script = Path(__file__).resolve().parent.parent / "examples" / "tune_paper_gains.py"
+    proc = subprocess.run([sys.executable, str(script), "--maxiter", "2", "--out",
+                           str(tmp_path)], capture_output=True, text=True, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "paper's gains: 0.59" in proc.stdout
+    assert (tmp_path / "tune.json").exists()

@@ -44,6 +44,7 @@ starts, or, with ``on_invalid="mark"`` (what tuning uses), is reported with
 from __future__ import annotations
 
 import math
+import os
 import threading
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
@@ -63,6 +64,14 @@ from .timeresp import _controller
 from . import tde as tde_mod
 
 from pydantic import ValidationError
+
+# GNU OpenMP (numba's default threading layer here) keeps its threads spinning for a while
+# after each parallel region; between two batches they would then compete with the Python
+# side (validation, SciPy's matrix exponentials of the next batch) for the same cores,
+# which made a one-set batch 2.5x slower.  Passive waiting costs microseconds per launch.
+# Only a default: a value the user set is kept, and it takes effect only if OpenMP has
+# not been started yet in this process.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 
 # ---- compiled batch kernel --------------------------------------------------------------
 
@@ -257,6 +266,28 @@ def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
 
 # ---- preparation -------------------------------------------------------------------------
 
+# Compiled base runs of recent (scenario, controller) pairs.  Tuning sends the same scenario
+# every generation; compiling it once saves the matrix exponentials (and the BLAS worker
+# threads they wake, which then spin on the cores the kernel needs for ~0.1 s).  An entry
+# holds the scenario itself (so its id cannot be reused) and its dump (so a scenario
+# changed in place since is compiled again).
+_BASE_CACHE: dict[tuple[int, int], tuple[Scenario, dict, CompiledRun]] = {}
+_BASE_CACHE_SIZE = 8
+
+
+def _base_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
+    key = (id(scn), id(ctrl))
+    dump = scn.model_dump()
+    hit = _BASE_CACHE.get(key)
+    if hit is not None and hit[0] is scn and hit[1] == dump:
+        return hit[2]
+    run = compile_run(scn, ctrl)
+    if len(_BASE_CACHE) >= _BASE_CACHE_SIZE:
+        _BASE_CACHE.pop(next(iter(_BASE_CACHE)))
+    _BASE_CACHE[key] = (scn, dump, run)
+    return run
+
+
 @dataclass
 class Prepared:
     """Kernel inputs of a batch (one entry per valid set), before grouping by shape."""
@@ -371,9 +402,10 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
                         data = set_raw(data, refs[j].keys, _coerce(refs[j], row[j]))
                     s_i = validate_scenario(data, "")
                     c_i = s_i.controllers[ci]
+                    run = compile_run(s_i, c_i)
                 else:
                     s_i, c_i = scn, ctrl
-                run = compile_run(s_i, c_i)
+                    run = _base_run(scn, ctrl)
                 base = (s_i, c_i, run, dedup.add(_arrays_of(run)))
             except (ConfigError, CompileError, DelayError, ValueError) as e:
                 base = str(e)
@@ -490,7 +522,10 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
                     rec_all[sel] = r_g
         finally:
             numba.set_parallel_chunksize(old_chunk)
-            numba.set_num_threads(old_threads)
+            if threads is not None:
+                # only when changed: resetting the count makes the next launch rebuild
+                # the thread team (milliseconds per call)
+                numba.set_num_threads(old_threads)
     return done, metrics, y_all, rec_all
 
 
