@@ -215,3 +215,15 @@ def test_raw_round_trip_compiles_identically(name):
         for x, y in zip(a.kernel_args(), b.kernel_args()):
             assert np.array_equal(x, y)
         assert a.metric_settings == b.metric_settings
+
+
+def test_fast_fields_follow_a_changed_step(paper_scenario):
+    # dt is a slow field; the fast field L must be converted with each set's own step
+    scn = paper_scenario("paper-4.1")
+    params = {"simulation.dt": [0.001, 0.0005], "L": [0.002, 0.002]}
+    res = simulate_batch(scn, params, controller="TDE-ADRC")
+    for i in range(2):
+        _assert_same(res, i, _single(scn, "TDE-ADRC", {k: v[i] for k, v in params.items()}))
+    assert res.steps.tolist() == [20001, 40001] and res.n_steps is None
+    with pytest.raises(ConfigError, match="one run length"):
+        simulate_batch(scn, params, controller="TDE-ADRC", keep="y")

@@ -370,7 +370,6 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     slow_cols = [j for j, k in enumerate(fast_keys) if k is None]
     fast_cols = [j for j, k in enumerate(fast_keys) if k is not None]
     raw = scn.model_dump() if slow_cols else None
-    ctx = _Ctx(scn.simulation.dt, scn.simulation.delay_rounding, ctrl.uses_tde)
     # blocks touched by the fast columns, each with the columns that set its fields
     blocks: dict[tuple[str, ...], list[int]] = {}
     for j in fast_cols:
@@ -414,6 +413,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
             fail(i, base)
             continue
         s_i, c_i, run, arr_idx = base
+        # a slow field may be the step or the rounding rule: take them from this variant
+        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde)
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:

@@ -519,7 +519,8 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
                      "–" if i is None else f"{b.values[i, _col(res, 'L')]:.3g}",
                      "–" if i is None else _fmt(float(itae[i])),
                      f"{eta_max:.3g}" if eta_max is not None else "–"])
-        records.append({"study": scn.name, "controller": c, "runs": len(b),
+        records.append({"experiment": scn.name, "study": scn.name, "controller": c,
+                        "runs": len(b),
                         "stable": int(b.stable.sum()),
                         "best_itae": None if i is None else float(itae[i]),
                         "best_eta": None if i is None else float(b.values[i, _col(res, 'eta')]),
@@ -565,7 +566,8 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
                      "–" if first_unstable is None else f"{first_unstable:.3f}",
                      "–" if settled_up_to is None else f"{settled_up_to:.3f}",
                      _fmt(float(b.metric("itae")[nominal[0]])) if nominal else "–"])
-        records.append({"study": scn.name, "controller": c, "runs": len(b),
+        records.append({"experiment": scn.name, "study": scn.name, "controller": c,
+                        "runs": len(b),
                         "stable": int(b.stable.sum()), "stable_up_to_s": stable_all_below,
                         "first_unstable_s": first_unstable,
                         "settles_up_to_s": settled_up_to})
