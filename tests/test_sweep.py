@@ -155,3 +155,12 @@ def test_report_part(tmp_path):
     rec = {(r["study"], r["controller"]): r for r in part.records}
     best = rec[("study-tde-sensitivity", "TDE-ADRC")]
     assert best["best_itae"] is not None and math.isfinite(best["best_itae"])
+
+
+def test_study_scenarios_run_through_tdeadrc_run(capsys):
+    # `tdeadrc run` sweeps the primary axis only (a controller-relative path here)
+    assert main(["run", "study-tde-sensitivity", "--json"]) == 0
+    import json as _json
+
+    data = _json.loads(capsys.readouterr().out)
+    assert len(data["runs"]) == 2 * 12

@@ -42,6 +42,16 @@ class Case:
         return out
 
 
+def _controller_path(path: str, controller: str) -> str:
+    """A sweep path relative to a controller (``tde.eta``) as a scenario path."""
+    from .config import Controller
+
+    head = path.split(".", 1)[0]
+    if head in Controller.model_fields and head not in ("name", "structure"):
+        return f"controllers.{controller}.{path}"
+    return path
+
+
 def run_cases(scn: Scenario, record: bool = True, progress=None) -> list[Case]:
     """Simulate every controller of ``scn``; with a ``[sweep]``, once per value."""
     cases = []
@@ -55,7 +65,7 @@ def run_cases(scn: Scenario, record: bool = True, progress=None) -> list[Case]:
         for v in values:
             if progress:
                 progress(f"{scn.name}: {ctrl.name}, {scn.sweep.path} = {v:g}")
-            s2 = with_values(scn, {scn.sweep.path: v})
+            s2 = with_values(scn, {_controller_path(scn.sweep.path, ctrl.name): v})
             cases.append(Case(ctrl.name, {scn.sweep.path: v}, simulate(s2, ctrl.name, record)))
     return cases
 
