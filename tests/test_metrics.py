@@ -77,3 +77,32 @@ def test_rise_time_interpolates_between_samples():
 def test_improvement_index():
     assert improvement(0.6492, 0.4946) == pytest.approx(23.814, abs=1e-3)
     assert improvement(None, 1.0) is None and improvement(0.0, 1.0) is None
+
+
+def _separate(y, ref, dt, horizon, final, band, settle_from, lo, hi, windows):
+    return [itae(y, ref, dt, 0.0, horizon), iae(y, ref, dt, 0.0, horizon),
+            ise(y, ref, dt, 0.0, horizon), rise_time(y, dt, final, lo, hi),
+            settling_time(y, dt, final, band, settle_from)] + \
+        [overshoot(y, dt, final, a, b) for a, b in windows]
+
+
+@pytest.mark.parametrize("case", range(6))
+def test_fused_metric_vector_equals_the_separate_indices(case):
+    from tdeadrc.metrics import metric_vector
+
+    rng = np.random.default_rng(case)
+    zeta, wn = rng.uniform(0.1, 1.5), rng.uniform(0.5, 5)
+    final = [1.0, -1.0, 2.5][case % 3]
+    t = T
+    y = final * (1 - np.exp(-zeta * wn * t) * np.cos(wn * np.sqrt(abs(1 - zeta**2)) * t))
+    if case == 4:
+        y = y + 0.05 * np.sin(3 * t)          # never settles
+    if case == 5:
+        y = 0.3 * y                            # never rises to 90 %
+    ref = np.full_like(t, final)
+    windows = np.array([[0.0, 3.0], [10.0, 12.0], [0.0, 20.0]])
+    out = np.empty(5 + len(windows))
+    args = (DT, 15.0, final, 0.02, 0.5, 0.1, 0.9)
+    metric_vector(y, ref, *args, windows, out)
+    expected = _separate(y, ref, *args, windows)
+    np.testing.assert_array_equal(out, np.array(expected))
