@@ -108,7 +108,7 @@ def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
                   P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, windows, msets,
-                  keep_y, y_keep, keep_rec, rec_keep, done, metrics):
+                  keep_y, y_keep, keep_rec, rec_keep, done, metrics, lanes):
     """Run ``fp.shape[0]`` closed loops in parallel and measure each.
 
     Set ``i`` reads ``fp[i]``, ``ip[i]`` and, for array argument ``a``, its copy
@@ -116,24 +116,28 @@ def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin
     rise_low, rise_high)``.  Writes the completed step count to ``done[i]`` and the
     indices to ``metrics[i]`` (``NaN`` when the run did not complete).  With ``keep_y``
     the output goes to ``y_keep[i]``; with ``keep_rec`` every channel to ``rec_keep[i]``.
+    ``lanes`` is how many interleaved groups of sets share the threads (a few per thread).
     """
     B = fp.shape[0]
-    for i in prange(B):
-        N = ip[i, loop.I_N]
-        if keep_y:
-            y = y_keep[i]
-        else:
-            y = np.zeros(N)
-        if keep_rec:
-            rec = rec_keep[i]
-        else:
-            rec = np.zeros((0, loop.NREC))
-        a = idx[i]
-        done[i] = _run_one(fp[i], ip[i], seg_start[a[0]], seg_Ad[a[1]], seg_Bd[a[2]],
-                           seg_Ed[a[3]], seg_C[a[4]], seg_nin[a[5]], seg_nout[a[6]],
-                           P_Phi[a[7]], P_Gu[a[8]], P_Gi[a[9]], P_c[a[10]], P_g[a[11]],
-                           ref[a[12]], d_in[a[13]], d_out[a[14]], y, rec, windows[a[15]],
-                           msets[i], metrics[i])
+    # Sets are dealt to a few lanes per thread; each lane allocates its output buffer once,
+    # because a fresh 20,000-sample buffer per run costs page faults on every run.
+    lanes = max(1, min(B, lanes))
+    n_max = 0
+    for i in range(B):
+        n_max = max(n_max, ip[i, loop.I_N])
+    for lane in prange(lanes):
+        scratch = np.zeros(0 if keep_y else n_max)
+        no_rec = np.zeros((0, loop.NREC))
+        for i in range(lane, B, lanes):
+            N = ip[i, loop.I_N]
+            y = y_keep[i] if keep_y else scratch[:N]
+            rec = rec_keep[i] if keep_rec else no_rec
+            a = idx[i]
+            done[i] = _run_one(fp[i], ip[i], seg_start[a[0]], seg_Ad[a[1]], seg_Bd[a[2]],
+                               seg_Ed[a[3]], seg_C[a[4]], seg_nin[a[5]], seg_nout[a[6]],
+                               P_Phi[a[7]], P_Gu[a[8]], P_Gi[a[9]], P_c[a[10]], P_g[a[11]],
+                               ref[a[12]], d_in[a[13]], d_out[a[14]], y, rec,
+                               windows[a[15]], msets[i], metrics[i])
 
 
 def _arrays_of(run: CompiledRun) -> tuple[np.ndarray, ...]:
@@ -514,7 +518,7 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
                 _batch_kernel(np.ascontiguousarray(prep.fp[sel]),
                               np.ascontiguousarray(prep.ip[sel]), idx, *stacks,
                               np.ascontiguousarray(prep.msets[sel]), keep_y, y_g, keep_rec,
-                              r_g, g_done, g_met)
+                              r_g, g_done, g_met, 4 * numba.get_num_threads())
                 done[sel] = g_done
                 metrics[sel] = g_met
                 if keep_y:

@@ -22,37 +22,42 @@ def _window(n: int, dt: float, t0: float, t1: float) -> tuple[int, int]:
 
 
 @jit
+def _integrals(y: np.ndarray, ref: np.ndarray, dt: float, t0: float,
+               t1: float) -> tuple[float, float, float]:
+    # composite trapezoid rule for ITAE, IAE and ISE in one pass over the window
+    k0, k1 = _window(y.shape[0], dt, t0, t1)
+    if k1 <= k0:
+        return 0.0, 0.0, 0.0
+    e0 = ref[k0] - y[k0]
+    e1 = ref[k1] - y[k1]
+    s_t = 0.5 * (k0 * dt * abs(e0) + k1 * dt * abs(e1))
+    s_a = 0.5 * (abs(e0) + abs(e1))
+    s_s = 0.5 * (e0 * e0 + e1 * e1)
+    for k in range(k0 + 1, k1):
+        e = ref[k] - y[k]
+        a = abs(e)
+        s_t += k * dt * a
+        s_a += a
+        s_s += e * e
+    return s_t * dt, s_a * dt, s_s * dt
+
+
+@jit
 def itae(y: np.ndarray, ref: np.ndarray, dt: float, t0: float, t1: float) -> float:
     """ITAE ``∫ t |r − y| dt`` over ``[t0, t1]`` [s²·unit], trapezoid rule on the grid."""
-    k0, k1 = _window(y.shape[0], dt, t0, t1)
-    acc = 0.0
-    for k in range(k0, k1):
-        f0 = k * dt * abs(ref[k] - y[k])
-        f1 = (k + 1) * dt * abs(ref[k + 1] - y[k + 1])
-        acc += 0.5 * (f0 + f1) * dt
-    return acc
+    return _integrals(y, ref, dt, t0, t1)[0]
 
 
 @jit
 def iae(y: np.ndarray, ref: np.ndarray, dt: float, t0: float, t1: float) -> float:
     """IAE ``∫ |r − y| dt`` over ``[t0, t1]`` [s·unit], trapezoid rule."""
-    k0, k1 = _window(y.shape[0], dt, t0, t1)
-    acc = 0.0
-    for k in range(k0, k1):
-        acc += 0.5 * (abs(ref[k] - y[k]) + abs(ref[k + 1] - y[k + 1])) * dt
-    return acc
+    return _integrals(y, ref, dt, t0, t1)[1]
 
 
 @jit
 def ise(y: np.ndarray, ref: np.ndarray, dt: float, t0: float, t1: float) -> float:
     """ISE ``∫ (r − y)² dt`` over ``[t0, t1]`` [s·unit²], trapezoid rule."""
-    k0, k1 = _window(y.shape[0], dt, t0, t1)
-    acc = 0.0
-    for k in range(k0, k1):
-        a = ref[k] - y[k]
-        b = ref[k + 1] - y[k + 1]
-        acc += 0.5 * (a * a + b * b) * dt
-    return acc
+    return _integrals(y, ref, dt, t0, t1)[2]
 
 
 @jit
@@ -128,80 +133,20 @@ BASE_METRICS = ("itae", "iae", "ise", "rise_time", "settling_time")
 
 
 @jit
-def _interp_crossing(y: np.ndarray, dt: float, level: float, k: int) -> float:
-    # same arithmetic as _first_crossing once the crossing sample k is known
-    if k == 0:
-        return 0.0
-    frac = (level - y[k - 1]) / (y[k] - y[k - 1])
-    return (k - 1 + frac) * dt
-
-
-@jit
 def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, horizon: float, final: float,
                   band: float, settle_from: float, rise_low: float, rise_high: float,
                   windows: np.ndarray, out: np.ndarray) -> None:
     """Every index of one run into ``out``: :data:`BASE_METRICS`, then one overshoot per
     row ``(t0, t1)`` of ``windows``.  Used by single runs and batches alike.
 
-    One pass over the samples instead of one per index (the batch runner spends a sixth of
-    its time here otherwise); the result equals :func:`itae`, :func:`iae`, :func:`ise`,
-    :func:`rise_time`, :func:`settling_time` and :func:`overshoot` bit for bit.
+    The three integrals share one pass; rise and settling times stop scanning as soon as
+    they have their answer.  Equal bit for bit to calling the functions one by one.
     """
-    n = y.shape[0]
-    k0, k1 = _window(n, dt, 0.0, horizon)
-    sgn = 1.0 if final > 0.0 else -1.0
-    lo = rise_low * final
-    hi = rise_high * final
-    tol = band * abs(final)
-    ks = max(0, int(math.ceil(settle_from / dt - 1e-9)))
-    W = windows.shape[0]
-    wk0 = np.empty(W, dtype=np.int64)
-    wk1 = np.empty(W, dtype=np.int64)
-    for i in range(W):
-        out[5 + i] = -math.inf
-        wk0[i], wk1[i] = _window(n, dt, windows[i, 0], windows[i, 1])
-    a_itae = 0.0
-    a_iae = 0.0
-    a_ise = 0.0
-    k_lo = -1
-    k_hi = -1
-    last_out = -1
-    for k in range(n):
-        yk = y[k]
-        if k0 <= k < k1:
-            e0 = ref[k] - yk
-            e1 = ref[k + 1] - y[k + 1]
-            a_itae += 0.5 * (k * dt * abs(e0) + (k + 1) * dt * abs(e1)) * dt
-            a_iae += 0.5 * (abs(e0) + abs(e1)) * dt
-            a_ise += 0.5 * (e0 * e0 + e1 * e1) * dt
-        if k_lo < 0 and sgn * yk >= sgn * lo:
-            k_lo = k
-        if k_hi < 0 and sgn * yk >= sgn * hi:
-            k_hi = k
-        if k >= ks and abs(yk - final) > tol:
-            last_out = k
-        for i in range(W):
-            if wk0[i] <= k <= wk1[i] and sgn * yk > out[5 + i]:
-                out[5 + i] = sgn * yk
-    out[0] = a_itae
-    out[1] = a_iae
-    out[2] = a_ise
-    if k_lo < 0:
-        out[3] = math.nan
-    else:
-        t_lo = _interp_crossing(y, dt, lo, k_lo)
-        out[3] = math.nan if k_hi < 0 else _interp_crossing(y, dt, hi, k_hi) - t_lo
-    if abs(y[n - 1] - final) > tol:
-        out[4] = math.nan
-    elif last_out < 0:
-        out[4] = ks * dt
-    else:
-        a = abs(y[last_out] - final) - tol
-        b = abs(y[last_out + 1] - final) - tol
-        frac = a / (a - b) if a != b else 1.0
-        out[4] = (last_out + frac) * dt
-    for i in range(W):
-        out[5 + i] = (out[5 + i] - abs(final)) / abs(final) * 100.0
+    out[0], out[1], out[2] = _integrals(y, ref, dt, 0.0, horizon)
+    out[3] = rise_time(y, dt, final, rise_low, rise_high)
+    out[4] = settling_time(y, dt, final, band, settle_from)
+    for i in range(windows.shape[0]):
+        out[5 + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1])
 
 
 def improvement(p0: float | None, p1: float | None) -> float | None:
