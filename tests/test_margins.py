@@ -72,7 +72,9 @@ def test_pade_converges_to_exact_delay():
         _, pm, _, wgc = _ctrl(PD_LOOP * control.tf(num, den))
         dm = math.radians(pm) / wgc
         errors.append(abs(dm - exact.delay_margin_s))
-    assert all(b <= a * 1.0001 for a, b in zip(errors, errors[1:]))
+    # monotone until both are at the floor of double precision (~1e-15 s here)
+    floor = 1e-13
+    assert all(b <= a * 1.0001 or max(a, b) < floor for a, b in zip(errors, errors[1:]))
     assert errors[-1] < 1e-8 < errors[0]
 
 

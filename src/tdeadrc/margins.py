@@ -39,7 +39,7 @@ from dataclasses import dataclass, field
 from typing import Any, Callable
 
 import numpy as np
-from scipy import optimize
+
 
 #: a frequency response ``ω [rad/s] -> L(jω)`` evaluated on a 1-D array
 FrequencyFunction = Callable[[np.ndarray], np.ndarray]
@@ -263,6 +263,32 @@ def _initial_grid(omega_min: float, omega_max: float, ppd: int, start_at_zero: b
     return w
 
 
+def _bisect(g: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray,
+            max_iter: int = 80) -> np.ndarray:
+    """Roots of ``g`` in every bracket ``[lo_i, hi_i]`` (a sign change each), all at once.
+
+    Vectorised bisection: every iteration evaluates ``g`` at all midpoints in one call, so
+    the cost is a few dozen evaluations of the loop whatever the number of crossings
+    (a scalar root finder per crossing needed thousands).  Stops when every bracket is
+    within a few ulps.
+    """
+    lo = np.array(lo, float)
+    hi = np.array(hi, float)
+    g_lo = g(lo)
+    for _ in range(max_iter):
+        mid = 0.5 * (lo + hi)
+        open_ = (mid > lo) & (mid < hi)
+        if not open_.any():
+            break
+        g_mid = g(mid)
+        exact = g_mid == 0.0
+        right = (np.sign(g_mid) == np.sign(g_lo)) & ~exact
+        lo = np.where(open_ & (right | exact), mid, lo)
+        g_lo = np.where(open_ & right, g_mid, g_lo)
+        hi = np.where(open_ & (~right | exact), mid, hi)
+    return 0.5 * (lo + hi)
+
+
 def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float = 0.15,
                 max_log_step: float = 0.1, max_points: int = 400_000,
                 extra: Callable[[np.ndarray], np.ndarray] | None = None
@@ -422,39 +448,40 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
 
     notes: list[str] = []
     # ---- gain crossovers ----------------------------------------------------------------
-    def logmag(x: float) -> float:
-        return float(np.log(np.abs(fun(np.array([x]))[0])))
+    def logmag(x: np.ndarray) -> np.ndarray:
+        return np.log(np.abs(fun(x)))
 
     lm = np.log(np.abs(L))
     wc = []
+    brackets = []
     for i in np.flatnonzero(np.sign(lm[1:]) != np.sign(lm[:-1])):
         if lm[i] == 0.0:
             wc.append(w[i])
-            continue
-        if w[i] == 0.0:
-            continue
-        wc.append(optimize.brentq(logmag, w[i], w[i + 1], xtol=1e-14, rtol=1e-15))
+        elif w[i] != 0.0:
+            brackets.append(i)
+    if brackets:
+        b = np.array(brackets)
+        wc.extend(_bisect(logmag, w[b], w[b + 1]).tolist())
     wc = np.unique(np.array([x for x in wc if x > 0.0], float))
     Lc = fun(wc) if wc.size else np.zeros(0, complex)
     pm = np.remainder(np.angle(Lc, deg=True), 360.0) - 180.0
     dm = np.remainder(pm, 360.0) * (math.pi / 180.0) / wc if wc.size else np.zeros(0)
 
     # ---- phase crossovers ---------------------------------------------------------------
-    def negarg(x: float) -> float:
-        return float(np.angle(-fun(np.array([x]))[0]))
+    def negarg(x: np.ndarray) -> np.ndarray:
+        return np.angle(-fun(x))
 
     im = L.imag
     cand = np.flatnonzero((np.sign(im[1:]) != np.sign(im[:-1])) &
                           ((L.real[1:] < 0) | (L.real[:-1] < 0)))
+    cand = cand[w[cand] != 0.0]
     wp = []
-    for i in cand:
-        if w[i] == 0.0:
-            continue
-        a, b = negarg(w[i]), negarg(w[i + 1])
-        if a == 0.0:
-            wp.append(w[i])
-        elif np.sign(a) != np.sign(b) and abs(a - b) < math.pi:
-            wp.append(optimize.brentq(negarg, w[i], w[i + 1], xtol=1e-14, rtol=1e-15))
+    if cand.size:
+        a, b = negarg(w[cand]), negarg(w[cand + 1])
+        wp.extend(w[cand][a == 0.0].tolist())
+        ok = (a != 0.0) & (np.sign(a) != np.sign(b)) & (np.abs(a - b) < math.pi)
+        if ok.any():
+            wp.extend(_bisect(negarg, w[cand][ok], w[cand + 1][ok]).tolist())
     if w[0] == 0.0 and L[0].real < 0.0 and abs(L[0].imag) <= 1e-12 * abs(L[0]):
         wp.append(0.0)  # a static loop gain below -1 is a crossing at DC (allmargin counts it)
     wp = np.unique(np.array(wp, float))
