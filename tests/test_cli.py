@@ -119,3 +119,9 @@ def test_reproduce_end_to_end(tmp_path):
     assert "Table 4" in report and "does **not** reproduce" in report
     assert "printed 55.93 ≠ 23.81" in (out / "table1.md").read_text()
     assert not list(out.glob(".*.tmp"))
+    # the report parts run in worker processes by default; in-process gives the same numbers
+    serial = tmp_path / "serial"
+    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli", "reproduce", "--quiet",
+                           "--jobs", "1", "--out", str(serial)], capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert (serial / "results.json").read_bytes() == (out / "results.json").read_bytes()

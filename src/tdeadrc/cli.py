@@ -55,7 +55,7 @@ def _cmd_run(args) -> int:
 def _cmd_reproduce(args) -> int:
     from .reproduce import reproduce
 
-    reproduce(Path(args.out), quiet=args.quiet)
+    reproduce(Path(args.out), quiet=args.quiet, jobs=args.jobs)
     return 0
 
 
@@ -79,6 +79,8 @@ def build_parser() -> argparse.ArgumentParser:
                                          "figures and report")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
+    p.add_argument("--jobs", type=int, default=None,
+                   help="processes to use (default: CPUs, at most 3; 1: all in one process)")
     p.set_defaults(func=_cmd_reproduce)
 
     for mod in EXTENSIONS:

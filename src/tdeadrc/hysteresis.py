@@ -15,7 +15,6 @@ from __future__ import annotations
 import math
 
 import numpy as np
-from scipy import integrate
 
 from ._jit import jit
 
@@ -123,6 +122,8 @@ def duhem_closed_form(v: float, v0: float, w0: float, gamma: float, alpha: float
     with ``s = sign(v - v0)``.  The integral is evaluated by adaptive quadrature, so this
     is an independent check of :func:`duhem_exact`.
     """
+    from scipy import integrate
+
     if v == v0:
         return w0
     s = 1.0 if v > v0 else -1.0

@@ -21,7 +21,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy import linalg, signal
+from scipy import linalg
 
 from ._jit import jit
 from .linalg import affine_step_at, dot
@@ -90,6 +90,8 @@ class LTIPlant:
         if num.size >= den.size:
             raise ValueError(f"{field_name}: num {num.tolist()} / den {den.tolist()} is not "
                              "strictly proper (deg num must be < deg den)")
+        from scipy import signal  # costs ~0.5 s at import; only transfer functions need it
+
         A, B, C, D = signal.tf2ss(num, den)
         return cls.from_ss(A, B[:, 0], C[0], D[0, 0], input_delay, output_delay, field_name)
 

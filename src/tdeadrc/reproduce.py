@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import importlib
 import math
+import os
 import sys
 import time
 from dataclasses import dataclass
@@ -31,7 +32,8 @@ from .runner import run_cases, run_loop_experiment
 from .scenario import load_scenario
 
 #: "module:function" of report parts added by analysis modules (see tdeadrc.report)
-REPORT_EXTENSIONS: tuple[str, ...] = ("tdeadrc.sweep:report_part", "tdeadrc.stability:report_part")
+REPORT_EXTENSIONS: tuple[str, ...] = ("tdeadrc.sweep:report_part",
+                                      "tdeadrc.stability:report_part")
 
 #: the experiments with a results table, in order
 TABLE_EXPERIMENTS = ("4.1", "4.2", "4.3", "4.4")
@@ -68,11 +70,11 @@ CLOSE, ROUGH = 5.0, 20.0
 
 
 class Progress:
-    """One line per step on stderr, with the elapsed time."""
+    """One line per step on stderr, with the elapsed time since ``t0``."""
 
-    def __init__(self, quiet: bool = False):
+    def __init__(self, quiet: bool = False, t0: float | None = None):
         self.quiet = quiet
-        self.t0 = time.perf_counter()
+        self.t0 = time.perf_counter() if t0 is None else t0
         self.n = 0
 
     def __call__(self, message: str) -> None:
@@ -84,6 +86,34 @@ class Progress:
     @property
     def elapsed(self) -> float:
         return time.perf_counter() - self.t0
+
+
+def _run_extension(ext: str, out: Path, quiet: bool, t0: float | None = None) -> ReportPart:
+    """Run one report part given as ``"module:function"`` (also in a worker process)."""
+    mod, _, fn = ext.partition(":")
+    return getattr(importlib.import_module(mod), fn)(out, Progress(quiet, t0))
+
+
+def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int, Any]]:
+    """Start report parts in worker processes; returns the pool and ``{index: future}``.
+
+    The parts are independent of the paper's experiments and of each other, so with
+    ``jobs > 1`` the last ``jobs − 1`` of them run in workers while this process runs the
+    experiments and then the remaining parts.  Workers are spawned (not forked): this
+    process may already hold numba and BLAS thread pools.
+    """
+    n = min(jobs - 1, len(REPORT_EXTENSIONS))
+    if n <= 0:
+        return None, {}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
+    # perf_counter is system-wide on Linux, so worker progress shares this process's clock
+    t0 = time.perf_counter()
+    first = len(REPORT_EXTENSIONS) - n
+    return pool, {i: pool.submit(_run_extension, REPORT_EXTENSIONS[i], out, quiet, t0)
+                  for i in range(first, len(REPORT_EXTENSIONS))}
 
 
 @dataclass
@@ -265,14 +295,28 @@ def _choices_table() -> str:
     return markdown_table(["block", "reading used"], rows)
 
 
-def reproduce(out: Path, quiet: bool = False) -> dict[str, Any]:
+def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[str, Any]:
     """Run every experiment of the paper into ``out``; returns a short summary.
 
     See the module docstring for the files written.
+
+    Parameters
+    ----------
+    out : Path
+        Output folder (created).
+    quiet : bool
+        No progress display.
+    jobs : int, optional
+        Processes to use: the last ``jobs − 1`` report parts of :data:`REPORT_EXTENSIONS`
+        run in worker processes beside the experiments.  Default: the number of CPUs (at
+        most 3); ``1`` runs everything in this process.  The output is the same either way.
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     progress = Progress(quiet)
+    if jobs is None:
+        jobs = min(3, os.cpu_count() or 1)
+    pool, futures = _start_extensions(out, quiet, jobs)
     records: list[dict] = []
     pi_records: list[dict] = []
     tables_md: list[str] = []
@@ -350,12 +394,16 @@ def reproduce(out: Path, quiet: bool = False) -> dict[str, Any]:
 
     # analysis sections contributed by other modules
     parts: list[ReportPart] = []
-    for ext in REPORT_EXTENSIONS:
-        mod, _, fn = ext.partition(":")
-        part = getattr(importlib.import_module(mod), fn)(out, progress)
-        parts.append(part)
-        records += part.records
-        write_json(out / "results.json", records)
+    try:
+        for i, ext in enumerate(REPORT_EXTENSIONS):
+            part = futures[i].result() if i in futures else _run_extension(
+                ext, out, quiet, progress.t0)
+            parts.append(part)
+            records += part.records
+            write_json(out / "results.json", records)
+    finally:
+        if pool:
+            pool.shutdown(cancel_futures=True)
 
     report = _report(all_entries, delay_entries, results_by_exp, tables_md, loop_summary,
                      parts, progress.elapsed)
