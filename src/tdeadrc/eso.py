@@ -34,14 +34,18 @@ def linear_eso_gains(omega_o: float) -> tuple[float, float, float]:
 
 
 @jit
-def eso_step(z: np.ndarray, y_meas: float, u_in: float, dt: float, beta01: float,
-             beta02: float, beta03: float, a2: float, a3: float, delta: float,
-             b0: float, delta_pow2: float, delta_pow3: float) -> None:
-    """Advance the ESO state ``z = (z1, z2, z3)`` by one Euler step, in place.
+def eso_step(z1: float, z2: float, z3: float, y_meas: float, u_in: float, dt: float,
+             beta01: float, beta02: float, beta03: float, a2: float, a3: float,
+             delta: float, b0: float, delta_pow2: float,
+             delta_pow3: float) -> tuple[float, float, float]:
+    """One explicit-Euler step of the ESO; returns the new ``(z1, z2, z3)``.
+
+    The state is passed and returned as scalars (not an array updated in place) so that
+    it stays in registers across the steps of the compiled loop.
 
     Parameters
     ----------
-    z : ndarray, shape (3,)
+    z1, z2, z3 : float
         Observer state: output, its derivative, extended (total disturbance) state.
     y_meas : float
         Output the observer tracks (``y`` or ``ŷ``).
@@ -60,10 +64,8 @@ def eso_step(z: np.ndarray, y_meas: float, u_in: float, dt: float, beta01: float
     delta_pow2, delta_pow3 : float
         ``delta ** (1 - a2)`` and ``delta ** (1 - a3)``, computed once per run.
     """
-    e = z[0] - y_meas
-    d1 = z[1] - beta01 * e
-    d2 = z[2] - beta02 * fal_scaled(e, a2, delta, delta_pow2) + b0 * u_in
+    e = z1 - y_meas
+    d1 = z2 - beta01 * e
+    d2 = z3 - beta02 * fal_scaled(e, a2, delta, delta_pow2) + b0 * u_in
     d3 = -beta03 * fal_scaled(e, a3, delta, delta_pow3)
-    z[0] += dt * d1
-    z[1] += dt * d2
-    z[2] += dt * d3
+    return z1 + dt * d1, z2 + dt * d2, z3 + dt * d3

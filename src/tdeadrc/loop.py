@@ -195,7 +195,9 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
     xn = np.zeros(n)
     xi = np.zeros(m)
     xin = np.zeros(m)
-    z = np.zeros(3)
+    z1 = 0.0
+    z2 = 0.0
+    z3 = 0.0
     max_out = 0
     max_in = 0
     for s in range(S):
@@ -240,9 +242,9 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
             v2 = 0.0
             fv = 0.0
         # 4. NLSEF and control law
-        z1k = z[0]
-        z2k = z[1]
-        z3k = z[2]
+        z1k = z1
+        z2k = z2
+        z3k = z3
         u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
         u_a = control_law(law, u0, z3k, b0, g0, b0dc)
         ring_write(ua_ring, k, u_a)
@@ -267,7 +269,8 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
         ring_write(u_ring, k, u)
         # 6. ESO
         eso_in = u_a_d if eso_in_kind == INPUT_UA else ring_read(u_ring, k, nd)
-        eso_step(z, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta, b0, dpow2, dpow3)
+        z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
+                              b0, dpow2, dpow3)
         # 7. TD
         if td_kind == HAN:
             v1, v2 = v1 + dt * v2, v2 + dt * fv
