@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import hashlib
 import os
+import shutil
+import time
 from pathlib import Path
 
 import numba
@@ -53,7 +55,20 @@ def _configure_cache() -> None:
     for cand in candidates:
         if _writable(cand):
             numba.config.CACHE_DIR = str(cand)
+            _prune_stale(cand)
             return
+
+
+def _prune_stale(current: Path, idle_s: float = 600.0) -> None:
+    # caches of earlier versions of the source are never read again; leave recent ones
+    # alone in case another process of that version is still running
+    now = time.time()
+    for other in current.parent.glob("numba-*"):
+        try:
+            if other != current and now - other.stat().st_mtime > idle_s:
+                shutil.rmtree(other, ignore_errors=True)
+        except OSError:
+            pass
 
 
 _configure_cache()
