@@ -214,7 +214,7 @@ def test_raw_round_trip_compiles_identically(name):
         a, b = compile_run(scn, c), compile_run(again, c2)
         for x, y in zip(a.kernel_args(), b.kernel_args()):
             assert np.array_equal(x, y)
-        assert a.metric_settings == b.metric_settings
+        assert np.array_equal(a.metric_settings, b.metric_settings)
 
 
 def test_fast_fields_follow_a_changed_step(paper_scenario):

@@ -103,6 +103,22 @@ def test_fused_metric_vector_equals_the_separate_indices(case):
     windows = np.array([[0.0, 3.0], [10.0, 12.0], [0.0, 20.0]])
     out = np.empty(5 + len(windows))
     args = (DT, 15.0, final, 0.02, 0.5, 0.1, 0.9)
-    metric_vector(y, ref, *args, windows, out)
+    metric_vector(y, ref, DT, np.array(args[1:] + (0.0,)), windows, out)
     expected = _separate(y, ref, *args, windows)
     np.testing.assert_array_equal(out, np.array(expected))
+
+
+def test_settling_around_the_final_value():
+    # the paper's control law leaves a small steady offset (about 1e-4), so with a tight
+    # band the time to settle around the final value differs from that around the reference
+    import tdeadrc
+
+    scn = tdeadrc.load_scenario("paper-4.1", ["metrics.band=0.002"])
+    base = tdeadrc.simulate(scn, "ADRC-DI").metrics["settling_time"]
+    scn2 = tdeadrc.load_scenario("paper-4.1", ["metrics.band=0.002",
+                                               "metrics.settling_reference=\"final_value\""])
+    own = tdeadrc.simulate(scn2, "ADRC-DI").metrics["settling_time"]
+    assert base is not None and own is not None and own != base
+    from tdeadrc.metrics import settling_time as st
+    y = tdeadrc.simulate(scn2, "ADRC-DI").y
+    assert own == pytest.approx(st(y, DT, y[-1], 0.002, 0.0))

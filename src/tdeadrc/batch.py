@@ -59,7 +59,7 @@ from .config import (ESO, NLSEF, TD, TDE, ConfigError, Controller, Eq26, Hystere
                      Saturation, Scenario, Simulation, format_errors, validate_scenario)
 from .delay import DelayError, delay_samples
 from .fields import FieldRef, resolve_field, set_raw
-from .metrics import BASE_METRICS, metric_vector
+from .metrics import BASE_METRICS, NM, metric_vector
 from .timeresp import _controller
 from . import tde as tde_mod
 
@@ -97,8 +97,7 @@ def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout
     d = loop.run_loop(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
                       P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec)
     if d == ip[loop.I_N]:
-        metric_vector(y, ref, fp[loop.F_DT], m[0], m[1], m[2], m[3], m[4], m[5], windows,
-                      out)
+        metric_vector(y, ref, fp[loop.F_DT], m, windows, out)
     else:
         for j in range(out.shape[0]):
             out[j] = np.nan
@@ -112,8 +111,8 @@ def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin
     """Run ``fp.shape[0]`` closed loops in parallel and measure each.
 
     Set ``i`` reads ``fp[i]``, ``ip[i]`` and, for array argument ``a``, its copy
-    ``stack_a[idx[i, a]]``.  ``msets[i]`` holds ``(horizon, final, band, settle_from,
-    rise_low, rise_high)``.  Writes the completed step count to ``done[i]`` and the
+    ``stack_a[idx[i, a]]``.  ``msets[i]`` holds the metric settings (layout
+    ``tdeadrc.metrics.M_*``).  Writes the completed step count to ``done[i]`` and the
     indices to ``metrics[i]`` (``NaN`` when the run did not complete).  With ``keep_y``
     the output goes to ``y_keep[i]``; with ``keep_rec`` every channel to ``rec_keep[i]``.
     ``lanes`` is how many interleaved groups of sets share the threads (a few per thread).
@@ -298,7 +297,7 @@ class Prepared:
 
     fp: np.ndarray                       # (B, NF)
     ip: np.ndarray                       # (B, NI) int64
-    msets: np.ndarray                    # (B, 6)
+    msets: np.ndarray                    # (B, NM)
     idx: np.ndarray                      # (B, NA) int64 into `variants`
     variants: list[list[np.ndarray]]     # per array argument: its distinct arrays
     window_names: tuple[str, ...]
@@ -454,7 +453,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     prep = Prepared(
         fp=np.array(fp_rows, dtype=float).reshape(nv, loop.NF),
         ip=np.array(ip_rows, dtype=np.int64).reshape(nv, loop.NI),
-        msets=np.array(ms_rows, dtype=float).reshape(nv, 6),
+        msets=np.array(ms_rows, dtype=float).reshape(nv, NM),
         idx=np.array(idx_rows, dtype=np.int64).reshape(nv, _NA),
         variants=dedup.variants, window_names=window_names, dt=scn.simulation.dt,
         n_steps=n_steps.pop() if len(n_steps) == 1 else None)

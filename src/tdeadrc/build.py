@@ -43,8 +43,7 @@ class CompiledRun:
     dt: float
     windows: np.ndarray          # (W, 2) overshoot windows [s]
     window_names: tuple[str, ...]
-    metric_settings: tuple[float, float, float, float, float, float]
-    # horizon, final value, band, settle_from, rise_low, rise_high
+    metric_settings: np.ndarray  # layout: tdeadrc.metrics.M_*
 
     @property
     def n_steps(self) -> int:
@@ -223,6 +222,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         d_in=input_disturbance(scn, t), d_out=d_out, dt=dt,
         windows=np.array(list(windows.values()), dtype=float).reshape(-1, 2),
         window_names=tuple(windows),
-        metric_settings=(scn.horizon(), scn.reference.amplitude, m.band, m.settling_from,
-                         m.rise_low, m.rise_high),
+        metric_settings=np.array([scn.horizon(), scn.reference.amplitude, m.band,
+                                  m.settling_from, m.rise_low, m.rise_high,
+                                  float(m.settling_reference == "final_value")]),
     )

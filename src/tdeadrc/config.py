@@ -346,6 +346,9 @@ class Metrics(_Model):
     rise_low: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.1
     rise_high: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.9
     settling_from: NonNegativeFloat = 0.0
+    settling_reference: Literal["reference", "final_value"] = Field(
+        "reference", description="settle around the reference amplitude or around the "
+                                 "response's last value (useful with a steady offset)")
     overshoot_windows: dict[str, tuple[NonNegativeFloat, NonNegativeFloat]] = Field(
         default_factory=dict, description="name -> (t0, t1) [s]; default {'overshoot': whole run}")
 

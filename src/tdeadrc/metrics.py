@@ -131,20 +131,33 @@ def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> f
 #: order of the entries written by :func:`metric_vector` (overshoot windows follow)
 BASE_METRICS = ("itae", "iae", "ise", "rise_time", "settling_time")
 
+#: layout of the settings vector of :func:`metric_vector`
+M_HORIZON = 0          # integrals over [0, horizon] [s]
+M_FINAL = 1            # final (reference) value of the step
+M_BAND = 2             # settling band, fraction of |final|
+M_SETTLE_FROM = 3      # settling looks at t >= this [s]
+M_RISE_LOW = 4         # rise-time levels, fractions of final
+M_RISE_HIGH = 5
+M_SETTLE_TO_FINAL = 6  # 1: settle around the last sample of y instead of final
+NM = 7
+
 
 @jit
-def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, horizon: float, final: float,
-                  band: float, settle_from: float, rise_low: float, rise_high: float,
+def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, settings: np.ndarray,
                   windows: np.ndarray, out: np.ndarray) -> None:
     """Every index of one run into ``out``: :data:`BASE_METRICS`, then one overshoot per
     row ``(t0, t1)`` of ``windows``.  Used by single runs and batches alike.
 
+    ``settings`` is laid out as the ``M_*`` indices of this module.
+
     The three integrals share one pass; rise and settling times stop scanning as soon as
     they have their answer.  Equal bit for bit to calling the functions one by one.
     """
-    out[0], out[1], out[2] = _integrals(y, ref, dt, 0.0, horizon)
-    out[3] = rise_time(y, dt, final, rise_low, rise_high)
-    out[4] = settling_time(y, dt, final, band, settle_from)
+    final = settings[M_FINAL]
+    out[0], out[1], out[2] = _integrals(y, ref, dt, 0.0, settings[M_HORIZON])
+    out[3] = rise_time(y, dt, final, settings[M_RISE_LOW], settings[M_RISE_HIGH])
+    settle = y[y.shape[0] - 1] if settings[M_SETTLE_TO_FINAL] != 0.0 else final
+    out[4] = settling_time(y, dt, settle, settings[M_BAND], settings[M_SETTLE_FROM])
     for i in range(windows.shape[0]):
         out[5 + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1])
 

@@ -95,10 +95,8 @@ class Result:
 
 def metrics_from_output(run: CompiledRun, y: np.ndarray) -> dict[str, float | None]:
     """Evaluate every index on a completed output ``y`` (see :func:`metric_vector`)."""
-    horizon, final, band, settle_from, lo, hi = run.metric_settings
     out = np.empty(len(BASE_METRICS) + run.windows.shape[0])
-    metric_vector(y, run.ref, run.dt, horizon, final, band, settle_from, lo, hi,
-                  run.windows, out)
+    metric_vector(y, run.ref, run.dt, run.metric_settings, run.windows, out)
     names = BASE_METRICS + run.window_names
     return {n: (None if not math.isfinite(v) else float(v)) for n, v in zip(names, out)}
 
