@@ -22,6 +22,7 @@ from typing import Any, get_args
 from pydantic import BaseModel
 
 from .config import ConfigError, Controller, Scenario
+from .scenario import list_index
 
 #: short names → dotted field paths (the paper's six GA-tuned gains first)
 ALIASES: dict[str, str] = {
@@ -93,15 +94,7 @@ def _annotation_numeric(model: BaseModel, key: str) -> tuple[bool, bool]:
 
 
 def _list_index(items: list, key: str, where: str) -> int:
-    if key.lstrip("-").isdigit():
-        i = int(key)
-        if -len(items) <= i < len(items):
-            return i % len(items)
-    for i, item in enumerate(items):
-        if key in (getattr(item, "name", None), getattr(item, "structure", None)):
-            return i
-    raise ConfigError(f"field {where!r}: no element {key!r} in this list "
-                      f"({len(items)} elements)")
+    return list_index(items, key, f"field {where!r}")
 
 
 def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:

@@ -87,16 +87,25 @@ def set_path(data: dict, path: str, value: Any) -> None:
         raise ConfigError(f"--set {path}: {keys[-2]!r} is a value, not a table")
 
 
-def _index(lst: list, key: str, keys: list[str]) -> int:
+def list_index(items: list, key: str, where: str) -> int:
+    """Position of ``key`` in a list of tables: an index, or an element's name/structure.
+
+    Works on raw mappings and on validated models alike.  ``where`` names the path for
+    the error message.
+    """
     if key.lstrip("-").isdigit():
         i = int(key)
-        if -len(lst) <= i < len(lst):
+        if -len(items) <= i < len(items):
+            return i % len(items)
+    for i, item in enumerate(items):
+        get = item.get if isinstance(item, dict) else (lambda k, it=item: getattr(it, k, None))
+        if key in (get("name"), get("structure")):
             return i
-    for i, item in enumerate(lst):
-        if isinstance(item, dict) and key in (item.get("name"), item.get("structure")):
-            return i
-    raise ConfigError(f"--set {'.'.join(keys)}: no element {key!r} in this list "
-                      f"({len(lst)} elements)")
+    raise ConfigError(f"{where}: no element {key!r} in this list ({len(items)} elements)")
+
+
+def _index(lst: list, key: str, keys: list[str]) -> int:
+    return list_index(lst, key, f"--set {'.'.join(keys)}")
 
 
 def _child(node: Any, key: str, keys: list[str], create: bool) -> Any:
