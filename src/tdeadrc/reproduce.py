@@ -241,7 +241,31 @@ def _qualitative(results_by_exp: dict) -> list[tuple[str, bool]]:
     return claims
 
 
-EXPLANATIONS = """\
+def _explanations(results_by_exp: dict, delay_entries: list[Entry]) -> str:
+    """The deviations section, with this run's numbers in it."""
+    t4 = results_by_exp["4.4"]
+    adrc_itae = t4["ADRC-DI"].metrics.get("itae")
+    peso = t4["PESO-ADRC"]
+    peso_text = ("stays stable (ITAE " + fmt(peso.metrics.get("itae")) + ")" if peso.stable
+                 else "diverges, as the paper says")
+    unsettled: dict[str, list[float]] = {}
+    for e in delay_entries:
+        if e.metric == "settling_time" and (not e.stable or e.value is None):
+            unsettled.setdefault(e.controller, []).append(e.tau_s)
+    if unsettled:
+        lost = "; ".join(f"{c} at τs = " + ", ".join(f"{t:.2f}" for t in taus) + " s"
+                         for c, taus in unsettled.items())
+        delay_text = (
+            f"Our loops do not settle by the end of the run for {lost}: they fall into a "
+            "sustained oscillation, bounded only by the saturation of fhan (Figures 14–15, "
+            "right panels), where the paper reports settled responses. The response time is "
+            "then reported as \"never settles\". Section 4.7 below gives the delay margins "
+            "of these loops, from the linear model and from simulation, to compare with the "
+            "paper's 1.6 s and 2.28 s. For TDE-PESO-ADRC the mismatch also reflects the "
+            "predictor, the least certain component of this reproduction.")
+    else:
+        delay_text = "Every run of Tables 5–6 settles by the end of the run."
+    return f"""\
 * **PESO rows (Tables 1–3).** The paper does not give the ESPO's equations, gains or
   discretisation; the model-based predictor used here is the reading that makes PESO-ADRC
   equal ADRC with delayed input in the nominal case, as Table 1 requires. Its rows are
@@ -250,16 +274,12 @@ EXPLANATIONS = """\
   the paper's Tables 2 and 3 give different rise times and overshoots for the same runs.
   Our 4.3 values equal our 4.2 values there, so one of the two paper tables must miss.
 * **Table 4.** No reading of Eq. 26 tried reproduces it: ADRC with delayed input comes out
-  with an ITAE near 32 (paper: 70.66), and PESO-ADRC without TDE stays stable where the
-  paper calls it unstable. The paper's own Table 4 TDE-ADRC ITAE at τs = 0.1 s (26.84) is
-  also larger than Table 5's at τs = 0.11 s (20.15), which a longer delay should not allow.
-  Table 4 is reported, not tuned to.
+  with an ITAE of {fmt(adrc_itae)} (paper: 70.66), and PESO-ADRC without TDE {peso_text}
+  where the paper calls it unstable. The paper's own Table 4 TDE-ADRC ITAE at τs = 0.1 s
+  (26.84) is also larger than Table 5's at τs = 0.11 s (20.15), which a longer delay should
+  not allow. Table 4 is reported, not tuned to.
 * **Tables 5–6.** They are run in the conditions of Section 4.4, so they inherit its
-  mismatch; the trend over τs is the comparable part. Where our loop does not settle by
-  the end of the run (for TDE-ADRC at τs = 0.19 s it falls into a sustained oscillation,
-  bounded only by the saturation of fhan), the response time is reported as "never
-  settles": the loop has lost stability there, which is consistent with the small delay
-  margin found by the stability analysis, not with the 1.6 s the paper states.
+  mismatch. {delay_text}
 """
 
 PAPER_ERRORS = """\
@@ -487,7 +507,8 @@ def _report(entries: list[Entry], delay_entries: list[Entry], results_by_exp: di
             lines.append(f"![{stem}]({stem}.png)")
         lines.append(f"![{CONTROL_FIGURES[exp]}]({CONTROL_FIGURES[exp]}.png)")
     lines += ["![fig14](fig14.png)", "![fig15](fig15.png)", ""]
-    lines += ["## Deviations and why", "", EXPLANATIONS, "## Errors in the paper's own tables",
+    lines += ["## Deviations and why", "", _explanations(results_by_exp, delay_entries),
+              "## Errors in the paper's own tables",
               "", PAPER_ERRORS]
     for part in parts:
         lines += [f"## {part.title}", "", part.markdown, ""]
