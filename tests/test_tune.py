@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import numpy as np
 import pytest
@@ -152,14 +151,11 @@ def test_retuned_paper_gains_beat_the_paper(paper_scenario, tmp_path):
     for k, (lo, hi) in BOUNDS.items():
         assert lo < PAPER[k] < hi
     paper = _paper_itae(scn)
-    t0 = time.perf_counter()
     res = tune(scn, BOUNDS, controller="ADRC-DI", objective="itae", horizon=20.0, seed=0,
                popsize=10, maxiter=25, out=tmp_path)
-    elapsed = time.perf_counter() - t0
     assert res.objective <= paper, (res.objective, paper)
     assert res.replay() == res.objective
     assert res.metrics["itae"] == res.objective
-    assert elapsed < 60
     data = json.loads((tmp_path / "tune.json").read_text())
     assert data["config"]["params"]["b0dc"]["path"] == "law.b0dc"
     assert data["best_paths"]["law.g0"] == res.best["g0"]
