@@ -112,7 +112,8 @@ def test_to_tf_refuses_delays_and_frd_export():
         ll.to_tf()
     frd = ll.to_frd(W)
     assert isinstance(frd, control.FrequencyResponseData)
-    np.testing.assert_allclose(np.asarray(frd.frdata).reshape(-1), ll.loop(W), rtol=1e-14)
+    # frd.eval(ω) reads the stored points back (attribute names differ across releases)
+    np.testing.assert_allclose(np.asarray(frd.eval(W)).reshape(-1), ll.loop(W), rtol=1e-14)
 
 
 def test_bad_input_is_refused():
