@@ -70,14 +70,17 @@ def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "
     return n
 
 
-def ring_size(max_lag: int) -> int:
-    """Smallest power of two that holds ``max_lag + 3`` samples (``ÿ`` needs two extra)."""
-    return 1 << max(2, int(max_lag + 3).bit_length())
-
-
+@jit
 def new_ring(max_lag: int) -> np.ndarray:
-    """A zeroed ring buffer long enough for reads up to ``max_lag`` samples back."""
-    return np.zeros(ring_size(max_lag))
+    """A zeroed ring buffer for reads up to ``max_lag + 2`` samples back.
+
+    Its length is the smallest power of two of at least ``max_lag + 3`` samples: the two
+    extra let ``ÿ`` be read ``L`` back by a second difference.
+    """
+    size = 4
+    while size < max_lag + 3:
+        size *= 2
+    return np.zeros(size)
 
 
 @jit

@@ -28,7 +28,7 @@ import math
 import numpy as np
 
 from ._jit import jit
-from .delay import ring_read, ring_write
+from .delay import new_ring, ring_read, ring_write
 from .disturbance import state_disturbance
 from .eso import INPUT_UA, eso_step
 from .espo import INPUT_UP
@@ -97,14 +97,6 @@ H_STATE = 3
 CHANNELS = ("y", "u", "u_A", "u_p", "z1", "z2", "z3", "y_hat", "delta_hat", "zeta_hat", "w")
 R_Y, R_U, R_UA, R_UP, R_Z1, R_Z2, R_Z3, R_YHAT, R_DHAT, R_ZETA, R_W = range(11)
 NREC = len(CHANNELS)
-
-
-@jit
-def _ring(lag: int) -> np.ndarray:
-    size = 4
-    while size < lag + 3:
-        size *= 2
-    return np.zeros(size)
 
 
 @jit
@@ -203,13 +195,13 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
     for s in range(S):
         max_out = max(max_out, seg_nout[s])
         max_in = max(max_in, seg_nin[s])
-    y_und = _ring(max_out)
-    u_plant = _ring(max_in)
-    y_ring = _ring(nL + 2)
-    ua_ring = _ring(max(nd, nL))
-    u_ring = _ring(max(nd, nL))
-    ydd_ring = _ring(nL)
-    yh_ring = _ring(npd)
+    y_und = new_ring(max_out)
+    u_plant = new_ring(max_in)
+    y_ring = new_ring(nL)
+    ua_ring = new_ring(max(nd, nL))
+    u_ring = new_ring(max(nd, nL))
+    ydd_ring = new_ring(nL)
+    yh_ring = new_ring(npd)
 
     v1 = 0.0
     v2 = 0.0

@@ -75,10 +75,8 @@ class Progress:
     def __init__(self, quiet: bool = False, t0: float | None = None):
         self.quiet = quiet
         self.t0 = time.perf_counter() if t0 is None else t0
-        self.n = 0
 
     def __call__(self, message: str) -> None:
-        self.n += 1
         if not self.quiet:
             print(f"[{time.perf_counter() - self.t0:6.1f} s] {message}", file=sys.stderr,
                   flush=True)
