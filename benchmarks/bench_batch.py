@@ -19,9 +19,9 @@ import numba
 import numpy as np
 
 import tdeadrc
-from tdeadrc.batch import simulate_batch
-from tdeadrc.build import compile_run
-from tdeadrc.timeresp import execute
+from tdeadrc.sim.batch import simulate_batch
+from tdeadrc.sim.build import compile_run
+from tdeadrc.sim.timeresp import execute
 
 
 def _best(fn, repeat: int) -> float:

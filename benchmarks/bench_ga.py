@@ -14,7 +14,7 @@ import argparse
 import time
 
 import tdeadrc
-from tdeadrc.tune import tune
+from tdeadrc.studies.tune import tune
 
 BOUNDS = {"c": (0.1, 3.0), "h1": (0.1, 3.0), "r": (1.0, 100.0), "g0": (0.05, 1.0),
           "b0": (0.5, 10.0), "b0dc": (0.5, 2.0)}

@@ -18,8 +18,8 @@ import sys
 import time
 
 import tdeadrc
-from tdeadrc.build import compile_run
-from tdeadrc.timeresp import execute
+from tdeadrc.sim.build import compile_run
+from tdeadrc.sim.timeresp import execute
 
 CASES = [("paper-4.4", "TDE-PESO-ADRC"), ("paper-4.4", "ADRC-DI"), ("paper-4.1", "ADRC-DI")]
 
@@ -38,8 +38,8 @@ def time_compiled(scenario: str, controller: str, repeat: int) -> tuple[float, i
 
 def time_pure_python(scenario: str, controller: str) -> float:
     code = ("import time, tdeadrc\n"
-            "from tdeadrc.build import compile_run\n"
-            "from tdeadrc.timeresp import execute\n"
+            "from tdeadrc.sim.build import compile_run\n"
+            "from tdeadrc.sim.timeresp import execute\n"
             f"scn = tdeadrc.load_scenario({scenario!r})\n"
             f"run = compile_run(scn, scn.controller({controller!r}))\n"
             "t0 = time.perf_counter(); execute(run, record=False)\n"

@@ -17,7 +17,7 @@ import time
 def run(out: str, cache: str) -> float:
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
     t0 = time.perf_counter()
-    subprocess.run([sys.executable, "-m", "tdeadrc.cli", "reproduce", "--quiet", "--out", out],
+    subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "reproduce", "--quiet", "--out", out],
                    env=env, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0
 

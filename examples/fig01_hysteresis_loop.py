@@ -7,8 +7,8 @@ import sys
 
 import numpy as np
 
-from tdeadrc import figures
-from tdeadrc.hysteresis import duhem_response
+from tdeadrc.blocks.hysteresis import duhem_response
+from tdeadrc.output import figures
 
 t = np.arange(0.0, 10.0, 0.001)
 v = 3.0 * np.sin(2.5 * t)

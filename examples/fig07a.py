@@ -6,7 +6,7 @@
 import sys
 
 import tdeadrc
-from tdeadrc import figures
+from tdeadrc.output import figures
 
 scn = tdeadrc.load_scenario("paper-4.1")
 results = {name: tdeadrc.simulate(scn, name) for name in ("ADRC-DI", "TDE-ADRC")}

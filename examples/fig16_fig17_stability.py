@@ -9,13 +9,15 @@ import sys
 from pathlib import Path
 
 import tdeadrc
-from tdeadrc.freqresp import LinearLoop
-from tdeadrc.stability import analyse, stability_figure
+from tdeadrc.analysis.freqresp import LinearLoop
+from tdeadrc.analysis.plots import stability_figure
+from tdeadrc.analysis.stability import analyse
+from tdeadrc.paper.tables import PAPER_MARGINS
 
 out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(".")
 scn = tdeadrc.load_scenario("paper-4.1")
 for name, fig in (("TDE-ADRC", "fig16"), ("TDE-PESO-ADRC", "fig17")):
-    a = analyse(scn, name, simulate_sweep=True)
+    a = analyse(scn, name, simulate_sweep=True, paper=PAPER_MARGINS[name])
     m, ps = a.margins, a.paper_style
     print(f"{name}: Gm {m.gain_margin_db:.2f} dB @ {m.phase_crossover_rad_s:.3g} rad/s, "
           f"Pm {m.phase_margin_deg:.1f} deg @ {m.gain_crossover_rad_s:.3g} rad/s, "

@@ -4,7 +4,7 @@
 """
 
 import tdeadrc
-from tdeadrc import paper
+from tdeadrc.paper import tables as paper
 
 scn = tdeadrc.load_scenario("paper-4.1")
 print(f"{'controller':15s} {'metric':14s} {'ours':>9s} {'paper':>9s}")

@@ -6,12 +6,12 @@ import numpy as np
 import pytest
 
 import tdeadrc
-from tdeadrc import loop
-from tdeadrc.batch import FAST_FIELDS, kernel_inputs, simulate_batch
-from tdeadrc.build import compile_run
-from tdeadrc.config import ConfigError, Scenario
-from tdeadrc.fields import ALIASES, resolve_field
-from tdeadrc.scenario import load_scenario, shipped_names, with_values
+from tdeadrc.scenario.config import ConfigError, Scenario
+from tdeadrc.scenario.fields import ALIASES, resolve_field
+from tdeadrc.scenario.load import load_scenario, shipped_names, with_values
+from tdeadrc.sim import loop
+from tdeadrc.sim.batch import FAST_FIELDS, kernel_inputs, simulate_batch
+from tdeadrc.sim.build import compile_run
 
 
 def _single(scn: Scenario, ctrl: str, assignments: dict, record: bool = False):
@@ -209,7 +209,7 @@ def test_aliases_point_at_numeric_fields(paper_scenario):
 def test_raw_round_trip_compiles_identically(name):
     # the slow path re-validates the dumped scenario: it must be the scenario itself
     scn = load_scenario(name)
-    again = tdeadrc.config.validate_scenario(scn.model_dump())
+    again = tdeadrc.scenario.config.validate_scenario(scn.model_dump())
     for c, c2 in zip(scn.controllers, again.controllers):
         a, b = compile_run(scn, c), compile_run(again, c2)
         for x, y in zip(a.kernel_args(), b.kernel_args()):

@@ -4,7 +4,7 @@ import sys
 
 import pytest
 
-from tdeadrc.cli import main
+from tdeadrc.cli.main import main
 
 VALID_CONTROLLERS = {"ADRC-DI", "TDE-ADRC", "PESO-ADRC", "TDE-PESO-ADRC"}
 METRICS = {"itae", "rise_time", "settling_time", "overshoot", "overshoot_0_3", "overshoot_20_22"}
@@ -87,7 +87,7 @@ eso = { omega_o = 15.0, b0 = 6.0 }
 
 
 def test_console_script_entry_point():
-    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli", "list"], capture_output=True,
+    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "list"], capture_output=True,
                           text=True, check=True)
     assert "paper-4.3" in proc.stdout
 
@@ -95,7 +95,7 @@ def test_console_script_entry_point():
 @pytest.mark.slow
 def test_reproduce_end_to_end(tmp_path):
     out = tmp_path / "repro"
-    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli", "reproduce", "--out", str(out)],
+    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "reproduce", "--out", str(out)],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     records = json.loads((out / "results.json").read_text())
@@ -121,7 +121,7 @@ def test_reproduce_end_to_end(tmp_path):
     assert not list(out.glob(".*.tmp"))
     # the report parts run in worker processes by default; in-process gives the same numbers
     serial = tmp_path / "serial"
-    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli", "reproduce", "--quiet",
+    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "reproduce", "--quiet",
                            "--jobs", "1", "--out", str(serial)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert (serial / "results.json").read_bytes() == (out / "results.json").read_bytes()

@@ -1,9 +1,14 @@
 import pytest
 
 import tdeadrc
-from tdeadrc.build import CompileError, compile_run
-from tdeadrc.config import ConfigError
-from tdeadrc.scenario import apply_override, describe_shipped, parse_value, shipped_names
+from tdeadrc.scenario.config import ConfigError
+from tdeadrc.scenario.load import (
+    apply_override,
+    describe_shipped,
+    parse_value,
+    shipped_names,
+)
+from tdeadrc.sim.build import CompileError, compile_run
 
 
 def _err(overrides, source="paper-4.1"):

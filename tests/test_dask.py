@@ -10,9 +10,9 @@ import pytest
 from dask.distributed import Client, LocalCluster
 
 import tdeadrc
-from tdeadrc.executor import DaskExecutor
-from tdeadrc.sweep import sweep
-from tdeadrc.tune import tune
+from tdeadrc.sim.executor import DaskExecutor
+from tdeadrc.studies.sweep import sweep
+from tdeadrc.studies.tune import tune
 
 
 @pytest.fixture(scope="module")

@@ -1,8 +1,14 @@
 import numpy as np
 import pytest
 
-from tdeadrc.delay import (DelayError, RoundedDelayWarning, delay_samples, new_ring, ring_read,
-                           ring_write)
+from tdeadrc.blocks.delay import (
+    DelayError,
+    RoundedDelayWarning,
+    delay_samples,
+    new_ring,
+    ring_read,
+    ring_write,
+)
 
 
 def test_delay_samples_exact_and_float_noise():

@@ -2,7 +2,7 @@ import numpy as np
 import pytest
 
 import tdeadrc
-from tdeadrc.disturbance import signal_samples
+from tdeadrc.blocks.disturbance import signal_samples
 
 T = np.arange(0, 40.0005, 0.001)
 

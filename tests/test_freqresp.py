@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import tdeadrc
-from tdeadrc.freqresp import LinearizationError, LinearLoop
-from tdeadrc.margins import allmargin
+from tdeadrc.analysis.freqresp import LinearizationError, LinearLoop
+from tdeadrc.analysis.margins import allmargin
 
 W = np.geomspace(1e-2, 300.0, 400)
 

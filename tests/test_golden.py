@@ -51,7 +51,7 @@ def test_every_run_bit_identical():
 
 @pytest.mark.slow
 def test_reproduce_results_json_bit_identical(tmp_path):
-    from tdeadrc.cli import main
+    from tdeadrc.cli.main import main
 
     assert main(["reproduce", "--out", str(tmp_path), "--quiet"]) == 0
     digest = hashlib.sha256((tmp_path / "results.json").read_bytes()).hexdigest()
@@ -61,7 +61,7 @@ def test_reproduce_results_json_bit_identical(tmp_path):
 if __name__ == "__main__" and "--update" in sys.argv:
     import tempfile
 
-    from tdeadrc.cli import main
+    from tdeadrc.cli.main import main
 
     with tempfile.TemporaryDirectory() as d:
         main(["reproduce", "--out", d, "--quiet"])

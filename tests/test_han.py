@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from tdeadrc.han import fal, fhan, fhan_han2009
+from tdeadrc.blocks.han import fal, fhan, fhan_han2009
 
 
 def test_fhan_published_forms_agree():

@@ -1,7 +1,12 @@
 import numpy as np
 import pytest
 
-from tdeadrc.hysteresis import duhem_closed_form, duhem_euler, duhem_exact, duhem_response
+from tdeadrc.blocks.hysteresis import (
+    duhem_closed_form,
+    duhem_euler,
+    duhem_exact,
+    duhem_response,
+)
 
 G, A, B = 0.1, 1.16, 0.35
 

@@ -7,8 +7,8 @@ import pytest
 from scipy import linalg
 
 import tdeadrc
-from tdeadrc.config import Controller
-from tdeadrc.scenario import with_values
+from tdeadrc.scenario.config import Controller
+from tdeadrc.scenario.load import with_values
 
 
 def _sim(scn, name, **kw):

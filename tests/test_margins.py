@@ -6,7 +6,7 @@ import control
 import numpy as np
 import pytest
 
-from tdeadrc.margins import MarginError, allmargin
+from tdeadrc.analysis.margins import MarginError, allmargin
 
 H1, C = 1.0831, 0.7645
 KP, KD = 1.0 / H1**2, 2.0 * C / H1

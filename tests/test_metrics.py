@@ -3,7 +3,15 @@ import math
 import numpy as np
 import pytest
 
-from tdeadrc.metrics import iae, improvement, ise, itae, overshoot, rise_time, settling_time
+from tdeadrc.sim.metrics import (
+    iae,
+    improvement,
+    ise,
+    itae,
+    overshoot,
+    rise_time,
+    settling_time,
+)
 
 DT = 0.001
 T = np.arange(0, 20 + DT / 2, DT)
@@ -88,7 +96,7 @@ def _separate(y, ref, dt, horizon, final, band, settle_from, lo, hi, windows):
 
 @pytest.mark.parametrize("case", range(6))
 def test_fused_metric_vector_equals_the_separate_indices(case):
-    from tdeadrc.metrics import metric_vector
+    from tdeadrc.sim.metrics import metric_vector
 
     rng = np.random.default_rng(case)
     zeta, wn = rng.uniform(0.1, 1.5), rng.uniform(0.5, 5)
@@ -119,6 +127,6 @@ def test_settling_around_the_final_value():
                                                "metrics.settling_reference=\"final_value\""])
     own = tdeadrc.simulate(scn2, "ADRC-DI").metrics["settling_time"]
     assert base is not None and own is not None and own != base
-    from tdeadrc.metrics import settling_time as st
+    from tdeadrc.sim.metrics import settling_time as st
     y = tdeadrc.simulate(scn2, "ADRC-DI").y
     assert own == pytest.approx(st(y, DT, y[-1], 0.002, 0.0))

@@ -3,7 +3,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from tdeadrc.plant import LTIPlant, simulate_open_loop, zoh
+from tdeadrc.plants.lti import LTIPlant, simulate_open_loop, zoh
 
 DT = 0.001
 A = [[-3.0, 1.0], [-2.0, 0.0]]

@@ -7,7 +7,7 @@ and the report explains the deviation.
 
 import pytest
 
-from tdeadrc import paper
+from tdeadrc.paper import tables as paper
 
 TABLE_METRICS = {
     "4.1": ("itae", "rise_time"),

@@ -7,9 +7,14 @@ import pytest
 
 import tdeadrc
 from tdeadrc import cli
-from tdeadrc.freqresp import LinearLoop, hysteresis_small_signal_gain
-from tdeadrc.stability import (PAPER_MARGINS, convergence, linear_zone_report,
-                               simulated_delay_margin, with_extra_delay)
+from tdeadrc.analysis.freqresp import LinearLoop, hysteresis_small_signal_gain
+from tdeadrc.analysis.stability import (
+    convergence,
+    linear_zone_report,
+    simulated_delay_margin,
+    with_extra_delay,
+)
+from tdeadrc.paper.tables import PAPER_MARGINS
 
 
 @pytest.mark.parametrize("ctrl", ["ADRC-DI", "TDE-ADRC"])
@@ -121,7 +126,7 @@ def test_cli_bad_input(capsys, argv, needle):
 
 
 def test_report_part(tmp_path):
-    from tdeadrc.stability import report_part
+    from tdeadrc.paper.section47 import report_part
 
     msgs = []
     part = report_part(tmp_path, msgs.append)

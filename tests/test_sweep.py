@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 
 import tdeadrc
-from tdeadrc.cli import main
-from tdeadrc.config import ConfigError
-from tdeadrc.metrics import BASE_METRICS
-from tdeadrc.scenario import with_values
-from tdeadrc.sweep import grid_values, parse_grid, report_part, sweep, write_outputs
+from tdeadrc.cli.main import main
+from tdeadrc.paper.studies import report_part
+from tdeadrc.scenario.config import ConfigError
+from tdeadrc.scenario.load import with_values
+from tdeadrc.sim.metrics import BASE_METRICS
+from tdeadrc.studies.sweep import grid_values, parse_grid, sweep, write_outputs
 
 
 def test_grid_syntax():
@@ -78,7 +79,7 @@ def test_sweep_from_the_scenario_table(paper_scenario):
 
 def test_study_scenarios_define_multi_field_grids():
     scn = tdeadrc.load_scenario("study-tde-sensitivity")
-    from tdeadrc.sweep import axes_from_scenario
+    from tdeadrc.studies.sweep import axes_from_scenario
 
     axes = axes_from_scenario(scn)
     assert [a.name for a in axes] == ["tde.L", "tde.eta"]

@@ -8,9 +8,15 @@ import numpy as np
 import pytest
 
 import tdeadrc
-from tdeadrc.cli import main
-from tdeadrc.config import ConfigError
-from tdeadrc.tune import GAOptions, genetic_algorithm, parse_objective, parse_param, tune
+from tdeadrc.cli.main import main
+from tdeadrc.scenario.config import ConfigError
+from tdeadrc.studies.tune import (
+    GAOptions,
+    genetic_algorithm,
+    parse_objective,
+    parse_param,
+    tune,
+)
 
 PAPER = {"c": 0.7645, "h1": 1.0831, "r": 56.0350, "g0": 0.3097, "b0": 3.1303, "b0dc": 1.0314}
 BOUNDS = {"c": (0.1, 3.0), "h1": (0.1, 3.0), "r": (1.0, 100.0), "g0": (0.05, 1.0),

@@ -4,13 +4,13 @@ Reproduces and extends Nahri, Du, van Wyk & Nyasulu, "Time-Delay Estimation Impr
 Disturbance Rejection Control for Time-Delay Nonlinear Systems", Machines 12(8):552, 2024.
 """
 
-from .config import ConfigError, Controller, Scenario
-from .plant import LTIPlant
-from .scenario import load_scenario, shipped_names
-from .timeresp import Result, simulate, simulate_all
-from .batch import BatchResult, simulate_batch
-from .sweep import sweep
-from .tune import tune
+from .plants.lti import LTIPlant
+from .scenario.config import ConfigError, Controller, Scenario
+from .scenario.load import load_scenario, shipped_names
+from .sim.batch import BatchResult, simulate_batch
+from .sim.timeresp import Result, simulate, simulate_all
+from .studies.sweep import sweep
+from .studies.tune import tune
 
 __version__ = "0.1.0"
 

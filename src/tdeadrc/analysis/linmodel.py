@@ -1,0 +1,324 @@
+"""The blocks of a configured ADRC loop as linear frequency responses (SPEC §14).
+
+:class:`LinearModel` holds the numbers of the linear controller (ESO, NLSEF, control law,
+TD, predictor observer, TDE) and of the plant, in continuous or exact discrete time, and
+evaluates the controller's internal linear system and the plant at given frequencies.
+:class:`tdeadrc.analysis.freqresp.LinearLoop` closes the loop from these and analyses it;
+see its module for the linear model and the two time bases.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..blocks.delay import delay_samples
+from ..blocks.espo import continuous as espo_continuous
+from ..scenario.config import Controller, Scenario
+from ..sim.build import base_plant, plant_schedule, predictor
+
+MODES = ("continuous", "discrete")
+BREAKS = ("input", "output")
+
+#: below this singular-value ratio the controller matrix counts as singular at s = 0
+_SINGULAR = 1e-11
+
+
+class LinearizationError(ValueError):
+    """The configured loop has no linear model here (the message names the field)."""
+
+
+@dataclass
+class _Blocks:
+    """Numbers of the linear controller in one time base."""
+
+    A_o: np.ndarray           # (3, 3) ESO state matrix with linear-zone gains
+    l: np.ndarray             # (3,) ESO output-injection gains
+    b0: float
+    K: np.ndarray             # (3,) u_A = sc (kp v1 + kd v2) − K·z
+    sc: float
+    kp: float
+    kd: float
+    td: bool
+    h0: float
+    eso_applied: bool
+    peso: bool
+    Phi: np.ndarray           # ESPO: continuous A_a, or discrete Φ
+    Gu: np.ndarray
+    Gi: np.ndarray
+    c: np.ndarray
+    g: np.ndarray
+    espo_applied: bool
+    tde: bool
+    eta: float
+    ydd_eso: bool
+    tau_d: float              # ESO input delay [s] (whole samples in discrete mode)
+    tau_p: float              # predictor output delay [s]
+    tau_L: float              # TDE delay [s]
+
+
+class LinearModel:
+    """Linear blocks of one (scenario, controller) loop in their linear zones.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated scenario (the plant's initial realisation and base delays are used).
+    controller : str or Controller
+        A controller of ``scenario`` or a controller object.
+    mode : {"continuous", "discrete"}
+        Time base of the model (see the module docstring).
+    actuator_gain : float
+        Static gain between controller output and plant input (1: no actuator model).
+
+    Raises
+    ------
+    LinearizationError
+        For a block without a linear model (classical TDE), a bad mode or gain.
+    """
+
+    def __init__(self, scenario: Scenario, controller: str | Controller,
+                 mode: str = "continuous", actuator_gain: float = 1.0):
+        if mode not in MODES:
+            raise LinearizationError(f"mode = {mode!r}: must be one of {MODES}")
+        if not (math.isfinite(actuator_gain) and actuator_gain != 0.0):
+            raise LinearizationError(f"actuator_gain = {actuator_gain!r}: must be a finite, "
+                                     "non-zero number")
+        self.scenario = scenario
+        self.controller = (controller if isinstance(controller, Controller)
+                           else scenario.controller(controller))
+        self.mode = mode
+        self.actuator_gain = float(actuator_gain)
+        self.dt = scenario.simulation.dt
+        self.notes: list[str] = []
+        ctrl = self.controller
+        if ctrl.uses_tde and ctrl.tde.kind == "classical":
+            raise LinearizationError(
+                f"controller {ctrl.name!r}: tde.kind = 'classical' has no linear model here "
+                "(its recursion u(t) = u(t - L) + ... puts poles on the imaginary axis); use "
+                "tde.kind = 'paper'")
+        self._plant = base_plant(scenario)
+        self._rounding = scenario.simulation.delay_rounding
+        self._blocks = self._build_blocks()
+        self._plant_discrete()
+        self._collect_notes()
+
+    # ---- construction -------------------------------------------------------------------
+    def _samples(self, tau: float, name: str) -> int:
+        return delay_samples(tau, self.dt, name, self._rounding)
+
+    def _build_blocks(self) -> _Blocks:
+        ctrl, scn = self.controller, self.scenario
+        b01, b02, b03, a2, a3 = ctrl.eso.gains()
+        dlt = ctrl.eso.delta
+        l = np.array([b01, b02 * dlt ** (a2 - 1.0), b03 * dlt ** (a3 - 1.0)])
+        A_o = np.array([[-l[0], 1.0, 0.0], [-l[1], 0.0, 1.0], [-l[2], 0.0, 0.0]])
+        b0 = ctrl.eso.b0
+        kp, kd = ctrl.nlsef.pd_gains()
+        if ctrl.law.kind == "paper":
+            sc, kz3 = 1.0, ctrl.law.g0 * ctrl.law.b0dc
+        else:
+            sc, kz3 = 1.0 / b0, 1.0
+        K = sc * np.array([kp, kd, kz3])
+        K[2] = sc * kz3
+        tau_d = ctrl.eso.design_delay
+        tau_L = ctrl.tde.L if ctrl.uses_tde else 0.0
+        discrete = self.mode == "discrete"
+        if discrete:
+            tau_d = self._samples(tau_d, "eso.design_delay") * self.dt
+            if ctrl.uses_tde:
+                tau_L = self._samples(tau_L, "tde.L") * self.dt
+        peso = ctrl.uses_predictor
+        if peso:
+            if discrete:
+                pm = predictor(scn, ctrl, plant_schedule(scn))
+                Phi, Gu, Gi, c, g = pm.Phi, pm.Gu, pm.Gi, pm.c, pm.g
+            else:
+                Phi, Gu, Gi, c, g = _continuous_predictor(scn, ctrl, self._plant)
+        else:
+            Phi = np.zeros((0, 0))
+            Gu = Gi = c = g = np.zeros(0)
+        return _Blocks(A_o=A_o, l=l, b0=b0, K=K, sc=sc, kp=kp, kd=kd,
+                       td=ctrl.td.kind == "han", h0=ctrl.td.h0,
+                       eso_applied=ctrl.eso.input == "applied", peso=peso,
+                       Phi=np.asarray(Phi, float), Gu=np.asarray(Gu, float),
+                       Gi=np.asarray(Gi, float), c=np.asarray(c, float),
+                       g=np.asarray(g, float), espo_applied=ctrl.espo.input == "applied",
+                       tde=ctrl.uses_tde, eta=ctrl.tde.eta if ctrl.uses_tde else 0.0,
+                       ydd_eso=ctrl.tde.ydd == "eso", tau_d=tau_d, tau_p=tau_d, tau_L=tau_L)
+
+    def _plant_discrete(self) -> None:
+        p = self._plant
+        self._tau_plant = p.input_delay + p.output_delay
+        if self.mode == "discrete":
+            seg = plant_schedule(self.scenario).segments[0]
+            self._Ad, self._Bd, self._Cd = seg.Ad, seg.Bd, seg.C
+            self._tau_plant = (seg.n_in + seg.n_out) * self.dt
+
+    def _collect_notes(self) -> None:
+        scn, ctrl = self.scenario, self.controller
+        if scn.hysteresis.enabled:
+            self.notes.append(f"hysteresis ({scn.hysteresis.placement}) is not in the linear "
+                              f"model (actuator gain {self.actuator_gain:g} used)")
+        if scn.disturbance.eq26.enabled:
+            self.notes.append("the Eq. 26 disturbance is not in the linear model")
+        if ctrl.saturation.enabled:
+            self.notes.append("actuator saturation is assumed inactive")
+        if scn.plant.switches or scn.plant.delay_schedule:
+            self.notes.append("the plant's initial realisation and delays are used; later "
+                              "switches and delay changes are not")
+        if ctrl.nlsef.kind == "fhan" or ctrl.td.kind == "han" or ctrl.eso.kind == "nonlinear":
+            self.notes.append("fhan and fal are replaced by their linear zones")
+
+    # ---- elementary responses -----------------------------------------------------------
+    def _vars(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(q, p, s2)``: Euler integrator variable, shift/derivative variable, ``d²/dt²``."""
+        w = np.asarray(omega, float)
+        if self.mode == "continuous":
+            s = 1j * w
+            return s, s, s * s
+        z = np.exp(1j * w * self.dt)
+        q = (z - 1.0) / self.dt
+        zi = 1.0 / z
+        return q, z, ((1.0 - zi) / self.dt) ** 2
+
+    @staticmethod
+    def _delay(omega: np.ndarray, tau: float) -> np.ndarray:
+        return np.exp(-1j * np.asarray(omega, float) * tau)
+
+    def plant_response(self, omega: np.ndarray, with_delay: bool = True) -> np.ndarray:
+        """Plant ``P(jω) = C (sI − A)^{-1} B e^{−jω(τ_in + τ_out)}`` (discrete: ZOH, ``z^{-n}``).
+
+        Parameters
+        ----------
+        omega : array_like
+            Frequencies [rad/s].
+        with_delay : bool
+            Include the transport delays.
+        """
+        w = np.atleast_1d(np.asarray(omega, float))
+        if self.mode == "continuous":
+            A, B, C, p = self._plant.A, self._plant.B, self._plant.C, 1j * w
+        else:
+            A, B, C, p = self._Ad, self._Bd, self._Cd, np.exp(1j * w * self.dt)
+        n = A.shape[0]
+        Mp = p[:, None, None] * np.eye(n) - A[None, :, :]
+        x = np.linalg.solve(Mp, np.broadcast_to(B.astype(complex), (w.size, n))[..., None])
+        P = (x[..., 0] @ C.astype(complex))
+        if with_delay:
+            P = P * self._delay(w, self._tau_plant)
+        return P
+
+    def reference_filter(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """TD in its linear zone: ``(v1/r, v2/r) = (1/(h0 s + 1)², s/(h0 s + 1)²)``."""
+        w = np.atleast_1d(np.asarray(omega, float))
+        b = self._blocks
+        if not b.td:
+            return np.ones(w.size, complex), np.zeros(w.size, complex)
+        q, _, _ = self._vars(w)
+        T = 1.0 / (b.h0 * q + 1.0) ** 2
+        return T, q * T
+
+    # ---- the controller as a linear system ----------------------------------------------
+    @property
+    def n_controller_states(self) -> int:
+        """Dynamic states of the controller (ESO 3 + predictor)."""
+        return 3 + self._blocks.Phi.shape[0]
+
+    def _system(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``M(ω)``, ``b_y(ω)``, ``b_r(ω)`` of ``M w = b_y y + b_r r`` (see module docstring)."""
+        b = self._blocks
+        w = np.atleast_1d(np.asarray(omega, float))
+        N = w.size
+        m = b.Phi.shape[0]
+        nw = 5 + m
+        iz, ix, ia, iu = slice(0, 3), slice(3, 3 + m), 3 + m, 4 + m
+        q, p, s2 = self._vars(w)
+        Dd = self._delay(w, b.tau_d)
+        Dp = self._delay(w, b.tau_p)
+        DL = self._delay(w, b.tau_L)
+        M = np.zeros((N, nw, nw), complex)
+        by = np.zeros((N, nw), complex)
+        br = np.zeros((N, nw), complex)
+        # ESO: (qI − A_o) z − l y_m − e2 b0 Dd u_E = 0
+        M[:, iz, iz] = q[:, None, None] * np.eye(3) - b.A_o
+        if b.peso:
+            M[:, iz, ix] -= b.l[None, :, None] * (Dp[:, None, None] * b.c[None, None, :])
+        else:
+            by[:, iz] += b.l
+        M[:, 1, iu if b.eso_applied else ia] -= b.b0 * Dd
+        # ESPO: (pI − Φ + Gi c Dp) ξ − Gu u_X = Gi y,  u_X = u_A − g·ξ or u
+        if b.peso:
+            M[:, ix, ix] = (p[:, None, None] * np.eye(m) - b.Phi
+                            + Dp[:, None, None] * np.outer(b.Gi, b.c))
+            if b.espo_applied:
+                M[:, ix, iu] -= b.Gu
+            else:
+                M[:, ix, ia] -= b.Gu
+                M[:, ix, ix] += np.outer(b.Gu, b.g)
+            by[:, ix] += b.Gi
+        # control law: u_A + K z = sc (kp v1 + kd v2)
+        M[:, ia, ia] = 1.0
+        M[:, ia, iz] = b.K
+        T, Td = self.reference_filter(w)
+        br[:, ia] = b.sc * (b.kp * T + b.kd * Td)
+        # controller output: u = u_A − g·ξ [+ DL u_A − η DL ÿ]
+        M[:, iu, iu] = 1.0
+        M[:, iu, ia] -= 1.0
+        if b.peso:
+            M[:, iu, ix] += b.g
+        if b.tde:
+            M[:, iu, ia] -= DL
+            if b.ydd_eso:
+                M[:, iu, 2] += b.eta * DL
+                M[:, iu, ia] += b.eta * b.b0 * DL * Dd
+            else:
+                by[:, iu] -= b.eta * DL * s2
+        return M, by, br
+
+    def controller_response(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(C_r, C_y)`` with ``u = C_r r − C_y y`` at the frequencies ``omega`` [rad/s]."""
+        M, by, br = self._system(omega)
+        try:
+            x = np.linalg.solve(M, np.stack([by, br], axis=-1))
+        except np.linalg.LinAlgError:
+            raise LinearizationError(
+                f"controller {self.controller.name!r}: its response is infinite at one of "
+                "the frequencies asked for (a controller pole on the contour, e.g. the "
+                "integrator of the predictor at s = 0)") from None
+        iu = M.shape[1] - 1
+        return x[:, iu, 1], -x[:, iu, 0]
+
+    def controller_determinant(self, omega: np.ndarray) -> np.ndarray:
+        """``det M(ω)`` normalised to tend to 1: ``/(jω + 1)^n`` or ``/(z/dt)^{n_q} z^{n_p}``."""
+        M, _, _ = self._system(omega)
+        d = np.linalg.det(M)
+        w = np.atleast_1d(np.asarray(omega, float))
+        m = self._blocks.Phi.shape[0]
+        if self.mode == "continuous":
+            return d / (1j * w + 1.0) ** (3 + m)
+        z = np.exp(1j * w * self.dt)
+        return d / ((z / self.dt) ** 3 * z ** m)
+
+    # ---- loop quantities ----------------------------------------------------------------
+def _continuous_predictor(scn: Scenario, ctrl: Controller, plant) -> tuple:
+    """Continuous ESPO ``ξ̇ = Φ ξ + Gu u + Gi (y − c·ξ(t − τd))``, ``δ̂ = g·ξ``."""
+    e = ctrl.espo
+    model = e.model.lti(field="espo.model") if e.model is not None else plant
+    return espo_continuous(e.kind, e.omega_e, ctrl.eso.b0, model)
+
+
+def hysteresis_small_signal_gain(scenario: Scenario) -> float:
+    """Small-signal slope of the actuator for the linear model (1 without hysteresis).
+
+    For small oscillations about an operating point the Duhem model (Eq. 1) rises with slope
+    ``β − γ q`` and falls with ``β + γ q`` (``q = w − α v``), and ``q`` relaxes towards 0
+    over such cycles, so its describing function tends to the real gain ``β``: series
+    placement ``β``, additive ``1 + β``.  The ``"state"`` placement has no such gain (1).
+    """
+    h = scenario.hysteresis
+    if not h.enabled:
+        return 1.0
+    return {"series": h.beta, "additive": 1.0 + h.beta}.get(h.placement, 1.0)

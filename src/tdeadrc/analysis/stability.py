@@ -1,0 +1,484 @@
+"""Section 4.7 done right: margins, their check by simulation, paper-style numbers, figures.
+
+* :func:`analyse` — margins of the linearised loop (:class:`tdeadrc.analysis.freqresp.LinearLoop`)
+  next to the "paper-style" numbers and the paper's own.
+* :func:`convergence` — does a simulated run settle?  The rate of change of the output,
+  ``|dy/dt|``, is measured over the last part of a long run, in two equal windows; its
+  envelope growth rate ``σ = ln(max|ẏ|₂ / max|ẏ|₁) / T_w`` [1/s] must be below
+  ``−sigma_tol`` (or the output already at rest to round-off).  A bounded but sustained or growing oscillation (a limit
+  cycle that the fhan/fal saturation creates) is *not* converging, and neither is a run
+  the simulator stops at ``simulation.divergence_bound``.
+* :func:`simulated_delay_margin` — bisection, in whole samples, on the extra plant output
+  delay at which the nonlinear simulation (:func:`tdeadrc.simulate`) stops converging.
+* :func:`linear_zone_report` — whether a recorded run stayed inside the linear zones of fal
+  (``|z1 − y_m| ≤ δ``) and fhan (NLSEF and TD: ``|x1 + h x2| ≤ r h²`` and
+  ``|x1 + 2h x2| ≤ r h²``), so the linear analysis applies.
+* the "Section 4.7" part of ``tdeadrc reproduce`` is in :mod:`tdeadrc.paper.section47`.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..scenario.config import Controller, Scenario
+from ..sim.timeresp import Result, simulate
+from .freqresp import LinearLoop, hysteresis_small_signal_gain
+from .margins import Margins
+
+SUMMARY_KEYS = ("gain_margin_db", "phase_crossover_rad_s", "phase_margin_deg",
+                "gain_crossover_rad_s", "delay_margin_s")
+
+
+# ---- convergence of a simulated run -------------------------------------------------------
+@dataclass
+class Convergence:
+    """Verdict on the late behaviour of one simulated run.
+
+    Attributes
+    ----------
+    converging : bool
+        The error envelope decays (or is at round-off level) and the run did not diverge.
+    growth_rate : float or None
+        Envelope growth rate ``σ`` of ``e = y − r`` over the last windows [1/s].
+    late_amplitude : float or None
+        ``max |e|`` in the last window.
+    diverged : bool
+        The simulator stopped the run at its divergence bound.
+    reason : str
+    """
+
+    converging: bool
+    growth_rate: float | None
+    late_amplitude: float | None
+    diverged: bool
+    reason: str
+
+
+def convergence(result: Result, tail_fraction: float = 0.5, sigma_tol: float = 1e-3,
+                floor: float = 1e-10) -> Convergence:
+    """Classify a run as converging or not from its last ``tail_fraction`` of time.
+
+    Parameters
+    ----------
+    result : Result
+        A run of :func:`tdeadrc.simulate`.
+    tail_fraction : float
+        Part of the run (at its end) split into two equal windows, ``0 < f < 1``.
+    sigma_tol : float
+        Smallest decay rate [1/s] that counts as converging; slower decay is treated as a
+        sustained oscillation.
+    floor : float
+        ``max |dy/dt|`` [1/s, relative to the reference amplitude] below which the output
+        is at rest whatever the rate.
+
+    Notes
+    -----
+    The envelope is that of ``|dy/dt|`` (first difference of the output): it measures the
+    oscillation about whatever equilibrium the loop reaches.
+    """
+    if not 0.0 < tail_fraction < 1.0:
+        raise ValueError(f"tail_fraction = {tail_fraction!r}: must be in (0, 1)")
+    if not result.stable:
+        return Convergence(False, None, None, True,
+                           f"left the divergence bound at t = {result.diverged_at:.3f} s")
+    scn = result.scenario
+    ref = abs(scn.reference.amplitude)
+    t, y = result.t, result.y
+    # the rate of change of y, not y - r: the paper's control law leaves a tiny static offset
+    # (g0 b0DC differs from 1/b0 by 1e-4) and hysteresis a creeping one, neither of which
+    # is a failure to converge
+    e = np.abs(np.diff(y)) / scn.simulation.dt
+    te = t[1:]
+    T = t[-1]
+    t0 = T * (1.0 - tail_fraction)
+    tm = 0.5 * (t0 + T)
+    a1 = float(e[(te >= t0) & (te < tm)].max())
+    a2 = float(e[te >= tm].max())
+    tw = T - tm
+    if a2 <= floor * ref:
+        return Convergence(True, None, a2, False, "output at rest (round-off level)")
+    sigma = math.log(a2 / max(a1, 1e-300)) / tw
+    if sigma < -sigma_tol:
+        return Convergence(True, sigma, a2, False,
+                           f"oscillation envelope decays at {sigma:.3g} 1/s")
+    return Convergence(False, sigma, a2, False,
+                       f"oscillation envelope {'grows' if sigma > 0 else 'does not decay'} "
+                       f"(rate {sigma:.3g} 1/s, max |dy/dt| {a2:.3g} /s)")
+
+
+def with_extra_delay(scn: Scenario, extra_s: float, t_final: float | None = None
+                     ) -> Scenario:
+    """Copy of ``scn`` with ``plant.output_delay`` lengthened by ``extra_s`` [s].
+
+    Delays are rounded to whole samples (``simulation.delay_rounding = "round"``).
+    """
+    sim = scn.simulation.model_copy(update={"delay_rounding": "round",
+                                            **({"t_final": t_final} if t_final else {})})
+    plant = scn.plant.model_copy(update={"output_delay": scn.plant.output_delay + extra_s})
+    return scn.model_copy(update={"plant": plant, "simulation": sim})
+
+
+@dataclass
+class DelaySweep:
+    """Smallest extra plant delay at which the simulated loop stops converging.
+
+    Attributes
+    ----------
+    controller : str
+    simulated_s : float or None
+        First extra delay (whole samples) at which the run does not converge [s]; ``None``
+        if every delay up to ``searched_to_s`` converged.
+    last_converging_s : float or None
+        Largest extra delay found converging (``simulated_s − resolution``) [s].
+    resolution_s : float
+        Bisection resolution [s] (a multiple of ``dt``).
+    searched_to_s : float
+    predicted_s : float or None
+        Delay margin of the linear model it is compared with [s].
+    nominal : Convergence
+        Verdict at zero extra delay.
+    at_threshold : Convergence or None
+        Verdict of the first non-converging run.
+    runs : int
+        Simulations done.
+    zones : LinearZones or None
+        Linear-zone report of the last converging run (recorded).
+    """
+
+    controller: str
+    simulated_s: float | None
+    last_converging_s: float | None
+    resolution_s: float
+    searched_to_s: float
+    predicted_s: float | None
+    nominal: Convergence
+    at_threshold: Convergence | None
+    runs: int
+    zones: "LinearZones | None" = None
+
+    @property
+    def relative_difference(self) -> float | None:
+        """``(simulated − predicted) / predicted``."""
+        if self.simulated_s is None or not self.predicted_s:
+            return None
+        return (self.simulated_s - self.predicted_s) / self.predicted_s
+
+    def agrees(self, rel_tol: float = 0.05) -> bool | None:
+        """Simulated and predicted margins within ``rel_tol`` (plus the resolution)."""
+        if self.simulated_s is None or self.predicted_s is None:
+            return None
+        return abs(self.simulated_s - self.predicted_s) <= (rel_tol * self.predicted_s
+                                                           + self.resolution_s)
+
+
+def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
+                           predicted_s: float | None = None, t_final: float = 40.0,
+                           resolution_s: float | None = None, max_extra_s: float = 3.0,
+                           sigma_tol: float = 1e-3, zones: bool = True,
+                           scan_steps: int = 8) -> DelaySweep:
+    """Smallest extra plant output delay at which the simulated loop stops converging.
+
+    The extra delay is raised from 0 in coarse steps (``predicted_s / scan_steps``, or
+    10 ms without a prediction), and from 80 % of the prediction on in steps of 1 % of it,
+    until a run does not converge (:func:`convergence`); that interval is then bisected
+    down to ``resolution_s``.  Every delay is a whole number of
+    samples.
+
+    Parameters
+    ----------
+    scn : Scenario
+        Scenario as configured (its nonlinearities, hysteresis included, are simulated).
+    controller : str or Controller
+    predicted_s : float, optional
+        Linear delay margin [s]: it seeds the bracket and is stored for comparison.
+    t_final : float
+        Length of each run [s]; the verdict uses its second half (:func:`convergence`).
+    resolution_s : float, optional
+        Bisection resolution [s], rounded to a multiple of ``dt`` (default one sample).
+    max_extra_s : float
+        Largest extra delay tried [s].
+    sigma_tol : float
+        See :func:`convergence`.
+    zones : bool
+        Record the last converging run and attach its :func:`linear_zone_report`.
+    scan_steps : int
+        Coarse steps up to the predicted margin.
+
+    Returns
+    -------
+    DelaySweep
+    """
+    ctrl = controller if isinstance(controller, Controller) else scn.controller(controller)
+    dt = scn.simulation.dt
+    step = max(1, int(round((resolution_s or dt) / dt)))
+    runs = 0
+
+    def verdict(n: int, record: bool = False) -> tuple[Convergence, Result]:
+        nonlocal runs
+        runs += 1
+        res = simulate(with_extra_delay(scn, n * dt, t_final), ctrl, record=record)
+        return convergence(res, sigma_tol=sigma_tol), res
+
+    nominal, _ = verdict(0)
+    n_max = int(round(max_extra_s / dt))
+    if not nominal.converging:
+        return DelaySweep(ctrl.name, 0.0, None, step * dt, 0.0, predicted_s, nominal,
+                          nominal, runs)
+    # forward scan, then bisection inside the first failing interval: stability need not be
+    # monotone in the delay (it can come back at larger delays), and the *smallest* delay
+    # that breaks convergence is wanted
+    if predicted_s and predicted_s > 0:
+        coarse = max(step, int(round(predicted_s / scan_steps / dt)))
+    else:
+        coarse = max(step, int(round(0.01 / dt)))
+    coarse = step * max(1, int(round(coarse / step)))
+    # near the prediction the scan steps finely (1 % of it): beyond the first loss of
+    # stability, large nonlinear oscillations can decay again, and a coarse step could
+    # land there and miss the first loss
+    fine = step * max(1, int(round(predicted_s / 100.0 / dt / step))) if predicted_s else coarse
+    fine_from = int(0.8 * predicted_s / dt) if predicted_s else n_max + 1
+    lo, hi, hit = 0, None, None
+    n = coarse
+    while n <= n_max:
+        v, _ = verdict(n)
+        if not v.converging:
+            hi, hit = n, v
+            break
+        lo = n
+        n += fine if n >= fine_from else coarse
+    if hi is None:
+        return DelaySweep(ctrl.name, None, lo * dt, step * dt, lo * dt, predicted_s,
+                          nominal, None, runs)
+    while hi - lo > step:
+        mid = lo + step * max(1, ((hi - lo) // step) // 2)
+        v, _ = verdict(mid)
+        if v.converging:
+            lo = mid
+        else:
+            hi, hit = mid, v
+    zr = None
+    if zones:
+        _, res = verdict(lo, record=True)
+        zr = linear_zone_report(res)
+    return DelaySweep(ctrl.name, hi * dt, lo * dt, step * dt, hi * dt, predicted_s, nominal,
+                      hit, runs, zr)
+
+
+# ---- linear zones -------------------------------------------------------------------------
+@dataclass
+class Zone:
+    """Time spent inside one linear zone during a run."""
+
+    name: str
+    fraction_inside: float
+    max_excursion: float      # largest |argument| / zone width (1 = on the edge)
+    last_exit_s: float | None  # after this instant the run stays inside (None: never left)
+    inside_at_end: bool
+
+
+@dataclass
+class LinearZones:
+    """Linear-zone occupancy of a recorded run (see :func:`linear_zone_report`)."""
+
+    zones: list[Zone]
+    nonlinear_blocks: list[str] = field(default_factory=list)
+    window_s: tuple[float, float] = (0.0, 0.0)
+
+    @property
+    def inside_at_end(self) -> bool:
+        """Every zone respected over the final window and no other nonlinearity active."""
+        return all(z.inside_at_end for z in self.zones) and not self.nonlinear_blocks
+
+    def describe(self) -> str:
+        parts = []
+        for z in self.zones:
+            if z.last_exit_s is None:
+                parts.append(f"{z.name}: always inside")
+            else:
+                parts.append(f"{z.name}: inside {100 * z.fraction_inside:.1f} % of the time, "
+                             f"peak {z.max_excursion:.3g}x the zone, last left at "
+                             f"{z.last_exit_s:.3g} s")
+        parts += [f"{b}: active (not in the linear model)" for b in self.nonlinear_blocks]
+        return "; ".join(parts)
+
+
+def _zone(name: str, ratio: np.ndarray, t: np.ndarray, t_end0: float) -> Zone:
+    out = ratio > 1.0 + 1e-12
+    last = float(t[np.flatnonzero(out)[-1]]) if out.any() else None
+    return Zone(name, float(1.0 - out.mean()), float(ratio.max()) if ratio.size else 0.0,
+                last, not out[t >= t_end0].any())
+
+
+def _td_trajectory(scn: Scenario, ctrl: Controller, t: np.ndarray) -> tuple[np.ndarray,
+                                                                              np.ndarray]:
+    """``(v1, v2)`` of the tracking differentiator, recomputed with the loop's own step.
+
+    The TD is driven by the reference alone (no feedback), so its trajectory follows from
+    the reference samples; :func:`tdeadrc.blocks.td.td_accel` is the function the loop calls.
+    """
+    from ..blocks.td import HAN, td_accel
+
+    ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+    if ctrl.td.kind != "han":
+        return ref, np.zeros_like(ref)
+    dt = scn.simulation.dt
+    v1 = np.zeros_like(t)
+    v2 = np.zeros_like(t)
+    a, b = 0.0, 0.0
+    r0, h0 = ctrl.td.r0, ctrl.td.h0
+    for k in range(t.size):
+        v1[k], v2[k] = a, b
+        f = td_accel(HAN, a, b, ref[k], r0, h0)
+        a, b = a + dt * b, b + dt * f
+    return v1, v2
+
+
+def _fhan_ratio(x1: np.ndarray, x2: np.ndarray, r: float, h: float) -> np.ndarray:
+    d = r * h * h
+    return np.maximum(np.abs(x1 + h * x2), np.abs(x1 + 2.0 * h * x2)) / d
+
+
+def linear_zone_report(result: Result, final_window_s: float | None = None) -> LinearZones:
+    """Whether a recorded run stayed inside the zones where the linear model is exact.
+
+    Parameters
+    ----------
+    result : Result
+        Run of :func:`tdeadrc.simulate` with ``record=True``.
+    final_window_s : float, optional
+        Length of the final window that decides :attr:`LinearZones.inside_at_end` [s]
+        (default: the last quarter of the run).
+
+    Notes
+    -----
+    fal (ESO, nonlinear kind): ``|z1 − y_m| ≤ δ`` with ``y_m = ŷ`` for PESO controllers.
+    fhan: NLSEF ``(x1, x2, r, h) = (v1 − z1, c (v2 − z2), r, h1)``, TD
+    ``(v1 − v, v2, r0, h0)``; linear while ``|x1 + h x2| ≤ r h²`` and ``|x1 + 2h x2| ≤ r h²``
+    (SPEC §3), where ``fhan = −(x1 + 2h x2)/h²``.  Saturation: ``u`` inside its limits.
+    Hysteresis and the Eq. 26 disturbance are reported as active nonlinear blocks.
+    """
+    sig = result.signals
+    if "z1" not in sig:
+        raise ValueError("linear_zone_report: the run was not recorded (use record=True)")
+    scn, ctrl, t = result.scenario, result.controller, result.t
+    t_end0 = t[-1] - (final_window_s if final_window_s else 0.25 * t[-1])
+    zones = []
+    if ctrl.eso.kind == "nonlinear":
+        ym = sig["y_hat"] if ctrl.uses_predictor else sig["y"]
+        zones.append(_zone("fal (ESO)", np.abs(sig["z1"] - ym) / ctrl.eso.delta, t, t_end0))
+    v1, v2 = _td_trajectory(scn, ctrl, t)
+    if ctrl.nlsef.kind == "fhan":
+        n = ctrl.nlsef
+        zones.append(_zone("fhan (NLSEF)", _fhan_ratio(v1 - sig["z1"], n.c * (v2 - sig["z2"]),
+                                                       n.r, n.h1), t, t_end0))
+    if ctrl.td.kind == "han":
+        ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+        zones.append(_zone("fhan (TD)", _fhan_ratio(v1 - ref, v2, ctrl.td.r0, ctrl.td.h0),
+                           t, t_end0))
+    if ctrl.saturation.enabled:
+        s = ctrl.saturation
+        half = 0.5 * (s.u_max - s.u_min)
+        zones.append(_zone("saturation", np.abs(sig["u"] - 0.5 * (s.u_max + s.u_min)) / half,
+                           t, t_end0))
+    other = []
+    if scn.hysteresis.enabled:
+        other.append(f"hysteresis ({scn.hysteresis.placement})")
+    if scn.disturbance.eq26.enabled:
+        other.append("Eq. 26 disturbance")
+    return LinearZones(zones, other, (float(t_end0), float(t[-1])))
+
+
+# ---- analysis of a scenario ---------------------------------------------------------------
+@dataclass
+class ControllerStability:
+    """Margins, paper-style numbers and (optionally) the simulation check of one loop."""
+
+    controller: str
+    structure: str
+    margins: Margins
+    paper_style: Margins
+    discrete: Margins | None
+    actuator_gain: float
+    small_signal: Margins | None = None   # with the hysteresis' small-signal gain
+    sweep: DelaySweep | None = None
+    paper: dict[str, float] | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        out = {"controller": self.controller, "structure": self.structure,
+               "actuator_gain": self.actuator_gain, **self.margins.to_dict(),
+               "paper_style": {k: self.paper_style.to_dict()[k] for k in SUMMARY_KEYS},
+               "paper": self.paper}
+        if self.discrete is not None:
+            out["discrete"] = {k: self.discrete.to_dict()[k] for k in
+                               SUMMARY_KEYS + ("nyquist_encirclements", "closed_loop_stable")}
+        if self.small_signal is not None:
+            out["hysteresis_small_signal"] = {k: self.small_signal.to_dict()[k] for k in
+                                              SUMMARY_KEYS + ("nyquist_encirclements",
+                                                              "closed_loop_stable")}
+        if self.sweep is not None:
+            s = self.sweep
+            out["simulated"] = {"extra_delay_at_loss_s": s.simulated_s,
+                                "last_converging_s": s.last_converging_s,
+                                "resolution_s": s.resolution_s,
+                                "predicted_s": s.predicted_s,
+                                "relative_difference": s.relative_difference,
+                                "nominal_converging": s.nominal.converging}
+        return out
+
+
+def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "continuous",
+            actuator_gain: float = 1.0, at: str = "input", discrete_check: bool = True,
+            small_signal: bool = True, simulate_sweep: bool = False,
+            sweep_kwargs: dict | None = None,
+            paper: dict[str, float] | None = None) -> ControllerStability:
+    """Margins of one configured loop, with the paper-style numbers and optional checks.
+
+    Parameters
+    ----------
+    scn : Scenario
+    controller : str or Controller
+    mode : {"continuous", "discrete"}
+        Time base of the main analysis (:class:`~tdeadrc.analysis.freqresp.LinearLoop`).
+    actuator_gain : float
+        Actuator gain of the main analysis (1 ignores hysteresis).
+    at : {"input", "output"}
+        Loop break point.
+    discrete_check : bool
+        Also analyse in the other time base (reported as ``discrete``).
+    small_signal : bool
+        With hysteresis enabled, also analyse with its small-signal gain
+        (:func:`~tdeadrc.analysis.freqresp.hysteresis_small_signal_gain`).
+    simulate_sweep : bool
+        Run :func:`simulated_delay_margin`; the prediction it is compared with is the
+        main delay margin (or, when that loop is unstable, the small-signal one).
+    paper : dict, optional
+        Published margins to show beside ours (keys of ``SUMMARY_KEYS``); only for the
+        paper's own scenarios, never attached to a user's loop.
+    """
+    ctrl = controller if isinstance(controller, Controller) else scn.controller(controller)
+    ll = LinearLoop(scn, ctrl, mode, actuator_gain)
+    m = ll.margins(at)
+    ps = ll.paper_style_margins()
+    other = None
+    if discrete_check:
+        alt = "discrete" if mode == "continuous" else "continuous"
+        other = LinearLoop(scn, ctrl, alt, actuator_gain).margins(at)
+    ss = None
+    g_ss = hysteresis_small_signal_gain(scn)
+    if small_signal and scn.hysteresis.enabled and g_ss != actuator_gain:
+        ss = LinearLoop(scn, ctrl, mode, g_ss).margins(at)
+    sweep = None
+    if simulate_sweep:
+        pred = None
+        for ref in (m, ss):
+            if (ref is not None and ref.closed_loop_stable
+                    and math.isfinite(ref.delay_margin_s)):
+                pred = ref.delay_margin_s
+                break
+        sweep = simulated_delay_margin(scn, ctrl, predicted_s=pred, **(sweep_kwargs or {}))
+    return ControllerStability(ctrl.name, ctrl.structure, m, ps, other, actuator_gain, ss,
+                               sweep, paper)

@@ -1,0 +1,114 @@
+"""``tdeadrc margins``: stability margins of a scenario's loops, with exact delays.
+
+``tdeadrc margins FILE.toml [--controller NAME] [--json] [--set KEY=VALUE] ...``
+prints, per controller, the allmargin-style summary of the loop broken at the plant input
+(:func:`tdeadrc.analysis.stability.analyse`); ``--json`` prints it as JSON (non-finite numbers as
+``null``).  A loop whose gain never crosses 0 dB has no phase or delay margin: that is
+reported as an error (exit status 2), like every bad input.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+from .main import UsageError, _add_scenario_args
+
+
+def register(subparsers) -> None:
+    """Add the ``margins`` sub-command to ``subparsers``."""
+    p = subparsers.add_parser(
+        "margins", help="gain, phase and delay margins and the Nyquist verdict of each "
+                        "controller's linearised loop (exact delays)")
+    _add_scenario_args(p)
+    p.add_argument("--controller", action="append", default=[], metavar="NAME",
+                   help="analyse only this controller (repeatable; default: all)")
+    p.add_argument("--json", action="store_true", help="print the results as JSON")
+    p.add_argument("--mode", choices=("continuous", "discrete"), default="continuous",
+                   help="time base of the linear model (default: continuous)")
+    p.add_argument("--break-at", dest="break_at", choices=("input", "output"),
+                   default="input", help="where the loop is broken (default: plant input)")
+    p.add_argument("--actuator-gain", dest="actuator_gain", default="1",
+                   metavar="G|hysteresis",
+                   help="actuator gain of the linear model: a number, or 'hysteresis' for "
+                        "the hysteresis' small-signal slope (default 1)")
+    p.add_argument("--simulate", action="store_true",
+                   help="also find the extra plant delay at which the simulation stops "
+                        "converging (bisection)")
+    p.set_defaults(func=run)
+
+
+def _gain(text: str, scn) -> float:
+    from ..analysis.freqresp import hysteresis_small_signal_gain
+
+    if text == "hysteresis":
+        return hysteresis_small_signal_gain(scn)
+    try:
+        g = float(text)
+    except ValueError:
+        raise UsageError(f"--actuator-gain = {text!r}: expected a number or 'hysteresis'"
+                         ) from None
+    if not math.isfinite(g) or g == 0.0:
+        raise UsageError(f"--actuator-gain = {text!r}: must be a finite, non-zero number")
+    return g
+
+
+def run(args) -> int:
+    """Handle ``tdeadrc margins``."""
+    from ..analysis.freqresp import LinearizationError
+    from ..analysis.margins import MarginError
+    from ..analysis.stability import analyse
+    from ..scenario.load import load_scenario
+
+    scn = load_scenario(args.scenario, args.overrides)
+    names = [c.name for c in scn.controllers]
+    for n in args.controller:
+        if n not in names:
+            raise UsageError(f"--controller {n!r}: no such controller in scenario "
+                             f"{scn.name!r} (have: {', '.join(names)})")
+    chosen = args.controller or names
+    gain = _gain(args.actuator_gain, scn)
+    out = []
+    for name in chosen:
+        try:
+            a = analyse(scn, name, mode=args.mode, actuator_gain=gain, at=args.break_at,
+                        discrete_check=False, small_signal=False,
+                        simulate_sweep=args.simulate)
+        except (LinearizationError, MarginError) as e:
+            raise UsageError(f"controller {name!r}: {e}") from None
+        m = a.margins
+        if m.gain_crossovers.size == 0:
+            lo, hi = m.omega_range
+            raise UsageError(f"controller {name!r}: the loop gain never crosses 0 dB between "
+                             f"{lo:.3g} and {hi:.4g} rad/s, so it has no phase or delay margin")
+        d = a.to_dict()
+        d["mode"] = args.mode
+        d["break_at"] = args.break_at
+        out.append(d)
+    if args.json:
+        print(json.dumps({"scenario": scn.name, "controllers": out}, indent=2,
+                         allow_nan=False))
+        return 0
+    print(f"{scn.name}: loop broken at the plant {args.break_at}, {args.mode} time, exact "
+          f"delays, actuator gain {gain:g}")
+    for d in out:
+        st = {True: "stable", False: "UNSTABLE", None: "undetermined"}[d["closed_loop_stable"]]
+        print(f"  {d['controller']}: Gm {_s(d['gain_margin_db'], 'dB')} @ "
+              f"{_s(d['phase_crossover_rad_s'], 'rad/s')}, Pm {_s(d['phase_margin_deg'], 'deg')}"
+              f" @ {_s(d['gain_crossover_rad_s'], 'rad/s')}, delay margin "
+              f"{_s(d['delay_margin_s'], 's')}; Nyquist N = {d['nyquist_encirclements']}, "
+              f"P = {d['open_loop_unstable_poles']} -> closed loop {st}")
+        ps = d["paper_style"]
+        print(f"    paper-style (closed loop r->y, not a stability margin): Gm "
+              f"{_s(ps['gain_margin_db'], 'dB')}, Pm {_s(ps['phase_margin_deg'], 'deg')}, "
+              f"DM {_s(ps['delay_margin_s'], 's')}")
+        if "simulated" in d:
+            print(f"    simulation stops converging at extra delay "
+                  f"{_s(d['simulated']['extra_delay_at_loss_s'], 's')}")
+        for note in d["notes"]:
+            print(f"    note: {note}")
+    return 0
+
+
+def _s(v, unit: str) -> str:
+    return "none" if v is None else f"{v:.4g} {unit}"

@@ -1,0 +1,136 @@
+"""Figures of the paper's experiments (matplotlib, written as PNG).
+
+Each function takes simulation results and a path, draws one figure in the layout of the
+paper's figure of the same number, and writes it atomically.  Colours are fixed per
+controller so that a reader can compare figures at a glance.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Mapping, Sequence
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from .files import save_figure  # noqa: E402
+
+COLORS = {"ADRC-DI": "#1f77b4", "TDE-ADRC": "#d62728", "PESO-ADRC": "#2ca02c",
+          "TDE-PESO-ADRC": "#9467bd", "LADRC": "#8c564b", "TDE-LADRC": "#e377c2"}
+STYLES = {"ADRC-DI": "--", "PESO-ADRC": "--"}
+DPI = 130
+
+
+def _style(ax, xlabel: str, ylabel: str) -> None:
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.grid(True, alpha=0.3)
+    ax.spines[["top", "right"]].set_visible(False)
+
+
+def _finish(fig, path: Path) -> Path:
+    fig.tight_layout()
+    out = save_figure(fig, path, dpi=DPI)
+    plt.close(fig)
+    return out
+
+
+def hysteresis_loop(v: np.ndarray, w: np.ndarray, path: Path, title: str) -> Path:
+    """Figure 1: hysteresis output ``w`` against input ``v``."""
+    fig, ax = plt.subplots(figsize=(5.2, 4.4))
+    ax.plot(v, w, color="#1f77b4", lw=1.6)
+    ax.axhline(0, color="k", lw=0.5)
+    ax.axvline(0, color="k", lw=0.5)
+    ax.set_title(title, fontsize=10)
+    _style(ax, "input v", "output w(v)")
+    return _finish(fig, path)
+
+
+def responses(results: Mapping[str, object], names: Sequence[str], path: Path, title: str,
+              zoom: tuple[float, float] | None = None, channel: str = "y",
+              ylabel: str = "output y") -> Path:
+    """Step responses (or another channel) of ``names`` against time, with the reference.
+
+    ``zoom = (t0, t1)`` adds an inset panel on that interval (as the paper's zoomed plots).
+    Controllers whose run diverged are drawn up to the divergence and labelled so.
+    """
+    ncols = 2 if zoom else 1
+    fig, axes = plt.subplots(1, ncols, figsize=(6.4 * ncols if ncols == 1 else 11.5, 4.2),
+                             squeeze=False)
+    for col, ax in enumerate(axes[0]):
+        first = None
+        for name in names:
+            res = results.get(name)
+            if res is None:
+                continue
+            first = first or res
+            t = res.t
+            sig = res.signals.get(channel)
+            if sig is None:
+                continue
+            label = name if res.stable else f"{name} (unstable at {res.diverged_at:.2f} s)"
+            if col == 1:
+                m = (t >= zoom[0]) & (t <= zoom[1])
+                t, sig = t[m], sig[m]
+            ax.plot(t, sig, STYLES.get(name, "-"), color=COLORS.get(name), lw=1.4, label=label)
+        if channel == "y" and first is not None:
+            ref_t = first.scenario.reference
+            t_end = first.scenario.simulation.t_final
+            lo, hi = (0, t_end) if col == 0 else zoom
+            ax.plot([max(lo, ref_t.t_start), hi], [ref_t.amplitude] * 2, ":", color="k", lw=1,
+                    label="reference")
+        _style(ax, "time (s)", ylabel)
+        if col == 1:
+            ax.set_title(f"zoom {zoom[0]:g}–{zoom[1]:g} s", fontsize=9)
+    axes[0][0].set_title(title, fontsize=10)
+    axes[0][0].legend(fontsize=8, loc="best")
+    return _finish(fig, path)
+
+
+def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path:
+    """Figures 14-15: responses of one controller for several plant delays ``tau_s``.
+
+    Left: the responses on the scale of the reference; right: the full range, so that a
+    run that oscillates or diverges is visible without flattening the others.
+    """
+    fig, axes = plt.subplots(1, 2, figsize=(12.0, 4.2))
+    cmap = plt.get_cmap("viridis")
+    taus = sorted(results)
+    first = results[taus[0]]
+    amp = first.scenario.reference.amplitude
+    for ax in axes:
+        for i, tau in enumerate(taus):
+            res = results[tau]
+            label = f"τs = {tau:.2f} s" + ("" if res.stable else " (unstable)")
+            ax.plot(res.t, res.y, color=cmap(i / max(1, len(taus) - 1)), lw=1.1, label=label)
+        ax.plot([0, first.scenario.simulation.t_final], [amp] * 2, ":", color="k", lw=1,
+                label="reference")
+        _style(ax, "time (s)", "output y")
+    lo, hi = sorted((-0.1 * amp, 1.8 * amp))
+    axes[0].set_ylim(lo, hi)
+    axes[0].set_title(title, fontsize=10)
+    axes[1].set_title("full range", fontsize=9)
+    axes[0].legend(fontsize=8, ncol=2, loc="lower right")
+    return _finish(fig, path)
+
+
+def comparison_bars(rows: Sequence[tuple[str, float | None, float | None]], path: Path,
+                    title: str) -> Path:
+    """Ours against the paper, one bar pair per table entry (relative difference on top)."""
+    labels = [r[0] for r in rows]
+    ours = np.array([np.nan if r[1] is None else r[1] for r in rows], dtype=float)
+    paper = np.array([np.nan if r[2] is None else r[2] for r in rows], dtype=float)
+    rel = (ours - paper) / np.abs(paper) * 100.0
+    fig, ax = plt.subplots(figsize=(max(6.0, 0.5 * len(rows) + 2), 4.0))
+    colors = ["#2ca02c" if abs(x) <= 5 else "#ff7f0e" if abs(x) <= 20 else "#d62728"
+              for x in np.nan_to_num(rel, nan=1e9)]
+    ax.bar(np.arange(len(rows)), np.nan_to_num(rel, nan=0.0), color=colors)
+    ax.axhspan(-5, 5, color="#2ca02c", alpha=0.08)
+    ax.axhline(0, color="k", lw=0.6)
+    ax.set_xticks(np.arange(len(rows)), labels, rotation=60, ha="right", fontsize=7)
+    ax.set_title(title, fontsize=10)
+    _style(ax, "", "ours vs paper (%)")
+    return _finish(fig, path)

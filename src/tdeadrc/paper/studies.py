@@ -1,0 +1,151 @@
+"""The study part of the reproduction report: the TDE sensitivity (η, L) and plant-delay
+robustness sweeps of the shipped ``study-*`` scenarios, as tidy CSV, figures and text."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Any, Callable, Mapping
+
+import numpy as np
+
+from ..output.files import save_figure
+from ..sim.batch import BatchResult
+from ..studies.sweep import STUDIES, SweepResult, sweep
+
+
+def _fmt(v: float | None) -> str:
+    from ..output.tables import fmt
+
+    return fmt(v)
+
+
+def report_part(out_dir: Path, progress: Callable[[str], None]):
+    """Run the shipped studies and describe them for the reproduction report.
+
+    Writes ``sweeps/<study>.csv`` and figures ``sweeps/<study>-*.png`` under ``out_dir``.
+
+    Returns
+    -------
+    tdeadrc.output.tables.ReportPart
+    """
+    import matplotlib.pyplot as plt
+
+    from ..output.tables import ReportPart, markdown_table
+    from ..scenario.load import load_scenario
+
+    out_dir = Path(out_dir)
+    sub = out_dir / "sweeps"
+    files: list[Path] = []
+    records: list[dict[str, Any]] = []
+    md: list[str] = []
+
+    # TDE sensitivity over (eta, L)
+    scn = load_scenario("study-tde-sensitivity")
+    res = sweep(scn, progress=progress)
+    files.append(res.to_csv(sub / f"{scn.name}.csv"))
+    fig = res.plot("itae", x="eta", y="L")
+    files.append(save_figure(fig, sub / f"{scn.name}-itae.png", dpi=120))
+    plt.close(fig)
+    md.append(f"### TDE sensitivity: η and L ({scn.name})\n\n{scn.description.strip()}\n")
+    md.append(f"![ITAE over (η, L)](sweeps/{scn.name}-itae.png)\n")
+    rows = []
+    for c in res.controllers:
+        b = res.batches[c]
+        itae = b.metric("itae")
+        ok = b.stable & np.isfinite(itae)
+        i = int(np.nanargmin(np.where(ok, itae, np.nan))) if ok.any() else None
+        ctrl = scn.controller(c)
+        own = _find(b, res, {"L": ctrl.tde.L, "eta": ctrl.tde.eta})
+        eta_max = _stable_eta_max(res, c)
+        rows.append([c, f"{ok.sum()}/{len(b)}",
+                     _fmt(float(itae[own[0]])) if own and ok[own[0]] else "–",
+                     "–" if i is None else f"{b.values[i, _col(res, 'eta')]:.3g}",
+                     "–" if i is None else f"{b.values[i, _col(res, 'L')]:.3g}",
+                     "–" if i is None else _fmt(float(itae[i])),
+                     f"{eta_max:.3g}" if eta_max is not None else "–"])
+        records.append({"experiment": scn.name, "study": scn.name, "controller": c,
+                        "runs": len(b),
+                        "stable": int(b.stable.sum()),
+                        "best_itae": None if i is None else float(itae[i]),
+                        "best_eta": None if i is None else float(b.values[i, _col(res, 'eta')]),
+                        "best_L": None if i is None else float(b.values[i, _col(res, 'L')])})
+    md.append(markdown_table(["controller", "stable runs", "ITAE at the paper's (η, L)",
+                              "best η", "best L [s]", "best ITAE",
+                              "largest η stable at every L"], rows))
+    md.append("")
+
+    # plant-delay robustness on a fine tau_s grid
+    scn = load_scenario("study-delay-robustness")
+    res = sweep(scn, progress=progress)
+    files.append(res.to_csv(sub / f"{scn.name}.csv"))
+    for metric in ("itae", "overshoot"):
+        if metric in res.metric_names:
+            fig = res.plot(metric)
+            files.append(save_figure(fig, sub / f"{scn.name}-{metric}.png", dpi=120))
+            plt.close(fig)
+    md.append(f"### Plant-delay robustness ({scn.name})\n\n{scn.description.strip()}\n")
+    md.append(f"![ITAE against τs](sweeps/{scn.name}-itae.png)\n")
+    rows = []
+    ax = res.axes[0]
+    for c in res.controllers:
+        b = res.batches[c]
+        taus = b.values[:, 0]
+        stable_all_below = None
+        for k in np.argsort(taus):
+            if not b.stable[k]:
+                break
+            stable_all_below = float(taus[k])
+        first_unstable = next((float(taus[k]) for k in np.argsort(taus) if not b.stable[k]),
+                              None)
+        # bounded is not enough: a sustained oscillation stays below the divergence bound
+        settles = b.stable & np.isfinite(b.metric("settling_time"))
+        settled_up_to = None
+        for k in np.argsort(taus):
+            if not settles[k]:
+                break
+            settled_up_to = float(taus[k])
+        nominal = _find(b, res, {ax.name: 0.1})
+        rows.append([c, f"{b.stable.sum()}/{len(b)}",
+                     "–" if stable_all_below is None else f"{stable_all_below:.3f}",
+                     "–" if first_unstable is None else f"{first_unstable:.3f}",
+                     "–" if settled_up_to is None else f"{settled_up_to:.3f}",
+                     _fmt(float(b.metric("itae")[nominal[0]])) if nominal else "–"])
+        records.append({"experiment": scn.name, "study": scn.name, "controller": c,
+                        "runs": len(b),
+                        "stable": int(b.stable.sum()), "stable_up_to_s": stable_all_below,
+                        "first_unstable_s": first_unstable,
+                        "settles_up_to_s": settled_up_to})
+    md.append(markdown_table(["controller", "stable runs",
+                              "bounded for every τs up to [s]", "first divergent τs [s]",
+                              "settles (2 % band) for every τs up to [s]",
+                              "ITAE at τs = 0.1 s"], rows))
+    md.append("\nτs is the plant's output delay before 20 s (1.2 τs after); the ESO's and "
+              "the predictor's design delay stays 0.1 s.  *Bounded* means the output never "
+              "left the divergence bound; a run can be bounded yet oscillate for good, "
+              "which the settling column shows.  CSV tables: "
+              + ", ".join(f"`sweeps/{s}.csv`" for s in STUDIES) + ".\n")
+    return ReportPart("Parameter studies", "\n".join(md), records, files)
+
+
+def _col(res: SweepResult, name: str) -> int:
+    return [a.name for a in res.axes].index(res.axis_name(name))
+
+
+def _find(b: BatchResult, res: SweepResult, point: Mapping[str, float]) -> list[int]:
+    sel = np.ones(len(b), dtype=bool)
+    for name, v in point.items():
+        sel &= np.isclose(b.values[:, _col(res, name)], v, rtol=1e-9, atol=0)
+    return np.flatnonzero(sel).tolist()
+
+
+def _stable_eta_max(res: SweepResult, controller: str) -> float | None:
+    b = res.batches[controller]
+    je = _col(res, "eta")
+    best = None
+    for eta in sorted(set(b.values[:, je])):
+        rows = b.values[:, je] == eta
+        if b.stable[rows].all():
+            best = float(eta)
+        else:
+            break
+    return best

@@ -1,0 +1,166 @@
+"""Scenarios as data: TOML files, the shipped paper experiments, and ``--set`` overrides.
+
+A scenario file is a TOML document that validates as :class:`tdeadrc.scenario.config.Scenario`.
+The experiments of the paper ship inside the package (``paper-4.1`` … ``paper-4.6``,
+``paper-fig1``); anywhere a file is accepted, one of these names is accepted too.
+"""
+
+from __future__ import annotations
+
+import copy
+import tomllib
+from importlib import resources
+from pathlib import Path
+from typing import Any, Iterable
+
+from .config import ConfigError, HysteresisLoop, Scenario, validate_scenario
+
+_PACKAGE_DIR = "shipped"
+
+
+def shipped_names() -> list[str]:
+    """Names of the scenarios shipped with the package, sorted."""
+    root = resources.files("tdeadrc.scenario").joinpath(_PACKAGE_DIR)
+    return sorted(p.name[:-5] for p in root.iterdir() if p.name.endswith(".toml"))
+
+
+def _shipped_text(name: str) -> str:
+    return resources.files("tdeadrc.scenario").joinpath(_PACKAGE_DIR, f"{name}.toml").read_text("utf-8")
+
+
+def read_raw(source: str | Path) -> tuple[dict, str]:
+    """Raw mapping of a scenario file or shipped name, and a label for messages."""
+    src = str(source)
+    if src in shipped_names():
+        text, label = _shipped_text(src), src
+    else:
+        path = Path(src)
+        if not path.is_file():
+            raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario "
+                              f"(shipped: {', '.join(shipped_names())})")
+        text, label = path.read_text("utf-8"), str(path)
+    try:
+        return tomllib.loads(text), label
+    except tomllib.TOMLDecodeError as e:
+        raise ConfigError(f"invalid scenario {label}: TOML syntax error: {e}") from None
+
+
+def parse_value(text: str) -> Any:
+    """A ``--set`` value: any TOML value (``0.2``, ``true``, ``[1, 2]``, ``"x"``), else a string."""
+    try:
+        return tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        return text
+
+
+def apply_override(data: dict, assignment: str) -> None:
+    """Apply ``key.path=value`` (a ``--set`` argument) to a raw scenario mapping, in place.
+
+    The value is parsed by :func:`parse_value`; the path as in :func:`set_path`.
+    """
+    if "=" not in assignment:
+        raise ConfigError(f"--set {assignment!r}: expected key.path=value")
+    path, _, value = assignment.partition("=")
+    set_path(data, path.strip(), parse_value(value.strip()))
+
+
+def set_path(data: dict, path: str, value: Any) -> None:
+    """Set the field at dotted ``path`` of a raw scenario mapping to ``value``, in place.
+
+    A path segment that meets a list selects an element by index or, for lists of tables
+    such as ``controllers``, by the element's ``name`` or ``structure``:
+    ``controllers.TDE-ADRC.tde.eta``.  Missing tables are created, so a misspelt key
+    reaches validation and is reported there as unknown.
+    """
+    keys = [k for k in path.split(".") if k]
+    if not keys:
+        raise ConfigError(f"--set {path!r}: empty key path")
+    node: Any = data
+    for i, key in enumerate(keys[:-1]):
+        node = _child(node, key, keys[: i + 1], create=True)
+    last = keys[-1]
+    if isinstance(node, list):
+        node[_index(node, last, keys)] = value
+    elif isinstance(node, dict):
+        node[last] = value
+    else:
+        raise ConfigError(f"--set {path}: {keys[-2]!r} is a value, not a table")
+
+
+def list_index(items: list, key: str, where: str) -> int:
+    """Position of ``key`` in a list of tables: an index, or an element's name/structure.
+
+    Works on raw mappings and on validated models alike.  ``where`` names the path for
+    the error message.
+    """
+    if key.lstrip("-").isdigit():
+        i = int(key)
+        if -len(items) <= i < len(items):
+            return i % len(items)
+    for i, item in enumerate(items):
+        get = item.get if isinstance(item, dict) else (lambda k, it=item: getattr(it, k, None))
+        if key in (get("name"), get("structure")):
+            return i
+    raise ConfigError(f"{where}: no element {key!r} in this list ({len(items)} elements)")
+
+
+def _index(lst: list, key: str, keys: list[str]) -> int:
+    return list_index(lst, key, f"--set {'.'.join(keys)}")
+
+
+def _child(node: Any, key: str, keys: list[str], create: bool) -> Any:
+    if isinstance(node, list):
+        return node[_index(node, key, keys)]
+    if not isinstance(node, dict):
+        raise ConfigError(f"--set {'.'.join(keys)}: {keys[-2] if len(keys) > 1 else key!r} "
+                          "is a value, not a table")
+    if key not in node and create:
+        node[key] = {}
+    return node[key]
+
+
+def load_scenario(source: str | Path | dict, overrides: Iterable[str] = ()
+                  ) -> Scenario | HysteresisLoop:
+    """Load, override and validate a scenario.
+
+    Parameters
+    ----------
+    source : str, Path or dict
+        A TOML file, a shipped scenario name (``paper-4.1`` …) or a raw mapping.
+    overrides : iterable of str
+        ``key.path=value`` assignments applied before validation.
+
+    Raises
+    ------
+    ConfigError
+        With one line per problem, naming the key, the value and the rule.
+    """
+    if isinstance(source, dict):
+        data, label = copy.deepcopy(source), "(mapping)"
+    else:
+        data, label = read_raw(source)
+    for ov in overrides:
+        apply_override(data, ov)
+    return validate_scenario(data, label)
+
+
+def describe_shipped() -> list[tuple[str, str]]:
+    """``(name, one-line description)`` of each shipped scenario."""
+    out = []
+    for name in shipped_names():
+        data = tomllib.loads(_shipped_text(name))
+        out.append((name, str(data.get("description", "")).strip().splitlines()[0]
+                    if data.get("description") else ""))
+    return out
+
+
+def with_values(scn: Scenario, assignments: dict[str, Any]) -> Scenario:
+    """A copy of ``scn`` with dotted-path fields set (validated like a file).
+
+    ``assignments`` maps paths as accepted by :func:`set_path`
+    (``"plant.output_delay"``, ``"controllers.TDE-ADRC.tde.eta"``) to values.
+    """
+    data = scn.model_dump(mode="python")
+    for path, value in assignments.items():
+        set_path(data, path, value)
+    return validate_scenario(data, scn.name)

@@ -1,0 +1,459 @@
+"""Batch simulation: many parameter sets of one scenario in one parallel kernel call.
+
+:func:`simulate_batch` runs ``B`` variants of a scenario's controller, each variant
+being the scenario with some numeric fields changed (gains, η, L, ωe, plant delay,
+hysteresis, disturbance amplitude …; see :mod:`tdeadrc.scenario.fields`).  Each variant is
+compiled by :func:`tdeadrc.sim.build.compile_run`, exactly as a single run is, and the
+compiled kernel :func:`_batch_kernel` runs the closed loop :func:`tdeadrc.sim.loop.run_loop`
+and the indices :func:`tdeadrc.sim.metrics.metric_vector` for all of them inside a numba
+``prange``, so a batch gives, bit for bit, what running each variant alone gives.
+
+Preparation (Python side, :mod:`tdeadrc.sim.batchprep`)
+-----------------------------------------------------------
+*Slow path*: the raw mapping of the scenario is copied with the fields set, validated
+(pydantic) and compiled.  About 0.2–0.3 ms per set.
+
+*Fast path*: fields that only move entries of the packed vectors ``fp``/``ip``
+(:data:`FAST_FIELDS`: NLSEF, ESO and law gains, TD, η and L of the TDE, saturation
+limits, hysteresis parameters, the state-dependent disturbance gains, the divergence
+bound) are patched into a copy of the base run's vectors after validating only the block
+that owns them.  A set that also changes slow fields is compiled once per distinct
+combination of its slow values, and its fast fields are patched on top.  Tests check that
+both paths give identical kernel inputs and results.
+
+Kernel inputs
+-------------
+``fp`` and ``ip`` are stacked per set, shape ``(B, NF)`` and ``(B, NI)``.  Every other
+array of :meth:`~tdeadrc.sim.build.CompiledRun.kernel_args` (plant segments, predictor
+matrices, reference and disturbance samples) and the overshoot windows are
+*deduplicated*: each distinct array is stored once in a stack ``(U, ...)`` and an index
+matrix ``idx[set, argument]`` points each set at its copy.  Arrays of different shapes
+(a different number of plant segments or predictor states, another run length) cannot
+share a stack, so sets are grouped by the shapes of their arrays and each group is one
+kernel call.
+
+Unstable or invalid sets
+------------------------
+A run whose output leaves the divergence bound is a result: ``stable`` is ``False``,
+its metrics are ``NaN`` and ``steps`` tells where it stopped.  A set that fails
+validation or compilation raises :class:`~tdeadrc.scenario.config.ConfigError` before any run
+starts, or, with ``on_invalid="mark"`` (what tuning uses), is reported with
+``valid = False`` and its message in ``errors``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import threading
+from dataclasses import dataclass, field
+from typing import Any, Mapping, Sequence
+
+import numba
+import numpy as np
+from numba import prange
+
+from ..scenario.config import ConfigError, Controller, Scenario
+from ..scenario.fields import resolve_field
+from . import loop
+from .batchprep import _NA, ARRAY_ARGS, FAST_FIELDS, Prepared, prepare
+from .build import time_grid
+from .executor import get_executor
+from .metrics import BASE_METRICS, metric_vector
+from .timeresp import _controller
+
+# GNU OpenMP (numba's default threading layer here) keeps its threads spinning for a while
+# after each parallel region; between two batches they would then compete with the Python
+# side (validation, SciPy's matrix exponentials of the next batch) for the same cores,
+# which made a one-set batch 2.5x slower.  Passive waiting costs microseconds per launch.
+# Only a default: a value the user set is kept, and it takes effect only if OpenMP has
+# not been started yet in this process.
+os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+
+# ---- compiled batch kernel --------------------------------------------------------------
+
+# one launch at a time per process: two concurrent parallel kernels (threads of a Dask
+# worker, or a user's own threads) would only oversubscribe the cores
+_KERNEL_LOCK = threading.Lock()
+
+
+# The single-run path compiles ``run_loop`` as its own entry point, with its blocks inlined
+# into it.  Calling it from this ordinary (non-parallel) function compiles it the same way
+# and keeps its body out of the parallel region, where numba's parfor passes would
+# otherwise re-analyse the whole loop (a 30 s compilation) for nothing.  The error model
+# matches :data:`tdeadrc._jit.jit`'s, since inlined code is lowered with the caller's.
+@numba.njit(cache=True, nogil=True, error_model="numpy")
+def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
+             P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec, windows, m, out):
+    """One closed loop and its indices; returns the completed step count."""
+    d = loop.run_loop(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
+                      P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec)
+    if d == ip[loop.I_N]:
+        metric_vector(y, ref, fp[loop.F_DT], m, windows, out)
+    else:
+        for j in range(out.shape[0]):
+            out[j] = np.nan
+    return d
+
+
+@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
+def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
+                  P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, windows, msets,
+                  keep_y, y_keep, keep_rec, rec_keep, done, metrics, lanes):
+    """Run ``fp.shape[0]`` closed loops in parallel and measure each.
+
+    Set ``i`` reads ``fp[i]``, ``ip[i]`` and, for array argument ``a``, its copy
+    ``stack_a[idx[i, a]]``.  ``msets[i]`` holds the metric settings (layout
+    ``tdeadrc.sim.metrics.M_*``).  Writes the completed step count to ``done[i]`` and the
+    indices to ``metrics[i]`` (``NaN`` when the run did not complete).  With ``keep_y``
+    the output goes to ``y_keep[i]``; with ``keep_rec`` every channel to ``rec_keep[i]``.
+    ``lanes`` is how many interleaved groups of sets share the threads (a few per thread).
+    """
+    B = fp.shape[0]
+    # Sets are dealt to a few lanes per thread; each lane allocates its output buffer once,
+    # because a fresh 20,000-sample buffer per run costs page faults on every run.
+    lanes = max(1, min(B, lanes))
+    n_max = 0
+    for i in range(B):
+        n_max = max(n_max, ip[i, loop.I_N])
+    for lane in prange(lanes):
+        scratch = np.zeros(0 if keep_y else n_max)
+        no_rec = np.zeros((0, loop.NREC))
+        for i in range(lane, B, lanes):
+            N = ip[i, loop.I_N]
+            y = y_keep[i] if keep_y else scratch[:N]
+            rec = rec_keep[i] if keep_rec else no_rec
+            a = idx[i]
+            done[i] = _run_one(fp[i], ip[i], seg_start[a[0]], seg_Ad[a[1]], seg_Bd[a[2]],
+                               seg_Ed[a[3]], seg_C[a[4]], seg_nin[a[5]], seg_nout[a[6]],
+                               P_Phi[a[7]], P_Gu[a[8]], P_Gi[a[9]], P_c[a[10]], P_g[a[11]],
+                               ref[a[12]], d_in[a[13]], d_out[a[14]], y, rec,
+                               windows[a[15]], msets[i], metrics[i])
+
+
+# ---- running -----------------------------------------------------------------------------
+
+def _groups(prep: Prepared) -> dict[tuple, np.ndarray]:
+    """Set indices grouped by the shapes of their arrays (one kernel call per group)."""
+    shapes = [[v.shape for v in var] for var in prep.variants]
+    out: dict[tuple, list[int]] = {}
+    for i in range(prep.idx.shape[0]):
+        key = tuple(shapes[a][prep.idx[i, a]] for a in range(_NA))
+        out.setdefault(key, []).append(i)
+    return {k: np.array(v, dtype=np.int64) for k, v in out.items()}
+
+
+def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """Run prepared sets through :func:`_batch_kernel`.
+
+    Returns ``(done, metrics, y, rec)``: completed steps ``(B,)``, indices ``(B, M)``
+    (``NaN`` if not completed or undefined) and, if kept, outputs ``(B, N)`` and every
+    channel ``(B, N, NREC)``.
+    """
+    B = prep.fp.shape[0]
+    M = len(BASE_METRICS) + len(prep.window_names)
+    done = np.zeros(B, dtype=np.int64)
+    metrics = np.full((B, M), np.nan)
+    keep_y = keep in ("y", "all")
+    keep_rec = keep == "all"
+    if (keep_y or keep_rec) and B and prep.n_steps is None:
+        raise ConfigError("keeping trajectories needs one run length for every set")
+    N = prep.n_steps or 0
+    y_all = np.zeros((B, N)) if keep_y else None
+    rec_all = np.zeros((B, N, loop.NREC)) if keep_rec else None
+    if B == 0:
+        return done, metrics, y_all, rec_all
+    with _KERNEL_LOCK:
+        old_threads = numba.get_num_threads()
+        if threads is not None:
+            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
+        old_chunk = numba.get_parallel_chunksize()
+        # hand out one set at a time: runs that diverge early finish early
+        numba.set_parallel_chunksize(1)
+        try:
+            for sel in _groups(prep).values():
+                stacks = []
+                idx = np.empty((sel.shape[0], _NA), dtype=np.int64)
+                for a in range(_NA):
+                    used, inv = np.unique(prep.idx[sel, a], return_inverse=True)
+                    stacks.append(np.ascontiguousarray(
+                        np.stack([prep.variants[a][u] for u in used])))
+                    idx[:, a] = inv
+                g_done = np.zeros(sel.shape[0], dtype=np.int64)
+                g_met = np.empty((sel.shape[0], M))
+                y_g = (np.zeros((sel.shape[0], N)) if keep_y else np.zeros((0, 0)))
+                r_g = (np.zeros((sel.shape[0], N, loop.NREC)) if keep_rec
+                       else np.zeros((0, 0, loop.NREC)))
+                _batch_kernel(np.ascontiguousarray(prep.fp[sel]),
+                              np.ascontiguousarray(prep.ip[sel]), idx, *stacks,
+                              np.ascontiguousarray(prep.msets[sel]), keep_y, y_g, keep_rec,
+                              r_g, g_done, g_met, 4 * numba.get_num_threads())
+                done[sel] = g_done
+                metrics[sel] = g_met
+                if keep_y:
+                    y_all[sel] = y_g
+                if keep_rec:
+                    rec_all[sel] = r_g
+        finally:
+            numba.set_parallel_chunksize(old_chunk)
+            if threads is not None:
+                # only when changed: resetting the count makes the next launch rebuild
+                # the thread team (milliseconds per call)
+                numba.set_num_threads(old_threads)
+    return done, metrics, y_all, rec_all
+
+
+# ---- public API --------------------------------------------------------------------------
+
+@dataclass
+class BatchResult:
+    """Outcome of :func:`simulate_batch`, one row per parameter set (in input order).
+
+    Attributes
+    ----------
+    fields : tuple of str
+        The varied fields, as given.
+    paths : tuple of str
+        Their dotted paths (aliases expanded).
+    values : ndarray, shape (B, P)
+        The parameter sets.
+    valid : ndarray of bool, shape (B,)
+        ``False`` for a set that failed validation or compilation (``on_invalid="mark"``).
+    stable : ndarray of bool, shape (B,)
+        The run completed without leaving the divergence bound.
+    steps : ndarray of int, shape (B,)
+        Completed steps (``n_steps`` when stable; ``-1`` for an invalid set).
+    metric_names : tuple of str
+        :data:`tdeadrc.sim.metrics.BASE_METRICS` followed by the overshoot windows.
+    metrics : ndarray, shape (B, M)
+        The indices; ``NaN`` for unstable or invalid sets and for a level never reached.
+    dt : float
+        Simulation step [s].
+    n_steps : int or None
+        Samples per run when every set has the same length.
+    y : ndarray, shape (B, N), optional
+        Measured outputs (``keep="y"`` or ``"all"``); zero after divergence.
+    signals : ndarray, shape (B, N, NREC), optional
+        Every channel of :data:`tdeadrc.sim.loop.CHANNELS` (``keep="all"``).
+    errors : dict
+        Set index → message for invalid sets.
+    """
+
+    fields: tuple[str, ...]
+    paths: tuple[str, ...]
+    values: np.ndarray
+    valid: np.ndarray
+    stable: np.ndarray
+    steps: np.ndarray
+    metric_names: tuple[str, ...]
+    metrics: np.ndarray
+    dt: float
+    n_steps: int | None
+    y: np.ndarray | None = None
+    signals: np.ndarray | None = None
+    errors: dict[int, str] = field(default_factory=dict)
+
+    def __len__(self) -> int:
+        return self.values.shape[0]
+
+    def metric(self, name: str) -> np.ndarray:
+        """Column ``name`` of :attr:`metrics`, shape ``(B,)``."""
+        try:
+            return self.metrics[:, self.metric_names.index(name)]
+        except ValueError:
+            raise KeyError(f"no metric {name!r}; have {list(self.metric_names)}") from None
+
+    @property
+    def diverged_at(self) -> np.ndarray:
+        """Time of divergence [s] (``NaN`` for stable or invalid sets)."""
+        out = np.where(self.valid & ~self.stable, self.steps * self.dt, np.nan)
+        return out
+
+    def metrics_dict(self, i: int) -> dict[str, float | None]:
+        """Set ``i``'s indices as :attr:`tdeadrc.sim.timeresp.Result.metrics` gives them."""
+        return {n: (None if not math.isfinite(v) else float(v))
+                for n, v in zip(self.metric_names, self.metrics[i])}
+
+    def t(self) -> np.ndarray:
+        """Sample instants [s] of the kept trajectories."""
+        return np.arange(self.n_steps or 0) * self.dt
+
+    @classmethod
+    def concat(cls, parts: Sequence["BatchResult"]) -> "BatchResult":
+        """Join results of consecutive chunks (in order)."""
+        first = parts[0]
+        errors: dict[int, str] = {}
+        offset = 0
+        for p in parts:
+            errors.update({offset + k: v for k, v in p.errors.items()})
+            offset += len(p)
+        lengths = {p.n_steps for p in parts if len(p)}
+        return cls(
+            fields=first.fields, paths=first.paths,
+            values=np.concatenate([p.values for p in parts]),
+            valid=np.concatenate([p.valid for p in parts]),
+            stable=np.concatenate([p.stable for p in parts]),
+            steps=np.concatenate([p.steps for p in parts]),
+            metric_names=first.metric_names,
+            metrics=np.concatenate([p.metrics for p in parts]),
+            dt=first.dt, n_steps=lengths.pop() if len(lengths) == 1 else None,
+            y=None if first.y is None else np.concatenate([p.y for p in parts]),
+            signals=None if first.signals is None else np.concatenate(
+                [p.signals for p in parts]),
+            errors=errors)
+
+
+def _as_table(params: Mapping[str, Sequence[float]] | None, fields: Sequence[str] | None,
+              values: Any) -> tuple[list[str], np.ndarray]:
+    if params is not None:
+        if fields is not None or values is not None:
+            raise TypeError("give params, or fields and values, not both")
+        names = list(params)
+        cols = [np.asarray(params[n], dtype=float).reshape(-1) for n in names]
+        lengths = {c.shape[0] for c in cols}
+        if len(lengths) > 1:
+            raise ConfigError(f"the parameter columns have different lengths "
+                              f"({dict(zip(names, (c.shape[0] for c in cols)))})")
+        n = lengths.pop() if lengths else 0
+        table = np.column_stack(cols) if cols else np.zeros((n, 0))
+        return names, table.reshape(n, len(names))
+    names = list(fields or [])
+    table = np.asarray(values if values is not None else np.zeros((0, len(names))),
+                       dtype=float)
+    if table.ndim == 1:
+        table = table.reshape(-1, len(names)) if names else table.reshape(-1, 0)
+    if table.ndim != 2 or table.shape[1] != len(names):
+        raise ConfigError(f"values must have shape (sets, {len(names)}), got {table.shape}")
+    return names, table
+
+
+def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.ndarray,
+              keep: str = "none", on_invalid: str = "raise", fast: bool = True,
+              threads: int | None = None, offset: int = 0) -> BatchResult:
+    """Run one chunk of a batch in this process (the unit of work sent to an executor).
+
+    ``offset`` is the index of the chunk's first set in the whole batch (for messages).
+    """
+    ctrl = scn.controller(controller)
+    refs = [resolve_field(scn, ctrl, n) for n in names]
+    prep, valid, errors = prepare(scn, ctrl, refs, values, on_invalid, fast, offset)
+    done, met, y, rec = run_prepared(prep, keep, threads)
+    B = values.shape[0]
+    steps = np.full(B, -1, dtype=np.int64)
+    metrics = np.full((B, met.shape[1]), np.nan)
+    steps[valid] = done
+    metrics[valid] = met
+    n_steps = prep.n_steps
+    if n_steps is None:
+        n_steps = int(round(scn.simulation.t_final / scn.simulation.dt)) + 1 if not (
+            valid.any()) else None
+    stable = np.zeros(B, dtype=bool)
+    if valid.any():
+        stable[valid] = done == prep.ip[:, loop.I_N]
+    y_full = rec_full = None
+    if y is not None:
+        y_full = np.zeros((B, y.shape[1]))
+        y_full[valid] = y
+    if rec is not None:
+        rec_full = np.zeros((B,) + rec.shape[1:])
+        rec_full[valid] = rec
+    return BatchResult(tuple(names), tuple(r.path for r in refs), values, valid, stable,
+                       steps, BASE_METRICS + prep.window_names, metrics, prep.dt, n_steps,
+                       y_full, rec_full, errors)
+
+
+def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | None = None,
+                   *, fields: Sequence[str] | None = None, values: Any = None,
+                   controller: str | Controller | None = None, keep: str = "none",
+                   on_invalid: str = "raise", executor: Any = None,
+                   chunk_size: int | None = None, threads: int | None = None,
+                   fast: bool = True) -> BatchResult:
+    """Simulate many parameter sets of one controller in parallel.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated base scenario.
+    params : mapping of str to array-like, optional
+        Field name (alias or dotted path, see :mod:`tdeadrc.scenario.fields`) → one value per set.
+    fields, values : optional
+        Alternative to ``params``: field names and a ``(sets, fields)`` array.
+    controller : str or Controller, optional
+        Controller under study (may be omitted when the scenario has one).
+    keep : {"none", "y", "all"}
+        Keep no trajectories (default), the measured output, or every channel.  Memory is
+        ``8 B × sets × samples`` for ``"y"`` and 11× that for ``"all"``.
+    on_invalid : {"raise", "mark"}
+        What to do with a set that fails validation or compilation.
+    executor : optional
+        ``None``/``"local"`` (this machine's cores), a ``dask.distributed.Client``, a
+        scheduler address ``"tcp://host:port"`` or an executor of
+        :mod:`tdeadrc.sim.executor`.
+    chunk_size : int, optional
+        Sets per task on a Dask cluster (default: about four tasks per worker).
+    threads : int, optional
+        Numba threads for the kernel (default: all cores).
+    fast : bool
+        Patch :data:`FAST_FIELDS` directly instead of compiling every set.
+
+    Returns
+    -------
+    BatchResult
+        Identical, set by set, to :func:`tdeadrc.simulate` on each variant.
+
+    Raises
+    ------
+    ConfigError
+        Unknown or non-numeric field, or (``on_invalid="raise"``) a set that does not
+        validate, before any run starts.
+    """
+    if keep not in ("none", "y", "all"):
+        raise ConfigError(f"keep = {keep!r}: must be 'none', 'y' or 'all'")
+    if on_invalid not in ("raise", "mark"):
+        raise ConfigError(f"on_invalid = {on_invalid!r}: must be 'raise' or 'mark'")
+    ctrl = _controller(scenario, controller)
+    if not any(c is ctrl for c in scenario.controllers):
+        scenario = scenario.model_copy(update={"controllers": [ctrl]})
+        ctrl = scenario.controllers[0]
+    names, table = _as_table(params, fields, values)
+    for n in names:
+        resolve_field(scenario, ctrl, n)          # refuse bad names before any work
+    with get_executor(executor) as ex:
+        return run_batch(ex, scenario, ctrl.name, names, table, keep=keep,
+                         on_invalid=on_invalid, fast=fast, threads=threads,
+                         chunk_size=chunk_size)
+
+
+def run_batch(ex, scn: Scenario, controller: str, names: Sequence[str], values: np.ndarray,
+              *, keep: str = "none", on_invalid: str = "raise", fast: bool = True,
+              threads: int | None = None, chunk_size: int | None = None) -> BatchResult:
+    """Run a batch on executor ``ex`` (:mod:`tdeadrc.sim.executor`): cut into the chunks
+    it asks for, each run by :func:`run_chunk`, joined in order."""
+    parts = ex.chunks(values.shape[0], chunk_size)
+    results = ex.map(run_chunk, scn, [(controller, list(names), np.ascontiguousarray(values[s]),
+                                      keep, on_invalid, fast, threads, s.start)
+                                     for s in parts])
+    return results[0] if len(results) == 1 else BatchResult.concat(results)
+
+
+def kernel_inputs(scenario: Scenario, controller: str | Controller | None,
+                  params: Mapping[str, Sequence[float]], fast: bool = True
+                  ) -> list[tuple[np.ndarray, ...]]:
+    """Per-set kernel inputs ``(fp, ip, arrays...)`` as the batch would feed them.
+
+    For checking that the fast path and full compilation agree; not needed to run.
+    """
+    ctrl = _controller(scenario, controller)
+    names, table = _as_table(params, None, None)
+    refs = [resolve_field(scenario, ctrl, n) for n in names]
+    prep, _, _ = prepare(scenario, ctrl, refs, table, "raise", fast)
+    out = []
+    for i in range(prep.fp.shape[0]):
+        arrays = tuple(prep.variants[a][prep.idx[i, a]] for a in range(_NA))
+        out.append((prep.fp[i], prep.ip[i], prep.msets[i]) + arrays)
+    return out
+
+
+__all__ = ["ARRAY_ARGS", "BatchResult", "FAST_FIELDS", "kernel_inputs", "prepare",
+           "run_batch", "run_chunk", "run_prepared", "simulate_batch", "time_grid"]

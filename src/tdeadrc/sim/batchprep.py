@@ -1,0 +1,365 @@
+"""Preparing a batch: from parameter sets to stacked kernel inputs.
+
+*Slow path*: the raw mapping of the scenario is copied with the fields set, validated
+(pydantic) and compiled by :func:`tdeadrc.sim.build.compile_run`, exactly as a single run.
+*Fast path*: fields that only move entries of the packed vectors ``fp``/``ip``
+(:data:`FAST_FIELDS`) are patched into a copy of the base run's vectors after validating
+only the block that owns them.  Every other kernel array is deduplicated into stacks with an
+index matrix (see :mod:`tdeadrc.sim.batch`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any, Sequence
+
+import numpy as np
+from pydantic import ValidationError
+
+from ..blocks import tde as tde_mod
+from ..blocks.delay import DelayError, delay_samples
+from ..scenario.config import (
+    ESO,
+    NLSEF,
+    TD,
+    TDE,
+    ConfigError,
+    Controller,
+    Eq26,
+    Hysteresis,
+    Law,
+    Saturation,
+    Scenario,
+    Simulation,
+    format_errors,
+    validate_scenario,
+)
+from ..scenario.fields import FieldRef, set_raw
+from . import loop
+from .build import CompiledRun, CompileError, compile_run
+from .metrics import NM
+
+#: positions of the deduplicated arrays in the index matrix (kernel_args order, then windows)
+ARRAY_ARGS = ("seg_start", "seg_Ad", "seg_Bd", "seg_Ed", "seg_C", "seg_nin", "seg_nout",
+              "P_Phi", "P_Gu", "P_Gi", "P_c", "P_g", "ref", "d_in", "d_out", "windows")
+_NA = len(ARRAY_ARGS)
+
+def _arrays_of(run: CompiledRun) -> tuple[np.ndarray, ...]:
+    args = run.kernel_args()
+    return tuple(args[2:]) + (np.ascontiguousarray(run.windows, dtype=float),)
+
+
+# ---- fast path ---------------------------------------------------------------------------
+
+def _pack_td(m: TD, fp, ip, ctx) -> None:
+    fp[loop.F_R0] = m.r0
+    fp[loop.F_H0] = m.h0
+
+
+def _pack_nlsef(m: NLSEF, fp, ip, ctx) -> None:
+    kp, kd = m.pd_gains()
+    fp[loop.F_C] = m.c
+    fp[loop.F_R] = m.r
+    fp[loop.F_H1] = m.h1
+    fp[loop.F_KP] = kp
+    fp[loop.F_KD] = kd
+
+
+def _pack_eso(m: ESO, fp, ip, ctx) -> None:
+    b01, b02, b03, a2, a3 = m.gains()
+    fp[loop.F_B01], fp[loop.F_B02], fp[loop.F_B03] = b01, b02, b03
+    fp[loop.F_A2], fp[loop.F_A3] = a2, a3
+    fp[loop.F_DELTA] = m.delta
+    fp[loop.F_B0] = m.b0
+    nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
+    ip[loop.I_ND] = nd
+    ip[loop.I_NP] = nd
+
+
+def _pack_law(m: Law, fp, ip, ctx) -> None:
+    fp[loop.F_G0] = m.g0
+    fp[loop.F_B0DC] = m.b0dc
+
+
+def _pack_tde(m: TDE, fp, ip, ctx) -> None:
+    fp[loop.F_ETA] = m.eta
+    if ctx.uses_tde:
+        nL = delay_samples(m.L, ctx.dt, "tde.L", ctx.rounding)
+        if m.kind == "classical" and nL < 1:
+            raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
+                               "recursive and needs L >= one step")
+        ip[loop.I_NL] = nL
+        ip[loop.I_TDE] = tde_mod.PAPER if m.kind == "paper" else tde_mod.CLASSICAL
+
+
+def _pack_sat(m: Saturation, fp, ip, ctx) -> None:
+    fp[loop.F_UMIN] = m.u_min
+    fp[loop.F_UMAX] = m.u_max
+
+
+def _pack_hyst(m: Hysteresis, fp, ip, ctx) -> None:
+    fp[loop.F_GAMMA], fp[loop.F_ALPHA], fp[loop.F_BETA] = m.gamma, m.alpha, m.beta
+
+
+def _pack_eq26(m: Eq26, fp, ip, ctx) -> None:
+    fp[loop.F_DEXP] = m.exp_cos_gain
+    fp[loop.F_DU] = m.control_gain
+
+
+def _pack_sim(m: Simulation, fp, ip, ctx) -> None:
+    fp[loop.F_BOUND] = m.divergence_bound
+
+
+#: block → (model class, packer, fields the packer may take from a changed block)
+_FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
+    ("td",): (TD, _pack_td, ("r0", "h0")),
+    ("nlsef",): (NLSEF, _pack_nlsef, ("c", "h1", "r", "kp", "kd", "omega_c")),
+    ("eso",): (ESO, _pack_eso, ("beta01", "beta02", "beta03", "a2", "a3", "delta", "omega_o",
+                                "b0", "design_delay")),
+    ("law",): (Law, _pack_law, ("g0", "b0dc")),
+    ("tde",): (TDE, _pack_tde, ("eta", "L")),
+    ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max")),
+    ("hysteresis",): (Hysteresis, _pack_hyst, ("gamma", "alpha", "beta")),
+    ("disturbance", "eq26"): (Eq26, _pack_eq26, ("exp_cos_gain", "control_gain")),
+    ("simulation",): (Simulation, _pack_sim, ("divergence_bound",)),
+}
+
+#: dotted paths the fast path patches directly (controller blocks relative to the
+#: controller under study); any other numeric field takes the slow path
+FAST_FIELDS: tuple[str, ...] = tuple(".".join(b + (f,)) for b, (_, _, fs) in _FAST_BLOCKS.items()
+                                     for f in fs)
+
+
+def _fast_block(ref: FieldRef, ctrl: Controller) -> tuple[str, ...] | None:
+    """The block the fast path patches for ``ref``, or ``None`` if it needs the slow path."""
+    if ref.controller_block is not None:
+        block, name = ref.controller_block
+        if ctrl.uses_predictor and ctrl.espo.kind == "model_free" and (block, name) == (
+                "eso", "b0"):
+            return None          # the model-free predictor's matrices depend on b0
+        key: tuple[str, ...] = (block,)
+    elif ref.scenario_block is not None:
+        key, name = ref.scenario_block[:-1], ref.scenario_block[-1]
+    else:
+        return None
+    spec = _FAST_BLOCKS.get(key)
+    if spec is None or name not in spec[2]:
+        return None
+    return key
+
+
+def _block_errors(err: ValidationError, key: tuple[str, ...]) -> str:
+    prefix = ".".join(key)
+    lines = []
+    for ln in format_errors(err, "").splitlines()[1:]:
+        ln = ln.strip()
+        lines.append(prefix + (ln[len("(top level)"):] if ln.startswith("(top level)")
+                               else "." + ln))
+    return "; ".join(lines)
+
+
+@dataclass
+class _Ctx:
+    dt: float
+    rounding: str
+    uses_tde: bool
+
+
+def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
+    node: Any = ctrl if key[0] in ("td", "nlsef", "eso", "law", "tde", "saturation") else scn
+    for k in key:
+        node = getattr(node, k)
+    return node
+
+
+# ---- preparation -------------------------------------------------------------------------
+
+# Compiled base runs of recent (scenario, controller) pairs.  Tuning sends the same scenario
+# every generation; compiling it once saves the matrix exponentials (and the BLAS worker
+# threads they wake, which then spin on the cores the kernel needs for ~0.1 s).  An entry
+# holds the scenario itself (so its id cannot be reused) and its dump (so a scenario
+# changed in place since is compiled again).
+_BASE_CACHE: dict[tuple[int, int], tuple[Scenario, dict, CompiledRun]] = {}
+_BASE_CACHE_SIZE = 8
+
+
+def _base_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
+    key = (id(scn), id(ctrl))
+    dump = scn.model_dump()
+    hit = _BASE_CACHE.get(key)
+    if hit is not None and hit[0] is scn and hit[1] == dump:
+        return hit[2]
+    run = compile_run(scn, ctrl)
+    if len(_BASE_CACHE) >= _BASE_CACHE_SIZE:
+        _BASE_CACHE.pop(next(iter(_BASE_CACHE)))
+    _BASE_CACHE[key] = (scn, dump, run)
+    return run
+
+
+@dataclass
+class Prepared:
+    """Kernel inputs of a batch (one entry per valid set), before grouping by shape."""
+
+    fp: np.ndarray                       # (B, NF)
+    ip: np.ndarray                       # (B, NI) int64
+    msets: np.ndarray                    # (B, NM)
+    idx: np.ndarray                      # (B, NA) int64 into `variants`
+    variants: list[list[np.ndarray]]     # per array argument: its distinct arrays
+    window_names: tuple[str, ...]
+    dt: float
+    n_steps: int | None                  # common run length, None if it varies
+
+
+class _Dedup:
+    """Distinct arrays per kernel argument, compared byte for byte."""
+
+    def __init__(self) -> None:
+        self.variants: list[list[np.ndarray]] = [[] for _ in range(_NA)]
+        self._keys: list[dict] = [{} for _ in range(_NA)]
+
+    def add(self, arrays: Sequence[np.ndarray]) -> np.ndarray:
+        out = np.empty(_NA, dtype=np.int64)
+        for a, arr in enumerate(arrays):
+            arr = np.ascontiguousarray(arr)
+            key = (arr.shape, arr.dtype.str, hash(arr.tobytes()))
+            hit = self._keys[a].get(key)
+            if hit is None or not np.array_equal(self.variants[a][hit], arr, equal_nan=True):
+                hit = len(self.variants[a])
+                self.variants[a].append(arr)
+                self._keys[a][key] = hit
+            out[a] = hit
+        return out
+
+
+def _describe(refs: Sequence[FieldRef], row: Sequence[Any]) -> str:
+    return ", ".join(f"{r.name}={float(v)!r}" for r, v in zip(refs, row))
+
+
+def _coerce(ref: FieldRef, v: float) -> Any:
+    v = float(v)
+    if ref.integer and v.is_integer():
+        return int(v)
+    return v
+
+
+def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: np.ndarray,
+            on_invalid: str = "raise", fast: bool = True, offset: int = 0
+            ) -> tuple[Prepared, np.ndarray, dict[int, str]]:
+    """Compile every parameter set into stacked kernel inputs.
+
+    Parameters
+    ----------
+    scn, ctrl : Scenario, Controller
+        Base scenario and the controller under study (one of ``scn.controllers``).
+    refs : sequence of FieldRef
+        The varied fields (:func:`tdeadrc.scenario.fields.resolve_field`).
+    values : ndarray, shape (B, P)
+        One row per set, one column per field.
+    on_invalid : {"raise", "mark"}
+        A set that fails validation or compilation raises :class:`ConfigError`
+        (default) or is left out and reported.
+    fast : bool
+        Use the fast path for :data:`FAST_FIELDS` (``False`` compiles every set fully;
+        the two give identical inputs).
+    offset : int
+        Number of the first set in messages (a chunk's position in its batch).
+
+    Returns
+    -------
+    prepared : Prepared
+        Inputs of the valid sets, in order.
+    valid : ndarray of bool, shape (B,)
+    errors : dict
+        Set index → message for the invalid sets.
+    """
+    B = values.shape[0]
+    ci = next(i for i, c in enumerate(scn.controllers) if c is ctrl)
+    fast_keys = [(_fast_block(r, ctrl) if fast else None) for r in refs]
+    slow_cols = [j for j, k in enumerate(fast_keys) if k is None]
+    fast_cols = [j for j, k in enumerate(fast_keys) if k is not None]
+    raw = scn.model_dump() if slow_cols else None
+    # blocks touched by the fast columns, each with the columns that set its fields
+    blocks: dict[tuple[str, ...], list[int]] = {}
+    for j in fast_cols:
+        blocks.setdefault(fast_keys[j], []).append(j)
+
+    dedup = _Dedup()
+    fp_rows, ip_rows, ms_rows, idx_rows = [], [], [], []
+    valid = np.zeros(B, dtype=bool)
+    errors: dict[int, str] = {}
+    base_cache: dict[tuple, tuple[Any, ...] | str] = {}
+    window_names: tuple[str, ...] | None = None
+    n_steps: set[int] = set()
+
+    def fail(i: int, msg: str) -> None:
+        text = f"parameter set {i + offset} ({_describe(refs, values[i])}): {msg}"
+        if on_invalid == "raise":
+            raise ConfigError(text)
+        errors[i] = text
+
+    for i in range(B):
+        row = values[i]
+        skey = tuple(float(row[j]) for j in slow_cols)
+        base = base_cache.get(skey)
+        if base is None:
+            try:
+                if slow_cols:
+                    data = raw
+                    for j in slow_cols:
+                        data = set_raw(data, refs[j].keys, _coerce(refs[j], row[j]))
+                    s_i = validate_scenario(data, "")
+                    c_i = s_i.controllers[ci]
+                    run = compile_run(s_i, c_i)
+                else:
+                    s_i, c_i = scn, ctrl
+                    run = _base_run(scn, ctrl)
+                base = (s_i, c_i, run, dedup.add(_arrays_of(run)))
+            except (ConfigError, CompileError, DelayError, ValueError) as e:
+                base = str(e)
+            base_cache[skey] = base
+        if isinstance(base, str):
+            fail(i, base)
+            continue
+        s_i, c_i, run, arr_idx = base
+        # a slow field may be the step or the rounding rule: take them from this variant
+        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde)
+        fp = run.fp.copy()
+        ip = run.ip.copy()
+        try:
+            for key, cols in blocks.items():
+                model_cls, packer, _ = _FAST_BLOCKS[key]
+                block = _block_model(s_i, c_i, key)
+                upd = {refs[j].path.rsplit(".", 1)[-1] if refs[j].controller_block is None
+                       else refs[j].controller_block[1]: _coerce(refs[j], row[j])
+                       for j in cols}
+                try:
+                    m = model_cls.model_validate({**block.model_dump(), **upd})
+                except ValidationError as e:
+                    raise ConfigError(_block_errors(e, key)) from None
+                packer(m, fp, ip, ctx)
+        except (ConfigError, CompileError, DelayError) as e:
+            fail(i, str(e))
+            continue
+        if window_names is None:
+            window_names = run.window_names
+        elif run.window_names != window_names:
+            raise ConfigError("the sets of a batch must share their overshoot windows "
+                              f"(set {i} has {run.window_names}, not {window_names})")
+        valid[i] = True
+        fp_rows.append(fp)
+        ip_rows.append(ip)
+        ms_rows.append(np.array(run.metric_settings, dtype=float))
+        idx_rows.append(arr_idx)
+        n_steps.add(run.n_steps)
+
+    if window_names is None:
+        window_names = tuple(scn.overshoot_windows())
+    nv = len(fp_rows)
+    prep = Prepared(
+        fp=np.array(fp_rows, dtype=float).reshape(nv, loop.NF),
+        ip=np.array(ip_rows, dtype=np.int64).reshape(nv, loop.NI),
+        msets=np.array(ms_rows, dtype=float).reshape(nv, NM),
+        idx=np.array(idx_rows, dtype=np.int64).reshape(nv, _NA),
+        variants=dedup.variants, window_names=window_names, dt=scn.simulation.dt,
+        n_steps=n_steps.pop() if len(n_steps) == 1 else None)
+    return prep, valid, errors

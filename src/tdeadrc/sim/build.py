@@ -1,0 +1,228 @@
+"""From a validated configuration to the arrays the compiled loop reads.
+
+:func:`compile_run` is the only place where a :class:`~tdeadrc.scenario.config.Scenario` and a
+:class:`~tdeadrc.scenario.config.Controller` are turned into numbers for :func:`tdeadrc.sim.loop.run_loop`,
+so the single-run, batch, tuning and analysis paths all see the same discretisation.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..blocks import eso as eso_mod
+from ..blocks import espo as espo_mod
+from ..blocks import hysteresis as hyst_mod
+from ..blocks import nlsef as nlsef_mod
+from ..blocks import td as td_mod
+from ..blocks import tde as tde_mod
+from ..blocks.delay import delay_samples
+from ..blocks.disturbance import signal_samples
+from ..blocks.espo import PredictorMatrices
+from ..plants.lti import LTIPlant, PlantSchedule, discretize_segment
+from ..scenario.config import Controller, Scenario
+from . import loop
+
+
+class CompileError(ValueError):
+    """The configuration is valid on its own but cannot be simulated as given."""
+
+
+@dataclass
+class CompiledRun:
+    """Everything :func:`tdeadrc.sim.loop.run_loop` needs for one (scenario, controller) pair."""
+
+    fp: np.ndarray
+    ip: np.ndarray
+    plant: PlantSchedule
+    predictor: PredictorMatrices
+    ref: np.ndarray
+    d_in: np.ndarray
+    d_out: np.ndarray
+    dt: float
+    windows: np.ndarray          # (W, 2) overshoot windows [s]
+    window_names: tuple[str, ...]
+    metric_settings: np.ndarray  # layout: tdeadrc.sim.metrics.M_*
+
+    @property
+    def n_steps(self) -> int:
+        return int(self.ip[loop.I_N])
+
+    def kernel_args(self) -> tuple:
+        """Positional arguments of :func:`tdeadrc.sim.loop.run_loop` before the outputs."""
+        p, q = self.plant, self.predictor
+        return (self.fp, self.ip, p.start, p.Ad, p.Bd, p.Ed, p.C, p.n_in, p.n_out,
+                q.Phi, q.Gu, q.Gi, q.c, q.g, self.ref, self.d_in, self.d_out)
+
+
+def time_grid(scn: Scenario) -> np.ndarray:
+    """Sample instants ``k dt``, ``k = 0 … round(t_final/dt)`` [s]."""
+    dt = scn.simulation.dt
+    n = int(round(scn.simulation.t_final / dt)) + 1
+    return np.arange(n) * dt
+
+
+def base_plant(scn: Scenario) -> LTIPlant:
+    """The plant's initial realisation with its base delays."""
+    p = scn.plant
+    return p.lti(p.input_delay, p.output_delay, "plant")
+
+
+def plant_schedule(scn: Scenario, state_index: int = -1) -> PlantSchedule:
+    """Segments of the plant: realisation switches and delay changes merged by time."""
+    dt = scn.simulation.dt
+    rnd = scn.simulation.delay_rounding
+    base = base_plant(scn)
+    models = [(0, base)]
+    for i, sw in enumerate(sorted(scn.plant.switches, key=lambda s: s.t)):
+        m = sw.lti(field=f"plant.switches[{i}]")
+        if m.order != base.order:
+            raise CompileError(f"plant.switches[{i}]: order {m.order} differs from the plant's "
+                               f"order {base.order}; the state cannot be carried over")
+        models.append((delay_samples(sw.t, dt, f"plant.switches[{i}].t", rnd), m))
+    changes = []
+    for i, ch in enumerate(sorted(scn.plant.delay_schedule, key=lambda c: c.t)):
+        step = delay_samples(ch.t, dt, f"plant.delay_schedule[{i}].t", rnd)
+        out = (ch.output_delay if ch.output_delay is not None else
+               None if ch.output_delay_scale is None else ch.output_delay_scale * base.output_delay)
+        inp = (ch.input_delay if ch.input_delay is not None else
+               None if ch.input_delay_scale is None else ch.input_delay_scale * base.input_delay)
+        changes.append((step, inp, out, i))
+    n_in = delay_samples(base.input_delay, dt, "plant.input_delay", rnd)
+    n_out = delay_samples(base.output_delay, dt, "plant.output_delay", rnd)
+    events = sorted({0} | {s for s, _ in models} | {c[0] for c in changes})
+    segments = []
+    for ev in events:
+        model = [m for s, m in models if s <= ev][-1]
+        for step, inp, out, i in changes:
+            if step == ev:
+                if inp is not None:
+                    n_in = delay_samples(inp, dt, f"plant.delay_schedule[{i}].input_delay", rnd)
+                if out is not None:
+                    n_out = delay_samples(out, dt, f"plant.delay_schedule[{i}].output_delay", rnd)
+        segments.append(discretize_segment(model, ev, dt, n_in, n_out, state_index))
+    return PlantSchedule.stack(segments)
+
+
+def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> PredictorMatrices:
+    """Discrete ESPO of ``ctrl`` (an inert 1-state placeholder when it has none)."""
+    if not ctrl.uses_predictor:
+        return PredictorMatrices.empty()
+    e = ctrl.espo
+    dt = scn.simulation.dt
+    if e.kind == "model_free":
+        return espo_mod.model_free(ctrl.eso.b0, e.omega_e, dt, e.discretization)
+    if e.model is not None:
+        return espo_mod.model_based(e.model.lti(field="espo.model"), e.omega_e, dt,
+                                    e.discretization)
+    seg0 = sched.segments[0]
+    return espo_mod.model_based(base_plant(scn), e.omega_e, dt, e.discretization,
+                                plant_zoh=(seg0.Ad, seg0.Bd))
+
+
+def input_disturbance(scn: Scenario, t: np.ndarray) -> np.ndarray:
+    """Time-only plant-input disturbance samples (Eq. 26's square wave included)."""
+    d = np.zeros_like(t)
+    eq = scn.disturbance.eq26
+    if eq.enabled:
+        d += signal_samples("square", t, amplitude=eq.square_amplitude, period=eq.square_period)
+    for s in scn.disturbance.input:
+        d += _signal(s, t)
+    return d
+
+
+def _signal(s, t: np.ndarray) -> np.ndarray:
+    return signal_samples(s.kind, t, s.amplitude, s.t_start,
+                          np.inf if s.t_end is None else s.t_end, s.period, s.frequency,
+                          s.phase, s.offset, s.std, s.seed)
+
+
+def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
+    """Pack ``(scn, ctrl)`` for the compiled loop; raises :class:`CompileError` or
+    :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run."""
+    sim = scn.simulation
+    dt = sim.dt
+    rnd = sim.delay_rounding
+    t = time_grid(scn)
+    N = t.shape[0]
+    hy = scn.hysteresis
+    order = base_plant(scn).order
+    if hy.enabled and hy.placement == "state" and hy.state_index >= order:
+        raise CompileError(f"hysteresis.state_index = {hy.state_index}: the plant has only "
+                           f"{order} states")
+    eq = scn.disturbance.eq26
+    if eq.enabled and eq.state_index >= order:
+        raise CompileError(f"disturbance.eq26.state_index = {eq.state_index}: the plant has "
+                           f"only {order} states")
+    sched = plant_schedule(scn, hy.state_index if hy.placement == "state" else -1)
+    pred = predictor(scn, ctrl, sched)
+
+    fp = np.zeros(loop.NF)
+    ip = np.zeros(loop.NI, dtype=np.int64)
+    b01, b02, b03, a2, a3 = ctrl.eso.gains()
+    kp, kd = ctrl.nlsef.pd_gains()
+    fp[loop.F_DT] = dt
+    fp[loop.F_R0] = ctrl.td.r0
+    fp[loop.F_H0] = ctrl.td.h0
+    fp[loop.F_C] = ctrl.nlsef.c
+    fp[loop.F_R] = ctrl.nlsef.r
+    fp[loop.F_H1] = ctrl.nlsef.h1
+    fp[loop.F_KP] = kp
+    fp[loop.F_KD] = kd
+    fp[loop.F_B01], fp[loop.F_B02], fp[loop.F_B03] = b01, b02, b03
+    fp[loop.F_A2], fp[loop.F_A3] = a2, a3
+    fp[loop.F_DELTA] = ctrl.eso.delta
+    fp[loop.F_B0] = ctrl.eso.b0
+    fp[loop.F_G0] = ctrl.law.g0
+    fp[loop.F_B0DC] = ctrl.law.b0dc
+    fp[loop.F_ETA] = ctrl.tde.eta
+    fp[loop.F_GAMMA], fp[loop.F_ALPHA], fp[loop.F_BETA] = hy.gamma, hy.alpha, hy.beta
+    fp[loop.F_UMIN] = ctrl.saturation.u_min
+    fp[loop.F_UMAX] = ctrl.saturation.u_max
+    fp[loop.F_DEXP] = eq.exp_cos_gain
+    fp[loop.F_DU] = eq.control_gain
+    fp[loop.F_BOUND] = sim.divergence_bound
+
+    nd = delay_samples(ctrl.eso.design_delay, dt, "eso.design_delay", rnd)
+    ip[loop.I_N] = N
+    ip[loop.I_ND] = nd
+    ip[loop.I_TD] = td_mod.HAN if ctrl.td.kind == "han" else td_mod.NONE
+    ip[loop.I_NLSEF] = nlsef_mod.FHAN if ctrl.nlsef.kind == "fhan" else nlsef_mod.LINEAR
+    ip[loop.I_LAW] = nlsef_mod.LAW_PAPER if ctrl.law.kind == "paper" else nlsef_mod.LAW_TEXTBOOK
+    ip[loop.I_ESO_IN] = eso_mod.INPUT_UA if ctrl.eso.input == "u_A" else eso_mod.INPUT_APPLIED
+    ip[loop.I_PESO] = int(ctrl.uses_predictor)
+    ip[loop.I_ESPO_IN] = espo_mod.INPUT_UP if ctrl.espo.input == "u_P" else \
+        espo_mod.INPUT_APPLIED
+    ip[loop.I_NP] = nd
+    if ctrl.uses_tde:
+        nL = delay_samples(ctrl.tde.L, dt, "tde.L", rnd)
+        if ctrl.tde.kind == "classical" and nL < 1:
+            raise CompileError(f"tde.L = {ctrl.tde.L!r}: classical time-delay control is "
+                               "recursive and needs L >= one step")
+        ip[loop.I_NL] = nL
+        ip[loop.I_TDE] = tde_mod.PAPER if ctrl.tde.kind == "paper" else tde_mod.CLASSICAL
+    ip[loop.I_YDD] = tde_mod.YDD_MEASURED if ctrl.tde.ydd == "measured" else tde_mod.YDD_ESO
+    ip[loop.I_HYST] = (loop.H_OFF if not hy.enabled else
+                       {"series": loop.H_SERIES, "additive": loop.H_ADDITIVE,
+                        "state": loop.H_STATE}[hy.placement])
+    ip[loop.I_HMETH] = hyst_mod.EXACT if hy.method == "exact" else hyst_mod.EULER
+    ip[loop.I_SAT] = int(ctrl.saturation.enabled)
+    ip[loop.I_DSTATE] = int(eq.enabled)
+    ip[loop.I_DIDX] = eq.state_index
+
+    ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+    d_out = np.zeros_like(t)
+    for s in scn.disturbance.output:
+        d_out += _signal(s, t)
+    windows = scn.overshoot_windows()
+    m = scn.metrics
+    return CompiledRun(
+        fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
+        d_in=input_disturbance(scn, t), d_out=d_out, dt=dt,
+        windows=np.array(list(windows.values()), dtype=float).reshape(-1, 2),
+        window_names=tuple(windows),
+        metric_settings=np.array([scn.horizon(), scn.reference.amplitude, m.band,
+                                  m.settling_from, m.rise_low, m.rise_high,
+                                  float(m.settling_reference == "final_value")]),
+    )

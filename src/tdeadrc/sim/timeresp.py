@@ -1,0 +1,163 @@
+"""Time responses: run a scenario's controllers through the compiled closed loop.
+
+>>> import tdeadrc
+>>> scn = tdeadrc.load_scenario("paper-4.1")
+>>> res = tdeadrc.simulate(scn, "TDE-ADRC")
+>>> round(res.metrics["itae"], 3)                           # doctest: +SKIP
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+
+from ..output.files import atomic_write
+from ..scenario.config import Controller, Scenario
+from . import loop
+from .build import CompiledRun, compile_run, time_grid
+from .metrics import BASE_METRICS, metric_vector
+
+
+@dataclass
+class Result:
+    """Outcome of one closed-loop run.
+
+    Attributes
+    ----------
+    scenario : Scenario
+        The configuration that produced it (with every default filled in).
+    controller : Controller
+        The controller that was simulated.
+    t : ndarray
+        Sample instants [s] up to the last completed step.
+    signals : dict[str, ndarray]
+        Recorded channels (:data:`tdeadrc.sim.loop.CHANNELS`); only ``"y"`` when not recorded.
+    stable : bool
+        ``False`` when the output diverged (left ``simulation.divergence_bound`` or became
+        non-finite); the run then stopped at ``diverged_at``.
+    diverged_at : float or None
+        Time of divergence [s].
+    metrics : dict[str, float or None]
+        ``itae, iae, ise, rise_time, settling_time`` and one entry per overshoot window;
+        all ``None`` for an unstable run, and ``None`` for a level never reached or a
+        response that never settles.
+    """
+
+    scenario: Scenario
+    controller: Controller
+    t: np.ndarray
+    signals: dict[str, np.ndarray]
+    stable: bool
+    diverged_at: float | None
+    metrics: dict[str, float | None] = field(default_factory=dict)
+
+    @property
+    def name(self) -> str:
+        return self.controller.name
+
+    @property
+    def y(self) -> np.ndarray:
+        return self.signals["y"]
+
+    def summary(self) -> dict[str, Any]:
+        """JSON-ready summary: controller, stability and metrics."""
+        return {"controller": self.name, "structure": self.controller.structure,
+                "stable": self.stable, "diverged_at": self.diverged_at,
+                "metrics": dict(self.metrics)}
+
+    def to_csv(self, path) -> None:
+        """Write ``t`` and every recorded channel as CSV (atomically)."""
+        names = ["t"] + list(self.signals)
+        cols = [self.t] + [self.signals[n] for n in self.signals]
+
+        def write(f):
+            w = csv.writer(f)
+            w.writerow(names)
+            for row in zip(*cols):
+                w.writerow([repr(float(v)) for v in row])
+
+        atomic_write(path, write)
+
+    def to_pandas(self):
+        """The time series as a ``pandas.DataFrame`` indexed by ``t`` (needs pandas)."""
+        import pandas as pd
+
+        return pd.DataFrame(self.signals, index=pd.Index(self.t, name="t"))
+
+    def to_dict(self) -> dict[str, list[float]]:
+        """The time series as plain lists, ``{"t": [...], "y": [...], ...}``."""
+        return {"t": self.t.tolist(), **{k: v.tolist() for k, v in self.signals.items()}}
+
+
+def metrics_from_output(run: CompiledRun, y: np.ndarray) -> dict[str, float | None]:
+    """Evaluate every index on a completed output ``y`` (see :func:`metric_vector`)."""
+    out = np.empty(len(BASE_METRICS) + run.windows.shape[0])
+    metric_vector(y, run.ref, run.dt, run.metric_settings, run.windows, out)
+    names = BASE_METRICS + run.window_names
+    return {n: (None if not math.isfinite(v) else float(v)) for n, v in zip(names, out)}
+
+
+def execute(run: CompiledRun, record: bool = True) -> tuple[int, np.ndarray, np.ndarray]:
+    """Run the compiled loop once; returns ``(steps completed, y, recorded channels)``."""
+    N = run.n_steps
+    y = np.zeros(N)
+    rec = np.zeros((N if record else 0, loop.NREC))
+    done = loop.run_loop(*run.kernel_args(), y, rec)
+    return int(done), y, rec
+
+
+def _controller(scn: Scenario, controller: str | Controller | None) -> Controller:
+    if controller is None:
+        if len(scn.controllers) != 1:
+            raise ValueError(f"scenario {scn.name!r} has {len(scn.controllers)} controllers; "
+                             "name one")
+        return scn.controllers[0]
+    if isinstance(controller, Controller):
+        return controller
+    return scn.controller(controller)
+
+
+def simulate(scenario: Scenario, controller: str | Controller | None = None,
+             record: bool = True) -> Result:
+    """Simulate one controller of ``scenario`` and measure its response.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        Validated scenario (see :func:`tdeadrc.load_scenario`).
+    controller : str or Controller, optional
+        Controller name in the scenario, or a controller object; may be omitted when the
+        scenario has exactly one.
+    record : bool
+        Keep every channel of :data:`tdeadrc.sim.loop.CHANNELS` (else only ``y``).
+
+    Returns
+    -------
+    Result
+    """
+    ctrl = _controller(scenario, controller)
+    run = compile_run(scenario, ctrl)
+    done, y, rec = execute(run, record)
+    N = run.n_steps
+    stable = done == N
+    t = time_grid(scenario)[:done]
+    if record:
+        signals = {name: rec[:done, i].copy() for i, name in enumerate(loop.CHANNELS)}
+    else:
+        signals = {"y": y[:done].copy()}
+    if stable:
+        metrics = metrics_from_output(run, y)
+    else:
+        names = BASE_METRICS + run.window_names
+        metrics = {n: None for n in names}
+    return Result(scenario, ctrl, t, signals, stable, None if stable else done * run.dt,
+                  metrics)
+
+
+def simulate_all(scenario: Scenario, record: bool = True) -> dict[str, Result]:
+    """Simulate every controller of ``scenario``; keyed by controller name."""
+    return {c.name: simulate(scenario, c, record) for c in scenario.controllers}

@@ -1,0 +1,169 @@
+"""Running a scenario file end to end: every controller, every sweep value, outputs.
+
+This is what ``tdeadrc run`` does; ``tdeadrc reproduce`` uses the same functions.
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Iterable
+
+import numpy as np
+
+from ..blocks.hysteresis import duhem_response
+from ..output.files import write_json
+from ..output.tables import fmt, markdown_table
+from ..scenario.config import HysteresisLoop, Scenario
+from ..scenario.load import load_scenario, with_values
+from ..sim.timeresp import Result, simulate
+
+
+@dataclass
+class Case:
+    """One simulated (controller, sweep value) pair of a scenario."""
+
+    controller: str
+    sweep: dict[str, float]
+    result: Result
+
+    def label(self) -> str:
+        if not self.sweep:
+            return self.controller
+        return self.controller + "_" + "_".join(f"{k.split('.')[-1]}={v:g}"
+                                                for k, v in self.sweep.items())
+
+    def summary(self) -> dict[str, Any]:
+        out = self.result.summary()
+        if self.sweep:
+            out["sweep"] = dict(self.sweep)
+        return out
+
+
+def _controller_path(path: str, controller: str) -> str:
+    """A sweep path relative to a controller (``tde.eta``) as a scenario path."""
+    from ..scenario.config import Controller
+
+    head = path.split(".", 1)[0]
+    if head in Controller.model_fields and head not in ("name", "structure"):
+        return f"controllers.{controller}.{path}"
+    return path
+
+
+def run_cases(scn: Scenario, record: bool = True, progress=None) -> list[Case]:
+    """Simulate every controller of ``scn``; with a ``[sweep]``, once per value."""
+    cases = []
+    for ctrl in scn.controllers:
+        if scn.sweep is None:
+            if progress:
+                progress(f"{scn.name}: {ctrl.name}")
+            cases.append(Case(ctrl.name, {}, simulate(scn, ctrl.name, record)))
+            continue
+        values = scn.sweep.per_controller.get(ctrl.name, scn.sweep.values)
+        for v in values:
+            if progress:
+                progress(f"{scn.name}: {ctrl.name}, {scn.sweep.path} = {v:g}")
+            s2 = with_values(scn, {_controller_path(scn.sweep.path, ctrl.name): v})
+            cases.append(Case(ctrl.name, {scn.sweep.path: v}, simulate(s2, ctrl.name, record)))
+    return cases
+
+
+@dataclass
+class LoopResult:
+    """Open-loop hysteresis response (Figure 1)."""
+
+    spec: HysteresisLoop
+    t: np.ndarray
+    v: np.ndarray
+    w: np.ndarray
+
+    def summary(self) -> dict[str, Any]:
+        """Range of ``w`` and the loop's width at ``v = 0`` on the last full period."""
+        inp = self.spec.input
+        period = 2 * math.pi / inp.omega
+        last = self.t >= self.t[-1] - period
+        v, w = self.v[last], self.w[last]
+        ups = [w[i] for i in range(1, len(v)) if v[i - 1] < 0 <= v[i]]
+        downs = [w[i] for i in range(1, len(v)) if v[i - 1] > 0 >= v[i]]
+        width = (downs[-1] - ups[-1]) if ups and downs else None
+        return {"scenario": self.spec.name, "kind": "hysteresis-loop",
+                "w_min": float(self.w.min()), "w_max": float(self.w.max()),
+                "loop_width_at_v0": None if width is None else float(width)}
+
+
+def run_loop_experiment(spec: HysteresisLoop) -> LoopResult:
+    """Drive the Duhem model with ``v = amplitude · sin(omega t)`` from ``v0 = w0 = 0``."""
+    inp = spec.input
+    n = int(round(inp.t_final / inp.dt)) + 1
+    t = np.arange(n) * inp.dt
+    v = inp.amplitude * np.sin(inp.omega * t)
+    h = spec.hysteresis
+    w = duhem_response(v, h.gamma, h.alpha, h.beta, 0.0, h.method)
+    return LoopResult(spec, t, v, w)
+
+
+def _print_table(cases: list[Case], stream) -> None:
+    names = sorted({k for c in cases for k in c.result.metrics})
+    order = [n for n in ("itae", "rise_time", "settling_time") if n in names] + \
+        [n for n in names if n.startswith("overshoot")]
+    header = ["run", "stable"] + order
+    rows = [[c.label(), "yes" if c.result.stable else
+             f"no (t = {c.result.diverged_at:.3f} s)"] +
+            [fmt(c.result.metrics.get(m)) for m in order] for c in cases]
+    print(markdown_table(header, rows), file=stream)
+
+
+def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Path | None = None,
+                 quiet: bool = False) -> dict[str, Any]:
+    """Load, validate and run a scenario; optionally write its outputs into ``out_dir``.
+
+    Everything is validated (and compiled into kernel inputs) before the first run, so bad
+    input fails with a message and leaves no partial output behind.
+
+    Returns
+    -------
+    dict
+        JSON-ready summary: scenario name and one entry per run with its stability and
+        metrics (``null`` where not defined).
+    """
+    from ..output import figures
+    from ..sim.build import compile_run
+
+    spec = load_scenario(source, list(overrides))
+    if isinstance(spec, HysteresisLoop):
+        res = run_loop_experiment(spec)
+        summary = res.summary()
+        if out_dir is not None:
+            from ..output.files import atomic_write
+
+            def write(f):
+                f.write("t,v,w\n")
+                for row in zip(res.t, res.v, res.w):
+                    f.write(",".join(repr(float(x)) for x in row) + "\n")
+
+            atomic_write(out_dir / "loop.csv", write)
+            figures.hysteresis_loop(res.v, res.w, out_dir / "hysteresis_loop.png", spec.description)
+            write_json(out_dir / "summary.json", summary)
+        if not quiet:
+            print(f"{spec.name}: w in [{summary['w_min']:.4f}, {summary['w_max']:.4f}], "
+                  f"loop width at v = 0: {fmt(summary['loop_width_at_v0'])}", file=sys.stderr)
+        return summary
+
+    for ctrl in spec.controllers:  # refuse what cannot be simulated before any run
+        compile_run(spec, ctrl)
+    cases = run_cases(spec, record=out_dir is not None)
+    summary = {"scenario": spec.name, "experiment": spec.experiment,
+               "runs": [c.summary() for c in cases]}
+    if out_dir is not None:
+        for c in cases:
+            c.result.to_csv(out_dir / f"{c.label()}.csv")
+        results = {c.label(): c.result for c in cases}
+        figures.responses(results, list(results), out_dir / "response.png", spec.description)
+        figures.responses(results, list(results), out_dir / "control.png", spec.description,
+                          channel="u", ylabel="controller output u")
+        write_json(out_dir / "summary.json", summary)
+    if not quiet:
+        _print_table(cases, sys.stdout)
+    return summary
