@@ -109,7 +109,7 @@ FAST_VALUES = {
     "eso.beta02": 310.0, "eso.beta03": 900.0, "eso.a2": 0.6, "eso.a3": 0.3, "eso.delta": 0.02,
     "eso.omega_o": 25.0, "eso.b0": 3.0, "eso.design_delay": 0.09, "law.g0": 0.31,
     "law.b0dc": 1.02, "tde.eta": 0.002, "tde.L": 0.003, "saturation.u_min": -5.0,
-    "saturation.u_max": 5.0, "hysteresis.gamma": 0.12, "hysteresis.alpha": 1.2,
+    "saturation.u_max": 5.0, "saturation.rate_max": 400.0, "hysteresis.gamma": 0.12, "hysteresis.alpha": 1.2,
     "hysteresis.beta": 0.3, "disturbance.eq26.exp_cos_gain": 0.25,
     "disturbance.eq26.control_gain": 0.05, "simulation.divergence_bound": 500.0,
 }

@@ -76,6 +76,12 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
                 m = (t >= zoom[0]) & (t <= zoom[1])
                 t, sig = t[m], sig[m]
             ax.plot(t, sig, STYLES.get(name, "-"), color=COLORS.get(name), lw=1.4, label=label)
+            sat = res.signals.get("u_sat")
+            if channel == "u" and sat is not None and not np.array_equal(sat, res.signals["u"]):
+                # the actuator got less than the command: show what it got
+                sat = sat[m] if col == 1 else sat
+                ax.plot(t, sat, ":", color=COLORS.get(name), lw=1.2,
+                        label=f"{name}: u_sat (limited)")
         if channel == "y" and first is not None:
             ref_t = first.scenario.reference
             t_end = first.scenario.simulation.t_final

@@ -290,9 +290,24 @@ class TDE(_Model):
 
 
 class Saturation(_Model):
+    """Actuator limits on the controller output: magnitude, then rate.
+
+    ``u_sat[k] = clip(clip(u[k], u_min, u_max), u_sat[k-1] − rate_max·dt, u_sat[k-1] +
+    rate_max·dt)`` with ``u_sat[-1] = 0``.  With ``observers = "applied"`` (default) the
+    ESO, the predictor observer and the TDE are fed what the actuator got: each observer
+    input loses the excess ``u − u_sat`` (for LADRC the ESO then sees ``u_sat`` itself), which
+    is the observer-based anti-windup of ADRC.  ``"command"`` feeds them the unlimited
+    command, as the first versions of this package did (it winds up).
+    """
+
     enabled: bool = False
     u_min: float = -1e6
     u_max: float = 1e6
+    rate_max: PositiveFloat | None = Field(None, description="largest |du/dt| [unit/s]; "
+                                                             "default: no rate limit")
+    observers: Literal["applied", "command"] = Field(
+        "applied", description="applied: observers see the limited signal (anti-windup); "
+                               "command: they see the controller's command")
 
     @model_validator(mode="after")
     def _order(self) -> "Saturation":

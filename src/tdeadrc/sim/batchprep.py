@@ -10,6 +10,7 @@ index matrix (see :mod:`tdeadrc.sim.batch`).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Any, Sequence
 
@@ -95,6 +96,7 @@ def _pack_tde(m: TDE, fp, ip, ctx) -> None:
 def _pack_sat(m: Saturation, fp, ip, ctx) -> None:
     fp[loop.F_UMIN] = m.u_min
     fp[loop.F_UMAX] = m.u_max
+    fp[loop.F_RATE] = math.inf if m.rate_max is None else m.rate_max
 
 
 def _pack_hyst(m: Hysteresis, fp, ip, ctx) -> None:
@@ -118,7 +120,7 @@ _FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
                                 "b0", "design_delay")),
     ("law",): (Law, _pack_law, ("g0", "b0dc")),
     ("tde",): (TDE, _pack_tde, ("eta", "L")),
-    ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max")),
+    ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max", "rate_max")),
     ("hysteresis",): (Hysteresis, _pack_hyst, ("gamma", "alpha", "beta")),
     ("disturbance", "eq26"): (Eq26, _pack_eq26, ("exp_cos_gain", "control_gain")),
     ("simulation",): (Simulation, _pack_sim, ("divergence_bound",)),

@@ -7,6 +7,7 @@ so the single-run, batch, tuning and analysis paths all see the same discretisat
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -180,6 +181,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     fp[loop.F_GAMMA], fp[loop.F_ALPHA], fp[loop.F_BETA] = hy.gamma, hy.alpha, hy.beta
     fp[loop.F_UMIN] = ctrl.saturation.u_min
     fp[loop.F_UMAX] = ctrl.saturation.u_max
+    fp[loop.F_RATE] = math.inf if ctrl.saturation.rate_max is None else ctrl.saturation.rate_max
     fp[loop.F_DEXP] = eq.exp_cos_gain
     fp[loop.F_DU] = eq.control_gain
     fp[loop.F_BOUND] = sim.divergence_bound
@@ -208,6 +210,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
                         "state": loop.H_STATE}[hy.placement])
     ip[loop.I_HMETH] = hyst_mod.EXACT if hy.method == "exact" else hyst_mod.EULER
     ip[loop.I_SAT] = int(ctrl.saturation.enabled)
+    ip[loop.I_AW] = int(ctrl.saturation.observers == "applied")
     ip[loop.I_DSTATE] = int(eq.enabled)
     ip[loop.I_DIDX] = eq.state_index
 

@@ -11,10 +11,13 @@ One step ``k`` (``t = k dt``), in this order (SPEC §11):
 2. predictor output ``ŷ = c·ξ(t − τd)`` and ``δ̂ = g·ξ`` (PESO only);
 3. tracking differentiator derivative;
 4. NLSEF ``u0``, control law ``u_A``, predictor compensation ``u_P = u_A − δ̂``;
-5. time-delay estimation ``ζ̂`` and the controller output ``u``;
+5. time-delay estimation ``ζ̂`` and the controller output ``u``; the actuator limits
+   (magnitude, then rate) give ``u_sat``; with anti-windup on, every observer input
+   (``u_A`` for the ESO and TDE, ``u_P`` for the ESPO, the applied history) loses the part
+   of ``u`` the limiter removed, so the observers see what the actuator really got;
 6. ESO Euler step (tracking ``y`` or ``ŷ``, fed ``b0 u_A(t − τd)``);
 7. TD Euler step;  8. ESPO step;
-9. actuator: saturation, Duhem hysteresis, input disturbances → plant input ``u_p``;
+9. actuator: Duhem hysteresis and input disturbances → plant input ``u_p``;
 10. plant ZOH step through its input delay, on the realisation in force at step ``k``.
 
 The loop allocates its state and ring buffers once, before the first step; the steps
@@ -66,7 +69,8 @@ F_UMAX = 22
 F_DEXP = 23     # state disturbance a·exp(cos x_i)
 F_DU = 24       # state disturbance b·u
 F_BOUND = 25    # divergence bound on |y|
-NF = 26
+F_RATE = 26     # actuator rate limit [unit/s] (inf: none)
+NF = 27
 
 # ---- integer parameter layout -----------------------------------------------------------
 I_N = 0         # number of steps
@@ -86,7 +90,8 @@ I_HMETH = 13    # hysteresis.EXACT / EULER
 I_SAT = 14      # 1: saturate the controller output
 I_DSTATE = 15   # 1: state-dependent input disturbance on
 I_DIDX = 16     # its state index
-NI = 17
+I_AW = 17       # 1: observers and TDE see the limited signal (anti-windup)
+NI = 18
 
 H_OFF = 0
 H_SERIES = 1
@@ -94,8 +99,10 @@ H_ADDITIVE = 2
 H_STATE = 3
 
 # ---- recorded channels ------------------------------------------------------------------
-CHANNELS = ("y", "u", "u_A", "u_p", "z1", "z2", "z3", "y_hat", "delta_hat", "zeta_hat", "w")
-R_Y, R_U, R_UA, R_UP, R_Z1, R_Z2, R_Z3, R_YHAT, R_DHAT, R_ZETA, R_W = range(11)
+CHANNELS = ("y", "u", "u_A", "u_p", "z1", "z2", "z3", "y_hat", "delta_hat", "zeta_hat", "w",
+            "u_sat", "r", "e")
+(R_Y, R_U, R_UA, R_UP, R_Z1, R_Z2, R_Z3, R_YHAT, R_DHAT, R_ZETA, R_W, R_USAT, R_R,
+ R_E) = range(14)
 NREC = len(CHANNELS)
 
 
@@ -159,6 +166,7 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
     dexp = fp[F_DEXP]
     du = fp[F_DU]
     bound = fp[F_BOUND]
+    rate_dt = fp[F_RATE] * dt
     dpow2 = delta ** (1.0 - a2)
     dpow3 = delta ** (1.0 - a3)
 
@@ -178,6 +186,8 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
     sat = ip[I_SAT] != 0
     dstate = ip[I_DSTATE] != 0
     didx = ip[I_DIDX]
+    aw = ip[I_AW] != 0
+    rate_on = rate_dt < math.inf
     record = rec.shape[0] >= N
 
     n = seg_Ad.shape[1]
@@ -207,6 +217,7 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
     v2 = 0.0
     w = 0.0
     v_prev = 0.0
+    v_lim = 0.0      # limiter output of the previous step (the rate limit's memory)
     seg = 0
     for k in range(N):
         while seg + 1 < S and k >= seg_start[seg + 1]:
@@ -258,7 +269,23 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
                 u = zeta + eta * u0
         else:
             u = base
-        ring_write(u_ring, k, u)
+        # 5b. actuator limits
+        va = u
+        if sat:
+            va = min(max(va, umin), umax)
+            if rate_on:
+                va = min(max(va, v_lim - rate_dt), v_lim + rate_dt)
+            v_lim = va
+            if aw:
+                excess = u - va
+                if excess != 0.0:
+                    # the observers must not integrate what never reached the plant
+                    ring_write(ua_ring, k, u_a - excess)
+                    u_a_d = ring_read(ua_ring, k, nd)
+                    ring_write(ydd_ring, k, z3k + b0 * u_a_d)
+                    base -= excess
+        u_obs = va if aw else u
+        ring_write(u_ring, k, u_obs)
         # 6. ESO
         eso_in = u_a_d if eso_in_kind == INPUT_UA else ring_read(u_ring, k, nd)
         z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
@@ -268,14 +295,11 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
             v1, v2 = v1 + dt * v2, v2 + dt * fv
         # 8. ESPO
         if peso:
-            espo_u = base if espo_in_kind == INPUT_UP else u
+            espo_u = base if espo_in_kind == INPUT_UP else u_obs
             affine_step(P_Phi, xi, P_Gu, espo_u, P_Gi, y - y_hat, xin)
             for i in range(m):
                 xi[i] = xin[i]
         # 9. actuator
-        va = u
-        if sat:
-            va = min(max(va, umin), umax)
         if hyst != H_OFF:
             w = duhem_step(hmeth, w, v_prev, va, gamma, alpha, beta)
             v_prev = va
@@ -307,6 +331,9 @@ def run_loop(fp: np.ndarray, ip: np.ndarray,
             rec[k, R_DHAT] = d_hat
             rec[k, R_ZETA] = zeta
             rec[k, R_W] = w
+            rec[k, R_USAT] = va
+            rec[k, R_R] = ref[k]
+            rec[k, R_E] = ref[k] - y
         if not math.isfinite(u):
             return k
     return N
