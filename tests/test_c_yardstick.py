@@ -1,0 +1,96 @@
+"""The C yardstick (benchmarks/c_yardstick/loop44.c) reproduces the numba kernel bit for bit.
+
+The benchmark ``benchmarks/bench_c_yardstick.py`` times the two against each other; its
+numbers only mean something while the C loop computes exactly what the kernel computes,
+so any change to the kernel's arithmetic for the Section 4.4 TDE-PESO-ADRC configuration
+shows up here.  Short runs keep the test cheap: a 2 s run with the realisation switch and
+the output-delay change moved to 1 s exercises every block (the scenario refuses a switch
+after ``t_final``), and 21 s runs cover the scenario's own switch at 20 s.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from tdeadrc import loop
+from tdeadrc.build import CompiledRun
+
+BENCH = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_c_yardstick.py"
+
+#: 2 s of Section 4.4 with its perturbation (and the 100 -> 120 sample delay) at 1 s
+SHORT = ["simulation.t_final=2.0", "plant.switches.0.t=1.0", "plant.delay_schedule.0.t=1.0"]
+
+
+@pytest.fixture(scope="module")
+def bench():
+    spec = importlib.util.spec_from_file_location("bench_c_yardstick", BENCH)
+    mod = importlib.util.module_from_spec(spec)
+    sys.modules[spec.name] = mod
+    spec.loader.exec_module(mod)
+    return mod
+
+
+@pytest.fixture(scope="module")
+def cloop(bench, tmp_path_factory):
+    if bench.compiler() is None:
+        pytest.skip("no C compiler: neither $CC nor cc found on the PATH")
+    flags, exact = bench.VARIANTS["O2"]
+    assert exact
+    return bench.CLoop(bench.build_library(flags, tmp_path_factory.mktemp("cyard")))
+
+
+@pytest.mark.parametrize("overrides", [
+    SHORT,
+    SHORT + ["hysteresis.method=euler"],
+    ["simulation.t_final=21.0"],
+], ids=["2s", "2s-euler", "21s"])
+def test_c_loop_matches_kernel_exactly(bench, cloop, overrides):
+    run = bench.load_run(overrides)
+    done_nb, y_nb = bench.numba_run(run)
+    done_c, y_c = cloop.run(run)
+    assert done_nb == done_c == run.n_steps
+    # bit-identical, not merely close: same operations in the same order, no FMA
+    assert np.array_equal(y_c, y_nb), f"max |dy| = {np.max(np.abs(y_c - y_nb)):.3e}"
+    # the switch is inside the run (otherwise the segment logic went untested)
+    assert run.plant.start.shape == (2,) and 0 < run.plant.start[1] < run.n_steps
+    assert run.plant.n_out.tolist() == [100, 120]
+
+
+def test_c_loop_stops_where_the_kernel_stops(bench, cloop):
+    # a tiny divergence bound: both loops must report the same first offending step
+    run = bench.load_run(SHORT)
+    fp = run.fp.copy()
+    fp[loop.F_BOUND] = 0.5
+    run = CompiledRun(**{**run.__dict__, "fp": fp})
+    done_nb, y_nb = bench.numba_run(run)
+    done_c, y_c = cloop.run(run)
+    assert 0 < done_nb < run.n_steps
+    assert done_c == done_nb
+    assert np.array_equal(y_c[:done_c], y_nb[:done_nb])
+
+
+def test_c_batch_threads_match_single_kernel_runs(bench, cloop):
+    run = bench.load_run(SHORT)
+    etas = np.array([0.001, 0.0011, 0.0012, 0.0013])
+    done, y_last = cloop.many(run, etas, threads=2)
+    for i, eta in enumerate(etas):
+        fp = run.fp.copy()
+        fp[loop.F_ETA] = eta
+        d, y = bench.numba_run(CompiledRun(**{**run.__dict__, "fp": fp}))
+        assert done[i] == d
+        assert y_last[i] == y[d - 1]
+
+
+def test_c_loop_refuses_other_structures(bench, cloop):
+    import tdeadrc
+    from tdeadrc.build import compile_run
+
+    scn = tdeadrc.load_scenario("paper-4.4", overrides=SHORT)
+    with pytest.raises(ValueError, match="does not transcribe"):
+        cloop.run(compile_run(scn, scn.controller("ADRC-DI")))
+
