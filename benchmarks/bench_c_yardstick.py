@@ -3,8 +3,8 @@
 Case: TDE-PESO-ADRC in the conditions of Section 4.4 (scenario ``paper-4.4``: series Duhem
 hysteresis, perturbation and output-delay change at 20 s, Eq. 26 disturbance), 40 s at
 dt = 1 ms (40,001 steps).  ``c_yardstick/loop44.c`` transcribes the kernel
-:func:`tdeadrc.loop.run_loop` for that configuration with the same floating-point
-operations in the same order; it reads the very arrays :func:`tdeadrc.build.compile_run`
+:func:`tdeadrc.sim.loop.run_loop` for that configuration with the same floating-point
+operations in the same order; it reads the very arrays :func:`tdeadrc.sim.build.compile_run`
 builds (through ctypes), so no number is transcribed.
 
 The script
@@ -22,7 +22,7 @@ The script
    fixed cost of one call (a one-step run);
 4. times a batch of runs differing only in ``tde.eta``: numba's
    :func:`tdeadrc.simulate_batch` (``keep="none"``, all numba threads) and its kernel alone
-   (:func:`tdeadrc.batch.run_prepared` on prepared sets) against C on as many Python
+   (:func:`tdeadrc.sim.batch.run_prepared` on prepared sets) against C on as many Python
    threads (ctypes releases the GIL), each running its share of the sets in one call.
    The numba batch also computes every index of each run (ITAE, rise, settling,
    overshoots); their cost per run is printed.  "cores busy" is this process's CPU time
@@ -50,8 +50,8 @@ from pathlib import Path
 import numpy as np
 
 import tdeadrc
-from tdeadrc import loop
-from tdeadrc.build import CompiledRun, compile_run
+from tdeadrc.sim import loop
+from tdeadrc.sim.build import CompiledRun, compile_run
 
 HERE = Path(__file__).resolve().parent
 C_SOURCE = HERE / "c_yardstick" / "loop44.c"
@@ -138,7 +138,7 @@ class CLoop:
         return a[:2] + (S, n, m) + a[2:]
 
     def run(self, run: CompiledRun, y: np.ndarray | None = None) -> tuple[int, np.ndarray]:
-        """One run; returns ``(steps completed, y)`` like :func:`tdeadrc.timeresp.execute`."""
+        """One run; returns ``(steps completed, y)`` like :func:`tdeadrc.sim.timeresp.execute`."""
         if y is None:
             y = np.zeros(run.n_steps)
         if y.shape[0] < run.n_steps:
@@ -193,7 +193,7 @@ class CLoop:
 
 
 def numba_run(run: CompiledRun, y: np.ndarray | None = None) -> tuple[int, np.ndarray]:
-    """One run of :func:`tdeadrc.loop.run_loop` into a preallocated ``y`` (nothing recorded)."""
+    """One run of :func:`tdeadrc.sim.loop.run_loop` into a preallocated ``y`` (nothing recorded)."""
     if y is None:
         y = np.zeros(run.n_steps)
     rec = np.zeros((0, loop.NREC))
@@ -257,7 +257,7 @@ def main(argv: list[str] | None = None) -> int:
     args = ap.parse_args(argv)
     import numba
 
-    from tdeadrc.batch import prepare, run_prepared, simulate_batch
+    from tdeadrc.sim.batch import prepare, run_prepared, simulate_batch
     from tdeadrc.fields import resolve_field
     from tdeadrc.metrics import BASE_METRICS, metric_vector
 

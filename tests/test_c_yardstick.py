@@ -17,8 +17,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from tdeadrc import loop
-from tdeadrc.build import CompiledRun
+from tdeadrc.sim import loop
+from tdeadrc.sim.build import CompiledRun
 
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_c_yardstick.py"
 
@@ -88,7 +88,7 @@ def test_c_batch_threads_match_single_kernel_runs(bench, cloop):
 
 def test_c_loop_refuses_other_structures(bench, cloop):
     import tdeadrc
-    from tdeadrc.build import compile_run
+    from tdeadrc.sim.build import compile_run
 
     scn = tdeadrc.load_scenario("paper-4.4", overrides=SHORT)
     with pytest.raises(ValueError, match="does not transcribe"):

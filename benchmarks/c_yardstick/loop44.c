@@ -36,13 +36,13 @@
 enum {
     F_DT = 0, F_R0, F_H0, F_C, F_R, F_H1, F_KP, F_KD, F_B01, F_B02, F_B03, F_A2, F_A3,
     F_DELTA, F_B0, F_G0, F_B0DC, F_ETA, F_GAMMA, F_ALPHA, F_BETA, F_UMIN, F_UMAX, F_DEXP,
-    F_DU, F_BOUND, NF
+    F_DU, F_BOUND, F_RATE, NF
 };
 
 /* ---- integer parameter layout (tdeadrc.loop.I_*) ----------------------------------- */
 enum {
     I_N = 0, I_ND, I_NL, I_TD, I_NLSEF, I_LAW, I_ESO_IN, I_PESO, I_ESPO_IN, I_NP, I_TDE,
-    I_YDD, I_HYST, I_HMETH, I_SAT, I_DSTATE, I_DIDX, NI
+    I_YDD, I_HYST, I_HMETH, I_SAT, I_DSTATE, I_DIDX, I_AW, NI
 };
 
 /* codes of the one configuration transcribed here (tdeadrc.td, nlsef, eso, espo, tde,
@@ -208,6 +208,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
     if (ip[I_TD] != TD_HAN || ip[I_NLSEF] != NLSEF_FHAN || ip[I_LAW] != LAW_PAPER ||
         ip[I_ESO_IN] != ESO_INPUT_UA || ip[I_PESO] == 0 || ip[I_ESPO_IN] != ESPO_INPUT_UP ||
         ip[I_TDE] != TDE_PAPER || ip[I_YDD] != YDD_MEASURED || ip[I_HYST] != H_SERIES ||
+        (ip[I_SAT] != 0 && (ip[I_AW] != 0 || isfinite(fp[F_RATE]))) ||
         (ip[I_HMETH] != HYST_EXACT && ip[I_HMETH] != HYST_EULER) || n < 1 || m < 1 ||
         S < 1 || (ip[I_DSTATE] != 0 && (ip[I_DIDX] < 0 || ip[I_DIDX] >= n)))
         return LOOP44_UNSUPPORTED;
