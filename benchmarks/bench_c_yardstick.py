@@ -258,8 +258,8 @@ def main(argv: list[str] | None = None) -> int:
     import numba
 
     from tdeadrc.sim.batch import prepare, run_prepared, simulate_batch
-    from tdeadrc.fields import resolve_field
-    from tdeadrc.metrics import BASE_METRICS, metric_vector
+    from tdeadrc.scenario.fields import resolve_field
+    from tdeadrc.sim.metrics import BASE_METRICS, metric_vector
 
     rounds = args.rounds or (3 if args.quick else 20)
     B = args.batch or (100 if args.quick else 1000)

@@ -21,6 +21,10 @@ def _allowed(sub: str) -> set[str]:
     return set(ORDER[:ORDER.index(sub) + 1])
 
 
+def _modules():
+    return [p for p in PKG.rglob("*.py") if "__pycache__" not in p.parts]
+
+
 def _imports(path: Path) -> list[tuple[int, str]]:
     """Subpackages of tdeadrc imported by ``path`` (relative and absolute forms)."""
     rel = path.relative_to(PKG).with_suffix("").parts
@@ -47,7 +51,7 @@ def _imports(path: Path) -> list[tuple[int, str]]:
 
 
 def test_every_module_is_in_a_known_subpackage():
-    for path in PKG.rglob("*.py"):
+    for path in _modules():
         rel = path.relative_to(PKG)
         if len(rel.parts) == 1:
             assert rel.name in ("__init__.py", "_jit.py"), f"{rel}: put it in a subpackage"
@@ -57,7 +61,7 @@ def test_every_module_is_in_a_known_subpackage():
 
 def test_imports_point_down():
     bad = []
-    for path in PKG.rglob("*.py"):
+    for path in _modules():
         rel = path.relative_to(PKG)
         if rel.name == "__init__.py" and len(rel.parts) == 1:
             continue  # the public API gathers from everywhere
@@ -69,7 +73,7 @@ def test_imports_point_down():
 
 
 def test_only_cli_parses_argv():
-    for path in PKG.rglob("*.py"):
+    for path in _modules():
         rel = path.relative_to(PKG)
         if rel.parts[0] == "cli":
             continue
@@ -78,7 +82,7 @@ def test_only_cli_parses_argv():
 
 
 def test_no_long_module_without_a_reason():
-    for path in PKG.rglob("*.py"):
+    for path in _modules():
         lines = path.read_text(encoding="utf-8").splitlines()
         if len(lines) > 550:
             head = "\n".join(lines[:40]).lower()

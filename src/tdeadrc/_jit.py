@@ -29,6 +29,8 @@ import numba
 def _source_digest(root: Path) -> str:
     h = hashlib.sha256(numba.__version__.encode())
     for path in sorted(root.rglob("*.py")):
+        if "__pycache__" in path.parts:  # generated code lives there (sim.codegen)
+            continue
         h.update(path.relative_to(root).as_posix().encode())
         h.update(path.read_bytes())
     return h.hexdigest()[:16]

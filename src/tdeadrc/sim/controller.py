@@ -1,0 +1,187 @@
+"""One sample of the ADRC controller: steps 2–8 of SPEC §11, as the closed loop runs them.
+
+:func:`controller_step` is the controller's part of :func:`tdeadrc.sim.loop.run_loop`, and
+the same compiled function is what :class:`tdeadrc.sim.realtime.RealTimeController` calls
+once per sample outside the simulator, so a deployed controller computes exactly what the
+simulation did.  Per sample ``k`` (``t = k dt``), given the reference ``r`` and the
+measured output ``y``:
+
+2. predictor outputs ``ŷ = c·ξ(t − τd)`` and ``δ̂ = g·ξ`` (PESO only);
+3. tracking differentiator derivative (or ``v1 = r``, ``v2 = 0`` without TD);
+4. NLSEF ``u0``, control law ``u_A``, predictor compensation ``u_P = u_A − δ̂``;
+5. time-delay estimation ``ζ̂`` and the command ``u``; the actuator limits (magnitude, then
+   rate) give ``u_sat`` (or the caller gives the applied value); with anti-windup on,
+   every observer input loses the excess ``u − u_sat``;
+6. ESO Euler step (tracking ``y`` or ``ŷ``, fed ``b0 u_A(t − τd)``);
+7. TD Euler step;  8. ESPO step.
+
+State is split the way the compiled loop wants it: the scalars (ESO ``z1..z3``, TD
+``v1, v2``, the rate limiter's memory) travel in and out as values, so that inside the
+loop they stay in registers; the predictor state ``ξ`` and the ring buffers are arrays.
+Settings are unpacked once into two tuples (:func:`controller_settings`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .._jit import jit
+from ..blocks.delay import new_ring, ring_read, ring_write
+from ..blocks.eso import INPUT_UA, eso_step
+from ..blocks.espo import INPUT_UP
+from ..blocks.linalg import affine_step, dot
+from ..blocks.nlsef import control_law, nlsef
+from ..blocks.td import HAN, td_accel
+from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, ydd_backward
+from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT, F_ETA,
+                     F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN, I_AW,
+                     I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO, I_SAT,
+                     I_TD, I_TDE, I_YDD)
+
+#: order of the controller's scalar state (see :func:`controller_step`)
+STATE_NAMES = ("z1", "z2", "z3", "v1", "v2", "u_sat_prev")
+
+
+@jit
+def controller_settings(fp: np.ndarray, ip: np.ndarray):
+    """The controller's settings as two tuples ``(floats, flags)``, read once per run."""
+    dt = fp[F_DT]
+    delta = fp[F_DELTA]
+    a2 = fp[F_A2]
+    a3 = fp[F_A3]
+    rate_dt = fp[F_RATE] * dt
+    f = (dt, fp[F_R0], fp[F_H0], fp[F_C], fp[F_R], fp[F_H1], fp[F_KP], fp[F_KD], fp[F_B01],
+         fp[F_B02], fp[F_B03], a2, a3, delta, fp[F_B0], fp[F_G0], fp[F_B0DC], fp[F_ETA],
+         fp[F_UMIN], fp[F_UMAX], rate_dt, delta ** (1.0 - a2), delta ** (1.0 - a3))
+    i = (ip[I_ND], ip[I_NL], ip[I_TD], ip[I_NLSEF], ip[I_LAW], ip[I_ESO_IN], ip[I_PESO] != 0,
+         ip[I_ESPO_IN], ip[I_NP], ip[I_TDE], ip[I_YDD], ip[I_SAT] != 0, ip[I_AW] != 0,
+         rate_dt < math.inf)
+    return f, i
+
+
+@jit
+def controller_rings(ip: np.ndarray):
+    """Zeroed ring buffers ``(y, u_A, u, ÿ, ŷ)`` sized for the controller's delays."""
+    nd = ip[I_ND]
+    nL = ip[I_NL]
+    return (new_ring(nL), new_ring(max(nd, nL)), new_ring(max(nd, nL)), new_ring(nL),
+            new_ring(ip[I_NP]))
+
+
+@jit
+def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
+                    P_c: np.ndarray, P_g: np.ndarray, xi: np.ndarray, xin: np.ndarray,
+                    y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
+                    ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float, z1: float, z2: float, z3: float,
+                    v1: float, v2: float, v_lim: float, external: bool, u_applied: float):
+    """One controller sample.
+
+    Parameters
+    ----------
+    f, i : tuple
+        Settings from :func:`controller_settings`.
+    P_Phi, P_Gu, P_Gi, P_c, P_g : ndarray
+        Predictor observer ``ξ⁺ = Φξ + Γu u + Γi (y − ŷ)``, ``ŷ = c·ξ(t − τd)``, ``δ̂ = g·ξ``.
+    xi, xin : ndarray
+        Predictor state (updated in place) and a scratch vector of the same size.
+    y_ring, ua_ring, u_ring, ydd_ring, yh_ring : ndarray
+        Ring buffers from :func:`controller_rings`; updated in place.  (Separate
+        arguments, not a tuple: a tuple of arrays costs reference counting every step.)
+    k : int
+        Sample index (``t = k dt``); the rings read zeros before ``k = 0``.
+    ref, y : float
+        Reference and measured output at this sample.
+    z1, z2, z3, v1, v2, v_lim : float
+        Scalar state (:data:`STATE_NAMES`): ESO, TD, last limited output.
+    external, u_applied : bool, float
+        When ``external``, ``u_applied`` is what the actuator got (limited outside); the
+        observers are then fed it and the settings' limits are not applied here.
+
+    Returns
+    -------
+    tuple
+        ``(u, u_sat, z1, z2, z3, v1, v2, v_lim, u_A, ŷ, δ̂, ζ̂, z1_k, z2_k, z3_k)``: the command,
+        what the actuator gets, the new scalar state, and the signals a recording keeps
+        (``z*_k`` are the ESO estimates used at this sample).
+    """
+    (dt, r0, h0, c, r, h1, kp, kd, b01, b02, b03, a2, a3, delta, b0, g0, b0dc, eta, umin,
+     umax, rate_dt, dpow2, dpow3) = f
+    (nd, nL, td_kind, nlsef_kind, law, eso_in_kind, peso, espo_in_kind, npd, tde_kind,
+     ydd_kind, sat, aw, rate_on) = i
+    ring_write(y_ring, k, y)
+    # 2. predictor outputs
+    if peso:
+        ring_write(yh_ring, k, dot(P_c, xi))
+        y_hat = ring_read(yh_ring, k, npd)
+        d_hat = dot(P_g, xi)
+    else:
+        y_hat = y
+        d_hat = 0.0
+    # 3. tracking differentiator
+    if td_kind == HAN:
+        fv = td_accel(td_kind, v1, v2, ref, r0, h0)
+    else:
+        v1 = ref
+        v2 = 0.0
+        fv = 0.0
+    # 4. NLSEF and control law
+    z1k = z1
+    z2k = z2
+    z3k = z3
+    u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
+    u_a = control_law(law, u0, z3k, b0, g0, b0dc)
+    ring_write(ua_ring, k, u_a)
+    u_a_d = ring_read(ua_ring, k, nd)
+    ring_write(ydd_ring, k, z3k + b0 * u_a_d)
+    base = u_a - d_hat
+    # 5. time-delay estimation
+    zeta = 0.0
+    if tde_kind != 0:
+        if ydd_kind == YDD_MEASURED:
+            ydd = ydd_backward(y_ring, k, nL, dt)
+        else:
+            ydd = ring_read(ydd_ring, k, nL)
+        if tde_kind == PAPER:
+            zeta = tde_estimate(ring_read(ua_ring, k, nL), ydd, eta)
+            u = base + zeta
+        else:  # CLASSICAL
+            zeta = tde_estimate(ring_read(u_ring, k, nL), ydd, eta)
+            u = zeta + eta * u0
+    else:
+        u = base
+    # 5b. actuator limits
+    va = u
+    if external:
+        va = u_applied
+    elif sat:
+        va = min(max(va, umin), umax)
+        if rate_on:
+            va = min(max(va, v_lim - rate_dt), v_lim + rate_dt)
+        v_lim = va
+    fed_limited = aw or external
+    if fed_limited and (sat or external):
+        excess = u - va
+        if excess != 0.0:
+            # the observers must not integrate what never reached the plant
+            ring_write(ua_ring, k, u_a - excess)
+            u_a_d = ring_read(ua_ring, k, nd)
+            ring_write(ydd_ring, k, z3k + b0 * u_a_d)
+            base -= excess
+    u_obs = va if fed_limited else u
+    ring_write(u_ring, k, u_obs)
+    # 6. ESO
+    eso_in = u_a_d if eso_in_kind == INPUT_UA else ring_read(u_ring, k, nd)
+    z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
+                          b0, dpow2, dpow3)
+    # 7. TD
+    if td_kind == HAN:
+        v1, v2 = v1 + dt * v2, v2 + dt * fv
+    # 8. ESPO
+    if peso:
+        espo_u = base if espo_in_kind == INPUT_UP else u_obs
+        affine_step(P_Phi, xi, P_Gu, espo_u, P_Gi, y - y_hat, xin)
+        for j in range(xi.shape[0]):
+            xi[j] = xin[j]
+    return (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k, z3k)
