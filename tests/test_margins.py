@@ -94,8 +94,14 @@ def test_integrator_with_delay_closed_form(K, tau):
                   omega_max=1e3)
     assert m.gain_crossover_rad_s == pytest.approx(K, rel=1e-10)
     dm = math.pi / (2 * K) - tau
-    # an already unstable loop: the smallest delay that puts the crossover on −1 again
-    assert m.delay_margin_s == pytest.approx(dm if dm > 0 else dm + 2 * math.pi / K, abs=1e-9)
+    # an already unstable loop: the smallest delay that puts the crossover on −1 again,
+    # which is no delay margin
+    assert m.delay_margins_s[0] == pytest.approx(dm if dm > 0 else dm + 2 * math.pi / K,
+                                                 abs=1e-9)
+    if dm > 0:
+        assert m.delay_margin_s == pytest.approx(dm, abs=1e-9)
+    else:
+        assert m.delay_margin_s is None and m.delay_margin_rad_s is None
     wp = math.pi / (2 * tau)
     assert m.phase_crossovers[0] == pytest.approx(wp, rel=1e-9)
     assert m.gain_margins_db[0] == pytest.approx(-20 * math.log10(K / wp), abs=1e-8)
@@ -112,9 +118,10 @@ def test_first_order_lag_with_delay_closed_form(K, T, tau):
     wc = math.sqrt(K**2 - 1.0) / T
     dm = (math.pi - math.atan(wc * T)) / wc - tau
     assert m.gain_crossover_rad_s == pytest.approx(wc, rel=1e-10)
-    assert m.delay_margin_s == pytest.approx(dm if dm > 0 else dm + 2 * math.pi / wc,
-                                             abs=1e-9)
+    assert m.delay_margins_s[0] == pytest.approx(dm if dm > 0 else dm + 2 * math.pi / wc,
+                                                 abs=1e-9)
     assert m.closed_loop_stable == (dm > 0)
+    assert m.delay_margin_s == (pytest.approx(dm, abs=1e-9) if dm > 0 else None)
 
 
 def test_open_loop_unstable_needs_encirclement():
@@ -143,3 +150,158 @@ def test_callable_needs_pole_count_and_json_has_no_nan():
     assert d["gain_margin_db"] is None and d["phase_crossover_rad_s"] is None
     import json
     json.dumps(d, allow_nan=False)
+
+
+# ---- frequency data (control.FRD) --------------------------------------------------------
+FRD_W = np.geomspace(1e-2, 1e2, 400)
+
+
+@pytest.mark.parametrize("sys,P", [
+    (control.tf([4.0], [1.0, 2.0, 3.0, 1.0]), 0),
+    (control.tf([1.0, 2.0], [1.0, 0.5, 4.0, 1.0]), 0),
+    (control.tf([2.0], [1.0, -1.0]) * control.tf([1.0], [0.1, 1.0]), 1),
+])
+def test_frd_matches_python_control(sys, P):
+    frd = control.FRD(sys, FRD_W)
+    gm, pm, sm, wpc, wgc, wms = control.stability_margins(frd)
+    m = allmargin(frd)
+    assert m.omega_range == (FRD_W[0], FRD_W[-1])
+    assert m.phase_margin_deg == pytest.approx(pm, rel=1e-9)
+    assert m.gain_crossover_rad_s == pytest.approx(wgc, rel=1e-9)
+    if math.isinf(gm):
+        assert math.isinf(m.gain_margin_db)
+    else:
+        assert m.gain_margin_db == pytest.approx(20 * math.log10(gm), rel=1e-9)
+        assert m.phase_crossover_rad_s == pytest.approx(wpc, rel=1e-9)
+    assert m.stability_margin == pytest.approx(sm, rel=1e-9)
+    assert m.stability_margin_rad_s == pytest.approx(wms, rel=1e-6)
+    # no poles in frequency data: no verdict, and it says why
+    assert m.open_loop_unstable_poles is None and m.closed_loop_stable is None
+    assert "open_loop_unstable_poles" in m.verdict_reason
+    d = m.to_dict()
+    assert d["closed_loop_stable"] is None and d["verdict_reason"]
+    import json
+    json.dumps(d, allow_nan=False)
+    # with P given, the verdict is that of the closed-loop poles
+    mp = allmargin(frd, open_loop_unstable_poles=P)
+    assert mp.verdict_reason is None
+    assert mp.closed_loop_stable == bool(np.all(control.feedback(sys, 1).poles().real < 0))
+
+
+def test_frd_range_stays_inside_the_data():
+    frd = control.FRD(control.tf([4.0], [1.0, 2.0, 3.0, 1.0]), FRD_W)
+    with pytest.raises(MarginError, match="frequency data"):
+        allmargin(frd, omega_max=1e3)
+    m = allmargin(frd, omega_min=0.1, omega_max=10.0)
+    assert m.omega_range == (0.1, 10.0)
+
+
+# ---- poles on the stability boundary: one classification -----------------------------------
+def _cl_unstable(sys):
+    p = np.asarray(control.feedback(sys, 1).poles())
+    return int(np.sum(np.abs(p) > 1.0)) if sys.isdtime(strict=True) else \
+        int(np.sum(p.real > 0.0))
+
+
+@pytest.mark.filterwarnings("ignore:stability_margins")
+@pytest.mark.parametrize("base,dt", [
+    (control.tf([1.0], [1.0, 1.0, 0.0]), 0.1),
+    (control.tf([1.0, 2.0], [1.0, 3.0, 2.0, 0.0]), 0.1),     # c2d puts a pole at 1 + 1.2e-13
+    (control.tf([1.0, 2.0], [1.0, 3.0, 2.0, 0.0]), 0.01),    # ... and one at 1 − 3.4e-12
+    (control.tf([1.0, 2.0], [1.0, 3.0, 2.0, 0.0]), None),
+])
+@pytest.mark.parametrize("K", [1e-4, 0.05, 1.0, 5.0, 40.0])
+def test_integrator_loops_keep_their_verdict(base, dt, K):
+    sys = K * (base if dt is None else control.c2d(base, dt))
+    m = allmargin(sys)
+    assert m.poles_at_origin == 1
+    assert m.closed_loop_stable is not None, m.notes
+    assert m.closed_loop_unstable_poles == _cl_unstable(sys)
+
+
+def test_boundary_classes_share_one_tolerance():
+    from tdeadrc.margins import BOUNDARY_TOL, boundary_classes, lti_pole_counts
+
+    z = np.array([1 + 1e-13, 1 - 3e-12, 1.5, 0.5, -1.0 + 1e-12, 1j])
+    unstable, at, on = boundary_classes(z, sampled=True)
+    assert at.tolist() == [True, True, False, False, False, False]
+    assert unstable.tolist() == [False, False, True, False, False, False]
+    assert on.tolist() == [False, False, False, False, True, True]
+    s = np.array([1e-12, -1.0, 2.0, 1e-12 + 3j, -5e-10 * 4.0])
+    unstable, at, on = boundary_classes(s)   # tolerance relative to max|s| = 3
+    assert at.tolist() == [True, False, False, False, True]
+    assert on.tolist() == [False, False, False, True, False]
+    assert unstable.tolist() == [False, False, True, False, False]
+    assert BOUNDARY_TOL == 1e-9
+    with pytest.raises(MarginError, match="unit circle"):
+        lti_pole_counts(control.tf([1.0], [1.0, 0.0, 1.0], 0.1))
+    with pytest.raises(MarginError, match="imaginary axis"):
+        allmargin(control.tf([1.0], [1.0, 0.0, 1.0]))
+
+
+# ---- no delay margin for an unstable closed loop ------------------------------------------
+def test_unstable_closed_loop_has_no_delay_margin():
+    sys = control.tf([10.0], [1.0, 1.0, 1.0, 0.0])   # s³ + s² + s + 10: unstable (Routh)
+    assert _cl_unstable(sys) == 2
+    m = allmargin(sys)
+    assert m.closed_loop_stable is False
+    assert m.delay_margin_s is None and m.delay_margin_rad_s is None
+    # the phase margin is still python-control's (same convention, negative here)
+    _, pm, _, _ = _ctrl(sys)
+    assert m.phase_margin_deg == pytest.approx(pm, rel=1e-9) and pm < 0
+    d = m.to_dict()
+    assert d["delay_margin_s"] is None and d["delay_margin_crossover_rad_s"] is None
+    assert d["all_delay_margins_s"] == [None] * len(m.gain_crossovers)
+    assert allmargin(PD_LOOP).delay_margin_s > 0   # a stable loop keeps its number
+
+
+def test_cli_prints_no_delay_margin_for_an_unstable_loop(capsys):
+    import json
+
+    from tdeadrc import cli
+
+    argv = ["margins", "paper-4.2", "--controller", "TDE-PESO-ADRC"]
+    assert cli.main(argv) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "TDE-PESO-ADRC:" in x)
+    assert "closed loop UNSTABLE" in line
+    assert "delay margin none (closed loop unstable)" in line
+    assert cli.main(argv + ["--json"]) == 0
+    c = json.loads(capsys.readouterr().out)["controllers"][0]
+    assert c["closed_loop_stable"] is False and c["delay_margin_s"] is None
+
+
+# ---- stability margin: refined, not the grid minimum ---------------------------------------
+@pytest.mark.filterwarnings("ignore:stability_margins")
+@pytest.mark.parametrize("sys", [
+    control.tf([2.6], [1.0, 3.0, 2.0]),
+    control.tf([4.0], [1.0, 2.0, 3.0, 1.0]),
+    control.tf([1.0, 2.0], [1.0, 0.5, 4.0, 0.0]),
+    control.tf([0.5], [1.0, 3.0, 2.0, 0.0]),
+    control.tf([5.0, 5.0], [1.0, 6.0, 0.0]) * control.tf([1.0], [0.1, 1.0]),
+    control.c2d(control.tf([0.5], [1.0, 3.0, 2.0, 0.0]), 0.05),
+])
+def test_stability_margin_matches_python_control(sys):
+    _, _, sm, _, _, wms = control.stability_margins(sys)
+    m = allmargin(sys)
+    assert m.stability_margin == pytest.approx(sm, rel=1e-9)
+    # |1 + L| is flat at its minimum: its place is known to about sqrt(eps)
+    assert m.stability_margin_rad_s == pytest.approx(wms, rel=1e-6)
+
+
+# ---- phase crossovers at any gain ----------------------------------------------------------
+def test_phase_crossovers_at_small_gain_closed_form():
+    # K e^{-jωτ}/(jω): ∠L = −π/2 − ωτ reaches −π − 2πn at ω_n = (π/2 + 2πn)/τ, |L| = K/ω_n
+    K, tau, w_hi = 1e-4, 1.0, 1e3
+    m = allmargin(lambda w: K / (1j * w) * np.exp(-1j * w * tau), open_loop_unstable_poles=0,
+                  poles_at_origin=1, omega_min=1e-8, omega_max=w_hi)
+    wn = (math.pi / 2 + 2 * math.pi * np.arange(200)) / tau
+    wn = wn[wn <= w_hi]
+    assert m.phase_crossovers.size == wn.size == 159
+    np.testing.assert_allclose(m.phase_crossovers, wn, rtol=1e-10)
+    np.testing.assert_allclose(m.gain_margins_db, -20 * np.log10(K / wn), rtol=1e-10)
+    assert m.closed_loop_stable                                   # K τ < π/2
+    # and a rational loop: k/(s(s+1)(s+2)) crosses −180° at √2 with |L| = k/6
+    k = 1e-5
+    r = allmargin(control.tf([k], [1.0, 3.0, 2.0, 0.0]))
+    assert r.phase_crossovers.tolist() == [pytest.approx(math.sqrt(2), rel=1e-12)]
+    assert r.gain_margin_db == pytest.approx(20 * math.log10(6 / k), rel=1e-12)

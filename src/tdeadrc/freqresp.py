@@ -63,7 +63,7 @@ from .build import base_plant, plant_schedule, predictor
 from .config import Controller, Scenario
 from .delay import delay_samples
 from .espo import continuous as espo_continuous
-from .margins import MarginError, Margins, allmargin, refine_grid, winding_turns
+from .margins import MarginError, Margins, allmargin, boundary_classes, refine_grid, winding_turns
 
 MODES = ("continuous", "discrete")
 BREAKS = ("input", "output")
@@ -450,23 +450,22 @@ class LinearLoop:
     def open_loop_poles(self) -> tuple[int, int]:
         """``(P, k)``: unstable poles of ``L`` and poles at ``s = 0`` (``z = 1``).
 
-        Plant: its eigenvalues (``A`` or ``A_d``).  Controller: zeros of ``det M`` in the
-        right half plane (outside the unit circle), by the argument principle along the
-        same contour the Nyquist count uses; a zero of ``det M`` at ``s = 0`` (integral
-        action, e.g. the textbook law) is detected from the singular values of ``M(0)``.
+        Plant: its eigenvalues (``A`` or ``A_d``), classified against the stability boundary
+        by :func:`tdeadrc.margins.boundary_classes` (the tolerance the margins use).
+        Controller: zeros of ``det M`` in the right half plane (outside the unit circle), by
+        the argument principle along the same contour the Nyquist count uses; a zero of
+        ``det M`` at ``s = 0`` (integral action, e.g. the textbook law) is detected from the
+        singular values of ``M(0)``.
         """
-        if self.mode == "continuous":
-            ev = np.linalg.eigvals(self._plant.A)
-            at0 = np.abs(ev) <= 1e-9 * max(1.0, np.abs(ev).max())
-            if np.any((np.abs(ev.real) <= 1e-12) & ~at0):
-                raise LinearizationError("plant: poles on the imaginary axis other than s = 0 "
-                                         f"({ev[~at0 & (np.abs(ev.real) <= 1e-12)].tolist()}) "
-                                         "are not supported by the Nyquist count")
-            Pp = int(np.sum((ev.real > 0) & ~at0))
-        else:
-            ev = np.linalg.eigvals(self._Ad)
-            at0 = np.abs(ev - 1.0) <= 1e-9
-            Pp = int(np.sum((np.abs(ev) > 1.0) & ~at0))
+        sampled = self.mode != "continuous"
+        ev = np.linalg.eigvals(self._Ad if sampled else self._plant.A)
+        unstable, at0, on = boundary_classes(ev, sampled)
+        if on.any():
+            where = "on the unit circle other than z = 1" if sampled else \
+                "on the imaginary axis other than s = 0"
+            raise LinearizationError(f"plant: poles {where} ({ev[on].tolist()}) are not "
+                                     "supported by the Nyquist count")
+        Pp = int(np.sum(unstable))
         kp_ = int(np.sum(at0))
         M0, _, _ = self._system(np.array([0.0]))
         sv = np.linalg.svd(M0[0], compute_uv=False)

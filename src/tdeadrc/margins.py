@@ -8,10 +8,12 @@ rational approximation:
 * every **gain crossover** ``ω_c`` (``|L(jω_c)| = 1``) with its phase margin
   ``PM = (∠L(jω_c) mod 360°) − 180°`` and its delay margin
   ``DM = ((PM mod 360°)·π/180) / ω_c`` [s], the smallest extra loop delay that moves
-  that crossover onto −1;
+  that crossover onto −1 (a *margin* only when the closed loop is stable: the summary
+  :attr:`Margins.delay_margin_s` is ``None`` for a closed loop found unstable);
 * every **phase crossover** ``ω_p`` (``L(jω_p)`` real and negative) with its gain margin
-  ``GM = −20 log10 |L(jω_p)|`` [dB];
-* the stability margin ``min |1 + L|`` and its frequency;
+  ``GM = −20 log10 |L(jω_p)|`` [dB], whatever ``|L(jω_p)|``;
+* the stability margin ``min |1 + L|`` and its frequency, each local minimum on the grid
+  refined by bounded scalar minimisation;
 * the **Nyquist count**: the number ``N`` of clockwise encirclements of −1, from the
   winding of ``1 + L`` along the Nyquist contour, and the closed-loop verdict from the
   Nyquist criterion ``Z = P + N`` (``P`` open-loop poles in the right half plane, or outside
@@ -20,7 +22,22 @@ rational approximation:
 The frequency grid is logarithmic and refined adaptively (midpoints are inserted until
 ``∠(1 + L)``, ``∠L`` and ``log|L|`` change by less than a set step between neighbours),
 so crossings and windings are not missed however fast the delay turns the phase; every
-crossover is then located to machine precision by Brent's method on the callable.
+crossover is then located to machine precision by bisection on the callable.
+
+Conventions next to python-control's ``stability_margins``: it computes the phase margin
+with the same expression, ``(∠L(jω_c) mod 360°) − 180°`` at each gain crossover, so both
+give the same value, in ``[−180°, 180°)`` (``−180°`` when ``L(jω_c) = +1``); its summary
+``pm`` is the crossover's margin smallest in magnitude, as :attr:`Margins.phase_margin_deg`,
+and its ``gm`` the gain margin whose ``|log|`` is smallest, as :attr:`Margins.gain_margin_db`
+(which is in dB, python-control's is a ratio).  python-control has no delay margin; the one
+here takes ``PM mod 360°`` (a negative ``PM`` becomes ``PM + 360°``), the phase an extra
+delay must add to bring that crossover onto −1, and is reported for a stable closed loop
+only, where it is the size of the smallest destabilising extra delay.
+
+A ``control.FrequencyResponseData`` loop is analysed on its own frequency range, with the
+interpolating spline python-control uses for it; it carries no poles, so the Nyquist verdict
+needs ``open_loop_unstable_poles`` and is ``None`` (with the reason in
+:attr:`Margins.verdict_reason`) without it.
 
 The Nyquist contour runs up the imaginary axis (continuous time) or counter-clockwise
 along the unit circle from ``z = 1`` to ``z = −1`` (sampled loops, ``dt`` given); conjugate
@@ -46,6 +63,14 @@ FrequencyFunction = Callable[[np.ndarray], np.ndarray]
 
 _TAIL_LIMIT = 1.0 / math.sqrt(2.0)
 
+#: a root closer than this to the stability boundary counts as *on* it (relative to
+#: ``max(1, max|root|)`` in continuous time, absolute in ``z``); see :func:`boundary_classes`
+BOUNDARY_TOL = 1e-9
+
+#: with a pole at ``s = 0`` the contour starts where ``|L|`` is at least this large: the
+#: indentation adds exactly ``−kπ`` to ``∠(1 + L)`` only where ``1 + L ≈ L``
+_INDENT_GAIN = 1e3
+
 
 class MarginError(ValueError):
     """The loop or the requested frequency range cannot be analysed as given."""
@@ -60,23 +85,28 @@ class Margins:
     gain_crossovers : ndarray
         Every ``ω`` with ``|L(jω)| = 1`` in the analysed range [rad/s], ascending.
     phase_margins_deg : ndarray
-        Phase margin at each gain crossover [deg], in ``[−180, 180)``.
+        Phase margin at each gain crossover [deg], in ``[−180, 180)`` (python-control's
+        convention too, see the module docstring).
     delay_margins_s : ndarray
-        Delay margin at each gain crossover [s].
+        At each gain crossover, the extra loop delay that moves it onto −1 [s]; a delay
+        *margin* only when the closed loop is stable (:attr:`delay_margin_s`).
     phase_crossovers : ndarray
-        Every ``ω`` (``0`` included when ``L(0) < 0``) where ``L(jω)`` is real and negative [rad/s], ascending.
+        Every ``ω`` (``0`` included when ``L(0) < 0``) where ``L(jω)`` is real and negative
+        [rad/s], ascending, however small ``|L|`` is there.
     gain_margins_db : ndarray
         Gain margin at each phase crossover [dB] (``+inf`` where ``|L| = 0``).
     stability_margin : float
-        ``min |1 + L(jω)|`` over the grid (refined), and ``stability_margin_rad_s`` where.
+        ``min |1 + L(jω)|`` over the analysed range (every local minimum of the grid refined
+        by bounded scalar minimisation), and ``stability_margin_rad_s`` [rad/s] where.
     nyquist_encirclements : int
         Clockwise encirclements of −1 by the Nyquist curve (negative: counter-clockwise).
-    open_loop_unstable_poles : int
-        ``P``: poles of ``L`` in the open right half plane (outside the unit circle).
+    open_loop_unstable_poles : int or None
+        ``P``: poles of ``L`` in the open right half plane (outside the unit circle);
+        ``None`` when unknown (frequency data given without it).
     poles_at_origin : int
         Poles of ``L`` at ``s = 0`` (``z = 1``), passed by indentation.
-    closed_loop_unstable_poles : int
-        ``Z = P + N``.
+    closed_loop_unstable_poles : int or None
+        ``Z = P + N`` (``None`` when ``P`` is unknown).
     winding_residual : float
         Distance of the computed winding (in turns) from the nearest integer; large values
         mean the grid or the range was not enough.
@@ -98,9 +128,9 @@ class Margins:
     stability_margin: float
     stability_margin_rad_s: float
     nyquist_encirclements: int
-    open_loop_unstable_poles: int
+    open_loop_unstable_poles: int | None
     poles_at_origin: int
-    closed_loop_unstable_poles: int
+    closed_loop_unstable_poles: int | None
     winding_residual: float
     tail_gain: float
     omega_range: tuple[float, float]
@@ -116,10 +146,25 @@ class Margins:
 
     @property
     def closed_loop_stable(self) -> bool | None:
-        """``Z == 0`` by the Nyquist criterion (``None`` when the count is not reliable)."""
-        if not self.reliable:
+        """``Z == 0`` by the Nyquist criterion; ``None`` (see :attr:`verdict_reason`) when
+        the count is not reliable or ``P`` is unknown."""
+        if not self.reliable or self.closed_loop_unstable_poles is None:
             return None
         return self.closed_loop_unstable_poles == 0
+
+    @property
+    def verdict_reason(self) -> str | None:
+        """Why :attr:`closed_loop_stable` is ``None`` (``None`` when there is a verdict)."""
+        why = []
+        if self.open_loop_unstable_poles is None:
+            why.append("the number P of open-loop unstable poles is unknown (frequency "
+                       "data carry no poles): pass open_loop_unstable_poles")
+        if self.winding_residual >= 0.05:
+            why.append(f"the winding is {self.winding_residual:.3f} turns away from an "
+                       "integer")
+        if self.tail_gain >= _TAIL_LIMIT:
+            why.append(f"|L| reaches {self.tail_gain:.3g} beyond the analysed range")
+        return "; ".join(why) if why else None
 
     def _gm_index(self) -> int | None:
         finite = np.isfinite(self.gain_margins_db)
@@ -155,16 +200,25 @@ class Margins:
         return float(self.gain_crossovers[np.argmin(np.abs(self.phase_margins_deg))])
 
     @property
-    def delay_margin_s(self) -> float:
-        """``min_i PM_i / ω_i`` [s]; ``inf`` without a gain crossover."""
+    def delay_margin_s(self) -> float | None:
+        """Smallest destabilising extra loop delay, ``min_i (PM_i mod 360°)/ω_i`` [s].
+
+        ``inf`` without a gain crossover; ``None`` when the closed loop is unstable (it has
+        no delay margin: the per-crossover delays :attr:`delay_margins_s` then only say
+        where the Nyquist curve would pass through −1).  With no verdict
+        (:attr:`closed_loop_stable` ``None``) the number is given, valid if the closed
+        loop is in fact stable.
+        """
+        if self.closed_loop_stable is False:
+            return None
         if self.delay_margins_s.size == 0:
             return math.inf
         return float(self.delay_margins_s.min())
 
     @property
     def delay_margin_rad_s(self) -> float | None:
-        """Gain crossover that sets :attr:`delay_margin_s` [rad/s]."""
-        if self.delay_margins_s.size == 0:
+        """Gain crossover that sets :attr:`delay_margin_s` [rad/s] (``None`` without one)."""
+        if self.delay_margins_s.size == 0 or self.closed_loop_stable is False:
             return None
         return float(self.gain_crossovers[np.argmin(self.delay_margins_s)])
 
@@ -180,14 +234,17 @@ class Margins:
             "stability_margin": _num(self.stability_margin),
             "stability_margin_rad_s": _num(self.stability_margin_rad_s),
             "nyquist_encirclements": int(self.nyquist_encirclements),
-            "open_loop_unstable_poles": int(self.open_loop_unstable_poles),
+            "open_loop_unstable_poles": _int(self.open_loop_unstable_poles),
             "poles_at_origin": int(self.poles_at_origin),
-            "closed_loop_unstable_poles": int(self.closed_loop_unstable_poles),
+            "closed_loop_unstable_poles": _int(self.closed_loop_unstable_poles),
             "closed_loop_stable": self.closed_loop_stable,
+            "verdict_reason": self.verdict_reason,
             "nyquist_reliable": bool(self.reliable),
             "all_gain_crossovers_rad_s": [_num(v) for v in self.gain_crossovers],
             "all_phase_margins_deg": [_num(v) for v in self.phase_margins_deg],
-            "all_delay_margins_s": [_num(v) for v in self.delay_margins_s],
+            # an unstable closed loop has no delay margin at any crossover
+            "all_delay_margins_s": [None if self.closed_loop_stable is False else _num(v)
+                                    for v in self.delay_margins_s],
             "all_phase_crossovers_rad_s": [_num(v) for v in self.phase_crossovers],
             "all_gain_margins_db": [_num(v) for v in self.gain_margins_db],
             "omega_range_rad_s": [_num(v) for v in self.omega_range],
@@ -203,6 +260,10 @@ def _num(v: float | None) -> float | None:
     return v if math.isfinite(v) else None
 
 
+def _int(v: int | None) -> int | None:
+    return None if v is None else int(v)
+
+
 def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunction,
                                                                   float | None]:
     """A vectorised ``ω -> L(jω)`` for a callable or a python-control system.
@@ -211,7 +272,9 @@ def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunct
     ----------
     sys : callable, control.LTI or control.FrequencyResponseData
         A callable is used as is; a continuous LTI object is evaluated at ``s = jω``, a
-        discrete one at ``z = e^{jω dt}``; an FRD object is interpolated by python-control.
+        discrete one at ``z = e^{jω dt}``; an FRD object is interpolated between its points
+        by the spline python-control's ``stability_margins`` uses (``smooth=True``), which
+        is meaningful only inside its frequency range.
     dt : float, optional
         Sample time [s] of a callable that describes a sampled loop.
 
@@ -222,8 +285,13 @@ def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunct
     import control
 
     if isinstance(sys, control.FrequencyResponseData):
-        frd = control.FRD(sys, smooth=True) if not getattr(sys, "_ifunc", None) else sys
-        return (lambda w: np.asarray(frd.eval(np.asarray(w, float)), complex).reshape(-1)), None
+        if not sys.issiso():
+            raise MarginError("margins: the loop must be SISO")
+        frd = control.FRD(sys, smooth=True)
+        fdt = sys.dt
+        sampled = fdt is not None and fdt is not True and fdt > 0
+        return ((lambda w: np.asarray(frd.eval(np.asarray(w, float)), complex).reshape(-1)),
+                float(fdt) if sampled else None)
     if isinstance(sys, control.LTI):
         if not sys.issiso():
             raise MarginError("margins: the loop must be SISO")
@@ -240,18 +308,56 @@ def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunct
     raise MarginError(f"margins: cannot evaluate a loop of type {type(sys).__name__}")
 
 
-def lti_pole_counts(sys: Any, tol: float = 1e-9) -> tuple[int, int]:
-    """``(unstable poles, poles at the origin / at z = 1)`` of a python-control system."""
+def boundary_classes(roots: Any, sampled: bool = False, tol: float = BOUNDARY_TOL
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where roots lie against the stability boundary, with one tolerance for every check.
+
+    Parameters
+    ----------
+    roots : array_like of complex
+        Poles (or zeros) in ``s`` [rad/s], or in ``z`` for a sampled loop.
+    sampled : bool
+        ``roots`` are in ``z`` (boundary: the unit circle; origin: ``z = 1``).
+    tol : float
+        Distance from the boundary below which a root counts as on it: relative to
+        ``max(1, max|root|)`` in ``s`` (eigenvalues are accurate relative to the matrix'
+        size), absolute in ``z``.
+
+    Returns
+    -------
+    (unstable, at_origin, on_boundary) : boolean arrays, mutually exclusive
+        Strictly inside the unstable region (``Re s > tol``, ``|z| > 1 + tol``); at ``s = 0``
+        (``|z − 1| ≤ tol``), passed by indentation; elsewhere on the boundary (within
+        ``tol`` of the imaginary axis or the unit circle), which no count here supports.
+    """
+    r = np.atleast_1d(np.asarray(roots, complex))
+    if sampled:
+        at = np.abs(r - 1.0) <= tol
+        off = np.abs(r) - 1.0
+        band = tol
+    else:
+        band = tol * max(1.0, float(np.abs(r).max())) if r.size else tol
+        at = np.abs(r) <= band
+        off = r.real
+    on = (np.abs(off) <= band) & ~at
+    return (off > band) & ~at, at, on
+
+
+def lti_pole_counts(sys: Any, tol: float = BOUNDARY_TOL) -> tuple[int, int]:
+    """``(unstable poles, poles at the origin / at z = 1)`` of a python-control system.
+
+    Classified by :func:`boundary_classes`; other poles on the imaginary axis (unit circle)
+    raise :class:`MarginError`.
+    """
     poles = np.asarray(sys.poles(), complex)
-    if sys.isdtime(strict=True):
-        at = np.abs(poles - 1.0) <= tol
-        return int(np.sum((np.abs(poles) > 1.0 + tol) & ~at)), int(np.sum(at))
-    at = np.abs(poles) <= tol
-    on_axis = (np.abs(poles.real) <= tol) & ~at
-    if on_axis.any():
-        raise MarginError(f"margins: open-loop poles on the imaginary axis at "
-                          f"{poles[on_axis].tolist()} (other than s = 0) are not supported")
-    return int(np.sum((poles.real > tol) & ~at)), int(np.sum(at))
+    sampled = bool(sys.isdtime(strict=True))
+    unstable, at, on = boundary_classes(poles, sampled, tol)
+    if on.any():
+        where = "on the unit circle (other than z = 1)" if sampled else \
+            "on the imaginary axis (other than s = 0)"
+        raise MarginError(f"margins: open-loop poles {where} at {poles[on].tolist()} are "
+                          "not supported")
+    return int(np.sum(unstable)), int(np.sum(at))
 
 
 def _initial_grid(omega_min: float, omega_max: float, ppd: int, start_at_zero: bool
@@ -293,11 +399,20 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
                 max_log_step: float = 0.1, max_points: int = 400_000,
                 extra: Callable[[np.ndarray], np.ndarray] | None = None
                 ) -> tuple[np.ndarray, np.ndarray]:
-    """Insert midpoints until ``L`` varies slowly between neighbouring frequencies.
+    """Insert points until ``L`` varies slowly between neighbouring frequencies.
 
     An interval is split while ``|Δ∠L|``, ``|Δ∠(1 + L)|`` (principal values, rad) exceed
     ``max_phase_step`` or ``|Δ ln|L||`` exceeds ``max_log_step``; ``extra`` may supply more
     complex values (one row per frequency) whose phase steps are bounded the same way.
+    ``∠L`` is followed however small ``|L|`` is (phase crossovers at any gain), unless that
+    would exceed ``max_points``: then it is no longer followed where ``|L| < 10⁻³`` on both
+    sides of an interval, and refinement stops for good at the budget.
+
+    Principal values cannot see an interval over which a delay turns the phase by whole
+    turns (the grid aliasing with ``2π/τ``).  So once every interval looks smooth, each is
+    probed at two irrational fractions of its (logarithmic) width — ``0.382`` and ``0.707``
+    — and refinement goes on wherever a probe shows a steep step; it ends when a probe pass
+    finds nothing.
 
     Returns
     -------
@@ -305,22 +420,62 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
     """
     w = np.asarray(omega, float)
     L = fun(w)
-    for _ in range(60):
-        bad = _steep(L, max_phase_step, max_log_step)
+    small_gain = None
+
+    def steep(v: np.ndarray, ww: np.ndarray) -> np.ndarray:
+        bad = _steep(v, max_phase_step, max_log_step, small_gain)
         if extra is not None:
-            bad |= _phase_steep(extra(w), max_phase_step)
-        if not bad.any():
-            break
-        if w.size + bad.sum() > max_points:
-            break
-        lo, hi = w[:-1][bad], w[1:][bad]
-        mid = np.where(lo > 0, np.sqrt(lo * hi), 0.5 * (lo + hi))
-        Lm = fun(mid)
-        w = np.concatenate([w, mid])
+            bad |= _phase_steep(extra(ww), max_phase_step)
+        return bad
+
+    for _ in range(80):
+        bad = steep(L, w)
+        if w.size + bad.sum() > max_points and small_gain is None:
+            # over budget: stop following the phase of a loop too small to matter for
+            # 1 + L (a delay turns it without end), keep everything else
+            small_gain = 1e-3
+            bad = steep(L, w)
+        if bad.any():
+            if w.size + bad.sum() > max_points:
+                break
+            lo, hi = w[:-1][bad], w[1:][bad]
+            new = np.where(lo > 0, np.sqrt(lo * hi), 0.5 * (lo + hi))
+        else:
+            if w.size >= max_points:
+                break
+            lo, hi = w[:-1], w[1:]
+            q = _fractions(lo, hi, (0.381966011250105, 0.707106781186548))
+            n = lo.size
+            Lq = fun(q)
+            # each interval as the path lo -> q1 -> q2 -> hi, one row per interval; the step
+            # from a row's end to the next row's start is zero
+            seq = np.stack([L[:-1], Lq[:n], Lq[n:], L[1:]], axis=1).reshape(-1)
+            wseq = np.stack([lo, q[:n], q[n:], hi], axis=1).reshape(-1)
+            hidden = np.append(steep(seq, wseq), False).reshape(n, 4)[:, :3].any(axis=1)
+            if not hidden.any() or w.size + 2 * hidden.sum() > max_points:
+                break
+            keep = np.concatenate([hidden, hidden])
+            w = np.concatenate([w, q[keep]])
+            L = np.concatenate([L, Lq[keep]])
+            order = np.argsort(w, kind="stable")
+            w, L = w[order], L[order]
+            continue
+        Lm = fun(new)
+        w = np.concatenate([w, new])
         L = np.concatenate([L, Lm])
         order = np.argsort(w, kind="stable")
         w, L = w[order], L[order]
     return w, L
+
+
+def _fractions(lo: np.ndarray, hi: np.ndarray, fracs: tuple[float, ...]) -> np.ndarray:
+    """Points at the given fractions of each interval, geometrically where ``lo > 0``."""
+    out = []
+    with np.errstate(all="ignore"):
+        for f in fracs:
+            geo = lo * (hi / np.where(lo > 0, lo, 1.0)) ** f
+            out.append(np.where(lo > 0, geo, lo + f * (hi - lo)))
+    return np.concatenate(out)
 
 
 def _phase_steep(v: np.ndarray, step: float) -> np.ndarray:
@@ -333,15 +488,17 @@ def _phase_steep(v: np.ndarray, step: float) -> np.ndarray:
     return (d > step).any(axis=1)
 
 
-def _steep(L: np.ndarray, phase_step: float, log_step: float) -> np.ndarray:
+def _steep(L: np.ndarray, phase_step: float, log_step: float,
+           small_gain: float | None = None) -> np.ndarray:
     with np.errstate(all="ignore"):
         d1 = np.abs(np.angle(L[1:] / L[:-1]))
         d2 = np.abs(np.angle((1.0 + L[1:]) / (1.0 + L[:-1])))
         d3 = np.abs(np.diff(np.log(np.abs(L))))
     bad = (d1 > phase_step) | (d2 > phase_step) | (d3 > log_step)
-    # |L| far below 1 cannot move 1 + L nor cross anything: do not chase its phase there
-    small = (np.abs(L[1:]) < 1e-3) & (np.abs(L[:-1]) < 1e-3)
-    bad &= ~small | (d3 > log_step * 50)
+    if small_gain is not None:
+        # |L| far below 1 cannot move 1 + L: only its phase crossovers are lost here
+        small = (np.abs(L[1:]) < small_gain) & (np.abs(L[:-1]) < small_gain)
+        bad &= ~small | (d3 > log_step * 50)
     return bad & np.isfinite(L[1:]) & np.isfinite(L[:-1]) | ~np.isfinite(d2)
 
 
@@ -371,16 +528,22 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     ----------
     loop : callable or control.LTI or control.FrequencyResponseData
         Loop transfer ``L`` (negative feedback): a vectorised ``ω [rad/s] -> L(jω)``
-        (``L(e^{jω dt})`` for a sampled loop), or a python-control system.
+        (``L(e^{jω dt})`` for a sampled loop), or a python-control system.  Frequency data
+        are interpolated as python-control does (see :func:`response_function`).
     omega_min, omega_max : float, optional
         Analysed range [rad/s].  Defaults: ``1e-6`` and ``1e5`` for a callable (``π/dt``
         for a sampled loop, always its upper end); for an LTI system two decades beyond its
-        poles and zeros.  Crossings outside the range are not reported.
+        poles and zeros; for frequency data their own range, which a given range must not
+        leave.  With a pole at the origin the default lower end is lowered (by decades, at
+        most twelve) until ``|L| ≥ 10³`` there, as the indentation needs.  Crossings outside
+        the range are not reported.
     dt : float, optional
         Sample time [s] when ``loop`` is a callable describing a sampled loop.
     open_loop_unstable_poles : int, optional
         ``P``, the poles of ``L`` in the open right half plane (outside the unit circle);
-        computed from the poles of an LTI system, **required** for a callable.
+        computed from the poles of an LTI system, **required** for a callable.  Frequency
+        data carry no poles: without ``P`` the margins are computed but the Nyquist verdict
+        is ``None`` (:attr:`Margins.verdict_reason` says why).
     poles_at_origin : int, optional
         Order of the pole of ``L`` at ``s = 0`` (``z = 1``); from the poles of an LTI
         system, otherwise 0.
@@ -389,7 +552,8 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     max_phase_step : float
         Largest phase change [rad] allowed between neighbouring points after refinement.
     tail_check : bool
-        Look sparsely beyond ``omega_max`` (continuous time) to bound ``|L|`` there.
+        Look sparsely beyond ``omega_max`` (continuous time) to bound ``|L|`` there (not
+        possible for frequency data, whose last point stands for the tail).
 
     Returns
     -------
@@ -403,20 +567,37 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     import control
 
     fun, sdt = response_function(loop, dt)
-    lti = isinstance(loop, control.LTI)
+    frd = isinstance(loop, control.FrequencyResponseData)
+    lti = isinstance(loop, control.LTI) and not frd
+    data_range = None
     if lti:
         P0, k0 = lti_pole_counts(loop)
         P = P0 if open_loop_unstable_poles is None else int(open_loop_unstable_poles)
         k = k0 if poles_at_origin is None else int(poles_at_origin)
-        pz = np.concatenate([np.asarray(loop.poles(), complex),
-                             np.asarray(loop.zeros(), complex)])
-        mags = np.abs(pz)
-        if sdt is not None:
-            with np.errstate(all="ignore"):
-                mags = np.abs(np.log(pz[np.abs(pz) > 0])) / sdt
-        mags = mags[np.isfinite(mags) & (mags > 1e-12)]
+        sampled = sdt is not None
+        mags = []
+        # poles and zeros at the origin (z = 1) set no frequency scale: the same
+        # classification as the pole count, or a root at 1 + 1e-13 would pull the range
+        # down to 1e-12 rad/s and break the indentation
+        for roots in (loop.poles(), loop.zeros()):
+            roots = np.asarray(roots, complex)
+            _, at, _ = boundary_classes(roots, sampled)
+            roots = roots[~at]
+            if sampled:
+                roots = roots[np.abs(roots) > 0]
+                with np.errstate(all="ignore"):
+                    roots = np.log(roots) / sdt
+            mags.append(np.abs(roots))
+        mags = np.concatenate(mags)
+        mags = mags[np.isfinite(mags) & (mags > 0)]
         lo_d = (mags.min() / 100.0) if mags.size else 1e-3
         hi_d = (mags.max() * 100.0) if mags.size else 1e3
+    elif frd:
+        P = None if open_loop_unstable_poles is None else int(open_loop_unstable_poles)
+        k = int(poles_at_origin or 0)
+        wd = np.asarray(loop.omega, float)
+        data_range = (float(wd.min()), float(wd.max()))
+        lo_d, hi_d = data_range
     else:
         if open_loop_unstable_poles is None:
             raise MarginError("margins: open_loop_unstable_poles (P) is required for a loop "
@@ -425,20 +606,34 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         lo_d, hi_d = 1e-6, 1e5
     if sdt is not None:
         nyq = math.pi / sdt
-        hi_d = nyq
+        hi_d = nyq if data_range is None else min(hi_d, nyq)
         if omega_max is not None and omega_max > nyq * (1 + 1e-12):
             raise MarginError(f"margins: omega_max = {omega_max} rad/s is above the Nyquist "
                               f"frequency pi/dt = {nyq:.6g} rad/s of the sampled loop")
-    w_lo = float(omega_min if omega_min is not None else min(lo_d, 1e-3))
+    if data_range is None:
+        w_lo = float(omega_min if omega_min is not None else min(lo_d, 1e-3))
+    else:
+        w_lo = float(omega_min if omega_min is not None else lo_d)
     w_hi = float(omega_max if omega_max is not None else hi_d)
     if not (w_lo > 0 and w_hi > w_lo and math.isfinite(w_hi)):
         raise MarginError(f"margins: need 0 < omega_min < omega_max, got omega_min = {w_lo}, "
                           f"omega_max = {w_hi}")
-    if P < 0 or k < 0:
+    if data_range is not None and (w_lo < data_range[0] * (1 - 1e-12)
+                                   or w_hi > data_range[1] * (1 + 1e-12)):
+        raise MarginError(f"margins: the range [{w_lo:.6g}, {w_hi:.6g}] rad/s leaves the "
+                          f"frequency data [{data_range[0]:.6g}, {data_range[1]:.6g}] rad/s")
+    if (P is not None and P < 0) or k < 0:
         raise MarginError(f"margins: pole counts must be >= 0, got P = {P}, origin = {k}")
+    if k > 0 and omega_min is None and data_range is None:
+        floor = w_lo * 1e-12
+        if sdt is not None:
+            floor = max(floor, 1e-8 / sdt)  # e^{jω dt} must stay distinguishable from 1
+        while w_lo / 10.0 >= floor and abs(fun(np.array([w_lo]))[0]) < _INDENT_GAIN:
+            w_lo /= 10.0
 
-    grid = _initial_grid(w_lo, w_hi, points_per_decade, start_at_zero=(k == 0))
-    if sdt is not None:
+    grid = _initial_grid(w_lo, w_hi, points_per_decade,
+                         start_at_zero=(k == 0 and data_range is None))
+    if sdt is not None and data_range is None:
         grid[-1] = math.pi / sdt if omega_max is None else w_hi
     w, L = refine_grid(fun, grid, max_phase_step)
     if not np.all(np.isfinite(L)):
@@ -457,6 +652,8 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     for i in np.flatnonzero(np.sign(lm[1:]) != np.sign(lm[:-1])):
         if lm[i] == 0.0:
             wc.append(w[i])
+        elif lm[i + 1] == 0.0:
+            wc.append(w[i + 1])  # |L| = 1 exactly on a grid point: no bracket to bisect
         elif w[i] != 0.0:
             brackets.append(i)
     if brackets:
@@ -490,31 +687,90 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     wp, Lp = wp[keep], Lp[keep]
     with np.errstate(divide="ignore"):
         gm = -20.0 * np.log10(np.abs(Lp))
+    with np.errstate(all="ignore"):
+        jumps = np.abs(np.angle(L[1:] / L[:-1]))
+    if np.any(jumps > 0.5 * math.pi):
+        notes.append(f"the phase of L still jumps by up to {math.degrees(jumps.max()):.0f} "
+                     "deg between grid points (point budget reached): phase crossovers where "
+                     "|L| < 1e-3 may be missing")
 
-    # ---- stability margin and Nyquist count ---------------------------------------------
-    dist = np.abs(1.0 + L)
-    i_sm = int(np.argmin(dist))
-    half = winding_turns(1.0 + L)
+    # ---- stability margin ---------------------------------------------------------------
+    # a sampled loop's response is symmetric about π/dt, so that end is a true extremum
+    symmetric_end = sdt is not None and w[-1] >= math.pi / sdt * (1 - 1e-12)
+    sm, w_sm = _stability_margin(fun, w, L)
+    if (w_sm == w[-1] and not symmetric_end) or w_sm == w[0] > 0.0:
+        notes.append(f"min |1 + L| is at an end of the range, {w_sm:.4g} rad/s: it has no "
+                     "minimum inside the range and may be smaller beyond")
+
+    # ---- Nyquist count ------------------------------------------------------------------
+    ret = 1.0 + L
+    if w[0] > 0.0 and k == 0:
+        # only frequency data start above 0 without a pole there: L(0) is real, close to
+        # Re L at their first point
+        ret = np.concatenate([[1.0 + L[0].real], ret])
+        notes.append(f"the frequency data start at {w[0]:.4g} rad/s: the Nyquist count takes "
+                     "L(0) as Re L there")
+    half = winding_turns(ret)
     N_real = nyquist_winding(half, k)
     N = int(round(N_real))
     residual = abs(N_real - N)
     tail = float(np.abs(L[-1]))
-    if sdt is None and tail_check:
+    if sdt is None and tail_check and data_range is None:
         wt = np.geomspace(w[-1], w[-1] * 1e3, 400)[1:]
         Lt = fun(wt)
         tail = float(np.max(np.abs(Lt))) if Lt.size else tail
-    elif sdt is not None:
+    elif symmetric_end:
         tail = 0.0  # the unit circle is covered completely
     if tail >= _TAIL_LIMIT:
         notes.append(f"|L| reaches {tail:.3g} beyond omega_max = {w[-1]:.4g} rad/s: the "
                      "Nyquist count may miss encirclements there")
     if residual >= 0.05:
         notes.append(f"winding is {N_real:.3f} turns, not an integer: refine or widen the range")
-    return Margins(
+    if P is None:
+        notes.append("no Nyquist verdict: the number of open-loop unstable poles is unknown "
+                     "for frequency data (pass open_loop_unstable_poles)")
+    m = Margins(
         gain_crossovers=wc, phase_margins_deg=pm, delay_margins_s=dm,
         phase_crossovers=wp, gain_margins_db=gm,
-        stability_margin=float(dist[i_sm]), stability_margin_rad_s=float(w[i_sm]),
+        stability_margin=sm, stability_margin_rad_s=w_sm,
         nyquist_encirclements=N, open_loop_unstable_poles=P, poles_at_origin=k,
-        closed_loop_unstable_poles=P + N, winding_residual=float(residual), tail_gain=tail,
+        closed_loop_unstable_poles=None if P is None else P + N,
+        winding_residual=float(residual), tail_gain=tail,
         omega_range=(w_lo, float(w[-1])), dt=sdt,
         n_points=int(w.size), notes=notes)
+    if m.closed_loop_stable is False and wc.size:
+        notes.append("closed loop unstable: no delay margin")
+    return m
+
+
+def _stability_margin(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray
+                      ) -> tuple[float, float]:
+    """``(min |1 + L|, ω [rad/s] where)``, every competitive grid minimum refined.
+
+    Each grid point not above its neighbours and within 5 % of the grid minimum (the
+    refined grid resolves ``|1 + L|`` far better than that) is refined by bounded scalar
+    minimisation between its neighbours; a range end counts with its one neighbour.
+    """
+    from scipy.optimize import minimize_scalar
+
+    dist = np.abs(1.0 + L)
+    n = dist.size
+    best = int(np.argmin(dist))
+    sm, w_sm = float(dist[best]), float(w[best])
+    if n < 3:
+        return sm, w_sm
+    left = np.concatenate([[np.inf], dist[:-1]])
+    right = np.concatenate([dist[1:], [np.inf]])
+    cand = np.flatnonzero((dist <= left) & (dist <= right) & (dist <= 1.05 * sm))
+
+    def f(x: float) -> float:
+        return float(np.abs(1.0 + fun(np.array([x], float))[0]))
+
+    for i in cand:
+        lo, hi = float(w[max(i - 1, 0)]), float(w[min(i + 1, n - 1)])
+        # xatol far below the sqrt(eps)·ω resolution Brent's method stops at anyway
+        res = minimize_scalar(f, bounds=(lo, hi), method="bounded",
+                              options={"xatol": 1e-14 * max(hi, 1e-300), "maxiter": 500})
+        if res.fun < sm:
+            sm, w_sm = float(res.fun), float(res.x)
+    return sm, w_sm

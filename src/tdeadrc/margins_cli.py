@@ -4,7 +4,10 @@
 prints, per controller, the allmargin-style summary of the loop broken at the plant input
 (:func:`tdeadrc.stability.analyse`); ``--json`` prints it as JSON (non-finite numbers as
 ``null``).  A loop whose gain never crosses 0 dB has no phase or delay margin: that is
-reported as an error (exit status 2), like every bad input.
+reported as an error (exit status 2), like every bad input.  A closed loop the Nyquist count
+finds unstable has no delay margin either: it is printed as ``none (closed loop unstable)``
+and is ``null`` in the JSON.  Phase margins follow python-control's convention
+(:mod:`tdeadrc.margins`).
 """
 
 from __future__ import annotations
@@ -93,11 +96,15 @@ def run(args) -> int:
           f"delays, actuator gain {gain:g}")
     for d in out:
         st = {True: "stable", False: "UNSTABLE", None: "undetermined"}[d["closed_loop_stable"]]
+        dm = ("none (closed loop unstable)" if d["closed_loop_stable"] is False
+              else _s(d["delay_margin_s"], "s"))
         print(f"  {d['controller']}: Gm {_s(d['gain_margin_db'], 'dB')} @ "
               f"{_s(d['phase_crossover_rad_s'], 'rad/s')}, Pm {_s(d['phase_margin_deg'], 'deg')}"
-              f" @ {_s(d['gain_crossover_rad_s'], 'rad/s')}, delay margin "
-              f"{_s(d['delay_margin_s'], 's')}; Nyquist N = {d['nyquist_encirclements']}, "
+              f" @ {_s(d['gain_crossover_rad_s'], 'rad/s')}, delay margin {dm}; "
+              f"Nyquist N = {d['nyquist_encirclements']}, "
               f"P = {d['open_loop_unstable_poles']} -> closed loop {st}")
+        if d.get("verdict_reason"):
+            print(f"    undetermined: {d['verdict_reason']}")
         ps = d["paper_style"]
         print(f"    paper-style (closed loop r->y, not a stability margin): Gm "
               f"{_s(ps['gain_margin_db'], 'dB')}, Pm {_s(ps['phase_margin_deg'], 'deg')}, "

@@ -529,6 +529,7 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
     ap.semilogx(w, ph, color=col)
     for k in range(int(math.floor(ph.min() / 360.0 - 0.5)), 1):
         ap.axhline(-180.0 + 360.0 * k, color="k", lw=0.5, alpha=0.5)
+    unstable = margins.closed_loop_stable is False
     for i, (wc, pm, dm) in enumerate(zip(margins.gain_crossovers, margins.phase_margins_deg,
                                          margins.delay_margins_s)):
         if w[0] <= wc <= w[-1]:
@@ -536,7 +537,8 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
             ap.axvline(wc, color=col, lw=0.8, ls=":")
             pc = np.interp(np.log(wc), np.log(w), ph)
             ap.plot([wc, wc], [pc - pm, pc], color="k", lw=2.0)
-            ap.annotate(f"Pm {pm:.1f}° @ {wc:.3g} rad/s\nDM {dm:.3g} s", (wc, pc),
+            dm_txt = "no DM (closed loop unstable)" if unstable else f"DM {dm:.3g} s"
+            ap.annotate(f"Pm {pm:.1f}° @ {wc:.3g} rad/s\n{dm_txt}", (wc, pc),
                         textcoords="offset points", xytext=(6, 6 - 26 * i), fontsize=8)
     for i, (wp, gm) in enumerate(zip(margins.phase_crossovers[:2],
                                      margins.gain_margins_db[:2])):
