@@ -18,6 +18,10 @@ meaning ``dx/dt = f(t, x, u, p)`` and ``y = h(t, x, u, p)``.  This module turns 
 * Python source text of functions that use only scalar arithmetic and the ``math`` module,
   so that ``numba.njit`` compiles them (:meth:`PlantExpressions.python_source`).
 
+The module is long because the grammar, the parser that enforces it, the code printer and
+the checks between them must agree token for token; splitting them would spread one
+safety argument over several files.
+
 Safety
 ------
 User text never reaches ``eval``/``exec``, nor ``sympy.sympify``/``parse_expr`` (both call
