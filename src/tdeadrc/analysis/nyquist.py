@@ -1,0 +1,278 @@
+"""Frequency grids and the Nyquist count shared by the margin routines.
+
+Classification of poles against the stability boundary (one tolerance for every check),
+open-loop pole counts of python-control systems, the adaptive frequency grid that resolves
+every crossing and every fast phase turn, and the winding number of ``1 + L`` along the
+Nyquist contour (see :mod:`tdeadrc.analysis.margins` for how they are used).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Any, Callable
+
+import numpy as np
+
+class MarginError(ValueError):
+    """The loop or the requested frequency range cannot be analysed as given."""
+
+
+#: a frequency response ``ω [rad/s] -> L(jω)`` evaluated on a 1-D array
+FrequencyFunction = Callable[[np.ndarray], np.ndarray]
+
+#: a root closer than this to the stability boundary counts as *on* it (relative to
+#: ``max(1, max|root|)`` in continuous time, absolute in ``z``); see :func:`boundary_classes`
+BOUNDARY_TOL = 1e-9
+
+def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunction,
+                                                                  float | None]:
+    """A vectorised ``ω -> L(jω)`` for a callable or a python-control system.
+
+    Parameters
+    ----------
+    sys : callable, control.LTI or control.FrequencyResponseData
+        A callable is used as is; a continuous LTI object is evaluated at ``s = jω``, a
+        discrete one at ``z = e^{jω dt}``; an FRD object is interpolated between its points
+        by the spline python-control's ``stability_margins`` uses (``smooth=True``), which
+        is meaningful only inside its frequency range.
+    dt : float, optional
+        Sample time [s] of a callable that describes a sampled loop.
+
+    Returns
+    -------
+    (function, dt)
+    """
+    import control
+
+    if isinstance(sys, control.FrequencyResponseData):
+        if not sys.issiso():
+            raise MarginError("margins: the loop must be SISO")
+        frd = control.FRD(sys, smooth=True)
+        fdt = sys.dt
+        sampled = fdt is not None and fdt is not True and fdt > 0
+        return ((lambda w: np.asarray(frd.eval(np.asarray(w, float)), complex).reshape(-1)),
+                float(fdt) if sampled else None)
+    if isinstance(sys, control.LTI):
+        if not sys.issiso():
+            raise MarginError("margins: the loop must be SISO")
+        sdt = sys.dt
+        if sdt in (0, None):
+            return (lambda w: np.asarray(sys(1j * np.asarray(w, float)), complex).reshape(-1),
+                    None)
+        if sdt is True:
+            raise MarginError("margins: a discrete system needs a numeric sample time")
+        return (lambda w: np.asarray(sys(np.exp(1j * np.asarray(w, float) * sdt)),
+                                     complex).reshape(-1), float(sdt))
+    if callable(sys):
+        return (lambda w: np.asarray(sys(np.asarray(w, float)), complex).reshape(-1)), dt
+    raise MarginError(f"margins: cannot evaluate a loop of type {type(sys).__name__}")
+
+
+def boundary_classes(roots: Any, sampled: bool = False, tol: float = BOUNDARY_TOL
+                     ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Where roots lie against the stability boundary, with one tolerance for every check.
+
+    Parameters
+    ----------
+    roots : array_like of complex
+        Poles (or zeros) in ``s`` [rad/s], or in ``z`` for a sampled loop.
+    sampled : bool
+        ``roots`` are in ``z`` (boundary: the unit circle; origin: ``z = 1``).
+    tol : float
+        Distance from the boundary below which a root counts as on it: relative to
+        ``max(1, max|root|)`` in ``s`` (eigenvalues are accurate relative to the matrix'
+        size), absolute in ``z``.
+
+    Returns
+    -------
+    (unstable, at_origin, on_boundary) : boolean arrays, mutually exclusive
+        Strictly inside the unstable region (``Re s > tol``, ``|z| > 1 + tol``); at ``s = 0``
+        (``|z − 1| ≤ tol``), passed by indentation; elsewhere on the boundary (within
+        ``tol`` of the imaginary axis or the unit circle), which no count here supports.
+    """
+    r = np.atleast_1d(np.asarray(roots, complex))
+    if sampled:
+        at = np.abs(r - 1.0) <= tol
+        off = np.abs(r) - 1.0
+        band = tol
+    else:
+        band = tol * max(1.0, float(np.abs(r).max())) if r.size else tol
+        at = np.abs(r) <= band
+        off = r.real
+    on = (np.abs(off) <= band) & ~at
+    return (off > band) & ~at, at, on
+
+
+def lti_pole_counts(sys: Any, tol: float = BOUNDARY_TOL) -> tuple[int, int]:
+    """``(unstable poles, poles at the origin / at z = 1)`` of a python-control system.
+
+    Classified by :func:`boundary_classes`; other poles on the imaginary axis (unit circle)
+    raise :class:`MarginError`.
+    """
+    poles = np.asarray(sys.poles(), complex)
+    sampled = bool(sys.isdtime(strict=True))
+    unstable, at, on = boundary_classes(poles, sampled, tol)
+    if on.any():
+        where = "on the unit circle (other than z = 1)" if sampled else \
+            "on the imaginary axis (other than s = 0)"
+        raise MarginError(f"margins: open-loop poles {where} at {poles[on].tolist()} are "
+                          "not supported")
+    return int(np.sum(unstable)), int(np.sum(at))
+
+
+def _initial_grid(omega_min: float, omega_max: float, ppd: int, start_at_zero: bool
+                  ) -> np.ndarray:
+    n = max(int(math.ceil(math.log10(omega_max / omega_min) * ppd)) + 1, 8)
+    w = np.geomspace(omega_min, omega_max, n)
+    if start_at_zero:
+        w = np.concatenate([[0.0], w])
+    return w
+
+
+def _bisect(g: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray,
+            max_iter: int = 80) -> np.ndarray:
+    """Roots of ``g`` in every bracket ``[lo_i, hi_i]`` (a sign change each), all at once.
+
+    Vectorised bisection: every iteration evaluates ``g`` at all midpoints in one call, so
+    the cost is a few dozen evaluations of the loop whatever the number of crossings
+    (a scalar root finder per crossing needed thousands).  Stops when every bracket is
+    within a few ulps.
+    """
+    lo = np.array(lo, float)
+    hi = np.array(hi, float)
+    g_lo = g(lo)
+    for _ in range(max_iter):
+        mid = 0.5 * (lo + hi)
+        open_ = (mid > lo) & (mid < hi)
+        if not open_.any():
+            break
+        g_mid = g(mid)
+        exact = g_mid == 0.0
+        right = (np.sign(g_mid) == np.sign(g_lo)) & ~exact
+        lo = np.where(open_ & (right | exact), mid, lo)
+        g_lo = np.where(open_ & right, g_mid, g_lo)
+        hi = np.where(open_ & (~right | exact), mid, hi)
+    return 0.5 * (lo + hi)
+
+
+def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float = 0.15,
+                max_log_step: float = 0.1, max_points: int = 400_000,
+                extra: Callable[[np.ndarray], np.ndarray] | None = None
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """Insert points until ``L`` varies slowly between neighbouring frequencies.
+
+    An interval is split while ``|Δ∠L|``, ``|Δ∠(1 + L)|`` (principal values, rad) exceed
+    ``max_phase_step`` or ``|Δ ln|L||`` exceeds ``max_log_step``; ``extra`` may supply more
+    complex values (one row per frequency) whose phase steps are bounded the same way.
+    ``∠L`` is followed however small ``|L|`` is (phase crossovers at any gain), unless that
+    would exceed ``max_points``: then it is no longer followed where ``|L| < 10⁻³`` on both
+    sides of an interval, and refinement stops for good at the budget.
+
+    Principal values cannot see an interval over which a delay turns the phase by whole
+    turns (the grid aliasing with ``2π/τ``).  So once every interval looks smooth, each is
+    probed at two irrational fractions of its (logarithmic) width — ``0.382`` and ``0.707``
+    — and refinement goes on wherever a probe shows a steep step; it ends when a probe pass
+    finds nothing.
+
+    Returns
+    -------
+    (omega, L) : refined grid [rad/s] and the response on it.
+    """
+    w = np.asarray(omega, float)
+    L = fun(w)
+    small_gain = None
+
+    def steep(v: np.ndarray, ww: np.ndarray) -> np.ndarray:
+        bad = _steep(v, max_phase_step, max_log_step, small_gain)
+        if extra is not None:
+            bad |= _phase_steep(extra(ww), max_phase_step)
+        return bad
+
+    for _ in range(80):
+        bad = steep(L, w)
+        if w.size + bad.sum() > max_points and small_gain is None:
+            # over budget: stop following the phase of a loop too small to matter for
+            # 1 + L (a delay turns it without end), keep everything else
+            small_gain = 1e-3
+            bad = steep(L, w)
+        if bad.any():
+            if w.size + bad.sum() > max_points:
+                break
+            lo, hi = w[:-1][bad], w[1:][bad]
+            new = np.where(lo > 0, np.sqrt(lo * hi), 0.5 * (lo + hi))
+        else:
+            if w.size >= max_points:
+                break
+            lo, hi = w[:-1], w[1:]
+            q = _fractions(lo, hi, (0.381966011250105, 0.707106781186548))
+            n = lo.size
+            Lq = fun(q)
+            # each interval as the path lo -> q1 -> q2 -> hi, one row per interval; the step
+            # from a row's end to the next row's start is zero
+            seq = np.stack([L[:-1], Lq[:n], Lq[n:], L[1:]], axis=1).reshape(-1)
+            wseq = np.stack([lo, q[:n], q[n:], hi], axis=1).reshape(-1)
+            hidden = np.append(steep(seq, wseq), False).reshape(n, 4)[:, :3].any(axis=1)
+            if not hidden.any() or w.size + 2 * hidden.sum() > max_points:
+                break
+            keep = np.concatenate([hidden, hidden])
+            w = np.concatenate([w, q[keep]])
+            L = np.concatenate([L, Lq[keep]])
+            order = np.argsort(w, kind="stable")
+            w, L = w[order], L[order]
+            continue
+        Lm = fun(new)
+        w = np.concatenate([w, new])
+        L = np.concatenate([L, Lm])
+        order = np.argsort(w, kind="stable")
+        w, L = w[order], L[order]
+    return w, L
+
+
+def _fractions(lo: np.ndarray, hi: np.ndarray, fracs: tuple[float, ...]) -> np.ndarray:
+    """Points at the given fractions of each interval, geometrically where ``lo > 0``."""
+    out = []
+    with np.errstate(all="ignore"):
+        for f in fracs:
+            geo = lo * (hi / np.where(lo > 0, lo, 1.0)) ** f
+            out.append(np.where(lo > 0, geo, lo + f * (hi - lo)))
+    return np.concatenate(out)
+
+
+def _phase_steep(v: np.ndarray, step: float) -> np.ndarray:
+    v = np.asarray(v)
+    if v.ndim == 1:
+        v = v[:, None]
+    with np.errstate(all="ignore"):
+        d = np.abs(np.angle(v[1:] / v[:-1]))
+    d = np.where(np.isfinite(d), d, np.pi)
+    return (d > step).any(axis=1)
+
+
+def _steep(L: np.ndarray, phase_step: float, log_step: float,
+           small_gain: float | None = None) -> np.ndarray:
+    with np.errstate(all="ignore"):
+        d1 = np.abs(np.angle(L[1:] / L[:-1]))
+        d2 = np.abs(np.angle((1.0 + L[1:]) / (1.0 + L[:-1])))
+        d3 = np.abs(np.diff(np.log(np.abs(L))))
+    bad = (d1 > phase_step) | (d2 > phase_step) | (d3 > log_step)
+    if small_gain is not None:
+        # |L| far below 1 cannot move 1 + L: only its phase crossovers are lost here
+        small = (np.abs(L[1:]) < small_gain) & (np.abs(L[:-1]) < small_gain)
+        bad &= ~small | (d3 > log_step * 50)
+    return bad & np.isfinite(L[1:]) & np.isfinite(L[:-1]) | ~np.isfinite(d2)
+
+
+def winding_turns(values: np.ndarray) -> float:
+    """Total change of ``∠values`` along the array, in turns (needs steps below π)."""
+    with np.errstate(all="ignore"):
+        return float(np.sum(np.angle(values[1:] / values[:-1])) / (2.0 * math.pi))
+
+
+def nyquist_winding(half_turns: float, poles_at_origin: int) -> float:
+    """Clockwise encirclements from the winding of ``1 + L`` on the positive half contour.
+
+    ``half_turns`` is the change of ``∠(1 + L)`` from ``ω = 0`` (or the indentation) to the
+    end of the contour, in turns; the negative half mirrors it and the indentation around
+    a pole of order ``k`` at the origin adds ``−k/2`` turn.  Returns ``N = −(total turns)``.
+    """
+    return -(2.0 * half_turns - 0.5 * poles_at_origin)
