@@ -152,14 +152,14 @@ class LinearLoop(LinearModel):
         independent check of the Nyquist verdict ``Z = P + N``.
         """
         n_dyn = self.n_controller_states + self._plant.order
-        m = self._blocks.Phi.shape[0]
+        nq, m = self._state_orders()
 
         def f(w):
             d = np.linalg.det(self._closed_system(w))
             if self.mode == "continuous":
                 return d / (1j * w + 1.0) ** n_dyn
             z = np.exp(1j * w * self.dt)
-            return d / ((z / self.dt) ** 3 * z ** (m + self._plant.order))
+            return d / ((z / self.dt) ** nq * z ** (m + self._plant.order))
 
         hi = self._omega_max() * (1.0 if self.mode == "discrete" else 1e3)
         grid = np.concatenate([[0.0], np.geomspace(1e-7, hi, int(60 * math.log10(hi / 1e-7)))])
@@ -281,6 +281,8 @@ class LinearLoop(LinearModel):
 
     def delays(self) -> dict[str, float]:
         """Every transport delay of the loop [s] (zero ones included)."""
+        if self._pid is not None:
+            return {"plant": self._tau_plant, "smith.delay": self._pid.theta}
         b = self._blocks
         return {"plant": self._tau_plant, "eso.design_delay": b.tau_d,
                 "tde.L": b.tau_L if b.tde else 0.0}
@@ -302,6 +304,9 @@ class LinearLoop(LinearModel):
 
         if self.mode != "continuous":
             raise LinearizationError("to_tf: only in mode = 'continuous'")
+        if self._pid is not None:
+            raise LinearizationError(f"to_tf: not available for structure "
+                                     f"{self.controller.structure!r}; use to_frd")
         nz = {k: v for k, v in self.delays().items() if v != 0.0}
         if nz:
             raise LinearizationError(f"to_tf: the loop has transport delays {nz} (s); use "

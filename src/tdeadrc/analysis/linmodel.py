@@ -17,7 +17,8 @@ import numpy as np
 from ..blocks.delay import delay_samples
 from ..blocks.espo import continuous as espo_continuous
 from ..scenario.config import Controller, Scenario
-from ..sim.build import base_plant, plant_schedule, predictor
+from ..blocks.linalg import zoh
+from ..sim.build import _smith_filter, base_plant, plant_schedule, predictor, smith_model
 
 MODES = ("continuous", "discrete")
 BREAKS = ("input", "output")
@@ -57,6 +58,26 @@ class _Blocks:
     tau_d: float              # ESO input delay [s] (whole samples in discrete mode)
     tau_p: float              # predictor output delay [s]
     tau_L: float              # TDE delay [s]
+
+
+@dataclass
+class _PIDBlocks:
+    """Numbers of a PID, SP-PID or FSP-PID controller in one time base."""
+
+    kp: float
+    ki: float
+    kd: float
+    tf: float
+    b: float
+    c: float
+    smith: bool
+    fsp: bool
+    Am: np.ndarray            # model: continuous A, or discrete Φ
+    Bm: np.ndarray
+    Cm: np.ndarray
+    theta: float              # model delay [s] (whole samples in discrete mode)
+    ftf: float                # FSP filter T_f [s]
+    lead_ratio: float         # FSP filter λ / T_f
 
 
 class LinearModel:
@@ -102,6 +123,7 @@ class LinearModel:
         self._plant = base_plant(scenario)
         self._rounding = scenario.simulation.delay_rounding
         self._blocks = self._build_blocks()
+        self._pid = self._build_pid() if ctrl.is_pid else None
         self._plant_discrete()
         self._collect_notes()
 
@@ -149,6 +171,30 @@ class LinearModel:
                        tde=ctrl.uses_tde, eta=ctrl.tde.eta if ctrl.uses_tde else 0.0,
                        ydd_eso=ctrl.tde.ydd == "eso", tau_d=tau_d, tau_p=tau_d, tau_L=tau_L)
 
+    def _build_pid(self) -> _PIDBlocks:
+        ctrl, scn = self.controller, self.scenario
+        p = ctrl.pid
+        n0 = np.zeros(0)
+        Am, Bm, Cm, theta, ftf, lr = np.zeros((0, 0)), n0, n0, 0.0, 0.0, 0.0
+        if ctrl.uses_smith:
+            sm = smith_model(scn, ctrl)
+            theta = sm.delay
+            if self.mode == "discrete":
+                theta = self._samples(theta, "smith.delay") * self.dt
+                if sm.nominal:
+                    seg = plant_schedule(scn).segments[0]
+                    Am, Bm = seg.Ad, seg.Bd
+                else:
+                    Am, Bm = zoh(sm.A, sm.B, self.dt)
+            else:
+                Am, Bm = sm.A, sm.B
+            Cm = sm.C
+            ftf, lr = _smith_filter(ctrl, sm.delay)
+        return _PIDBlocks(kp=p.kp, ki=p.ki, kd=p.kd, tf=p.tf, b=p.b, c=p.c,
+                          smith=ctrl.uses_smith, fsp=ctrl.structure == "FSP-PID",
+                          Am=np.asarray(Am, float), Bm=np.asarray(Bm, float),
+                          Cm=np.asarray(Cm, float), theta=theta, ftf=ftf, lead_ratio=lr)
+
     def _plant_discrete(self) -> None:
         p = self._plant
         self._tau_plant = p.input_delay + p.output_delay
@@ -169,7 +215,8 @@ class LinearModel:
         if scn.plant.switches or scn.plant.delay_schedule:
             self.notes.append("the plant's initial realisation and delays are used; later "
                               "switches and delay changes are not")
-        if ctrl.nlsef.kind == "fhan" or ctrl.td.kind == "han" or ctrl.eso.kind == "nonlinear":
+        if not ctrl.is_pid and (ctrl.nlsef.kind == "fhan" or ctrl.td.kind == "han"
+                                or ctrl.eso.kind == "nonlinear"):
             self.notes.append("fhan and fal are replaced by their linear zones")
 
     # ---- elementary responses -----------------------------------------------------------
@@ -224,11 +271,139 @@ class LinearModel:
     # ---- the controller as a linear system ----------------------------------------------
     @property
     def n_controller_states(self) -> int:
-        """Dynamic states of the controller (ESO 3 + predictor)."""
-        return 3 + self._blocks.Phi.shape[0]
+        """Dynamic states of the controller (ESO 3 + predictor; PID family: see
+        :meth:`_pid_system`)."""
+        return sum(self._state_orders())
+
+    def _state_orders(self) -> tuple[int, int]:
+        """``(n_q, n_p)``: controller states whose rows grow like the Euler integrator
+        variable ``q`` (discrete ``(z − 1)/dt``) and like the shift ``z`` (continuous: both
+        ``s``); they set the normalisation of ``det M``."""
+        if self._pid is None:
+            return 3, self._blocks.Phi.shape[0]
+        return self._pid_layout()[1:]
+
+    def _pid_layout(self) -> tuple[dict[str, int], int, int]:
+        """Positions of the PID family's internal signals, and ``(n_q, n_p)``.
+
+        States first: integral ``I`` (if ``ki ≠ 0``), derivative filter memory ``X`` (if
+        ``kd ≠ 0`` and, in continuous mode, ``tf > 0``), the Smith model ``x_m``, the FSP
+        filter ``x_f``; then the algebraic signals ``D`` (if ``kd ≠ 0``), ``y_p``, ``u``.
+        """
+        b = self._pid
+        idx: dict[str, int] = {}
+        n = 0
+        nq = 0
+        if b.ki != 0.0:
+            idx["I"] = n
+            n += 1
+            nq = 1
+        if b.kd != 0.0 and (self.mode == "discrete" or b.tf > 0.0):
+            idx["X"] = n
+            n += 1
+        if b.smith:
+            idx["xm"] = n
+            n += b.Am.shape[0]
+        if b.fsp:
+            idx["xf"] = n
+            n += 1
+        n_states = n
+        if b.kd != 0.0:
+            idx["D"] = n
+            n += 1
+        idx["yp"] = n
+        idx["u"] = n + 1
+        return idx, nq, n_states - nq
+
+    def _pid_system(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``M w = b_y y + b_r r`` of the PID family; the rows transcribe the discrete
+        equations of :mod:`tdeadrc.blocks.pid` and :mod:`tdeadrc.blocks.smith` (discrete
+        mode) or their continuous originals (``σ = s``)."""
+        b = self._pid
+        w = np.atleast_1d(np.asarray(omega, float))
+        N = w.size
+        idx, _, _ = self._pid_layout()
+        nw = idx["u"] + 1
+        q, z, _ = self._vars(w)
+        disc = self.mode == "discrete"
+        h = self.dt
+        M = np.zeros((N, nw, nw), complex)
+        by = np.zeros((N, nw), complex)
+        br = np.zeros((N, nw), complex)
+        iy, iu = idx["yp"], idx["u"]
+        if "I" in idx:  # q I = ki (r − y_p)
+            i = idx["I"]
+            M[:, i, i] = q
+            M[:, i, iy] = b.ki
+            br[:, i] = b.ki
+        if "D" in idx:
+            iD = idx["D"]
+            M[:, iD, iD] = 1.0
+            if "X" in idx:
+                iX = idx["X"]
+                if disc:  # z X = (tf X + h e_d)/(tf + h);  D = kd (e_d − X)/(tf + h)
+                    g = 1.0 / (b.tf + h)
+                    M[:, iX, iX] = z - b.tf * g
+                    M[:, iX, iy] = h * g
+                    br[:, iX] = h * g * b.c
+                else:     # tf s X = e_d − X;  D = kd (e_d − X)/tf
+                    g = 1.0 / b.tf
+                    M[:, iX, iX] = q + g
+                    M[:, iX, iy] = g
+                    br[:, iX] = g * b.c
+                M[:, iD, iX] = b.kd * g
+                M[:, iD, iy] = b.kd * g
+                br[:, iD] = b.kd * g * b.c
+            else:         # continuous, tf = 0: D = kd s e_d
+                M[:, iD, iy] = b.kd * q
+                br[:, iD] = b.kd * q * b.c
+        # y_p = y (PID) or the Smith prediction
+        M[:, iy, iy] = 1.0
+        if b.smith:
+            m = b.Am.shape[0]
+            xm = slice(idx["xm"], idx["xm"] + m)
+            Dth = self._delay(w, b.theta)
+            M[:, xm, xm] = z[:, None, None] * np.eye(m) - b.Am
+            M[:, xm, iu] -= b.Bm
+            Cd = Dth[:, None] * b.Cm[None, :]        # C_m x_m(t − θm)
+            if not b.fsp:  # y_p = C x_m + y − C x_m(t − θm)
+                M[:, iy, xm] = -b.Cm + Cd
+                by[:, iy] = 1.0
+            else:
+                ix = idx["xf"]
+                lr = b.lead_ratio
+                if disc:  # z XF = (Tf XF + h ε) g;  y_p = C x_m + lr ε + (1 − lr)(Tf XF + h ε) g
+                    g = 1.0 / (b.ftf + h)
+                    M[:, ix, ix] = z - b.ftf * g
+                    M[:, ix, xm] = h * g * Cd
+                    by[:, ix] = h * g
+                    a = lr + (1.0 - lr) * h * g
+                    M[:, iy, ix] = -(1.0 - lr) * b.ftf * g
+                else:     # Tf s x_f = ε − x_f;  y_p = C x_m + lr ε + (1 − lr) x_f
+                    g = 1.0 / b.ftf
+                    M[:, ix, ix] = q + g
+                    M[:, ix, xm] = g * Cd
+                    by[:, ix] = g
+                    a = lr
+                    M[:, iy, ix] = -(1.0 - lr)
+                M[:, iy, xm] = -b.Cm + a * Cd
+                by[:, iy] = a
+        else:
+            by[:, iy] = 1.0
+        # u = kp (b r − y_p) + I + D
+        M[:, iu, iu] = 1.0
+        M[:, iu, iy] = b.kp
+        br[:, iu] = b.kp * b.b
+        if "I" in idx:
+            M[:, iu, idx["I"]] = -1.0
+        if "D" in idx:
+            M[:, iu, idx["D"]] = -1.0
+        return M, by, br
 
     def _system(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """``M(ω)``, ``b_y(ω)``, ``b_r(ω)`` of ``M w = b_y y + b_r r`` (see module docstring)."""
+        if self._pid is not None:
+            return self._pid_system(omega)
         b = self._blocks
         w = np.atleast_1d(np.asarray(omega, float))
         N = w.size
@@ -296,11 +471,11 @@ class LinearModel:
         M, _, _ = self._system(omega)
         d = np.linalg.det(M)
         w = np.atleast_1d(np.asarray(omega, float))
-        m = self._blocks.Phi.shape[0]
+        nq, m = self._state_orders()
         if self.mode == "continuous":
-            return d / (1j * w + 1.0) ** (3 + m)
+            return d / (1j * w + 1.0) ** (nq + m)
         z = np.exp(1j * w * self.dt)
-        return d / ((z / self.dt) ** 3 * z ** m)
+        return d / ((z / self.dt) ** nq * z ** m)
 
     # ---- loop quantities ----------------------------------------------------------------
 def _continuous_predictor(scn: Scenario, ctrl: Controller, plant) -> tuple:

@@ -367,15 +367,16 @@ def linear_zone_report(result: Result, final_window_s: float | None = None) -> L
     scn, ctrl, t = result.scenario, result.controller, result.t
     t_end0 = t[-1] - (final_window_s if final_window_s else 0.25 * t[-1])
     zones = []
-    if ctrl.eso.kind == "nonlinear":
+    adrc = not ctrl.is_pid   # a PID has no fal/fhan zones; only its limits
+    if adrc and ctrl.eso.kind == "nonlinear":
         ym = sig["y_hat"] if ctrl.uses_predictor else sig["y"]
         zones.append(_zone("fal (ESO)", np.abs(sig["z1"] - ym) / ctrl.eso.delta, t, t_end0))
     v1, v2 = _td_trajectory(scn, ctrl, t)
-    if ctrl.nlsef.kind == "fhan":
+    if adrc and ctrl.nlsef.kind == "fhan":
         n = ctrl.nlsef
         zones.append(_zone("fhan (NLSEF)", _fhan_ratio(v1 - sig["z1"], n.c * (v2 - sig["z2"]),
                                                        n.r, n.h1), t, t_end0))
-    if ctrl.td.kind == "han":
+    if adrc and ctrl.td.kind == "han":
         ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
         zones.append(_zone("fhan (TD)", _fhan_ratio(v1 - ref, v2, ctrl.td.r0, ctrl.td.h0),
                            t, t_end0))

@@ -24,9 +24,14 @@ from pydantic import (
     model_validator,
 )
 
-#: the four controllers of the paper plus linear ADRC (with and without TDE)
-STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC")
-Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC"]
+#: the four controllers of the paper, linear ADRC (with and without TDE), and the
+#: baselines: PID, Smith predictor with PID primary, filtered Smith predictor
+STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC",
+              "PID", "SP-PID", "FSP-PID")
+Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC",
+                    "PID", "SP-PID", "FSP-PID"]
+#: the structures whose controller is a PID (alone or inside a Smith predictor)
+PID_STRUCTURES = ("PID", "SP-PID", "FSP-PID")
 
 #: the paper's plant G(s) = 2/(s²+3s+2) e^{-0.1 s} (Eq. 22)
 PAPER_A = [[-3.0, 1.0], [-2.0, 0.0]]
@@ -316,6 +321,69 @@ class Saturation(_Model):
         return self
 
 
+class PID(_Model):
+    """Parallel PID of the PID, SP-PID and FSP-PID structures (:mod:`tdeadrc.blocks.pid`).
+
+    ``u = kp (b r − y) + ki ∫(r − y) dt + kd s/(tf s + 1) (c r − y)``; P, PI, PD: zero
+    gains.  Negative gains (reverse-acting plants) are allowed.
+    """
+
+    kp: float = 1.0
+    ki: float = Field(0.0, description="integral gain [1/s]")
+    kd: float = Field(0.0, description="derivative gain [s]")
+    tf: NonNegativeFloat = Field(0.0, description="derivative filter time constant [s]; "
+                                                  "0: unfiltered backward difference")
+    b: float = Field(1.0, description="setpoint weight of the proportional term")
+    c: float = Field(1.0, description="setpoint weight of the derivative term")
+    anti_windup: Literal["back_calculation", "clamping", "none"] = "back_calculation"
+    tt: PositiveFloat | None = Field(None, description="back-calculation tracking time [s]; "
+                                                       "default sqrt(Ti Td), or Ti if kd = 0")
+
+    def tracking_time(self) -> float:
+        """Tracking time in force [s] (``inf``: no back-calculation)."""
+        from ..blocks.pid import default_tracking_time
+
+        if self.anti_windup != "back_calculation" or self.ki == 0.0:
+            return math.inf
+        return self.tt if self.tt is not None else default_tracking_time(self.kp, self.ki,
+                                                                         self.kd)
+
+    @model_validator(mode="after")
+    def _tt(self) -> "PID":
+        if math.isnan(self.tracking_time()):
+            raise ValueError(f"tt: kp = 0 with ki = {self.ki}: the default tracking time "
+                             "sqrt(Ti Td) is undefined; give tt")
+        return self
+
+
+class Smith(_Model):
+    """Internal model of the SP-PID / FSP-PID structures (:mod:`tdeadrc.blocks.smith`).
+
+    ``model`` (num/den or A, B, C) and ``delay`` default to the scenario's plant and its
+    total delay; ``gain_factor``, ``time_factor`` and ``delay_factor`` give the model a
+    deliberate mismatch: ``G_m(s) = gain_factor · G(time_factor · s)``, delay
+    ``delay_factor · θ``.
+    """
+
+    model: PlantModel | None = Field(None, description="delay-free model; default: the "
+                                                       "plant's initial realisation")
+    delay: NonNegativeFloat | None = Field(None, description="model delay [s]; default: the "
+                                                             "plant's input + output delay")
+    gain_factor: float = 1.0
+    time_factor: PositiveFloat = 1.0
+    delay_factor: NonNegativeFloat = 1.0
+    filter_tf: PositiveFloat | None = Field(
+        None, description="FSP robustness filter time constant T_f [s]; default θm/2")
+    filter_lead: NonNegativeFloat = Field(0.0, description="FSP filter lead λ [s]: "
+                                                           "F_r = (λ s + 1)/(T_f s + 1)")
+
+    @model_validator(mode="after")
+    def _gain(self) -> "Smith":
+        if self.gain_factor == 0.0:
+            raise ValueError("gain_factor = 0: the model needs a non-zero gain")
+        return self
+
+
 _LINEAR_DEFAULTS = {"td": {"kind": "none"}, "nlsef": {"kind": "linear", "omega_c": 2.0},
                     "eso": {"kind": "linear", "omega_o": 20.0, "design_delay": 0.0},
                     "law": {"kind": "textbook"}}
@@ -333,6 +401,8 @@ class Controller(_Model):
     espo: ESPO = ESPO()
     tde: TDE = TDE()
     saturation: Saturation = Saturation()
+    pid: PID = PID()
+    smith: Smith = Smith()
 
     @model_validator(mode="before")
     @classmethod
@@ -358,6 +428,15 @@ class Controller(_Model):
     @property
     def uses_tde(self) -> bool:
         return self.structure.startswith("TDE")
+
+    @property
+    def is_pid(self) -> bool:
+        """A PID-family structure (PID, SP-PID, FSP-PID): no ESO, TD, NLSEF, TDE."""
+        return self.structure in PID_STRUCTURES
+
+    @property
+    def uses_smith(self) -> bool:
+        return self.structure in ("SP-PID", "FSP-PID")
 
 
 class Metrics(_Model):

@@ -22,6 +22,7 @@ from ..blocks.delay import DelayError, delay_samples
 from ..scenario.config import (
     ESO,
     NLSEF,
+    PID,
     TD,
     TDE,
     ConfigError,
@@ -37,7 +38,7 @@ from ..scenario.config import (
 )
 from ..scenario.fields import FieldRef, set_raw
 from . import loop
-from .build import CompiledRun, CompileError, compile_run
+from .build import CompiledRun, CompileError, compile_run, pack_pid
 from .metrics import NM
 
 #: positions of the deduplicated arrays in the index matrix (kernel_args order, then windows)
@@ -99,6 +100,10 @@ def _pack_sat(m: Saturation, fp, ip, ctx) -> None:
     fp[loop.F_RATE] = math.inf if m.rate_max is None else m.rate_max
 
 
+def _pack_pid(m: PID, fp, ip, ctx) -> None:
+    pack_pid(m, ctx.dt, fp, ip)
+
+
 def _pack_hyst(m: Hysteresis, fp, ip, ctx) -> None:
     fp[loop.F_GAMMA], fp[loop.F_ALPHA], fp[loop.F_BETA] = m.gamma, m.alpha, m.beta
 
@@ -121,6 +126,7 @@ _FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
     ("law",): (Law, _pack_law, ("g0", "b0dc")),
     ("tde",): (TDE, _pack_tde, ("eta", "L")),
     ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max", "rate_max")),
+    ("pid",): (PID, _pack_pid, ("kp", "ki", "kd", "tf", "b", "c", "tt")),
     ("hysteresis",): (Hysteresis, _pack_hyst, ("gamma", "alpha", "beta")),
     ("disturbance", "eq26"): (Eq26, _pack_eq26, ("exp_cos_gain", "control_gain")),
     ("simulation",): (Simulation, _pack_sim, ("divergence_bound",)),
@@ -168,7 +174,8 @@ class _Ctx:
 
 
 def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
-    node: Any = ctrl if key[0] in ("td", "nlsef", "eso", "law", "tde", "saturation") else scn
+    node: Any = ctrl if key[0] in ("td", "nlsef", "eso", "law", "tde", "saturation",
+                                   "pid") else scn
     for k in key:
         node = getattr(node, k)
     return node

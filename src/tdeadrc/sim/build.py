@@ -16,13 +16,16 @@ from ..blocks import eso as eso_mod
 from ..blocks import espo as espo_mod
 from ..blocks import hysteresis as hyst_mod
 from ..blocks import nlsef as nlsef_mod
+from ..blocks import pid as pid_mod
 from ..blocks import td as td_mod
 from ..blocks import tde as tde_mod
 from ..blocks.delay import delay_samples
 from ..blocks.disturbance import signal_samples
 from ..blocks.espo import PredictorMatrices
+from ..blocks.smith import model_matrices
 from ..plants.lti import LTIPlant, PlantSchedule, discretize_segment
-from ..scenario.config import Controller, Scenario
+from ..scenario.config import PID, Controller, Scenario
+from . import controller as ctrl_mod
 from . import loop
 
 
@@ -122,6 +125,71 @@ def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> Predicto
                                 plant_zoh=(seg0.Ad, seg0.Bd))
 
 
+@dataclass
+class SmithModel:
+    """The internal model of a Smith predictor, continuous, with its delay."""
+
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    delay: float          # [s]
+    nominal: bool         # the plant's own realisation, no mismatch factor
+
+
+def smith_model(scn: Scenario, ctrl: Controller) -> SmithModel:
+    """``G_m(s) = gain_factor · G(time_factor · s)``, delay ``delay_factor · θ`` (config.Smith).
+
+    A realisation ``(A, B, C)`` of ``G`` becomes ``(A/ts, gain·B/ts, C)``.
+    """
+    sm = ctrl.smith
+    base = base_plant(scn)
+    if sm.model is not None:
+        m = sm.model.lti(field="smith.model")
+    else:
+        m = base
+    theta = (sm.delay if sm.delay is not None else base.input_delay + base.output_delay)
+    theta *= sm.delay_factor
+    ts = sm.time_factor
+    A = np.asarray(m.A, float) / ts
+    B = np.asarray(m.B, float) * (sm.gain_factor / ts)
+    nominal = sm.model is None and sm.gain_factor == 1.0 and ts == 1.0
+    return SmithModel(A, B, np.asarray(m.C, float), float(theta), nominal)
+
+
+def _smith_filter(ctrl: Controller, theta: float) -> tuple[float, float]:
+    """``(T_f, λ/T_f)`` of the FSP robustness filter (``(0, 0)`` for SP-PID)."""
+    if ctrl.structure != "FSP-PID":
+        return 0.0, 0.0
+    sm = ctrl.smith
+    tf = sm.filter_tf if sm.filter_tf is not None else 0.5 * theta
+    if not tf > 0.0:
+        raise CompileError("smith.filter_tf: the model delay is 0, so the default T_f = θm/2 "
+                           "is 0; give filter_tf > 0")
+    return tf, sm.filter_lead / tf
+
+
+def smith_matrices(scn: Scenario, ctrl: Controller, sched: PlantSchedule
+                   ) -> tuple[PredictorMatrices, int]:
+    """ZOH internal model in the predictor layout, and its delay in samples."""
+    sm = smith_model(scn, ctrl)
+    seg0 = sched.segments[0]
+    n = delay_samples(sm.delay, scn.simulation.dt, "smith.delay",
+                      scn.simulation.delay_rounding)
+    return model_matrices(sm.A, sm.B, sm.C, scn.simulation.dt,
+                          (seg0.Ad, seg0.Bd) if sm.nominal else None), n
+
+
+def pack_pid(p: PID, dt: float, fp: np.ndarray, ip: np.ndarray) -> None:
+    """The PID block's entries of ``fp``/``ip`` (layout ``F_P*``, ``I_PAW``)."""
+    fp[loop.F_PKP], fp[loop.F_PKI], fp[loop.F_PKD] = p.kp, p.ki, p.kd
+    fp[loop.F_PTF], fp[loop.F_PB], fp[loop.F_PC] = p.tf, p.b, p.c
+    tt = p.tracking_time()
+    fp[loop.F_PAW] = 0.0 if math.isinf(tt) else dt / tt
+    ip[loop.I_PAW] = {"back_calculation": pid_mod.BACK_CALCULATION,
+                      "clamping": pid_mod.CLAMPING,
+                      "none": pid_mod.NO_ANTI_WINDUP}[p.anti_windup]
+
+
 def input_disturbance(scn: Scenario, t: np.ndarray) -> np.ndarray:
     """Time-only plant-input disturbance samples (Eq. 26's square wave included)."""
     d = np.zeros_like(t)
@@ -158,6 +226,9 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
                            f"only {order} states")
     sched = plant_schedule(scn, hy.state_index if hy.placement == "state" else -1)
     pred = predictor(scn, ctrl, sched)
+    n_smith = 0
+    if ctrl.uses_smith:
+        pred, n_smith = smith_matrices(scn, ctrl, sched)
 
     fp = np.zeros(loop.NF)
     ip = np.zeros(loop.NI, dtype=np.int64)
@@ -213,6 +284,13 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     ip[loop.I_AW] = int(ctrl.saturation.observers == "applied")
     ip[loop.I_DSTATE] = int(eq.enabled)
     ip[loop.I_DIDX] = eq.state_index
+    if ctrl.is_pid:
+        pack_pid(ctrl.pid, dt, fp, ip)
+        ip[loop.I_PID] = {"PID": ctrl_mod.PID, "SP-PID": ctrl_mod.SMITH,
+                          "FSP-PID": ctrl_mod.FSP}[ctrl.structure]
+        ip[loop.I_SN] = n_smith
+        if ctrl.uses_smith:
+            fp[loop.F_STF], fp[loop.F_SLR] = _smith_filter(ctrl, smith_model(scn, ctrl).delay)
 
     ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
     d_out = np.zeros_like(t)

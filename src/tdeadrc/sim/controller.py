@@ -35,6 +35,10 @@ from ..blocks.linalg import affine_step, dot
 from ..blocks.nlsef import control_law, nlsef
 from ..blocks.td import HAN, td_accel
 from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, ydd_backward
+from ..blocks.pid import integrator_step, lag_step, pid_command
+from ..blocks.smith import predicted_output
+from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
+                     I_PID, I_SN)
 from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT, F_ETA,
                      F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN, I_AW,
                      I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO, I_SAT,
@@ -67,7 +71,7 @@ def controller_rings(ip: np.ndarray):
     nd = ip[I_ND]
     nL = ip[I_NL]
     return (new_ring(nL), new_ring(max(nd, nL)), new_ring(max(nd, nL)), new_ring(nL),
-            new_ring(ip[I_NP]))
+            new_ring(max(ip[I_NP], ip[I_SN])))
 
 
 @jit
@@ -185,3 +189,85 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         for j in range(xi.shape[0]):
             xi[j] = xin[j]
     return (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k, z3k)
+
+
+#: ``ip[I_PID]``: which controller family runs (ADRC: :func:`controller_step`)
+ADRC = 0
+PID = 1
+SMITH = 2
+FSP = 3
+
+
+@jit
+def pid_settings(fp: np.ndarray, ip: np.ndarray):
+    """Settings of :func:`pid_step` as two tuples ``(floats, flags)``, read once per run."""
+    dt = fp[F_DT]
+    tf = fp[F_PTF]
+    ftf = fp[F_STF]
+    rate_dt = fp[F_RATE] * dt
+    f = (dt, fp[F_PKP], fp[F_PKI], fp[F_PKD], tf, fp[F_PB], fp[F_PC], fp[F_PAW],
+         1.0 / (tf + dt), ftf, fp[F_SLR], 1.0 / (ftf + dt), fp[F_UMIN], fp[F_UMAX], rate_dt)
+    kind = ip[I_PID]
+    i = (ip[I_PAW], kind >= SMITH, kind == FSP, ip[I_SN], ip[I_SAT] != 0, rate_dt < math.inf)
+    return f, i
+
+
+@jit
+def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
+             P_c: np.ndarray, P_g: np.ndarray, xi: np.ndarray, xin: np.ndarray,
+             y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
+             ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float,
+             z1: float, z2: float, z3: float, v1: float, v2: float, v_lim: float,
+             external: bool, u_applied: float):
+    """One sample of the PID, SP-PID or FSP-PID controller.
+
+    Same call and return shape as :func:`controller_step` (so the loop and a real-time
+    caller can pick either), with these meanings:
+
+    * ``f, i``: settings from :func:`pid_settings`;
+    * ``P_Phi, P_Gu, P_c``: the Smith internal model ``x⁺ = Φ x + Γ v``, ``y_m = c·x``
+      (:func:`tdeadrc.blocks.smith.model_matrices`); ``xi`` its state, ``yh_ring`` the
+      delay line of ``y_m``; ``P_Gi, P_g`` and the other rings are not used;
+    * scalar state ``z1`` = integral term ``I_k``, ``z2`` = derivative filter memory
+      ``x_{k−1}``, ``z3`` = robustness filter state ``x_f`` (FSP); ``v1, v2`` unused;
+      ``v_lim`` the rate limiter's memory.
+
+    Returns ``(u, u_sat, z1, z2, z3, v1, v2, v_lim, u_A, ŷ, δ̂, ζ̂, z1_k, z2_k, z3_k)`` with
+    ``u_A = u`` (the command), ``ŷ`` = the output the PID is fed (``y`` for PID, the
+    prediction ``y_p`` for the Smith structures), ``δ̂`` = the derivative term ``D_k``,
+    ``ζ̂`` = the prediction error ``y − y_m(t − θm)`` (0 for PID) and ``z*_k`` the state
+    used at this sample.  The equations are in :mod:`tdeadrc.blocks.pid` and
+    :mod:`tdeadrc.blocks.smith`; the actuator limits are those of :func:`controller_step`.
+    """
+    (dt, kp, ki, kd, tf, bw, cw, aw_gain, inv, ftf, lead_ratio, finv, umin, umax,
+     rate_dt) = f
+    (aw_kind, smith, fsp, nsm, sat, rate_on) = i
+    z1k = z1
+    z2k = z2
+    z3k = z3
+    # Smith predictor: the PID is fed the prediction instead of the measurement
+    err = 0.0
+    fb = y
+    if smith:
+        y_m = dot(P_c, xi)
+        ring_write(yh_ring, k, y_m)
+        err = y - ring_read(yh_ring, k, nsm)
+        fb, z3 = predicted_output(y_m, err, z3, fsp, ftf, lead_ratio, dt, finv)
+    u, ed, d_term = pid_command(kp, kd, bw, cw, inv, ref, fb, z1, z2)
+    # actuator limits (as in controller_step)
+    va = u
+    if external:
+        va = u_applied
+    elif sat:
+        va = min(max(va, umin), umax)
+        if rate_on:
+            va = min(max(va, v_lim - rate_dt), v_lim + rate_dt)
+        v_lim = va
+    z1 = integrator_step(z1, ref - fb, u, va, dt, ki, aw_kind, aw_gain)
+    z2 = lag_step(z2, ed, tf, dt, inv)
+    if smith:
+        # the model is fed what the actuator got, so limits cause no prediction error
+        affine_step(P_Phi, xi, P_Gu, va, P_Gi, 0.0, xin)
+        for j in range(xi.shape[0]):
+            xi[j] = xin[j]
+    return (u, va, z1, z2, z3, v1, v2, v_lim, u, fb, d_term, err, z1k, z2k, z3k)

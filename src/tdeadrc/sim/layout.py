@@ -36,7 +36,16 @@ F_DEXP = 23     # state disturbance a·exp(cos x_i)
 F_DU = 24       # state disturbance b·u
 F_BOUND = 25    # divergence bound on |y|
 F_RATE = 26     # actuator rate limit [unit/s] (inf: none)
-NF = 27
+F_PKP = 27      # PID proportional gain kp
+F_PKI = 28      # PID integral gain ki [1/s]
+F_PKD = 29      # PID derivative gain kd [s]
+F_PTF = 30      # PID derivative filter time tf [s]
+F_PB = 31       # PID setpoint weight b (proportional term)
+F_PC = 32       # PID setpoint weight c (derivative term)
+F_PAW = 33      # PID back-calculation gain dt/tt (0: none)
+F_STF = 34      # Smith robustness filter time constant [s] (0: SP, no filter)
+F_SLR = 35      # Smith robustness filter lead ratio lead/tf
+NF = 36
 
 # ---- integer parameter layout -----------------------------------------------------------
 I_N = 0         # number of steps
@@ -57,7 +66,10 @@ I_SAT = 14      # 1: saturate the controller output
 I_DSTATE = 15   # 1: state-dependent input disturbance on
 I_DIDX = 16     # its state index
 I_AW = 17       # 1: observers and TDE see the limited signal (anti-windup)
-NI = 18
+I_PID = 18      # pid.ADRC (0) / PID / SMITH / FSP: which controller family runs
+I_PAW = 19      # pid.BACK_CALCULATION / CLAMPING / NO_ANTI_WINDUP
+I_SN = 20       # Smith internal model delay [samples]
+NI = 21
 
 H_OFF = 0
 H_SERIES = 1

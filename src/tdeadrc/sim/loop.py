@@ -10,7 +10,8 @@ One step ``k`` (``t = k dt``), in this order (SPEC §11):
 1. plant output through its output delay (+ output disturbance); divergence check;
 2.–8. the controller sample, :func:`tdeadrc.sim.controller.controller_step`: predictor
    outputs, tracking differentiator, NLSEF and control law, TDE, actuator limits (with
-   anti-windup), ESO, TD and ESPO updates;
+   anti-windup), ESO, TD and ESPO updates; for the PID family (``ip[I_PID] != 0``)
+   :func:`tdeadrc.sim.controller.pid_step` instead (Smith model, PID, limits);
 9. actuator: Duhem hysteresis and input disturbances → plant input ``u_p``;
 10. plant ZOH step through its input delay, on the realisation in force at step ``k``.
 
@@ -30,10 +31,11 @@ from ..blocks.hysteresis import duhem_step
 from ..blocks.linalg import dot_at
 from ..plants.lti import plant_step
 from .codegen import splice
-from .controller import controller_rings, controller_settings, controller_step
+from .controller import (ADRC, controller_rings, controller_settings, controller_step,
+                         pid_settings, pid_step)
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
 from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DU, F_GAMMA, H_ADDITIVE, H_OFF,
-                     H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH, I_HYST, I_N, R_DHAT, R_E,
+                     H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH, I_HYST, I_N, I_PID, R_DHAT, R_E,
                      R_R, R_U, R_UA, R_UP, R_USAT, R_W, R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
 
 
@@ -71,6 +73,8 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     """
     N = ip[I_N]
     f, iflags = controller_settings(fp, ip)
+    f_pid, i_pid = pid_settings(fp, ip)
+    adrc = ip[I_PID] == ADRC
     gamma = fp[F_GAMMA]
     alpha = fp[F_ALPHA]
     beta = fp[F_BETA]
@@ -117,10 +121,16 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         if not (abs(y) <= bound):
             return k
         y_out[k] = y
-        # 2.-8. the controller
-        (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
-         z3k) = controller_step(f, iflags, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
-                                ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
+        # 2.-8. the controller (ADRC family, or PID / Smith predictor)
+        if adrc:
+            (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+             z3k) = controller_step(f, iflags, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
+                                    ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
+        else:
+            (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+             z3k) = pid_step(f_pid, i_pid, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
+                             ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1,
+                             v2, v_lim, False, 0.0)
         # 9. actuator
         if hyst != H_OFF:
             w = duhem_step(hmeth, w, v_prev, va, gamma, alpha, beta)
@@ -163,5 +173,5 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
 
 #: the compiled closed loop: :func:`_run_loop_template` with the controller sample spliced
 #: in at the source level (see :mod:`tdeadrc.sim.codegen` for why)
-run_loop = splice(_run_loop_template, {"controller_step": controller_step}, "run_loop",
-                  "tdeadrc._jit:jit")
+run_loop = splice(_run_loop_template, {"controller_step": controller_step,
+                                       "pid_step": pid_step}, "run_loop", "tdeadrc._jit:jit")
