@@ -336,9 +336,10 @@ class LinearLoop(LinearModel):
         nw = M0.shape[0]
         A_all = -M0
         by0 = np.zeros(nw)
-        by0[:3] = 0.0 if b.peso else b.l
+        ne = b.A_o.shape[0]
+        by0[:ne] = 0.0 if b.peso else b.l
         if b.peso:
-            by0[3:n] = b.Gi
+            by0[ne:n] = b.Gi
         byy = np.zeros(nw)
         if b.tde and not b.ydd_eso:
             byy[nw - 1] = -b.eta

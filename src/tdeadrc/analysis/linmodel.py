@@ -145,6 +145,12 @@ class LinearModel:
             sc, kz3 = 1.0 / b0, 1.0
         K = sc * np.array([kp, kd, kz3])
         K[2] = sc * kz3
+        if ctrl.eso.order == 1:  # 2-state ESO; u_A = (kp (r − z1) − z2)/b0
+            l = np.array([b01, b02])
+            A_o = np.array([[-l[0], 1.0], [-l[1], 0.0]])
+            kp, kd = ctrl.nlsef.pd_gains(1)
+            sc = 1.0 / b0
+            K = sc * np.array([kp, 1.0])
         tau_d = ctrl.eso.design_delay
         tau_L = ctrl.tde.L if ctrl.uses_tde else 0.0
         discrete = self.mode == "discrete"
@@ -280,7 +286,7 @@ class LinearModel:
         variable ``q`` (discrete ``(z − 1)/dt``) and like the shift ``z`` (continuous: both
         ``s``); they set the normalisation of ``det M``."""
         if self._pid is None:
-            return 3, self._blocks.Phi.shape[0]
+            return self._blocks.A_o.shape[0], self._blocks.Phi.shape[0]
         return self._pid_layout()[1:]
 
     def _pid_layout(self) -> tuple[dict[str, int], int, int]:
@@ -408,8 +414,9 @@ class LinearModel:
         w = np.atleast_1d(np.asarray(omega, float))
         N = w.size
         m = b.Phi.shape[0]
-        nw = 5 + m
-        iz, ix, ia, iu = slice(0, 3), slice(3, 3 + m), 3 + m, 4 + m
+        ne = b.A_o.shape[0]          # 3, or 2 for first-order ADRC
+        nw = ne + 2 + m
+        iz, ix, ia, iu = slice(0, ne), slice(ne, ne + m), ne + m, ne + 1 + m
         q, p, s2 = self._vars(w)
         Dd = self._delay(w, b.tau_d)
         Dp = self._delay(w, b.tau_p)
@@ -418,12 +425,12 @@ class LinearModel:
         by = np.zeros((N, nw), complex)
         br = np.zeros((N, nw), complex)
         # ESO: (qI − A_o) z − l y_m − e2 b0 Dd u_E = 0
-        M[:, iz, iz] = q[:, None, None] * np.eye(3) - b.A_o
+        M[:, iz, iz] = q[:, None, None] * np.eye(ne) - b.A_o
         if b.peso:
             M[:, iz, ix] -= b.l[None, :, None] * (Dp[:, None, None] * b.c[None, None, :])
         else:
             by[:, iz] += b.l
-        M[:, 1, iu if b.eso_applied else ia] -= b.b0 * Dd
+        M[:, ne - 2, iu if b.eso_applied else ia] -= b.b0 * Dd
         # ESPO: (pI − Φ + Gi c Dp) ξ − Gu u_X = Gi y,  u_X = u_A − g·ξ or u
         if b.peso:
             M[:, ix, ix] = (p[:, None, None] * np.eye(m) - b.Phi

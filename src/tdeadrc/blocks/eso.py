@@ -33,6 +33,23 @@ def linear_eso_gains(omega_o: float) -> tuple[float, float, float]:
     return 3.0 * omega_o, 3.0 * omega_o**2, omega_o**3
 
 
+def linear_eso1_gains(omega_o: float) -> tuple[float, float]:
+    """First-order ADRC's 2-state ESO with both poles at ``-ωo``: ``(2 ωo, ωo²)``."""
+    return 2.0 * omega_o, omega_o**2
+
+
+@jit
+def eso1_step(z1: float, z2: float, y_meas: float, u_in: float, dt: float, beta1: float,
+              beta2: float, b0: float) -> tuple[float, float]:
+    """One explicit-Euler step of the linear 2-state ESO of first-order ADRC.
+
+    ``ż1 = z2 + b0 u − β1 (z1 − y)``, ``ż2 = −β2 (z1 − y)``: ``z1`` tracks the output and
+    ``z2`` the total disturbance of ``ẏ = f + b0 u``.
+    """
+    e = z1 - y_meas
+    return z1 + dt * (z2 - beta1 * e + b0 * u_in), z2 + dt * (-beta2 * e)
+
+
 @jit
 def eso_step(z1: float, z2: float, z3: float, y_meas: float, u_in: float, dt: float,
              beta01: float, beta02: float, beta03: float, a2: float, a3: float,

@@ -18,7 +18,8 @@ from ..scenario.config import ConfigError
 from ..sim.build import CompileError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
-EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch")
+EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch", "tdeadrc.cli.fopdt",
+                               "tdeadrc.cli.compare")
 
 
 class UsageError(Exception):

@@ -140,3 +140,25 @@ def comparison_bars(rows: Sequence[tuple[str, float | None, float | None]], path
     ax.set_title(title, fontsize=10)
     _style(ax, "", "ours vs paper (%)")
     return _finish(fig, path)
+
+
+def output_and_control(results: Mapping[str, object], path: Path, title: str) -> Path:
+    """One figure, two panels: the output ``y`` (with the reference) and the command ``u``
+    of every run in ``results`` (a side-by-side comparison of controllers)."""
+    fig, (ay, au) = plt.subplots(2, 1, figsize=(7.0, 6.4), sharex=True)
+    first = None
+    for i, (name, res) in enumerate(results.items()):
+        first = first or res
+        color = plt.get_cmap("tab10")(i % 10)
+        label = name if res.stable else f"{name} (unstable at {res.diverged_at:.2f} s)"
+        ay.plot(res.t, res.signals["y"], color=color, lw=1.3, label=label)
+        au.plot(res.t, res.signals["u"], color=color, lw=1.1, label=name)
+    if first is not None:
+        ref = first.scenario.reference
+        ay.plot([ref.t_start, first.scenario.simulation.t_final], [ref.amplitude] * 2, ":",
+                color="k", lw=1, label="reference")
+    _style(ay, "", "output y")
+    _style(au, "time (s)", "controller output u")
+    ay.set_title(title, fontsize=10)
+    ay.legend(fontsize=8, loc="best")
+    return _finish(fig, path)

@@ -225,10 +225,18 @@ class NLSEF(_Model):
     r: PositiveFloat = 56.0350
     kp: float | None = None
     kd: float | None = None
-    omega_c: PositiveFloat | None = Field(None, description="linear: kp = ωc², kd = 2ωc")
+    omega_c: PositiveFloat | None = Field(None, description="linear: kp = ωc², kd = 2ωc "
+                                                            "(first order: kp = ωc)")
 
-    def pd_gains(self) -> tuple[float, float]:
-        """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1)."""
+    def pd_gains(self, order: int = 2) -> tuple[float, float]:
+        """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1).
+
+        ``order = 1`` (first-order LADRC): ``(ωc, 0)``, or ``(kp, 0)`` when given.
+        """
+        if order == 1:
+            if self.omega_c is not None and self.kp is None:
+                return self.omega_c, 0.0
+            return (self.kp if self.kp is not None else 1.0 / self.h1**2), 0.0
         if self.kind == "fhan":
             return 1.0 / self.h1**2, 2.0 * self.c / self.h1
         if self.kp is not None and self.kd is not None:
@@ -254,13 +262,22 @@ class ESO(_Model):
     a2: Annotated[float, Field(gt=0.0, le=1.0)] = 0.5
     a3: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
     delta: PositiveFloat = 0.01
-    omega_o: PositiveFloat | None = Field(None, description="linear: β = (3ωo, 3ωo², ωo³)")
-    b0: PositiveFloat = 3.1303
+    omega_o: PositiveFloat | None = Field(None, description="linear: β = (3ωo, 3ωo², ωo³); "
+                                                            "order 1: (2ωo, ωo²)")
+    order: Literal[1, 2] = Field(2, description="ADRC order: 2 (3-state ESO) or 1 (first-order "
+                                                "LADRC, 2-state ESO)")
+    b0: float = Field(3.1303, description="input gain estimate; negative for reverse-acting "
+                                          "plants")
     design_delay: NonNegativeFloat = Field(0.1, description="τd fed to the ESO [s]")
     input: Literal["u_A", "applied"] = "u_A"
 
     def gains(self) -> tuple[float, float, float, float, float]:
         """``(β01, β02, β03, a2, a3)`` in force (linear ESO: fal exponents 1)."""
+        if self.kind == "linear" and self.order == 1:
+            from ..blocks.eso import linear_eso1_gains
+
+            b = linear_eso1_gains(self.omega_o) if self.omega_o else (self.beta01, self.beta02)
+            return b[0], b[1], 0.0, 1.0, 1.0
         if self.kind == "linear":
             from ..blocks.eso import linear_eso_gains
 
@@ -268,6 +285,15 @@ class ESO(_Model):
                 self.beta01, self.beta02, self.beta03)
             return b[0], b[1], b[2], 1.0, 1.0
         return self.beta01, self.beta02, self.beta03, self.a2, self.a3
+
+
+    @model_validator(mode="after")
+    def _b0(self) -> "ESO":
+        if self.b0 == 0.0 or not math.isfinite(self.b0):
+            raise ValueError(f"b0 = {self.b0}: the input gain estimate must be non-zero")
+        if self.order == 1 and self.kind != "linear":
+            raise ValueError("order = 1: only the linear ESO (kind = 'linear') is available")
+        return self
 
 
 class Law(_Model):
@@ -419,6 +445,13 @@ class Controller(_Model):
     def _name(self) -> "Controller":
         if not self.name:
             self.name = self.structure
+        if self.eso.order == 1 and not self.is_pid:
+            if self.structure != "LADRC":
+                raise ValueError(f"eso.order = 1: first-order ADRC is available for LADRC "
+                                 f"only, not {self.structure}")
+            if self.nlsef.kind != "linear" or self.law.kind != "textbook":
+                raise ValueError("eso.order = 1: needs nlsef.kind = 'linear' and law.kind = "
+                                 "'textbook' (u = (kp (r − z1) − z2)/b0)")
         return self
 
     @property

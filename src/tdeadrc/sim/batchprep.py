@@ -59,7 +59,7 @@ def _pack_td(m: TD, fp, ip, ctx) -> None:
 
 
 def _pack_nlsef(m: NLSEF, fp, ip, ctx) -> None:
-    kp, kd = m.pd_gains()
+    kp, kd = m.pd_gains(ctx.order)
     fp[loop.F_C] = m.c
     fp[loop.F_R] = m.r
     fp[loop.F_H1] = m.h1
@@ -171,6 +171,7 @@ class _Ctx:
     dt: float
     rounding: str
     uses_tde: bool
+    order: int = 2
 
 
 def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
@@ -331,7 +332,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
             continue
         s_i, c_i, run, arr_idx = base
         # a slow field may be the step or the rounding rule: take them from this variant
-        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde)
+        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
+                   c_i.eso.order)
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:

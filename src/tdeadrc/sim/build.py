@@ -233,7 +233,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     fp = np.zeros(loop.NF)
     ip = np.zeros(loop.NI, dtype=np.int64)
     b01, b02, b03, a2, a3 = ctrl.eso.gains()
-    kp, kd = ctrl.nlsef.pd_gains()
+    kp, kd = ctrl.nlsef.pd_gains(ctrl.eso.order)
     fp[loop.F_DT] = dt
     fp[loop.F_R0] = ctrl.td.r0
     fp[loop.F_H0] = ctrl.td.h0
@@ -284,6 +284,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     ip[loop.I_AW] = int(ctrl.saturation.observers == "applied")
     ip[loop.I_DSTATE] = int(eq.enabled)
     ip[loop.I_DIDX] = eq.state_index
+    ip[loop.I_ORDER] = ctrl.eso.order
     if ctrl.is_pid:
         pack_pid(ctrl.pid, dt, fp, ip)
         ip[loop.I_PID] = {"PID": ctrl_mod.PID, "SP-PID": ctrl_mod.SMITH,

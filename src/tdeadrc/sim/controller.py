@@ -29,7 +29,7 @@ import numpy as np
 
 from .._jit import jit
 from ..blocks.delay import new_ring, ring_read, ring_write
-from ..blocks.eso import INPUT_UA, eso_step
+from ..blocks.eso import INPUT_UA, eso1_step, eso_step
 from ..blocks.espo import INPUT_UP
 from ..blocks.linalg import affine_step, dot
 from ..blocks.nlsef import control_law, nlsef
@@ -37,8 +37,8 @@ from ..blocks.td import HAN, td_accel
 from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, ydd_backward
 from ..blocks.pid import integrator_step, lag_step, pid_command
 from ..blocks.smith import predicted_output
-from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
-                     I_PID, I_SN)
+from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_ORDER,
+                     I_PAW, I_PID, I_SN)
 from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT, F_ETA,
                      F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN, I_AW,
                      I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO, I_SAT,
@@ -61,7 +61,7 @@ def controller_settings(fp: np.ndarray, ip: np.ndarray):
          fp[F_UMIN], fp[F_UMAX], rate_dt, delta ** (1.0 - a2), delta ** (1.0 - a3))
     i = (ip[I_ND], ip[I_NL], ip[I_TD], ip[I_NLSEF], ip[I_LAW], ip[I_ESO_IN], ip[I_PESO] != 0,
          ip[I_ESPO_IN], ip[I_NP], ip[I_TDE], ip[I_YDD], ip[I_SAT] != 0, ip[I_AW] != 0,
-         rate_dt < math.inf)
+         rate_dt < math.inf, ip[I_ORDER] == 1)
     return f, i
 
 
@@ -113,7 +113,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     (dt, r0, h0, c, r, h1, kp, kd, b01, b02, b03, a2, a3, delta, b0, g0, b0dc, eta, umin,
      umax, rate_dt, dpow2, dpow3) = f
     (nd, nL, td_kind, nlsef_kind, law, eso_in_kind, peso, espo_in_kind, npd, tde_kind,
-     ydd_kind, sat, aw, rate_on) = i
+     ydd_kind, sat, aw, rate_on, first) = i
     ring_write(y_ring, k, y)
     # 2. predictor outputs
     if peso:
@@ -134,8 +134,12 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     z1k = z1
     z2k = z2
     z3k = z3
-    u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
-    u_a = control_law(law, u0, z3k, b0, g0, b0dc)
+    if first:  # first-order LADRC: z2 is the total disturbance
+        u0 = kp * (v1 - z1k)
+        u_a = (u0 - z2k) / b0
+    else:
+        u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
+        u_a = control_law(law, u0, z3k, b0, g0, b0dc)
     ring_write(ua_ring, k, u_a)
     u_a_d = ring_read(ua_ring, k, nd)
     ring_write(ydd_ring, k, z3k + b0 * u_a_d)
@@ -177,8 +181,11 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     ring_write(u_ring, k, u_obs)
     # 6. ESO
     eso_in = u_a_d if eso_in_kind == INPUT_UA else ring_read(u_ring, k, nd)
-    z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
-                          b0, dpow2, dpow3)
+    if first:
+        z1, z2 = eso1_step(z1, z2, y_hat, eso_in, dt, b01, b02, b0)
+    else:
+        z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
+                              b0, dpow2, dpow3)
     # 7. TD
     if td_kind == HAN:
         v1, v2 = v1 + dt * v2, v2 + dt * fv

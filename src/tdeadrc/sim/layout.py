@@ -69,7 +69,8 @@ I_AW = 17       # 1: observers and TDE see the limited signal (anti-windup)
 I_PID = 18      # pid.ADRC (0) / PID / SMITH / FSP: which controller family runs
 I_PAW = 19      # pid.BACK_CALCULATION / CLAMPING / NO_ANTI_WINDUP
 I_SN = 20       # Smith internal model delay [samples]
-NI = 21
+I_ORDER = 21    # ADRC order: 1 (first-order LADRC, 2-state ESO) or 2 (0 reads as 2)
+NI = 22
 
 H_OFF = 0
 H_SERIES = 1
