@@ -1,0 +1,50 @@
+"""`tdeadrc compare`: one table per scenario, numbers equal to the individual paths."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import tdeadrc
+from tdeadrc.analysis.freqresp import LinearLoop
+from tdeadrc.cli.main import main
+from tdeadrc.studies.compare import compare, control_effort, winners
+
+
+def test_control_effort_closed_form():
+    u = np.array([0.0, 2.0, -1.0, -1.0, 3.0])
+    assert control_effort(u) == (3.0, 2.0 + 3.0 + 0.0 + 4.0)
+
+
+def test_compare_fopdt_benchmark_rows_match_simulate_and_margins(tmp_path, capsys):
+    scn = tdeadrc.load_scenario("fopdt-benchmark")
+    rows, results = compare(scn)
+    assert [r.controller for r in rows] == [c.name for c in scn.controllers]
+    for r in rows:
+        res = tdeadrc.simulate(scn, r.controller)
+        assert r.values["itae"] == res.metrics["itae"]
+        u = res.signals["u"]
+        assert r.values["peak_u"] == np.abs(u).max()
+        assert r.values["tv_u"] == pytest.approx(np.abs(np.diff(u)).sum(), rel=1e-15)
+        m = LinearLoop(scn, r.controller).margins()
+        assert r.values["phase_margin_deg"] == m.phase_margin_deg
+    simc = next(r for r in rows if r.controller == "SIMC-PI")
+    # the issue's hand-written SIMC PI: ITAE 11.96, overshoot 4.8 %, Pm 61 deg, DM 4.3 s
+    assert simc.values["itae"] == pytest.approx(11.96, abs=0.01)
+    assert simc.values["overshoot"] == pytest.approx(4.8, abs=0.05)
+    assert simc.values["phase_margin_deg"] == pytest.approx(61.0, abs=0.5)
+    assert simc.values["delay_margin_s"] == pytest.approx(4.3, abs=0.05)
+    best = winners(rows)
+    assert set(best) >= {"itae", "phase_margin_deg"}
+    assert main(["compare", "fopdt-benchmark", "--out", str(tmp_path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    assert (tmp_path / "compare.png").stat().st_size > 0
+    assert json.loads((tmp_path / "compare.json").read_text()) == out
+    assert out["best"] == best
+
+
+def test_compare_refuses_bad_input(capsys):
+    assert main(["compare", "paper-fig1"]) == 2
+    assert "no controllers" in capsys.readouterr().err
