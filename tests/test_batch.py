@@ -112,6 +112,8 @@ FAST_VALUES = {
     "saturation.u_max": 5.0, "saturation.rate_max": 400.0, "hysteresis.gamma": 0.12, "hysteresis.alpha": 1.2,
     "hysteresis.beta": 0.3, "disturbance.eq26.exp_cos_gain": 0.25,
     "disturbance.eq26.control_gain": 0.05, "simulation.divergence_bound": 500.0,
+    "pid.kp": 2.0, "pid.ki": 1.5, "pid.kd": 0.2, "pid.tf": 0.02, "pid.b": 0.8, "pid.c": 0.5,
+    "pid.tt": 0.4,
 }
 
 
@@ -124,14 +126,17 @@ def _fast_scenario(espo_kind: str = "model") -> Scenario:
             {"structure": "TDE-PESO-ADRC", "saturation": {"enabled": True, "u_min": -8,
                                                           "u_max": 8},
              "espo": {"kind": espo_kind, "omega_e": 4.0}},
-            {"structure": "TDE-LADRC", "saturation": {"enabled": True}}]})
+            {"structure": "TDE-LADRC", "saturation": {"enabled": True}},
+            {"structure": "FSP-PID", "saturation": {"enabled": True, "u_min": -8, "u_max": 8},
+             "pid": {"kp": 2.0, "ki": 1.0, "kd": 0.1, "tf": 0.01},
+             "smith": {"filter_tf": 0.05, "gain_factor": 1.1}}]})
 
 
 def test_every_fast_field_is_checked():
     assert set(FAST_VALUES) == set(FAST_FIELDS)
 
 
-@pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "TDE-LADRC"])
+@pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "TDE-LADRC", "FSP-PID"])
 def test_fast_path_equals_slow_path(ctrl):
     scn = _fast_scenario()
     for name, v in FAST_VALUES.items():

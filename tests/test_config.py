@@ -28,7 +28,7 @@ def _err(overrides, source="paper-4.1"):
     ("controllers.TDE-ADRC.tde.eta=inf", "controllers[1].tde.eta = inf"),
     ("controllers.0.tde.foo=1", "controllers[0].tde.foo: unknown key"),
     ("simulaton.dt=0.001", "simulaton: unknown key"),
-    ("controllers.0.structure=\"PID\"", "controllers[0].structure = 'PID'"),
+    ("controllers.0.structure=\"PIDX\"", "controllers[0].structure = 'PIDX'"),
 ])
 def test_bad_values_are_named(override, expected):
     assert expected in _err([override])

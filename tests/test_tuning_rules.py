@@ -71,7 +71,7 @@ def test_cli_fit_fopdt_scenario_and_csv(tmp_path, capsys):
     y = np.where(t >= 1.0, tr.FOPDT(1.0, 10.0, 2.0).step(t - 1.0, 1.0), 0.0)
     u = np.where(t >= 1.0, 1.0, 0.0)
     f = tmp_path / "step.csv"
-    f.write_text("t,u,y\n" + "".join(f"{a!r},{b!r},{c!r}\n" for a, b, c in zip(t, u, y)))
+    f.write_text("t,u,y\n" + "".join(f"{float(a)!r},{float(b)!r},{float(c)!r}\n" for a, b, c in zip(t, u, y)))
     assert main(["fit-fopdt", "--csv", str(f), "--json"]) == 0
     out = json.loads(capsys.readouterr().out)
     assert (out["K"], out["T"], out["theta"]) == pytest.approx((1.0, 10.0, 2.0), rel=1e-6)

@@ -36,13 +36,16 @@
 enum {
     F_DT = 0, F_R0, F_H0, F_C, F_R, F_H1, F_KP, F_KD, F_B01, F_B02, F_B03, F_A2, F_A3,
     F_DELTA, F_B0, F_G0, F_B0DC, F_ETA, F_GAMMA, F_ALPHA, F_BETA, F_UMIN, F_UMAX, F_DEXP,
-    F_DU, F_BOUND, F_RATE, NF
+    F_DU, F_BOUND, F_RATE,
+    /* PID / Smith entries: read only by the PID family, which this yardstick does not run */
+    F_PKP, F_PKI, F_PKD, F_PTF, F_PB, F_PC, F_PAW, F_STF, F_SLR, NF
 };
 
 /* ---- integer parameter layout (tdeadrc.loop.I_*) ----------------------------------- */
 enum {
     I_N = 0, I_ND, I_NL, I_TD, I_NLSEF, I_LAW, I_ESO_IN, I_PESO, I_ESPO_IN, I_NP, I_TDE,
-    I_YDD, I_HYST, I_HMETH, I_SAT, I_DSTATE, I_DIDX, I_AW, NI
+    I_YDD, I_HYST, I_HMETH, I_SAT, I_DSTATE, I_DIDX, I_AW,
+    I_PID, I_PAW, I_SN, I_ORDER, NI  /* PID family and first-order ADRC: not run here */
 };
 
 /* codes of the one configuration transcribed here (tdeadrc.td, nlsef, eso, espo, tde,

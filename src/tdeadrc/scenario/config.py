@@ -3,7 +3,9 @@
 A :class:`Scenario` is the whole experiment: simulation grid, reference, plant (with its
 realisation switches and delay schedule), hysteresis, disturbances, metric definitions and
 one or more :class:`Controller` entries.  Every interpretation choice of the paper is a
-named option here, with the default that reproduces the paper.  Unknown keys and impossible
+named option here, with the default that reproduces the paper.  The module is long because
+every block of every structure (ADRC family, PID, Smith predictor) has its model here, next
+to the others, so that the whole configuration language is in one place.  Unknown keys and impossible
 values are refused; :func:`format_errors` turns pydantic's report into one line per
 problem that names the key, the value and the rule.
 """

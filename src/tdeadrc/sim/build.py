@@ -285,8 +285,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     ip[loop.I_DSTATE] = int(eq.enabled)
     ip[loop.I_DIDX] = eq.state_index
     ip[loop.I_ORDER] = ctrl.eso.order
+    pack_pid(ctrl.pid, dt, fp, ip)   # always, so a batch's fast path packs the same
     if ctrl.is_pid:
-        pack_pid(ctrl.pid, dt, fp, ip)
         ip[loop.I_PID] = {"PID": ctrl_mod.PID, "SP-PID": ctrl_mod.SMITH,
                           "FSP-PID": ctrl_mod.FSP}[ctrl.structure]
         ip[loop.I_SN] = n_smith
