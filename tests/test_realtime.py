@@ -167,3 +167,37 @@ def test_statespace_export_refuses_nonlinear_blocks():
     scn = _linear_scenario()
     with pytest.raises(ConfigError, match="td.kind"):
         tdeadrc.export.to_statespace(scn, "N")
+
+
+def _pid_scenario():
+    return tdeadrc.load_scenario({
+        "name": "pid-rt", "simulation": {"dt": 0.1, "t_final": 30.0},
+        "plant": {"num": [1.0], "den": [10.0, 1.0], "output_delay": 2.0},
+        "controllers": [
+            {"name": "PI", "structure": "PID", "pid": {"kp": 2.5, "ki": 0.25}},
+            {"name": "PID-sat", "structure": "PID",
+             "pid": {"kp": 3.0, "ki": 0.3, "kd": 1.0, "tf": 0.5},
+             "saturation": {"enabled": True, "u_min": -1.5, "u_max": 1.5}},
+            {"name": "SP", "structure": "SP-PID", "pid": {"kp": 5.0, "ki": 0.5}},
+            {"name": "FSP", "structure": "FSP-PID", "pid": {"kp": 5.0, "ki": 0.5}}]})
+
+
+@pytest.mark.parametrize("name", ["PI", "PID-sat", "SP", "FSP"])
+def test_pid_family_python_plant_loop_equals_simulate(name):
+    scn = _pid_scenario()
+    ref = tdeadrc.simulate(scn, name)
+    ys, us = python_closed_loop(scn, name)
+    np.testing.assert_array_equal(ys, ref.y)
+    np.testing.assert_array_equal(us, ref.signals["u_sat"])
+
+
+@pytest.mark.parametrize("name", ["PI", "SP", "FSP"])
+def test_pid_family_statespace_export(name):
+    import control
+
+    scn = _pid_scenario()
+    res = tdeadrc.simulate(scn, name)
+    sys = tdeadrc.export.to_statespace(scn, name)
+    out = control.forced_response(sys, T=res.t, U=np.vstack([res.signals["r"], res.y]))
+    np.testing.assert_allclose(np.asarray(out.outputs).ravel(), res.signals["u"], rtol=0,
+                               atol=1e-10 * np.max(np.abs(res.signals["u"])))

@@ -3,7 +3,9 @@
 A :class:`Scenario` is the whole experiment: simulation grid, reference, plant (with its
 realisation switches and delay schedule), hysteresis, disturbances, metric definitions and
 one or more :class:`Controller` entries.  Every interpretation choice of the paper is a
-named option here, with the default that reproduces the paper.  Unknown keys and impossible
+named option here, with the default that reproduces the paper.  The module is long because
+every block of every structure (ADRC family, PID, Smith predictor) has its model here, next
+to the others, so that the whole configuration language is in one place.  Unknown keys and impossible
 values are refused; :func:`format_errors` turns pydantic's report into one line per
 problem that names the key, the value and the rule.
 """
@@ -24,9 +26,14 @@ from pydantic import (
     model_validator,
 )
 
-#: the four controllers of the paper plus linear ADRC (with and without TDE)
-STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC")
-Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC"]
+#: the four controllers of the paper, linear ADRC (with and without TDE), and the
+#: baselines: PID, Smith predictor with PID primary, filtered Smith predictor
+STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC",
+              "PID", "SP-PID", "FSP-PID")
+Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC",
+                    "PID", "SP-PID", "FSP-PID"]
+#: the structures whose controller is a PID (alone or inside a Smith predictor)
+PID_STRUCTURES = ("PID", "SP-PID", "FSP-PID")
 
 #: the paper's plant G(s) = 2/(s²+3s+2) e^{-0.1 s} (Eq. 22)
 PAPER_A = [[-3.0, 1.0], [-2.0, 0.0]]
@@ -220,10 +227,18 @@ class NLSEF(_Model):
     r: PositiveFloat = 56.0350
     kp: float | None = None
     kd: float | None = None
-    omega_c: PositiveFloat | None = Field(None, description="linear: kp = ωc², kd = 2ωc")
+    omega_c: PositiveFloat | None = Field(None, description="linear: kp = ωc², kd = 2ωc "
+                                                            "(first order: kp = ωc)")
 
-    def pd_gains(self) -> tuple[float, float]:
-        """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1)."""
+    def pd_gains(self, order: int = 2) -> tuple[float, float]:
+        """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1).
+
+        ``order = 1`` (first-order LADRC): ``(ωc, 0)``, or ``(kp, 0)`` when given.
+        """
+        if order == 1:
+            if self.omega_c is not None and self.kp is None:
+                return self.omega_c, 0.0
+            return (self.kp if self.kp is not None else 1.0 / self.h1**2), 0.0
         if self.kind == "fhan":
             return 1.0 / self.h1**2, 2.0 * self.c / self.h1
         if self.kp is not None and self.kd is not None:
@@ -249,13 +264,22 @@ class ESO(_Model):
     a2: Annotated[float, Field(gt=0.0, le=1.0)] = 0.5
     a3: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
     delta: PositiveFloat = 0.01
-    omega_o: PositiveFloat | None = Field(None, description="linear: β = (3ωo, 3ωo², ωo³)")
-    b0: PositiveFloat = 3.1303
+    omega_o: PositiveFloat | None = Field(None, description="linear: β = (3ωo, 3ωo², ωo³); "
+                                                            "order 1: (2ωo, ωo²)")
+    order: Literal[1, 2] = Field(2, description="ADRC order: 2 (3-state ESO) or 1 (first-order "
+                                                "LADRC, 2-state ESO)")
+    b0: float = Field(3.1303, description="input gain estimate; negative for reverse-acting "
+                                          "plants")
     design_delay: NonNegativeFloat = Field(0.1, description="τd fed to the ESO [s]")
     input: Literal["u_A", "applied"] = "u_A"
 
     def gains(self) -> tuple[float, float, float, float, float]:
         """``(β01, β02, β03, a2, a3)`` in force (linear ESO: fal exponents 1)."""
+        if self.kind == "linear" and self.order == 1:
+            from ..blocks.eso import linear_eso1_gains
+
+            b = linear_eso1_gains(self.omega_o) if self.omega_o else (self.beta01, self.beta02)
+            return b[0], b[1], 0.0, 1.0, 1.0
         if self.kind == "linear":
             from ..blocks.eso import linear_eso_gains
 
@@ -263,6 +287,15 @@ class ESO(_Model):
                 self.beta01, self.beta02, self.beta03)
             return b[0], b[1], b[2], 1.0, 1.0
         return self.beta01, self.beta02, self.beta03, self.a2, self.a3
+
+
+    @model_validator(mode="after")
+    def _b0(self) -> "ESO":
+        if self.b0 == 0.0 or not math.isfinite(self.b0):
+            raise ValueError(f"b0 = {self.b0}: the input gain estimate must be non-zero")
+        if self.order == 1 and self.kind != "linear":
+            raise ValueError("order = 1: only the linear ESO (kind = 'linear') is available")
+        return self
 
 
 class Law(_Model):
@@ -316,6 +349,69 @@ class Saturation(_Model):
         return self
 
 
+class PID(_Model):
+    """Parallel PID of the PID, SP-PID and FSP-PID structures (:mod:`tdeadrc.blocks.pid`).
+
+    ``u = kp (b r − y) + ki ∫(r − y) dt + kd s/(tf s + 1) (c r − y)``; P, PI, PD: zero
+    gains.  Negative gains (reverse-acting plants) are allowed.
+    """
+
+    kp: float = 1.0
+    ki: float = Field(0.0, description="integral gain [1/s]")
+    kd: float = Field(0.0, description="derivative gain [s]")
+    tf: NonNegativeFloat = Field(0.0, description="derivative filter time constant [s]; "
+                                                  "0: unfiltered backward difference")
+    b: float = Field(1.0, description="setpoint weight of the proportional term")
+    c: float = Field(1.0, description="setpoint weight of the derivative term")
+    anti_windup: Literal["back_calculation", "clamping", "none"] = "back_calculation"
+    tt: PositiveFloat | None = Field(None, description="back-calculation tracking time [s]; "
+                                                       "default sqrt(Ti Td), or Ti if kd = 0")
+
+    def tracking_time(self) -> float:
+        """Tracking time in force [s] (``inf``: no back-calculation)."""
+        from ..blocks.pid import default_tracking_time
+
+        if self.anti_windup != "back_calculation" or self.ki == 0.0:
+            return math.inf
+        return self.tt if self.tt is not None else default_tracking_time(self.kp, self.ki,
+                                                                         self.kd)
+
+    @model_validator(mode="after")
+    def _tt(self) -> "PID":
+        if math.isnan(self.tracking_time()):
+            raise ValueError(f"tt: kp = 0 with ki = {self.ki}: the default tracking time "
+                             "sqrt(Ti Td) is undefined; give tt")
+        return self
+
+
+class Smith(_Model):
+    """Internal model of the SP-PID / FSP-PID structures (:mod:`tdeadrc.blocks.smith`).
+
+    ``model`` (num/den or A, B, C) and ``delay`` default to the scenario's plant and its
+    total delay; ``gain_factor``, ``time_factor`` and ``delay_factor`` give the model a
+    deliberate mismatch: ``G_m(s) = gain_factor · G(time_factor · s)``, delay
+    ``delay_factor · θ``.
+    """
+
+    model: PlantModel | None = Field(None, description="delay-free model; default: the "
+                                                       "plant's initial realisation")
+    delay: NonNegativeFloat | None = Field(None, description="model delay [s]; default: the "
+                                                             "plant's input + output delay")
+    gain_factor: float = 1.0
+    time_factor: PositiveFloat = 1.0
+    delay_factor: NonNegativeFloat = 1.0
+    filter_tf: PositiveFloat | None = Field(
+        None, description="FSP robustness filter time constant T_f [s]; default θm/2")
+    filter_lead: NonNegativeFloat = Field(0.0, description="FSP filter lead λ [s]: "
+                                                           "F_r = (λ s + 1)/(T_f s + 1)")
+
+    @model_validator(mode="after")
+    def _gain(self) -> "Smith":
+        if self.gain_factor == 0.0:
+            raise ValueError("gain_factor = 0: the model needs a non-zero gain")
+        return self
+
+
 _LINEAR_DEFAULTS = {"td": {"kind": "none"}, "nlsef": {"kind": "linear", "omega_c": 2.0},
                     "eso": {"kind": "linear", "omega_o": 20.0, "design_delay": 0.0},
                     "law": {"kind": "textbook"}}
@@ -333,6 +429,8 @@ class Controller(_Model):
     espo: ESPO = ESPO()
     tde: TDE = TDE()
     saturation: Saturation = Saturation()
+    pid: PID = PID()
+    smith: Smith = Smith()
 
     @model_validator(mode="before")
     @classmethod
@@ -349,6 +447,13 @@ class Controller(_Model):
     def _name(self) -> "Controller":
         if not self.name:
             self.name = self.structure
+        if self.eso.order == 1 and not self.is_pid:
+            if self.structure != "LADRC":
+                raise ValueError(f"eso.order = 1: first-order ADRC is available for LADRC "
+                                 f"only, not {self.structure}")
+            if self.nlsef.kind != "linear" or self.law.kind != "textbook":
+                raise ValueError("eso.order = 1: needs nlsef.kind = 'linear' and law.kind = "
+                                 "'textbook' (u = (kp (r − z1) − z2)/b0)")
         return self
 
     @property
@@ -358,6 +463,15 @@ class Controller(_Model):
     @property
     def uses_tde(self) -> bool:
         return self.structure.startswith("TDE")
+
+    @property
+    def is_pid(self) -> bool:
+        """A PID-family structure (PID, SP-PID, FSP-PID): no ESO, TD, NLSEF, TDE."""
+        return self.structure in PID_STRUCTURES
+
+    @property
+    def uses_smith(self) -> bool:
+        return self.structure in ("SP-PID", "FSP-PID")
 
 
 class Metrics(_Model):

@@ -3,7 +3,8 @@
 :func:`to_statespace` returns a ``control.StateSpace(A, B, C, D, dt)`` with inputs
 ``(r, y)`` and output ``u`` for a controller that is linear as configured: no tracking
 differentiator (``td.kind = "none"``), linear state feedback, linear ESO, no actuator
-limits (LADRC, TDE-LADRC, and PESO structures set up that way).
+limits (LADRC, TDE-LADRC, PESO structures set up that way, and PID, SP-PID, FSP-PID
+without limits).
 
 The matrices are read off the controller sample itself
 (:func:`tdeadrc.sim.controller.controller_step`, through :func:`tdeadrc.sim.realtime.rt_step`):
@@ -22,7 +23,8 @@ from ..blocks import nlsef as nlsef_mod
 from ..blocks import td as td_mod
 from ..scenario.config import ConfigError, Controller, Scenario
 from .controller import STATE_NAMES
-from .layout import F_A2, F_A3, I_NLSEF, I_SAT, I_TD
+from .controller import ADRC
+from .layout import F_A2, F_A3, I_NLSEF, I_PID, I_SAT, I_TD
 from .realtime import RealTimeController, rt_step
 
 _NS = len(STATE_NAMES)
@@ -30,6 +32,11 @@ _NS = len(STATE_NAMES)
 
 def _check_linear(rt: RealTimeController) -> None:
     name = rt.controller.name
+    if rt.ip[I_SAT] != 0:
+        raise ConfigError(f"controllers.{name}.saturation.enabled = true: actuator limits "
+                          "are nonlinear; disable them for a linear model")
+    if rt.ip[I_PID] != ADRC:
+        return  # PID, SP-PID, FSP-PID: linear as long as nothing limits them
     if rt.ip[I_TD] != td_mod.NONE:
         raise ConfigError(f"controllers.{name}.td.kind = 'han': the tracking differentiator "
                           "is nonlinear (fhan); set td.kind = 'none' for a linear model")
@@ -39,9 +46,6 @@ def _check_linear(rt: RealTimeController) -> None:
     if rt.fp[F_A2] != 1.0 or rt.fp[F_A3] != 1.0:
         raise ConfigError(f"controllers.{name}.eso.kind = 'nonlinear': fal makes the ESO "
                           "nonlinear; use eso.kind = 'linear'")
-    if rt.ip[I_SAT] != 0:
-        raise ConfigError(f"controllers.{name}.saturation.enabled = true: actuator limits "
-                          "are nonlinear; disable them for a linear model")
 
 
 def to_statespace(scenario: Scenario, controller: str | Controller):

@@ -21,7 +21,10 @@ import numpy as np
 from .._jit import jit
 from ..scenario.config import ConfigError, Controller, Scenario
 from .build import compile_run
-from .controller import STATE_NAMES, controller_settings, controller_step
+from .controller import (ADRC, STATE_NAMES, controller_rings, controller_settings,
+                         controller_step,
+                         pid_settings, pid_step)
+from .layout import I_PID
 
 # what one call reports besides the actuator value (layout of the `out` vector)
 OUT_NAMES = ("u", "u_sat", "u_A", "y_hat", "delta_hat", "zeta_hat")
@@ -66,7 +69,6 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
     float
         What the actuator gets (``u_sat``; the command itself without limits).
     """
-    f, i = controller_settings(fp, ip)
     m = pred.shape[1]
     Phi = pred[0]
     Gu = pred[1, 0]
@@ -76,10 +78,18 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
     xi = state[_NS:_NS + m]
     xin = state[_NS + m:_NS + 2 * m]
     y_ring, ua_ring, u_ring, ydd_ring, yh_ring = _rings_of(rings, offs)
-    (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, _z1, _z2,
-     _z3) = controller_step(f, i, Phi, Gu, Gi, c, g, xi, xin, y_ring, ua_ring, u_ring,
-                            ydd_ring, yh_ring, k, r, y, state[0], state[1], state[2],
-                            state[3], state[4], state[5], external, u_applied)
+    if ip[I_PID] == ADRC:
+        f, i = controller_settings(fp, ip)
+        (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, _z1, _z2,
+         _z3) = controller_step(f, i, Phi, Gu, Gi, c, g, xi, xin, y_ring, ua_ring, u_ring,
+                                ydd_ring, yh_ring, k, r, y, state[0], state[1], state[2],
+                                state[3], state[4], state[5], external, u_applied)
+    else:
+        fq, iq = pid_settings(fp, ip)
+        (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, _z1, _z2,
+         _z3) = pid_step(fq, iq, Phi, Gu, Gi, c, g, xi, xin, y_ring, ua_ring, u_ring,
+                         ydd_ring, yh_ring, k, r, y, state[0], state[1], state[2], state[3],
+                         state[4], state[5], external, u_applied)
     state[0] = z1
     state[1] = z2
     state[2] = z3
@@ -117,11 +127,8 @@ def _pack_predictor(p) -> np.ndarray:
 
 
 def _ring_sizes(ip: np.ndarray) -> list[int]:
-    from ..blocks.delay import new_ring
-    from .layout import I_ND, I_NL, I_NP
-
-    nd, nL, npd = int(ip[I_ND]), int(ip[I_NL]), int(ip[I_NP])
-    return [new_ring(n).shape[0] for n in (nL, max(nd, nL), max(nd, nL), nL, npd)]
+    # the loop's own allocation decides the sizes
+    return [int(r.shape[0]) for r in controller_rings(ip)]
 
 
 class RealTimeController:
