@@ -23,5 +23,5 @@ scn = tdeadrc.load_scenario({
 })
 for name, res in tdeadrc.simulate_all(scn).items():
     m = res.metrics
-    print(f"{name:10s} stable={res.stable} ITAE={m['itae']:.4f} rise={m['rise_time']:.3f} s "
+    print(f"{name:10s} status={res.status} ITAE={m['itae']:.4f} rise={m['rise_time']:.3f} s "
           f"overshoot={m['overshoot']:.2f} %")

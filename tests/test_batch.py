@@ -28,11 +28,12 @@ def _single(scn: Scenario, ctrl: str, assignments: dict, record: bool = False):
 
 
 def _assert_same(batch, i, ref):
-    assert bool(batch.stable[i]) == ref.stable
+    assert batch.status_names()[i] == ref.status
+    assert bool(batch.converged[i]) == ref.converged
     assert batch.metrics_dict(i) == ref.metrics
     done = batch.steps[i]
     assert done == ref.y.shape[0]
-    if ref.stable:
+    if ref.diverged_at is None:
         assert np.isnan(batch.diverged_at[i])
     else:
         assert batch.diverged_at[i] == ref.diverged_at
@@ -66,8 +67,9 @@ def test_batch_equals_single_runs(paper_scenario, ctrl):
         _assert_same(res, i, ref)
     if ctrl in ("ADRC-DI", "TDE-ADRC", "TDE-PESO-ADRC"):
         # each of these cases holds one diverging set: a result, not an exception
-        assert not res.stable.all()
-        bad = ~res.stable
+        bad = res.steps < res.n_steps
+        assert bad.any() and all(res.status_names()[i] == "diverged"
+                                 for i in np.flatnonzero(bad))
         assert np.isnan(res.metrics[bad]).all()
         assert (res.steps[bad] < res.n_steps).all()
 
@@ -112,6 +114,7 @@ FAST_VALUES = {
     "saturation.u_max": 5.0, "hysteresis.gamma": 0.12, "hysteresis.alpha": 1.2,
     "hysteresis.beta": 0.3, "disturbance.eq26.exp_cos_gain": 0.25,
     "disturbance.eq26.control_gain": 0.05, "simulation.divergence_bound": 500.0,
+    "simulation.divergence_factor": 50.0,
 }
 
 
@@ -194,7 +197,8 @@ def test_invalid_sets_can_be_marked(paper_scenario):
     assert set(res.errors) == {1, 2} and "nlsef.c" in res.errors[1]
     assert "plant.output_delay" in res.errors[2]
     assert res.metrics_dict(0) == _single(scn, "ADRC-DI", {"c": 0.7645}).metrics
-    assert np.isnan(res.metrics[1:]).all() and not res.stable[1:].any()
+    assert np.isnan(res.metrics[1:]).all() and not res.converged[1:].any()
+    assert res.status_names()[1:] == ["invalid", "invalid"]
 
 
 def test_aliases_point_at_numeric_fields(paper_scenario):
@@ -215,6 +219,7 @@ def test_raw_round_trip_compiles_identically(name):
         for x, y in zip(a.kernel_args(), b.kernel_args()):
             assert np.array_equal(x, y)
         assert np.array_equal(a.metric_settings, b.metric_settings)
+        assert np.array_equal(a.status_settings, b.status_settings)
 
 
 def test_fast_fields_follow_a_changed_step(paper_scenario):

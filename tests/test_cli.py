@@ -24,7 +24,8 @@ def test_run_json(capsys):
     assert [r["controller"] for r in data["runs"]] == ["ADRC-DI", "TDE-ADRC", "PESO-ADRC",
                                                        "TDE-PESO-ADRC"]
     for r in data["runs"]:
-        assert r["stable"] is True
+        assert r["status"] == "converged" and r["converged"] is True
+        assert r["diverged_at"] is None
         assert set(r["metrics"]) >= {"itae", "rise_time", "settling_time", "overshoot"}
 
 
@@ -33,7 +34,9 @@ def test_run_json_unstable_is_null_not_nan(capsys):
     text = capsys.readouterr().out
     assert "NaN" not in text
     data = json.loads(text)
-    assert all(r["stable"] is False and r["metrics"]["itae"] is None for r in data["runs"])
+    # a plant with the wrong sign of its gain runs away: stopped at the divergence bound
+    assert all(r["status"] == "diverged" and r["converged"] is False
+               and r["diverged_at"] > 0 and r["metrics"]["itae"] is None for r in data["runs"])
 
 
 def test_run_out_writes_files(tmp_path, capsys):
@@ -83,7 +86,7 @@ eso = { omega_o = 15.0, b0 = 6.0 }
 """)
     assert main(["run", str(f), "--json"]) == 0
     data = json.loads(capsys.readouterr().out)
-    assert data["runs"][0]["stable"]
+    assert data["runs"][0]["status"] == "converged"
 
 
 def test_console_script_entry_point():
@@ -102,7 +105,8 @@ def test_reproduce_end_to_end(tmp_path):
     for r in records:
         if r["experiment"] in ("4.1", "4.2", "4.3", "4.4", "4.6"):
             assert r["controller"] in VALID_CONTROLLERS and r["metric"] in METRICS
-            assert isinstance(r["stable"], bool)
+            assert r["status"] in ("converged", "oscillating", "diverged")
+            assert r["converged"] is (r["status"] == "converged") and "stable" not in r
             assert r["value"] is None or isinstance(r["value"], float)
     assert {r["experiment"] for r in records} >= {"4.1", "4.2", "4.3", "4.4", "4.6"}
     assert all("tau_s" in r for r in records if r["experiment"] == "4.6")
@@ -117,6 +121,14 @@ def test_reproduce_end_to_end(tmp_path):
         assert (out / f"{fig}.png").stat().st_size > 10_000, fig
     report = (out / "report.md").read_text()
     assert "Table 4" in report and "does **not** reproduce" in report
+    # the runs that do not converge are named, and marked beside their numbers
+    osc = {(r["controller"], r["tau_s"]) for r in records
+           if r["experiment"] == "4.6" and r["status"] != "converged"}
+    assert osc == {("TDE-ADRC", 0.19)} | {("TDE-PESO-ADRC", t) for t in (0.11, 0.13, 0.15, 0.17)}
+    assert all(r["status"] == "converged" for r in records
+               if r["experiment"] in ("4.1", "4.2", "4.3", "4.4"))
+    assert "(oscillating)" in (out / "table5.md").read_text()
+    assert "4.6 TDE-ADRC at τs = 0.19 s (oscillating)" in report
     assert "printed 55.93 ≠ 23.81" in (out / "table1.md").read_text()
     assert not list(out.glob(".*.tmp"))
     # the report parts run in worker processes by default; in-process gives the same numbers

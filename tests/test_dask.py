@@ -31,7 +31,7 @@ def client():
 
 def _same(a, b):
     assert np.array_equal(a.values, b.values)
-    assert np.array_equal(a.valid, b.valid) and np.array_equal(a.stable, b.stable)
+    assert np.array_equal(a.valid, b.valid) and np.array_equal(a.status, b.status)
     assert np.array_equal(a.steps, b.steps)
     assert np.array_equal(a.metrics, b.metrics, equal_nan=True)
     assert a.metric_names == b.metric_names and a.errors == b.errors
@@ -48,7 +48,7 @@ def test_batch_on_dask_equals_local(client, paper_scenario):
                                     on_invalid="mark", executor=client, chunk_size=3)
     _same(local, remote)
     assert np.array_equal(local.y, remote.y)
-    assert not local.stable[2] and not local.valid[4]
+    assert local.status_names()[2] == "diverged" and not local.valid[4]
 
 
 def test_scheduler_address_and_tuning(client, paper_scenario):

@@ -55,4 +55,4 @@ def test_output_disturbance_enters_the_measurement():
 def test_measurement_noise_is_reproducible():
     noisy = {"output": [{"kind": "noise", "std": 0.001, "seed": 3}]}
     a, b = tdeadrc.simulate(_with(noisy)), tdeadrc.simulate(_with(noisy))
-    assert np.array_equal(a.y, b.y) and a.stable
+    assert np.array_equal(a.y, b.y) and a.converged

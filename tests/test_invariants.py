@@ -162,11 +162,13 @@ def test_diverging_loop_is_a_result_not_an_exception():
     scn = tdeadrc.load_scenario("paper-4.1", ["plant.B=[0.0, -2.0]"])
     for name in ("ADRC-DI", "TDE-PESO-ADRC"):
         res = _sim(scn, name)
-        assert not res.stable
+        assert res.status == "diverged" and not res.converged
         assert 0 < res.diverged_at < 20
         assert all(v is None for v in res.metrics.values())
         assert np.all(np.isfinite(res.y)) and len(res.y) == len(res.t)
-        assert np.max(np.abs(res.y)) <= scn.simulation.divergence_bound
+        # the default bound is 100 x the reference amplitude (1 here)
+        assert np.max(np.abs(res.y)) <= 100.0
+        assert res.diverged_at == pytest.approx(len(res.t) * scn.simulation.dt)
 
 
 def test_perturbation_keeps_state_continuous(paper_results):
@@ -197,7 +199,7 @@ def test_predictor_options_run_and_predict():
     for ov in ("controllers.PESO-ADRC.espo.input=\"applied\"",
                "controllers.PESO-ADRC.espo.discretization=\"euler\""):
         res = _sim(tdeadrc.load_scenario("paper-4.1", [ov]), "PESO-ADRC")
-        assert res.stable and res.metrics["itae"] < 0.7, ov
+        assert res.converged and res.metrics["itae"] < 0.7, ov
         assert np.max(np.abs(res.y - res.signals["y_hat"])) < 1e-3, ov
 
 
@@ -208,11 +210,11 @@ def test_model_free_predictor_tracks_at_moderate_bandwidth():
                                               "controllers.PESO-ADRC.espo.omega_e=2.0"])
     res = _sim(scn, "PESO-ADRC")
     late = res.t > 15
-    assert res.stable and res.metrics["settling_time"] is not None
+    assert res.converged and res.metrics["settling_time"] is not None
     assert np.max(np.abs(res.y[late] - res.signals["y_hat"][late])) < 1e-3
     osc = _sim(tdeadrc.load_scenario("paper-4.1", [
         "controllers.PESO-ADRC.espo.kind=\"model_free\""]), "PESO-ADRC")
-    assert osc.metrics["settling_time"] is None
+    assert osc.metrics["settling_time"] is None and osc.status == "oscillating"
 
 
 def test_saturation_bounds_the_actuator():
@@ -227,7 +229,7 @@ def test_saturation_bounds_the_actuator():
 
 def test_hysteresis_on_a_state_equation():
     res = _sim(tdeadrc.load_scenario("paper-4.2", ["hysteresis.placement=\"state\""]), "ADRC-DI")
-    assert res.stable
+    assert res.converged
     assert np.array_equal(res.signals["u_p"], res.signals["u"])  # the input path is clean
     assert np.max(np.abs(res.signals["w"])) > 0
 

@@ -78,15 +78,15 @@ ANCHORS = {
 def test_regression_anchors(key, paper_results):
     exp, ctrl = key
     res = paper_results(f"paper-{exp}")[ctrl]
-    assert res.stable
+    assert res.status == "converged"
     for m, v in ANCHORS[key].items():
         assert res.metrics[m] == pytest.approx(v, rel=1e-6), m
 
 
-def test_table4_peso_is_stable_here_unlike_the_paper(paper_results):
+def test_table4_peso_converges_here_unlike_the_paper(paper_results):
     # documented deviation: the paper reports PESO-ADRC unstable in Section 4.4
     assert paper.paper_value("4.4", "PESO-ADRC", "itae") == paper.UNSTABLE
-    assert paper_results("paper-4.4")["PESO-ADRC"].stable
+    assert paper_results("paper-4.4")["PESO-ADRC"].converged
 
 
 def test_paper_miscopied_rise_time_improvements():

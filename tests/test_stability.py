@@ -135,7 +135,9 @@ def test_report_part(tmp_path):
     assert "Section 4.7" in part.title and "paper-style" in part.markdown
     recs = [r for r in part.records if r["metric"] == "delay_margin_s"
             and r["controller"] == "TDE-ADRC" and r["experiment"] == "4.7/4.1"]
-    assert recs and recs[0]["paper"] == 1.6 and recs[0]["stable"] is True
+    assert recs and recs[0]["paper"] == 1.6 and recs[0]["closed_loop_stable"] is True
+    sim = [r for r in part.records if r["metric"] == "simulated_extra_delay_at_loss_s"]
+    assert sim and all(r["status"] == "converged" and r["converged"] is True for r in sim)
     assert recs[0]["value"] < 0.1
     json.dumps(part.records, allow_nan=False)
     assert msgs

@@ -50,7 +50,7 @@ def test_sweep_table_schema_and_values(paper_scenario, tmp_path):
         rows = list(csv.DictReader(f))
         f.seek(0)
         header = next(csv.reader(f))
-    assert header == ["controller", "eta", "L", "stable", "diverged_at",
+    assert header == ["controller", "eta", "L", "status", "converged", "diverged_at",
                       *BASE_METRICS, "overshoot"]
     assert len(rows) == 4
     # the last field varies fastest
@@ -60,12 +60,14 @@ def test_sweep_table_schema_and_values(paper_scenario, tmp_path):
         single = tdeadrc.simulate(with_values(scn, {
             "controllers.TDE-ADRC.tde.eta": float(r["eta"]),
             "controllers.TDE-ADRC.tde.L": float(r["L"])}), "TDE-ADRC", record=False)
-        assert r["stable"] == str(single.stable).lower()
+        assert r["status"] == single.status
+        assert r["converged"] == str(single.converged).lower()
         for m in BASE_METRICS + ("overshoot",):
             v = single.metrics[m]
             assert r[m] == ("" if v is None else repr(v))
-        assert r["diverged_at"] == ("" if single.stable else repr(single.diverged_at))
-    assert rows[0]["stable"] == "true" and rows[2]["stable"] == "false"
+        assert r["diverged_at"] == ("" if single.diverged_at is None
+                                    else repr(single.diverged_at))
+    assert rows[0]["status"] == "converged" and rows[2]["status"] == "diverged"
 
 
 def test_sweep_from_the_scenario_table(paper_scenario):
@@ -117,8 +119,8 @@ def test_plots_and_outputs(paper_scenario, tmp_path):
     meta = json.loads((tmp_path / "sweep.json").read_text())
     assert [a["path"] for a in meta["axes"]] == ["tde.eta", "tde.L", "nlsef.c"]
     xs, ys, vals, st = res.grid_of("TDE-ADRC", "itae", "eta", "L")
-    assert vals.shape == (2, 4) and not st[:, -1].any() and st[:, 0].all()
-    assert np.isnan(vals[~st]).all()
+    assert vals.shape == (2, 4) and (st[:, -1] == 2).all() and (st[:, 0] == 0).all()
+    assert np.isnan(vals[st == 2]).all()
     fig = res.plot("itae", x="eta")
     assert len(fig.axes[0].lines) >= 2
     for f in files:
@@ -130,7 +132,8 @@ def test_sweep_cli(tmp_path, capsys):
     rc = main(["sweep", "paper-4.1", "--controller", "TDE-ADRC", "--grid", "eta=1e-3:1e-1:3:log",
                "--grid", "L=0.001,0.002", "--metric", "itae", "--out", str(out), "--quiet"])
     assert rc == 0
-    assert "6 runs" in capsys.readouterr().out
+    text = capsys.readouterr().out
+    assert "6 runs" in text and "converged" in text
     assert (out / "sweep.csv").exists() and (out / "itae.png").exists()
 
 

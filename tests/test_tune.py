@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import warnings
 
 import numpy as np
 import pytest
@@ -11,7 +12,9 @@ import tdeadrc
 from tdeadrc.cli.main import main
 from tdeadrc.scenario.config import ConfigError
 from tdeadrc.studies.tune import (
+    BoundWarning,
     GAOptions,
+    TuneError,
     genetic_algorithm,
     parse_objective,
     parse_param,
@@ -95,22 +98,80 @@ def test_seeded_search_is_deterministic(paper_scenario, method):
     assert a.replay() == a.objective
 
 
-def test_unstable_candidates_are_penalised_not_fatal(paper_scenario):
+def test_non_converged_candidates_are_penalised_never_reported(paper_scenario, tmp_path):
     scn = paper_scenario("paper-4.1")
     # most of this range diverges (eta = 5 does), the low end does not
     probe = tdeadrc.simulate_batch(scn, {"eta": [0.1, 5.0]}, controller="TDE-ADRC")
-    assert probe.stable.tolist() == [True, False]
-    # every candidate diverges: the best is a penalty between P and 2P, no exception
-    res = tune(scn, {"eta": (2.0, 5.0)}, controller="TDE-ADRC", maxiter=1, popsize=5,
-               penalty=1e6)
-    assert res.nfev == 5 * 2 and 1e6 < res.objective < 2e6
-    assert all(v is None for v in res.metrics.values())
-    # a range with a stable low end: the search ends on a stable candidate
+    assert probe.status_names() == ["converged", "diverged"]
+    # every candidate diverges: no result (a penalty is not one), but the reason
+    with pytest.raises(TuneError, match=r"^no candidate converged in 10 runs "
+                                        r"\(10 diverged\)$"):
+        tune(scn, {"eta": (2.0, 5.0)}, controller="TDE-ADRC", maxiter=1, popsize=5,
+             penalty=1e6, out=tmp_path)
+    data = json.loads((tmp_path / "tune.json").read_text())
+    assert data["objective"] is None and data["best"] == {}
+    assert data["candidates"]["diverged"] == 10
+    assert all(h["best"] is None for h in data["history"])
+    # a range with a converging low end: the search ends on a converged candidate
     res = tune(scn, {"eta": (0.05, 3.0)}, controller="TDE-ADRC", maxiter=2, popsize=10,
                penalty=1e6)
     assert res.nfev == 10 * 3
     assert np.isfinite(res.objective) and res.objective < 1e6
     assert res.metrics["itae"] == res.objective
+    assert res.candidates["converged"] > 0 and sum(res.candidates.values()) == 30
+    again = tdeadrc.simulate_batch(scn, {"eta": [res.best["eta"]]}, controller="TDE-ADRC")
+    assert again.status_names() == ["converged"]
+
+
+def test_oscillating_candidates_do_not_count(paper_scenario):
+    # paper-4.1 with a 1 s plant delay: every controller oscillates or diverges, with
+    # finite ITAE values (up to 4e4) that a search must not take for a result
+    scn = tdeadrc.load_scenario("paper-4.1", ["plant.output_delay=1.0"])
+    probe = tdeadrc.simulate_batch(scn, {"c": [0.76, 0.77]}, controller="ADRC-DI")
+    assert probe.status_names() == ["oscillating"] * 2
+    assert np.isfinite(probe.metric("itae")).all()
+    with pytest.raises(TuneError, match=r"^no candidate converged in 10 runs "
+                                        r"\(10 oscillating\)$"):
+        tune(scn, {"c": (0.76, 0.77)}, controller="ADRC-DI", maxiter=1, popsize=5)
+
+
+def test_all_candidates_invalid_says_why(paper_scenario, capsys, tmp_path):
+    scn = paper_scenario("paper-4.1")
+    # L's bounds and midpoint are whole samples, almost nothing in between is
+    with pytest.raises(TuneError, match=r"^all 10 candidates invalid: tde.L = 0\.00\d+ s is "
+                                        r"not a whole number of steps of dt = 0\.001 s"):
+        tune(scn, {"L": (0.001, 0.003)}, controller="TDE-ADRC", maxiter=1, popsize=3, seed=1)
+    rc = main(["tune", "paper-4.1", "--controller", "TDE-ADRC", "--param", "L=0.001:0.003",
+               "--maxiter", "1", "--popsize", "3", "--seed", "1", "--quiet",
+               "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 1
+    assert err.startswith("tdeadrc tune: error: all 10 candidates invalid: tde.L = ")
+    assert len(err.splitlines()) == 1 and "whole number of steps" in err
+    assert "Traceback" not in err
+
+
+def test_best_on_a_bound_warns(paper_scenario, capsys, tmp_path):
+    scn = paper_scenario("paper-4.1")
+    # ITAE grows with eta on this range, so the bounded polish (L-BFGS-B) ends on the bound
+    with pytest.warns(BoundWarning, match=r"eta = 0\.0001 on its lower bound"):
+        res = tune(scn, {"eta": (1e-4, 1e-3)}, controller="TDE-ADRC", maxiter=5,
+                   popsize=5, seed=0, polish=True)
+    assert res.on_bound == ["eta"] and res.best["eta"] == 1e-4
+    probe = tdeadrc.simulate_batch(scn, {"eta": [1e-4, 5.5e-4, 1e-3]}, controller="TDE-ADRC")
+    itae = probe.metric("itae")
+    assert itae[0] < itae[1] < itae[2]
+    rc = main(["tune", "paper-4.1", "--controller", "TDE-ADRC", "--param", "eta=1e-4:1e-3",
+               "--maxiter", "5", "--popsize", "5", "--polish", "--quiet",
+               "--out", str(tmp_path)])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc == 0 and len(err) == 1
+    assert err[0].startswith("tdeadrc tune: warning: best point on a bound: eta = 0.0001 on "
+                             "its lower bound")
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", BoundWarning)
+        inner = tune(scn, {"c": (0.3, 1.5)}, controller="ADRC-DI", maxiter=3, popsize=5)
+    assert inner.on_bound == []
 
 
 def test_interrupt_keeps_best_so_far(paper_scenario, tmp_path):

@@ -2,14 +2,19 @@
 
 * :func:`analyse` — margins of the linearised loop (:class:`tdeadrc.analysis.freqresp.LinearLoop`)
   next to the "paper-style" numbers and the paper's own.
-* :func:`convergence` — does a simulated run settle?  The rate of change of the output,
+* :func:`convergence` — does a simulated run settle?  The run status of
+  :mod:`tdeadrc.sim.status` with its thresholds exposed: the rate of change of the output,
   ``|dy/dt|``, is measured over the last part of a long run, in two equal windows; its
   envelope growth rate ``σ = ln(max|ẏ|₂ / max|ẏ|₁) / T_w`` [1/s] must be below
-  ``−sigma_tol`` (or the output already at rest to round-off).  A bounded but sustained or growing oscillation (a limit
-  cycle that the fhan/fal saturation creates) is *not* converging, and neither is a run
-  the simulator stops at ``simulation.divergence_bound``.
+  ``−sigma_tol`` (or the output already at rest to round-off, or settled inside a narrow
+  band), and the output must no longer swing by more than half the reference step.  A
+  bounded but sustained or growing oscillation (a limit cycle that the fhan/fal
+  saturation creates) is *not* converging, and neither is a run the simulator stops at
+  its divergence bound.
 * :func:`simulated_delay_margin` — bisection, in whole samples, on the extra plant output
   delay at which the nonlinear simulation (:func:`tdeadrc.simulate`) stops converging.
+  It asks :func:`convergence` for the trend alone (``swing = inf``, ``band = 0``): near
+  the threshold the oscillation is small, and whether it decays is what decides.
 * :func:`linear_zone_report` — whether a recorded run stayed inside the linear zones of fal
   (``|z1 − y_m| ≤ δ``) and fhan (NLSEF and TD: ``|x1 + h x2| ≤ r h²`` and
   ``|x1 + 2h x2| ≤ r h²``), so the linear analysis applies.
@@ -25,6 +30,8 @@ from typing import Any
 import numpy as np
 
 from ..scenario.config import Controller, Scenario
+from ..sim import status as st
+from ..sim.build import time_grid
 from ..sim.timeresp import Result, simulate
 from .freqresp import LinearLoop, hysteresis_small_signal_gain
 from .margins import Margins
@@ -41,14 +48,20 @@ class Convergence:
     Attributes
     ----------
     converging : bool
-        The error envelope decays (or is at round-off level) and the run did not diverge.
+        The status is converged: the envelope decays (or is at round-off level), the
+        output no longer swings by much, and the run did not diverge.
     growth_rate : float or None
-        Envelope growth rate ``σ`` of ``e = y − r`` over the last windows [1/s].
+        Envelope growth rate ``σ`` of ``|dy/dt|`` over the last windows [1/s].
     late_amplitude : float or None
-        ``max |e|`` in the last window.
+        ``max |dy/dt|`` in the last window [1/s].
     diverged : bool
-        The simulator stopped the run at its divergence bound.
+        The status is diverged: the simulator stopped the run at its divergence bound, or
+        the envelope grows faster than ``growth_rate``.
     reason : str
+    status : str
+        ``"converged"``, ``"oscillating"`` or ``"diverged"``.
+    diverged_at : float or None
+        Time of divergence [s] (see :attr:`tdeadrc.sim.timeresp.Result.diverged_at`).
     """
 
     converging: bool
@@ -56,58 +69,67 @@ class Convergence:
     late_amplitude: float | None
     diverged: bool
     reason: str
+    status: str
+    diverged_at: float | None = None
 
 
-def convergence(result: Result, tail_fraction: float = 0.5, sigma_tol: float = 1e-3,
-                floor: float = 1e-10) -> Convergence:
-    """Classify a run as converging or not from its last ``tail_fraction`` of time.
+def convergence(result: Result, tail_fraction: float | None = None,
+                sigma_tol: float | None = None, floor: float | None = None, *,
+                growth_rate: float | None = None, swing: float | None = None,
+                band: float | None = None) -> Convergence:
+    """Classify a run from its last ``tail_fraction`` of time (:mod:`tdeadrc.sim.status`).
+
+    With every threshold left at ``None`` (the scenario's ``[status]`` table), the verdict
+    is the run's own :attr:`~tdeadrc.sim.timeresp.Result.status`.
 
     Parameters
     ----------
     result : Result
         A run of :func:`tdeadrc.simulate`.
-    tail_fraction : float
+    tail_fraction : float, optional
         Part of the run (at its end) split into two equal windows, ``0 < f < 1``.
-    sigma_tol : float
+    sigma_tol : float, optional
         Smallest decay rate [1/s] that counts as converging; slower decay is treated as a
-        sustained oscillation.
-    floor : float
+        sustained oscillation (``status.decay_rate``).
+    floor : float, optional
         ``max |dy/dt|`` [1/s, relative to the reference amplitude] below which the output
-        is at rest whatever the rate.
+        is at rest whatever the rate (``status.rest_level``).
+    growth_rate : float, optional
+        Envelope growth rate [1/s] above which the run is diverged.
+    swing : float, optional
+        Largest ``max y − min y`` over the last window, relative to the reference
+        amplitude, of a decaying run that counts as converging (``math.inf``: the trend
+        alone decides).
+    band : float, optional
+        A run swinging by at most this (relative to the reference amplitude) over the last
+        window has settled whatever its trend (``0``: the trend alone decides).
 
     Notes
     -----
     The envelope is that of ``|dy/dt|`` (first difference of the output): it measures the
     oscillation about whatever equilibrium the loop reaches.
     """
-    if not 0.0 < tail_fraction < 1.0:
+    d = result.scenario.status
+    f = d.tail_fraction if tail_fraction is None else tail_fraction
+    if not 0.0 < f < 1.0:
         raise ValueError(f"tail_fraction = {tail_fraction!r}: must be in (0, 1)")
-    if not result.stable:
-        return Convergence(False, None, None, True,
-                           f"left the divergence bound at t = {result.diverged_at:.3f} s")
+    decay = d.decay_rate if sigma_tol is None else sigma_tol
+    rest = d.rest_level if floor is None else floor
+    grow = d.growth_rate if growth_rate is None else growth_rate
+    sw = d.swing if swing is None else swing
+    bd = d.band if band is None else band
     scn = result.scenario
-    ref = abs(scn.reference.amplitude)
-    t, y = result.t, result.y
-    # the rate of change of y, not y - r: the paper's control law leaves a tiny static offset
-    # (g0 b0DC differs from 1/b0 by 1e-4) and hysteresis a creeping one, neither of which
-    # is a failure to converge
-    e = np.abs(np.diff(y)) / scn.simulation.dt
-    te = t[1:]
-    T = t[-1]
-    t0 = T * (1.0 - tail_fraction)
-    tm = 0.5 * (t0 + T)
-    a1 = float(e[(te >= t0) & (te < tm)].max())
-    a2 = float(e[te >= tm].max())
-    tw = T - tm
-    if a2 <= floor * ref:
-        return Convergence(True, None, a2, False, "output at rest (round-off level)")
-    sigma = math.log(a2 / max(a1, 1e-300)) / tw
-    if sigma < -sigma_tol:
-        return Convergence(True, sigma, a2, False,
-                           f"oscillation envelope decays at {sigma:.3g} 1/s")
-    return Convergence(False, sigma, a2, False,
-                       f"oscillation envelope {'grows' if sigma > 0 else 'does not decay'} "
-                       f"(rate {sigma:.3g} 1/s, max |dy/dt| {a2:.3g} /s)")
+    scale = abs(scn.reference.amplitude)
+    dt = scn.simulation.dt
+    n_total = time_grid(scn).shape[0]
+    y = np.ascontiguousarray(result.y, dtype=float)
+    code, k_div, sigma, a2, swing_v = st.classify(y, y.shape[0], n_total, dt, scale, f, decay,
+                                                  grow, sw, bd, rest)
+    div_at = k_div * dt if code == st.DIVERGED else None
+    reason = st.describe(code, sigma, a2, swing_v, scale, div_at, grow, decay, sw, rest)
+    return Convergence(code == st.CONVERGED, None if math.isnan(sigma) else float(sigma),
+                       None if math.isnan(a2) else float(a2), code == st.DIVERGED, reason,
+                       st.STATUS_NAMES[code], div_at)
 
 
 def with_extra_delay(scn: Scenario, extra_s: float, t_final: float | None = None
@@ -184,7 +206,8 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
 
     The extra delay is raised from 0 in coarse steps (``predicted_s / scan_steps``, or
     10 ms without a prediction), and from 80 % of the prediction on in steps of 1 % of it,
-    until a run does not converge (:func:`convergence`); that interval is then bisected
+    until a run does not converge (:func:`convergence` on the trend of its envelope, with
+    the swing and band tests off); that interval is then bisected
     down to ``resolution_s``.  Every delay is a whole number of
     samples.
 
@@ -221,7 +244,9 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
         nonlocal runs
         runs += 1
         res = simulate(with_extra_delay(scn, n * dt, t_final), ctrl, record=record)
-        return convergence(res, sigma_tol=sigma_tol), res
+        # the trend alone: a small but growing (or undamped) oscillation just beyond the
+        # margin must count as lost, however small it still is at the end of the run
+        return convergence(res, sigma_tol=sigma_tol, swing=math.inf, band=0.0), res
 
     nominal, _ = verdict(0)
     n_max = int(round(max_extra_s / dt))

@@ -50,9 +50,11 @@ def _executor(args):
 
 
 def _cmd_tune(args) -> int:
+    import warnings
+
     from ..scenario.fields import resolve_field
     from ..sim.batch import simulate_batch
-    from ..studies.tune import objective_values, parse_param, tune
+    from ..studies.tune import BoundWarning, TuneError, parse_param, raw_objective, tune
     from .main import UsageError
 
     scn = _scenario(args)
@@ -64,10 +66,18 @@ def _cmd_tune(args) -> int:
         resolve_field(scn, scn.controller(cname), name)
     ex = _executor(args)
     try:
-        res = tune(scn, {n: (a, b) for n, a, b in params}, controller=cname,
-                   objective=args.objective, horizon=args.horizon, method=args.method,
-                   seed=args.seed, penalty=args.penalty, executor=ex, popsize=args.popsize,
-                   maxiter=args.maxiter, progress=not args.quiet, out=Path(args.out))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", BoundWarning)
+            try:
+                res = tune(scn, {n: (a, b) for n, a, b in params}, controller=cname,
+                           objective=args.objective, horizon=args.horizon,
+                           method=args.method, seed=args.seed, penalty=args.penalty,
+                           executor=ex, popsize=args.popsize, maxiter=args.maxiter,
+                           polish=args.polish, progress=not args.quiet,
+                           out=Path(args.out))
+            except TuneError as e:
+                print(f"tdeadrc tune: error: {e}", file=sys.stderr)
+                return 1
         # the scenario's own values of the tuned fields, for comparison
         own: dict[str, list[float]] = {}
         c = res.scenario.controller(cname)
@@ -82,8 +92,10 @@ def _cmd_tune(args) -> int:
         if len(own) == len(res.names):
             base = simulate_batch(res.scenario, own, controller=cname, on_invalid="mark",
                                   executor=ex)
-            own_obj = float(objective_values(base, res.config["objective"],
-                                             res.config["penalty"])[0])
+            val, good = raw_objective(base, res.config["objective"])
+            # the scenario's own values may not converge: say so rather than show a number
+            own_obj = repr(float(val[0])) if good[0] else (
+                base.status_names()[0] if not base.converged[0] else "undefined")
     finally:
         if ex is not None:
             ex.close()
@@ -94,8 +106,15 @@ def _cmd_tune(args) -> int:
         print(f"  {n:<{width}} = {res.best.get(n, float('nan'))!r}   "
               f"(scenario: {own[n][0] if n in own else '-'!r})")
     print(f"  {res.config['objective_text']}: {res.objective!r} (scenario's own values: "
-          f"{own_obj!r})")
+          f"{own_obj or '-'})")
+    c = res.candidates
+    print(f"  candidates: {c.get('converged', 0)} converged, {c.get('oscillating', 0)} "
+          f"oscillating, {c.get('diverged', 0)} diverged, {c.get('invalid', 0)} invalid"
+          + (f", {c['undefined']} with the objective undefined" if c.get("undefined") else ""))
     print(f"  wrote {Path(args.out) / 'tune.json'} and {Path(args.out) / 'convergence.png'}")
+    for w in caught:
+        if issubclass(w.category, BoundWarning):
+            print(f"tdeadrc tune: warning: {w.message}", file=sys.stderr)
     return 130 if res.interrupted else 0
 
 
@@ -123,9 +142,10 @@ def _cmd_sweep(args) -> int:
             raise UsageError(f"--metric {m}: unknown index (have {', '.join(res.metric_names)})")
     files = write_outputs(res, Path(args.out), metrics, args.x, args.y)
     n = sum(len(b) for b in res.batches.values())
-    unstable = sum(int((~b.stable).sum()) for b in res.batches.values())
-    print(f"sweep {scn.name}: {n} runs ({unstable} unstable) over "
-          f"{' x '.join(f'{a.name}[{len(a.values)}]' for a in res.axes)}")
+    counts = {k: sum(b.counts()[k] for b in res.batches.values())
+              for k in ("converged", "oscillating", "diverged")}
+    print(f"sweep {scn.name}: {n} runs ({', '.join(f'{v} {k}' for k, v in counts.items())}) "
+          f"over {' x '.join(f'{a.name}[{len(a.values)}]' for a in res.axes)}")
     for f in files:
         print(f"  wrote {f}")
     return 0
@@ -161,8 +181,11 @@ def register(sub) -> None:
                    help="DE: population per variable (15); GA: population (50/200)")
     p.add_argument("--maxiter", type=int, default=None,
                    help="generation limit (DE 1000; GA 100 x variables)")
+    p.add_argument("--polish", action="store_true",
+                   help="DE: finish with a bounded L-BFGS-B polish of the best point")
     p.add_argument("--penalty", type=float, default=1e6,
-                   help="objective of a diverging or invalid candidate (default 1e6)")
+                   help="objective of a non-converged or invalid candidate inside the "
+                        "search (default 1e6; never reported as a result)")
     p.add_argument("--out", default="tune-results",
                    help="folder for tune.json and convergence.png (default: tune-results)")
     common(p)

@@ -55,7 +55,8 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
     """Step responses (or another channel) of ``names`` against time, with the reference.
 
     ``zoom = (t0, t1)`` adds an inset panel on that interval (as the paper's zoomed plots).
-    Controllers whose run diverged are drawn up to the divergence and labelled so.
+    Controllers whose run did not converge are labelled with their status (a run stopped
+    at the divergence bound is drawn up to that instant).
     """
     ncols = 2 if zoom else 1
     fig, axes = plt.subplots(1, ncols, figsize=(6.4 * ncols if ncols == 1 else 11.5, 4.2),
@@ -71,7 +72,7 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
             sig = res.signals.get(channel)
             if sig is None:
                 continue
-            label = name if res.stable else f"{name} (unstable at {res.diverged_at:.2f} s)"
+            label = name if res.converged else f"{name} ({res.status_text()})"
             if col == 1:
                 m = (t >= zoom[0]) & (t <= zoom[1])
                 t, sig = t[m], sig[m]
@@ -104,7 +105,7 @@ def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path
     for ax in axes:
         for i, tau in enumerate(taus):
             res = results[tau]
-            label = f"τs = {tau:.2f} s" + ("" if res.stable else " (unstable)")
+            label = f"τs = {tau:.2f} s" + ("" if res.converged else f" ({res.status})")
             ax.plot(res.t, res.y, color=cmap(i / max(1, len(taus) - 1)), lw=1.1, label=label)
         ax.plot([0, first.scenario.simulation.t_final], [amp] * 2, ":", color="k", lw=1,
                 label="reference")

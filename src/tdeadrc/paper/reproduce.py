@@ -116,15 +116,21 @@ def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int,
 
 @dataclass
 class Entry:
-    """One table entry: ours against the paper's."""
+    """One table entry: ours (``status``: our run's, :mod:`tdeadrc.sim.status`) against
+    the paper's (:attr:`agreement`)."""
 
     experiment: str
     controller: str
     metric: str
     value: float | None
     paper: float | str | None
-    stable: bool
+    status: str
     tau_s: float | None = None
+    diverged_at: float | None = None
+
+    @property
+    def converged(self) -> bool:
+        return self.status == "converged"
 
     @property
     def rel_diff(self) -> float | None:
@@ -133,11 +139,12 @@ class Entry:
         return (self.value - self.paper) / abs(self.paper) * 100.0
 
     @property
-    def status(self) -> str:
+    def agreement(self) -> str:
         if self.paper == paper.UNSTABLE:
-            return "paper: unstable; ours: stable" if self.stable else "both unstable"
-        if not self.stable:
-            return "ours unstable"
+            return ("both unstable" if self.status == "diverged"
+                    else f"paper: unstable; ours: {self.status}")
+        if self.status == "diverged":
+            return "ours diverged"
         if self.paper is None:
             return "not in paper"
         if self.value is None:
@@ -146,11 +153,19 @@ class Entry:
         d = abs(self.rel_diff)
         return "within 5 %" if d <= CLOSE else "within 20 %" if d <= ROUGH else "differs"
 
+    def ours_cell(self) -> str:
+        """Our number for a table, with the run's status beside it unless converged."""
+        if self.value is None and self.status == "diverged":
+            return "diverged" + ("" if self.diverged_at is None else
+                                 f" at {self.diverged_at:.2f} s")
+        return fmt(self.value) + ("" if self.converged else f" ({self.status})")
+
     def record(self) -> dict[str, Any]:
         rec = {"experiment": self.experiment, "controller": self.controller,
                "metric": self.metric, "value": self.value,
                "paper": self.paper if isinstance(self.paper, float) else None,
-               "stable": self.stable, "rel_diff_pct": self.rel_diff, "status": self.status}
+               "status": self.status, "converged": self.converged,
+               "rel_diff_pct": self.rel_diff, "agreement": self.agreement}
         if self.paper == paper.UNSTABLE:
             rec["paper_note"] = "unstable"
         if self.tau_s is not None:
@@ -163,16 +178,17 @@ def _entries_for(exp: str, results: dict) -> list[Entry]:
     for ctrl in CONTROLLERS:
         res = results[ctrl]
         for m in TABLE_METRICS[exp]:
-            out.append(Entry(exp, ctrl, m, res.metrics.get(m) if res.stable else None,
-                             paper.paper_value(exp, ctrl, m), res.stable))
+            out.append(Entry(exp, ctrl, m, res.metrics.get(m),
+                             paper.paper_value(exp, ctrl, m), res.status,
+                             diverged_at=res.diverged_at))
     return out
 
 
 def _table_rows(entries: list[Entry]) -> list[list[str]]:
-    return [[e.controller, METRIC_LABEL.get(e.metric, e.metric),
-             fmt(e.value) if e.stable else "unstable",
+    return [[e.controller, METRIC_LABEL.get(e.metric, e.metric), e.ours_cell(),
              fmt(e.paper) if not isinstance(e.paper, str) else e.paper,
-             fmt(e.rel_diff, 1) if e.rel_diff is not None else "–", e.status] for e in entries]
+             fmt(e.rel_diff, 1) if e.rel_diff is not None else "–", e.agreement]
+            for e in entries]
 
 
 def _improvement_rows(exp: str, entries: list[Entry]) -> tuple[list[list[str]], list[dict]]:
@@ -207,7 +223,7 @@ def _write_csv(path: Path, header: list[str], rows: list[list[Any]]) -> None:
     atomic_write(path, write)
 
 
-TABLE_HEADER = ["controller", "metric", "ours", "paper", "diff (%)", "status"]
+TABLE_HEADER = ["controller", "metric", "ours", "paper", "diff (%)", "agreement"]
 PI_HEADER = ["method", "metric", "P_i ours (%)", "P_i printed (%)", "P_i from paper's values (%)",
              "note"]
 
@@ -220,9 +236,9 @@ def _write_table(out: Path, number: int, title: str, entries: list[Entry],
         md += "\nImprovement P_i = (P0 − P1)/P0 · 100 (Eq. 23):\n\n" + \
             markdown_table(PI_HEADER, pi_rows) + "\n"
     write_text(out / f"table{number}.md", md)
-    csv_rows = [[e.controller, e.metric, e.value, e.paper, e.rel_diff, e.status]
+    csv_rows = [[e.controller, e.metric, e.value, e.paper, e.rel_diff, e.agreement, e.status]
                 for e in entries]
-    _write_csv(out / f"table{number}.csv", TABLE_HEADER, csv_rows)
+    _write_csv(out / f"table{number}.csv", TABLE_HEADER + ["run status"], csv_rows)
     return md
 
 
@@ -239,30 +255,40 @@ def _qualitative(results_by_exp: dict) -> list[tuple[str, bool]]:
     return claims
 
 
+def _not_converged(entries: list[Entry]) -> list[str]:
+    """``"4.6 TDE-ADRC at τs = 0.19 s (oscillating)"``: runs that did not converge."""
+    groups: dict[tuple[str, str, str], list[float]] = {}
+    for e in (e for e in entries if not e.converged):
+        taus = groups.setdefault((e.experiment, e.controller, e.status), [])
+        if e.tau_s is not None and e.tau_s not in taus:
+            taus.append(e.tau_s)
+    return [f"{exp} {c}" + (" at τs = " + ", ".join(f"{t:.2f}" for t in taus) + " s"
+                            if taus else "") + f" ({st})" for (exp, c, st), taus in groups.items()]
+
+
 def _explanations(results_by_exp: dict, delay_entries: list[Entry]) -> str:
     """The deviations section, with this run's numbers in it."""
     t4 = results_by_exp["4.4"]
     adrc_itae = t4["ADRC-DI"].metrics.get("itae")
     peso = t4["PESO-ADRC"]
-    peso_text = ("stays stable (ITAE " + fmt(peso.metrics.get("itae")) + ")" if peso.stable
-                 else "diverges, as the paper says")
-    unsettled: dict[str, list[float]] = {}
-    for e in delay_entries:
-        if e.metric == "settling_time" and (not e.stable or e.value is None):
-            unsettled.setdefault(e.controller, []).append(e.tau_s)
-    if unsettled:
-        lost = "; ".join(f"{c} at τs = " + ", ".join(f"{t:.2f}" for t in taus) + " s"
-                         for c, taus in unsettled.items())
-        delay_text = (
-            f"Our loops do not settle by the end of the run for {lost}: they fall into a "
-            "sustained oscillation, bounded only by the saturation of fhan (Figures 14–15, "
-            "right panels), where the paper reports settled responses. The response time is "
-            "then reported as \"never settles\". Section 4.7 below gives the delay margins "
-            "of these loops, from the linear model and from simulation, to compare with the "
-            "paper's 1.6 s and 2.28 s. For TDE-PESO-ADRC the mismatch also reflects the "
-            "predictor, the least certain component of this reproduction.")
-    else:
-        delay_text = "Every run of Tables 5–6 settles by the end of the run."
+    peso_text = ("converges (ITAE " + fmt(peso.metrics.get("itae")) + ")" if peso.converged
+                 else "diverges, as the paper says" if peso.status == "diverged"
+                 else "oscillates without diverging")
+    lost = _not_converged(delay_entries)
+    unsettled = sorted({f"{e.controller} at τs = {e.tau_s:.2f} s" for e in delay_entries
+                        if e.metric == "settling_time" and e.converged and e.value is None})
+    delay_text = " ".join(([
+        f"Our loops do not converge for {'; '.join(lost)}: they fall into a sustained "
+        "oscillation, bounded only by the saturation of fhan (Figures 14–15, right panels), "
+        "where the paper reports settled responses. Their numbers, computed over the whole "
+        "run, describe that oscillation and are marked with the run's status in the tables; "
+        "the response time is \"never settles\". Section 4.7 below gives the delay margins "
+        "of these loops, from the linear model and from simulation, to compare with the "
+        "paper's 1.6 s and 2.28 s. For TDE-PESO-ADRC the mismatch also reflects the "
+        "predictor, the least certain component of this reproduction."] if lost else []) + (
+        ["Converged but outside the settling band at the end of the run: "
+         + "; ".join(unsettled) + "."] if unsettled else [])) or \
+        "Every run of Tables 5–6 converges and settles by the end of the run."
     return f"""\
 * **PESO rows (Tables 1–3).** The paper does not give the ESPO's equations, gains or
   discretisation; the model-based predictor used here is the reading that makes PESO-ADRC
@@ -384,17 +410,18 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
         entries = []
         for tau, res in by_tau.items():
             for m in DELAY_METRICS:
-                entries.append(Entry("4.6", ctrl, m, res.metrics.get(m) if res.stable else None,
+                entries.append(Entry("4.6", ctrl, m, res.metrics.get(m),
                                      paper.DELAY_TABLES[ctrl].get(round(tau, 6), {}).get(m),
-                                     res.stable, tau_s=tau))
+                                     res.status, tau_s=tau, diverged_at=res.diverged_at))
         delay_entries += entries
         records += [e.record() for e in entries]
         rows = [[f"{e.tau_s:.2f}"] + r[1:] for e, r in zip(entries, _table_rows(entries))]
         md = (f"### Table {number}: {ctrl} against the plant delay τs (Section 4.6)\n\n"
               + markdown_table(["τs (s)"] + TABLE_HEADER[1:], rows) + "\n")
         write_text(out / f"table{number}.md", md)
-        _write_csv(out / f"table{number}.csv", ["tau_s"] + TABLE_HEADER[1:],
-                   [[e.tau_s, e.metric, e.value, e.paper, e.rel_diff, e.status] for e in entries])
+        _write_csv(out / f"table{number}.csv", ["tau_s"] + TABLE_HEADER[1:] + ["run status"],
+                   [[e.tau_s, e.metric, e.value, e.paper, e.rel_diff, e.agreement, e.status]
+                    for e in entries])
         tables_md.append(md)
         figures_written.append(figures.delay_sweep(
             by_tau, out / f"{stem}.png",
@@ -441,7 +468,7 @@ def _counts(entries: list[Entry]) -> dict[str, int]:
     for e in entries:
         if e.paper is None:
             continue
-        counts[e.status] = counts.get(e.status, 0) + 1
+        counts[e.agreement] = counts.get(e.agreement, 0) + 1
     return counts
 
 
@@ -452,8 +479,9 @@ def _report(entries: list[Entry], delay_entries: list[Entry], results_by_exp: di
 
     core = [e for e in entries if e.controller in ("ADRC-DI", "TDE-ADRC")
             and e.experiment in ("4.1", "4.2", "4.3") and isinstance(e.paper, float)]
-    core_close = sum(1 for e in core if e.status == "within 5 %")
-    core_rough = sum(1 for e in core if e.status in ("within 5 %", "within 20 %"))
+    core_close = sum(1 for e in core if e.agreement == "within 5 %")
+    core_rough = sum(1 for e in core if e.agreement in ("within 5 %", "within 20 %"))
+    not_conv = _not_converged(entries + delay_entries)
     claims = _qualitative(results_by_exp)
     lines = [
         "# Reproduction report: TDE-ADRC and TDE-PESO-ADRC (Nahri et al., Machines 2024)",
@@ -471,6 +499,9 @@ def _report(entries: list[Entry], delay_entries: list[Entry], results_by_exp: di
         f"({sum(ok for _, ok in claims)} of {len(claims)} comparisons).",
         "* Table 4 (external disturbance) does **not** reproduce, as expected; see "
         "[Deviations](#deviations-and-why).",
+        ("* Runs that do not converge: " + "; ".join(not_conv) + ". Their numbers are "
+         "reported with the status beside them."
+         if not_conv else "* Every run of Tables 1–6 converges."),
         "",
         "![overview](overview_tables1-3.png)",
         "",
@@ -493,7 +524,10 @@ def _report(entries: list[Entry], delay_entries: list[Entry], results_by_exp: di
         "",
         "## Tables",
         "",
-        "Status: *within 5 %* / *within 20 %* / *differs* is |ours − paper| / |paper|.",
+        "Agreement: *within 5 %* / *within 20 %* / *differs* is |ours − paper| / |paper|. "
+        "A number followed by *(oscillating)* or *(diverged)* comes from a run that did not "
+        "converge: its output still oscillates at the end of the run, or its oscillation "
+        "grows or left the divergence bound (`tdeadrc.sim.status`).",
         "",
     ]
     lines += tables_md

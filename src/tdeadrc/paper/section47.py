@@ -101,21 +101,25 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
             base = {"experiment": f"4.7/{exp}", "controller": ctrl.name}
             for key in SUMMARY_KEYS:
                 val = getattr(m, key)
+                # the linear verdict (Nyquist) is not a run status: its own key
                 records.append({**base, "metric": key,
                                 "value": val if val is not None and math.isfinite(val)
                                 else None,
                                 "paper": paper.get(key) if paper else None,
-                                "stable": m.closed_loop_stable})
+                                "closed_loop_stable": m.closed_loop_stable})
                 pv = getattr(ps, key)
                 records.append({**base, "metric": f"paper_style_{key}",
                                 "value": pv if pv is not None and math.isfinite(pv) else None,
-                                "paper": paper.get(key) if paper else None, "stable": None})
+                                "paper": paper.get(key) if paper else None,
+                                "closed_loop_stable": None})
             records.append({**base, "metric": "nyquist_encirclements",
                             "value": m.nyquist_encirclements, "paper": 0 if paper else None,
-                            "stable": m.closed_loop_stable})
+                            "closed_loop_stable": m.closed_loop_stable})
+            # the status of the nominal simulated run (zero extra delay)
             records.append({**base, "metric": "simulated_extra_delay_at_loss_s", "value": sim,
                             "paper": paper.get("delay_margin_s") if paper else None,
-                            "stable": sw.nominal.converging if sw else None})
+                            "status": sw.nominal.status if sw else None,
+                            "converged": sw.nominal.converging if sw else None})
             if sname == "paper-4.1" and ctrl.structure in _FIGURES:
                 ll = LinearLoop(scn, ctrl)
                 files.append(stability_figure(

@@ -10,6 +10,7 @@ import numpy as np
 
 from ..output.files import save_figure
 from ..sim.batch import BatchResult
+from ..sim.status import DIVERGED, OSCILLATING
 from ..studies.sweep import STUDIES, SweepResult, sweep
 
 
@@ -52,26 +53,28 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
     for c in res.controllers:
         b = res.batches[c]
         itae = b.metric("itae")
-        ok = b.stable & np.isfinite(itae)
+        ok = b.converged & np.isfinite(itae)
         i = int(np.nanargmin(np.where(ok, itae, np.nan))) if ok.any() else None
         ctrl = scn.controller(c)
         own = _find(b, res, {"L": ctrl.tde.L, "eta": ctrl.tde.eta})
-        eta_max = _stable_eta_max(res, c)
-        rows.append([c, f"{ok.sum()}/{len(b)}",
+        eta_max = _converged_eta_max(res, c)
+        counts = b.counts()
+        rows.append([c, _counts_cell(counts, len(b)),
                      _fmt(float(itae[own[0]])) if own and ok[own[0]] else "–",
                      "–" if i is None else f"{b.values[i, _col(res, 'eta')]:.3g}",
                      "–" if i is None else f"{b.values[i, _col(res, 'L')]:.3g}",
                      "–" if i is None else _fmt(float(itae[i])),
                      f"{eta_max:.3g}" if eta_max is not None else "–"])
         records.append({"experiment": scn.name, "study": scn.name, "controller": c,
-                        "runs": len(b),
-                        "stable": int(b.stable.sum()),
+                        "runs": len(b), "converged": counts["converged"],
+                        "oscillating": counts["oscillating"], "diverged": counts["diverged"],
                         "best_itae": None if i is None else float(itae[i]),
                         "best_eta": None if i is None else float(b.values[i, _col(res, 'eta')]),
                         "best_L": None if i is None else float(b.values[i, _col(res, 'L')])})
-    md.append(markdown_table(["controller", "stable runs", "ITAE at the paper's (η, L)",
-                              "best η", "best L [s]", "best ITAE",
-                              "largest η stable at every L"], rows))
+    md.append(markdown_table(["controller", "converged / oscillating / diverged runs",
+                              "ITAE at the paper's (η, L)", "best η (converged)",
+                              "best L [s]", "best ITAE", "largest η converged at every L"],
+                             rows))
     md.append("")
 
     # plant-delay robustness on a fine tau_s grid
@@ -90,39 +93,37 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
     for c in res.controllers:
         b = res.batches[c]
         taus = b.values[:, 0]
-        stable_all_below = None
-        for k in np.argsort(taus):
-            if not b.stable[k]:
+        order = np.argsort(taus)
+        converged_up_to = None
+        for k in order:
+            if not b.converged[k]:
                 break
-            stable_all_below = float(taus[k])
-        first_unstable = next((float(taus[k]) for k in np.argsort(taus) if not b.stable[k]),
-                              None)
-        # bounded is not enough: a sustained oscillation stays below the divergence bound
-        settles = b.stable & np.isfinite(b.metric("settling_time"))
-        settled_up_to = None
-        for k in np.argsort(taus):
-            if not settles[k]:
-                break
-            settled_up_to = float(taus[k])
+            converged_up_to = float(taus[k])
+        first = {name: next((float(taus[k]) for k in order if b.status[k] == code), None)
+                 for code, name in ((OSCILLATING, "oscillating"), (DIVERGED, "diverged"))}
         nominal = _find(b, res, {ax.name: 0.1})
-        rows.append([c, f"{b.stable.sum()}/{len(b)}",
-                     "–" if stable_all_below is None else f"{stable_all_below:.3f}",
-                     "–" if first_unstable is None else f"{first_unstable:.3f}",
-                     "–" if settled_up_to is None else f"{settled_up_to:.3f}",
+        counts = b.counts()
+        rows.append([c, _counts_cell(counts, len(b)),
+                     "–" if converged_up_to is None else f"{converged_up_to:.3f}",
+                     "–" if first["oscillating"] is None else f"{first['oscillating']:.3f}",
+                     "–" if first["diverged"] is None else f"{first['diverged']:.3f}",
                      _fmt(float(b.metric("itae")[nominal[0]])) if nominal else "–"])
         records.append({"experiment": scn.name, "study": scn.name, "controller": c,
-                        "runs": len(b),
-                        "stable": int(b.stable.sum()), "stable_up_to_s": stable_all_below,
-                        "first_unstable_s": first_unstable,
-                        "settles_up_to_s": settled_up_to})
-    md.append(markdown_table(["controller", "stable runs",
-                              "bounded for every τs up to [s]", "first divergent τs [s]",
-                              "settles (2 % band) for every τs up to [s]",
-                              "ITAE at τs = 0.1 s"], rows))
+                        "runs": len(b), "converged": counts["converged"],
+                        "oscillating": counts["oscillating"], "diverged": counts["diverged"],
+                        "converged_up_to_s": converged_up_to,
+                        "first_oscillating_s": first["oscillating"],
+                        "first_diverged_s": first["diverged"]})
+    md.append(markdown_table(["controller", "converged / oscillating / diverged runs",
+                              "converges for every τs up to [s]", "first oscillating τs [s]",
+                              "first diverged τs [s]", "ITAE at τs = 0.1 s"], rows))
     md.append("\nτs is the plant's output delay before 20 s (1.2 τs after); the ESO's and "
-              "the predictor's design delay stays 0.1 s.  *Bounded* means the output never "
-              "left the divergence bound; a run can be bounded yet oscillate for good, "
-              "which the settling column shows.  CSV tables: "
+              "the predictor's design delay stays 0.1 s.  The status of a run is judged over "
+              f"the last {scn.status.tail_fraction * scn.simulation.t_final:g} s "
+              "(`tdeadrc.sim.status`): *oscillating* runs stay bounded but do "
+              "not settle (a limit cycle), *diverged* runs grow or leave the divergence "
+              f"bound ({_bound_text(scn)}).  Beyond the first loss of convergence the status "
+              "need not stay lost (large oscillations can decay again).  CSV tables: "
               + ", ".join(f"`sweeps/{s}.csv`" for s in STUDIES) + ".\n")
     return ReportPart("Parameter studies", "\n".join(md), records, files)
 
@@ -138,13 +139,24 @@ def _find(b: BatchResult, res: SweepResult, point: Mapping[str, float]) -> list[
     return np.flatnonzero(sel).tolist()
 
 
-def _stable_eta_max(res: SweepResult, controller: str) -> float | None:
+def _bound_text(scn) -> str:
+    sim = scn.simulation
+    if sim.divergence_bound is not None:
+        return f"|y| > {sim.divergence_bound:g}"
+    return f"|y| > {sim.divergence_factor:g} × the reference amplitude"
+
+
+def _counts_cell(counts: dict[str, int], n: int) -> str:
+    return f"{counts['converged']} / {counts['oscillating']} / {counts['diverged']} of {n}"
+
+
+def _converged_eta_max(res: SweepResult, controller: str) -> float | None:
     b = res.batches[controller]
     je = _col(res, "eta")
     best = None
     for eta in sorted(set(b.values[:, je])):
         rows = b.values[:, je] == eta
-        if b.stable[rows].all():
+        if b.converged[rows].all():
             best = float(eta)
         else:
             break

@@ -43,8 +43,12 @@ class Simulation(_Model):
 
     dt: PositiveFloat = Field(0.001, description="step [s]")
     t_final: PositiveFloat = Field(20.0, description="run length [s]")
-    divergence_bound: PositiveFloat = Field(
-        1e3, description="|y| above this stops the run and marks it unstable")
+    divergence_factor: PositiveFloat = Field(
+        100.0, description="|y| above this many times the output scale (the larger of "
+                           "|reference amplitude| and the peak output disturbance) stops "
+                           "the run as diverged")
+    divergence_bound: PositiveFloat | None = Field(
+        None, description="absolute bound on |y| instead of the relative one, e.g. 1e3")
     delay_rounding: Literal["reject", "round"] = Field(
         "reject", description="what to do with a delay that is not a multiple of dt")
 
@@ -371,6 +375,31 @@ class Metrics(_Model):
         return self
 
 
+class Status(_Model):
+    """Thresholds of the run status (converged / oscillating / diverged).
+
+    See :mod:`tdeadrc.sim.status`: the last ``tail_fraction`` of the run is split into two
+    windows and the envelope of ``|dy/dt|`` is compared between them.
+    """
+
+    tail_fraction: Annotated[float, Field(gt=0.0, lt=1.0)] = Field(
+        0.5, description="part of the run, at its end, that is judged (two equal windows)")
+    decay_rate: NonNegativeFloat = Field(
+        1e-3, description="the envelope must shrink faster than this [1/s] to converge")
+    growth_rate: PositiveFloat = Field(
+        1e-2, description="an envelope growing faster than this [1/s] is diverged")
+    swing: PositiveFloat = Field(
+        0.5, description="largest max y - min y over the last window, times |reference "
+                         "amplitude|, of a decaying run that counts as converged")
+    band: NonNegativeFloat = Field(
+        0.02, description="a run whose max y - min y over the last window is at most this, "
+                          "times |reference amplitude|, has settled whatever its trend "
+                          "(measurement noise, a tiny limit cycle)")
+    rest_level: NonNegativeFloat = Field(
+        1e-10, description="max |dy/dt| [1/s, times |reference amplitude|] below which the "
+                           "output is at rest")
+
+
 class Sweep(_Model):
     """Run every controller once per value of one configuration field."""
 
@@ -396,6 +425,7 @@ class Scenario(_Model):
     hysteresis: Hysteresis = Hysteresis()
     disturbance: Disturbances = Disturbances()
     metrics: Metrics = Metrics()
+    status: Status = Status()
     controllers: list[Controller] = Field(min_length=1)
     sweep: Sweep | None = None
 

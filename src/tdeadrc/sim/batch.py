@@ -32,13 +32,17 @@ matrix ``idx[set, argument]`` points each set at its copy.  Arrays of different 
 share a stack, so sets are grouped by the shapes of their arrays and each group is one
 kernel call.
 
-Unstable or invalid sets
-------------------------
-A run whose output leaves the divergence bound is a result: ``stable`` is ``False``,
-its metrics are ``NaN`` and ``steps`` tells where it stopped.  A set that fails
-validation or compilation raises :class:`~tdeadrc.scenario.config.ConfigError` before any run
-starts, or, with ``on_invalid="mark"`` (what tuning uses), is reported with
-``valid = False`` and its message in ``errors``.
+Status, diverging or invalid sets
+---------------------------------
+Each run is classified inside the kernel by :func:`tdeadrc.sim.status.classify_run`, the
+function :func:`tdeadrc.simulate` uses, so ``status`` needs no kept trajectory.  A run
+whose output leaves the divergence bound is a result: its status is diverged, its metrics
+are ``NaN`` and ``steps`` tells where it stopped.  An oscillating run (or one diverging by
+a growing oscillation) ran to the end: its metrics are computed and its status marks
+them.  A set that fails validation or compilation raises
+:class:`~tdeadrc.scenario.config.ConfigError` before any run starts, or, with
+``on_invalid="mark"`` (what tuning uses), is reported with ``valid = False``, status
+:data:`INVALID` and its message in ``errors``.
 """
 
 from __future__ import annotations
@@ -60,7 +64,11 @@ from .batchprep import _NA, ARRAY_ARGS, FAST_FIELDS, Prepared, prepare
 from .build import time_grid
 from .executor import get_executor
 from .metrics import BASE_METRICS, metric_vector
+from .status import CONVERGED, DIVERGED, STATUS_NAMES, classify_run
 from .timeresp import _controller
+
+#: status code of a set that failed validation (``on_invalid="mark"``)
+INVALID = -1
 
 # GNU OpenMP (numba's default threading layer here) keeps its threads spinning for a while
 # after each parallel region; between two batches they would then compete with the Python
@@ -84,28 +92,35 @@ _KERNEL_LOCK = threading.Lock()
 # matches :data:`tdeadrc._jit.jit`'s, since inlined code is lowered with the caller's.
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-             P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec, windows, m, out):
-    """One closed loop and its indices; returns the completed step count."""
+             P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec, windows, m, s, out, st):
+    """One closed loop, its indices and its status (``st = [code, step of divergence]``);
+    returns the completed step count."""
     d = loop.run_loop(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
                       P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec)
-    if d == ip[loop.I_N]:
+    N = ip[loop.I_N]
+    if d == N:
         metric_vector(y, ref, fp[loop.F_DT], m, windows, out)
     else:
         for j in range(out.shape[0]):
             out[j] = np.nan
+    code, k_div = classify_run(y, d, N, fp[loop.F_DT], s)
+    st[0] = code
+    st[1] = k_div
     return d
 
 
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-                  P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, windows, msets,
-                  keep_y, y_keep, keep_rec, rec_keep, done, metrics, lanes):
+                  P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, windows, msets, ssets,
+                  keep_y, y_keep, keep_rec, rec_keep, done, metrics, status, lanes):
     """Run ``fp.shape[0]`` closed loops in parallel and measure each.
 
     Set ``i`` reads ``fp[i]``, ``ip[i]`` and, for array argument ``a``, its copy
     ``stack_a[idx[i, a]]``.  ``msets[i]`` holds the metric settings (layout
-    ``tdeadrc.sim.metrics.M_*``).  Writes the completed step count to ``done[i]`` and the
-    indices to ``metrics[i]`` (``NaN`` when the run did not complete).  With ``keep_y``
+    ``tdeadrc.sim.metrics.M_*``), ``ssets[i]`` the status settings (layout
+    ``tdeadrc.sim.status.S_*``).  Writes the completed step count to ``done[i]``, the
+    indices to ``metrics[i]`` (``NaN`` when the run did not complete) and
+    ``[status code, step of divergence]`` to ``status[i]``.  With ``keep_y``
     the output goes to ``y_keep[i]``; with ``keep_rec`` every channel to ``rec_keep[i]``.
     ``lanes`` is how many interleaved groups of sets share the threads (a few per thread).
     """
@@ -128,7 +143,7 @@ def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin
                                seg_Ed[a[3]], seg_C[a[4]], seg_nin[a[5]], seg_nout[a[6]],
                                P_Phi[a[7]], P_Gu[a[8]], P_Gi[a[9]], P_c[a[10]], P_g[a[11]],
                                ref[a[12]], d_in[a[13]], d_out[a[14]], y, rec,
-                               windows[a[15]], msets[i], metrics[i])
+                               windows[a[15]], msets[i], ssets[i], metrics[i], status[i])
 
 
 # ---- running -----------------------------------------------------------------------------
@@ -144,17 +159,20 @@ def _groups(prep: Prepared) -> dict[tuple, np.ndarray]:
 
 
 def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
-                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
+                            np.ndarray | None]:
     """Run prepared sets through :func:`_batch_kernel`.
 
-    Returns ``(done, metrics, y, rec)``: completed steps ``(B,)``, indices ``(B, M)``
-    (``NaN`` if not completed or undefined) and, if kept, outputs ``(B, N)`` and every
-    channel ``(B, N, NREC)``.
+    Returns ``(done, metrics, status, y, rec)``: completed steps ``(B,)``, indices
+    ``(B, M)`` (``NaN`` if not completed or undefined), ``[status code, step of
+    divergence]`` per set ``(B, 2)`` and, if kept, outputs ``(B, N)`` and every channel
+    ``(B, N, NREC)``.
     """
     B = prep.fp.shape[0]
     M = len(BASE_METRICS) + len(prep.window_names)
     done = np.zeros(B, dtype=np.int64)
     metrics = np.full((B, M), np.nan)
+    status = np.zeros((B, 2), dtype=np.int64)
     keep_y = keep in ("y", "all")
     keep_rec = keep == "all"
     if (keep_y or keep_rec) and B and prep.n_steps is None:
@@ -163,7 +181,7 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
     y_all = np.zeros((B, N)) if keep_y else None
     rec_all = np.zeros((B, N, loop.NREC)) if keep_rec else None
     if B == 0:
-        return done, metrics, y_all, rec_all
+        return done, metrics, status, y_all, rec_all
     with _KERNEL_LOCK:
         old_threads = numba.get_num_threads()
         if threads is not None:
@@ -182,15 +200,18 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
                     idx[:, a] = inv
                 g_done = np.zeros(sel.shape[0], dtype=np.int64)
                 g_met = np.empty((sel.shape[0], M))
+                g_st = np.zeros((sel.shape[0], 2), dtype=np.int64)
                 y_g = (np.zeros((sel.shape[0], N)) if keep_y else np.zeros((0, 0)))
                 r_g = (np.zeros((sel.shape[0], N, loop.NREC)) if keep_rec
                        else np.zeros((0, 0, loop.NREC)))
                 _batch_kernel(np.ascontiguousarray(prep.fp[sel]),
                               np.ascontiguousarray(prep.ip[sel]), idx, *stacks,
-                              np.ascontiguousarray(prep.msets[sel]), keep_y, y_g, keep_rec,
-                              r_g, g_done, g_met, 4 * numba.get_num_threads())
+                              np.ascontiguousarray(prep.msets[sel]),
+                              np.ascontiguousarray(prep.ssets[sel]), keep_y, y_g, keep_rec,
+                              r_g, g_done, g_met, g_st, 4 * numba.get_num_threads())
                 done[sel] = g_done
                 metrics[sel] = g_met
+                status[sel] = g_st
                 if keep_y:
                     y_all[sel] = y_g
                 if keep_rec:
@@ -201,7 +222,7 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
                 # only when changed: resetting the count makes the next launch rebuild
                 # the thread team (milliseconds per call)
                 numba.set_num_threads(old_threads)
-    return done, metrics, y_all, rec_all
+    return done, metrics, status, y_all, rec_all
 
 
 # ---- public API --------------------------------------------------------------------------
@@ -220,14 +241,21 @@ class BatchResult:
         The parameter sets.
     valid : ndarray of bool, shape (B,)
         ``False`` for a set that failed validation or compilation (``on_invalid="mark"``).
-    stable : ndarray of bool, shape (B,)
-        The run completed without leaving the divergence bound.
+    status : ndarray of int, shape (B,)
+        Status codes (:data:`tdeadrc.sim.status.CONVERGED`, ``OSCILLATING``, ``DIVERGED``;
+        :data:`INVALID` = -1 for an invalid set); :meth:`status_names` gives them as text
+        and :attr:`converged` as booleans.
     steps : ndarray of int, shape (B,)
-        Completed steps (``n_steps`` when stable; ``-1`` for an invalid set).
+        Completed steps (``n_steps`` unless stopped at the divergence bound; ``-1`` for an
+        invalid set).
+    diverged_at : ndarray of float, shape (B,)
+        Time of divergence [s] (as :attr:`tdeadrc.sim.timeresp.Result.diverged_at`;
+        ``NaN`` unless diverged).
     metric_names : tuple of str
         :data:`tdeadrc.sim.metrics.BASE_METRICS` followed by the overshoot windows.
     metrics : ndarray, shape (B, M)
-        The indices; ``NaN`` for unstable or invalid sets and for a level never reached.
+        The indices; ``NaN`` for runs stopped at the divergence bound, invalid sets and a
+        level never reached.  Computed for oscillating runs: read them with ``status``.
     dt : float
         Simulation step [s].
     n_steps : int or None
@@ -244,8 +272,9 @@ class BatchResult:
     paths: tuple[str, ...]
     values: np.ndarray
     valid: np.ndarray
-    stable: np.ndarray
+    status: np.ndarray
     steps: np.ndarray
+    diverged_at: np.ndarray
     metric_names: tuple[str, ...]
     metrics: np.ndarray
     dt: float
@@ -265,9 +294,23 @@ class BatchResult:
             raise KeyError(f"no metric {name!r}; have {list(self.metric_names)}") from None
 
     @property
-    def diverged_at(self) -> np.ndarray:
-        """Time of divergence [s] (``NaN`` for stable or invalid sets)."""
-        out = np.where(self.valid & ~self.stable, self.steps * self.dt, np.nan)
+    def converged(self) -> np.ndarray:
+        """``status == CONVERGED`` (``False`` for invalid sets), shape ``(B,)``."""
+        return self.status == CONVERGED
+
+    @property
+    def stable(self):
+        raise AttributeError("BatchResult.stable was replaced by BatchResult.status (codes), "
+                             "status_names() and converged")
+
+    def status_names(self) -> list[str]:
+        """Status of each set as text (``"invalid"`` for an invalid set)."""
+        return [STATUS_NAMES[c] if c >= 0 else "invalid" for c in self.status.tolist()]
+
+    def counts(self) -> dict[str, int]:
+        """How many sets have each status (and how many are invalid)."""
+        out = {name: int((self.status == code).sum()) for code, name in enumerate(STATUS_NAMES)}
+        out["invalid"] = int((self.status == INVALID).sum())
         return out
 
     def metrics_dict(self, i: int) -> dict[str, float | None]:
@@ -293,8 +336,9 @@ class BatchResult:
             fields=first.fields, paths=first.paths,
             values=np.concatenate([p.values for p in parts]),
             valid=np.concatenate([p.valid for p in parts]),
-            stable=np.concatenate([p.stable for p in parts]),
+            status=np.concatenate([p.status for p in parts]),
             steps=np.concatenate([p.steps for p in parts]),
+            diverged_at=np.concatenate([p.diverged_at for p in parts]),
             metric_names=first.metric_names,
             metrics=np.concatenate([p.metrics for p in parts]),
             dt=first.dt, n_steps=lengths.pop() if len(lengths) == 1 else None,
@@ -338,19 +382,20 @@ def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.n
     ctrl = scn.controller(controller)
     refs = [resolve_field(scn, ctrl, n) for n in names]
     prep, valid, errors = prepare(scn, ctrl, refs, values, on_invalid, fast, offset)
-    done, met, y, rec = run_prepared(prep, keep, threads)
+    done, met, st, y, rec = run_prepared(prep, keep, threads)
     B = values.shape[0]
     steps = np.full(B, -1, dtype=np.int64)
     metrics = np.full((B, met.shape[1]), np.nan)
+    status = np.full(B, INVALID, dtype=np.int64)
+    diverged_at = np.full(B, np.nan)
     steps[valid] = done
     metrics[valid] = met
+    status[valid] = st[:, 0]
+    diverged_at[valid] = np.where(st[:, 0] == DIVERGED, st[:, 1] * prep.dt, np.nan)
     n_steps = prep.n_steps
     if n_steps is None:
         n_steps = int(round(scn.simulation.t_final / scn.simulation.dt)) + 1 if not (
             valid.any()) else None
-    stable = np.zeros(B, dtype=bool)
-    if valid.any():
-        stable[valid] = done == prep.ip[:, loop.I_N]
     y_full = rec_full = None
     if y is not None:
         y_full = np.zeros((B, y.shape[1]))
@@ -358,9 +403,9 @@ def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.n
     if rec is not None:
         rec_full = np.zeros((B,) + rec.shape[1:])
         rec_full[valid] = rec
-    return BatchResult(tuple(names), tuple(r.path for r in refs), values, valid, stable,
-                       steps, BASE_METRICS + prep.window_names, metrics, prep.dt, n_steps,
-                       y_full, rec_full, errors)
+    return BatchResult(tuple(names), tuple(r.path for r in refs), values, valid, status,
+                       steps, diverged_at, BASE_METRICS + prep.window_names, metrics,
+                       prep.dt, n_steps, y_full, rec_full, errors)
 
 
 def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | None = None,
@@ -440,7 +485,7 @@ def run_batch(ex, scn: Scenario, controller: str, names: Sequence[str], values: 
 def kernel_inputs(scenario: Scenario, controller: str | Controller | None,
                   params: Mapping[str, Sequence[float]], fast: bool = True
                   ) -> list[tuple[np.ndarray, ...]]:
-    """Per-set kernel inputs ``(fp, ip, arrays...)`` as the batch would feed them.
+    """Per-set kernel inputs ``(fp, ip, msets, ssets, arrays...)`` as the batch would feed them.
 
     For checking that the fast path and full compilation agree; not needed to run.
     """
@@ -451,9 +496,9 @@ def kernel_inputs(scenario: Scenario, controller: str | Controller | None,
     out = []
     for i in range(prep.fp.shape[0]):
         arrays = tuple(prep.variants[a][prep.idx[i, a]] for a in range(_NA))
-        out.append((prep.fp[i], prep.ip[i], prep.msets[i]) + arrays)
+        out.append((prep.fp[i], prep.ip[i], prep.msets[i], prep.ssets[i]) + arrays)
     return out
 
 
-__all__ = ["ARRAY_ARGS", "BatchResult", "FAST_FIELDS", "kernel_inputs", "prepare",
+__all__ = ["ARRAY_ARGS", "BatchResult", "FAST_FIELDS", "INVALID", "kernel_inputs", "prepare",
            "run_batch", "run_chunk", "run_prepared", "simulate_batch", "time_grid"]

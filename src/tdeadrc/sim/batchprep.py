@@ -36,8 +36,15 @@ from ..scenario.config import (
 )
 from ..scenario.fields import FieldRef, set_raw
 from . import loop
-from .build import CompiledRun, CompileError, compile_run
+from .build import (
+    CompiledRun,
+    CompileError,
+    compile_run,
+    divergence_bound,
+    output_scale,
+)
 from .metrics import NM
+from .status import NS
 
 #: positions of the deduplicated arrays in the index matrix (kernel_args order, then windows)
 ARRAY_ARGS = ("seg_start", "seg_Ad", "seg_Bd", "seg_Ed", "seg_C", "seg_nin", "seg_nout",
@@ -107,7 +114,7 @@ def _pack_eq26(m: Eq26, fp, ip, ctx) -> None:
 
 
 def _pack_sim(m: Simulation, fp, ip, ctx) -> None:
-    fp[loop.F_BOUND] = m.divergence_bound
+    fp[loop.F_BOUND] = divergence_bound(m, ctx.scale)
 
 
 #: block → (model class, packer, fields the packer may take from a changed block)
@@ -121,7 +128,7 @@ _FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
     ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max")),
     ("hysteresis",): (Hysteresis, _pack_hyst, ("gamma", "alpha", "beta")),
     ("disturbance", "eq26"): (Eq26, _pack_eq26, ("exp_cos_gain", "control_gain")),
-    ("simulation",): (Simulation, _pack_sim, ("divergence_bound",)),
+    ("simulation",): (Simulation, _pack_sim, ("divergence_bound", "divergence_factor")),
 }
 
 #: dotted paths the fast path patches directly (controller blocks relative to the
@@ -163,6 +170,7 @@ class _Ctx:
     dt: float
     rounding: str
     uses_tde: bool
+    scale: float        # output scale of the divergence bound (build.output_scale)
 
 
 def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
@@ -203,6 +211,7 @@ class Prepared:
     fp: np.ndarray                       # (B, NF)
     ip: np.ndarray                       # (B, NI) int64
     msets: np.ndarray                    # (B, NM)
+    ssets: np.ndarray                    # (B, NS) status settings
     idx: np.ndarray                      # (B, NA) int64 into `variants`
     variants: list[list[np.ndarray]]     # per array argument: its distinct arrays
     window_names: tuple[str, ...]
@@ -284,7 +293,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         blocks.setdefault(fast_keys[j], []).append(j)
 
     dedup = _Dedup()
-    fp_rows, ip_rows, ms_rows, idx_rows = [], [], [], []
+    fp_rows, ip_rows, ms_rows, ss_rows, idx_rows = [], [], [], [], []
     valid = np.zeros(B, dtype=bool)
     errors: dict[int, str] = {}
     base_cache: dict[tuple, tuple[Any, ...] | str] = {}
@@ -322,7 +331,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
             continue
         s_i, c_i, run, arr_idx = base
         # a slow field may be the step or the rounding rule: take them from this variant
-        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde)
+        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
+                   output_scale(s_i.reference.amplitude, run.d_out))
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:
@@ -349,6 +359,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         fp_rows.append(fp)
         ip_rows.append(ip)
         ms_rows.append(np.array(run.metric_settings, dtype=float))
+        ss_rows.append(np.array(run.status_settings, dtype=float))
         idx_rows.append(arr_idx)
         n_steps.add(run.n_steps)
 
@@ -359,6 +370,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         fp=np.array(fp_rows, dtype=float).reshape(nv, loop.NF),
         ip=np.array(ip_rows, dtype=np.int64).reshape(nv, loop.NI),
         msets=np.array(ms_rows, dtype=float).reshape(nv, NM),
+        ssets=np.array(ss_rows, dtype=float).reshape(nv, NS),
         idx=np.array(idx_rows, dtype=np.int64).reshape(nv, _NA),
         variants=dedup.variants, window_names=window_names, dt=scn.simulation.dt,
         n_steps=n_steps.pop() if len(n_steps) == 1 else None)

@@ -21,8 +21,9 @@ from ..blocks.delay import delay_samples
 from ..blocks.disturbance import signal_samples
 from ..blocks.espo import PredictorMatrices
 from ..plants.lti import LTIPlant, PlantSchedule, discretize_segment
-from ..scenario.config import Controller, Scenario
+from ..scenario.config import Controller, Scenario, Simulation
 from . import loop
+from . import status as status_mod
 
 
 class CompileError(ValueError):
@@ -44,10 +45,16 @@ class CompiledRun:
     windows: np.ndarray          # (W, 2) overshoot windows [s]
     window_names: tuple[str, ...]
     metric_settings: np.ndarray  # layout: tdeadrc.sim.metrics.M_*
+    status_settings: np.ndarray  # layout: tdeadrc.sim.status.S_*
 
     @property
     def n_steps(self) -> int:
         return int(self.ip[loop.I_N])
+
+    @property
+    def bound(self) -> float:
+        """The divergence bound on ``|y|`` the loop stops at."""
+        return float(self.fp[loop.F_BOUND])
 
     def kernel_args(self) -> tuple:
         """Positional arguments of :func:`tdeadrc.sim.loop.run_loop` before the outputs."""
@@ -138,6 +145,20 @@ def _signal(s, t: np.ndarray) -> np.ndarray:
                           s.phase, s.offset, s.std, s.seed)
 
 
+def output_scale(amplitude: float, d_out: np.ndarray) -> float:
+    """Scale of the output: the larger of ``|amplitude|`` and the peak output disturbance."""
+    peak = float(np.max(np.abs(d_out))) if d_out.size else 0.0
+    return max(abs(amplitude), peak)
+
+
+def divergence_bound(sim: Simulation, scale: float) -> float:
+    """Bound on ``|y|``: ``simulation.divergence_bound`` if given, else
+    ``divergence_factor × scale`` (see :func:`output_scale`)."""
+    if sim.divergence_bound is not None:
+        return float(sim.divergence_bound)
+    return float(sim.divergence_factor * scale)
+
+
 def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     """Pack ``(scn, ctrl)`` for the compiled loop; raises :class:`CompileError` or
     :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run."""
@@ -182,7 +203,6 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     fp[loop.F_UMAX] = ctrl.saturation.u_max
     fp[loop.F_DEXP] = eq.exp_cos_gain
     fp[loop.F_DU] = eq.control_gain
-    fp[loop.F_BOUND] = sim.divergence_bound
 
     nd = delay_samples(ctrl.eso.design_delay, dt, "eso.design_delay", rnd)
     ip[loop.I_N] = N
@@ -215,6 +235,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     d_out = np.zeros_like(t)
     for s in scn.disturbance.output:
         d_out += _signal(s, t)
+    fp[loop.F_BOUND] = divergence_bound(sim, output_scale(scn.reference.amplitude, d_out))
+    st = scn.status
     windows = scn.overshoot_windows()
     m = scn.metrics
     return CompiledRun(
@@ -225,4 +247,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         metric_settings=np.array([scn.horizon(), scn.reference.amplitude, m.band,
                                   m.settling_from, m.rise_low, m.rise_high,
                                   float(m.settling_reference == "final_value")]),
+        status_settings=status_mod.settings_vector(scn.reference.amplitude, st.tail_fraction,
+                                                   st.decay_rate, st.growth_rate, st.swing,
+                                                   st.band, st.rest_level),
     )

@@ -20,6 +20,7 @@ from ..scenario.config import Controller, Scenario
 from . import loop
 from .build import CompiledRun, compile_run, time_grid
 from .metrics import BASE_METRICS, metric_vector
+from .status import CONVERGED, DIVERGED, STATUS_NAMES, classify_run
 
 
 @dataclass
@@ -36,22 +37,25 @@ class Result:
         Sample instants [s] up to the last completed step.
     signals : dict[str, ndarray]
         Recorded channels (:data:`tdeadrc.sim.loop.CHANNELS`); only ``"y"`` when not recorded.
-    stable : bool
-        ``False`` when the output diverged (left ``simulation.divergence_bound`` or became
-        non-finite); the run then stopped at ``diverged_at``.
+    status : str
+        ``"converged"``, ``"oscillating"`` or ``"diverged"`` (:mod:`tdeadrc.sim.status`).
+        A run that left the divergence bound (or became non-finite) stopped there; a run
+        whose oscillation grows is diverged although it ran to the end.
     diverged_at : float or None
-        Time of divergence [s].
+        Time of divergence [s]: where the run stopped, or, for a growing oscillation, the
+        first instant its envelope exceeded its earlier level; ``None`` unless diverged.
     metrics : dict[str, float or None]
         ``itae, iae, ise, rise_time, settling_time`` and one entry per overshoot window;
-        all ``None`` for an unstable run, and ``None`` for a level never reached or a
-        response that never settles.
+        all ``None`` for a run stopped at the divergence bound, and ``None`` for a level
+        never reached or a response that never settles.  They are computed for every run
+        that ran to the end, converged or not: read them with :attr:`status`.
     """
 
     scenario: Scenario
     controller: Controller
     t: np.ndarray
     signals: dict[str, np.ndarray]
-    stable: bool
+    status: str
     diverged_at: float | None
     metrics: dict[str, float | None] = field(default_factory=dict)
 
@@ -63,11 +67,27 @@ class Result:
     def y(self) -> np.ndarray:
         return self.signals["y"]
 
+    @property
+    def converged(self) -> bool:
+        """``status == "converged"``."""
+        return self.status == STATUS_NAMES[CONVERGED]
+
+    @property
+    def stable(self):
+        raise AttributeError("Result.stable was replaced by Result.status ('converged', "
+                             "'oscillating' or 'diverged') and Result.converged")
+
+    def status_text(self) -> str:
+        """The status for tables: ``"diverged at t = 2.345 s"`` when diverged."""
+        if self.diverged_at is not None:
+            return f"{self.status} at t = {self.diverged_at:.3f} s"
+        return self.status
+
     def summary(self) -> dict[str, Any]:
-        """JSON-ready summary: controller, stability and metrics."""
+        """JSON-ready summary: controller, status and metrics."""
         return {"controller": self.name, "structure": self.controller.structure,
-                "stable": self.stable, "diverged_at": self.diverged_at,
-                "metrics": dict(self.metrics)}
+                "status": self.status, "converged": self.converged,
+                "diverged_at": self.diverged_at, "metrics": dict(self.metrics)}
 
     def to_csv(self, path) -> None:
         """Write ``t`` and every recorded channel as CSV (atomically)."""
@@ -143,19 +163,19 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
     run = compile_run(scenario, ctrl)
     done, y, rec = execute(run, record)
     N = run.n_steps
-    stable = done == N
+    code, k_div = classify_run(y, done, N, run.dt, run.status_settings)
     t = time_grid(scenario)[:done]
     if record:
         signals = {name: rec[:done, i].copy() for i, name in enumerate(loop.CHANNELS)}
     else:
         signals = {"y": y[:done].copy()}
-    if stable:
+    if done == N:
         metrics = metrics_from_output(run, y)
     else:
         names = BASE_METRICS + run.window_names
         metrics = {n: None for n in names}
-    return Result(scenario, ctrl, t, signals, stable, None if stable else done * run.dt,
-                  metrics)
+    return Result(scenario, ctrl, t, signals, STATUS_NAMES[code],
+                  k_div * run.dt if code == DIVERGED else None, metrics)
 
 
 def simulate_all(scenario: Scenario, record: bool = True) -> dict[str, Result]:

@@ -108,11 +108,14 @@ def _print_table(cases: list[Case], stream) -> None:
     names = sorted({k for c in cases for k in c.result.metrics})
     order = [n for n in ("itae", "rise_time", "settling_time") if n in names] + \
         [n for n in names if n.startswith("overshoot")]
-    header = ["run", "stable"] + order
-    rows = [[c.label(), "yes" if c.result.stable else
-             f"no (t = {c.result.diverged_at:.3f} s)"] +
+    header = ["run", "status"] + order
+    rows = [[c.label(), c.result.status_text()] +
             [fmt(c.result.metrics.get(m)) for m in order] for c in cases]
     print(markdown_table(header, rows), file=stream)
+    bad = [c for c in cases if not c.result.converged]
+    if bad:
+        print(f"{len(bad)} of {len(cases)} runs did not converge: their numbers describe an "
+              "oscillating or diverging response (see the status column)", file=stream)
 
 
 def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Path | None = None,
@@ -125,8 +128,9 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
     Returns
     -------
     dict
-        JSON-ready summary: scenario name and one entry per run with its stability and
-        metrics (``null`` where not defined).
+        JSON-ready summary: scenario name and one entry per run with its status
+        (``status``, ``converged``, ``diverged_at``) and metrics (``null`` where not
+        defined).
     """
     from ..output import figures
     from ..sim.build import compile_run

@@ -32,6 +32,7 @@ from ..scenario.config import ConfigError, Scenario
 from ..scenario.fields import resolve_field
 from ..sim.batch import BatchResult, simulate_batch
 from ..sim.executor import get_executor
+from ..sim.status import CONVERGED, DIVERGED, OSCILLATING
 
 #: the studies shipped as scenarios, run by :func:`report_part`
 STUDIES = ("study-tde-sensitivity", "study-delay-robustness")
@@ -192,20 +193,26 @@ class SweepResult:
 
     def columns(self) -> list[str]:
         """Header of the tidy table."""
-        return (["controller"] + [a.name for a in self.axes] + ["stable", "diverged_at"]
-                + list(self.metric_names))
+        return (["controller"] + [a.name for a in self.axes]
+                + ["status", "converged", "diverged_at"] + list(self.metric_names))
 
     def rows(self) -> list[dict[str, Any]]:
-        """One record per (controller, grid point); ``None`` for undefined numbers."""
+        """One record per (controller, grid point); ``None`` for undefined numbers.
+
+        ``status`` is converged / oscillating / diverged; the metrics of a run that did not
+        converge are kept (they describe an oscillating or diverging response).
+        """
         out = []
         for c in self.controllers:
             b = self.batches[c]
             div = b.diverged_at
+            names = b.status_names()
             for i in range(len(b)):
                 rec: dict[str, Any] = {"controller": c}
                 for j, a in enumerate(self.axes):
                     rec[a.name] = float(b.values[i, j])
-                rec["stable"] = bool(b.stable[i])
+                rec["status"] = names[i]
+                rec["converged"] = bool(b.converged[i])
                 rec["diverged_at"] = None if math.isnan(div[i]) else float(div[i])
                 rec.update(b.metrics_dict(i))
                 out.append(rec)
@@ -250,10 +257,11 @@ class SweepResult:
     def grid_of(self, controller: str, metric: str, x: str, y: str | None = None,
                 fixed: Mapping[str, float] | None = None
                 ) -> tuple[np.ndarray, np.ndarray | None, np.ndarray, np.ndarray]:
-        """``(xs, ys, values, stable)`` of one controller on the ``x`` (, ``y``) axes.
+        """``(xs, ys, values, status)`` of one controller on the ``x`` (, ``y``) axes.
 
         Other axes are held at ``fixed`` (default: their first value).  ``values`` and
-        ``stable`` have shape ``(len(xs),)`` or ``(len(ys), len(xs))``.
+        ``status`` (codes of :mod:`tdeadrc.sim.status`; ``-1`` where there is no run) have
+        shape ``(len(xs),)`` or ``(len(ys), len(xs))``.
         """
         b = self.batches[controller]
         names = [a.name for a in self.axes]
@@ -271,29 +279,32 @@ class SweepResult:
         m = b.metric(metric)
         if y is None:
             vals = np.full(xs.size, np.nan)
-            st = np.zeros(xs.size, dtype=bool)
+            st = np.full(xs.size, -1, dtype=np.int64)
             for i in np.flatnonzero(sel):
                 k = np.searchsorted(xs, b.values[i, jx])
-                vals[k], st[k] = m[i], b.stable[i]
+                vals[k], st[k] = m[i], b.status[i]
             return xs, None, vals, st
         jy = names.index(y)
         ys = np.array(sorted(set(b.values[sel, jy])))
         vals = np.full((ys.size, xs.size), np.nan)
-        st = np.zeros((ys.size, xs.size), dtype=bool)
+        st = np.full((ys.size, xs.size), -1, dtype=np.int64)
         for i in np.flatnonzero(sel):
             kx = np.searchsorted(xs, b.values[i, jx])
             ky = np.searchsorted(ys, b.values[i, jy])
-            vals[ky, kx], st[ky, kx] = m[i], b.stable[i]
+            vals[ky, kx], st[ky, kx] = m[i], b.status[i]
         return xs, ys, vals, st
 
     def plot(self, metric: str = "itae", x: str | None = None, y: str | None = None,
              controllers: Sequence[str] | None = None,
              fixed: Mapping[str, float] | None = None):
-        """Line plot (one field) or heatmaps (two fields) of ``metric``; unstable runs marked.
+        """Line plot (one field) or heatmaps (two fields) of ``metric``; runs that did not
+        converge are marked.
 
         Default axes: the first swept field and the second, if any (a heatmap); give only
-        ``x`` for a line plot.  Line plots mark
-        unstable points with ``×`` along the top edge; heatmaps grey them out with ``×``.
+        ``x`` for a line plot.  The line joins converged runs only; an oscillating run's
+        value is an open circle off the line, a diverged run a ``×`` along the top edge.
+        Heatmaps colour converged cells only: oscillating cells are light grey with ``○``,
+        diverged cells dark grey with ``×`` (the colour scale is that of converged runs).
         """
         import matplotlib
 
@@ -319,27 +330,34 @@ class SweepResult:
             for k, c in enumerate(ctrls):
                 xs, _, vals, st = self.grid_of(c, metric, x, None, fixed)
                 color = f"C{k}"
-                ax.plot(xs, np.where(st, vals, np.nan), "o-", ms=3, color=color, label=c)
-                if (~st).any():
-                    ax.plot(xs[~st], np.full((~st).sum(), 1.0), "x", color=color, ms=6,
+                ok = st == CONVERGED
+                osc = st == OSCILLATING
+                div = st == DIVERGED
+                ax.plot(xs, np.where(ok, vals, np.nan), "o-", ms=3, color=color, label=c)
+                if osc.any():
+                    ax.plot(xs[osc], vals[osc], "o", mfc="none", color=color, ms=5)
+                if div.any():
+                    ax.plot(xs[div], np.full(div.sum(), 1.0), "x", color=color, ms=6,
                             transform=ax.get_xaxis_transform(), clip_on=False)
             if ax_by[x].log:
                 ax.set_xscale("log")
-            finite = [v for c in ctrls for v in self.grid_of(c, metric, x, None, fixed)[2]
-                      if np.isfinite(v) and v > 0]
+            finite = [v for c in ctrls for v, q in zip(*self.grid_of(c, metric, x, None,
+                                                                     fixed)[2:])
+                      if np.isfinite(v) and v > 0 and q in (CONVERGED, OSCILLATING)]
             if finite and max(finite) / min(finite) > 50:
                 ax.set_yscale("log")
             ax.set_xlabel(x)
             ax.set_ylabel(metric)
             ax.grid(True, which="both", alpha=0.3)
-            ax.legend(fontsize=8, title="× : unstable", title_fontsize=8)
+            ax.legend(fontsize=8, title="○ : oscillating (value), × : diverged",
+                      title_fontsize=8)
             ax.set_title(f"{self.scenario}: {metric} against {x}{note}", fontsize=9)
             return fig
         n = len(ctrls)
         fig, axs = plt.subplots(1, n, figsize=(4.4 * n + 0.8, 3.8), layout="constrained",
                                 squeeze=False)
         grids = [self.grid_of(c, metric, x, y, fixed) for c in ctrls]
-        allv = np.concatenate([g[2][np.isfinite(g[2]) & g[3]] for g in grids])
+        allv = np.concatenate([g[2][np.isfinite(g[2]) & (g[3] == CONVERGED)] for g in grids])
         if allv.size and allv.min() > 0 and allv.max() / allv.min() > 20:
             norm = LogNorm(allv.min(), allv.max())
         elif allv.size:
@@ -347,13 +365,20 @@ class SweepResult:
         else:
             norm = Normalize(0, 1)
         mesh = None
+        from matplotlib.colors import ListedColormap
+
         for ax, c, (xs, ys, vals, st) in zip(axs[0], ctrls, grids):
-            show = np.ma.masked_where(~(st & np.isfinite(vals)), vals)
-            ax.set_facecolor("0.85")
-            mesh = ax.pcolormesh(_edges(xs, ax_by[x].log), _edges(ys, ax_by[y].log), show,
-                                 norm=norm, cmap="viridis", shading="flat")
-            ky, kx = np.nonzero(~st)
-            ax.plot(xs[kx], ys[ky], "x", color="0.2", ms=4, ls="none")
+            ex, ey = _edges(xs, ax_by[x].log), _edges(ys, ax_by[y].log)
+            # non-converged cells: their own greys under the colour map, and a marker
+            shade = np.ma.masked_where(st == CONVERGED, np.where(st == DIVERGED, 1.0, 0.0))
+            ax.pcolormesh(ex, ey, shade, cmap=ListedColormap(["0.88", "0.55"]), vmin=0.0,
+                          vmax=1.0, shading="flat")
+            show = np.ma.masked_where(~((st == CONVERGED) & np.isfinite(vals)), vals)
+            mesh = ax.pcolormesh(ex, ey, show, norm=norm, cmap="viridis", shading="flat")
+            ky, kx = np.nonzero(st == OSCILLATING)
+            ax.plot(xs[kx], ys[ky], "o", mfc="none", color="0.3", ms=4, ls="none")
+            ky, kx = np.nonzero(st == DIVERGED)
+            ax.plot(xs[kx], ys[ky], "x", color="0.1", ms=4, ls="none")
             if ax_by[x].log:
                 ax.set_xscale("log")
             if ax_by[y].log:
@@ -363,8 +388,8 @@ class SweepResult:
             ax.set_title(f"{c}", fontsize=9)
         if mesh is not None:
             fig.colorbar(mesh, ax=axs[0].tolist(), label=metric)
-        fig.suptitle(f"{self.scenario}: {metric} over ({x}, {y}){note}; grey × : unstable",
-                     fontsize=9)
+        fig.suptitle(f"{self.scenario}: {metric} over ({x}, {y}){note}; colour: converged "
+                     "runs only; light grey ○: oscillating, dark grey ×: diverged", fontsize=9)
         return fig
 
 

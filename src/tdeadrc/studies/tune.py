@@ -11,10 +11,14 @@ cluster:
 * ``method="ga"``: a real-coded genetic algorithm with MATLAB ``ga``'s defaults
   (:func:`genetic_algorithm`), for paper-faithful runs.
 
-The objective is one index or a weighted sum ``Σ wᵢ·indexᵢ``.  A run that diverges, a set
-that does not validate and an index that is undefined (a response that never settles)
-score the penalty ``P·(2 − k/N)`` (``k`` completed steps of ``N``), so the search is never
-interrupted by a bad candidate and still prefers runs that diverge later.
+The objective is one index or a weighted sum ``Σ wᵢ·indexᵢ``.  Only a converged run
+counts (:mod:`tdeadrc.sim.status`): a run that oscillates or diverges, a set that does not
+validate and an index that is undefined (a response that never settles) score the penalty
+``P·(2 − k/N)`` (``k`` completed steps of ``N``) inside the search, so it is never
+interrupted by a bad candidate and still prefers runs that diverge later.  The penalty is
+never a result: the best point reported is the best *converged* candidate, and when no
+candidate converged :func:`tune` raises :class:`TuneError` saying why.  A best point on a
+bound of its range raises a :class:`BoundWarning`.
 
 The best parameters are exact binary floats: re-running them
 (:meth:`TuneResult.replay`) gives the same objective to the last bit.
@@ -26,6 +30,7 @@ import math
 import re
 import sys
 import time
+import warnings
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Mapping, Sequence
@@ -40,6 +45,7 @@ from ..sim.executor import get_executor
 from ..sim.metrics import BASE_METRICS
 from ..sim.timeresp import _controller
 from .ga import GAOptions, genetic_algorithm
+from .tally import BoundWarning, Tally, TuneError, bound_message, on_bound
 
 METHODS = ("de", "ga")
 
@@ -105,16 +111,25 @@ def parse_objective(spec: str | Mapping[str, float], metric_names: Sequence[str]
     return terms
 
 
-def objective_values(res: BatchResult, terms: Mapping[str, float], penalty: float
-                     ) -> np.ndarray:
-    """Objective of each set of a batch (penalised where it is not defined)."""
+def raw_objective(res: BatchResult, terms: Mapping[str, float]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(value, good)``: the objective of each set and whether it counts (a valid,
+    converged run with a defined value)."""
     val = np.zeros(len(res))
     for name, w in terms.items():
         val = val + w * res.metric(name)
+    good = res.valid & res.converged & np.isfinite(val)
+    return val, good
+
+
+def objective_values(res: BatchResult, terms: Mapping[str, float], penalty: float
+                     ) -> np.ndarray:
+    """Objective of each set of a batch, penalised where it does not count (invalid, not
+    converged, or undefined); what the search minimises."""
+    val, good = raw_objective(res, terms)
     n = float(res.n_steps or max(1, int(res.steps.max(initial=1))))
     frac = np.clip(np.where(res.valid, res.steps, 0) / n, 0.0, 1.0)
-    bad = ~(res.valid & res.stable & np.isfinite(val))
-    return np.where(bad, penalty * (2.0 - frac), val)
+    return np.where(good, val, penalty * (2.0 - frac))
 
 
 # ---- result ------------------------------------------------------------------------------
@@ -141,9 +156,15 @@ class TuneResult:
     paths : dict
         Name → dotted field path.
     objective : float
-        Objective value of ``best`` (``inf`` if nothing was evaluated).
+        Objective value of ``best``, a converged run (``inf`` if no candidate converged,
+        which :func:`tune` reports as :class:`TuneError`).
     metrics : dict
         Every index of the best run.
+    candidates : dict
+        How many candidates were converged, oscillating, diverged, invalid, or converged
+        with the objective undefined.
+    on_bound : list of str
+        Tuned parameters whose best value sits on a bound (see :class:`BoundWarning`).
     history : list of dict
         ``{"generation", "nfev", "best", "elapsed_s"}`` after each generation.
     stop : str
@@ -167,6 +188,8 @@ class TuneResult:
     config: dict[str, Any]
     scenario: Scenario = field(repr=False, default=None)
     controller: str = ""
+    candidates: dict[str, int] = field(default_factory=dict)
+    on_bound: list[str] = field(default_factory=list)
 
     @property
     def interrupted(self) -> bool:
@@ -185,6 +208,7 @@ class TuneResult:
             "bounds": {k: [float(a), float(b)] for k, (a, b) in self.bounds.items()},
             "metrics": {k: num(v) for k, v in self.metrics.items()},
             "nfev": self.nfev, "generations": self.generations,
+            "candidates": dict(self.candidates), "on_bound": list(self.on_bound),
             "elapsed_s": self.elapsed_s,
             "history": [{k: num(v) if isinstance(v, float) else v for k, v in h.items()}
                         for h in self.history],
@@ -208,9 +232,10 @@ class TuneResult:
 
         fig, ax = plt.subplots(figsize=(6.0, 3.6), layout="constrained")
         g = [h["generation"] for h in self.history]
-        b = [h["best"] for h in self.history]
+        b = [h["best"] if math.isfinite(h["best"]) else math.nan for h in self.history]
         ax.step(g, b, where="post", color="C0")
-        if b and min(b) > 0:
+        finite = [v for v in b if math.isfinite(v)]
+        if finite and min(finite) > 0:
             ax.set_yscale("log")
         ax.set_xlabel("generation")
         ax.set_ylabel("best " + self.config["objective_text"])
@@ -248,6 +273,7 @@ class _Evaluator:
         self.best_x: np.ndarray | None = None
         self.best_f = math.inf
         self.best_metrics: dict[str, float | None] = {}
+        self.tally = Tally()
         self.nfev = 0
         self.generation = -1
         self.history: list[dict[str, float]] = []
@@ -257,12 +283,17 @@ class _Evaluator:
         X = np.ascontiguousarray(X, dtype=float)
         res = run_batch(self.executor, self.scn, self.ctrl, self.names, X, on_invalid="mark")
         f = objective_values(res, self.terms, self.penalty)
+        _, good = raw_objective(res, self.terms)
+        self.tally.add(res, good)
         self.nfev += X.shape[0]
         self.generation += 1
-        if f.size:
-            i = int(np.argmin(f))
-            if f[i] < self.best_f:
-                self.best_f = float(f[i])
+        # the penalty steers the search but is never a result: the best is the best
+        # converged candidate
+        if good.any():
+            fg = np.where(good, f, math.inf)
+            i = int(np.argmin(fg))
+            if fg[i] < self.best_f:
+                self.best_f = float(fg[i])
                 self.best_x = X[i].copy()
                 self.best_metrics = res.metrics_dict(i)
         elapsed = time.perf_counter() - self.t0
@@ -290,8 +321,9 @@ def print_progress(stream=None, every: int = 10) -> Callable[[TuneProgress], Non
     def show(p: TuneProgress) -> None:
         if p.best < last[0] or p.generation % every == 0:
             params = ", ".join(f"{k}={v:.5g}" for k, v in p.best_params.items())
+            best = f"{p.best:.6g}" if math.isfinite(p.best) else "- (no converged run yet)"
             print(f"gen {p.generation:4d}  runs {p.nfev:7d}  {p.elapsed_s:7.1f} s  "
-                  f"best {p.best:.6g}  [{params}]", file=stream, flush=True)
+                  f"best {best}  [{params}]", file=stream, flush=True)
             last[0] = p.best
 
     return show
@@ -342,7 +374,8 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     seed : int or None
         Seed of the search; the same seed gives the same result.
     penalty : float
-        Objective of a failed candidate (scaled by ``2 − completed fraction``).
+        Objective, inside the search, of a candidate that is invalid, does not converge or
+        has no defined objective (scaled by ``2 − completed fraction``); never reported.
     executor : optional
         Where batches run (see :func:`tdeadrc.sim.executor.get_executor`).
     popsize, maxiter, tol, polish :
@@ -366,12 +399,18 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     -------
     TuneResult
         With ``stop == "interrupted"`` after a ``KeyboardInterrupt`` (best so far kept).
+        The best point is a converged run; a :class:`BoundWarning` names the parameters
+        whose best value sits on a bound.
 
     Raises
     ------
     ConfigError
         Unknown field, bad bounds (empty, inverted, or a bound the field refuses), bad
         objective — before any run.
+    TuneError
+        No candidate converged (the message gives the counts and the most common error,
+        e.g. ``all 120 candidates invalid: tde.L = 0.0015: ...``); ``tune.json`` is still
+        written to ``out``, with no best point.
     """
     if method not in METHODS:
         raise ConfigError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
@@ -448,17 +487,27 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         except Exception as e:  # keep what was found, then report the failure
             stop = f"failed: {type(e).__name__}: {e}"
             err = e
+    failure = None
+    if err is None and ev.best_x is None and ev.nfev and stop != "interrupted":
+        failure = ev.tally.failure(config["objective_text"])
+        stop = f"failed: {failure}"
+    best = ev.best_params()
+    bounds = {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi)}
+    near = on_bound(best, bounds)
     result = TuneResult(
         method=method, seed=seed, names=names, paths={n: r.path for n, r in zip(names, refs)},
-        bounds={n: (float(a), float(b)) for n, a, b in zip(names, lo, hi)},
-        best=ev.best_params(), objective=ev.best_f, metrics=ev.best_metrics,
+        bounds=bounds, best=best, objective=ev.best_f, metrics=ev.best_metrics,
         history=ev.history, nfev=ev.nfev, generations=max(0, ev.generation),
         elapsed_s=time.perf_counter() - ev.t0, stop=stop, config=config, scenario=scn,
-        controller=ctrl.name)
+        controller=ctrl.name, candidates=dict(ev.tally.counts), on_bound=list(near))
     if out is not None:
         result.save(out)
     if err is not None:
         raise err
+    if failure is not None:
+        raise TuneError(failure)
+    if near:
+        warnings.warn(BoundWarning(bound_message(best, bounds, near)), stacklevel=2)
     return result
 
 
@@ -480,5 +529,6 @@ def _check_bound_values(scn: Scenario, ctrl: str, names: list[str], refs, lo: np
                                   f"accepted: {msg}") from None
 
 
-__all__ = ["GAOptions", "TuneProgress", "TuneResult", "genetic_algorithm", "objective_values",
-           "parse_objective", "parse_param", "print_progress", "tune"]
+__all__ = ["BoundWarning", "GAOptions", "TuneError", "TuneProgress", "TuneResult",
+           "genetic_algorithm", "objective_values", "parse_objective", "parse_param",
+           "print_progress", "raw_objective", "tune"]
