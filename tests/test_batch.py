@@ -28,11 +28,12 @@ def _single(scn: Scenario, ctrl: str, assignments: dict, record: bool = False):
 
 
 def _assert_same(batch, i, ref):
-    assert bool(batch.stable[i]) == ref.stable
+    assert batch.status_names()[i] == ref.status
+    assert bool(batch.converged[i]) == ref.converged
     assert batch.metrics_dict(i) == ref.metrics
     done = batch.steps[i]
     assert done == ref.y.shape[0]
-    if ref.stable:
+    if ref.diverged_at is None:
         assert np.isnan(batch.diverged_at[i])
     else:
         assert batch.diverged_at[i] == ref.diverged_at
@@ -66,8 +67,9 @@ def test_batch_equals_single_runs(paper_scenario, ctrl):
         _assert_same(res, i, ref)
     if ctrl in ("ADRC-DI", "TDE-ADRC", "TDE-PESO-ADRC"):
         # each of these cases holds one diverging set: a result, not an exception
-        assert not res.stable.all()
-        bad = ~res.stable
+        bad = res.steps < res.n_steps
+        assert bad.any() and all(res.status_names()[i] == "diverged"
+                                 for i in np.flatnonzero(bad))
         assert np.isnan(res.metrics[bad]).all()
         assert (res.steps[bad] < res.n_steps).all()
 
@@ -114,6 +116,7 @@ FAST_VALUES = {
     "disturbance.eq26.control_gain": 0.05, "simulation.divergence_bound": 500.0,
     "pid.kp": 2.0, "pid.ki": 1.5, "pid.kd": 0.2, "pid.tf": 0.02, "pid.b": 0.8, "pid.c": 0.5,
     "pid.tt": 0.4,
+    "simulation.divergence_factor": 50.0,
 }
 
 
@@ -199,7 +202,8 @@ def test_invalid_sets_can_be_marked(paper_scenario):
     assert set(res.errors) == {1, 2} and "nlsef.c" in res.errors[1]
     assert "plant.output_delay" in res.errors[2]
     assert res.metrics_dict(0) == _single(scn, "ADRC-DI", {"c": 0.7645}).metrics
-    assert np.isnan(res.metrics[1:]).all() and not res.stable[1:].any()
+    assert np.isnan(res.metrics[1:]).all() and not res.converged[1:].any()
+    assert res.status_names()[1:] == ["invalid", "invalid"]
 
 
 def test_aliases_point_at_numeric_fields(paper_scenario):
@@ -220,6 +224,7 @@ def test_raw_round_trip_compiles_identically(name):
         for x, y in zip(a.kernel_args(), b.kernel_args()):
             assert np.array_equal(x, y)
         assert np.array_equal(a.metric_settings, b.metric_settings)
+        assert np.array_equal(a.status_settings, b.status_settings)
 
 
 def test_fast_fields_follow_a_changed_step(paper_scenario):
