@@ -11,6 +11,7 @@ from tdeadrc.scenario.fields import ALIASES, resolve_field
 from tdeadrc.scenario.load import load_scenario, shipped_names, with_values
 from tdeadrc.sim import loop
 from tdeadrc.sim.batch import FAST_FIELDS, kernel_inputs, simulate_batch
+from tdeadrc.sim.batchprep import _fast_block
 from tdeadrc.sim.build import compile_run
 
 
@@ -73,13 +74,17 @@ def test_batch_equals_single_runs(paper_scenario, ctrl):
 
 
 def test_linear_adrc_batch_equals_single_runs():
-    scn = load_scenario({"name": "ladrc", "hysteresis": {"enabled": True},
+    # the bandwidths set the other gains: varying them re-derives those (slow path)
+    scn = load_scenario({"name": "ladrc", "hysteresis": {"enabled": True}, "plant": PAPER_PLANT,
                          "controllers": [{"structure": "TDE-LADRC",
+                                          "nlsef": {"omega_c": 2.0},
+                                          "eso": {"omega_o": 20.0, "b0": 3.0},
                                           "tde": {"eta": 0.01, "L": 0.002}}]})
     params = {"omega_o": [20.0, 30.0], "omega_c": [2.0, 3.0], "eta": [0.01, 0.02]}
     res = simulate_batch(scn, params, keep="y")
     for i in range(2):
         _assert_same(res, i, _single(scn, "TDE-LADRC", {k: v[i] for k, v in params.items()}))
+    assert not np.array_equal(res.y[0], res.y[1])
 
 
 def test_keep_all_matches_recorded_channels(paper_scenario):
@@ -105,36 +110,71 @@ def test_sets_with_different_array_shapes(paper_scenario):
 # values that each fast field may take in the test (valid for the scenario below)
 FAST_VALUES = {
     "td.r0": 80.0, "td.h0": 0.08, "nlsef.c": 0.8, "nlsef.h1": 1.1, "nlsef.r": 40.0,
-    "nlsef.kp": 0.9, "nlsef.kd": 1.3, "nlsef.omega_c": 2.5, "eso.beta01": 110.0,
+    "nlsef.kp": 0.9, "nlsef.kd": 1.3, "eso.beta01": 110.0,
     "eso.beta02": 310.0, "eso.beta03": 900.0, "eso.a2": 0.6, "eso.a3": 0.3, "eso.delta": 0.02,
-    "eso.omega_o": 25.0, "eso.b0": 3.0, "eso.design_delay": 0.09, "law.g0": 0.31,
+    "eso.b0": 3.0, "eso.design_delay": 0.09, "law.g0": 0.31,
     "law.b0dc": 1.02, "tde.eta": 0.002, "tde.L": 0.003, "saturation.u_min": -5.0,
     "saturation.u_max": 5.0, "hysteresis.gamma": 0.12, "hysteresis.alpha": 1.2,
     "hysteresis.beta": 0.3, "disturbance.eq26.exp_cos_gain": 0.25,
     "disturbance.eq26.control_gain": 0.05, "simulation.divergence_bound": 500.0,
 }
 
+PAPER_PLANT = {"A": [[-3.0, 1.0], [-2.0, 0.0]], "B": [0.0, 2.0], "C": [1.0, 0.0],
+               "output_delay": 0.1}
+
 
 def _fast_scenario(espo_kind: str = "model") -> Scenario:
+    # every value given: nothing is derived, so every fast field takes the fast path
     return load_scenario({
-        "name": "fast", "simulation": {"t_final": 5.0},
+        "name": "fast", "simulation": {"t_final": 5.0}, "plant": PAPER_PLANT,
         "hysteresis": {"enabled": True},
         "disturbance": {"eq26": {"enabled": True}},
         "controllers": [
             {"structure": "TDE-PESO-ADRC", "saturation": {"enabled": True, "u_min": -8,
                                                           "u_max": 8},
-             "espo": {"kind": espo_kind, "omega_e": 4.0}},
-            {"structure": "TDE-LADRC", "saturation": {"enabled": True}}]})
+             "td": {"kind": "han", "r0": 100.0, "h0": 0.1},
+             "nlsef": {"c": 0.7645, "h1": 1.0831, "r": 56.035},
+             "eso": {"beta01": 100.0, "beta02": 300.0, "beta03": 1000.0, "a2": 0.5, "a3": 0.25,
+                     "delta": 0.01, "b0": 3.1303, "design_delay": 0.1},
+             "law": {"kind": "paper", "g0": 0.3097, "b0dc": 1.0314},
+             "espo": {"kind": espo_kind, "omega_e": 4.0}, "tde": {"eta": 0.001, "L": 0.001}},
+            {"structure": "TDE-LADRC", "saturation": {"enabled": True},
+             "nlsef": {"kp": 4.0, "kd": 4.0},
+             "eso": {"beta01": 60.0, "beta02": 1200.0, "beta03": 8000.0, "b0": 3.0,
+                     "design_delay": 0.1},
+             "tde": {"eta": 0.001, "L": 0.001}}]})
 
 
 def test_every_fast_field_is_checked():
     assert set(FAST_VALUES) == set(FAST_FIELDS)
 
 
+def _in_force(scn, ctrl, name) -> bool:
+    try:
+        resolve_field(scn, scn.controller(ctrl), name)
+    except ConfigError:
+        return False
+    return True
+
+
+def test_fast_path_covers_every_fast_field():
+    scn = _fast_scenario()
+    tested = set()
+    for ctrl in ("TDE-PESO-ADRC", "TDE-LADRC"):
+        c = scn.controller(ctrl)
+        for name in FAST_VALUES:
+            if _in_force(scn, ctrl, name):
+                assert _fast_block(resolve_field(scn, c, name), c) is not None, (ctrl, name)
+                tested.add(name)
+    assert tested == set(FAST_FIELDS)
+
+
 @pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "TDE-LADRC"])
 def test_fast_path_equals_slow_path(ctrl):
     scn = _fast_scenario()
     for name, v in FAST_VALUES.items():
+        if not _in_force(scn, ctrl, name):
+            continue
         params = {name: [v, v + 0.001 if name in ("eso.design_delay", "tde.L") else v * 1.05]}
         if name in ("nlsef.kp", "nlsef.kd"):      # a linear law needs both or neither
             params = {"nlsef.kp": [0.9, 1.0], "nlsef.kd": [1.3, 1.4]}
@@ -151,6 +191,25 @@ def test_fast_path_equals_slow_path(ctrl):
     base = compile_run(scn, scn.controller(ctrl))
     moved = kernel_inputs(scn, ctrl, {"tde.eta": [0.5]})[0][0]
     assert moved[loop.F_ETA] == 0.5 and base.fp[loop.F_ETA] != 0.5
+
+
+def test_derived_values_follow_their_sources_in_a_batch():
+    # a derived design delay follows the plant delay; the fast path must not patch what a
+    # derived value depends on (eso.delta sets the nonlinear ESO's gains from omega_o)
+    scn = load_scenario({"name": "derived", "simulation": {"t_final": 5.0},
+                         "plant": {**PAPER_PLANT, "output_delay": 0.05},
+                         "controllers": [{"structure": "ADRC-DI", "nlsef": {"omega_c": 2.0},
+                                          "eso": {"b0": 2.0}}]})
+    ctrl = scn.controllers[0]
+    assert _fast_block(resolve_field(scn, ctrl, "eso.delta"), ctrl) is None
+    params = {"eso.delta": [0.01, 0.02], "tau_s": [0.05, 0.08]}
+    res = simulate_batch(scn, params, keep="y")
+    for i in range(2):
+        one = _single(scn, "ADRC-DI", {k: v[i] for k, v in params.items()})
+        _assert_same(res, i, one)
+        c = one.scenario.controllers[0]
+        assert c.eso.design_delay == params["tau_s"][i]
+        assert c.eso.beta02 == pytest.approx(3 * 10.0**2 * params["eso.delta"][i] ** 0.5)
 
 
 def test_mixed_fast_and_slow_fields_and_model_free_b0():
@@ -200,9 +259,20 @@ def test_invalid_sets_can_be_marked(paper_scenario):
 def test_aliases_point_at_numeric_fields(paper_scenario):
     scn = paper_scenario("paper-4.1")
     ctrl = scn.controller("TDE-PESO-ADRC")
+    # the paper gives gains, not bandwidths: omega_c and omega_o are not in force there
+    bandwidth = {"omega_c", "omega_o"}
     for alias, path in ALIASES.items():
-        ref = resolve_field(scn, ctrl, alias)
-        assert ref.path == path
+        if alias in bandwidth:
+            with pytest.raises(ConfigError, match="not used by controller"):
+                resolve_field(scn, ctrl, alias)
+        else:
+            assert resolve_field(scn, ctrl, alias).path == path
+    user = load_scenario({"name": "u", "plant": PAPER_PLANT, "controllers": [
+        {"structure": "LADRC", "nlsef": {"omega_c": 2.0}, "eso": {"b0": 2.0}}]})
+    for alias in bandwidth:
+        assert resolve_field(user, user.controllers[0], alias).path == ALIASES[alias]
+    with pytest.raises(ConfigError, match="'eta'.*not used by controller 'LADRC'"):
+        resolve_field(user, user.controllers[0], "eta")
 
 
 @pytest.mark.parametrize("name", [n for n in shipped_names() if n != "paper-fig1"])
@@ -227,3 +297,13 @@ def test_fast_fields_follow_a_changed_step(paper_scenario):
     assert res.steps.tolist() == [20001, 40001] and res.n_steps is None
     with pytest.raises(ConfigError, match="one run length"):
         simulate_batch(scn, params, controller="TDE-ADRC", keep="y")
+
+
+def test_slow_path_sets_fields_of_tables_the_scenario_leaves_out(paper_scenario):
+    # paper-4.1 has no [hysteresis] table: the slow path must create it (as --set does)
+    scn = paper_scenario("paper-4.1")
+    params = {"hysteresis.gamma": [0.1, 0.2], "c": [0.7645, 0.8]}
+    for fast in (True, False):
+        res = simulate_batch(scn, params, controller="ADRC-DI", fast=fast)
+        for i in range(2):
+            _assert_same(res, i, _single(scn, "ADRC-DI", {k: v[i] for k, v in params.items()}))

@@ -95,11 +95,12 @@ def test_unknown_scenario_lists_the_shipped_ones():
     assert "not a shipped scenario" in msg and "paper-4.1" in msg
 
 
-def test_tf_plant_and_defaults():
+def test_tf_plant_same_as_state_space():
+    ref = tdeadrc.load_scenario("paper-4.1")
+    paper_adrc = ref.given()["controllers"][0]     # the paper's ADRC-DI as its file spells it
     scn = tdeadrc.load_scenario({
         "name": "tf", "plant": {"num": [2.0], "den": [1.0, 3.0, 2.0], "output_delay": 0.1},
-        "controllers": [{"structure": "ADRC-DI"}]})
-    ref = tdeadrc.load_scenario("paper-4.1")
+        "controllers": [paper_adrc]})
     a = tdeadrc.simulate(scn).metrics["itae"]
     b = tdeadrc.simulate(ref, "ADRC-DI").metrics["itae"]
     assert a == pytest.approx(b, rel=1e-6)  # a different realisation of the same plant

@@ -28,9 +28,11 @@ def test_signals_windows_and_seeded_noise():
 
 
 def _with(dist):
+    # the paper's plant and ADRC-DI (as paper-4.1 spells them)
+    paper = tdeadrc.load_scenario("paper-4.1").given()
     return tdeadrc.load_scenario({
-        "name": "d", "simulation": {"t_final": 30.0},
-        "disturbance": dist, "controllers": [{"structure": "ADRC-DI"}]})
+        "name": "d", "simulation": {"t_final": 30.0}, "plant": paper["plant"],
+        "disturbance": dist, "controllers": [paper["controllers"][0]]})
 
 
 def test_adrc_rejects_a_step_input_disturbance():

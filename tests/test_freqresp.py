@@ -46,7 +46,7 @@ def test_static_offset_matches_simulation(paper_results):
     y_end = paper_results("paper-4.1")["ADRC-DI"].y[-1]
     assert abs(1.0 - T0) > 1e-5
     assert T0 == pytest.approx(y_end, abs=1e-6)
-    tb = LinearLoop(_scn(overrides=["controllers.ADRC-DI.law.kind=\"textbook\""]), "ADRC-DI")
+    tb = LinearLoop(_scn(overrides=["controllers.ADRC-DI.law={ kind = \"textbook\" }"]), "ADRC-DI")
     assert tb.closed_loop(np.array([0.0]))[0].real == pytest.approx(1.0, abs=1e-12)
 
 
@@ -54,7 +54,7 @@ def test_integrators_of_the_controller_are_found():
     scn = _scn()
     assert LinearLoop(scn, "ADRC-DI").open_loop_poles() == (0, 0)
     assert LinearLoop(scn, "PESO-ADRC").open_loop_poles() == (0, 1)  # predictor's d̂
-    tb = _scn(overrides=["controllers.ADRC-DI.law.kind=\"textbook\""])
+    tb = _scn(overrides=["controllers.ADRC-DI.law={ kind = \"textbook\" }"])
     assert LinearLoop(tb, "ADRC-DI").open_loop_poles() == (0, 1)     # exact integral action
 
 
@@ -84,15 +84,19 @@ def test_discrete_model_approaches_continuous_at_low_frequency():
         assert np.max(np.abs(d / c - 1.0)) > np.max(np.abs(d[low] / c[low] - 1.0))
 
 
-DELAY_FREE = ["plant.output_delay=0.0", "controllers.0.structure=\"LADRC\"",
-              "controllers.1.structure=\"TDE-LADRC\"",
-              "controllers.1.tde.L=0.0", "controllers.1.tde.eta=0.01"]
+# the paper's plant without its delay, linear ADRC set by its bandwidths
+DELAY_FREE = {
+    "name": "delay-free", "plant": {"A": [[-3.0, 1.0], [-2.0, 0.0]], "B": [0.0, 2.0],
+                                    "C": [1.0, 0.0]},
+    "controllers": [
+        {"structure": "LADRC", "nlsef": {"omega_c": 2.0}, "eso": {"omega_o": 20.0, "b0": 2.5}},
+        {"structure": "TDE-LADRC", "nlsef": {"omega_c": 2.0},
+         "eso": {"omega_o": 20.0, "b0": 2.5}, "tde": {"L": 0.0, "eta": 0.01}}]}
 
 
 @pytest.mark.parametrize("ctrl", ["LADRC", "TDE-LADRC"])
 def test_to_tf_of_delay_free_loop(ctrl):
-    scn = _scn(overrides=DELAY_FREE)
-    scn = scn.model_copy(update={"controllers": scn.controllers[:2]})
+    scn = tdeadrc.load_scenario(DELAY_FREE)
     ll = LinearLoop(scn, ctrl)
     tf = ll.to_tf()
     np.testing.assert_allclose(tf(1j * W), ll.loop(W), rtol=1e-7)

@@ -183,7 +183,7 @@ def test_alternative_readings_run_and_differ():
     base = tdeadrc.load_scenario("paper-4.2")
     ref = _sim(base, "TDE-ADRC").metrics["itae"]
     for ov in ("hysteresis.placement=\"additive\"", "hysteresis.method=\"euler\"",
-               "controllers.TDE-ADRC.tde.ydd=\"eso\"", "controllers.TDE-ADRC.law.kind=\"textbook\"",
+               "controllers.TDE-ADRC.tde.ydd=\"eso\"", "controllers.TDE-ADRC.law={ kind = \"textbook\" }",
                "controllers.TDE-ADRC.tde.kind=\"classical\""):
         res = _sim(tdeadrc.load_scenario("paper-4.2", [ov]), "TDE-ADRC")
         assert res.metrics["itae"] != ref, ov

@@ -122,7 +122,9 @@ def test_cli_single_controller_with_override(capsys):
 def test_cli_bad_input(capsys, argv, needle):
     assert cli.main(argv) == 2
     err = capsys.readouterr().err.strip()
-    assert needle in err and len(err.splitlines()) == 1 and "Traceback" not in err
+    # warnings about the scenario come first, one line each (b0 = 300 breaks the paper law)
+    lines = [ln for ln in err.splitlines() if not ln.startswith("warning: ")]
+    assert needle in err and len(lines) == 1 and "Traceback" not in err
 
 
 def test_report_part(tmp_path):

@@ -111,9 +111,7 @@ class LinearModel:
 
     def _build_blocks(self) -> _Blocks:
         ctrl, scn = self.controller, self.scenario
-        b01, b02, b03, a2, a3 = ctrl.eso.gains()
-        dlt = ctrl.eso.delta
-        l = np.array([b01, b02 * dlt ** (a2 - 1.0), b03 * dlt ** (a3 - 1.0)])
+        l = np.array(ctrl.eso.linear_zone_gains())
         A_o = np.array([[-l[0], 1.0, 0.0], [-l[1], 0.0, 1.0], [-l[2], 0.0, 0.0]])
         b0 = ctrl.eso.b0
         kp, kd = ctrl.nlsef.pd_gains()
@@ -145,9 +143,11 @@ class LinearModel:
                        eso_applied=ctrl.eso.input == "applied", peso=peso,
                        Phi=np.asarray(Phi, float), Gu=np.asarray(Gu, float),
                        Gi=np.asarray(Gi, float), c=np.asarray(c, float),
-                       g=np.asarray(g, float), espo_applied=ctrl.espo.input == "applied",
+                       g=np.asarray(g, float),
+                       espo_applied=peso and ctrl.espo.input == "applied",
                        tde=ctrl.uses_tde, eta=ctrl.tde.eta if ctrl.uses_tde else 0.0,
-                       ydd_eso=ctrl.tde.ydd == "eso", tau_d=tau_d, tau_p=tau_d, tau_L=tau_L)
+                       ydd_eso=ctrl.uses_tde and ctrl.tde.ydd == "eso", tau_d=tau_d,
+                       tau_p=tau_d, tau_L=tau_L)
 
     def _plant_discrete(self) -> None:
         p = self._plant

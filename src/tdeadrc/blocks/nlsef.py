@@ -6,9 +6,10 @@ linear zone this is the PD law ``u0 = e1/h1**2 + (2 c / h1) e2``; kind ``"linear
 
 Control law:
 
-* ``"paper"`` (default): ``u_A = u0 - g0 b0DC z3``.  The paper's GA-tuned product
-  ``g0 b0DC`` equals ``1/b0`` to 1e-4, the zero-offset condition for an ESO fed ``b0 u_A``.
-* ``"textbook"``: ``u_A = (u0 - z3) / b0``.
+* ``"paper"`` (the paper's files select it): ``u_A = u0 - g0 b0DC z3``.  The paper's
+  GA-tuned product ``g0 b0DC`` equals ``1/b0`` to 1e-4, the zero-offset condition for an
+  ESO fed ``b0 u_A``.
+* ``"textbook"`` (the configuration's default): ``u_A = (u0 - z3) / b0``.
 """
 
 from __future__ import annotations

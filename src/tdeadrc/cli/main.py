@@ -1,8 +1,9 @@
 """Command-line interface: ``tdeadrc <command> ...``.
 
-Core commands live here; analysis commands register themselves through the
-``register(subparsers)`` function of the modules named in :data:`EXTENSIONS`, each of
-which adds one sub-parser whose ``func`` attribute handles it.
+Core commands live here (``list``, ``show``, ``run``, ``reproduce``); analysis commands
+register themselves through the ``register(subparsers)`` function of the modules named in
+:data:`EXTENSIONS`, each of which adds one sub-parser whose ``func`` attribute handles it.
+Warnings are printed once each, on one line (``warning: <category>: <message>``).
 """
 
 from __future__ import annotations
@@ -11,6 +12,7 @@ import argparse
 import importlib
 import json
 import sys
+import warnings
 from pathlib import Path
 
 from ..blocks.delay import DelayError
@@ -41,6 +43,14 @@ def _cmd_list(args) -> int:
     return 0
 
 
+def _cmd_show(args) -> int:
+    from ..scenario.load import load_scenario
+    from ..scenario.toml import scenario_toml
+
+    print(scenario_toml(load_scenario(args.scenario, args.overrides)), end="")
+    return 0
+
+
 def _cmd_run(args) -> int:
     from ..studies.runner import run_scenario
 
@@ -68,6 +78,11 @@ def build_parser() -> argparse.ArgumentParser:
     p = sub.add_parser("list", help="list the shipped scenarios")
     p.set_defaults(func=_cmd_list)
 
+    p = sub.add_parser("show", help="print a scenario as it will run, as TOML: every default "
+                                    "filled in, derived values marked")
+    _add_scenario_args(p)
+    p.set_defaults(func=_cmd_show)
+
     p = sub.add_parser("run", help="simulate one scenario")
     _add_scenario_args(p)
     p.add_argument("--json", action="store_true",
@@ -88,16 +103,32 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class _OneLineWarnings:
+    """Print each distinct warning once, as ``warning: <category>: <message>``."""
+
+    def __init__(self) -> None:
+        self.seen: set[str] = set()
+
+    def __call__(self, message, category, filename, lineno, file=None, line=None) -> None:
+        text = f"warning: {category.__name__}: {message}"
+        if text not in self.seen:
+            self.seen.add(text)
+            print(text, file=sys.stderr)
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tdeadrc`` console script."""
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return int(args.func(args) or 0)
-    except (ConfigError, CompileError, DelayError, UsageError, KeyError) as e:
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
-        print(f"tdeadrc {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("always", UserWarning)   # de-duplicated by the printer
+        warnings.showwarning = _OneLineWarnings()
+        try:
+            return int(args.func(args) or 0)
+        except (ConfigError, CompileError, DelayError, UsageError, KeyError) as e:
+            msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+            print(f"tdeadrc {args.command}: error: {msg}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":  # pragma: no cover

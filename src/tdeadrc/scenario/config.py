@@ -3,9 +3,22 @@
 A :class:`Scenario` is the whole experiment: simulation grid, reference, plant (with its
 realisation switches and delay schedule), hysteresis, disturbances, metric definitions and
 one or more :class:`Controller` entries.  Every interpretation choice of the paper is a
-named option here, with the default that reproduces the paper.  Unknown keys and impossible
-values are refused; :func:`format_errors` turns pydantic's report into one line per
-problem that names the key, the value and the rule.
+named option here; the paper's *values* (plant, gains, delays) are not defaults, they are
+written out in the shipped ``paper-*`` files.
+
+Defaults are neutral or derived from what a user knows about the plant (see the README,
+"TDE-ADRC on your plant"): the plant has no default realisation and no delay; ``eso.b0``
+is required; the controller and observer bandwidths ``nlsef.omega_c`` and ``eso.omega_o``
+(default ``5 ωc``) set every gain of the linear and of the nonlinear blocks, whose linear
+zones then equal the linear (bandwidth) design; the ESO's design delay defaults to the
+plant's delay (all derived in :mod:`tdeadrc.scenario.derive`).  A value given explicitly
+always wins over a derived one; a block or key the chosen structure does not use is an
+error naming the key.  Unknown keys and impossible values are refused;
+:func:`format_errors` turns pydantic's report into one line per problem that names the
+key, the value and the rule.
+
+The module is long because it is the whole schema, one model per table of a scenario file,
+kept in one place so that it reads as the reference of every field.
 """
 
 from __future__ import annotations
@@ -20,7 +33,10 @@ from pydantic import (
     NonNegativeFloat,
     NonNegativeInt,
     PositiveFloat,
+    PrivateAttr,
     ValidationError,
+    ValidationInfo,
+    field_validator,
     model_validator,
 )
 
@@ -28,14 +44,21 @@ from pydantic import (
 STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC")
 Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC"]
 
-#: the paper's plant G(s) = 2/(s²+3s+2) e^{-0.1 s} (Eq. 22)
-PAPER_A = [[-3.0, 1.0], [-2.0, 0.0]]
-PAPER_B = [0.0, 2.0]
-PAPER_C = [1.0, 0.0]
-
-
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+
+
+def _not_for(kind_field: str, kinds: tuple[str, ...], what: str):
+    """A field validator refusing a value when ``kind_field`` is one of ``kinds``."""
+
+    def check(cls, v: Any, info: ValidationInfo) -> Any:
+        kind = info.data.get(kind_field)
+        if v is not None and kind in kinds:
+            raise ValueError(f"{info.field_name} is not used by {what} {kind_field} = "
+                             f"{kind!r}; remove it (or choose another {kind_field})")
+        return v
+
+    return check
 
 
 class Simulation(_Model):
@@ -88,14 +111,29 @@ class Reference(_Model):
 
 
 class PlantModel(_Model):
-    """A realisation given either as state space (A, B, C[, D]) or transfer function."""
+    """A realisation given either as state space (A, B, C[, D]) or transfer function.
+
+    ``D`` belongs to the state-space form only (and must be 0: plants are strictly
+    proper); it is 0 when not given.
+    """
 
     A: list[list[float]] | None = None
     B: list[float] | None = None
     C: list[float] | None = None
-    D: float = 0.0
     num: list[float] | None = None
     den: list[float] | None = None
+    D: float | None = None
+
+    @field_validator("D")
+    @classmethod
+    def _d_state_space_only(cls, v: float | None, info: ValidationInfo) -> float | None:
+        if v is not None and (info.data.get("num") is not None
+                              or info.data.get("den") is not None):
+            raise ValueError("D belongs to a state-space model (A, B, C, D) and is not used "
+                             "with num/den; remove it")
+        if v is None and info.data.get("A") is not None:
+            return 0.0
+        return v
 
     @model_validator(mode="after")
     def _one_form(self) -> "PlantModel":
@@ -116,8 +154,8 @@ class PlantModel(_Model):
         from ..plants.lti import LTIPlant
 
         if self.A is not None:
-            return LTIPlant.from_ss(self.A, self.B, self.C, self.D, input_delay, output_delay,
-                                    field)
+            return LTIPlant.from_ss(self.A, self.B, self.C, self.D or 0.0, input_delay,
+                                    output_delay, field)
         return LTIPlant.from_tf(self.num, self.den, input_delay, output_delay, field)
 
 
@@ -149,19 +187,12 @@ class DelayChange(_Model):
 
 
 class Plant(PlantModel):
-    """The controlled plant; the paper's G(s) = 2/(s²+3s+2) with a 0.1 s output delay by default."""
+    """The controlled plant: a realisation (required, no default) and its delays [s]."""
 
-    input_delay: NonNegativeFloat = 0.0
-    output_delay: NonNegativeFloat = 0.1
+    input_delay: NonNegativeFloat = Field(0.0, description="transport delay at the input [s]")
+    output_delay: NonNegativeFloat = Field(0.0, description="transport delay at the output [s]")
     switches: list[Switch] = []
     delay_schedule: list[DelayChange] = []
-
-    @model_validator(mode="before")
-    @classmethod
-    def _paper_default(cls, data: Any) -> Any:
-        if isinstance(data, dict) and not any(k in data for k in ("A", "B", "C", "num", "den")):
-            data = {**data, "A": PAPER_A, "B": PAPER_B, "C": PAPER_C}
-        return data
 
 
 class Hysteresis(_Model):
@@ -206,31 +237,50 @@ class Disturbances(_Model):
 
 
 class TD(_Model):
-    kind: Literal["han", "none"] = "han"
-    r0: PositiveFloat = 100.0
-    h0: PositiveFloat = 0.1
+    """Tracking differentiator (Eq. 6); ``kind = "none"`` passes the reference through.
+
+    For ``kind = "han"``: ``h0`` defaults to ``1/ωc`` (the reference is smoothed at the
+    controller bandwidth, linear zone ``1/(h0 s + 1)²``) and ``r0`` to
+    ``10·|A|/h0²`` (linear for errors up to ten reference amplitudes ``A``).
+    """
+
+    kind: Literal["han", "none"] = "none"
+    r0: PositiveFloat | None = Field(None, description="speed factor (acceleration bound)")
+    h0: PositiveFloat | None = Field(None, description="filter factor [s]")
+
+    _unused = field_validator("r0", "h0")(classmethod(_not_for("kind", ("none",), "td")))
 
 
 class NLSEF(_Model):
-    """State error feedback: fhan (paper) or a linear PD (linear ADRC)."""
+    """State error feedback: fhan (Eq. 8) or a linear PD (linear ADRC).
+
+    Set from the controller bandwidth ``omega_c`` (ωc, rad/s), the gains follow so that the
+    feedback is the critically damped PD ``u0 = s (ωc² e1 + 2 ωc e2)``, where ``s = 1``
+    for the textbook law (``u0`` is an acceleration) and ``s = 1/b0`` for the paper's law
+    (``u0`` is a control): fhan ``h1 = 1/(ωc √s)``, ``c = √s`` (its linear zone is
+    ``kp = 1/h1²``, ``kd = 2c/h1``), ``r = 10·|A|/h1²`` (linear for errors up to ten
+    reference amplitudes); linear ``kp = s ωc²``, ``kd = 2 s ωc``.  Explicit values win;
+    ``h1``, ``kp`` or ``kd`` that contradict a given ``omega_c`` are refused.
+    """
 
     kind: Literal["fhan", "linear"] = "fhan"
-    c: PositiveFloat = 0.7645
-    h1: PositiveFloat = 1.0831
-    r: PositiveFloat = 56.0350
-    kp: float | None = None
-    kd: float | None = None
-    omega_c: PositiveFloat | None = Field(None, description="linear: kp = ωc², kd = 2ωc")
+    c: PositiveFloat | None = Field(None, description="fhan damping factor")
+    h1: PositiveFloat | None = Field(None, description="fhan precision factor [s]")
+    r: PositiveFloat | None = Field(None, description="fhan gain (bound on |u0|)")
+    kp: float | None = Field(None, description="linear: proportional gain")
+    kd: float | None = Field(None, description="linear: derivative gain")
+    omega_c: PositiveFloat | None = Field(None, description="controller bandwidth ωc [rad/s]")
+
+    _unused_fhan = field_validator("c", "h1", "r")(
+        classmethod(_not_for("kind", ("linear",), "nlsef")))
+    _unused_linear = field_validator("kp", "kd")(
+        classmethod(_not_for("kind", ("fhan",), "nlsef")))
 
     def pd_gains(self) -> tuple[float, float]:
         """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1)."""
         if self.kind == "fhan":
             return 1.0 / self.h1**2, 2.0 * self.c / self.h1
-        if self.kp is not None and self.kd is not None:
-            return self.kp, self.kd
-        if self.omega_c is not None:
-            return self.omega_c**2, 2.0 * self.omega_c
-        return 1.0 / self.h1**2, 2.0 * self.c / self.h1
+        return self.kp, self.kd
 
     @model_validator(mode="after")
     def _pair(self) -> "NLSEF":
@@ -240,42 +290,69 @@ class NLSEF(_Model):
 
 
 class ESO(_Model):
-    """Extended state observer with delayed input (Eq. 9)."""
+    """Extended state observer with delayed input (Eq. 9).
+
+    ``b0`` (the input gain of ``ÿ = f + b0 u``) is required.  The gains follow from the
+    observer bandwidth ``omega_o`` (ωo, rad/s; default ``5 ωc``), all observer poles at
+    ``−ωo``: linear ``β = (3ωo, 3ωo², ωo³)``; nonlinear ``β01 = 3ωo``,
+    ``β02 = 3ωo² δ^(1−a2)``, ``β03 = ωo³ δ^(1−a3)``, so that inside fal's linear zone
+    ``|e| ≤ δ`` the nonlinear observer is the linear one.  ``delta`` defaults to 1 % of the
+    reference amplitude, ``a2, a3`` to Han's 0.5, 0.25 and ``design_delay`` to the plant's
+    delay (input + output).  Explicit gains win; gains that contradict a given
+    ``omega_o`` are refused.
+    """
 
     kind: Literal["nonlinear", "linear"] = "nonlinear"
-    beta01: PositiveFloat = 100.0
-    beta02: PositiveFloat = 300.0
-    beta03: PositiveFloat = 1000.0
-    a2: Annotated[float, Field(gt=0.0, le=1.0)] = 0.5
-    a3: Annotated[float, Field(gt=0.0, le=1.0)] = 0.25
-    delta: PositiveFloat = 0.01
-    omega_o: PositiveFloat | None = Field(None, description="linear: β = (3ωo, 3ωo², ωo³)")
-    b0: PositiveFloat = 3.1303
-    design_delay: NonNegativeFloat = Field(0.1, description="τd fed to the ESO [s]")
+    beta01: PositiveFloat | None = None
+    beta02: PositiveFloat | None = None
+    beta03: PositiveFloat | None = None
+    a2: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
+    a3: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
+    delta: PositiveFloat | None = Field(None, description="fal linear-zone half-width")
+    omega_o: PositiveFloat | None = Field(None, description="observer bandwidth ωo [rad/s]")
+    b0: PositiveFloat | None = Field(None, description="input gain estimate (required)")
+    design_delay: NonNegativeFloat | None = Field(None, description="τd fed to the ESO [s]; "
+                                                                    "default: the plant's delay")
     input: Literal["u_A", "applied"] = "u_A"
+
+    _unused = field_validator("a2", "a3", "delta")(
+        classmethod(_not_for("kind", ("linear",), "eso")))
 
     def gains(self) -> tuple[float, float, float, float, float]:
         """``(β01, β02, β03, a2, a3)`` in force (linear ESO: fal exponents 1)."""
         if self.kind == "linear":
-            from ..blocks.eso import linear_eso_gains
-
-            b = linear_eso_gains(self.omega_o) if self.omega_o else (
-                self.beta01, self.beta02, self.beta03)
-            return b[0], b[1], b[2], 1.0, 1.0
+            return self.beta01, self.beta02, self.beta03, 1.0, 1.0
         return self.beta01, self.beta02, self.beta03, self.a2, self.a3
+
+    def linear_zone_gains(self) -> tuple[float, float, float]:
+        """``(l1, l2, l3) = (β01, β02 δ^(a2−1), β03 δ^(a3−1))``: the gains inside fal's
+        linear zone (the linear ESO's own gains)."""
+        b1, b2, b3, a2, a3 = self.gains()
+        if self.kind == "linear":
+            return b1, b2, b3
+        return b1, b2 * self.delta ** (a2 - 1.0), b3 * self.delta ** (a3 - 1.0)
 
 
 class Law(_Model):
-    kind: Literal["paper", "textbook"] = "paper"
-    g0: float = 0.3097
-    b0dc: float = 1.0314
+    """Control law ``u_A``: ``"textbook"`` ``(u0 − z3)/b0`` or ``"paper"``
+    ``u0 − g0·b0DC·z3``.
+
+    For ``"paper"``, ``b0dc`` defaults to 1 and ``g0`` to ``1/(b0·b0dc)``.
+    """
+
+    kind: Literal["paper", "textbook"] = "textbook"
+    g0: float | None = None
+    b0dc: float | None = None
+
+    _unused = field_validator("g0", "b0dc")(
+        classmethod(_not_for("kind", ("textbook",), "law")))
 
 
 class ESPO(_Model):
-    """Predictor observer of PESO-ADRC (Eqs. 12-13)."""
+    """Predictor observer of PESO-ADRC (Eqs. 12-13); ``omega_e`` defaults to ``ωo/5``."""
 
     kind: Literal["model", "model_free"] = "model"
-    omega_e: PositiveFloat = 3.0
+    omega_e: PositiveFloat | None = Field(None, description="predictor bandwidth [rad/s]")
     input: Literal["u_P", "applied"] = "u_P"
     discretization: Literal["zoh", "euler"] = "zoh"
     model: PlantModel | None = Field(None, description="nominal model; default: the plant's "
@@ -283,9 +360,16 @@ class ESPO(_Model):
 
 
 class TDE(_Model):
+    """Time-delay estimation (Eqs. 15-20).
+
+    ``L`` defaults to one step ``dt``; ``eta`` to 0 for the paper's law (the ``η ÿ`` term
+    feeds the measured acceleration back through the plant delay; see the README) and to
+    ``1/b0`` for classical time-delay control.
+    """
+
     kind: Literal["paper", "classical"] = "paper"
-    eta: NonNegativeFloat = 0.001
-    L: NonNegativeFloat = Field(0.001, description="estimation delay [s]")
+    eta: NonNegativeFloat | None = None
+    L: NonNegativeFloat | None = Field(None, description="estimation delay [s]")
     ydd: Literal["measured", "eso"] = "measured"
 
 
@@ -301,13 +385,18 @@ class Saturation(_Model):
         return self
 
 
-_LINEAR_DEFAULTS = {"td": {"kind": "none"}, "nlsef": {"kind": "linear", "omega_c": 2.0},
-                    "eso": {"kind": "linear", "omega_o": 20.0, "design_delay": 0.0},
-                    "law": {"kind": "textbook"}}
+_LINEAR_DEFAULTS = {"nlsef": {"kind": "linear"}, "eso": {"kind": "linear"}}
 
 
 class Controller(_Model):
-    """One controller of a scenario; ``structure`` picks the blocks, the rest sets them."""
+    """One controller of a scenario; ``structure`` picks the blocks, the rest sets them.
+
+    Every structure uses ``td``, ``nlsef``, ``eso``, ``law`` and ``saturation``; only the
+    PESO structures use ``espo`` and only the TDE structures ``tde``: giving one of these
+    to a structure without it is an error.  LADRC and TDE-LADRC default to the linear
+    NLSEF and ESO.  The values a scenario leaves out are filled in by
+    :func:`tdeadrc.scenario.derive.resolve_controllers` when the scenario is validated.
+    """
 
     name: str = ""
     structure: Structure
@@ -315,9 +404,12 @@ class Controller(_Model):
     nlsef: NLSEF = NLSEF()
     eso: ESO = ESO()
     law: Law = Law()
-    espo: ESPO = ESPO()
-    tde: TDE = TDE()
+    espo: ESPO | None = None
+    tde: TDE | None = None
     saturation: Saturation = Saturation()
+
+    # derived values: "block.field" -> (formula, dotted sources); filled by resolve_controllers
+    _derived: dict[str, tuple[str, tuple[str, ...]]] = PrivateAttr(default_factory=dict)
 
     @model_validator(mode="before")
     @classmethod
@@ -329,6 +421,24 @@ class Controller(_Model):
                 if isinstance(given, dict):
                     data[block] = {**defaults, **given}
         return data
+
+    @field_validator("espo")
+    @classmethod
+    def _espo_used(cls, v: ESPO | None, info: ValidationInfo) -> ESPO | None:
+        s = info.data.get("structure")
+        if v is not None and s is not None and "PESO" not in s:
+            raise ValueError(f"predictor (ESPO) settings given for structure {s}, which has "
+                             "no predictor (only PESO-ADRC and TDE-PESO-ADRC use espo)")
+        return v
+
+    @field_validator("tde")
+    @classmethod
+    def _tde_used(cls, v: TDE | None, info: ValidationInfo) -> TDE | None:
+        s = info.data.get("structure")
+        if v is not None and s is not None and not s.startswith("TDE"):
+            raise ValueError(f"TDE settings given for structure {s}, which has no time-delay "
+                             "estimation (only the TDE-* structures use tde)")
+        return v
 
     @model_validator(mode="after")
     def _name(self) -> "Controller":
@@ -343,6 +453,14 @@ class Controller(_Model):
     @property
     def uses_tde(self) -> bool:
         return self.structure.startswith("TDE")
+
+    def derived(self) -> dict[str, tuple[str, tuple[str, ...]]]:
+        """Values filled in from others: ``"block.field" -> (formula, sources)``.
+
+        ``sources`` are dotted paths, relative to the controller (``nlsef.omega_c``) or to
+        the scenario (``plant.output_delay``), that the value was computed from.
+        """
+        return dict(self._derived)
 
 
 class Metrics(_Model):
@@ -392,7 +510,7 @@ class Scenario(_Model):
     experiment: str | None = Field(None, description="paper section this reproduces, e.g. 4.1")
     simulation: Simulation = Simulation()
     reference: Reference = Reference()
-    plant: Plant = Plant()
+    plant: Plant
     hysteresis: Hysteresis = Hysteresis()
     disturbance: Disturbances = Disturbances()
     metrics: Metrics = Metrics()
@@ -417,7 +535,21 @@ class Scenario(_Model):
                 if cname not in names:
                     raise ValueError(f"sweep.per_controller: no controller named {cname!r} "
                                      f"(have {names})")
+        from .derive import resolve_controllers
+
+        problems = resolve_controllers(self)
+        if problems:
+            raise ValueError("\n  ".join(problems))
         return self
+
+    def given(self) -> dict:
+        """The scenario as given: only the values set explicitly, none filled in.
+
+        Validating this mapping again gives this scenario; changing a value in it (as
+        :func:`tdeadrc.scenario.load.with_values` and the batch runner do) derives every
+        dependent default again.  :meth:`model_dump` has every value filled in.
+        """
+        return self.model_dump(exclude_unset=True)
 
     def controller(self, name: str) -> Controller:
         """The controller called ``name`` (a clear error lists the ones there are)."""
@@ -479,10 +611,16 @@ def format_errors(err: ValidationError, source: str = "") -> str:
         key = _loc(loc) or "(top level)"
         value = e.get("input")
         msg = e["msg"]
+        if e["type"] == "value_error":
+            msg = str(e.get("ctx", {}).get("error", msg))
         if e["type"] == "extra_forbidden":
             lines.append(f"{key}: unknown key (value {value!r})")
         elif e["type"] == "missing":
             lines.append(f"{key}: required key is missing")
+        elif e["type"] == "value_error" and (key == "(top level)" or
+                                             isinstance(value, (dict, list))):
+            # a rule about a whole table: its message names the keys itself
+            lines.append(msg if key == "(top level)" else f"{key}: {msg}")
         else:
             if isinstance(value, dict):
                 shown = "{...}"
@@ -495,15 +633,23 @@ def format_errors(err: ValidationError, source: str = "") -> str:
     return head + "\n  " + "\n  ".join(lines)
 
 
-def validate_scenario(data: dict, source: str = "") -> Scenario | HysteresisLoop:
+def validate_scenario(data: dict, source: str = "", warn: bool = True
+                      ) -> Scenario | HysteresisLoop:
     """Validate a raw mapping, raising :class:`ConfigError` with readable messages.
 
     A mapping with ``kind = "hysteresis-loop"`` validates as :class:`HysteresisLoop`,
-    anything else as :class:`Scenario`.
+    anything else as :class:`Scenario`.  With ``warn``, the checks of
+    :mod:`tdeadrc.scenario.checks` issue their warnings (see
+    :class:`~tdeadrc.scenario.checks.TdeadrcWarning`).
     """
     try:
         if isinstance(data, dict) and data.get("kind") == "hysteresis-loop":
             return HysteresisLoop.model_validate(data)
-        return Scenario.model_validate(data)
+        scn = Scenario.model_validate(data)
     except ValidationError as e:
         raise ConfigError(format_errors(e, source)) from None
+    if warn:
+        from .checks import issue_warnings
+
+        issue_warnings(scn, stacklevel=3)
+    return scn

@@ -148,6 +148,11 @@ def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:
             numeric, integer = _annotation_numeric(node, key)
             keys.append(key)
             node = getattr(node, key)
+            if node is None and keys[:1] == ["controllers"]:
+                c = scn.controllers[keys[1]]
+                raise ConfigError(f"field {name!r} ({path}): not used by controller "
+                                  f"{c.name!r} (structure {c.structure}, as configured); "
+                                  "a field can be varied only where it is in force")
         elif isinstance(node, (list, tuple)):
             i = _list_index(list(node), key, name)
             keys.append(i)
@@ -179,12 +184,15 @@ def set_raw(data: dict, keys: tuple, value: Any) -> dict:
     """A copy of the raw mapping ``data`` with ``keys`` set to ``value``.
 
     Only the containers along the path are copied, so preparing thousands of variants
-    of one scenario costs little; ``data`` itself is not modified.
+    of one scenario costs little; ``data`` itself is not modified.  A table missing from
+    ``data`` (a scenario as given leaves out the tables it takes as they are) is created.
     """
     root = dict(data)
     node: Any = root
     for i, key in enumerate(keys[:-1]):
-        child = node[key]
+        child = node.get(key) if isinstance(node, dict) else node[key]
+        if child is None:
+            child = {}
         child = dict(child) if isinstance(child, dict) else list(child)
         node[key] = child
         node = child

@@ -154,13 +154,16 @@ def describe_shipped() -> list[tuple[str, str]]:
     return out
 
 
-def with_values(scn: Scenario, assignments: dict[str, Any]) -> Scenario:
+def with_values(scn: Scenario, assignments: dict[str, Any], warn: bool = False) -> Scenario:
     """A copy of ``scn`` with dotted-path fields set (validated like a file).
 
     ``assignments`` maps paths as accepted by :func:`set_path`
-    (``"plant.output_delay"``, ``"controllers.TDE-ADRC.tde.eta"``) to values.
+    (``"plant.output_delay"``, ``"controllers.TDE-ADRC.tde.eta"``) to values.  The fields
+    are set in the scenario *as given* (:meth:`Scenario.given`), so every default derived
+    from a changed field is derived again (a derived ``eso.design_delay`` follows a changed
+    plant delay; an explicit one stays).  ``warn`` issues the checks' warnings.
     """
-    data = scn.model_dump(mode="python")
+    data = scn.given()
     for path, value in assignments.items():
         set_path(data, path, value)
-    return validate_scenario(data, scn.name)
+    return validate_scenario(data, scn.name, warn=warn)

@@ -36,7 +36,7 @@ from ..scenario.config import (
 )
 from ..scenario.fields import FieldRef, set_raw
 from . import loop
-from .build import CompiledRun, CompileError, compile_run
+from .build import CompiledRun, CompileError, compile_run, eso_delta, unset
 from .metrics import NM
 
 #: positions of the deduplicated arrays in the index matrix (kernel_args order, then windows)
@@ -52,15 +52,15 @@ def _arrays_of(run: CompiledRun) -> tuple[np.ndarray, ...]:
 # ---- fast path ---------------------------------------------------------------------------
 
 def _pack_td(m: TD, fp, ip, ctx) -> None:
-    fp[loop.F_R0] = m.r0
-    fp[loop.F_H0] = m.h0
+    fp[loop.F_R0] = unset(m.r0)
+    fp[loop.F_H0] = unset(m.h0)
 
 
 def _pack_nlsef(m: NLSEF, fp, ip, ctx) -> None:
     kp, kd = m.pd_gains()
-    fp[loop.F_C] = m.c
-    fp[loop.F_R] = m.r
-    fp[loop.F_H1] = m.h1
+    fp[loop.F_C] = unset(m.c)
+    fp[loop.F_R] = unset(m.r)
+    fp[loop.F_H1] = unset(m.h1)
     fp[loop.F_KP] = kp
     fp[loop.F_KD] = kd
 
@@ -69,7 +69,7 @@ def _pack_eso(m: ESO, fp, ip, ctx) -> None:
     b01, b02, b03, a2, a3 = m.gains()
     fp[loop.F_B01], fp[loop.F_B02], fp[loop.F_B03] = b01, b02, b03
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
-    fp[loop.F_DELTA] = m.delta
+    fp[loop.F_DELTA] = eso_delta(m)
     fp[loop.F_B0] = m.b0
     nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
     ip[loop.I_ND] = nd
@@ -77,13 +77,13 @@ def _pack_eso(m: ESO, fp, ip, ctx) -> None:
 
 
 def _pack_law(m: Law, fp, ip, ctx) -> None:
-    fp[loop.F_G0] = m.g0
-    fp[loop.F_B0DC] = m.b0dc
+    fp[loop.F_G0] = unset(m.g0)
+    fp[loop.F_B0DC] = unset(m.b0dc)
 
 
 def _pack_tde(m: TDE, fp, ip, ctx) -> None:
-    fp[loop.F_ETA] = m.eta
     if ctx.uses_tde:
+        fp[loop.F_ETA] = m.eta
         nL = delay_samples(m.L, ctx.dt, "tde.L", ctx.rounding)
         if m.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
@@ -113,9 +113,9 @@ def _pack_sim(m: Simulation, fp, ip, ctx) -> None:
 #: block → (model class, packer, fields the packer may take from a changed block)
 _FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
     ("td",): (TD, _pack_td, ("r0", "h0")),
-    ("nlsef",): (NLSEF, _pack_nlsef, ("c", "h1", "r", "kp", "kd", "omega_c")),
-    ("eso",): (ESO, _pack_eso, ("beta01", "beta02", "beta03", "a2", "a3", "delta", "omega_o",
-                                "b0", "design_delay")),
+    ("nlsef",): (NLSEF, _pack_nlsef, ("c", "h1", "r", "kp", "kd")),
+    ("eso",): (ESO, _pack_eso, ("beta01", "beta02", "beta03", "a2", "a3", "delta", "b0",
+                                "design_delay")),
     ("law",): (Law, _pack_law, ("g0", "b0dc")),
     ("tde",): (TDE, _pack_tde, ("eta", "L")),
     ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max")),
@@ -125,7 +125,9 @@ _FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
 }
 
 #: dotted paths the fast path patches directly (controller blocks relative to the
-#: controller under study); any other numeric field takes the slow path
+#: controller under study); any other numeric field takes the slow path, and so do these
+#: when the controller derives a value from them, or derived them (the bandwidths
+#: ``omega_c``, ``omega_o`` only set other gains, so they always take the slow path)
 FAST_FIELDS: tuple[str, ...] = tuple(".".join(b + (f,)) for b, (_, _, fs) in _FAST_BLOCKS.items()
                                      for f in fs)
 
@@ -134,6 +136,10 @@ def _fast_block(ref: FieldRef, ctrl: Controller) -> tuple[str, ...] | None:
     """The block the fast path patches for ``ref``, or ``None`` if it needs the slow path."""
     if ref.controller_block is not None:
         block, name = ref.controller_block
+        derived = ctrl.derived()
+        if f"{block}.{name}" in derived or any(f"{block}.{name}" in src for _, src in
+                                               derived.values()):
+            return None          # derived, or other defaults follow it: validate it all
         if ctrl.uses_predictor and ctrl.espo.kind == "model_free" and (block, name) == (
                 "eso", "b0"):
             return None          # the model-free predictor's matrices depend on b0
@@ -277,7 +283,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     fast_keys = [(_fast_block(r, ctrl) if fast else None) for r in refs]
     slow_cols = [j for j, k in enumerate(fast_keys) if k is None]
     fast_cols = [j for j, k in enumerate(fast_keys) if k is not None]
-    raw = scn.model_dump() if slow_cols else None
+    raw = scn.given() if slow_cols else None
     # blocks touched by the fast columns, each with the columns that set its fields
     blocks: dict[tuple[str, ...], list[int]] = {}
     for j in fast_cols:
@@ -307,7 +313,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
                     data = raw
                     for j in slow_cols:
                         data = set_raw(data, refs[j].keys, _coerce(refs[j], row[j]))
-                    s_i = validate_scenario(data, "")
+                    s_i = validate_scenario(data, "", warn=False)
                     c_i = s_i.controllers[ci]
                     run = compile_run(s_i, c_i)
                 else:

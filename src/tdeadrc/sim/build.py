@@ -29,6 +29,11 @@ class CompileError(ValueError):
     """The configuration is valid on its own but cannot be simulated as given."""
 
 
+def unset(x: float | None) -> float:
+    """A setting the controller does not use (``None``) as the placeholder 0 of ``fp``."""
+    return 0.0 if x is None else x
+
+
 @dataclass
 class CompiledRun:
     """Everything :func:`tdeadrc.sim.loop.run_loop` needs for one (scenario, controller) pair."""
@@ -54,6 +59,12 @@ class CompiledRun:
         p, q = self.plant, self.predictor
         return (self.fp, self.ip, p.start, p.Ad, p.Bd, p.Ed, p.C, p.n_in, p.n_out,
                 q.Phi, q.Gu, q.Gi, q.c, q.g, self.ref, self.d_in, self.d_out)
+
+
+def eso_delta(eso) -> float:
+    """fal's linear-zone width in ``fp`` (1 for the linear ESO, whose fal exponents are 1
+    so that fal(e) = e whatever the width)."""
+    return 1.0 if eso.delta is None else eso.delta
 
 
 def time_grid(scn: Scenario) -> np.ndarray:
@@ -163,20 +174,20 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     b01, b02, b03, a2, a3 = ctrl.eso.gains()
     kp, kd = ctrl.nlsef.pd_gains()
     fp[loop.F_DT] = dt
-    fp[loop.F_R0] = ctrl.td.r0
-    fp[loop.F_H0] = ctrl.td.h0
-    fp[loop.F_C] = ctrl.nlsef.c
-    fp[loop.F_R] = ctrl.nlsef.r
-    fp[loop.F_H1] = ctrl.nlsef.h1
+    fp[loop.F_R0] = unset(ctrl.td.r0)
+    fp[loop.F_H0] = unset(ctrl.td.h0)
+    fp[loop.F_C] = unset(ctrl.nlsef.c)
+    fp[loop.F_R] = unset(ctrl.nlsef.r)
+    fp[loop.F_H1] = unset(ctrl.nlsef.h1)
     fp[loop.F_KP] = kp
     fp[loop.F_KD] = kd
     fp[loop.F_B01], fp[loop.F_B02], fp[loop.F_B03] = b01, b02, b03
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
-    fp[loop.F_DELTA] = ctrl.eso.delta
+    fp[loop.F_DELTA] = eso_delta(ctrl.eso)
     fp[loop.F_B0] = ctrl.eso.b0
-    fp[loop.F_G0] = ctrl.law.g0
-    fp[loop.F_B0DC] = ctrl.law.b0dc
-    fp[loop.F_ETA] = ctrl.tde.eta
+    fp[loop.F_G0] = unset(ctrl.law.g0)
+    fp[loop.F_B0DC] = unset(ctrl.law.b0dc)
+    fp[loop.F_ETA] = ctrl.tde.eta if ctrl.uses_tde else 0.0
     fp[loop.F_GAMMA], fp[loop.F_ALPHA], fp[loop.F_BETA] = hy.gamma, hy.alpha, hy.beta
     fp[loop.F_UMIN] = ctrl.saturation.u_min
     fp[loop.F_UMAX] = ctrl.saturation.u_max
@@ -192,8 +203,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     ip[loop.I_LAW] = nlsef_mod.LAW_PAPER if ctrl.law.kind == "paper" else nlsef_mod.LAW_TEXTBOOK
     ip[loop.I_ESO_IN] = eso_mod.INPUT_UA if ctrl.eso.input == "u_A" else eso_mod.INPUT_APPLIED
     ip[loop.I_PESO] = int(ctrl.uses_predictor)
-    ip[loop.I_ESPO_IN] = espo_mod.INPUT_UP if ctrl.espo.input == "u_P" else \
-        espo_mod.INPUT_APPLIED
+    ip[loop.I_ESPO_IN] = (espo_mod.INPUT_APPLIED if ctrl.uses_predictor and
+                          ctrl.espo.input == "applied" else espo_mod.INPUT_UP)
     ip[loop.I_NP] = nd
     if ctrl.uses_tde:
         nL = delay_samples(ctrl.tde.L, dt, "tde.L", rnd)
@@ -202,7 +213,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
                                "recursive and needs L >= one step")
         ip[loop.I_NL] = nL
         ip[loop.I_TDE] = tde_mod.PAPER if ctrl.tde.kind == "paper" else tde_mod.CLASSICAL
-    ip[loop.I_YDD] = tde_mod.YDD_MEASURED if ctrl.tde.ydd == "measured" else tde_mod.YDD_ESO
+    ip[loop.I_YDD] = (tde_mod.YDD_ESO if ctrl.uses_tde and ctrl.tde.ydd == "eso" else
+                      tde_mod.YDD_MEASURED)
     ip[loop.I_HYST] = (loop.H_OFF if not hy.enabled else
                        {"series": loop.H_SERIES, "additive": loop.H_ADDITIVE,
                         "state": loop.H_STATE}[hy.placement])

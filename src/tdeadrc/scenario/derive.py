@@ -1,0 +1,264 @@
+"""Derived defaults: every value a controller leaves out, computed from what is given.
+
+A user sets a controller from what is known about the plant: the input gain ``eso.b0``,
+the controller bandwidth ``nlsef.omega_c`` and the observer bandwidth ``eso.omega_o``
+(default ``5 ωc``), and possibly the design delay.  :func:`resolve_controllers` fills in
+the rest when a :class:`~tdeadrc.scenario.config.Scenario` is validated, so that the
+nonlinear blocks in their linear zones are exactly the linear (bandwidth) design; the
+README's "TDE-ADRC on your plant" is the user's side of the same rules.  A value given
+explicitly always wins; a gain that contradicts a given bandwidth is refused.  Filled
+values are not marked as given (:meth:`~tdeadrc.scenario.config.Scenario.given` leaves
+them out), and each derived one is recorded with its formula and sources
+(:meth:`~tdeadrc.scenario.config.Controller.derived`), so that a changed source derives it
+again and the batch runner knows which fields others follow.
+"""
+
+from __future__ import annotations
+
+import math
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+from pydantic import BaseModel
+
+from ..blocks.eso import linear_eso_gains
+from .config import ESPO, TDE, Controller
+
+if TYPE_CHECKING:
+    from .config import Scenario
+
+#: ``eso.omega_o = OMEGA_O_PER_OMEGA_C · nlsef.omega_c`` when no observer bandwidth is given
+OMEGA_O_PER_OMEGA_C = 5.0
+#: ``espo.omega_e = ωo / OMEGA_O_PER_OMEGA_E`` when the predictor bandwidth is not given
+OMEGA_O_PER_OMEGA_E = 5.0
+#: the fhan blocks (NLSEF, TD) stay linear for errors up to this many reference amplitudes
+LINEAR_ZONE_STEPS = 10.0
+#: the ESO's fal linear zone δ as a fraction of the reference amplitude
+DELTA_PER_AMPLITUDE = 0.01
+
+
+def _fill(model: BaseModel, name: str, value: Any) -> None:
+    """Set a derived or default value without marking the field as given by the user.
+
+    The field stays out of ``model_fields_set``, so ``model_dump(exclude_unset=True)``
+    (:meth:`Scenario.given`) returns exactly what was given and a changed source is
+    derived again when the scenario is re-validated.
+    """
+    model.__dict__[name] = value
+
+
+def _sources(ctrl: Controller, *paths: str) -> tuple[str, ...]:
+    """``paths`` and, for those that are themselves derived, their sources (transitively)."""
+    out: list[str] = []
+    for p in paths:
+        if p not in out:
+            out.append(p)
+        for q in ctrl._derived.get(p, ("", ()))[1]:
+            if q not in out:
+                out.append(q)
+    return tuple(out)
+
+
+def _b0_hint(scn: "Scenario", ctrl: Controller) -> str:
+    """For an LTI plant: what its Markov parameters suggest for b0 (README recipe)."""
+    try:
+        p = scn.plant.lti(field="plant")
+    except Exception:  # the plant's own error is reported where it is compiled
+        return ""
+    scale = max(1.0, float(np.abs(p.A).max()), float(np.abs(p.B).max()),
+                float(np.abs(p.C).max()))
+    cb = float(p.C @ p.B)
+    cab = float(p.C @ p.A @ p.B)
+    tol = 1e-12 * scale**3
+    if abs(cb) > tol:
+        return (f"; the plant has relative degree 1 (C·B = {cb:.6g}): for K/(Ts+1)·e^(-τs) "
+                "use b0 = 2K/(Tτ) and eso.design_delay = τ/2 (README, 'TDE-ADRC on your "
+                "plant')")
+    if abs(cab) > tol:
+        tde = (f"; TDE structures with the paper's TDE law: 2·C·A·B = {2 * cab:.6g}"
+               if ctrl.uses_tde else "")
+        return f"; for this plant (relative degree 2) C·A·B = {cab:.6g}{tde}"
+    return ("; the plant has relative degree 3 or more: reduce it to a second-order model "
+            "plus delay (README, 'TDE-ADRC on your plant')")
+
+
+def resolve_controllers(scn: "Scenario") -> list[str]:
+    """Fill every value a controller of ``scn`` leaves out; return the problems found.
+
+    Derived defaults (documented in the README, "TDE-ADRC on your plant"), with ``A`` the
+    reference amplitude and ``s`` the law's scale (1 textbook, ``1/b0`` paper):
+
+    ============== =========================================================
+    law (paper)    ``b0dc = 1``, ``g0 = 1/(b0·b0dc)``
+    nlsef fhan     ``h1 = 1/(ωc √s)``, ``c = √s``, ``r = 10·|A|/h1²``
+    nlsef linear   ``kp = s ωc²``, ``kd = 2 s ωc``
+    eso            ``ωo = 5 ωc``; nonlinear ``β01 = 3ωo``, ``β02 = 3ωo² δ^(1−a2)``,
+                   ``β03 = ωo³ δ^(1−a3)``, ``δ = |A|/100``, ``a2 = 0.5``, ``a3 = 0.25``;
+                   linear ``β = (3ωo, 3ωo², ωo³)``;
+                   ``design_delay = plant.input_delay + plant.output_delay``
+    td han         ``h0 = 1/ωc``, ``r0 = 10·|A|/h0²``
+    espo           ``ωe = ωo/5`` (``ωo = β01/3`` when only the gains are given)
+    tde            ``L = dt``; ``η = 0`` (paper law) or ``1/b0`` (classical)
+    ============== =========================================================
+
+    Values are filled in without marking them as given (:meth:`Scenario.given` leaves
+    them out), and each derived one is recorded in :meth:`Controller.derived`.
+    """
+    problems: list[str] = []
+    amp = abs(scn.reference.amplitude)
+    for i, ctrl in enumerate(scn.controllers):
+        problems += _resolve_one(scn, i, ctrl, amp)
+    return problems
+
+
+def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[str]:
+    where = f"controllers[{i}]"
+    problems: list[str] = []
+    ctrl._derived = dict(ctrl._derived)   # a controller validated before keeps its record
+
+    def put(block: BaseModel, bname: str, field: str, value: float, formula: str,
+            *sources: str) -> None:
+        _fill(block, field, value)
+        ctrl._derived[f"{bname}.{field}"] = (formula, _sources(ctrl, *sources))
+
+    def given(block: BaseModel, field: str) -> bool:
+        return field in block.model_fields_set and getattr(block, field) is not None
+
+    eso, nl, law, td = ctrl.eso, ctrl.nlsef, ctrl.law, ctrl.td
+    if eso.b0 is None:
+        problems.append(f"{where}.eso.b0: required key is missing (the input gain b0 of "
+                        f"y'' = f + b0·u){_b0_hint(scn, ctrl)}")
+        return problems
+    b0 = eso.b0
+
+    # control law: its scale s says in which units the feedback u0 is
+    if law.kind == "paper":
+        if law.b0dc is None:
+            put(law, "law", "b0dc", 1.0, "1")
+        if law.g0 is None:
+            put(law, "law", "g0", 1.0 / (b0 * law.b0dc), "1/(eso.b0·law.b0dc)", "eso.b0",
+                "law.b0dc")
+        s, s_text, s_src = 1.0 / b0, "/eso.b0", ("eso.b0", "law.kind")
+    else:
+        s, s_text, s_src = 1.0, "", ("law.kind",)
+
+    # state error feedback
+    wc = nl.omega_c
+    if nl.kind == "fhan":
+        if wc is None and (nl.h1 is None or nl.c is None):
+            missing = "h1" if nl.h1 is None else "c"
+            problems.append(f"{where}.nlsef.omega_c: required key is missing (the controller "
+                            f"bandwidth ωc [rad/s]; or give nlsef.h1 and nlsef.c; {missing} "
+                            "is not given)")
+            return problems
+        if wc is not None:
+            h1 = 1.0 / (wc * math.sqrt(s))
+            if nl.h1 is None:
+                put(nl, "nlsef", "h1", h1, "sqrt(eso.b0)/nlsef.omega_c" if s_text else
+                    "1/nlsef.omega_c", "nlsef.omega_c", *s_src)
+            elif given(nl, "h1") and given(nl, "omega_c") and nl.h1 != h1:
+                problems.append(f"{where}.nlsef.h1 = {nl.h1!r} contradicts nlsef.omega_c = "
+                                f"{wc!r} (which gives h1 = {h1!r}); give one of them")
+            if nl.c is None:
+                put(nl, "nlsef", "c", math.sqrt(s), "1/sqrt(eso.b0) (critical damping)"
+                    if s_text else "1 (critical damping)", *s_src)
+        if nl.r is None:
+            put(nl, "nlsef", "r", LINEAR_ZONE_STEPS * amp / nl.h1**2,
+                "10·|reference.amplitude|/nlsef.h1²", "nlsef.h1", "reference.amplitude")
+    else:
+        if wc is None and nl.kp is None:
+            problems.append(f"{where}.nlsef.omega_c: required key is missing (the controller "
+                            "bandwidth ωc [rad/s]; or give nlsef.kp and nlsef.kd)")
+            return problems
+        if wc is not None:
+            kp, kd = s * wc**2, 2.0 * s * wc
+            if nl.kp is None:
+                put(nl, "nlsef", "kp", kp, f"nlsef.omega_c²{s_text}", "nlsef.omega_c", *s_src)
+                put(nl, "nlsef", "kd", kd, f"2·nlsef.omega_c{s_text}", "nlsef.omega_c", *s_src)
+            elif given(nl, "omega_c") and (nl.kp != kp or nl.kd != kd):
+                problems.append(f"{where}.nlsef.kp, kd = {nl.kp!r}, {nl.kd!r} contradict "
+                                f"nlsef.omega_c = {wc!r} (which gives kp, kd = {kp!r}, "
+                                f"{kd!r}); give one of them")
+
+    # extended state observer
+    betas = ("beta01", "beta02", "beta03")
+    nonlinear = eso.kind == "nonlinear"
+    if nonlinear:
+        if eso.a2 is None:
+            _fill(eso, "a2", 0.5)
+        if eso.a3 is None:
+            _fill(eso, "a3", 0.25)
+        if eso.delta is None:
+            put(eso, "eso", "delta", DELTA_PER_AMPLITUDE * amp, "|reference.amplitude|/100",
+                "reference.amplitude")
+    wo = eso.omega_o
+    if any(getattr(eso, b) is None for b in betas):
+        if wo is None:
+            if wc is None:
+                missing = next(b for b in betas if getattr(eso, b) is None)
+                problems.append(f"{where}.eso.omega_o: required key is missing (the observer "
+                                "bandwidth ωo [rad/s]; or give nlsef.omega_c for ωo = 5·ωc, "
+                                f"or eso.beta01..03; {missing} is not given)")
+                return problems
+            wo = OMEGA_O_PER_OMEGA_C * wc
+            put(eso, "eso", "omega_o", wo, "5·nlsef.omega_c", "nlsef.omega_c")
+    if wo is not None:
+        if nonlinear:
+            want = (3.0 * wo, 3.0 * wo**2 * eso.delta ** (1.0 - eso.a2),
+                    wo**3 * eso.delta ** (1.0 - eso.a3))
+            text = ("3·eso.omega_o", "3·eso.omega_o²·eso.delta^(1-eso.a2)",
+                    "eso.omega_o³·eso.delta^(1-eso.a3)")
+            srcs = ("eso.omega_o", "eso.delta", "eso.a2", "eso.a3")
+        else:
+            want = linear_eso_gains(wo)
+            text = ("3·eso.omega_o", "3·eso.omega_o²", "eso.omega_o³")
+            srcs = ("eso.omega_o",)
+        for b, w, t in zip(betas, want, text):
+            if getattr(eso, b) is None:
+                put(eso, "eso", b, w, t, *srcs)
+            elif given(eso, b) and given(eso, "omega_o") and getattr(eso, b) != w:
+                problems.append(f"{where}.eso.{b} = {getattr(eso, b)!r} contradicts "
+                                f"eso.omega_o = {wo!r} (which gives {b} = {t} = {w!r}); give "
+                                "one of them")
+    if eso.design_delay is None:
+        put(eso, "eso", "design_delay", scn.plant.input_delay + scn.plant.output_delay,
+            "plant.input_delay + plant.output_delay", "plant.input_delay",
+            "plant.output_delay")
+
+    # tracking differentiator
+    if td.kind == "han":
+        if td.h0 is None:
+            if wc is None:
+                problems.append(f"{where}.td.h0: required key is missing (or give "
+                                "nlsef.omega_c for h0 = 1/ωc)")
+                return problems
+            put(td, "td", "h0", 1.0 / wc, "1/nlsef.omega_c", "nlsef.omega_c")
+        if td.r0 is None:
+            put(td, "td", "r0", LINEAR_ZONE_STEPS * amp / td.h0**2,
+                "10·|reference.amplitude|/td.h0²", "td.h0", "reference.amplitude")
+
+    # predictor observer
+    if ctrl.uses_predictor:
+        if ctrl.espo is None:
+            _fill(ctrl, "espo", ESPO())
+        if ctrl.espo.omega_e is None:
+            if eso.omega_o is not None:
+                put(ctrl.espo, "espo", "omega_e", eso.omega_o / OMEGA_O_PER_OMEGA_E,
+                    "eso.omega_o/5", "eso.omega_o")
+            else:
+                put(ctrl.espo, "espo", "omega_e", eso.beta01 / (3.0 * OMEGA_O_PER_OMEGA_E),
+                    "eso.beta01/15", "eso.beta01")
+
+    # time-delay estimation
+    if ctrl.uses_tde:
+        if ctrl.tde is None:
+            _fill(ctrl, "tde", TDE())
+        tde = ctrl.tde
+        if tde.L is None:
+            put(tde, "tde", "L", scn.simulation.dt, "simulation.dt", "simulation.dt")
+        if tde.eta is None:
+            if tde.kind == "classical":
+                put(tde, "tde", "eta", 1.0 / b0, "1/eso.b0", "eso.b0", "tde.kind")
+            else:
+                put(tde, "tde", "eta", 0.0, "0 (no ÿ term)", "tde.kind")
+    return problems
