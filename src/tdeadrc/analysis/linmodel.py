@@ -144,7 +144,7 @@ class LinearModel:
         K = sc * np.array([kp, kd, kz3])
         K[2] = sc * kz3
         if ctrl.eso.order == 1:  # 2-state ESO; u_A = (kp (r − z1) − z2)/b0
-            l = np.array([b01, b02])
+            l = np.array(ctrl.eso.linear_zone_gains()[:2])
             A_o = np.array([[-l[0], 1.0], [-l[1], 0.0]])
             kp, kd = ctrl.nlsef.pd_gains(1)
             sc = 1.0 / b0
