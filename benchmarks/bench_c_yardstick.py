@@ -135,7 +135,7 @@ class CLoop:
         for arr in a:
             if not arr.flags.c_contiguous:
                 raise ValueError("kernel arguments must be C-contiguous")
-        return a[:2] + (S, n, m) + a[2:]
+        return a[:2] + (S, n, m) + a[2:-2]   # seg_P, x0: nonlinear plants only
 
     def run(self, run: CompiledRun, y: np.ndarray | None = None) -> tuple[int, np.ndarray]:
         """One run; returns ``(steps completed, y)`` like :func:`tdeadrc.sim.timeresp.execute`."""

@@ -18,10 +18,14 @@ the user, is respected as is.
 from __future__ import annotations
 
 import hashlib
+import importlib.util
 import os
 import shutil
+import sys
+import tempfile
 import time
 from pathlib import Path
+from types import ModuleType
 
 import numba
 
@@ -78,4 +82,44 @@ _configure_cache()
 #: decorator for the compiled blocks and the closed loop
 jit = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 
-__all__ = ["jit"]
+#: the same without the disk cache, for code that calls functions numba cannot key by their
+#: source (a user's Python plant functions): a cached copy could outlive an edit of them
+jit_nocache = numba.njit(cache=False, nogil=True, error_model="numpy", inline="always")
+
+
+def generated_dir() -> Path:
+    """Folder of generated modules, next to the compiled-code cache."""
+    base = Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else Path(
+        tempfile.gettempdir()) / "tdeadrc-numba"
+    path = base / "generated"
+    path.mkdir(parents=True, exist_ok=True)
+    return path
+
+
+def load_generated(text: str, stem: str) -> ModuleType:
+    """Write ``text`` once as module ``_tdeadrc_gen_<stem>_<digest>`` and import it.
+
+    The module is named by the digest of its text, so numba's cache of the functions it
+    defines is found again by another process that generates the same text.
+    """
+    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    mod_name = f"_tdeadrc_gen_{stem}_{digest}"
+    if mod_name in sys.modules:
+        return sys.modules[mod_name]
+    path = generated_dir() / f"{mod_name}.py"
+    if not path.exists():
+        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp.write_text(text, encoding="utf-8")
+        os.replace(tmp, path)
+    spec = importlib.util.spec_from_file_location(mod_name, path)
+    module = importlib.util.module_from_spec(spec)
+    sys.modules[mod_name] = module
+    try:
+        spec.loader.exec_module(module)
+    except BaseException:
+        sys.modules.pop(mod_name, None)
+        raise
+    return module
+
+
+__all__ = ["generated_dir", "jit", "jit_nocache", "load_generated"]

@@ -23,7 +23,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .._jit import jit
-from ..blocks.linalg import affine_step_at, dot, zoh
+from ..blocks.linalg import affine_step_at, dot, dot_at, zoh
 
 
 @dataclass(frozen=True)
@@ -128,6 +128,7 @@ class PlantSegment:
     C: np.ndarray
     n_in: int
     n_out: int
+    params: dict | None = None   # nonlinear plants: the parameter values in force
 
 
 @dataclass
@@ -173,6 +174,25 @@ def plant_step(Ad: np.ndarray, Bd: np.ndarray, Ed: np.ndarray, seg: int, x: np.n
                u: float, w_state: float, out: np.ndarray) -> None:
     """``out = Ad[seg] x + Bd[seg] u + Ed[seg] w_state``: one ZOH step of segment ``seg``."""
     affine_step_at(Ad, Bd, Ed, seg, x, u, w_state, out)
+
+
+def lti_output(C: np.ndarray, P: np.ndarray, seg: int, x: np.ndarray, t: float,
+               u: float) -> float:
+    """Undelayed output ``C[seg] x`` (template spliced into the closed loop)."""
+    return dot_at(C, seg, x)
+
+
+def lti_advance(Ad: np.ndarray, Bd: np.ndarray, Ed: np.ndarray, P: np.ndarray, seg: int,
+                x: np.ndarray, u: float, w_state: float, out: np.ndarray, t: float, dt: float,
+                work: np.ndarray) -> bool:
+    """One exact ZOH step into ``out`` (template spliced into the closed loop).
+
+    Has the signature of the nonlinear plants' integrator step; ``P``, ``t``, ``dt`` and
+    ``work`` are not needed here.  Returns True: a finite linear step stays finite as long
+    as its input is (the loop checks the input).
+    """
+    plant_step(Ad, Bd, Ed, seg, x, u, w_state, out)
+    return True
 
 
 @jit

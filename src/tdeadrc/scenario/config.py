@@ -23,6 +23,7 @@ from pydantic import (
     ValidationError,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 #: the four controllers of the paper plus linear ADRC (with and without TDE)
 STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC")
@@ -122,9 +123,23 @@ class PlantModel(_Model):
 
 
 class Switch(PlantModel):
-    """A realisation that takes over at time ``t``; the state vector is kept."""
+    """A realisation that takes over at time ``t``; the state vector is kept.
+
+    For a nonlinear plant a switch gives new parameter values instead (``params``, a
+    subset of the plant's parameters; the others keep their values in force).
+    """
 
     t: NonNegativeFloat
+    params: dict[str, float] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "Switch":
+        if self.params is not None:
+            if any(v is not None for v in (self.A, self.B, self.C, self.num, self.den)):
+                raise ValueError("give a nonlinear plant's switch as params only, without a "
+                                 "model (A, B, C or num, den)")
+            return self
+        return PlantModel._one_form(self)
 
 
 class DelayChange(_Model):
@@ -148,20 +163,137 @@ class DelayChange(_Model):
         return self
 
 
-class Plant(PlantModel):
-    """The controlled plant; the paper's G(s) = 2/(s²+3s+2) with a 0.1 s output delay by default."""
+_NONLINEAR_KEYS = ("states", "x0", "params", "f", "y", "python")
 
+
+class Plant(PlantModel):
+    """The controlled plant; the paper's G(s) = 2/(s²+3s+2) with a 0.1 s output delay by default.
+
+    ``kind = "nonlinear"``: ``dx/dt = f(t, x, u, p)``, ``y = h(t, x, u, p)`` with named
+    ``states``, initial state ``x0`` (default zeros), parameters ``params`` and one text
+    expression per state in ``f`` and the output expression ``y`` (grammar:
+    :mod:`tdeadrc.plants.expressions`), integrated by ``substeps`` RK4 steps per simulation
+    step under a zero-order hold of the input.  ``python`` holds a
+    :class:`tdeadrc.plants.nonlinear.NonlinearPlant` built from Python functions instead of
+    ``f``/``y`` (set by :meth:`Scenario.with_plant`).
+    """
+
+    kind: Literal["lti", "nonlinear"] = "lti"
     input_delay: NonNegativeFloat = 0.0
     output_delay: NonNegativeFloat = 0.1
     switches: list[Switch] = []
     delay_schedule: list[DelayChange] = []
+    states: list[str] | None = None
+    x0: list[float] | None = None
+    params: dict[str, float] = {}
+    f: list[str] | None = None
+    y: str | None = None
+    substeps: Annotated[int, Field(ge=1, le=1000)] = Field(
+        1, description="RK4 steps per simulation step (nonlinear plants)")
+    python: Any = Field(None, description="a NonlinearPlant of Python functions")
 
     @model_validator(mode="before")
     @classmethod
     def _paper_default(cls, data: Any) -> Any:
-        if isinstance(data, dict) and not any(k in data for k in ("A", "B", "C", "num", "den")):
+        if (isinstance(data, dict) and data.get("kind", "lti") == "lti"
+                and not any(k in data for k in ("A", "B", "C", "num", "den"))):
             data = {**data, "A": PAPER_A, "B": PAPER_B, "C": PAPER_C}
         return data
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "Plant":
+        if self.kind == "lti":
+            for k in _NONLINEAR_KEYS:
+                if getattr(self, k) not in (None, {}):
+                    raise PydanticCustomError("plant_definition", "{msg}", {
+                        "msg": f"plant.{k}: only for kind = \"nonlinear\" (this plant is LTI)"})
+            for i, sw in enumerate(self.switches):
+                if sw.params is not None:
+                    raise PydanticCustomError("plant_definition", "{msg}", {
+                        "msg": f"plant.switches[{i}].params: only for kind = \"nonlinear\"; "
+                               "an LTI plant switches to a new model (A, B, C or num, den)"})
+            return PlantModel._one_form(self)
+        for k in ("A", "B", "C", "num", "den"):
+            if getattr(self, k) is not None:
+                raise PydanticCustomError("plant_definition", "{msg}", {
+                    "msg": f"plant.{k}: not for kind = \"nonlinear\" (give states, f and y)"})
+        try:
+            self.nonlinear()
+        except ValueError as e:
+            raise PydanticCustomError("plant_definition", "{msg}", {"msg": str(e)}) from None
+        for i, sw in enumerate(self.switches):
+            if sw.params is None:
+                raise PydanticCustomError("plant_definition", "{msg}", {
+                    "msg": f"plant.switches[{i}]: a nonlinear plant switches parameters; "
+                           "give params = {{name = value, ...}}"})
+            for name in sw.params:
+                if name not in self.params and not (self.python is not None
+                                                    and name in self.python.params):
+                    raise PydanticCustomError("plant_definition", "{msg}", {
+                        "msg": f"plant.switches[{i}].params.{name}: no parameter {name!r} "
+                               f"(have {', '.join(self.params) or 'none'})"})
+        return self
+
+    def nonlinear(self):
+        """The plant as a :class:`tdeadrc.plants.nonlinear.NonlinearPlant` (kind "nonlinear").
+
+        Raises
+        ------
+        ValueError
+            (:class:`~tdeadrc.plants.expressions.ExpressionError` or
+            :class:`~tdeadrc.plants.nonlinear.PlantError`) one line naming the key.
+        """
+        from ..plants.nonlinear import NonlinearPlant, PlantError
+
+        if self.kind != "nonlinear":
+            raise ValueError("plant.kind: not a nonlinear plant")
+        if self.python is not None:
+            if not isinstance(self.python, NonlinearPlant):
+                raise PlantError(f"plant.python: expected a NonlinearPlant, got "
+                                 f"{type(self.python).__name__}")
+            for k in ("states", "f", "y"):
+                if getattr(self, k) is not None:
+                    raise PlantError(f"plant.{k}: not with a plant of Python functions")
+            return _python_plant(self.python, self.x0, self.params, self.input_delay,
+                                 self.output_delay, self.substeps)
+        for k in ("states", "f", "y"):
+            if getattr(self, k) is None:
+                raise PlantError(f"plant.{k}: required for kind = \"nonlinear\"")
+        return _expression_plant(tuple(self.states), tuple(self.f), self.y,
+                                 None if self.x0 is None else tuple(self.x0),
+                                 tuple(self.params.items()), self.input_delay,
+                                 self.output_delay, self.substeps)
+
+
+_PLANT_CACHE: dict[tuple, Any] = {}
+
+
+def _expression_plant(states, f, y, x0, params, input_delay, output_delay, substeps):
+    # Parsing with sympy costs milliseconds; a batch re-validates the same plant for every
+    # parameter set, so plants are kept by their definition (values included: they are
+    # part of the object).  The dict is bounded: a long sweep of plant.params.* clears it.
+    from ..plants.nonlinear import NonlinearPlant
+
+    key = (states, f, y, x0, params, input_delay, output_delay, substeps)
+    hit = _PLANT_CACHE.get(key)
+    if hit is None:
+        shape = (states, f, y, tuple(n for n, _ in params))
+        base = next((p for k, p in _PLANT_CACHE.items()
+                     if k[:3] + (tuple(n for n, _ in k[4]),) == shape), None)
+        if base is not None:  # same expressions, other values: reuse the parsed form
+            hit = base.with_values(x0, dict(params), input_delay, output_delay, substeps)
+        else:
+            hit = NonlinearPlant.from_expressions(list(states), list(f), y, x0, dict(params),
+                                                  input_delay, output_delay, substeps)
+        if len(_PLANT_CACHE) > 256:
+            _PLANT_CACHE.clear()
+        _PLANT_CACHE[key] = hit
+    return hit
+
+
+def _python_plant(plant, x0, params, input_delay, output_delay, substeps):
+    return plant.with_values(None if x0 is None else tuple(x0), dict(params), input_delay,
+                             output_delay, substeps)
 
 
 class Hysteresis(_Model):
@@ -442,6 +574,39 @@ class Scenario(_Model):
         raise KeyError(f"controller {name!r} not in scenario {self.name!r}; "
                        f"have {[c.name for c in self.controllers]}")
 
+    def with_plant(self, plant) -> "Scenario":
+        """A copy of this scenario controlling ``plant`` (switches and delay schedule kept).
+
+        Parameters
+        ----------
+        plant : NonlinearPlant or LTIPlant
+            A nonlinear plant from expressions becomes ``kind = "nonlinear"`` with its text;
+            one of Python functions is carried as ``plant.python``; an LTI plant as its
+            ``A, B, C``.  The plant's delays replace the scenario's.
+        """
+        from ..plants.lti import LTIPlant
+        from ..plants.nonlinear import NonlinearPlant
+
+        old = self.plant.model_dump(exclude_defaults=True)
+        keep = {k: old[k] for k in ("switches", "delay_schedule") if k in old}
+        if isinstance(plant, LTIPlant):
+            new = {"A": plant.A.tolist(), "B": plant.B.tolist(), "C": plant.C.tolist()}
+        elif isinstance(plant, NonlinearPlant):
+            new = {"kind": "nonlinear", "x0": plant.x0.tolist(), "params": dict(plant.params),
+                   "substeps": plant.substeps}
+            if plant.expressions is not None:
+                e = plant.expressions
+                new.update(states=list(e.states), f=list(e.f_text), y=e.y_text)
+            else:
+                new["python"] = plant
+        else:
+            raise TypeError(f"with_plant: expected a NonlinearPlant or LTIPlant, got "
+                            f"{type(plant).__name__}")
+        new.update(keep, input_delay=plant.input_delay, output_delay=plant.output_delay)
+        data = self.model_dump()
+        data["plant"] = new
+        return validate_scenario(data, self.name)
+
     def overshoot_windows(self) -> dict[str, tuple[float, float]]:
         return dict(self.metrics.overshoot_windows) or {
             "overshoot": (0.0, self.simulation.t_final)}
@@ -494,7 +659,9 @@ def format_errors(err: ValidationError, source: str = "") -> str:
         key = _loc(loc) or "(top level)"
         value = e.get("input")
         msg = e["msg"]
-        if e["type"] == "extra_forbidden":
+        if e["type"] == "plant_definition":
+            lines.append(msg)
+        elif e["type"] == "extra_forbidden":
             lines.append(f"{key}: unknown key (value {value!r})")
         elif e["type"] == "missing":
             lines.append(f"{key}: required key is missing")

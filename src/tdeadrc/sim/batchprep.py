@@ -42,7 +42,8 @@ from .metrics import NM
 
 #: positions of the deduplicated arrays in the index matrix (kernel_args order, then windows)
 ARRAY_ARGS = ("seg_start", "seg_Ad", "seg_Bd", "seg_Ed", "seg_C", "seg_nin", "seg_nout",
-              "P_Phi", "P_Gu", "P_Gi", "P_c", "P_g", "ref", "d_in", "d_out", "windows")
+              "P_Phi", "P_Gu", "P_Gi", "P_c", "P_g", "ref", "d_in", "d_out", "seg_P", "x0",
+              "windows")
 _NA = len(ARRAY_ARGS)
 
 def _arrays_of(run: CompiledRun) -> tuple[np.ndarray, ...]:
@@ -210,6 +211,7 @@ class Prepared:
     window_names: tuple[str, ...]
     dt: float
     n_steps: int | None                  # common run length, None if it varies
+    kernel: Any = loop.run_loop          # the closed loop of the batch's plant
 
 
 class _Dedup:
@@ -292,6 +294,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     base_cache: dict[tuple, tuple[Any, ...] | str] = {}
     window_names: tuple[str, ...] | None = None
     n_steps: set[int] = set()
+    kernels: set = set()
 
     def fail(i: int, msg: str) -> None:
         text = f"parameter set {i + offset} ({_describe(refs, values[i])}): {msg}"
@@ -353,6 +356,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         ms_rows.append(np.array(run.metric_settings, dtype=float))
         idx_rows.append(arr_idx)
         n_steps.add(run.n_steps)
+        kernels.add(run.kernel)
 
     if window_names is None:
         window_names = tuple(scn.overshoot_windows())
@@ -363,5 +367,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         msets=np.array(ms_rows, dtype=float).reshape(nv, NM),
         idx=np.array(idx_rows, dtype=np.int64).reshape(nv, _NA),
         variants=dedup.variants, window_names=window_names, dt=scn.simulation.dt,
-        n_steps=n_steps.pop() if len(n_steps) == 1 else None)
+        n_steps=n_steps.pop() if len(n_steps) == 1 else None,
+        kernel=kernels.pop() if kernels else loop.run_loop)
+    if kernels:  # the varied fields cannot change the plant's functions, only numbers
+        raise ConfigError("the sets of a batch must share one plant model")
     return prep, valid, errors

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -21,7 +22,7 @@ from ..blocks import tde as tde_mod
 from ..blocks.delay import delay_samples
 from ..blocks.disturbance import signal_samples
 from ..blocks.espo import PredictorMatrices
-from ..plants.lti import LTIPlant, PlantSchedule, discretize_segment
+from ..plants.lti import LTIPlant, PlantSchedule, PlantSegment, discretize_segment
 from ..scenario.config import Controller, Scenario
 from . import loop
 
@@ -45,6 +46,9 @@ class CompiledRun:
     windows: np.ndarray          # (W, 2) overshoot windows [s]
     window_names: tuple[str, ...]
     metric_settings: np.ndarray  # layout: tdeadrc.sim.metrics.M_*
+    seg_P: np.ndarray            # (S, n_params + 1): parameters and RK4 substeps per segment
+    x0: np.ndarray               # (n,) initial plant state
+    kernel: Callable = loop.run_loop  # the closed loop specialised for this plant
 
     @property
     def n_steps(self) -> int:
@@ -54,7 +58,8 @@ class CompiledRun:
         """Positional arguments of :func:`tdeadrc.sim.loop.run_loop` before the outputs."""
         p, q = self.plant, self.predictor
         return (self.fp, self.ip, p.start, p.Ad, p.Bd, p.Ed, p.C, p.n_in, p.n_out,
-                q.Phi, q.Gu, q.Gi, q.c, q.g, self.ref, self.d_in, self.d_out)
+                q.Phi, q.Gu, q.Gi, q.c, q.g, self.ref, self.d_in, self.d_out, self.seg_P,
+                self.x0)
 
 
 def time_grid(scn: Scenario) -> np.ndarray:
@@ -65,18 +70,58 @@ def time_grid(scn: Scenario) -> np.ndarray:
 
 
 def base_plant(scn: Scenario) -> LTIPlant:
-    """The plant's initial realisation with its base delays."""
+    """The plant's initial realisation with its base delays.
+
+    A nonlinear plant is linearised (exact Jacobians for expressions) at its operating
+    point for the reference amplitude (:func:`operating_point`), with its initial
+    parameters; raises :class:`CompileError` when there is none.
+    """
     p = scn.plant
+    if p.kind == "nonlinear":
+        nl = p.nonlinear()
+        x, u = operating_point(scn)
+        try:
+            return nl.linearize(x, u)
+        except ValueError as e:
+            raise CompileError(str(e)) from None
     return p.lti(p.input_delay, p.output_delay, "plant")
+
+
+def operating_point(scn: Scenario) -> tuple[np.ndarray, float]:
+    """``(x*, u*)`` of a nonlinear plant with ``f = 0`` and ``h = r`` (the reference amplitude).
+
+    Raises
+    ------
+    CompileError
+        When no operating point is found (the message says so).
+    """
+    nl = scn.plant.nonlinear()
+    try:
+        return nl.operating_point(scn.reference.amplitude)
+    except ValueError as e:
+        raise CompileError(str(e)) from None
+
+
+def plant_order(scn: Scenario) -> int:
+    """Number of plant states."""
+    p = scn.plant
+    if p.kind == "nonlinear":
+        return p.nonlinear().order
+    return p.lti(p.input_delay, p.output_delay, "plant").order
 
 
 def plant_schedule(scn: Scenario, state_index: int = -1) -> PlantSchedule:
     """Segments of the plant: realisation switches and delay changes merged by time."""
     dt = scn.simulation.dt
     rnd = scn.simulation.delay_rounding
-    base = base_plant(scn)
-    models = [(0, base)]
+    nl = scn.plant.nonlinear() if scn.plant.kind == "nonlinear" else None
+    base = base_plant(scn) if nl is None else nl
+    models = [(0, base if nl is None else {})]
     for i, sw in enumerate(sorted(scn.plant.switches, key=lambda s: s.t)):
+        if nl is not None:  # parameter switches accumulate; the state is kept
+            models.append((delay_samples(sw.t, dt, f"plant.switches[{i}].t", rnd),
+                           {**models[-1][1], **sw.params}))
+            continue
         m = sw.lti(field=f"plant.switches[{i}]")
         if m.order != base.order:
             raise CompileError(f"plant.switches[{i}]: order {m.order} differs from the plant's "
@@ -102,8 +147,23 @@ def plant_schedule(scn: Scenario, state_index: int = -1) -> PlantSchedule:
                     n_in = delay_samples(inp, dt, f"plant.delay_schedule[{i}].input_delay", rnd)
                 if out is not None:
                     n_out = delay_samples(out, dt, f"plant.delay_schedule[{i}].output_delay", rnd)
-        segments.append(discretize_segment(model, ev, dt, n_in, n_out, state_index))
+        if nl is not None:
+            segments.append(_nonlinear_segment(nl, model, ev, n_in, n_out, state_index))
+        else:
+            segments.append(discretize_segment(model, ev, dt, n_in, n_out, state_index))
     return PlantSchedule.stack(segments)
+
+
+def _nonlinear_segment(nl, params: dict, start: int, n_in: int, n_out: int,
+                       state_index: int) -> PlantSegment:
+    # The loop integrates f itself: the ZOH matrices stay zero (unused) and Ed is the
+    # continuous column through which hysteresis placed on a state enters.
+    n = nl.order
+    e = np.zeros(n)
+    if 0 <= state_index < n:
+        e[state_index] = 1.0
+    return PlantSegment(start, np.zeros((n, n)), np.zeros(n), e, np.zeros(n), n_in, n_out,
+                        dict(params))
 
 
 def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> PredictorMatrices:
@@ -117,6 +177,8 @@ def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> Predicto
     if e.model is not None:
         return espo_mod.model_based(e.model.lti(field="espo.model"), e.omega_e, dt,
                                     e.discretization)
+    if scn.plant.kind == "nonlinear":  # the linearised plant is the nominal model
+        return espo_mod.model_based(base_plant(scn), e.omega_e, dt, e.discretization)
     seg0 = sched.segments[0]
     return espo_mod.model_based(base_plant(scn), e.omega_e, dt, e.discretization,
                                 plant_zoh=(seg0.Ad, seg0.Bd))
@@ -148,7 +210,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     t = time_grid(scn)
     N = t.shape[0]
     hy = scn.hysteresis
-    order = base_plant(scn).order
+    order = plant_order(scn)
     if hy.enabled and hy.placement == "state" and hy.state_index >= order:
         raise CompileError(f"hysteresis.state_index = {hy.state_index}: the plant has only "
                            f"{order} states")
@@ -220,6 +282,16 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         d_out += _signal(s, t)
     windows = scn.overshoot_windows()
     m = scn.metrics
+    S = sched.start.shape[0]
+    if scn.plant.kind == "nonlinear":
+        nl = scn.plant.nonlinear()
+        seg_P = nl.param_table([seg.params for seg in sched.segments])
+        x0 = np.ascontiguousarray(nl.x0, dtype=float)
+        kernel = loop.loop_for(nl.module())
+    else:
+        seg_P = np.zeros((S, 1))
+        x0 = np.zeros(order)
+        kernel = loop.run_loop
     return CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=input_disturbance(scn, t), d_out=d_out, dt=dt,
@@ -228,4 +300,5 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         metric_settings=np.array([scn.horizon(), scn.reference.amplitude, m.band,
                                   m.settling_from, m.rise_low, m.rise_high,
                                   float(m.settling_reference == "final_value")]),
+        seg_P=seg_P, x0=x0, kernel=kernel,
     )

@@ -19,18 +19,12 @@ from __future__ import annotations
 
 import ast
 import builtins
-import hashlib
-import importlib.util
 import inspect
-import os
-import sys
-import tempfile
 import textwrap
 import types
-from pathlib import Path
 from typing import Callable
 
-import numba
+from .._jit import load_generated
 
 
 def _source_tree(fn: Callable) -> ast.FunctionDef:
@@ -136,14 +130,6 @@ def _import_lines(used: dict[str, object]) -> list[str]:
     return lines
 
 
-def _generated_dir() -> Path:
-    base = Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else Path(
-        tempfile.gettempdir()) / "tdeadrc-numba"
-    path = base / "generated"
-    path.mkdir(parents=True, exist_ok=True)
-    return path
-
-
 def splice(template: Callable, callees: dict[str, Callable], name: str,
            decorator: str) -> Callable:
     """Compile ``template`` with every call statement of ``callees`` spliced in.
@@ -182,20 +168,7 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
               "from __future__ import annotations", f"from {dmod} import {dattr} as _decorator"]
     text = "\n".join(header + _import_lines(used)) + "\n\n\n@_decorator\n" + \
         ast.unparse(ast.fix_missing_locations(spliced)) + "\n"
-    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
-    mod_name = f"_tdeadrc_gen_{name}_{digest}"
-    path = _generated_dir() / f"{mod_name}.py"
-    if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    if mod_name in sys.modules:
-        return getattr(sys.modules[mod_name], name)
-    spec = importlib.util.spec_from_file_location(mod_name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[mod_name] = module
-    spec.loader.exec_module(module)
-    return getattr(module, name)
+    return getattr(load_generated(text, name), name)
 
 
 __all__ = ["splice"]

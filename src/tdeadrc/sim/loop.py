@@ -21,18 +21,18 @@ themselves allocate nothing.
 from __future__ import annotations
 
 import math
+from typing import Callable
 
 import numpy as np
 
 from ..blocks.delay import new_ring, ring_read, ring_write
 from ..blocks.disturbance import state_disturbance
 from ..blocks.hysteresis import duhem_step
-from ..blocks.linalg import dot_at
-from ..plants.lti import plant_step
+from ..plants.lti import lti_advance, lti_output
 from .codegen import splice
 from .controller import controller_rings, controller_settings, controller_step
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
-from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DU, F_GAMMA, H_ADDITIVE, H_OFF,
+from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DT, F_DU, F_GAMMA, H_ADDITIVE, H_OFF,
                      H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH, I_HYST, I_N, R_DHAT, R_E,
                      R_R, R_U, R_UA, R_UP, R_USAT, R_W, R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
 
@@ -44,6 +44,7 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
              P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray, P_c: np.ndarray,
              P_g: np.ndarray,
              ref: np.ndarray, d_in: np.ndarray, d_out: np.ndarray,
+             seg_P: np.ndarray, x0: np.ndarray,
              y_out: np.ndarray, rec: np.ndarray) -> int:
     """Simulate the closed loop for ``ip[I_N]`` steps.
 
@@ -57,6 +58,11 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         Predictor observer ``ξ⁺ = Φξ + Γu u + Γi (y − ŷ)``, ``ŷ = c·ξ(t − τd)``, ``δ̂ = g·ξ``.
     ref, d_in, d_out : ndarray, shape (N,)
         Reference, plant-input disturbance and output disturbance samples.
+    seg_P : ndarray, shape (S, n_params + 1)
+        Nonlinear plants: per segment, the parameter vector ``p`` followed by the number of
+        RK4 substeps per step (LTI plants: shape (S, 1), unused).
+    x0 : ndarray, shape (n,)
+        Initial plant state.
     y_out : ndarray, shape (N,)
         Receives the measured output.
     rec : ndarray, shape (N, NREC) or (0, NREC)
@@ -66,8 +72,9 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     -------
     int
         ``N`` when the run completed; otherwise the step at which the output left the
-        bound ``fp[F_BOUND]`` or became non-finite (the run is unstable and every array is
-        valid only before that step).
+        bound ``fp[F_BOUND]`` or became non-finite, or the command or the plant state
+        became non-finite (the run is unstable and every array is valid only before that
+        step).
     """
     N = ip[I_N]
     f, iflags = controller_settings(fp, ip)
@@ -83,11 +90,14 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     didx = ip[I_DIDX]
     record = rec.shape[0] >= N
 
-    n = seg_Ad.shape[1]
+    n = x0.shape[0]
     S = seg_start.shape[0]
     m = P_Phi.shape[0]
-    x = np.zeros(n)
+    x = x0.copy()
     xn = np.zeros(n)
+    work = np.zeros((5, n))    # scratch of a nonlinear plant's integrator
+    dt = fp[F_DT]
+    u_del = 0.0                # plant input held over the previous step
     xi = np.zeros(m)
     xin = np.zeros(m)
     max_out = 0
@@ -111,8 +121,10 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     for k in range(N):
         while seg + 1 < S and k >= seg_start[seg + 1]:
             seg += 1
+        tk = k * dt
         # 1. measured output
-        ring_write(y_und, k, dot_at(seg_C, seg, x))
+        y_p = plant_output(seg_C, seg_P, seg, x, tk, u_del)
+        ring_write(y_und, k, y_p)
         y = ring_read(y_und, k, seg_nout[seg]) + d_out[k]
         if not (abs(y) <= bound):
             return k
@@ -138,9 +150,12 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         ring_write(u_plant, k, up)
         u_del = ring_read(u_plant, k, seg_nin[seg])
         w_state = w if hyst == H_STATE else 0.0
-        plant_step(seg_Ad, seg_Bd, seg_Ed, seg, x, u_del, w_state, xn)
+        finite = plant_advance(seg_Ad, seg_Bd, seg_Ed, seg_P, seg, x, u_del, w_state, xn,
+                               tk, dt, work)
         for i in range(n):
             x[i] = xn[i]
+        if not finite:
+            return k
         if record:
             rec[k, R_Y] = y
             rec[k, R_U] = u
@@ -161,7 +176,40 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     return N
 
 
-#: the compiled closed loop: :func:`_run_loop_template` with the controller sample spliced
-#: in at the source level (see :mod:`tdeadrc.sim.codegen` for why)
-run_loop = splice(_run_loop_template, {"controller_step": controller_step}, "run_loop",
+#: the compiled closed loop of an LTI plant: :func:`_run_loop_template` with the controller
+#: sample and the exact ZOH plant step spliced in at the source level (see
+#: :mod:`tdeadrc.sim.codegen` for why)
+run_loop = splice(_run_loop_template, {"controller_step": controller_step,
+                                       "plant_output": lti_output,
+                                       "plant_advance": lti_advance}, "run_loop",
                   "tdeadrc._jit:jit")
+
+
+def loop_for(plant_module) -> "Callable":
+    """The closed loop specialised for a nonlinear plant.
+
+    Parameters
+    ----------
+    plant_module : module
+        A generated plant module (:func:`tdeadrc.plants.nonlinear.NonlinearPlant.module`)
+        defining ``plant_output`` and ``plant_advance`` (RK4 under a zero-order hold) around
+        the plant's compiled ``f`` and ``h``.
+
+    Returns
+    -------
+    function
+        Same signature and step order as :data:`run_loop`; written under the compiled-code
+        cache, named by the digest of its text, so that another process loads it from the
+        cache instead of compiling it.
+    """
+    hit = _LOOPS.get(plant_module.__name__)
+    if hit is None:
+        hit = splice(_run_loop_template, {"controller_step": controller_step,
+                                          "plant_output": plant_module.plant_output,
+                                          "plant_advance": plant_module.plant_advance},
+                     "run_loop", plant_module.DECORATOR)
+        _LOOPS[plant_module.__name__] = hit
+    return hit
+
+
+_LOOPS: dict[str, Callable] = {}

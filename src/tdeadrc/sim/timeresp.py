@@ -106,7 +106,7 @@ def execute(run: CompiledRun, record: bool = True) -> tuple[int, np.ndarray, np.
     N = run.n_steps
     y = np.zeros(N)
     rec = np.zeros((N if record else 0, loop.NREC))
-    done = loop.run_loop(*run.kernel_args(), y, rec)
+    done = run.kernel(*run.kernel_args(), y, rec)
     return int(done), y, rec
 
 
