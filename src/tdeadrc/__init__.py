@@ -5,6 +5,7 @@ Disturbance Rejection Control for Time-Delay Nonlinear Systems", Machines 12(8):
 """
 
 from .plants.lti import LTIPlant
+from .plants.nonlinear import NonlinearPlant, simulate_open_loop
 from .scenario.config import ConfigError, Controller, Scenario
 from .scenario.load import load_scenario, shipped_names
 from .sim.batch import BatchResult, simulate_batch
@@ -14,6 +15,6 @@ from .studies.tune import tune
 
 __version__ = "0.1.0"
 
-__all__ = ["ConfigError", "Controller", "LTIPlant", "Result", "Scenario", "load_scenario",
+__all__ = ["ConfigError", "Controller", "LTIPlant", "NonlinearPlant", "Result", "Scenario", "load_scenario",
            "shipped_names", "simulate", "simulate_all", "__version__",
-           "BatchResult", "simulate_batch", "sweep", "tune"]
+           "BatchResult", "simulate_batch", "simulate_open_loop", "sweep", "tune"]

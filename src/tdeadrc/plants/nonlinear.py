@@ -35,13 +35,12 @@ import inspect
 import itertools
 import math
 import textwrap
-from typing import Callable, Mapping, Sequence
+from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 
 import numpy as np
 
 from .._jit import load_generated
 from ..blocks.delay import delay_samples
-from .expressions import ExpressionError, PlantExpressions
 from .lti import LTIPlant
 
 __all__ = ["INTEGRATOR_SOURCE", "NonlinearPlant", "PlantError", "simulate_open_loop"]
@@ -193,10 +192,12 @@ class NonlinearPlant:
     def __init__(self, f: Callable, h: Callable, states: Sequence[str], x0=None,
                  params: Mapping[str, float] | None = None, input_delay: float = 0.0,
                  output_delay: float = 0.0, substeps: int = 1, name: str = "plant",
-                 _expressions: PlantExpressions | None = None):
+                 _expressions=None):
         params = dict(params or {})
         self.name = name
         if _expressions is None:
+            from .expressions import ExpressionError, PlantExpressions
+
             # names are checked by the expression layer's rules (identifiers, no clashes)
             try:
                 PlantExpressions(list(states), params, ["0"] * len(states), "0", key=name)
@@ -239,6 +240,8 @@ class NonlinearPlant:
         PlantError
             Wrong x0 length, bad delays or substeps; an output that depends on ``u``.
         """
+        from .expressions import ExpressionError, PlantExpressions  # sympy: ~1 s to import
+
         expr = PlantExpressions(list(states), dict(params or {}), list(f), y, key=key)
         if expr.h_expr.has(expr.u):
             raise ExpressionError(f"{key}.y = {y!r}: the output depends on u; it must not "
