@@ -247,3 +247,30 @@ def test_cli_bad_plant_exit_2(tmp_path):
                        capture_output=True, text=True)
     assert p.returncode == 2
     assert "plant.f[0]" in p.stderr and "Traceback" not in p.stderr
+
+
+def test_operating_point_linearisation_and_margins_match_python_control():
+    import control
+
+    from tdeadrc.analysis.freqresp import LinearLoop
+    from tdeadrc.sim.build import CompileError, base_plant, operating_point
+
+    scn = pendulum_scenario({**PENDULUM, "input_delay": 0.0})
+    x, u = operating_point(scn)
+    # equilibrium at θ = r: the input balances gravity, u* = m g l sin(r)
+    assert x == pytest.approx([0.5, 0.0], abs=1e-12)
+    assert u == pytest.approx(M * G * L * math.sin(0.5), rel=1e-12)
+    A = [[0.0, 1.0], [-G / L * math.cos(0.5), -B / (M * L**2)]]   # by hand
+    np.testing.assert_allclose(base_plant(scn).A, A, rtol=1e-14, atol=1e-14)
+    lti = scn.model_dump()
+    lti["plant"] = {"A": A, "B": [0.0, 1 / (M * L**2)], "C": [1.0, 0.0], "output_delay": 0.0}
+    tf = LinearLoop(validate_scenario(lti), "LADRC").to_tf()
+    gm, pm, _, wpc, wgc, _ = control.stability_margins(tf)
+    m = LinearLoop(scn, "LADRC").margins()
+    assert m.phase_margin_deg == pytest.approx(pm, rel=1e-9)
+    assert m.gain_crossover_rad_s == pytest.approx(wgc, rel=1e-9)
+    assert m.gain_margin_db == pytest.approx(20 * math.log10(gm), rel=1e-9)
+    # no equilibrium with y = r: a clear error
+    nope = pendulum_scenario({**PENDULUM, "y": "sin(theta)"}, reference={"amplitude": 2.0})
+    with pytest.raises(CompileError, match="no operating point"):
+        operating_point(nope)

@@ -16,6 +16,7 @@ import numpy as np
 
 from ..blocks.delay import delay_samples
 from ..blocks.espo import continuous as espo_continuous
+from ..blocks.linalg import zoh
 from ..scenario.config import Controller, Scenario
 from ..sim.build import base_plant, plant_schedule, predictor
 
@@ -155,6 +156,9 @@ class LinearModel:
         if self.mode == "discrete":
             seg = plant_schedule(self.scenario).segments[0]
             self._Ad, self._Bd, self._Cd = seg.Ad, seg.Bd, seg.C
+            if self.scenario.plant.kind == "nonlinear":  # the loop integrates f itself
+                self._Ad, self._Bd = zoh(p.A, p.B, self.dt)
+                self._Cd = p.C
             self._tau_plant = (seg.n_in + seg.n_out) * self.dt
 
     def _collect_notes(self) -> None:
@@ -166,6 +170,9 @@ class LinearModel:
             self.notes.append("the Eq. 26 disturbance is not in the linear model")
         if ctrl.saturation.enabled:
             self.notes.append("actuator saturation is assumed inactive")
+        if scn.plant.kind == "nonlinear":
+            self.notes.append("the nonlinear plant is linearised at its operating point for "
+                              f"r = {scn.reference.amplitude:g}")
         if scn.plant.switches or scn.plant.delay_schedule:
             self.notes.append("the plant's initial realisation and delays are used; later "
                               "switches and delay changes are not")
