@@ -274,3 +274,18 @@ def test_operating_point_linearisation_and_margins_match_python_control():
     nope = pendulum_scenario({**PENDULUM, "y": "sin(theta)"}, reference={"amplitude": 2.0})
     with pytest.raises(CompileError, match="no operating point"):
         operating_point(nope)
+
+
+@pytest.mark.parametrize("name", ["plant-pendulum", "plant-dc-motor", "plant-two-tank",
+                                  "plant-maglev"])
+def test_shipped_nonlinear_plants_converge(name):
+    scn = tdeadrc.load_scenario(name)
+    assert scn.plant.kind == "nonlinear"
+    assert {c.structure for c in scn.controllers} == {"LADRC", "ADRC-DI", "TDE-ADRC"}
+    r0 = scn.reference.amplitude
+    for c in scn.controllers:
+        res = tdeadrc.simulate(scn, c.name, record=False)
+        assert res.stable, (name, c.name)
+        y = res.signals["y"]
+        tail = y[int(0.9 * y.shape[0]):]
+        assert np.max(np.abs(tail - r0)) <= 0.01 * abs(r0), (name, c.name, y[-1])
