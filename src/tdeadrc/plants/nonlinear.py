@@ -8,6 +8,9 @@ A :class:`NonlinearPlant` is built in one of three ways:
   can compile (``NonlinearPlant(f, h, states=..., x0=..., params=...)``);
 * from a ``control.NonlinearIOSystem`` (:meth:`NonlinearPlant.from_control`).
 
+This module is long because one class carries the three routes, the integrator template
+of the generated code and the analysis helpers (operating point, linearisation).
+
 Integration
 -----------
 The plant input is held constant over each simulation step (zero-order hold) and the
@@ -43,7 +46,8 @@ from .._jit import load_generated
 from ..blocks.delay import delay_samples
 from .lti import LTIPlant
 
-__all__ = ["INTEGRATOR_SOURCE", "NonlinearPlant", "PlantError", "simulate_open_loop"]
+__all__ = ["INTEGRATOR_SOURCE", "NonlinearPlant", "PlantError", "cached_expression_plant",
+           "simulate_open_loop"]
 
 
 class PlantError(ValueError):
@@ -598,6 +602,34 @@ class NonlinearPlant:
                                     self.name)
         except ValueError as e:
             raise PlantError(str(e)) from None
+
+
+_PLANT_CACHE: dict[tuple, NonlinearPlant] = {}
+
+
+def cached_expression_plant(states, f, y, x0, params, input_delay, output_delay, substeps):
+    """:meth:`NonlinearPlant.from_expressions`, remembered by its definition.
+
+    Parsing with sympy costs milliseconds; a batch re-validates the same plant for every
+    parameter set, so plants are kept by their definition (values included: they are part
+    of the object), and one with other values reuses the parsed form.  The store is
+    bounded: a long sweep of ``plant.params.*`` clears it now and then.
+    """
+    key = (states, f, y, x0, params, input_delay, output_delay, substeps)
+    hit = _PLANT_CACHE.get(key)
+    if hit is None:
+        shape = (states, f, y, tuple(n for n, _ in params))
+        base = next((p for k, p in _PLANT_CACHE.items()
+                     if k[:3] + (tuple(n for n, _ in k[4]),) == shape), None)
+        if base is not None:  # same expressions, other values: reuse the parsed form
+            hit = base.with_values(x0, dict(params), input_delay, output_delay, substeps)
+        else:
+            hit = NonlinearPlant.from_expressions(list(states), list(f), y, x0, dict(params),
+                                                  input_delay, output_delay, substeps)
+        if len(_PLANT_CACHE) > 256:
+            _PLANT_CACHE.clear()
+        _PLANT_CACHE[key] = hit
+    return hit
 
 
 def simulate_open_loop(plant, u: np.ndarray, dt: float,

@@ -6,6 +6,9 @@ one or more :class:`Controller` entries.  Every interpretation choice of the pap
 named option here, with the default that reproduces the paper.  Unknown keys and impossible
 values are refused; :func:`format_errors` turns pydantic's report into one line per
 problem that names the key, the value and the rule.
+
+This module is long because the whole schema lives in it, one model per table of a
+scenario file, so that every key and its rule can be read in one place.
 """
 
 from __future__ import annotations
@@ -243,7 +246,7 @@ class Plant(PlantModel):
             (:class:`~tdeadrc.plants.expressions.ExpressionError` or
             :class:`~tdeadrc.plants.nonlinear.PlantError`) one line naming the key.
         """
-        from ..plants.nonlinear import NonlinearPlant, PlantError
+        from ..plants.nonlinear import NonlinearPlant, PlantError, cached_expression_plant
 
         if self.kind != "nonlinear":
             raise ValueError("plant.kind: not a nonlinear plant")
@@ -254,46 +257,16 @@ class Plant(PlantModel):
             for k in ("states", "f", "y"):
                 if getattr(self, k) is not None:
                     raise PlantError(f"plant.{k}: not with a plant of Python functions")
-            return _python_plant(self.python, self.x0, self.params, self.input_delay,
-                                 self.output_delay, self.substeps)
+            return self.python.with_values(None if self.x0 is None else tuple(self.x0),
+                                           dict(self.params), self.input_delay,
+                                           self.output_delay, self.substeps)
         for k in ("states", "f", "y"):
             if getattr(self, k) is None:
                 raise PlantError(f"plant.{k}: required for kind = \"nonlinear\"")
-        return _expression_plant(tuple(self.states), tuple(self.f), self.y,
+        return cached_expression_plant(tuple(self.states), tuple(self.f), self.y,
                                  None if self.x0 is None else tuple(self.x0),
                                  tuple(self.params.items()), self.input_delay,
                                  self.output_delay, self.substeps)
-
-
-_PLANT_CACHE: dict[tuple, Any] = {}
-
-
-def _expression_plant(states, f, y, x0, params, input_delay, output_delay, substeps):
-    # Parsing with sympy costs milliseconds; a batch re-validates the same plant for every
-    # parameter set, so plants are kept by their definition (values included: they are
-    # part of the object).  The dict is bounded: a long sweep of plant.params.* clears it.
-    from ..plants.nonlinear import NonlinearPlant
-
-    key = (states, f, y, x0, params, input_delay, output_delay, substeps)
-    hit = _PLANT_CACHE.get(key)
-    if hit is None:
-        shape = (states, f, y, tuple(n for n, _ in params))
-        base = next((p for k, p in _PLANT_CACHE.items()
-                     if k[:3] + (tuple(n for n, _ in k[4]),) == shape), None)
-        if base is not None:  # same expressions, other values: reuse the parsed form
-            hit = base.with_values(x0, dict(params), input_delay, output_delay, substeps)
-        else:
-            hit = NonlinearPlant.from_expressions(list(states), list(f), y, x0, dict(params),
-                                                  input_delay, output_delay, substeps)
-        if len(_PLANT_CACHE) > 256:
-            _PLANT_CACHE.clear()
-        _PLANT_CACHE[key] = hit
-    return hit
-
-
-def _python_plant(plant, x0, params, input_delay, output_delay, substeps):
-    return plant.with_values(None if x0 is None else tuple(x0), dict(params), input_delay,
-                             output_delay, substeps)
 
 
 class Hysteresis(_Model):
