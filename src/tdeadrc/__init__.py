@@ -20,6 +20,8 @@ _API = {
     "Controller": "tdeadrc.scenario.config",
     "Scenario": "tdeadrc.scenario.config",
     "LTIPlant": "tdeadrc.plants.lti",
+    "NonlinearPlant": "tdeadrc.plants.nonlinear",
+    "simulate_open_loop": "tdeadrc.plants.nonlinear",
     "load_scenario": "tdeadrc.scenario.load",
     "shipped_names": "tdeadrc.scenario.load",
     "Result": "tdeadrc.sim.timeresp",
@@ -55,6 +57,7 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazily
     from .plants.lti import LTIPlant
+    from .plants.nonlinear import NonlinearPlant, simulate_open_loop
     from .scenario.config import ConfigError, Controller, Scenario
     from .scenario.load import load_scenario, shipped_names
     from .sim import export
