@@ -8,6 +8,7 @@ from .plants.lti import LTIPlant
 from .scenario.config import ConfigError, Controller, Scenario
 from .scenario.load import load_scenario, shipped_names
 from .sim.batch import BatchResult, simulate_batch
+from .sim.export_c import export_c
 from .sim.timeresp import Result, simulate, simulate_all
 from .studies.sweep import sweep
 from .studies.tune import tune
@@ -16,4 +17,4 @@ __version__ = "0.1.0"
 
 __all__ = ["ConfigError", "Controller", "LTIPlant", "Result", "Scenario", "load_scenario",
            "shipped_names", "simulate", "simulate_all", "__version__",
-           "BatchResult", "simulate_batch", "sweep", "tune"]
+           "BatchResult", "simulate_batch", "sweep", "tune", "export_c"]

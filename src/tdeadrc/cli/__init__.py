@@ -1,5 +1,5 @@
 """The ``tdeadrc`` command: one module per command group (``main``: list, run, reproduce;
-``margins``; ``batch``: tune and sweep).  The only place that parses ``argv``.
+``margins``; ``batch``: tune and sweep; ``export``: C code).  The only place that parses ``argv``.
 """
 
 from .main import main

@@ -18,7 +18,7 @@ from ..scenario.config import ConfigError
 from ..sim.build import CompileError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
-EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch")
+EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch", "tdeadrc.cli.export")
 
 
 class UsageError(Exception):
