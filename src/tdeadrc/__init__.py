@@ -31,6 +31,7 @@ _API = {
     "simulate_batch": "tdeadrc.sim.batch",
     "RealTimeController": "tdeadrc.sim.realtime",
     "realtime": "tdeadrc.sim.realtime",
+    "export_c": "tdeadrc.sim.export_c",
     "sweep": "tdeadrc.studies.sweep",
     "tune": "tdeadrc.studies.tune",
 }
@@ -62,6 +63,7 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazi
     from .scenario.load import load_scenario, shipped_names
     from .sim import export
     from .sim.batch import BatchResult, simulate_batch
+    from .sim.export_c import export_c
     from .sim.realtime import RealTimeController, realtime
     from .sim.timeresp import Result, simulate, simulate_all
     from .studies.sweep import sweep

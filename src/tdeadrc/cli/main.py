@@ -21,7 +21,7 @@ from ..sim.build import CompileError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
 EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch", "tdeadrc.cli.fopdt",
-                               "tdeadrc.cli.compare")
+                               "tdeadrc.cli.compare", "tdeadrc.cli.export")
 
 
 class UsageError(Exception):
