@@ -128,7 +128,9 @@ def test_state_and_parameters():
     with pytest.raises(ConfigError, match="state.nope"):
         ctrl.set_state(nope=1.0)
     ctrl.reset(y0=0.3)
-    assert ctrl.state_dict["z1"] == 0.3 and ctrl.k == 0
+    assert ctrl.k == 0 and ctrl.state_dict["z1"] == 0.0
+    # resting at the origin: exactly zero, as the C controller's reset
+    assert all(ctrl.step(0.3, 0.3) == 0.0 for _ in range(50))
 
 
 def _linear_scenario():

@@ -20,6 +20,8 @@ _API = {
     "Controller": "tdeadrc.scenario.config",
     "Scenario": "tdeadrc.scenario.config",
     "LTIPlant": "tdeadrc.plants.lti",
+    "NonlinearPlant": "tdeadrc.plants.nonlinear",
+    "simulate_open_loop": "tdeadrc.plants.nonlinear",
     "load_scenario": "tdeadrc.scenario.load",
     "shipped_names": "tdeadrc.scenario.load",
     "Result": "tdeadrc.sim.timeresp",
@@ -29,6 +31,7 @@ _API = {
     "simulate_batch": "tdeadrc.sim.batch",
     "RealTimeController": "tdeadrc.sim.realtime",
     "realtime": "tdeadrc.sim.realtime",
+    "export_c": "tdeadrc.sim.export_c",
     "sweep": "tdeadrc.studies.sweep",
     "tune": "tdeadrc.studies.tune",
 }
@@ -55,10 +58,12 @@ def __dir__() -> list[str]:
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazily
     from .plants.lti import LTIPlant
+    from .plants.nonlinear import NonlinearPlant, simulate_open_loop
     from .scenario.config import ConfigError, Controller, Scenario
     from .scenario.load import load_scenario, shipped_names
     from .sim import export
     from .sim.batch import BatchResult, simulate_batch
+    from .sim.export_c import export_c
     from .sim.realtime import RealTimeController, realtime
     from .sim.timeresp import Result, simulate, simulate_all
     from .studies.sweep import sweep

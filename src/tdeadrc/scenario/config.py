@@ -17,6 +17,9 @@ error naming the key.  Unknown keys and impossible values are refused;
 :func:`format_errors` turns pydantic's report into one line per problem that names the
 key, the value and the rule.
 
+Plants are LTI (state space or transfer function) or nonlinear (``kind =
+"nonlinear"``: text expressions or Python functions).
+
 The module is long because it is the whole schema, one model per table of a scenario file
 (every block of every structure: ADRC family, PID, Smith predictor), kept in one place so
 that it reads as the reference of every field.
@@ -40,6 +43,7 @@ from pydantic import (
     field_validator,
     model_validator,
 )
+from pydantic_core import PydanticCustomError
 
 #: the four controllers of the paper, linear ADRC (with and without TDE), and the
 #: baselines: PID, Smith predictor with PID primary, filtered Smith predictor
@@ -170,9 +174,23 @@ class PlantModel(_Model):
 
 
 class Switch(PlantModel):
-    """A realisation that takes over at time ``t``; the state vector is kept."""
+    """A realisation that takes over at time ``t``; the state vector is kept.
+
+    For a nonlinear plant a switch gives new parameter values instead (``params``, a
+    subset of the plant's parameters; the others keep their values in force).
+    """
 
     t: NonNegativeFloat
+    params: dict[str, float] | None = None
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "Switch":
+        if self.params is not None:
+            if any(v is not None for v in (self.A, self.B, self.C, self.num, self.den)):
+                raise ValueError("give a nonlinear plant's switch as params only, without a "
+                                 "model (A, B, C or num, den)")
+            return self
+        return PlantModel._one_form(self)
 
 
 class DelayChange(_Model):
@@ -196,13 +214,99 @@ class DelayChange(_Model):
         return self
 
 
-class Plant(PlantModel):
-    """The controlled plant: a realisation (required, no default) and its delays [s]."""
+_NONLINEAR_KEYS = ("states", "x0", "params", "f", "y", "python")
 
+
+class Plant(PlantModel):
+    """The controlled plant: a realisation (required, no default) and its delays [s].
+
+    ``kind = "nonlinear"``: ``dx/dt = f(t, x, u, p)``, ``y = h(t, x, u, p)`` with named
+    ``states``, initial state ``x0`` (default zeros), parameters ``params`` and one text
+    expression per state in ``f`` and the output expression ``y`` (grammar:
+    :mod:`tdeadrc.plants.expressions`), integrated by ``substeps`` RK4 steps per simulation
+    step under a zero-order hold of the input.  ``python`` holds a
+    :class:`tdeadrc.plants.nonlinear.NonlinearPlant` built from Python functions instead of
+    ``f``/``y`` (set by :meth:`Scenario.with_plant`).
+    """
+
+    kind: Literal["lti", "nonlinear"] = "lti"
     input_delay: NonNegativeFloat = Field(0.0, description="transport delay at the input [s]")
     output_delay: NonNegativeFloat = Field(0.0, description="transport delay at the output [s]")
     switches: list[Switch] = []
     delay_schedule: list[DelayChange] = []
+    states: list[str] | None = None
+    x0: list[float] | None = None
+    params: dict[str, float] = {}
+    f: list[str] | None = None
+    y: str | None = None
+    substeps: Annotated[int, Field(ge=1, le=1000)] = Field(
+        1, description="RK4 steps per simulation step (nonlinear plants)")
+    python: Any = Field(None, description="a NonlinearPlant of Python functions")
+
+    @model_validator(mode="after")
+    def _one_form(self) -> "Plant":
+        if self.kind == "lti":
+            for k in _NONLINEAR_KEYS:
+                if getattr(self, k) not in (None, {}):
+                    raise PydanticCustomError("plant_definition", "{msg}", {
+                        "msg": f"plant.{k}: only for kind = \"nonlinear\" (this plant is LTI)"})
+            for i, sw in enumerate(self.switches):
+                if sw.params is not None:
+                    raise PydanticCustomError("plant_definition", "{msg}", {
+                        "msg": f"plant.switches[{i}].params: only for kind = \"nonlinear\"; "
+                               "an LTI plant switches to a new model (A, B, C or num, den)"})
+            return PlantModel._one_form(self)
+        for k in ("A", "B", "C", "num", "den"):
+            if getattr(self, k) is not None:
+                raise PydanticCustomError("plant_definition", "{msg}", {
+                    "msg": f"plant.{k}: not for kind = \"nonlinear\" (give states, f and y)"})
+        try:
+            self.nonlinear()
+        except ValueError as e:
+            raise PydanticCustomError("plant_definition", "{msg}", {"msg": str(e)}) from None
+        for i, sw in enumerate(self.switches):
+            if sw.params is None:
+                raise PydanticCustomError("plant_definition", "{msg}", {
+                    "msg": f"plant.switches[{i}]: a nonlinear plant switches parameters; "
+                           "give params = {{name = value, ...}}"})
+            for name in sw.params:
+                if name not in self.params and not (self.python is not None
+                                                    and name in self.python.params):
+                    raise PydanticCustomError("plant_definition", "{msg}", {
+                        "msg": f"plant.switches[{i}].params.{name}: no parameter {name!r} "
+                               f"(have {', '.join(self.params) or 'none'})"})
+        return self
+
+    def nonlinear(self):
+        """The plant as a :class:`tdeadrc.plants.nonlinear.NonlinearPlant` (kind "nonlinear").
+
+        Raises
+        ------
+        ValueError
+            (:class:`~tdeadrc.plants.expressions.ExpressionError` or
+            :class:`~tdeadrc.plants.nonlinear.PlantError`) one line naming the key.
+        """
+        from ..plants.nonlinear import NonlinearPlant, PlantError, cached_expression_plant
+
+        if self.kind != "nonlinear":
+            raise ValueError("plant.kind: not a nonlinear plant")
+        if self.python is not None:
+            if not isinstance(self.python, NonlinearPlant):
+                raise PlantError(f"plant.python: expected a NonlinearPlant, got "
+                                 f"{type(self.python).__name__}")
+            for k in ("states", "f", "y"):
+                if getattr(self, k) is not None:
+                    raise PlantError(f"plant.{k}: not with a plant of Python functions")
+            return self.python.with_values(None if self.x0 is None else tuple(self.x0),
+                                           dict(self.params), self.input_delay,
+                                           self.output_delay, self.substeps)
+        for k in ("states", "f", "y"):
+            if getattr(self, k) is None:
+                raise PlantError(f"plant.{k}: required for kind = \"nonlinear\"")
+        return cached_expression_plant(tuple(self.states), tuple(self.f), self.y,
+                                 None if self.x0 is None else tuple(self.x0),
+                                 tuple(self.params.items()), self.input_delay,
+                                 self.output_delay, self.substeps)
 
 
 class Hysteresis(_Model):
@@ -717,6 +821,39 @@ class Scenario(_Model):
         raise KeyError(f"controller {name!r} not in scenario {self.name!r}; "
                        f"have {[c.name for c in self.controllers]}")
 
+    def with_plant(self, plant) -> "Scenario":
+        """A copy of this scenario controlling ``plant`` (switches and delay schedule kept).
+
+        Parameters
+        ----------
+        plant : NonlinearPlant or LTIPlant
+            A nonlinear plant from expressions becomes ``kind = "nonlinear"`` with its text;
+            one of Python functions is carried as ``plant.python``; an LTI plant as its
+            ``A, B, C``.  The plant's delays replace the scenario's.
+        """
+        from ..plants.lti import LTIPlant
+        from ..plants.nonlinear import NonlinearPlant
+
+        old = self.plant.model_dump(exclude_defaults=True)
+        keep = {k: old[k] for k in ("switches", "delay_schedule") if k in old}
+        if isinstance(plant, LTIPlant):
+            new = {"A": plant.A.tolist(), "B": plant.B.tolist(), "C": plant.C.tolist()}
+        elif isinstance(plant, NonlinearPlant):
+            new = {"kind": "nonlinear", "x0": plant.x0.tolist(), "params": dict(plant.params),
+                   "substeps": plant.substeps}
+            if plant.expressions is not None:
+                e = plant.expressions
+                new.update(states=list(e.states), f=list(e.f_text), y=e.y_text)
+            else:
+                new["python"] = plant
+        else:
+            raise TypeError(f"with_plant: expected a NonlinearPlant or LTIPlant, got "
+                            f"{type(plant).__name__}")
+        new.update(keep, input_delay=plant.input_delay, output_delay=plant.output_delay)
+        data = self.model_dump()
+        data["plant"] = new
+        return validate_scenario(data, self.name)
+
     def overshoot_windows(self) -> dict[str, tuple[float, float]]:
         return dict(self.metrics.overshoot_windows) or {
             "overshoot": (0.0, self.simulation.t_final)}
@@ -771,7 +908,9 @@ def format_errors(err: ValidationError, source: str = "") -> str:
         msg = e["msg"]
         if e["type"] == "value_error":
             msg = str(e.get("ctx", {}).get("error", msg))
-        if e["type"] == "extra_forbidden":
+        if e["type"] == "plant_definition":
+            lines.append(msg)
+        elif e["type"] == "extra_forbidden":
             lines.append(f"{key}: unknown key (value {value!r})")
         elif e["type"] == "missing":
             lines.append(f"{key}: required key is missing")

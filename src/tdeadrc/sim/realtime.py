@@ -172,17 +172,19 @@ class RealTimeController:
         self._out = np.zeros(len(OUT_NAMES))
 
     def reset(self, y0: float = 0.0) -> None:
-        """Zero every state and restart the sample count.
+        """Zero every state, restart the sample count and take ``y0`` as the output origin.
 
-        ``y0`` [output units]: the ESO's output estimate ``z1`` starts at it (the
-        measurement at switch-on), so the first samples do not see a jump ``y0 − z1``.
+        ``y0`` [output units], e.g. the measurement at switch-on: from then on the
+        controller works on the deviations ``r − y0`` and ``y − y0`` (as the exported C
+        controller's ``reset`` does), so a plant resting at ``y0`` with ``r = y0`` gets
+        exactly zero, and neither the ESO nor the TDE sees a jump at the first sample.
         ``reset(0.0)`` is the state a simulation starts from.
         """
         m = self.pred.shape[1]
         self.state = np.zeros(_NS + 2 * m)
-        self.state[0] = float(y0)
         self.rings = np.zeros(int(self.offs[-1]))
         self.k = 0
+        self.origin = float(y0)
 
     # ---- stepping -------------------------------------------------------------------------
     def step(self, r: float, y: float, u_applied: float | None = None) -> float:
@@ -205,7 +207,8 @@ class RealTimeController:
         """
         ext = u_applied is not None
         va = rt_step(self.fp, self.ip, self.pred, self.state, self.rings, self.offs, self.k,
-                     float(r), float(y), ext, float(u_applied) if ext else 0.0, self._out)
+                     float(r) - self.origin, float(y) - self.origin, ext,
+                     float(u_applied) if ext else 0.0, self._out)
         self.k += 1
         return float(self._out[0]) if ext else float(va)
 
@@ -216,6 +219,9 @@ class RealTimeController:
         if r.ndim != 1 or r.shape != y.shape:
             raise ConfigError(f"run: r and y must be 1-D of the same length (got shapes "
                               f"{r.shape} and {y.shape})")
+        if self.origin != 0.0:
+            r = r - self.origin
+            y = y - self.origin
         u = np.empty_like(r)
         rt_run(self.fp, self.ip, self.pred, self.state, self.rings, self.offs, self.k, r, y,
                u, self._out)
