@@ -28,3 +28,34 @@ def paper_results():
 @pytest.fixture(scope="session")
 def paper_scenario():
     return _load
+
+
+#: the paper's controller settings (Section 4, SPEC §4-§9), for tests that put the paper's
+#: controllers on other plants or conditions; schema defaults are neutral, so they are given
+PAPER_BLOCKS = {
+    "td": {"kind": "han", "r0": 100.0, "h0": 0.1},
+    "nlsef": {"kind": "fhan", "c": 0.7645, "h1": 1.0831, "r": 56.035},
+    "eso": {"kind": "nonlinear", "beta01": 100.0, "beta02": 300.0, "beta03": 1000.0,
+            "a2": 0.5, "a3": 0.25, "delta": 0.01, "b0": 3.1303, "design_delay": 0.1},
+    "law": {"kind": "paper", "g0": 0.3097, "b0dc": 1.0314},
+}
+
+
+def with_paper_gains(ctrl: dict) -> dict:
+    """``ctrl`` (a controller table) completed with the paper's settings where it leaves
+    them out; a block whose ``kind`` differs from the paper's is left as given."""
+    import copy
+
+    if ctrl.get("structure") in ("LADRC", "TDE-LADRC", "PID", "SP-PID", "FSP-PID"):
+        return ctrl
+    out = copy.deepcopy(ctrl)
+    for block, vals in PAPER_BLOCKS.items():
+        given = out.get(block) or {}
+        if given.get("kind", vals["kind"]) != vals["kind"]:
+            continue
+        out[block] = {**vals, **given}
+    if out["structure"].startswith("TDE"):
+        out["tde"] = {"eta": 0.001, "L": 0.001, **(out.get("tde") or {})}
+    if "PESO" in out["structure"]:
+        out["espo"] = {"omega_e": 3.0, **(out.get("espo") or {})}
+    return out

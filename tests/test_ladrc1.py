@@ -78,13 +78,13 @@ def test_first_order_ladrc_linear_model_and_checks():
     _, Cy_ours = ll.controller_response(w)
     np.testing.assert_allclose(Cy_ours, Cy, rtol=1e-12)
     m = ll.margins()
-    assert m.closed_loop_stable and tdeadrc.simulate(scn, "c").stable
+    assert m.closed_loop_stable and (tdeadrc.simulate(scn, "c").status != "diverged")
     # a faster observer loses stability in both the linear verdict and the simulation
     fast = _scn({**ctrl, "eso": {"order": 1, "omega_o": 1.5, "b0": 0.1}}, delay=2.0, dt=0.1,
                 t_final=60.0)
     assert not LinearLoop(fast, "c").margins().closed_loop_stable
     r = tdeadrc.simulate(fast, "c")
-    assert not r.stable or r.metrics["overshoot"] > 100.0   # growing oscillation
+    assert r.status == "diverged" or r.metrics["overshoot"] > 100.0   # growing oscillation
     with pytest.raises(ConfigError, match="order"):
         _scn({"name": "c", "structure": "TDE-LADRC", "eso": {"order": 1}})
     with pytest.raises(ConfigError, match="b0"):

@@ -85,7 +85,7 @@ def test_paper_plant_as_expressions_matches_exact_zoh(name):
     for c in scn.controllers:
         a = tdeadrc.simulate(scn, c.name, record=False)
         b = tdeadrc.simulate(nl, c.name, record=False)
-        assert a.stable and b.stable
+        assert (a.status != "diverged") and (b.status != "diverged")
         dy = np.max(np.abs(a.signals["y"] - b.signals["y"]))
         assert dy <= 1e-8, (c.name, dy)
 
@@ -97,7 +97,7 @@ def test_rk4_order_four_in_closed_loop():
         scn = pendulum_scenario({**PENDULUM, "substeps": sub, "input_delay": 0.0},
                                 dt=0.02, t_final=4.0)
         r = tdeadrc.simulate(scn, record=False)
-        assert r.stable
+        assert (r.status != "diverged")
         return r.signals["y"]
 
     ref = y_of(64)
@@ -110,11 +110,11 @@ def test_rk4_order_four_in_closed_loop():
 def test_pendulum_closed_loop_converges_and_batch_is_bit_identical():
     scn = pendulum_scenario()
     r = tdeadrc.simulate(scn, record=False)
-    assert r.stable
+    assert (r.status != "diverged")
     assert abs(r.signals["y"][-1] - 0.5) < 5e-3
     lengths = [0.4, 0.5, 0.6]
     batch = tdeadrc.simulate_batch(scn, {"plant.params.l": lengths}, keep="y")
-    assert batch.stable.all()
+    assert (batch.status != 2).all()
     for i, l_ in enumerate(lengths):
         d = scn.model_dump()
         d["plant"]["params"]["l"] = l_
@@ -144,7 +144,7 @@ def test_non_finite_state_ends_the_run_as_diverged():
                             simulation={"dt": 0.001, "t_final": 2.0,
                                         "divergence_bound": 1e300})
     r = tdeadrc.simulate(scn)
-    assert not r.stable
+    assert r.status == "diverged"
     assert 0.45 < r.diverged_at <= 0.51
     for v in r.signals.values():
         assert np.all(np.isfinite(v))
@@ -285,7 +285,7 @@ def test_shipped_nonlinear_plants_converge(name):
     r0 = scn.reference.amplitude
     for c in scn.controllers:
         res = tdeadrc.simulate(scn, c.name, record=False)
-        assert res.stable, (name, c.name)
+        assert (res.status != "diverged"), (name, c.name)
         y = res.signals["y"]
         tail = y[int(0.9 * y.shape[0]):]
         assert np.max(np.abs(tail - r0)) <= 0.01 * abs(r0), (name, c.name, y[-1])

@@ -127,7 +127,7 @@ def test_smith_mismatch_and_model_input_checks():
                  "smith": {"gain_factor": 1.2, "delay_factor": 0.9}}], delay=2.0, dt=0.1,
                t_final=80.0)
     r = tdeadrc.simulate(scn, "sp")
-    assert r.stable and abs(r.y[-1] - 1.0) < 1e-3       # integral action: no offset
+    assert (r.status != "diverged") and abs(r.y[-1] - 1.0) < 1e-3       # integral action: no offset
     assert np.abs(r.signals["zeta_hat"]).max() > 0.0      # mismatch: prediction error
     with pytest.raises(tdeadrc.ConfigError):
         _scn([{"name": "p", "structure": "PID", "pid": {"kp": 0.0, "ki": 1.0}}])

@@ -60,7 +60,8 @@ def _user_scenario():
             {"name": "TDE-LADRC", "structure": "TDE-LADRC", "nlsef": {"omega_c": 2.0},
              "eso": {"omega_o": 15.0, "b0": 0.08, "design_delay": 0.05},
              "tde": {"eta": 0.001, "L": 0.01}},
-            {"name": "classical", "structure": "TDE-ADRC", "eso": {"b0": 0.08},
+            {"name": "classical", "structure": "TDE-ADRC", "nlsef": {"omega_c": 2.0},
+             "eso": {"b0": 0.08},
              "tde": {"kind": "classical", "eta": 0.001, "L": 0.01, "ydd": "eso"},
              "saturation": {"enabled": True, "u_min": -20.0, "u_max": 20.0}},
         ]})

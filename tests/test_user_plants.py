@@ -27,7 +27,7 @@ def _converged(res, max_overshoot: float) -> None:
     scn = res.scenario
     amp, t_final = scn.reference.amplitude, scn.simulation.t_final
     y, t = res.y, res.t
-    assert res.stable, res.name
+    assert (res.status != "diverged"), res.name
     ts = res.metrics["settling_time"]
     assert ts is not None and ts < 0.5 * t_final, (res.name, ts)
     assert res.metrics["overshoot"] < max_overshoot, res.name

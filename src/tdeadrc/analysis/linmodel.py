@@ -123,8 +123,8 @@ class LinearModel:
                 "tde.kind = 'paper'")
         self._plant = base_plant(scenario)
         self._rounding = scenario.simulation.delay_rounding
-        self._blocks = self._build_blocks()
         self._pid = self._build_pid() if ctrl.is_pid else None
+        self._blocks = None if ctrl.is_pid else self._build_blocks()
         self._plant_discrete()
         self._collect_notes()
 

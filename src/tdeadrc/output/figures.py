@@ -151,7 +151,7 @@ def output_and_control(results: Mapping[str, object], path: Path, title: str) ->
     for i, (name, res) in enumerate(results.items()):
         first = first or res
         color = plt.get_cmap("tab10")(i % 10)
-        label = name if res.stable else f"{name} (unstable at {res.diverged_at:.2f} s)"
+        label = name if res.status != "diverged" else f"{name} (diverged at {res.diverged_at:.2f} s)"
         ay.plot(res.t, res.signals["y"], color=color, lw=1.3, label=label)
         au.plot(res.t, res.signals["u"], color=color, lw=1.1, label=name)
     if first is not None:

@@ -66,6 +66,8 @@ def scenario_warnings(scn) -> list[tuple[type[TdeadrcWarning], str]]:
         return out
     dt = scn.simulation.dt
     for i, c in enumerate(scn.controllers):
+        if c.is_pid:
+            continue          # no ESO, TD or ADRC law to check
         where = f"controllers[{i}] ({c.name})"
         law, eso = c.law, c.eso
         if law.kind == "paper":

@@ -97,6 +97,12 @@ def _list_index(items: list, key: str, where: str) -> int:
     return list_index(items, key, f"field {where!r}")
 
 
+#: optional settings whose ``None`` means "off" rather than "not used by this structure":
+#: a batch or a tuner may switch them on by giving them values
+_OFF_WHEN_NONE = {("Saturation", "rate_max"), ("PID", "tt"), ("Smith", "filter_tf"),
+                  ("Smith", "delay")}
+
+
 def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:
     """Check that ``name`` is a numeric field of ``scn`` / ``controller`` and locate it.
 
@@ -147,8 +153,10 @@ def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:
                                   f"(fields here: {', '.join(type(node).model_fields)})")
             numeric, integer = _annotation_numeric(node, key)
             keys.append(key)
+            parent = type(node).__name__
             node = getattr(node, key)
-            if node is None and keys[:1] == ["controllers"]:
+            if node is None and keys[:1] == ["controllers"] and \
+                    (parent, key) not in _OFF_WHEN_NONE:
                 c = scn.controllers[keys[1]]
                 raise ConfigError(f"field {name!r} ({path}): not used by controller "
                                   f"{c.name!r} (structure {c.structure}, as configured); "

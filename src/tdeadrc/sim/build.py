@@ -326,8 +326,12 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
 
     fp = np.zeros(loop.NF)
     ip = np.zeros(loop.NI, dtype=np.int64)
-    b01, b02, b03, a2, a3 = ctrl.eso.gains()
-    kp, kd = ctrl.nlsef.pd_gains(ctrl.eso.order)
+    if ctrl.is_pid:   # no ESO, NLSEF, TD or ADRC law: their slots stay inert
+        b01 = b02 = b03 = kp = kd = 0.0
+        a2 = a3 = 1.0
+    else:
+        b01, b02, b03, a2, a3 = ctrl.eso.gains()
+        kp, kd = ctrl.nlsef.pd_gains(ctrl.eso.order)
     fp[loop.F_DT] = dt
     fp[loop.F_R0] = unset(ctrl.td.r0)
     fp[loop.F_H0] = unset(ctrl.td.h0)
@@ -339,7 +343,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     fp[loop.F_B01], fp[loop.F_B02], fp[loop.F_B03] = b01, b02, b03
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
     fp[loop.F_DELTA] = eso_delta(ctrl.eso)
-    fp[loop.F_B0] = ctrl.eso.b0
+    fp[loop.F_B0] = 1.0 if ctrl.eso.b0 is None else ctrl.eso.b0
     fp[loop.F_G0] = unset(ctrl.law.g0)
     fp[loop.F_B0DC] = unset(ctrl.law.b0dc)
     fp[loop.F_ETA] = ctrl.tde.eta if ctrl.uses_tde else 0.0
@@ -350,7 +354,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     fp[loop.F_DEXP] = eq.exp_cos_gain
     fp[loop.F_DU] = eq.control_gain
 
-    nd = delay_samples(ctrl.eso.design_delay, dt, "eso.design_delay", rnd)
+    nd = 0 if ctrl.is_pid else delay_samples(ctrl.eso.design_delay, dt, "eso.design_delay",
+                                             rnd)
     ip[loop.I_N] = N
     ip[loop.I_ND] = nd
     ip[loop.I_TD] = td_mod.HAN if ctrl.td.kind == "han" else td_mod.NONE

@@ -31,14 +31,14 @@ class Row:
 
     controller: str
     structure: str
-    stable: bool
+    status: str             # run status: converged / oscillating / diverged
     values: dict[str, float | None]
     verdict: str
     notes: list[str] = field(default_factory=list)
 
     def to_dict(self) -> dict[str, Any]:
         return {"controller": self.controller, "structure": self.structure,
-                "stable": self.stable, **self.values, "verdict": self.verdict,
+                "status": self.status, **self.values, "verdict": self.verdict,
                 "notes": list(self.notes)}
 
 
@@ -72,19 +72,20 @@ def compare(scn: Scenario) -> tuple[list[Row], dict[str, Result]]:
         results[ctrl.name] = res
         vals: dict[str, float | None] = {k: res.metrics.get(k) for k in TIME_METRICS}
         peak, tv = control_effort(res.signals["u"])
-        vals["peak_u"] = peak if res.stable else None
-        vals["tv_u"] = tv if res.stable else None
+        done = res.status != "diverged"
+        vals["peak_u"] = peak if done else None
+        vals["tv_u"] = tv if done else None
         mv, verdict, notes = _margins(scn, ctrl)
         vals.update(mv)
-        rows.append(Row(ctrl.name, ctrl.structure, res.stable, vals, verdict, notes))
+        rows.append(Row(ctrl.name, ctrl.structure, res.status, vals, verdict, notes))
     return rows, results
 
 
 def winners(rows: list[Row]) -> dict[str, str]:
-    """Per column, the controller with the best value among the stable runs (lowest for
+    """Per column, the controller with the best value among the converged runs (lowest for
     the time indices and the effort, largest for the margins); ties list every name."""
     out = {}
-    ok = [r for r in rows if r.stable]
+    ok = [r for r in rows if r.status == "converged"]
     for col in TIME_METRICS + EFFORT + MARGINS:
         vals = [(r.values.get(col), r.controller) for r in ok if r.values.get(col) is not None
                 and (col not in MARGINS or r.verdict == "stable")]
@@ -106,7 +107,7 @@ def table(rows: list[Row]) -> str:
     for r in rows:
         v = r.values
         gm = v["gain_margin_db"]
-        body.append([r.controller, r.structure, "stable" if r.stable else "diverged"]
+        body.append([r.controller, r.structure, r.status]
                     + [fmt(v[k]) for k in TIME_METRICS + EFFORT]
                     + ["inf" if gm is not None and math.isinf(gm) else fmt(gm),
                        fmt(v["phase_margin_deg"]), fmt(v["delay_margin_s"]), r.verdict])
