@@ -24,7 +24,18 @@ class DelayError(ValueError):
 
 
 class RoundedDelayWarning(UserWarning):
-    """A delay was rounded to the nearest whole number of steps (``delay_rounding = "round"``)."""
+    """A delay was rounded to the nearest whole number of steps (``delay_rounding = "round"``).
+
+    ``field`` is the configuration field rounded, so a display can report each field once
+    (a batch rounds the same field once per parameter set).
+    """
+
+    def __init__(self, message: str, field: str = "delay") -> None:
+        super().__init__(message)
+        self.field = field
+
+    def __reduce__(self):
+        return type(self), (str(self), self.field)
 
 
 def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "reject") -> int:
@@ -65,8 +76,9 @@ def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "
                 f"simulation.delay_rounding = \"round\" to round it to {n * dt!r} s")
         if rounding != "round":
             raise DelayError(f"delay_rounding = {rounding!r}: must be 'reject' or 'round'")
-        warnings.warn(f"{field} = {tau!r} s rounded to {n} steps = {n * dt!r} s "
-                      f"(dt = {dt!r} s)", RoundedDelayWarning, stacklevel=2)
+        warnings.warn(RoundedDelayWarning(f"{field} = {tau!r} s rounded to {n} steps = "
+                                          f"{n * dt!r} s (dt = {dt!r} s)", field),
+                      stacklevel=2)
     return n
 
 

@@ -6,6 +6,7 @@ inverted bounds, a grid with no points) is refused with one message before any r
 
 from __future__ import annotations
 
+import re
 import sys
 from pathlib import Path
 
@@ -34,19 +35,38 @@ def _controller_name(scn, name: str | None) -> str:
     return scn.controllers[0].name
 
 
+#: a scheduler address: [scheme://]host:port, host a name, an IPv4 or a bracketed IPv6
+_ADDRESS = re.compile(r"(?:(?:tcp|tls|ucx|ws|wss)://)?(?:\[[0-9A-Fa-f:.]+\]|[A-Za-z0-9_.-]+)"
+                      r":(\d{1,5})")
+
+
+def check_dask_address(address: str | None) -> None:
+    """Refuse a ``--dask`` value that is not ``[scheme://]host:port`` (before any work)."""
+    from .main import UsageError
+
+    if address is None:
+        return
+    m = _ADDRESS.fullmatch(address)
+    if not m or not 1 <= int(m.group(1)) <= 65535:
+        raise UsageError(f"--dask = {address!r}: expected a scheduler address "
+                         "tcp://host:port (port 1-65535), e.g. tcp://127.0.0.1:8786")
+
+
 def _executor(args):
     if not args.dask:
         return None
     from .main import UsageError
 
+    check_dask_address(args.dask)
     try:
         from ..sim.executor import DaskExecutor
 
         return DaskExecutor(args.dask, args.chunk_size)
     except ImportError as e:
         raise UsageError(str(e)) from None
-    except OSError as e:
-        raise UsageError(f"--dask {args.dask}: cannot reach the scheduler ({e})") from None
+    except (OSError, TimeoutError, ValueError) as e:
+        raise UsageError(f"--dask = {args.dask!r}: cannot reach the scheduler "
+                         f"({' '.join(str(e).split())})") from None
 
 
 def _cmd_tune(args) -> int:
@@ -55,6 +75,7 @@ def _cmd_tune(args) -> int:
     from ..studies.tune import objective_values, parse_param, tune
     from .main import UsageError
 
+    check_dask_address(args.dask)
     scn = _scenario(args)
     cname = _controller_name(scn, args.controller)
     if not args.param:
@@ -99,14 +120,52 @@ def _cmd_tune(args) -> int:
     return 130 if res.interrupted else 0
 
 
+def _check_plot_args(scn, axes, metrics, args) -> None:
+    """``--metric``, ``--x`` and ``--y`` name things the sweep will have (before it runs)."""
+    from ..output.files import UnsafeNameError, safe_name
+    from ..scenario.config import ConfigError
+    from ..scenario.fields import resolve_field
+    from ..sim.metrics import BASE_METRICS
+    from ..studies.sweep import axes_from_scenario
+    from .main import UsageError
+
+    have = BASE_METRICS + tuple(scn.overshoot_windows())
+    for m in metrics:
+        if m not in have:
+            raise UsageError(f"--metric = {m!r}: unknown index (have {', '.join(have)})")
+        try:
+            safe_name(m, "--metric")  # it names a figure file
+        except UnsafeNameError as e:
+            raise UsageError(str(e)) from None
+    given = [(opt, v) for opt, v in (("--x", args.x), ("--y", args.y)) if v is not None]
+    if not given:
+        return
+    ctrl = scn.controller(args.controller[0]) if args.controller else scn.controllers[0]
+    swept = axes if axes is not None else axes_from_scenario(scn)
+    if not swept:
+        return  # sweep() explains that a grid is needed
+    paths = {resolve_field(scn, ctrl, a.name).path for a in swept}
+    for opt, v in given:
+        try:
+            path = resolve_field(scn, ctrl, v).path
+        except (ConfigError, KeyError):
+            path = None
+        if path not in paths:
+            raise UsageError(f"{opt} = {v!r}: not a swept field (swept: "
+                             f"{', '.join(a.name for a in swept)})")
+
+
 def _cmd_sweep(args) -> int:
     from ..studies.sweep import parse_grid, sweep, write_outputs
 
+    check_dask_address(args.dask)
     scn = _scenario(args)
     grid = [parse_grid(g) for g in args.grid]
     from ..studies.sweep import Axis
 
     axes = [Axis(n, v, log) for n, v, log in grid] or None
+    metrics = args.metric or ["itae"]
+    _check_plot_args(scn, axes, metrics, args)
     ex = _executor(args)
     try:
         res = sweep(scn, axes, controllers=args.controller or None, executor=ex,
@@ -115,12 +174,6 @@ def _cmd_sweep(args) -> int:
     finally:
         if ex is not None:
             ex.close()
-    metrics = args.metric or ["itae"]
-    for m in metrics:
-        if m not in res.metric_names:
-            from .main import UsageError
-
-            raise UsageError(f"--metric {m}: unknown index (have {', '.join(res.metric_names)})")
     files = write_outputs(res, Path(args.out), metrics, args.x, args.y)
     n = sum(len(b) for b in res.batches.values())
     unstable = sum(int((~b.stable).sum()) for b in res.batches.values())
@@ -133,13 +186,13 @@ def _cmd_sweep(args) -> int:
 
 def register(sub) -> None:
     """Add the ``tune`` and ``sweep`` sub-commands."""
-    from .main import _add_scenario_args
+    from .main import _add_scenario_args, count
 
     def common(p):
         p.add_argument("--dask", metavar="ADDRESS",
                        help="run on the Dask cluster at this scheduler address "
                             "(tcp://host:port); default: this machine's cores")
-        p.add_argument("--chunk-size", type=int, default=None,
+        p.add_argument("--chunk-size", type=count, default=None,
                        help="parameter sets per Dask task (default: ~4 tasks per worker)")
         p.add_argument("--quiet", action="store_true", help="no progress display")
 
@@ -157,9 +210,9 @@ def register(sub) -> None:
                    help="de: differential evolution (default); ga: MATLAB-like GA")
     p.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     p.add_argument("--controller", help="controller to tune (needed if there are several)")
-    p.add_argument("--popsize", type=int, default=None,
+    p.add_argument("--popsize", type=count, default=None,
                    help="DE: population per variable (15); GA: population (50/200)")
-    p.add_argument("--maxiter", type=int, default=None,
+    p.add_argument("--maxiter", type=count, default=None,
                    help="generation limit (DE 1000; GA 100 x variables)")
     p.add_argument("--penalty", type=float, default=1e6,
                    help="objective of a diverging or invalid candidate (default 1e6)")

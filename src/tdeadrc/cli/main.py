@@ -8,21 +8,48 @@ which adds one sub-parser whose ``func`` attribute handles it.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import json
+import os
+import signal
 import sys
+import threading
+import warnings
 from pathlib import Path
 
 from ..blocks.delay import DelayError
+from ..output.files import OutDirError, UnsafeNameError, check_out_dir
 from ..scenario.config import ConfigError
 from ..sim.build import CompileError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
 EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch")
 
+#: exit status of a run stopped by Ctrl-C (SIGINT) or by SIGTERM (128 + signal number)
+EXIT_INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}
+
 
 class UsageError(Exception):
     """Bad command-line input: printed as one message, exit status 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse, with its errors on one line (no usage block) and exit status 2."""
+
+    def error(self, message: str):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def count(text: str) -> int:
+    """argparse type of a count option: a whole number >= 1 (0 is not "the default")."""
+    try:
+        n = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number") from None
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: must be a whole number >= 1")
+    return n
 
 
 def _add_scenario_args(p: argparse.ArgumentParser) -> None:
@@ -60,7 +87,7 @@ def _cmd_reproduce(args) -> int:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="tdeadrc", description="ADRC with time-delay estimation for time-delay "
                                     "nonlinear systems (Nahri et al., Machines 2024)")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -79,7 +106,7 @@ def build_parser() -> argparse.ArgumentParser:
                                          "figures and report")
     p.add_argument("--out", default="results", help="output folder (default: results)")
     p.add_argument("--quiet", action="store_true", help="no progress display")
-    p.add_argument("--jobs", type=int, default=None,
+    p.add_argument("--jobs", type=count, default=None,
                    help="processes to use (default: CPUs, at most 3; 1: all in one process)")
     p.set_defaults(func=_cmd_reproduce)
 
@@ -88,16 +115,195 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
-def main(argv: list[str] | None = None) -> int:
-    """Entry point of the ``tdeadrc`` console script."""
-    parser = build_parser()
-    args = parser.parse_args(argv)
+#: commands that write into ``--out`` (checked before any computing)
+WRITES_OUT = ("run", "reproduce", "tune", "sweep")
+
+
+def _check_out(args) -> None:
+    out = getattr(args, "out", None)
+    if args.command not in WRITES_OUT or out is None:
+        return
     try:
-        return int(args.func(args) or 0)
-    except (ConfigError, CompileError, DelayError, UsageError, KeyError) as e:
-        msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
-        print(f"tdeadrc {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+        check_out_dir(out)
+    except OutDirError as e:
+        raise UsageError(f"--out = {out!r}: {e}") from None
+
+
+def _one_line(msg: str) -> str:
+    """A message with a heading and one problem (a ConfigError) on one line."""
+    lines = [ln.strip() for ln in str(msg).splitlines() if ln.strip()]
+    if len(lines) == 2 and lines[0].endswith(":"):
+        return f"{lines[0]} {lines[1]}"
+    return "\n  ".join(lines) if len(lines) > 2 else " ".join(lines)
+
+
+def _show_warning(seen: set):
+    """A ``warnings.showwarning`` printing ``warning: Category: message`` on one line.
+
+    No source line is echoed, and a warning is shown once per run: a
+    :class:`~tdeadrc.blocks.delay.RoundedDelayWarning` once per field (a batch rounds the
+    same field once per parameter set), any other once per text.
+    """
+    def show(message, category, filename, lineno, file=None, line=None):
+        field = getattr(message, "field", None)
+        key = (category, field if field is not None else str(message))
+        if key in seen:
+            return
+        seen.add(key)
+        text = " ".join(str(message).split())
+        if field is not None:
+            text += f"; further roundings of {field} in this run are not reported"
+        print(f"warning: {category.__name__}: {text}", file=file or sys.stderr, flush=True)
+
+    return show
+
+
+#: seconds the clean-up after Ctrl-C or SIGTERM may take before the process exits anyway
+GRACE_S = 15.0
+
+
+@contextlib.contextmanager
+def _signals(caught: list, where: str):
+    """SIGTERM raises KeyboardInterrupt, like Ctrl-C, so every command cleans up the same
+    way (temporary files removed, worker processes ended).
+
+    A KeyboardInterrupt is raised only once: a second signal does not break off that
+    clean-up with a traceback but ends the process at once, and so does the end of
+    :data:`GRACE_S` (see :func:`_deadline`).
+    """
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+
+    def on_signal(signum, frame):
+        if caught:
+            return
+        caught.append(signum)
+        raise KeyboardInterrupt
+
+    old = {s: signal.signal(s, on_signal) for s in (signal.SIGINT, signal.SIGTERM)}
+    stop = _deadline(where)
+    try:
+        yield
+    finally:
+        stop()
+        for s, h in old.items():
+            signal.signal(s, h)
+
+
+def _deadline(where: str):
+    """Watch for Ctrl-C and SIGTERM from a thread, so the process ends even when the main
+    thread is busy in compiled code and cannot run Python's signal handler.
+
+    The operating system's signal handler writes the signal number to a pipe
+    (``signal.set_wakeup_fd``) at once; this thread reads it, and if the process is still
+    there :data:`GRACE_S` later, or on a second signal, prints one line and exits (worker
+    processes of ``reproduce`` notice and remove their temporary files).  Returns the
+    function that stops the watch.  POSIX only; elsewhere a no-op.
+    """
+    if os.name != "posix":
+        return lambda: None
+    import select
+    import time
+
+    r, w = os.pipe()
+    os.set_blocking(w, False)
+    try:
+        old_fd = signal.set_wakeup_fd(w, warn_on_full_buffer=False)
+    except ValueError:
+        os.close(r)
+        os.close(w)
+        return lambda: None
+    watched = (int(signal.SIGINT), int(signal.SIGTERM))
+
+    def watch() -> None:
+        first = None
+        while True:
+            timeout = None if first is None else max(0.0, first[1] + GRACE_S - time.monotonic())
+            ready, _, _ = select.select([r], [], [], timeout)
+            if not ready:
+                why = f"clean-up took more than {GRACE_S:g} s"
+                break
+            data = os.read(r, 64)
+            if not data:  # main() has finished
+                return
+            sigs = [b for b in data if b in watched]
+            if sigs and first is None:
+                first = (sigs.pop(0), time.monotonic())
+            if sigs:
+                why = "signalled again"
+                break
+        sig = signal.Signals(first[0])
+        how = "" if sig == signal.SIGINT else f" ({sig.name})"
+        # os.write: the main thread may hold sys.stderr's lock
+        os.write(2, f"{where}: interrupted{how}; {why}, exiting now\n".encode())
+        os._exit(EXIT_INTERRUPTED.get(sig, 130))
+
+    t = threading.Thread(target=watch, name="tdeadrc-signal-deadline", daemon=True)
+    t.start()
+
+    def stop() -> None:
+        signal.set_wakeup_fd(old_fd)
+        os.close(w)
+        t.join(1.0)
+        os.close(r)
+
+    return stop
+
+
+#: errors whose message is written for the user: printed as they are, exit status 2
+INPUT_ERRORS = (ConfigError, CompileError, DelayError, UsageError, KeyError, UnsafeNameError,
+                OutDirError)
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``tdeadrc`` console script.
+
+    Exit status: 0 success; 2 bad input (one line on stderr naming the key, the value and
+    the rule); 130 interrupted by Ctrl-C, 143 by SIGTERM; 1 an internal error (one line;
+    ``TDEADRC_DEBUG=1`` shows the traceback instead).
+    """
+    parser = build_parser()
+    try:
+        args = parser.parse_args(argv)
+    except SystemExit as e:  # --help, or a usage error already printed on one line
+        return e.code if isinstance(e.code, int) else 2
+    debug = os.environ.get("TDEADRC_DEBUG", "") not in ("", "0")
+    where = f"tdeadrc {args.command}"
+    caught: list[int] = []
+    with warnings.catch_warnings(), _signals(caught, where):
+        from ..blocks.delay import RoundedDelayWarning
+
+        warnings.showwarning = _show_warning(set())
+        # every rounding reaches the display, which reports each field once
+        warnings.simplefilter("always", RoundedDelayWarning)
+        try:
+            _check_out(args)
+            return int(args.func(args) or 0)
+        except KeyboardInterrupt:
+            sig = caught[-1] if caught else signal.SIGINT
+            how = "" if sig == signal.SIGINT else f" ({signal.Signals(sig).name})"
+            print(f"{where}: interrupted{how}", file=sys.stderr)
+            return EXIT_INTERRUPTED.get(sig, 130)
+        except INPUT_ERRORS as e:
+            if debug:
+                raise
+            msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+            print(f"{where}: error: {_one_line(msg)}", file=sys.stderr)
+            return 2
+        except (ValueError, TypeError, OSError) as e:
+            # what bad input typically raises deeper down (a file that cannot be read, a
+            # value numpy refuses): one line, as input errors
+            if debug:
+                raise
+            print(f"{where}: error: {type(e).__name__}: {_one_line(str(e))}", file=sys.stderr)
+            return 2
+        except Exception as e:
+            if debug:
+                raise
+            print(f"{where}: internal error: {type(e).__name__}: {_one_line(str(e))} "
+                  "(set TDEADRC_DEBUG=1 for the traceback)", file=sys.stderr)
+            return 1
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -58,9 +58,13 @@ def run(args) -> int:
     from ..analysis.freqresp import LinearizationError
     from ..analysis.margins import MarginError
     from ..analysis.stability import analyse
+    from ..scenario.config import Scenario
     from ..scenario.load import load_scenario
 
     scn = load_scenario(args.scenario, args.overrides)
+    if not isinstance(scn, Scenario):
+        raise UsageError(f"{args.scenario}: an open-loop experiment ({scn.kind}) has no "
+                         "controller, so no loop to analyse")
     names = [c.name for c in scn.controllers]
     for n in args.controller:
         if n not in names:

@@ -10,22 +10,30 @@ Writes into the output folder:
   not, and why.
 
 Each file is written atomically as soon as it is ready, so an interrupted run keeps what it
-finished.  Analysis modules add sections through :data:`REPORT_EXTENSIONS`.
+finished.  Analysis modules add sections through :data:`REPORT_EXTENSIONS`, some of them in
+worker processes that end with the run, whether it finishes, fails or is interrupted.
+
+The module is long because the report's fixed text (the interpretation choices, the
+deviations and the paper's own errors) lives here, next to the code that fills it in.
 """
 
 from __future__ import annotations
 
+import contextlib
 import importlib
 import os
+import signal
 import sys
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from ..output import figures
-from ..output.files import atomic_write, write_json, write_text
+from ..output.files import atomic_write, remove_tmp_files, write_json, write_text
 from ..output.tables import ReportPart, fmt, markdown_table
+from ..scenario.config import ConfigError
 from ..scenario.load import load_scenario
 from ..sim.metrics import improvement
 from ..studies.runner import run_cases, run_loop_experiment
@@ -92,6 +100,51 @@ def _run_extension(ext: str, out: Path, quiet: bool, t0: float | None = None) ->
     return getattr(importlib.import_module(mod), fn)(out, Progress(quiet, t0))
 
 
+def _worker_init(parent: int, out: Path) -> None:
+    """Set up a worker process: it leaves Ctrl-C to the parent and dies with it.
+
+    Ctrl-C reaches every process of the terminal's group; the parent then ends the
+    workers itself, so a worker ignores SIGINT (else each would print its own traceback).
+    A watchdog thread notices when the parent is gone (the worker is re-parented, even
+    after a SIGKILL that runs no cleanup in the parent), removes the temporary files of
+    this worker and of the dead parent, and exits, so no orphan keeps computing and
+    writing.  The compiled kernels release the GIL, so the watchdog runs during them too.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.25)
+        remove_tmp_files(out, [os.getpid(), parent])
+        os._exit(1)
+
+    if os.name == "posix":  # elsewhere a process is not re-parented; getppid stays put
+        threading.Thread(target=watch, name="tdeadrc-parent-watch", daemon=True).start()
+
+
+def _stop_workers(pool, out: Path, grace_s: float = 2.0) -> None:
+    """End the worker processes now (after an error or an interrupt) and remove the
+    temporary files they were writing.
+
+    ``shutdown(cancel_futures=True)`` alone lets a running part finish, which takes
+    minutes; the workers are terminated (SIGTERM), then killed if still there after
+    ``grace_s``.
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+    remove_tmp_files(out, [p.pid for p in procs if p.pid is not None])
+
+
 def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int, Any]]:
     """Start report parts in worker processes; returns the pool and ``{index: future}``.
 
@@ -106,12 +159,32 @@ def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int,
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    pool = ProcessPoolExecutor(max_workers=n, mp_context=multiprocessing.get_context("spawn"))
     # perf_counter is system-wide on Linux, so worker progress shares this process's clock
     t0 = time.perf_counter()
     first = len(REPORT_EXTENSIONS) - n
-    return pool, {i: pool.submit(_run_extension, REPORT_EXTENSIONS[i], out, quiet, t0)
-                  for i in range(first, len(REPORT_EXTENSIONS))}
+    # the workers are started by the submits; an ignored SIGINT is inherited and kept by
+    # Python, so a Ctrl-C while a worker is still importing cannot give it a traceback
+    with _sigint_ignored():
+        pool = ProcessPoolExecutor(max_workers=n,
+                                   mp_context=multiprocessing.get_context("spawn"),
+                                   initializer=_worker_init, initargs=(os.getpid(), out))
+        futures = {i: pool.submit(_run_extension, REPORT_EXTENSIONS[i], out, quiet, t0)
+                   for i in range(first, len(REPORT_EXTENSIONS))}
+    return pool, futures
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignore SIGINT inside the block (main thread only; elsewhere nothing changes)."""
+    old = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or old is None:
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
 
 
 @dataclass
@@ -330,11 +403,28 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
         most 3); ``1`` runs everything in this process.  The output is the same either way.
     """
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    progress = Progress(quiet)
     if jobs is None:
         jobs = min(3, os.cpu_count() or 1)
+    if isinstance(jobs, bool) or not isinstance(jobs, int) or jobs < 1:
+        raise ConfigError(f"jobs = {jobs!r}: must be a whole number >= 1")
+    out.mkdir(parents=True, exist_ok=True)
+    progress = Progress(quiet)
     pool, futures = _start_extensions(out, quiet, jobs)
+    try:
+        summary = _reproduce(out, quiet, progress, futures)
+    except BaseException:
+        # an error or an interrupt: do not wait for the workers' parts (minutes)
+        if pool:
+            _stop_workers(pool, out)
+        raise
+    if pool:
+        pool.shutdown()
+    return summary
+
+
+def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, Any]
+               ) -> dict[str, Any]:
+    """The body of :func:`reproduce`, with the workers' parts already started."""
     records: list[dict] = []
     pi_records: list[dict] = []
     tables_md: list[str] = []
@@ -412,16 +502,12 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
 
     # analysis sections contributed by other modules
     parts: list[ReportPart] = []
-    try:
-        for i, ext in enumerate(REPORT_EXTENSIONS):
-            part = futures[i].result() if i in futures else _run_extension(
-                ext, out, quiet, progress.t0)
-            parts.append(part)
-            records += part.records
-            write_json(out / "results.json", records)
-    finally:
-        if pool:
-            pool.shutdown(cancel_futures=True)
+    for i, ext in enumerate(REPORT_EXTENSIONS):
+        part = futures[i].result() if i in futures else _run_extension(
+            ext, out, quiet, progress.t0)
+        parts.append(part)
+        records += part.records
+        write_json(out / "results.json", records)
 
     report = _report(all_entries, delay_entries, results_by_exp, tables_md, loop_summary,
                      parts, progress.elapsed)

@@ -53,7 +53,11 @@ class LTIPlant:
     def from_ss(cls, A, B, C, D=0.0, input_delay: float = 0.0,
                 output_delay: float = 0.0, field_name: str = "plant") -> "LTIPlant":
         """Build from state-space matrices; ``D`` must be zero (strictly proper)."""
-        A = np.atleast_2d(np.asarray(A, dtype=float))
+        try:
+            A = np.atleast_2d(np.asarray(A, dtype=float))
+        except ValueError:  # ragged rows: numpy's message names no field
+            raise ValueError(f"{field_name}.A = {A!r}: every row must have the same number "
+                             "of numbers") from None
         B = np.asarray(B, dtype=float).reshape(-1)
         C = np.asarray(C, dtype=float).reshape(-1)
         n = A.shape[0]

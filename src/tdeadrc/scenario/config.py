@@ -21,8 +21,11 @@ from pydantic import (
     NonNegativeInt,
     PositiveFloat,
     ValidationError,
+    field_validator,
     model_validator,
 )
+
+from ..output.files import name_rule
 
 #: the four controllers of the paper plus linear ADRC (with and without TDE)
 STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC")
@@ -329,6 +332,15 @@ class Controller(_Model):
                 if isinstance(given, dict):
                     data[block] = {**defaults, **given}
         return data
+
+    @field_validator("name")
+    @classmethod
+    def _file_name(cls, v: str) -> str:
+        # the name becomes part of output file names (``tdeadrc run --out``)
+        rule = name_rule(v) if v else None
+        if rule is not None:
+            raise ValueError(f"used in output file names: {rule}")
+        return v
 
     @model_validator(mode="after")
     def _name(self) -> "Controller":

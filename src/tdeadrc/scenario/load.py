@@ -38,7 +38,15 @@ def read_raw(source: str | Path) -> tuple[dict, str]:
         if not path.is_file():
             raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario "
                               f"(shipped: {', '.join(shipped_names())})")
-        text, label = path.read_text("utf-8"), str(path)
+        label = str(path)
+        try:
+            text = path.read_text("utf-8")
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"scenario {label!r}: not UTF-8 text (byte {e.object[e.start]:#04x} "
+                              f"at offset {e.start}); save the file as UTF-8") from None
+        except OSError as e:
+            raise ConfigError(f"scenario {label!r}: cannot be read ({e.strerror or e})"
+                              ) from None
     try:
         return tomllib.loads(text), label
     except tomllib.TOMLDecodeError as e:

@@ -393,7 +393,8 @@ def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | N
     chunk_size : int, optional
         Sets per task on a Dask cluster (default: about four tasks per worker).
     threads : int, optional
-        Numba threads for the kernel (default: all cores).
+        Numba threads for the kernel, ``>= 1`` (default: all cores; more than numba
+        started with are capped at that number).
     fast : bool
         Patch :data:`FAST_FIELDS` directly instead of compiling every set.
 
@@ -412,6 +413,10 @@ def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | N
         raise ConfigError(f"keep = {keep!r}: must be 'none', 'y' or 'all'")
     if on_invalid not in ("raise", "mark"):
         raise ConfigError(f"on_invalid = {on_invalid!r}: must be 'raise' or 'mark'")
+    for name, n in (("threads", threads), ("chunk_size", chunk_size)):
+        if n is not None and (isinstance(n, bool) or not isinstance(n, (int, np.integer))
+                              or n < 1):
+            raise ConfigError(f"{name} = {n!r}: must be a whole number >= 1")
     ctrl = _controller(scenario, controller)
     if not any(c is ctrl for c in scenario.controllers):
         scenario = scenario.model_copy(update={"controllers": [ctrl]})

@@ -14,7 +14,7 @@ from typing import Any, Iterable
 import numpy as np
 
 from ..blocks.hysteresis import duhem_response
-from ..output.files import write_json
+from ..output.files import out_path, write_json
 from ..output.tables import fmt, markdown_table
 from ..scenario.config import HysteresisLoop, Scenario
 from ..scenario.load import load_scenario, with_values
@@ -30,16 +30,63 @@ class Case:
     result: Result
 
     def label(self) -> str:
-        if not self.sweep:
-            return self.controller
-        return self.controller + "_" + "_".join(f"{k.split('.')[-1]}={v:g}"
-                                                for k, v in self.sweep.items())
+        """Name of the run, also its CSV file's stem: ``controller[_field=value]``."""
+        return case_label(self.controller, self.sweep)
 
     def summary(self) -> dict[str, Any]:
         out = self.result.summary()
         if self.sweep:
             out["sweep"] = dict(self.sweep)
         return out
+
+
+def number_label(v: float) -> str:
+    """``v`` as short as ``{:g}`` where that reads back exactly, else its exact ``repr``.
+
+    Distinct values always get distinct labels (``1.0000001`` and ``1.0000002`` both have
+    ``{:g}`` ``1``), and the usual ones stay short (``0.1``, ``100``, ``1e-05``).
+    """
+    v = float(v)
+    short = f"{v:g}"
+    return short if float(short) == v else repr(v)
+
+
+def case_label(controller: str, sweep: dict[str, float]) -> str:
+    """The label of :meth:`Case.label`, without running anything."""
+    if not sweep:
+        return controller
+    return controller + "_" + "_".join(f"{k.split('.')[-1]}={number_label(v)}"
+                                       for k, v in sweep.items())
+
+
+def case_labels(scn: Scenario) -> list[str]:
+    """Labels of every run of ``scn`` in :func:`run_cases` order.
+
+    Raises
+    ------
+    ConfigError
+        Two runs would share a label (and so a file name), also when they differ only in
+        letter case (on a case-insensitive file system they would overwrite each other).
+    """
+    from ..scenario.config import ConfigError
+
+    labels = []
+    for ctrl in scn.controllers:
+        if scn.sweep is None:
+            labels.append(case_label(ctrl.name, {}))
+            continue
+        for v in scn.sweep.per_controller.get(ctrl.name, scn.sweep.values):
+            labels.append(case_label(ctrl.name, {scn.sweep.path: v}))
+    seen: dict[str, str] = {}
+    for lab in labels:
+        other = seen.get(lab.casefold())
+        seen[lab.casefold()] = lab
+        if other is not None:
+            what = "twice" if other == lab else f"and {other!r} (equal but for letter case)"
+            raise ConfigError(f"scenario {scn.name!r}: run {lab!r} appears {what}; each run "
+                              "needs its own output file (repeated sweep value or "
+                              "controller names?)")
+    return labels
 
 
 def _controller_path(path: str, controller: str) -> str:
@@ -64,7 +111,7 @@ def run_cases(scn: Scenario, record: bool = True, progress=None) -> list[Case]:
         values = scn.sweep.per_controller.get(ctrl.name, scn.sweep.values)
         for v in values:
             if progress:
-                progress(f"{scn.name}: {ctrl.name}, {scn.sweep.path} = {v:g}")
+                progress(f"{scn.name}: {ctrl.name}, {scn.sweep.path} = {number_label(v)}")
             s2 = with_values(scn, {_controller_path(scn.sweep.path, ctrl.name): v})
             cases.append(Case(ctrl.name, {scn.sweep.path: v}, simulate(s2, ctrl.name, record)))
     return cases
@@ -153,12 +200,14 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
 
     for ctrl in spec.controllers:  # refuse what cannot be simulated before any run
         compile_run(spec, ctrl)
+    if out_dir is not None:
+        files = [out_path(out_dir, lab, ".csv", "run label") for lab in case_labels(spec)]
     cases = run_cases(spec, record=out_dir is not None)
     summary = {"scenario": spec.name, "experiment": spec.experiment,
                "runs": [c.summary() for c in cases]}
     if out_dir is not None:
-        for c in cases:
-            c.result.to_csv(out_dir / f"{c.label()}.csv")
+        for c, f in zip(cases, files):
+            c.result.to_csv(f)
         results = {c.label(): c.result for c in cases}
         figures.responses(results, list(results), out_dir / "response.png", spec.description)
         figures.responses(results, list(results), out_dir / "control.png", spec.description,

@@ -27,7 +27,7 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from ..output.files import atomic_write, save_figure, write_json
+from ..output.files import atomic_write, out_path, save_figure, write_json
 from ..scenario.config import ConfigError, Scenario
 from ..scenario.fields import resolve_field
 from ..sim.batch import BatchResult, simulate_batch
@@ -458,10 +458,12 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
         "axes": [{"name": a.name, "path": a.path, "values": a.values, "log": a.log,
                   "per_controller": a.per_controller} for a in res.axes],
         "columns": res.columns()}))
-    for m in metrics:
+    # metric names include the scenario's own overshoot windows: user text
+    pngs = [out_path(out, m, ".png", "metric") for m in metrics]
+    for m, png in zip(metrics, pngs):
         fig = res.plot(m, x, y)
         try:
-            files.append(save_figure(fig, out / f"{m}.png", dpi=120))
+            files.append(save_figure(fig, png, dpi=120))
         finally:
             plt.close(fig)
     return files

@@ -377,6 +377,18 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         raise ConfigError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
     if not (math.isfinite(penalty) and penalty > 0):
         raise ConfigError(f"penalty = {penalty!r}: must be a positive number")
+    check_count("popsize", popsize)
+    check_count("maxiter", maxiter)
+    if seed is not None and not (_is_int(seed) and seed >= 0):
+        raise ConfigError(f"seed = {seed!r}: must be a whole number >= 0 (or None)")
+    if out is not None:
+        # before the search: a folder that cannot be written would lose it at the end
+        from ..output.files import OutDirError, check_out_dir
+
+        try:
+            check_out_dir(out)
+        except OutDirError as e:
+            raise ConfigError(f"out = {str(out)!r}: {e}") from None
     ctrl = _controller(scenario, controller)
     scn = scenario
     if horizon is not None:
@@ -460,6 +472,16 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     if err is not None:
         raise err
     return result
+
+
+def _is_int(v: Any) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, bool)
+
+
+def check_count(name: str, value: Any) -> None:
+    """``value`` must be ``None`` (the default) or a whole number ``>= 1``."""
+    if value is not None and not (_is_int(value) and value >= 1):
+        raise ConfigError(f"{name} = {value!r}: must be a whole number >= 1")
 
 
 def _check_bound_values(scn: Scenario, ctrl: str, names: list[str], refs, lo: np.ndarray,
