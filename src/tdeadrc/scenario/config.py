@@ -45,6 +45,8 @@ from pydantic import (
 )
 from pydantic_core import PydanticCustomError
 
+from ..output.files import name_rule
+
 #: the four controllers of the paper, linear ADRC (with and without TDE), and the
 #: baselines: PID, Smith predictor with PID primary, filtered Smith predictor
 STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC",
@@ -53,6 +55,7 @@ Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC"
                     "PID", "SP-PID", "FSP-PID"]
 #: the structures whose controller is a PID (alone or inside a Smith predictor)
 PID_STRUCTURES = ("PID", "SP-PID", "FSP-PID")
+
 
 class _Model(BaseModel):
     model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
@@ -641,6 +644,15 @@ class Controller(_Model):
                 if isinstance(given, dict):
                     data[block] = {**defaults, **given}
         return data
+
+    @field_validator("name")
+    @classmethod
+    def _file_name(cls, v: str) -> str:
+        # the name becomes part of output file names (``tdeadrc run --out``)
+        rule = name_rule(v) if v else None
+        if rule is not None:
+            raise ValueError(f"used in output file names: {rule}")
+        return v
 
     @field_validator("espo")
     @classmethod
