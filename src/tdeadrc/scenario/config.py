@@ -362,7 +362,8 @@ class ESO(_Model):
 
     @model_validator(mode="after")
     def _b0(self) -> "ESO":
-        if self.b0 == 0.0 or not math.isfinite(self.b0):
+        # b0 = None is "not given": the controller requires it where it is used
+        if self.b0 is not None and (self.b0 == 0.0 or not math.isfinite(self.b0)):
             raise ValueError(f"b0 = {self.b0}: the input gain estimate must be non-zero")
         if self.order == 1 and self.kind != "linear":
             raise ValueError("order = 1: only the linear ESO (kind = 'linear') is available")
