@@ -14,6 +14,7 @@ from tdeadrc.cli.main import main
 from tdeadrc.paper.studies import report_part
 from tdeadrc.scenario.config import ConfigError
 from tdeadrc.scenario.load import with_values
+from tdeadrc.sim.loop import EFFORT_METRICS
 from tdeadrc.sim.metrics import BASE_METRICS
 from tdeadrc.studies.sweep import grid_values, parse_grid, sweep, write_outputs
 
@@ -51,7 +52,7 @@ def test_sweep_table_schema_and_values(paper_scenario, tmp_path):
         f.seek(0)
         header = next(csv.reader(f))
     assert header == ["controller", "eta", "L", "status", "converged", "diverged_at",
-                      *BASE_METRICS, "overshoot"]
+                      *BASE_METRICS, "overshoot", *EFFORT_METRICS]
     assert len(rows) == 4
     # the last field varies fastest
     assert [(r["eta"], r["L"]) for r in rows] == [("0.001", "0.001"), ("0.001", "0.002"),

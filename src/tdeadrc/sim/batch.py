@@ -94,9 +94,11 @@ _KERNEL_LOCK = threading.Lock()
 def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
              P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec, windows, m, s, out, st):
     """One closed loop, its indices and its status (``st = [code, step of divergence]``);
-    returns the completed step count."""
+    returns the completed step count.  ``out`` ends with the effort indices
+    (:data:`tdeadrc.sim.loop.EFFORT_METRICS`), which the loop writes itself."""
+    eff = out[out.shape[0] - loop.NEFF:]
     d = loop.run_loop(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-                      P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec)
+                      P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y, rec, eff)
     N = ip[loop.I_N]
     if d == N:
         metric_vector(y, ref, fp[loop.F_DT], m, windows, out)
@@ -169,7 +171,7 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
     ``(B, N, NREC)``.
     """
     B = prep.fp.shape[0]
-    M = len(BASE_METRICS) + len(prep.window_names)
+    M = len(BASE_METRICS) + len(prep.window_names) + loop.NEFF
     done = np.zeros(B, dtype=np.int64)
     metrics = np.full((B, M), np.nan)
     status = np.zeros((B, 2), dtype=np.int64)
@@ -252,7 +254,9 @@ class BatchResult:
         Time of divergence [s] (as :attr:`tdeadrc.sim.timeresp.Result.diverged_at`;
         ``NaN`` unless diverged).
     metric_names : tuple of str
-        :data:`tdeadrc.sim.metrics.BASE_METRICS` followed by the overshoot windows.
+        :data:`tdeadrc.sim.metrics.BASE_METRICS`, the overshoot windows, then the
+        control-effort indices :data:`tdeadrc.sim.loop.EFFORT_METRICS` (``peak_u``,
+        ``tv_u``, ``int_u2``, ``sat_time``: over the whole run, of ``u_sat``).
     metrics : ndarray, shape (B, M)
         The indices; ``NaN`` for runs stopped at the divergence bound, invalid sets and a
         level never reached.  Computed for oscillating runs: read them with ``status``.
@@ -404,7 +408,8 @@ def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.n
         rec_full = np.zeros((B,) + rec.shape[1:])
         rec_full[valid] = rec
     return BatchResult(tuple(names), tuple(r.path for r in refs), values, valid, status,
-                       steps, diverged_at, BASE_METRICS + prep.window_names, metrics,
+                       steps, diverged_at,
+                       BASE_METRICS + prep.window_names + loop.EFFORT_METRICS, metrics,
                        prep.dt, n_steps, y_full, rec_full, errors)
 
 

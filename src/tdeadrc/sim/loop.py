@@ -34,7 +34,7 @@ from .codegen import splice
 from .controller import (ADRC, controller_rings, controller_settings, controller_step,
                          pid_settings, pid_step)
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
-from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DU, F_GAMMA, H_ADDITIVE, H_OFF,
+from .layout import (F_DT, F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DU, F_GAMMA, H_ADDITIVE, H_OFF,
                      H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH, I_HYST, I_N, I_PID, R_DHAT, R_E,
                      R_R, R_U, R_UA, R_UP, R_USAT, R_W, R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
 
@@ -46,7 +46,7 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
              P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray, P_c: np.ndarray,
              P_g: np.ndarray,
              ref: np.ndarray, d_in: np.ndarray, d_out: np.ndarray,
-             y_out: np.ndarray, rec: np.ndarray) -> int:
+             y_out: np.ndarray, rec: np.ndarray, eff: np.ndarray) -> int:
     """Simulate the closed loop for ``ip[I_N]`` steps.
 
     Parameters
@@ -63,6 +63,10 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         Receives the measured output.
     rec : ndarray, shape (N, NREC) or (0, NREC)
         Receives every channel of :data:`CHANNELS` when it has ``N`` rows.
+    eff : ndarray, shape (NEFF,)
+        Receives the control-effort indices of :data:`EFFORT_METRICS` of a completed run
+        (left untouched when the run stops early): accumulated step by step, so they need
+        no recorded channel (batches keep none).
 
     Returns
     -------
@@ -111,6 +115,12 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     v_lim = 0.0      # limiter output of the previous step (the rate limit's memory)
     w = 0.0
     v_prev = 0.0
+    # control-effort accumulators (EFFORT_METRICS), over the actuator-limited command va
+    e_peak = 0.0     # max |va|
+    e_tv = 0.0       # sum |va_k - va_(k-1)|
+    e_u2 = 0.0       # sum va^2 (times dt at the end)
+    e_sat = 0        # steps with u != va (the limits acted)
+    va_last = 0.0
     seg = 0
     for k in range(N):
         while seg + 1 < S and k >= seg_start[seg + 1]:
@@ -131,6 +141,15 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
              z3k) = pid_step(f_pid, i_pid, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
                              ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1,
                              v2, v_lim, False, 0.0)
+        a_va = abs(va)
+        if a_va > e_peak:
+            e_peak = a_va
+        if k > 0:
+            e_tv += abs(va - va_last)
+        va_last = va
+        e_u2 += va * va
+        if u != va:
+            e_sat += 1
         # 9. actuator
         if hyst != H_OFF:
             w = duhem_step(hmeth, w, v_prev, va, gamma, alpha, beta)
@@ -168,7 +187,21 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
             rec[k, R_E] = ref[k] - y
         if not math.isfinite(u):
             return k
+    dt = fp[F_DT]
+    eff[0] = e_peak
+    eff[1] = e_tv
+    eff[2] = e_u2 * dt
+    eff[3] = e_sat * dt
     return N
+
+
+#: control-effort indices :func:`run_loop` writes to ``eff`` (in this order), over the whole
+#: run, of the limited command ``u_sat`` (what the actuator is asked for, after the
+#: saturation and rate limits): ``peak_u = max |u_sat|``; ``tv_u = Σ |Δu_sat|`` (total
+#: variation, per sample); ``int_u2 = Σ u_sat² dt`` [unit²·s, rectangle rule];
+#: ``sat_time`` = time with ``u ≠ u_sat`` (the limits acted) [s]
+EFFORT_METRICS = ("peak_u", "tv_u", "int_u2", "sat_time")
+NEFF = len(EFFORT_METRICS)
 
 
 #: the compiled closed loop: :func:`_run_loop_template` with the controller sample spliced

@@ -45,7 +45,10 @@ class Result:
         Time of divergence [s]: where the run stopped, or, for a growing oscillation, the
         first instant its envelope exceeded its earlier level; ``None`` unless diverged.
     metrics : dict[str, float or None]
-        ``itae, iae, ise, rise_time, settling_time`` and one entry per overshoot window;
+        ``itae, iae, ise, rise_time, settling_time``, one entry per overshoot window, and
+        the control-effort indices ``peak_u`` (max ``|u_sat|``), ``tv_u`` (total variation
+        ``Σ|Δu_sat|``), ``int_u2`` (``∫u_sat² dt``) and ``sat_time`` (time with the
+        limits acting, ``u ≠ u_sat``) [s] over the whole run (:data:`tdeadrc.sim.loop.EFFORT_METRICS`);
         all ``None`` for a run stopped at the divergence bound, and ``None`` for a level
         never reached or a response that never settles.  They are computed for every run
         that ran to the end, converged or not: read them with :attr:`status`.
@@ -121,12 +124,17 @@ def metrics_from_output(run: CompiledRun, y: np.ndarray) -> dict[str, float | No
     return {n: (None if not math.isfinite(v) else float(v)) for n, v in zip(names, out)}
 
 
-def execute(run: CompiledRun, record: bool = True) -> tuple[int, np.ndarray, np.ndarray]:
-    """Run the compiled loop once; returns ``(steps completed, y, recorded channels)``."""
+def execute(run: CompiledRun, record: bool = True, effort: np.ndarray | None = None
+            ) -> tuple[int, np.ndarray, np.ndarray]:
+    """Run the compiled loop once; returns ``(steps completed, y, recorded channels)``.
+
+    ``effort``, shape ``(NEFF,)``, receives the effort indices of a completed run.
+    """
     N = run.n_steps
     y = np.zeros(N)
     rec = np.zeros((N if record else 0, loop.NREC))
-    done = loop.run_loop(*run.kernel_args(), y, rec)
+    eff = np.full(loop.NEFF, np.nan) if effort is None else effort
+    done = loop.run_loop(*run.kernel_args(), y, rec, eff)
     return int(done), y, rec
 
 
@@ -161,7 +169,8 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
     """
     ctrl = _controller(scenario, controller)
     run = compile_run(scenario, ctrl)
-    done, y, rec = execute(run, record)
+    eff = np.full(loop.NEFF, np.nan)
+    done, y, rec = execute(run, record, eff)
     N = run.n_steps
     code, k_div = classify_run(y, done, N, run.dt, run.status_settings)
     t = time_grid(scenario)[:done]
@@ -171,8 +180,10 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
         signals = {"y": y[:done].copy()}
     if done == N:
         metrics = metrics_from_output(run, y)
+        metrics.update({n: (float(v) if math.isfinite(v) else None)
+                        for n, v in zip(loop.EFFORT_METRICS, eff)})
     else:
-        names = BASE_METRICS + run.window_names
+        names = BASE_METRICS + run.window_names + loop.EFFORT_METRICS
         metrics = {n: None for n in names}
     return Result(scenario, ctrl, t, signals, STATUS_NAMES[code],
                   k_div * run.dt if code == DIVERGED else None, metrics)

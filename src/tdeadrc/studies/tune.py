@@ -11,7 +11,25 @@ cluster:
 * ``method="ga"``: a real-coded genetic algorithm with MATLAB ``ga``'s defaults
   (:func:`genetic_algorithm`), for paper-faithful runs.
 
-The objective is one index or a weighted sum ``Σ wᵢ·indexᵢ``.  Only a converged run
+The objective is an expression over indices (:mod:`tdeadrc.studies.objective`): time
+indices, overshoot windows, control effort (``peak_u``, ``tv_u``, ``int_u2``,
+``sat_time``) and the margins of the exact-delay linearisation (``delay_margin``,
+``phase_margin``, ``gain_margin_db``), e.g. ``"itae + 0.01*tv_u"``.  Constraints
+(``require=["delay_margin >= 0.05", "peak_u <= 2"]``) must hold on every plant variant
+(``variants=``, ``variant_grid=``; the objective is aggregated over them by
+``aggregate="worst"`` or ``"mean"``, :mod:`tdeadrc.studies.evaluate`).  A candidate that
+converges but violates a constraint scores ``P·(½ + ½·tanh(violation))``, below every
+non-converged one; it is never the result.
+
+Margins cost ~0.06–0.1 s per evaluation against ~1 ms per run, so when only constraints use
+them they are computed lazily: in each generation the counting candidates are visited in
+order of objective, only while they would beat the best feasible one found so far, and the
+visit stops at the first that meets the constraints.  Candidates not visited keep their raw
+objective inside the search (they lose to the best anyway) but cannot become the result.
+When the objective itself uses a margin, every counting candidate's margins are computed.
+The number of margin evaluations and their time are in ``TuneResult.config["margins"]``.
+
+Only a converged run
 counts (:mod:`tdeadrc.sim.status`): a run that oscillates or diverges, a set that does not
 validate and an index that is undefined (a response that never settles) score the penalty
 ``P·(2 − k/N)`` (``k`` completed steps of ``N``) inside the search, so it is never
@@ -186,10 +204,47 @@ class TuneResult:
     elapsed_s: float
     stop: str
     config: dict[str, Any]
-    scenario: Scenario = field(repr=False, default=None)
+    base_scenario: Scenario = field(repr=False, default=None)
     controller: str = ""
     candidates: dict[str, int] = field(default_factory=dict)
     on_bound: list[str] = field(default_factory=list)
+    tuned_margins: dict[str, float | None] = field(default_factory=dict)
+    problem: Any = field(repr=False, default=None)
+
+    def scenario(self) -> Scenario:
+        """The base scenario (horizon applied) with :attr:`best` in place: what
+        ``tuned.toml`` holds; simulating it reproduces :attr:`objective` exactly."""
+        from .evaluate import dotted_path
+
+        if not self.best:
+            raise TuneError("no tuned values: the search found no feasible candidate")
+        scn = self.base_scenario
+        c = scn.controller(self.controller)
+        return with_values(scn, {dotted_path(scn, resolve_field(scn, c, n).keys): float(v)
+                                 for n, v in self.best.items()})
+
+    def simulate(self, record: bool = True):
+        """:func:`tdeadrc.simulate` of the tuned controller on :meth:`scenario`."""
+        from ..sim.timeresp import simulate
+
+        return simulate(self.scenario(), self.controller, record=record)
+
+    def margins(self):
+        """:class:`~tdeadrc.analysis.margins.Margins` of the tuned loop (exact delays, loop
+        broken at the plant input)."""
+        from ..analysis.freqresp import LinearLoop
+
+        scn = self.scenario()
+        return LinearLoop(scn, scn.controller(self.controller)).margins()
+
+    def toml(self) -> str:
+        """:meth:`scenario` as TOML (``tuned.toml``), headed by what was tuned."""
+        from ..scenario.toml import scenario_toml
+
+        head = (f"# tuned by tdeadrc tune ({self.method}, seed {self.seed}): "
+                f"{self.config['objective_text']} = {self.objective!r}\n# "
+                + ", ".join(f"{self.paths[k]} = {v!r}" for k, v in self.best.items()) + "\n")
+        return head + scenario_toml(self.scenario())
 
     @property
     def interrupted(self) -> bool:
@@ -209,6 +264,7 @@ class TuneResult:
             "metrics": {k: num(v) for k, v in self.metrics.items()},
             "nfev": self.nfev, "generations": self.generations,
             "candidates": dict(self.candidates), "on_bound": list(self.on_bound),
+            "margins": {k: num(v) for k, v in self.tuned_margins.items()},
             "elapsed_s": self.elapsed_s,
             "history": [{k: num(v) if isinstance(v, float) else v for k, v in h.items()}
                         for h in self.history],
@@ -216,12 +272,27 @@ class TuneResult:
         }
 
     def replay(self, executor: Any = None) -> float:
-        """Simulate :attr:`best` again and return its objective (equal to :attr:`objective`)."""
-        res = simulate_batch(self.scenario, {k: [v] for k, v in self.best.items()},
-                             controller=self.controller, on_invalid="mark",
-                             executor=executor)
-        terms = self.config["objective"]
-        return float(objective_values(res, terms, self.config["penalty"])[0])
+        """Simulate :attr:`best` again (every variant) and return its objective (equal to
+        :attr:`objective`)."""
+        if self.problem is None:
+            res = simulate_batch(self.base_scenario, {k: [v] for k, v in self.best.items()},
+                                 controller=self.controller, on_invalid="mark",
+                                 executor=executor)
+            return float(objective_values(res, self.config["objective"],
+                                          self.config["penalty"])[0])
+        from .evaluate import Problem
+
+        X = np.array([[self.best[n] for n in self.names]])
+        with get_executor(executor) as ex:
+            old, self.problem.ex = self.problem.ex, ex
+            try:
+                results = self.problem.run(X)
+            finally:
+                self.problem.ex = old
+        cols = Problem.columns(results)
+        if Problem.runs_ok(results)[0] and self.problem.objective.uses_margins:
+            self.problem.fill_margins(cols, X, [0])
+        return float(self.problem.aggregate_values(self.problem.objective, cols)[0])
 
     def plot(self):
         """Convergence figure: best objective against generation (log scale)."""
@@ -245,13 +316,16 @@ class TuneResult:
         return fig
 
     def save(self, out_dir: str | Path) -> list[Path]:
-        """Write ``tune.json`` and ``convergence.png`` to ``out_dir`` (atomically)."""
+        """Write ``tune.json``, ``tuned.toml`` (when a feasible point was found) and
+        ``convergence.png`` to ``out_dir`` (atomically)."""
         import matplotlib.pyplot as plt
 
-        from ..output.files import save_figure, write_json
+        from ..output.files import save_figure, write_json, write_text
 
         out = Path(out_dir)
         paths = [write_json(out / "tune.json", self.to_dict())]
+        if self.best:
+            paths.append(write_text(out / "tuned.toml", self.toml()))
         fig = self.plot()
         try:
             paths.append(save_figure(fig, out / "convergence.png", dpi=120))
@@ -263,39 +337,93 @@ class TuneResult:
 # ---- evaluation --------------------------------------------------------------------------
 
 class _Evaluator:
-    """Evaluates populations as batches, remembering the best set and the history."""
+    """Evaluates populations (one batch per variant), remembering the best feasible set and
+    the history (see the module docstring for the penalties and the lazy margins)."""
 
-    def __init__(self, scn: Scenario, ctrl: str, names: list[str], terms: dict[str, float],
-                 penalty: float, executor, progress, callback) -> None:
-        self.scn, self.ctrl, self.names = scn, ctrl, names
-        self.terms, self.penalty = terms, penalty
-        self.executor, self.progress, self.callback = executor, progress, callback
+    def __init__(self, problem, objective, constraints, penalty: float, progress,
+                 callback) -> None:
+        self.problem, self.names = problem, problem.names
+        self.objective, self.penalty = objective, penalty
+        self.metric_c = [c for c in constraints if not c.uses_margins]
+        self.margin_c = [c for c in constraints if c.uses_margins]
+        self.progress, self.callback = progress, callback
         self.best_x: np.ndarray | None = None
         self.best_f = math.inf
         self.best_metrics: dict[str, float | None] = {}
+        self.best_variants: list[dict[str, float | None]] = []
         self.tally = Tally()
+        self.extra = {"infeasible": 0, "failed on a variant": 0}
         self.nfev = 0
         self.generation = -1
         self.history: list[dict[str, float]] = []
         self.t0 = time.perf_counter()
 
     def __call__(self, X: np.ndarray) -> np.ndarray:
+        from .evaluate import Problem
+
         X = np.ascontiguousarray(X, dtype=float)
-        res = run_batch(self.executor, self.scn, self.ctrl, self.names, X, on_invalid="mark")
-        f = objective_values(res, self.terms, self.penalty)
-        _, good = raw_objective(res, self.terms)
-        self.tally.add(res, good)
-        self.nfev += X.shape[0]
+        pb = self.problem
+        results = pb.run(X)
+        cols = Problem.columns(results)
+        ok = Problem.runs_ok(results)
+        n = X.shape[0]
+        obj_m = self.objective.uses_margins
+        if obj_m:
+            pb.fill_margins(cols, X, np.flatnonzero(ok))
+        agg = pb.aggregate_values(self.objective, cols)
+        good = ok & np.isfinite(agg)
+        feasible = good.copy()
+        size = np.zeros(n)
+        if self.metric_c:
+            h, sz = Problem.violation(self.metric_c, cols)
+            feasible &= h
+            size += sz
+        eligible = feasible.copy()
+        if self.margin_c:
+            if obj_m:
+                h, sz = Problem.violation(self.margin_c, cols)
+                feasible &= h
+                size += sz
+                eligible = feasible.copy()
+            else:
+                eligible[:] = False
+                for i in sorted(np.flatnonzero(feasible), key=lambda i: agg[i]):
+                    if agg[i] >= self.best_f:
+                        break       # cannot improve the result: not worth its margins
+                    pb.fill_margins(cols, X, [i])
+                    h, sz = Problem.violation(self.margin_c,
+                                              {k: v[i:i + 1] for k, v in cols.items()})
+                    if h[0]:
+                        eligible[i] = True
+                        break
+                    feasible[i] = False
+                    size[i] += sz[0]
+        # nominal-only view for the tally of statuses
+        nom = results[0]
+        v0 = self.objective({k: v[:, 0] for k, v in cols.items()})
+        self.tally.add(nom, nom.valid & nom.converged & np.isfinite(v0))
+        self.extra["infeasible"] += int((good & ~feasible).sum())
+        self.extra["failed on a variant"] += int((nom.valid & nom.converged & ~ok).sum())
+        frac = Problem.completed(results)
+        f = np.where(feasible, agg,
+                     np.where(good, self.penalty * (0.5 + 0.5 * np.tanh(size)),
+                              self.penalty * (2.0 - frac)))
+        self.nfev += n
         self.generation += 1
         # the penalty steers the search but is never a result: the best is the best
-        # converged candidate
-        if good.any():
-            fg = np.where(good, f, math.inf)
+        # feasible candidate whose every constraint was checked
+        if eligible.any():
+            fg = np.where(eligible, agg, math.inf)
             i = int(np.argmin(fg))
             if fg[i] < self.best_f:
                 self.best_f = float(fg[i])
                 self.best_x = X[i].copy()
-                self.best_metrics = res.metrics_dict(i)
+                self.best_variants = [r.metrics_dict(i) for r in results]
+                if self.margin_c or obj_m:
+                    for j, m in enumerate(pb.margins_of(X[i])):
+                        self.best_variants[j].update(
+                            {k: (v if math.isfinite(v) else None) for k, v in m.items()})
+                self.best_metrics = dict(self.best_variants[0])
         elapsed = time.perf_counter() - self.t0
         self.history.append({"generation": self.generation, "nfev": self.nfev,
                              "best": self.best_f, "elapsed_s": elapsed})
@@ -311,6 +439,23 @@ class _Evaluator:
         if self.best_x is None:
             return {}
         return {n: float(v) for n, v in zip(self.names, self.best_x)}
+
+    def counts(self) -> dict[str, int]:
+        c = dict(self.tally.counts)
+        c.update({k: v for k, v in self.extra.items() if v})
+        return c
+
+    def failure(self, objective_text: str, constraints) -> str:
+        if self.tally.counts["converged"] and (self.margin_c or self.metric_c):
+            n = self.tally.counts["converged"]
+            return (f"no candidate meets the constraints ({'; '.join(c.text for c in constraints)}"
+                    f") on every variant: {n} converged, {self.extra['infeasible']} of them "
+                    "checked and violating; widen the bounds or relax the constraints")
+        msg = self.tally.failure(objective_text)
+        if self.extra["failed on a variant"]:
+            msg += (f"; {self.extra['failed on a variant']} converged on the nominal plant "
+                    "but not on every variant")
+        return msg
 
 
 def print_progress(stream=None, every: int = 10) -> Callable[[TuneProgress], None]:
@@ -349,7 +494,10 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
          ga_options: GAOptions | None = None,
          progress: bool | Callable[[TuneProgress], None] | None = None,
          callback: Callable[[TuneProgress], None] | None = None,
-         out: str | Path | None = None) -> TuneResult:
+         out: str | Path | None = None, require: Sequence[str] | str | None = None,
+         variants: Sequence[str | Mapping[str, Any]] | None = None,
+         variant_grid: Sequence[str] | None = None, aggregate: str = "worst",
+         margins: bool = True) -> TuneResult:
     """Tune fields of one controller to minimise a performance index.
 
     Parameters
@@ -363,9 +511,25 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     controller : str or Controller, optional
         Controller to tune (may be omitted when the scenario has one).
     objective : str or mapping
-        Index name (``"itae"``), weighted sum (``"itae + 0.01*overshoot"``) or
-        ``{name: weight}``; names from :data:`tdeadrc.sim.metrics.BASE_METRICS` and the
-        scenario's overshoot windows.
+        Expression over indices (``"itae"``, ``"itae + 0.01*tv_u"``,
+        ``"max(itae, 0.01) - 0.1*delay_margin"``) or ``{name: weight}``; the names are
+        :data:`tdeadrc.sim.metrics.BASE_METRICS`, the scenario's overshoot windows,
+        :data:`tdeadrc.sim.loop.EFFORT_METRICS` and
+        :data:`tdeadrc.studies.objective.MARGIN_NAMES`.
+    require : str or sequence of str, optional
+        Constraints ``"EXPR OP VALUE"`` (``"delay_margin >= 0.05"``, ``"peak_u <= 2"``,
+        ``"phase_margin >= 45"``, ``"gain_margin_db >= 6"``) that the result meets on every
+        variant.
+    variants : sequence, optional
+        Plant variants: ``"PATH=VALUE[,PATH=VALUE]"`` strings or mappings
+        (:func:`tdeadrc.studies.evaluate.parse_variants`); the nominal scenario is always
+        evaluated too.
+    variant_grid : sequence of str, optional
+        Grid axes ``"PATH=a:b:n"`` / ``"PATH=v1,v2"`` whose product is added to the variants.
+    aggregate : {"worst", "mean"}
+        How the objective of one candidate is combined over the variants.
+    margins : bool
+        Compute the tuned design's margins for the report (~0.1 s).
     horizon : float, optional
         Simulate and integrate over ``[0, horizon]`` s (sets ``simulation.t_final`` and
         ``metrics.horizon``); default: the scenario's own.
@@ -416,6 +580,9 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         raise ConfigError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
     if not (math.isfinite(penalty) and penalty > 0):
         raise ConfigError(f"penalty = {penalty!r}: must be a positive number")
+    from .evaluate import Problem, parse_variants
+    from .objective import Expression, margin_values, parse_constraints
+
     ctrl = _controller(scenario, controller)
     scn = scenario
     if horizon is not None:
@@ -434,9 +601,22 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         raise ConfigError(f"tune: parameter given twice: {', '.join(sorted(dup))}")
     lo = np.array([t[1] for t in table])
     hi = np.array([t[2] for t in table])
-    metric_names = BASE_METRICS + tuple(scn.overshoot_windows())
-    terms = parse_objective(objective, metric_names)
     _check_bound_values(scn, ctrl.name, names, refs, lo, hi)
+    problem = Problem(scn, ctrl.name, names, parse_variants(variants, variant_grid),
+                      aggregate, None)
+    metric_names = problem.metric_names()
+    if isinstance(objective, Mapping):
+        terms = parse_objective(objective, metric_names)
+        objective = " + ".join(f"{w!r}*{k}" for k, w in terms.items())
+    expr = Expression.parse(objective, metric_names, "objective")
+    constraints = parse_constraints(require, metric_names)
+    problem.objective = expr
+    if expr.uses_margins or any(c.uses_margins for c in constraints):
+        try:                        # a loop with no linearisation: say so before any run
+            margin_values(scn, ctrl.name)
+        except Exception as e:
+            raise ConfigError(f"margins of controller {ctrl.name!r} are not available for "
+                              f"objectives or constraints: {e}") from None
 
     if progress is True:
         progress = print_progress()
@@ -444,9 +624,9 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         progress = None
     config = {
         "scenario": scn.name, "controller": ctrl.name, "method": method, "seed": seed,
-        "objective": terms, "objective_text": (objective if isinstance(objective, str)
-                                               else " + ".join(f"{w}*{k}" for k, w in
-                                                               terms.items())),
+        "objective": objective, "objective_text": objective,
+        "require": [c.text for c in constraints], "aggregate": aggregate,
+        "variants": [dict(v) for v in problem.variants[1:]],
         "horizon": scn.horizon(), "t_final": scn.simulation.t_final, "penalty": penalty,
         "params": {n: {"path": r.path, "low": float(a), "high": float(b)}
                    for n, r, a, b in zip(names, refs, lo, hi)},
@@ -455,7 +635,8 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     err: BaseException | None = None
     with get_executor(executor) as ex:
         config["executor"] = ex.describe()
-        ev = _Evaluator(scn, ctrl.name, names, terms, penalty, ex, progress, callback)
+        problem.ex = ex
+        ev = _Evaluator(problem, expr, constraints, penalty, progress, callback)
         try:
             if method == "de":
                 from scipy.optimize import differential_evolution
@@ -487,9 +668,12 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         except Exception as e:  # keep what was found, then report the failure
             stop = f"failed: {type(e).__name__}: {e}"
             err = e
+        problem.ex = None
+    config["margins"] = {"evaluations": problem.margin_evals,
+                         "seconds": round(problem.margin_seconds, 3)}
     failure = None
     if err is None and ev.best_x is None and ev.nfev and stop != "interrupted":
-        failure = ev.tally.failure(config["objective_text"])
+        failure = ev.failure(config["objective_text"], constraints)
         stop = f"failed: {failure}"
     best = ev.best_params()
     bounds = {n: (float(a), float(b)) for n, a, b in zip(names, lo, hi)}
@@ -498,8 +682,18 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         method=method, seed=seed, names=names, paths={n: r.path for n, r in zip(names, refs)},
         bounds=bounds, best=best, objective=ev.best_f, metrics=ev.best_metrics,
         history=ev.history, nfev=ev.nfev, generations=max(0, ev.generation),
-        elapsed_s=time.perf_counter() - ev.t0, stop=stop, config=config, scenario=scn,
-        controller=ctrl.name, candidates=dict(ev.tally.counts), on_bound=list(near))
+        elapsed_s=time.perf_counter() - ev.t0, stop=stop, config=config, base_scenario=scn,
+        controller=ctrl.name, candidates=ev.counts(), on_bound=list(near), problem=problem)
+    if len(problem.variants) > 1:
+        config["variant_metrics"] = ev.best_variants
+    if best and margins:
+        try:
+            result.tuned_margins = {k: v for k, v in margin_values(
+                result.scenario(), ctrl.name).items() if k in ("gain_margin_db",
+                                                               "phase_margin",
+                                                               "delay_margin")}
+        except Exception as e:      # reported, not fatal: the design itself is valid
+            config["margins_error"] = f"{type(e).__name__}: {e}"
     if out is not None:
         result.save(out)
     if err is not None:
