@@ -54,7 +54,10 @@ def _cmd_tune(args) -> int:
 
     from ..scenario.fields import resolve_field
     from ..sim.batch import simulate_batch
-    from ..studies.tune import BoundWarning, TuneError, parse_param, raw_objective, tune
+    import numpy as np
+
+    from ..studies.tally import on_bound
+    from ..studies.tune import BoundWarning, TuneError, parse_param, tune
     from .main import UsageError
 
     scn = _scenario(args)
@@ -64,6 +67,8 @@ def _cmd_tune(args) -> int:
     params = [parse_param(p) for p in args.param]
     for name, _, _ in params:
         resolve_field(scn, scn.controller(cname), name)
+    if args.pareto:
+        return _cmd_pareto(args, scn, cname, params)
     ex = _executor(args)
     try:
         with warnings.catch_warnings(record=True) as caught:
@@ -74,25 +79,31 @@ def _cmd_tune(args) -> int:
                            method=args.method, seed=args.seed, penalty=args.penalty,
                            executor=ex, popsize=args.popsize, maxiter=args.maxiter,
                            polish=args.polish, progress=not args.quiet,
-                           out=Path(args.out))
+                           out=Path(args.out), require=args.require or None,
+                           variants=args.variant or None,
+                           variant_grid=args.variant_grid or None,
+                           aggregate=args.aggregate)
             except TuneError as e:
                 print(f"tdeadrc tune: error: {e}", file=sys.stderr)
                 return 1
         # the scenario's own values of the tuned fields, for comparison
         own: dict[str, list[float]] = {}
-        c = res.scenario.controller(cname)
-        raw = res.scenario.model_dump()
+        c = res.base_scenario.controller(cname)
+        raw = res.base_scenario.model_dump()
         for n in res.names:
             node = raw
-            for k in resolve_field(res.scenario, c, n).keys:
+            for k in resolve_field(res.base_scenario, c, n).keys:
                 node = node[k]
             if node is not None:
                 own[n] = [float(node)]
         own_obj = None
         if len(own) == len(res.names):
-            base = simulate_batch(res.scenario, own, controller=cname, on_invalid="mark",
-                                  executor=ex)
-            val, good = raw_objective(base, res.config["objective"])
+            base = simulate_batch(res.base_scenario, own, controller=cname,
+                                  on_invalid="mark", executor=ex)
+            val = res.problem.objective(
+                {k: base.metric(k) for k in base.metric_names}) if not (
+                res.problem.objective.uses_margins) else np.array([np.nan])
+            good = base.valid & base.converged & np.isfinite(val)
             # the scenario's own values may not converge: say so rather than show a number
             own_obj = repr(float(val[0])) if good[0] else (
                 base.status_names()[0] if not base.converged[0] else "undefined")
@@ -110,12 +121,81 @@ def _cmd_tune(args) -> int:
     c = res.candidates
     print(f"  candidates: {c.get('converged', 0)} converged, {c.get('oscillating', 0)} "
           f"oscillating, {c.get('diverged', 0)} diverged, {c.get('invalid', 0)} invalid"
-          + (f", {c['undefined']} with the objective undefined" if c.get("undefined") else ""))
-    print(f"  wrote {Path(args.out) / 'tune.json'} and {Path(args.out) / 'convergence.png'}")
+          + (f", {c['undefined']} with the objective undefined" if c.get("undefined") else "")
+          + (f"; {c['infeasible']} converged but violating a constraint" if c.get("infeasible")
+             else ""))
+    if res.config.get("require"):
+        print(f"  constraints met on every variant: {'; '.join(res.config['require'])}")
+    if len(res.problem.variants) > 1:
+        print(f"  {len(res.problem.variants)} plant variants (nominal + "
+              f"{len(res.problem.variants) - 1}), objective aggregated: {res.config['aggregate']}")
+    m = res.metrics
+    shown = [k for k in ("itae", "iae", "overshoot", "settling_time", "peak_u", "tv_u",
+                         "sat_time") if k in m]
+    print("  tuned metrics: " + ", ".join(f"{k} {_fmt(m[k])}" for k in shown))
+    tm = res.tuned_margins
+    if tm:
+        print(f"  tuned margins (exact delays, loop broken at the plant input): Gm "
+              f"{_fmt(tm.get('gain_margin_db'), 'dB')}, Pm {_fmt(tm.get('phase_margin'), 'deg')}"
+              f", delay margin {_fmt(tm.get('delay_margin'), 's')}")
+    elif res.config.get("margins_error"):
+        print(f"  tuned margins: not available ({res.config['margins_error']})")
+    sides = on_bound(res.best, res.bounds)
+    if sides:
+        print("  on a bound: " + ", ".join(
+            f"{n} = {res.best[n]:.6g} ({side} bound of [{res.bounds[n][0]:g}, "
+            f"{res.bounds[n][1]:g}])" for n, side in sides.items()))
+    else:
+        print("  on a bound: none")
+    out = Path(args.out)
+    print(f"  wrote {out / 'tune.json'}, {out / 'tuned.toml'} and {out / 'convergence.png'}")
+    print(f"  check it: tdeadrc margins {out / 'tuned.toml'} --controller {cname}")
     for w in caught:
         if issubclass(w.category, BoundWarning):
             print(f"tdeadrc tune: warning: {w.message}", file=sys.stderr)
     return 130 if res.interrupted else 0
+
+
+def _fmt(v, unit: str = "") -> str:
+    import math
+
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "none"
+    return f"{v:.4g}{' ' + unit if unit else ''}"
+
+
+def _cmd_pareto(args, scn, cname, params) -> int:
+    from ..studies.pareto import pareto
+    from ..studies.tune import TuneError
+
+    ex = _executor(args)
+    try:
+        try:
+            res = pareto(scn, {n: (a, b) for n, a, b in params}, args.pareto,
+                         controller=cname, require=args.require or None,
+                         variants=args.variant or None,
+                         variant_grid=args.variant_grid or None, aggregate=args.aggregate,
+                         horizon=args.horizon, pop_size=args.popsize or 40,
+                         generations=args.maxiter or 25, seed=args.seed, executor=ex,
+                         out=Path(args.out),
+                         progress=None if args.quiet else
+                         (lambda msg: print(msg, file=sys.stderr, flush=True)))
+        except TuneError as e:
+            print(f"tdeadrc tune: error: {e}", file=sys.stderr)
+            return 1
+    finally:
+        if ex is not None:
+            ex.close()
+    print(f"NSGA-II on {scn.name} / {cname}: {len(res)} non-dominated designs from "
+          f"{res.nfev} runs, {res.elapsed_s:.1f} s ({res.config['margins']['evaluations']} "
+          f"margin evaluations)")
+    heads = res.names + [o for o in res.objectives]
+    print("  " + "  ".join(f"{h:>14}" for h in heads))
+    for x, f in zip(res.X, res.F):
+        print("  " + "  ".join(f"{v:>14.6g}" for v in list(x) + list(f)))
+    out = Path(args.out)
+    print(f"  wrote {out / 'pareto.csv'}, {out / 'pareto.json'} and {out / 'pareto.png'}")
+    return 0
 
 
 def _cmd_sweep(args) -> int:
@@ -170,7 +250,24 @@ def register(sub) -> None:
                    help="a field to tune and its bounds, e.g. c=0.1:5 or tde.eta=1e-4:0.5 "
                         "(aliases: c h1 r g0 b0 b0dc eta L omega_e …); repeat")
     p.add_argument("--objective", default="itae",
-                   help="index or weighted sum, e.g. itae or 'itae+0.01*overshoot'")
+                   help="expression over indices, e.g. itae or 'itae + 0.01*tv_u' (time "
+                        "indices, overshoot windows, peak_u tv_u int_u2 sat_time, "
+                        "gain_margin_db phase_margin delay_margin)")
+    p.add_argument("--require", action="append", default=[], metavar="CONSTRAINT",
+                   help="constraint the result meets on every variant, e.g. "
+                        "'delay_margin >= 0.05', 'phase_margin >= 45', 'peak_u <= 2'; repeat")
+    p.add_argument("--variant", action="append", default=[], metavar="PATH=VALUE[,...]",
+                   help="a plant variant evaluated with the nominal one, e.g. "
+                        "plant.output_delay=0.12; repeat")
+    p.add_argument("--variant-grid", action="append", default=[], metavar="PATH=SPEC",
+                   help="grid of variants, e.g. plant.input_delay=0.015:0.025:3 or "
+                        "plant.input_delay=0.015,0.025 (product over repeats)")
+    p.add_argument("--aggregate", choices=("worst", "mean"), default="worst",
+                   help="objective over the variants: worst (default) or mean")
+    p.add_argument("--pareto", metavar="OBJ1,OBJ2[,...]",
+                   help="Pareto front of these objectives by NSGA-II (needs pymoo), e.g. "
+                        "'itae,-delay_margin' ('-' maximises); --popsize and --maxiter set "
+                        "population (40) and generations (25)")
     p.add_argument("--horizon", type=float, default=None,
                    help="simulate and integrate over [0, H] s (default: the scenario's)")
     p.add_argument("--method", choices=("de", "ga"), default="de",
@@ -187,7 +284,8 @@ def register(sub) -> None:
                    help="objective of a non-converged or invalid candidate inside the "
                         "search (default 1e6; never reported as a result)")
     p.add_argument("--out", default="tune-results",
-                   help="folder for tune.json and convergence.png (default: tune-results)")
+                   help="folder for tune.json, tuned.toml and convergence.png (or "
+                        "pareto.csv/json/png) (default: tune-results)")
     common(p)
     p.set_defaults(func=_cmd_tune)
 
