@@ -169,3 +169,31 @@ def test_pareto_without_pymoo_is_a_clear_error(motor, monkeypatch):
     monkeypatch.setitem(sys.modules, "pymoo.algorithms.moo.nsga2", None)
     with pytest.raises(ConfigError, match=r"pymoo.*tdeadrc\[pareto\]"):
         pareto(motor, P, "itae,-delay_margin", controller="LADRC")
+
+
+def test_step_info_matches_python_control(motor):
+    control = pytest.importorskip("control")
+    for name in ("LADRC", "TDE-ADRC"):
+        r = tdeadrc.simulate(motor, name)
+        ours = r.step_info()
+        ref = control.step_info(r.y, T=r.t)
+        assert set(ours) == set(ref)
+        for k, v in ref.items():
+            assert ours[k] == pytest.approx(v, rel=1e-12, abs=1e-15), k
+        ref1 = control.step_info(r.y, T=r.t, yfinal=1.0, SettlingTimeThreshold=0.05)
+        ours1 = r.step_info(yfinal=1.0, settling_threshold=0.05)
+        for k, v in ref1.items():
+            assert ours1[k] == pytest.approx(v, rel=1e-12, abs=1e-15), k
+
+
+def test_result_plot_returns_the_figure(motor):
+    import matplotlib.pyplot as plt
+
+    r = tdeadrc.simulate(motor, "LADRC")
+    fig = r.plot(observer=True)
+    try:
+        assert len(fig.axes) == 3
+        np.testing.assert_array_equal(fig.axes[0].lines[0].get_ydata(), r.y)
+        np.testing.assert_array_equal(fig.axes[1].lines[1].get_ydata(), r.signals["u_sat"])
+    finally:
+        plt.close(fig)

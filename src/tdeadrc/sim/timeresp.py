@@ -111,6 +111,87 @@ class Result:
 
         return pd.DataFrame(self.signals, index=pd.Index(self.t, name="t"))
 
+    def step_info(self, yfinal: float | None = None, settling_threshold: float = 0.02,
+                  rise_limits: tuple[float, float] = (0.1, 0.9)) -> dict[str, float]:
+        """Step-response characteristics of ``y`` under python-control's ``step_info`` keys.
+
+        ``SteadyStateValue`` is ``yfinal`` (default: the last sample, as python-control
+        takes it for sampled data).  ``RiseTime`` [s]: from the first sample at or beyond
+        ``rise_limits[0]·yfinal`` to the first at or beyond ``rise_limits[1]·yfinal`` (no
+        interpolation, unlike the ``rise_time`` metric).  ``SettlingTime`` [s]: the first
+        sample after the last one with ``|y/yfinal − 1| ≥ settling_threshold``.
+        ``SettlingMin``/``SettlingMax``: extremes of ``y`` from the upper rise instant on,
+        with ``yfinal`` included.  ``Overshoot``/``Undershoot`` [%] of ``|yfinal|``, in the
+        direction of the step; ``Peak`` = max ``|y|`` at ``PeakTime`` [s].  A run that did
+        not complete gives ``NaN`` for all.
+        """
+        y, t = self.y, self.t
+        keys = ("RiseTime", "SettlingTime", "SettlingMin", "SettlingMax", "Overshoot",
+                "Undershoot", "Peak", "PeakTime", "SteadyStateValue")
+        fin = float(y[-1]) if yfinal is None and y.size else (
+            math.nan if yfinal is None else float(yfinal))
+        if not y.size or not math.isfinite(fin) or fin == 0.0 or \
+                self.status == STATUS_NAMES[DIVERGED]:
+            return dict.fromkeys(keys, math.nan)
+        sgn = 1.0 if fin > 0 else -1.0
+        above_lo = np.flatnonzero(sgn * (y - rise_limits[0] * fin) >= 0)
+        above_hi = np.flatnonzero(sgn * (y - rise_limits[1] * fin) >= 0)
+        k_lo = int(above_lo[0]) if above_lo.size else None
+        k_hi = int(above_hi[0]) if above_hi.size else None
+        rise = float(t[k_hi] - t[k_lo]) if k_lo is not None and k_hi is not None else math.nan
+        out_band = np.flatnonzero(np.abs(y / fin - 1.0) >= settling_threshold)
+        k_set = 0 if out_band.size == 0 else int(out_band[-1]) + 1
+        settle = float(t[k_set]) if k_set < t.size else math.nan
+        tail = y[k_hi:] if k_hi is not None else y[:0]
+        smin = min(float(tail.min()), fin) if tail.size else math.nan
+        smax = max(float(tail.max()), fin) if tail.size else math.nan
+        over = abs(float((sgn * y).max())) - abs(fin)
+        low = float(y[int(np.argmin(sgn * y))])
+        k_pk = int(np.argmax(np.abs(y)))
+        return {"RiseTime": rise, "SettlingTime": settle, "SettlingMin": smin,
+                "SettlingMax": smax,
+                "Overshoot": abs(100.0 * over / fin) if over > 0 else 0.0,
+                "Undershoot": -100.0 * low / fin if sgn * low < 0 else 0.0,
+                "Peak": float(abs(y[k_pk])), "PeakTime": float(t[k_pk]),
+                "SteadyStateValue": fin}
+
+    def plot(self, observer: bool = False):
+        """Figure of the run: ``y`` and ``r`` on top, ``u`` and ``u_sat`` below, and with
+        ``observer`` the ESO states ``z1, z2, z3`` in a third panel.  Returns the
+        ``matplotlib`` figure (not shown or saved)."""
+        import matplotlib
+
+        matplotlib.use("Agg", force=False)
+        import matplotlib.pyplot as plt
+
+        sig = self.signals
+        n = 3 if observer else 2
+        fig, axes = plt.subplots(n, 1, sharex=True, figsize=(7.0, 2.2 * n + 0.6),
+                                 layout="constrained")
+        ax = axes[0]
+        ax.plot(self.t, sig["y"], label="y", color="C0")
+        if "r" in sig:
+            ax.plot(self.t, sig["r"], "--", label="r", color="k", lw=0.8)
+        ax.set_ylabel("output")
+        ax.legend(loc="best", fontsize=8)
+        ax.set_title(f"{self.scenario.name} / {self.name}: {self.status_text()}", fontsize=9)
+        ax = axes[1]
+        for k, style in (("u", "-"), ("u_sat", "--")):
+            if k in sig:
+                ax.plot(self.t, sig[k], style, label=k, lw=0.9)
+        ax.set_ylabel("control")
+        ax.legend(loc="best", fontsize=8)
+        if observer:
+            for k in ("z1", "z2", "z3"):
+                if k in sig:
+                    axes[2].plot(self.t, sig[k], label=k, lw=0.9)
+            axes[2].set_ylabel("observer")
+            axes[2].legend(loc="best", fontsize=8)
+        axes[-1].set_xlabel("t [s]")
+        for a in axes:
+            a.grid(True, alpha=0.3)
+        return fig
+
     def to_dict(self) -> dict[str, list[float]]:
         """The time series as plain lists, ``{"t": [...], "y": [...], ...}``."""
         return {"t": self.t.tolist(), **{k: v.tolist() for k, v in self.signals.items()}}
