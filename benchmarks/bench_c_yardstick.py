@@ -197,7 +197,7 @@ def numba_run(run: CompiledRun, y: np.ndarray | None = None) -> tuple[int, np.nd
     if y is None:
         y = np.zeros(run.n_steps)
     rec = np.zeros((0, loop.NREC))
-    return int(loop.run_loop(*run.kernel_args(), y, rec)), y
+    return int(loop.run_loop(*run.kernel_args(), y, rec, np.zeros(loop.NEFF))), y
 
 
 def load_run(overrides: list[str] | tuple[str, ...] = ()) -> CompiledRun:
@@ -303,7 +303,7 @@ def main(argv: list[str] | None = None) -> int:
         y = np.zeros(N)
         rec = np.zeros((0, loop.NREC))
         kargs = run.kernel_args()
-        calls = {"numba": lambda: loop.run_loop(*kargs, y, rec)}
+        calls = {"numba": lambda: loop.run_loop(*kargs, y, rec, np.zeros(loop.NEFF))}
         calls.update({f"C {name}": lib.raw_call(run, y) for name, lib in libs.items()})
         best = {k: v[0] for k, v in best_interleaved(calls, rounds, 5).items()}
         # fixed cost of a call (dispatch, argument unboxing, allocations): a one-step run
@@ -311,7 +311,7 @@ def main(argv: list[str] | None = None) -> int:
         ip1[loop.I_N] = 1
         run1 = CompiledRun(**{**run.__dict__, "ip": ip1})
         kargs1 = run1.kernel_args()
-        calls1 = {"numba": lambda: loop.run_loop(*kargs1, y, rec)}
+        calls1 = {"numba": lambda: loop.run_loop(*kargs1, y, rec, np.zeros(loop.NEFF))}
         calls1.update({f"C {name}": lib.raw_call(run1, y) for name, lib in libs.items()})
         best1 = {k: v[0] for k, v in best_interleaved(calls1, 3, 100).items()}
         print(f"\none {N}-step run, best of {rounds} interleaved rounds of 5 (same process)")

@@ -116,7 +116,7 @@ def main(argv: list[str] | None = None) -> int:
             "bare ctrl_step": lambda: steps(rp, yp, N, up),
             "exported ctrl + C plant": ex.raw_call(run, y_buf),
             "yardstick loop44.c": yd.raw_call(run, y_buf),
-            "numba kernel": lambda: loop.run_loop(*kargs, y_buf, rec),
+            "numba kernel": lambda: loop.run_loop(*kargs, y_buf, rec, np.zeros(loop.NEFF)),
         }
         best = {k: v[0] for k, v in yard.best_interleaved(calls, args.rounds, 5).items()}
         print(f"\nbest of {args.rounds} interleaved rounds of 5 calls, {N} steps per call")

@@ -59,11 +59,11 @@ def per_step(repeat: int) -> tuple[float, float]:
         args = run.kernel_args()
         y = np.zeros(run.n_steps)
         rec = np.zeros((0, loop.NREC))
-        run.kernel(*args, y, rec)
+        run.kernel(*args, y, rec, np.zeros(loop.NEFF))
         best = float("inf")
         for _ in range(repeat):
             t0 = time.perf_counter()
-            done = run.kernel(*args, y, rec)
+            done = run.kernel(*args, y, rec, np.zeros(loop.NEFF))
             best = min(best, time.perf_counter() - t0)
         assert done == run.n_steps
         out.append(best / run.n_steps * 1e9)
