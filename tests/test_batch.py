@@ -196,9 +196,10 @@ def test_fast_path_equals_slow_path(ctrl):
         assert np.array_equal(rf.metrics, rs.metrics, equal_nan=True), name
         assert np.array_equal(rf.steps, rs.steps), name
     # the fast path really patches: the vectors differ from the base run
+    probe, slot = ("pid.kp", loop.F_PKP) if ctrl == "FSP-PID" else ("tde.eta", loop.F_ETA)
     base = compile_run(scn, scn.controller(ctrl))
-    moved = kernel_inputs(scn, ctrl, {"tde.eta": [0.5]})[0][0]
-    assert moved[loop.F_ETA] == 0.5 and base.fp[loop.F_ETA] != 0.5
+    moved = kernel_inputs(scn, ctrl, {probe: [0.5]})[0][0]
+    assert moved[slot] == 0.5 and base.fp[slot] != 0.5
 
 
 def test_derived_values_follow_their_sources_in_a_batch():

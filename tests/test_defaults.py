@@ -276,12 +276,12 @@ def test_warnings_are_issued_once_per_load_with_their_category():
 
 
 def test_cli_prints_a_warning_once_on_one_line(capsys):
-    from tdeadrc.cli.main import _OneLineWarnings, main
+    from tdeadrc.cli.main import _show_warning, main
 
     assert main(["show", "paper-4.1", "--set", "controllers.ADRC-DI.eso.b0=3.5"]) == 0
     err = capsys.readouterr().err.splitlines()
     assert len(err) == 1 and err[0].startswith("warning: ControlLawWarning: controllers[0]")
-    show = _OneLineWarnings()
+    show = _show_warning(set())
     for _ in range(3):
         show("same", DiscretizationWarning, "f.py", 1)
     assert capsys.readouterr().err == "warning: DiscretizationWarning: same\n"
@@ -293,4 +293,4 @@ def test_cli_unused_setting_exits_2_naming_the_key(capsys):
     assert main(["run", "paper-4.1", "--set", "controllers.ADRC-DI.tde.eta=0.5"]) == 2
     err = capsys.readouterr().err
     assert "controllers[0].tde: TDE settings given for structure ADRC-DI" in err
-    assert "Traceback" not in err and len(err.strip().splitlines()) == 2  # head + the problem
+    assert "Traceback" not in err and len(err.strip().splitlines()) == 1  # one line

@@ -154,8 +154,10 @@ def test_number_labels_are_exact_and_short():
 
 def _sweep_scenario(values, names=("TDE-ADRC",)):
     return {"name": "close-values", "simulation": {"t_final": 0.05},
+            "plant": {"num": [2.0], "den": [1.0, 3.0, 2.0]},
             "sweep": {"path": "tde.eta", "values": list(values)},
-            "controllers": [{"structure": "TDE-ADRC", "name": n} for n in names]}
+            "controllers": [{"structure": "TDE-ADRC", "name": n, "nlsef": {"omega_c": 2.0},
+                             "eso": {"b0": 2.0}} for n in names]}
 
 
 def test_close_sweep_values_get_their_own_files(tmp_path):

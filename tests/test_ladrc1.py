@@ -61,7 +61,8 @@ def test_first_order_ladrc_matches_textbook(K, b0, sat):
 
 
 def test_first_order_ladrc_linear_model_and_checks():
-    ctrl = {"name": "c", "structure": "LADRC", "eso": {"order": 1, "omega_o": 0.5, "b0": 0.1},
+    ctrl = {"name": "c", "structure": "LADRC",
+            "eso": {"order": 1, "omega_o": 0.5, "b0": 0.1, "design_delay": 0.0},
             "nlsef": {"omega_c": 0.2}}
     scn = _scn(ctrl, delay=2.0, dt=0.1, t_final=60.0)
     ll = LinearLoop(scn, "c")
@@ -80,7 +81,8 @@ def test_first_order_ladrc_linear_model_and_checks():
     m = ll.margins()
     assert m.closed_loop_stable and (tdeadrc.simulate(scn, "c").status != "diverged")
     # a faster observer loses stability in both the linear verdict and the simulation
-    fast = _scn({**ctrl, "eso": {"order": 1, "omega_o": 1.5, "b0": 0.1}}, delay=2.0, dt=0.1,
+    fast = _scn({**ctrl, "eso": {"order": 1, "omega_o": 1.5, "b0": 0.1, "design_delay": 0.0}},
+                delay=2.0, dt=0.1,
                 t_final=60.0)
     assert not LinearLoop(fast, "c").margins().closed_loop_stable
     r = tdeadrc.simulate(fast, "c")

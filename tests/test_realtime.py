@@ -148,7 +148,8 @@ def _linear_scenario():
             {"name": "C", "structure": "TDE-LADRC", "nlsef": {"omega_c": 2.0},
              "eso": {"omega_o": 12.0, "b0": 1.0},
              "tde": {"kind": "classical", "eta": 0.5, "L": 0.01, "ydd": "eso"}},
-            {"name": "N", "structure": "ADRC-DI", "eso": {"b0": 1.0}}]})
+            {"name": "N", "structure": "ADRC-DI", "nlsef": {"omega_c": 2.0},
+             "eso": {"b0": 1.0}}]})
 
 
 @pytest.mark.parametrize("name", ["L", "T", "C"])
@@ -168,7 +169,7 @@ def test_statespace_export_simulated_by_python_control(name):
 
 def test_statespace_export_refuses_nonlinear_blocks():
     scn = _linear_scenario()
-    with pytest.raises(ConfigError, match="td.kind"):
+    with pytest.raises(ConfigError, match="nlsef.kind|td.kind"):
         tdeadrc.export.to_statespace(scn, "N")
 
 

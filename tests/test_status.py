@@ -132,6 +132,8 @@ def test_scale_is_the_reference_amplitude():
 
 # ---- real runs ------------------------------------------------------------------------------
 
+#: the README's first custom scenario as it was before the schema defaults became neutral:
+#: TDE-ADRC with the paper's nonlinear gains (tuned for the paper's plant) on another plant
 README_SCENARIO = """
 name = "third-order"
 description = "6/((s+1)(s+2)(s+3)) with a 50 ms output delay"
@@ -152,7 +154,10 @@ eso = { omega_o = 15.0, b0 = 6.0 }
 
 [[controllers]]
 structure = "TDE-ADRC"
-eso = { b0 = 6.0, design_delay = 0.05 }
+td = { kind = "han", r0 = 100.0, h0 = 0.1 }
+nlsef = { c = 0.7645, h1 = 1.0831, r = 56.035 }
+eso = { b0 = 6.0, design_delay = 0.05, beta01 = 100.0, beta02 = 300.0, beta03 = 1000.0, a2 = 0.5, a3 = 0.25, delta = 0.01 }
+law = { kind = "paper", g0 = 0.3097, b0dc = 1.0314 }
 tde = { eta = 0.001, L = 0.001 }
 """
 

@@ -97,6 +97,6 @@ def test_custom_plant_example_converges(tmp_path):
                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.strip().splitlines()
-    assert len(lines) == 2 and all("stable=True" in ln and "nan" not in ln for ln in lines)
+    assert len(lines) == 2 and all("status=converged" in ln and "nan" not in ln for ln in lines)
     settle = [float(re.search(r"settling=([0-9.]+) s", ln).group(1)) for ln in lines]
     assert all(s < 10.0 for s in settle)  # of a 20 s run

@@ -1,5 +1,9 @@
 """Batch simulation: many parameter sets of one scenario in one parallel kernel call.
 
+The module is long because the compiled kernel, its Python driver and :class:`BatchResult`
+share the layout of the stacked inputs and outputs; the preparation of the inputs is in
+:mod:`tdeadrc.sim.batchprep`.
+
 :func:`simulate_batch` runs ``B`` variants of a scenario's controller, each variant
 being the scenario with some numeric fields changed (gains, η, L, ωe, plant delay,
 hysteresis, disturbance amplitude …; see :mod:`tdeadrc.scenario.fields`).  Each variant is

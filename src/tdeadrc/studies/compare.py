@@ -72,9 +72,8 @@ def compare(scn: Scenario) -> tuple[list[Row], dict[str, Result]]:
         results[ctrl.name] = res
         vals: dict[str, float | None] = {k: res.metrics.get(k) for k in TIME_METRICS}
         peak, tv = control_effort(res.signals["u"])
-        done = res.status != "diverged"
-        vals["peak_u"] = peak if done else None
-        vals["tv_u"] = tv if done else None
+        vals["peak_u"] = peak   # of the command up to the end (or the stop) of the run
+        vals["tv_u"] = tv
         mv, verdict, notes = _margins(scn, ctrl)
         vals.update(mv)
         rows.append(Row(ctrl.name, ctrl.structure, res.status, vals, verdict, notes))

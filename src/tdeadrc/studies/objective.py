@@ -26,12 +26,16 @@ for them only where they decide something (see there).
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import dataclass
-from typing import Mapping, Sequence
+from typing import TYPE_CHECKING, Mapping, Sequence
 
 import numpy as np
 
 from ..scenario.config import ConfigError
+
+if TYPE_CHECKING:  # only for annotations: studies may import sim, this keeps it light
+    from ..sim.batch import BatchResult
 
 #: margin indices (and their other spellings) computed by :func:`margin_values`
 MARGIN_METRICS = ("gain_margin_db", "phase_margin", "delay_margin")
@@ -205,3 +209,85 @@ def parse_pareto(spec: str | Sequence[str], allowed: Sequence[str]
 
 __all__ = ["Constraint", "Expression", "MARGIN_ALIASES", "MARGIN_METRICS", "MARGIN_NAMES",
            "margin_values", "parse_constraints", "parse_pareto"]
+
+
+# ---- parameters and objective ----------------------------------------------------------
+
+def parse_param(text: str) -> tuple[str, float, float]:
+    """``"c=0.1:5"`` → ``("c", 0.1, 5.0)``; refuses empty or inverted bounds."""
+    name, sep, rng = text.partition("=")
+    name = name.strip()
+    if not sep or not name:
+        raise ConfigError(f"--param {text!r}: expected NAME=LOW:HIGH, e.g. c=0.1:5")
+    lo_s, sep, hi_s = rng.partition(":")
+    if not sep:
+        raise ConfigError(f"--param {text!r}: expected NAME=LOW:HIGH, e.g. {name}=0.1:5")
+    try:
+        lo, hi = float(lo_s), float(hi_s)
+    except ValueError:
+        raise ConfigError(f"--param {name}: bounds {rng!r} are not two numbers") from None
+    check_bounds(name, lo, hi)
+    return name, lo, hi
+
+
+def check_bounds(name: str, lo: float, hi: float) -> None:
+    """Bounds must be finite with ``low < high``."""
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ConfigError(f"parameter {name}: bounds [{lo!r}, {hi!r}] must be finite")
+    if not lo < hi:
+        what = "empty" if lo == hi else "inverted"
+        raise ConfigError(f"parameter {name}: bounds [{lo!r}, {hi!r}] are {what}; "
+                          "need LOW < HIGH")
+
+
+def parse_objective(spec: str | Mapping[str, float], metric_names: Sequence[str]
+                    ) -> dict[str, float]:
+    """Objective terms ``{index: weight}``.
+
+    ``spec`` is an index name (``"itae"``), a weighted sum (``"itae + 0.05*overshoot"``)
+    or a mapping.  Every name must be one of ``metric_names``.
+    """
+    if isinstance(spec, Mapping):
+        terms = {str(k): float(v) for k, v in spec.items()}
+    else:
+        terms = {}
+        text = spec.replace(" ", "")
+        if not text:
+            raise ConfigError("objective: empty")
+        for part in re.split(r"(?<!\d[eE])\+", text):
+            m = re.fullmatch(r"(?:([0-9.eE\-]+)\*)?([A-Za-z_][A-Za-z0-9_]*)", part)
+            if not m:
+                raise ConfigError(f"objective {spec!r}: cannot read term {part!r} "
+                                  "(expected NAME or WEIGHT*NAME joined by +)")
+            w = float(m.group(1)) if m.group(1) else 1.0
+            terms[m.group(2)] = terms.get(m.group(2), 0.0) + w
+    if not terms:
+        raise ConfigError("objective: no terms")
+    for name, w in terms.items():
+        if name not in metric_names:
+            raise ConfigError(f"objective: unknown index {name!r} (have "
+                              f"{', '.join(metric_names)})")
+        if not math.isfinite(w):
+            raise ConfigError(f"objective: weight of {name} = {w!r} is not finite")
+    return terms
+
+
+def raw_objective(res: BatchResult, terms: Mapping[str, float]
+                  ) -> tuple[np.ndarray, np.ndarray]:
+    """``(value, good)``: the objective of each set and whether it counts (a valid,
+    converged run with a defined value)."""
+    val = np.zeros(len(res))
+    for name, w in terms.items():
+        val = val + w * res.metric(name)
+    good = res.valid & res.converged & np.isfinite(val)
+    return val, good
+
+
+def objective_values(res: BatchResult, terms: Mapping[str, float], penalty: float
+                     ) -> np.ndarray:
+    """Objective of each set of a batch, penalised where it does not count (invalid, not
+    converged, or undefined); what the search minimises."""
+    val, good = raw_objective(res, terms)
+    n = float(res.n_steps or max(1, int(res.steps.max(initial=1))))
+    frac = np.clip(np.where(res.valid, res.steps, 0) / n, 0.0, 1.0)
+    return np.where(good, val, penalty * (2.0 - frac))
