@@ -137,3 +137,16 @@ def test_reproduce_end_to_end(tmp_path):
                            "--jobs", "1", "--out", str(serial)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert (serial / "results.json").read_bytes() == (out / "results.json").read_bytes()
+
+
+def test_version(capsys):
+    import tomllib
+    from pathlib import Path
+
+    import tdeadrc
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"tdeadrc {tdeadrc.__version__}"
+    # the version the package reports is the one it is published under
+    meta = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert tdeadrc.__version__ == meta["project"]["version"]

@@ -100,6 +100,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="tdeadrc", description="ADRC with time-delay estimation for time-delay "
                                     "nonlinear systems (Nahri et al., Machines 2024)")
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"tdeadrc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="list the shipped scenarios")
