@@ -150,3 +150,26 @@ def test_version(capsys):
     # the version the package reports is the one it is published under
     meta = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
     assert tdeadrc.__version__ == meta["project"]["version"]
+
+
+def test_run_controller_selects(capsys):
+    assert main(["run", "paper-4.1", "--json"]) == 0
+    full = {r["controller"]: r for r in json.loads(capsys.readouterr().out)["runs"]}
+    assert main(["run", "paper-4.1", "--json", "--controller", "TDE-PESO-ADRC",
+                 "--controller", "ADRC-DI"]) == 0
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    # only those two, in the scenario's order, and each one exactly as in the full run
+    assert [r["controller"] for r in runs] == ["ADRC-DI", "TDE-PESO-ADRC"]
+    for r in runs:
+        assert r == full[r["controller"]]
+
+
+def test_run_controller_unknown(tmp_path, capsys):
+    out = tmp_path / "o"
+    rc = main(["run", "paper-4.1", "--controller", "TDE-ADRX", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "'TDE-ADRX'" in err
+    for name in VALID_CONTROLLERS:
+        assert name in err
+    assert not out.exists()

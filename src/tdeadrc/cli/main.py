@@ -83,7 +83,7 @@ def _cmd_run(args) -> int:
 
     out = Path(args.out) if args.out else None
     summary = run_scenario(args.scenario, args.overrides, out_dir=out,
-                           quiet=args.json)
+                           quiet=args.json, controllers=args.controllers)
     if args.json:
         print(json.dumps(summary, indent=2, allow_nan=False))
     return 0
@@ -118,6 +118,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print each controller's metrics and stability as JSON")
     p.add_argument("--out", help="write time series (CSV), metrics (JSON) and a figure here")
+    p.add_argument("--controller", dest="controllers", action="append", default=[],
+                   metavar="NAME", help="run only this controller (repeatable; default: all)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("reproduce", help="re-run every experiment of the paper: tables, "

@@ -165,12 +165,39 @@ def _print_table(cases: list[Case], stream) -> None:
               "oscillating or diverging response (see the status column)", file=stream)
 
 
+def only_controllers(scn: Scenario, names: Iterable[str] | None) -> Scenario:
+    """``scn`` with only the controllers called ``names`` (in the scenario's order).
+
+    ``None`` (or no names) keeps them all.
+
+    Raises
+    ------
+    KeyError
+        A name that is not one of the scenario's controllers (the message lists those).
+    """
+    names = list(names or ())
+    if not names:
+        return scn
+    for n in names:
+        scn.controller(n)  # an unknown name: one line naming it and listing the ones there are
+    keep = [c for c in scn.controllers if c.name in set(names)]
+    # the scenario was validated as a whole; dropping controllers keeps it valid (per-controller
+    # sweep values of the dropped ones are simply not used)
+    return scn.model_copy(update={"controllers": keep})
+
+
 def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Path | None = None,
-                 quiet: bool = False) -> dict[str, Any]:
+                 quiet: bool = False, controllers: Iterable[str] | None = None
+                 ) -> dict[str, Any]:
     """Load, validate and run a scenario; optionally write its outputs into ``out_dir``.
 
     Everything is validated (and compiled into kernel inputs) before the first run, so bad
     input fails with a message and leaves no partial output behind.
+
+    Parameters
+    ----------
+    controllers
+        Names of the controllers to run (default: all of the scenario's).
 
     Returns
     -------
@@ -183,6 +210,11 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
     from ..sim.build import compile_run
 
     spec = load_scenario(source, list(overrides))
+    if isinstance(spec, HysteresisLoop) and controllers:
+        from ..scenario.config import ConfigError
+
+        raise ConfigError(f"--controller: scenario {spec.name!r} is an open-loop hysteresis "
+                          "experiment; it has no controllers")
     if isinstance(spec, HysteresisLoop):
         res = run_loop_experiment(spec)
         summary = res.summary()
@@ -202,6 +234,7 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
                   f"loop width at v = 0: {fmt(summary['loop_width_at_v0'])}", file=sys.stderr)
         return summary
 
+    spec = only_controllers(spec, controllers)
     for ctrl in spec.controllers:  # refuse what cannot be simulated before any run
         compile_run(spec, ctrl)
     if out_dir is not None:
