@@ -173,3 +173,15 @@ def test_run_controller_unknown(tmp_path, capsys):
     for name in VALID_CONTROLLERS:
         assert name in err
     assert not out.exists()
+
+
+@pytest.mark.parametrize("scenario", ["paper-4.2", "paper-fig1"])
+def test_run_out_lists_what_it_wrote(tmp_path, capsys, scenario):
+    out = tmp_path / "o"
+    assert main(["run", scenario, "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    json.loads(cap.out)  # the listing does not get into the JSON document
+    listed = [ln[len("wrote "):] for ln in cap.err.splitlines() if ln.startswith("wrote ")]
+    # one line per file, and exactly the files that are in the folder afterwards
+    assert len(listed) == len(set(listed))
+    assert {str(p) for p in out.iterdir()} == set(listed)

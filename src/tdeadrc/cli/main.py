@@ -82,10 +82,14 @@ def _cmd_run(args) -> int:
     from ..studies.runner import run_scenario
 
     out = Path(args.out) if args.out else None
+    written: list[Path] = []
     summary = run_scenario(args.scenario, args.overrides, out_dir=out,
-                           quiet=args.json, controllers=args.controllers)
+                           quiet=args.json, controllers=args.controllers, written=written)
     if args.json:
         print(json.dumps(summary, indent=2, allow_nan=False))
+    # on stderr, so that --json's output stays one JSON document
+    for path in written:
+        print(f"wrote {path}", file=sys.stderr)
     return 0
 
 

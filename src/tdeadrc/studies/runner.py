@@ -187,8 +187,8 @@ def only_controllers(scn: Scenario, names: Iterable[str] | None) -> Scenario:
 
 
 def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Path | None = None,
-                 quiet: bool = False, controllers: Iterable[str] | None = None
-                 ) -> dict[str, Any]:
+                 quiet: bool = False, controllers: Iterable[str] | None = None,
+                 written: list[Path] | None = None) -> dict[str, Any]:
     """Load, validate and run a scenario; optionally write its outputs into ``out_dir``.
 
     Everything is validated (and compiled into kernel inputs) before the first run, so bad
@@ -198,6 +198,9 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
     ----------
     controllers
         Names of the controllers to run (default: all of the scenario's).
+    written
+        If given, the path of every file written into ``out_dir`` is appended to it, in the
+        order they were written.
 
     Returns
     -------
@@ -226,9 +229,12 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
                 for row in zip(res.t, res.v, res.w):
                     f.write(",".join(repr(float(x)) for x in row) + "\n")
 
-            atomic_write(out_dir / "loop.csv", write)
-            figures.hysteresis_loop(res.v, res.w, out_dir / "hysteresis_loop.png", spec.description)
-            write_json(out_dir / "summary.json", summary)
+            paths = [atomic_write(out_dir / "loop.csv", write),
+                     figures.hysteresis_loop(res.v, res.w, out_dir / "hysteresis_loop.png",
+                                             spec.description),
+                     write_json(out_dir / "summary.json", summary)]
+            if written is not None:
+                written.extend(Path(p) for p in paths)
         if not quiet:
             print(f"{spec.name}: w in [{summary['w_min']:.4f}, {summary['w_max']:.4f}], "
                   f"loop width at v = 0: {fmt(summary['loop_width_at_v0'])}", file=sys.stderr)
@@ -246,10 +252,14 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
         for c, f in zip(cases, files):
             c.result.to_csv(f)
         results = {c.label(): c.result for c in cases}
-        figures.responses(results, list(results), out_dir / "response.png", spec.description)
-        figures.responses(results, list(results), out_dir / "control.png", spec.description,
-                          channel="u", ylabel="controller output u")
-        write_json(out_dir / "summary.json", summary)
+        paths = list(files) + [
+            figures.responses(results, list(results), out_dir / "response.png",
+                              spec.description),
+            figures.responses(results, list(results), out_dir / "control.png",
+                              spec.description, channel="u", ylabel="controller output u"),
+            write_json(out_dir / "summary.json", summary)]
+        if written is not None:
+            written.extend(Path(p) for p in paths)
     if not quiet:
         _print_table(cases, sys.stdout)
     return summary
