@@ -336,3 +336,28 @@ def test_signal_ends_a_process_stuck_in_compiled_code(tmp_path, second):
         "tdeadrc list: interrupted (SIGTERM); "
         + ("signalled again" if second else "clean-up took more than 3 s") + ", exiting now"]
     assert (took < 3 if second else 2.5 < took < 10), took
+
+
+@pytest.mark.parametrize("setting, meant", [
+    ("controllers.0.nlsef.omega_cc=3", "omega_c"),
+    ("controllers.TDE-ADRC.tde.etta=0.01", "eta"),
+    ("plant.output_dela=0.1", "output_delay"),
+    ("disturbance.input=[{kind='step', amplitud=1.0}]", "amplitude"),
+])
+def test_unknown_key_did_you_mean(capsys, setting, meant):
+    assert main(["show", "paper-4.1"]) == 0
+    shown = capsys.readouterr().out
+    rc = main(["show", "paper-4.1", "--set", setting])
+    err = _err_lines(capsys)
+    assert rc == 2 and len(err) == 1
+    assert "unknown key" in err[0] and f"did you mean {meant!r}?" in err[0]
+    # the key suggested is one `show` lists (paper-4.1 has no inputs; omega_c is an input
+    # of the NLSEF's design that `show` gives as the h1 it makes)
+    if meant not in ("amplitude", "omega_c"):
+        assert f"{meant} = " in shown
+
+
+def test_unknown_key_far_from_any_no_suggestion(capsys):
+    assert main(["show", "paper-4.1", "--set", "simulation.qqqqqq=1"]) == 2
+    err = _err_lines(capsys)
+    assert len(err) == 1 and "unknown key" in err[0] and "did you mean" not in err[0]
