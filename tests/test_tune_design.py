@@ -197,3 +197,25 @@ def test_result_plot_returns_the_figure(motor):
         np.testing.assert_array_equal(fig.axes[1].lines[1].get_ydata(), r.signals["u_sat"])
     finally:
         plt.close(fig)
+
+
+def test_result_to_pandas(motor, tmp_path):
+    pd = pytest.importorskip("pandas")
+    r = tdeadrc.simulate(motor, "LADRC")
+    df = r.to_pandas()
+    assert df.index.name == "t"
+    np.testing.assert_array_equal(df.index.to_numpy(), r.t)
+    assert list(df.columns) == list(r.signals)
+    for name, values in r.signals.items():
+        np.testing.assert_array_equal(df[name].to_numpy(), values)
+    # the same table as the CSV file, read by pandas' own reader
+    r.to_csv(tmp_path / "r.csv")
+    pd.testing.assert_frame_equal(df, pd.read_csv(tmp_path / "r.csv", index_col="t"),
+                                  check_exact=True)
+
+
+def test_result_to_pandas_without_pandas_says_how(motor, monkeypatch):
+    r = tdeadrc.simulate(motor, "LADRC")
+    monkeypatch.setitem(sys.modules, "pandas", None)  # import pandas now fails
+    with pytest.raises(ModuleNotFoundError, match=r"tdeadrc\[pandas\]"):
+        r.to_pandas()

@@ -106,8 +106,15 @@ class Result:
         atomic_write(path, write)
 
     def to_pandas(self):
-        """The time series as a ``pandas.DataFrame`` indexed by ``t`` (needs pandas)."""
-        import pandas as pd
+        """The time series as a ``pandas.DataFrame``: index ``t`` (s), one column per signal.
+
+        Needs pandas, the optional extra ``tdeadrc[pandas]``.
+        """
+        try:
+            import pandas as pd
+        except ModuleNotFoundError as e:
+            raise ModuleNotFoundError("Result.to_pandas needs pandas: pip install "
+                                      "'tdeadrc[pandas]' (or pandas>=2)", name=e.name) from None
 
         return pd.DataFrame(self.signals, index=pd.Index(self.t, name="t"))
 
