@@ -143,3 +143,36 @@ def test_report_part(tmp_path):
     assert recs[0]["value"] < 0.1
     json.dumps(part.records, allow_nan=False)
     assert msgs
+
+
+def test_cli_paper_style_is_opt_in(capsys):
+    argv = ["margins", "paper-4.1", "--controller", "TDE-ADRC"]
+    assert cli.main(argv) == 0
+    assert "paper-style" not in capsys.readouterr().out
+    assert cli.main(argv + ["--paper-style"]) == 0
+    line = next(x for x in capsys.readouterr().out.splitlines() if "paper-style" in x)
+    assert cli.main(argv + ["--json"]) == 0
+    ps = json.loads(capsys.readouterr().out)["controllers"][0]["paper_style"]
+    # the printed numbers are the JSON's, to the 4 digits shown
+    assert f"Gm {ps['gain_margin_db']:.4g} dB" in line
+    assert f"DM {ps['delay_margin_s']:.4g} s" in line
+
+
+def test_cli_margins_out_writes_a_figure_per_controller(tmp_path, capsys):
+    out = tmp_path / "figs"
+    assert cli.main(["margins", "paper-4.1", "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    names = [c["controller"] for c in json.loads(cap.out)["controllers"]]
+    listed = [ln[len("wrote "):] for ln in cap.err.splitlines() if ln.startswith("wrote ")]
+    assert sorted(p.name for p in out.iterdir()) == sorted(f"stability_{n}.png" for n in names)
+    assert {str(p) for p in out.iterdir()} == set(listed)
+    for p in out.iterdir():
+        assert p.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_cli_margins_out_refused_before_computing(tmp_path, capsys):
+    afile = tmp_path / "afile"
+    afile.write_text("")
+    assert cli.main(["margins", "paper-4.1", "--out", str(afile)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "--out" in err and len(err.splitlines()) == 1

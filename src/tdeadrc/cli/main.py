@@ -140,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: commands that write into ``--out`` (checked before any computing)
-WRITES_OUT = ("run", "reproduce", "tune", "sweep")
+WRITES_OUT = ("run", "reproduce", "tune", "sweep", "margins")
 
 
 def _check_out(args) -> None:

@@ -7,13 +7,16 @@ prints, per controller, the allmargin-style summary of the loop broken at the pl
 reported as an error (exit status 2), like every bad input.  A closed loop the Nyquist count
 finds unstable has no delay margin either: it is printed as ``none (closed loop unstable)``
 and is ``null`` in the JSON.  Phase margins follow python-control's convention
-(:mod:`tdeadrc.analysis.margins`).
+(:mod:`tdeadrc.analysis.margins`).  ``--out DIR`` writes each controller's Bode and Nyquist
+figure there; ``--paper-style`` also prints the closed-loop numbers of the paper's reading
+(always in the JSON).
 """
 
 from __future__ import annotations
 
 import json
 import math
+import sys
 
 from .main import UsageError, _add_scenario_args
 
@@ -38,6 +41,12 @@ def register(subparsers) -> None:
     p.add_argument("--simulate", action="store_true",
                    help="also find the extra plant delay at which the simulation stops "
                         "converging (bisection)")
+    p.add_argument("--paper-style", dest="paper_style", action="store_true",
+                   help="also print the paper-style numbers (read from the closed loop r->y; "
+                        "not stability margins)")
+    p.add_argument("--out", default=None, metavar="DIR",
+                   help="write each controller's Bode/Nyquist figure here "
+                        "(stability_<controller>.png)")
     p.set_defaults(func=run)
 
 
@@ -76,6 +85,7 @@ def run(args) -> int:
     chosen = args.controller or names
     gain = _gain(args.actuator_gain, scn)
     out = []
+    written = []
     for name in chosen:
         try:
             a = analyse(scn, name, mode=args.mode, actuator_gain=gain, at=args.break_at,
@@ -92,9 +102,12 @@ def run(args) -> int:
         d["mode"] = args.mode
         d["break_at"] = args.break_at
         out.append(d)
+        if args.out is not None:
+            written.append(_figure(scn, name, args, gain, m))
     if args.json:
         print(json.dumps({"scenario": scn.name, "controllers": out}, indent=2,
                          allow_nan=False))
+        _list_written(written)
         return 0
     print(f"{scn.name}: loop broken at the plant {args.break_at}, {args.mode} time, exact "
           f"delays, actuator gain {gain:g}")
@@ -109,16 +122,39 @@ def run(args) -> int:
               f"P = {d['open_loop_unstable_poles']} -> closed loop {st}")
         if d.get("verdict_reason"):
             print(f"    undetermined: {d['verdict_reason']}")
-        ps = d["paper_style"]
-        print(f"    paper-style (closed loop r->y, not a stability margin): Gm "
-              f"{_s(ps['gain_margin_db'], 'dB')}, Pm {_s(ps['phase_margin_deg'], 'deg')}, "
-              f"DM {_s(ps['delay_margin_s'], 's')}")
+        if args.paper_style:
+            ps = d["paper_style"]
+            print(f"    paper-style (closed loop r->y, not a stability margin): Gm "
+                  f"{_s(ps['gain_margin_db'], 'dB')}, Pm {_s(ps['phase_margin_deg'], 'deg')}, "
+                  f"DM {_s(ps['delay_margin_s'], 's')}")
         if "simulated" in d:
             print(f"    simulation stops converging at extra delay "
                   f"{_s(d['simulated']['extra_delay_at_loss_s'], 's')}")
         for note in d["notes"]:
             print(f"    note: {note}")
+    _list_written(written)
     return 0
+
+
+def _figure(scn, name: str, args, gain: float, m):
+    """Write the Bode/Nyquist figure of controller ``name`` into ``args.out``; its path."""
+    from ..analysis.freqresp import LinearLoop
+    from ..analysis.plots import stability_figure
+    from ..output.files import out_path
+
+    ll = LinearLoop(scn, scn.controller(name), args.mode, gain)
+    # the figure draws the loop broken at the plant input: its margins are marked on it
+    if args.break_at != "input":
+        m = ll.margins("input")
+    path = out_path(args.out, f"stability_{name}", ".png", "controller name")
+    return stability_figure(ll, m, path, f"{scn.name}, {name}: loop broken at the plant "
+                                         f"input, {args.mode} time, exact delays")
+
+
+def _list_written(paths) -> None:
+    # on stderr, so that --json's output stays one JSON document
+    for p in paths:
+        print(f"wrote {p}", file=sys.stderr)
 
 
 def _s(v, unit: str) -> str:
