@@ -104,3 +104,46 @@ def test_tf_plant_same_as_state_space():
     a = tdeadrc.simulate(scn).metrics["itae"]
     b = tdeadrc.simulate(ref, "ADRC-DI").metrics["itae"]
     assert a == pytest.approx(b, rel=1e-6)  # a different realisation of the same plant
+
+
+def _with_toml(extra: str, tmp_path):
+    """paper-4.1 with ``extra`` TOML text appended: the outside reference for --set."""
+    from tdeadrc.scenario.load import _shipped_text
+
+    f = tmp_path / "s.toml"
+    f.write_text(_shipped_text("paper-4.1") + "\n" + extra)
+    return tdeadrc.load_scenario(f)
+
+
+def test_set_appends_to_a_list(tmp_path):
+    step = '{kind="step", amplitude=0.1, t_start=5.0}'
+    ref = _with_toml('[[disturbance.input]]\nkind = "step"\namplitude = 0.1\nt_start = 5.0\n',
+                     tmp_path)
+    # the whole table at once, and field by field through the element just appended
+    one = tdeadrc.load_scenario("paper-4.1", [f"disturbance.input.+={step}"])
+    two = tdeadrc.load_scenario("paper-4.1", [
+        "disturbance.input.+.kind=step", "disturbance.input.-1.amplitude=0.1",
+        "disturbance.input.-1.t_start=5.0"])
+    assert ref.disturbance.input[0].amplitude == 0.1 and len(ref.disturbance.input) == 1
+    assert one.disturbance == ref.disturbance and two.disturbance == ref.disturbance
+    # appending again adds a second entry after the first
+    ref2 = _with_toml('[[disturbance.output]]\nkind = "step"\namplitude = 0.1\nt_start = 5.0\n'
+                      '[[disturbance.output]]\nkind = "sine"\namplitude = 0.2\n', tmp_path)
+    both = tdeadrc.load_scenario("paper-4.1", [
+        f"disturbance.output.+={step}", "disturbance.output.+.kind=sine",
+        "disturbance.output.-1.amplitude=0.2"])
+    assert both.disturbance == ref2.disturbance
+    # a controller added to the scenario's list
+    extra = tdeadrc.load_scenario("paper-4.1", [
+        'controllers.+={structure="LADRC", name="L", eso={b0=2.0}, nlsef={omega_c=5.0}}'])
+    ref3 = _with_toml('[[controllers]]\nstructure = "LADRC"\nname = "L"\n'
+                      'eso = { b0 = 2.0 }\nnlsef = { omega_c = 5.0 }\n', tmp_path)
+    assert [c.name for c in extra.controllers][-2:] == ["TDE-PESO-ADRC", "L"]
+    assert extra.controllers == ref3.controllers
+
+
+def test_set_append_needs_a_list():
+    with pytest.raises(ConfigError, match=r"'\+' appends to a list.*'simulation'"):
+        tdeadrc.load_scenario("paper-4.1", ["simulation.+=1"])
+    with pytest.raises(ConfigError, match=r"'\+' appends to a list.*'simulation'"):
+        tdeadrc.load_scenario("paper-4.1", ["simulation.+.dt=1"])

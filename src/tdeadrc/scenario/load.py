@@ -79,15 +79,26 @@ def set_path(data: dict, path: str, value: Any) -> None:
     such as ``controllers``, by the element's ``name`` or ``structure``:
     ``controllers.TDE-ADRC.tde.eta``.  Missing tables are created, so a misspelt key
     reaches validation and is reported there as unknown.
+
+    The segment ``+`` appends to a list (created if missing): as the last segment it appends
+    ``value`` (``disturbance.input.+={kind="step", amplitude=0.1}``), elsewhere a new empty
+    table whose fields the rest of the path sets (``disturbance.input.+.kind=step``); the
+    element just appended is then ``-1`` (``disturbance.input.-1.amplitude=0.1``).
     """
     keys = [k for k in path.split(".") if k]
     if not keys:
         raise ConfigError(f"--set {path!r}: empty key path")
     node: Any = data
     for i, key in enumerate(keys[:-1]):
-        node = _child(node, key, keys[: i + 1], create=True)
+        node = _child(node, key, keys[: i + 1], create=True,
+                      new=[] if keys[i + 1] == APPEND else None)
     last = keys[-1]
-    if isinstance(node, list):
+    if last == APPEND:
+        if not isinstance(node, list):
+            raise ConfigError(f"--set {path}: '+' appends to a list, and "
+                              f"{keys[-2] if len(keys) > 1 else '(top level)'!r} is not one")
+        node.append(value)
+    elif isinstance(node, list):
         node[_index(node, last, keys)] = value
     elif isinstance(node, dict):
         node[last] = value
@@ -116,14 +127,25 @@ def _index(lst: list, key: str, keys: list[str]) -> int:
     return list_index(lst, key, f"--set {'.'.join(keys)}")
 
 
-def _child(node: Any, key: str, keys: list[str], create: bool) -> Any:
+#: the ``--set`` path segment that appends to a list
+APPEND = "+"
+
+
+def _child(node: Any, key: str, keys: list[str], create: bool, new: Any = None) -> Any:
+    """The element ``key`` of ``node``; a missing one is created as ``new`` (default ``{}``)."""
     if isinstance(node, list):
+        if key == APPEND:
+            node.append({})
+            return node[-1]
         return node[_index(node, key, keys)]
     if not isinstance(node, dict):
         raise ConfigError(f"--set {'.'.join(keys)}: {keys[-2] if len(keys) > 1 else key!r} "
                           "is a value, not a table")
+    if key == APPEND:
+        raise ConfigError(f"--set {'.'.join(keys)}: '+' appends to a list, and "
+                          f"{keys[-2] if len(keys) > 1 else '(top level)'!r} is not one")
     if key not in node and create:
-        node[key] = {}
+        node[key] = {} if new is None else new
     return node[key]
 
 
