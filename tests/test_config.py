@@ -147,3 +147,27 @@ def test_set_append_needs_a_list():
         tdeadrc.load_scenario("paper-4.1", ["simulation.+=1"])
     with pytest.raises(ConfigError, match=r"'\+' appends to a list.*'simulation'"):
         tdeadrc.load_scenario("paper-4.1", ["simulation.+.dt=1"])
+
+
+def test_load_scenario_from_a_scenario_with_overrides():
+    scn = tdeadrc.load_scenario("paper-4.1")
+    before = scn.model_dump()
+    ov = ["plant.output_delay=0.12", "controllers.TDE-ADRC.tde.eta=0.01"]
+    new = tdeadrc.load_scenario(scn, ov)
+    # the same as the file loaded with the same overrides, defaults derived again
+    assert new == tdeadrc.load_scenario("paper-4.1", ov)
+    assert new.plant.output_delay == 0.12 and new.controller("TDE-ADRC").tde.eta == 0.01
+    assert new is not scn and scn.model_dump() == before   # the given one is not changed
+    assert tdeadrc.load_scenario(scn) is scn
+    loop = tdeadrc.load_scenario("paper-fig1")
+    assert tdeadrc.load_scenario(loop, ["hysteresis.gamma=0.5"]).hysteresis.gamma == 0.5
+    with pytest.raises(ConfigError, match="plant.output_delay"):
+        tdeadrc.load_scenario(scn, ["plant.output_delay=-1"])
+
+
+def test_one_override_string_is_one_override():
+    one = tdeadrc.load_scenario("paper-4.1", "plant.output_delay=0.12")
+    assert one.plant.output_delay == 0.12
+    assert one == tdeadrc.load_scenario("paper-4.1", ["plant.output_delay=0.12"])
+    with pytest.raises(ConfigError, match="not a 'key.path=value' string"):
+        tdeadrc.load_scenario("paper-4.1", [("plant.output_delay", 0.12)])

@@ -149,23 +149,38 @@ def _child(node: Any, key: str, keys: list[str], create: bool, new: Any = None) 
     return node[key]
 
 
-def load_scenario(source: str | Path | dict, overrides: Iterable[str] = ()
-                  ) -> Scenario | HysteresisLoop:
+def load_scenario(source: str | Path | dict | Scenario | HysteresisLoop,
+                  overrides: str | Iterable[str] = ()) -> Scenario | HysteresisLoop:
     """Load, override and validate a scenario.
 
     Parameters
     ----------
-    source : str, Path or dict
-        A TOML file, a shipped scenario name (``paper-4.1`` …) or a raw mapping.
-    overrides : iterable of str
-        ``key.path=value`` assignments applied before validation.
+    source : str, Path, dict, Scenario or HysteresisLoop
+        A TOML file, a shipped scenario name (``paper-4.1`` …), a raw mapping, or an
+        already validated scenario.  A validated one is returned as it is when there are no
+        overrides; with overrides, a new scenario is validated from the values it was given
+        (:meth:`Scenario.given`), so that defaults derived from an overridden field are
+        derived again, as for a file.
+    overrides : str or iterable of str
+        ``key.path=value`` assignments applied before validation; one string is one
+        assignment.
 
     Raises
     ------
     ConfigError
         With one line per problem, naming the key, the value and the rule.
     """
-    if isinstance(source, dict):
+    if isinstance(overrides, str):
+        overrides = [overrides]
+    overrides = list(overrides)
+    for ov in overrides:
+        if not isinstance(ov, str):
+            raise ConfigError(f"overrides: {ov!r} is not a 'key.path=value' string")
+    if isinstance(source, (Scenario, HysteresisLoop)):
+        if not overrides:
+            return source
+        data, label = source.model_dump(exclude_unset=True), source.name
+    elif isinstance(source, dict):
         data, label = copy.deepcopy(source), "(mapping)"
     else:
         data, label = read_raw(source)
