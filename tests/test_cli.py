@@ -137,3 +137,51 @@ def test_reproduce_end_to_end(tmp_path):
                            "--jobs", "1", "--out", str(serial)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     assert (serial / "results.json").read_bytes() == (out / "results.json").read_bytes()
+
+
+def test_version(capsys):
+    import tomllib
+    from pathlib import Path
+
+    import tdeadrc
+
+    assert main(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"tdeadrc {tdeadrc.__version__}"
+    # the version the package reports is the one it is published under
+    meta = tomllib.loads((Path(__file__).parents[1] / "pyproject.toml").read_text())
+    assert tdeadrc.__version__ == meta["project"]["version"]
+
+
+def test_run_controller_selects(capsys):
+    assert main(["run", "paper-4.1", "--json"]) == 0
+    full = {r["controller"]: r for r in json.loads(capsys.readouterr().out)["runs"]}
+    assert main(["run", "paper-4.1", "--json", "--controller", "TDE-PESO-ADRC",
+                 "--controller", "ADRC-DI"]) == 0
+    runs = json.loads(capsys.readouterr().out)["runs"]
+    # only those two, in the scenario's order, and each one exactly as in the full run
+    assert [r["controller"] for r in runs] == ["ADRC-DI", "TDE-PESO-ADRC"]
+    for r in runs:
+        assert r == full[r["controller"]]
+
+
+def test_run_controller_unknown(tmp_path, capsys):
+    out = tmp_path / "o"
+    rc = main(["run", "paper-4.1", "--controller", "TDE-ADRX", "--out", str(out)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "Traceback" not in err
+    assert "'TDE-ADRX'" in err
+    for name in VALID_CONTROLLERS:
+        assert name in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("scenario", ["paper-4.2", "paper-fig1"])
+def test_run_out_lists_what_it_wrote(tmp_path, capsys, scenario):
+    out = tmp_path / "o"
+    assert main(["run", scenario, "--out", str(out), "--json"]) == 0
+    cap = capsys.readouterr()
+    json.loads(cap.out)  # the listing does not get into the JSON document
+    listed = [ln[len("wrote "):] for ln in cap.err.splitlines() if ln.startswith("wrote ")]
+    # one line per file, and exactly the files that are in the folder afterwards
+    assert len(listed) == len(set(listed))
+    assert {str(p) for p in out.iterdir()} == set(listed)

@@ -82,10 +82,14 @@ def _cmd_run(args) -> int:
     from ..studies.runner import run_scenario
 
     out = Path(args.out) if args.out else None
+    written: list[Path] = []
     summary = run_scenario(args.scenario, args.overrides, out_dir=out,
-                           quiet=args.json)
+                           quiet=args.json, controllers=args.controllers, written=written)
     if args.json:
         print(json.dumps(summary, indent=2, allow_nan=False))
+    # on stderr, so that --json's output stays one JSON document
+    for path in written:
+        print(f"wrote {path}", file=sys.stderr)
     return 0
 
 
@@ -100,6 +104,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(
         prog="tdeadrc", description="ADRC with time-delay estimation for time-delay "
                                     "nonlinear systems (Nahri et al., Machines 2024)")
+    from .. import __version__
+
+    parser.add_argument("--version", action="version", version=f"tdeadrc {__version__}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     p = sub.add_parser("list", help="list the shipped scenarios")
@@ -115,6 +122,8 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--json", action="store_true",
                    help="print each controller's metrics and stability as JSON")
     p.add_argument("--out", help="write time series (CSV), metrics (JSON) and a figure here")
+    p.add_argument("--controller", dest="controllers", action="append", default=[],
+                   metavar="NAME", help="run only this controller (repeatable; default: all)")
     p.set_defaults(func=_cmd_run)
 
     p = sub.add_parser("reproduce", help="re-run every experiment of the paper: tables, "
@@ -131,7 +140,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: commands that write into ``--out`` (checked before any computing)
-WRITES_OUT = ("run", "reproduce", "tune", "sweep")
+WRITES_OUT = ("run", "reproduce", "tune", "sweep", "margins")
 
 
 def _check_out(args) -> None:
