@@ -248,7 +248,14 @@ def parse_objective(spec: str | Mapping[str, float], metric_names: Sequence[str]
     or a mapping.  Every name must be one of ``metric_names``.
     """
     if isinstance(spec, Mapping):
-        terms = {str(k): float(v) for k, v in spec.items()}
+        terms = {}
+        for k, v in spec.items():
+            if isinstance(v, (bool, str)) or not isinstance(v, (int, float, np.number)):
+                raise ConfigError(f"objective: weight of {k} = {v!r} is not a number")
+            terms[str(k)] = float(v)
+    elif not isinstance(spec, str):
+        raise ConfigError(f"objective {spec!r}: expected an index name, a weighted sum such "
+                          "as 'itae + 0.05*overshoot' or a mapping {index: weight}")
     else:
         terms = {}
         text = spec.replace(" ", "")
@@ -259,7 +266,11 @@ def parse_objective(spec: str | Mapping[str, float], metric_names: Sequence[str]
             if not m:
                 raise ConfigError(f"objective {spec!r}: cannot read term {part!r} "
                                   "(expected NAME or WEIGHT*NAME joined by +)")
-            w = float(m.group(1)) if m.group(1) else 1.0
+            try:
+                w = float(m.group(1)) if m.group(1) else 1.0
+            except ValueError:
+                raise ConfigError(f"objective {spec!r}: weight {m.group(1)!r} of "
+                                  f"{m.group(2)} is not a number") from None
             terms[m.group(2)] = terms.get(m.group(2), 0.0) + w
     if not terms:
         raise ConfigError("objective: no terms")
