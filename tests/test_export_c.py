@@ -8,7 +8,7 @@ the simulation's bit for bit (``%.17g`` reads back exactly); in single precision
 stay within :data:`FLOAT_RTOL` of ``max |u|`` over the whole run.  The controller reads the
 recorded output, so what the plant does (hysteresis, the Eq. 26 disturbance, the
 perturbation at 1 s) only shapes the trace: the runs use the Section 4.4 plant, which
-exercises the controller hardest.
+exercises the controller hardest; the PID family runs on a first-order plant with dead time.
 """
 
 from __future__ import annotations
@@ -97,12 +97,34 @@ CASES: dict[str, dict] = {
                      "td": {"kind": "none"}, "nlsef": {"kind": "linear", "kp": 4.0, "kd": 4.0},
                      "eso": {"a2": 0.6, "a3": 0.3}},
 }
+
+#: the PID family on a first-order plant with dead time, K/(10 s + 1) e^{-2 s}, at 0.1 s
+PID_BASE = {"name": "fopdt", "simulation": {"dt": 0.1, "t_final": 30.0},
+            "plant": {"num": [1.0], "den": [10.0, 1.0], "output_delay": 2.0}}
+_PID_SAT = {"enabled": True, "u_min": -0.5, "u_max": 2.0, "rate_max": 1.0}
+_PID_FULL = {"kp": 3.0, "ki": 0.4, "kd": 2.0, "tf": 0.5, "b": 0.8, "c": 0.5}
+PID_CASES: dict[str, dict] = {
+    # derivative with filter, setpoint weights, back-calculation with the limits biting
+    "pid-backcalc-sat": {"structure": "PID", "pid": _PID_FULL, "saturation": _PID_SAT},
+    "pid-clamping-sat": {"structure": "PID", "pid": {**_PID_FULL, "anti_windup": "clamping"},
+                         "saturation": _PID_SAT},
+    "SP-PID": {"structure": "SP-PID", "pid": {"kp": 2.5, "ki": 0.25}},
+    # filter with lead, mismatched model gain, limits biting
+    "FSP-PID": {"structure": "FSP-PID", "pid": {"kp": 2.5, "ki": 0.25, "kd": 0.5, "tf": 0.2},
+                "smith": {"filter_tf": 1.0, "filter_lead": 0.3, "gain_factor": 0.9},
+                "saturation": _PID_SAT},
+}
+CASES.update(PID_CASES)
 #: cases whose limiter feeds the observers what it applied: step_applied(u_sat) must
 #: reproduce them
-APPLIED_CASES = ["sat-rate-aw", "peso-sat-rate-aw", "ladrc-sat-rate-aw", "espo-model-sat"]
+APPLIED_CASES = ["sat-rate-aw", "peso-sat-rate-aw", "ladrc-sat-rate-aw", "espo-model-sat",
+                 "pid-backcalc-sat", "pid-clamping-sat", "FSP-PID"]
 
 
 def scenario(case: str):
+    if case in PID_CASES:
+        return tdeadrc.load_scenario({**PID_BASE,
+                                      "controllers": [dict(PID_CASES[case], name=case)]})
     data = dict(BASE)
     data["controllers"] = [with_paper_gains(dict(CASES[case], name=case))]
     return tdeadrc.load_scenario(data)
@@ -438,10 +460,29 @@ def test_params_struct_has_a_comment_per_field_and_the_tuned_values(tmp_path):
 
 def test_unsupported_structure_is_refused_by_name(tmp_path):
     scn = scenario("ADRC-DI")
-    ctrl = scn.controllers[0].model_copy(update={"structure": "PID"})
-    with pytest.raises(ExportError, match=r"structure = 'PID'"):
+    ctrl = scn.controllers[0].model_copy(update={"structure": "MPC"})
+    with pytest.raises(ExportError, match=r"structure = 'MPC' has no C export"):
         export_c(scn, ctrl, tmp_path)
     assert not list(tmp_path.iterdir())
+
+
+def test_first_order_ladrc_is_refused_by_name(tmp_path):
+    # the ADRC template is the second-order loop; eso.order = 1 has no C transcription
+    scn = scenario("LADRC")
+    ctrl = scn.controllers[0]
+    first = ctrl.model_copy(update={"eso": ctrl.eso.model_copy(update={"order": 1})})
+    with pytest.raises(ExportError, match=r"eso\.order = 1 is not supported"):
+        export_c(scn, first, tmp_path)
+    assert not list(tmp_path.iterdir())
+
+
+def test_pid_export_carries_the_tuned_gains_and_the_model_delay(tmp_path):
+    scn = scenario("FSP-PID")
+    export_c(scn, "FSP-PID", tmp_path)
+    c = (tmp_path / "ctrl.c").read_text()
+    assert ".kp = 2.5," in c and ".ki = 0.25," in c and ".filter_tf = 1.0," in c
+    assert ".lead_ratio = 0.3," in c                      # lambda / T_f = 0.3 / 1.0
+    assert "#define CTRL_NSM 20u" in (tmp_path / "ctrl.h").read_text()   # 2 s at 0.1 s
 
 
 def test_unknown_option_value_is_refused_by_name(tmp_path):

@@ -19,7 +19,8 @@ code for options not configured is left out, not switched off at run time.
 
 Families.  Each controller family is one pair of C templates in ``c_templates/`` plus a
 function that turns ``(scenario, controller)`` into the template's flags and values
-(:class:`CFamily`, :func:`register_family`); the ADRC family covers every ADRC structure.
+(:class:`CFamily`, :func:`register_family`); the ADRC family covers every ADRC structure, the PID family ``PID``, ``SP-PID`` and
+``FSP-PID`` (:func:`tdeadrc.sim.controller.pid_step`).
 A structure without a family, or a configuration option the family was not written for
 (an option value it does not know, or a field it does not know set away from its
 default), is refused by name with :class:`ExportError`: the exporter never emits code
@@ -51,11 +52,15 @@ from ..blocks import tde as tde_mod
 from ..output.files import write_text
 from ..scenario.config import Controller, Scenario
 from .build import CompileError, compile_run
+from . import controller as ctrl_mod
+from ..blocks import pid as pid_mod
 from .controller import controller_rings
 from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT,
                      F_ETA, F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN,
                      I_AW, I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO,
                      I_SAT, I_TD, I_TDE, I_YDD)
+from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
+                     I_PID, I_SN)
 
 
 class ExportError(CompileError):
@@ -470,6 +475,14 @@ def _params_text(params: list[tuple[str, str, str, str]]) -> tuple[str, str]:
     return "\n".join(decl), "\n".join(init)
 
 
+def _wrap_summary(lines: list[str]) -> str:
+    out = []
+    for x in lines:
+        out.extend(textwrap.wrap(_comment_text(x), 84, initial_indent=" *   ",
+                                 subsequent_indent=" *       "))
+    return "\n".join(out)
+
+
 def _adrc_summary(ctrl: Controller, dt: float, nd: int, nL: int, peso: bool, tde: bool,
                   sat: bool) -> str:
     lines = [f"structure {ctrl.structure}, sample time dt = {dt!r} s"]
@@ -522,3 +535,120 @@ def _samples(n: int) -> str:
 
 
 register_family(CFamily("ADRC", ADRC_STRUCTURES, "adrc.h.in", "adrc.c.in", _adrc_context))
+
+
+# ---- the PID family ---------------------------------------------------------------------
+
+PID_STRUCTURES = ("PID", "SP-PID", "FSP-PID")
+
+#: every controller option the PID template implements.  The ADRC blocks do not enter
+#: pid_step (the simulation leaves them inert for these structures), so any value gives
+#: the same controller; the Smith model reaches the C code as its discrete matrices.
+_PID_OPTIONS: dict[str, Any] = {
+    "name": ANY,
+    "structure": set(PID_STRUCTURES),
+    "td": ANY, "nlsef": ANY, "eso": ANY, "law": ANY, "espo": ANY, "tde": ANY,
+    "pid": {"kp": ANY, "ki": ANY, "kd": ANY, "tf": ANY, "b": ANY, "c": ANY,
+            "anti_windup": {"back_calculation", "clamping", "none"}, "tt": ANY},
+    "smith": {"model": ANY, "delay": ANY, "gain_factor": ANY, "time_factor": ANY,
+              "delay_factor": ANY, "filter_tf": ANY, "filter_lead": ANY},
+    # pid_step feeds the applied value to the integrator and the model whatever
+    # `observers` says
+    "saturation": {"enabled": ANY, "u_min": ANY, "u_max": ANY, "rate_max": ANY,
+                   "observers": ANY},
+}
+
+
+def _pid_context(scn: Scenario, ctrl: Controller, single: bool
+                 ) -> tuple[dict[str, bool], dict[str, str]]:
+    check_options(ctrl, _PID_OPTIONS, "PID")
+    run = compile_run(scn, ctrl)
+    fp, ip = run.fp, run.ip
+    known = {I_PID: (ctrl_mod.PID, ctrl_mod.SMITH, ctrl_mod.FSP),
+             I_PAW: (pid_mod.BACK_CALCULATION, pid_mod.CLAMPING, pid_mod.NO_ANTI_WINDUP),
+             I_SAT: (0, 1)}
+    for idx, vals in known.items():
+        if int(ip[idx]) not in vals:
+            raise ExportError(f"controller {ctrl.name!r}: compiled setting {idx} = "
+                              f"{int(ip[idx])} is not known to the C export")
+    kind = int(ip[I_PID])
+    smith = kind in (ctrl_mod.SMITH, ctrl_mod.FSP)
+    fsp = kind == ctrl_mod.FSP
+    aw = int(ip[I_PAW])
+    sat = bool(ip[I_SAT])
+    P = run.predictor
+    if smith and (np.any(np.asarray(P.Gi) != 0.0) or np.any(np.asarray(P.g) != 0.0)):
+        # pid_step adds Gi * 0; the template adds 0, which equals it only for a zero column
+        raise ExportError(f"controller {ctrl.name!r}: the Smith model has a non-zero "
+                          "innovation column; not supported by the C export (PID family)")
+    flags = {"smith": smith, "fsp": fsp, "sat": sat,
+             "aw_back": aw == pid_mod.BACK_CALCULATION, "aw_clamp": aw == pid_mod.CLAMPING,
+             "aw_none": aw == pid_mod.NO_ANTI_WINDUP}
+    dt = float(fp[F_DT])
+    nsm = int(ip[I_SN])
+    m = int(P.Phi.shape[0])
+    ym_len = int(controller_rings(ip)[4].shape[0])
+
+    def lit(x: float, field: str) -> str:
+        try:
+            return c_literal(x, single, field)
+        except ExportError as e:
+            raise ExportError(f"controller {ctrl.name!r}: {e}") from None
+
+    params: list[tuple[str, str, str, str]] = []
+
+    def add(cname: str, idx: int, what: str, key: str) -> None:
+        params.append((cname, lit(fp[idx], key), what, key))
+
+    add("kp", F_PKP, "proportional gain kp [u/y]", "pid.kp")
+    add("ki", F_PKI, "integral gain ki [u/(y s)]", "pid.ki")
+    add("kd", F_PKD, "derivative gain kd [u s/y]", "pid.kd")
+    add("tf", F_PTF, "derivative filter time constant tf [s] (0: plain difference)", "pid.tf")
+    add("b", F_PB, "setpoint weight of the proportional term b [-]", "pid.b")
+    add("c", F_PC, "setpoint weight of the derivative term c [-]", "pid.c")
+    if aw == pid_mod.BACK_CALCULATION:
+        add("aw_gain", F_PAW, "back-calculation gain DT/tt [-] (0: none)", "pid.tt")
+    if sat:
+        add("u_min", F_UMIN, "actuator lower limit [u]", "saturation.u_min")
+        add("u_max", F_UMAX, "actuator upper limit [u]", "saturation.u_max")
+        add("rate_max", F_RATE, "actuator rate limit [u/s] (INFINITY: none)",
+            "saturation.rate_max")
+    if fsp:
+        add("filter_tf", F_STF, "robustness filter time constant T_f [s]", "smith.filter_tf")
+        add("lead_ratio", F_SLR, "robustness filter lead over T_f, lambda/T_f [-]",
+            "smith.filter_lead")
+    if smith:
+        M = "@{PREFIX}_M"
+        arr = [("model_Phi", P.Phi, f"[{M}][{M}]",
+                "internal model state matrix Phi of x[k+1] = Phi x + Gu u [-]"),
+               ("model_Gu", P.Gu, f"[{M}]", "internal model input column Gu [x/u]"),
+               ("model_c", P.c, f"[{M}]", "internal model output row: y_m = c.x [y/x]")]
+        for cname, a, dims, what in arr:
+            params.append((cname + dims, _array_literal(np.asarray(a, float), lit, cname),
+                           what, "smith, discretised at dt"))
+
+    p = ctrl.pid
+    lines = [f"structure {ctrl.structure}, sample time dt = {dt!r} s",
+             "PID: u = kp (b r - y) + I + D, I by forward Euler, D = kd s/(tf s + 1) "
+             "on c r - y by backward Euler",
+             "anti-windup: " + {"back_calculation": "back-calculation, gain dt/tt",
+                                "clamping": "clamping (conditional integration)",
+                                "none": "none"}[p.anti_windup]]
+    if smith:
+        lines.append(f"Smith predictor: ZOH internal model of order {m}, delay "
+                     f"{_samples(nsm)}; the PID is fed y_m + "
+                     + ("F_r (y - y_m(t - theta_m)), F_r = (lambda s + 1)/(T_f s + 1) "
+                        "by backward Euler" if fsp else "(y - y_m(t - theta_m))"))
+    else:
+        lines.append("Smith predictor: none (the PID is fed y)")
+    lines.append("actuator limits: " + ("magnitude [u_min, u_max] then rate (rate_max); the "
+                                        "integrator's anti-windup and the model see the "
+                                        "limited value" if sat else
+                                        "none (the command is the actuator value)"))
+    values = {"dt": lit(dt, "simulation.dt"), "nsm": str(nsm), "nsm_s": repr(nsm * dt),
+              "m": str(m), "ym_len": str(ym_len), "config_summary": _wrap_summary(lines)}
+    values["params_fields"], values["params_defaults"] = _params_text(params)
+    return flags, values
+
+
+register_family(CFamily("PID", PID_STRUCTURES, "pid.h.in", "pid.c.in", _pid_context))
