@@ -19,12 +19,15 @@ code for options not configured is left out, not switched off at run time.
 
 Families.  Each controller family is one pair of C templates in ``c_templates/`` plus a
 function that turns ``(scenario, controller)`` into the template's flags and values
-(:class:`CFamily`, :func:`register_family`); the ADRC family covers every ADRC structure, the PID family ``PID``, ``SP-PID`` and
-``FSP-PID`` (:func:`tdeadrc.sim.controller.pid_step`).
+(:class:`CFamily`, :func:`register_family`); the ADRC family covers every second-order
+ADRC structure, the PID family ``PID``, ``SP-PID`` and ``FSP-PID``
+(:func:`tdeadrc.sim.controller.pid_step`).
 A structure without a family, or a configuration option the family was not written for
 (an option value it does not know, or a field it does not know set away from its
 default), is refused by name with :class:`ExportError`: the exporter never emits code
 that computes something else than the simulation.
+The module is long because each family's context (its accepted options, parameter
+table and configuration summary) sits next to the shared renderer and option checker.
 
 Reset.  ``<prefix>_reset(s, y0)`` zeroes every state and history and makes ``y0`` the
 output origin: the controller then computes what the simulation computes from its zero
