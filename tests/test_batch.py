@@ -318,3 +318,17 @@ def test_slow_path_sets_fields_of_tables_the_scenario_leaves_out(paper_scenario)
         res = simulate_batch(scn, params, controller="ADRC-DI", fast=fast)
         for i in range(2):
             _assert_same(res, i, _single(scn, "ADRC-DI", {k: v[i] for k, v in params.items()}))
+
+
+def test_windowed_metric_indices_batch_equals_single_run():
+    # ITAE/IAE/ISE over a named window reach batch results under the same names and values
+    scn = with_values(load_scenario("paper-4.4"),
+                      {"metrics.windows": {"after_load": [20.0, 40.0], "start": [0.0, 3.0]}})
+    params = {"tau_s": [0.1, 0.11]}
+    res = simulate_batch(scn, params, controller="TDE-ADRC", keep="y")
+    for n in ("itae_after_load", "iae_after_load", "ise_after_load", "itae_start"):
+        assert n in res.metric_names
+    for i in range(2):
+        ref = _single(scn, "TDE-ADRC", {"tau_s": params["tau_s"][i]})
+        _assert_same(res, i, ref)
+        assert ref.metrics["itae_after_load"] > 0.0

@@ -91,7 +91,8 @@ def _separate(y, ref, dt, horizon, final, band, settle_from, lo, hi, windows):
     return [itae(y, ref, dt, 0.0, horizon), iae(y, ref, dt, 0.0, horizon),
             ise(y, ref, dt, 0.0, horizon), rise_time(y, dt, final, lo, hi),
             settling_time(y, dt, final, band, settle_from)] + \
-        [overshoot(y, dt, final, a, b) for a, b in windows]
+        [overshoot(y, dt, final, a, b) if k == 0 else (itae, iae, ise)[int(k) - 1](y, ref, dt, a, b)
+         for a, b, k in windows]
 
 
 @pytest.mark.parametrize("case", range(6))
@@ -108,7 +109,9 @@ def test_fused_metric_vector_equals_the_separate_indices(case):
     if case == 5:
         y = 0.3 * y                            # never rises to 90 %
     ref = np.full_like(t, final)
-    windows = np.array([[0.0, 3.0], [10.0, 12.0], [0.0, 20.0]])
+    # (t0, t1, kind): overshoot windows, then windowed ITAE, IAE and ISE
+    windows = np.array([[0.0, 3.0, 0], [10.0, 12.0, 0], [0.0, 20.0, 0],
+                        [2.0, 7.5, 1], [2.0, 7.5, 2], [2.0, 7.5, 3]])
     out = np.empty(5 + len(windows))
     args = (DT, 15.0, final, 0.02, 0.5, 0.1, 0.9)
     metric_vector(y, ref, DT, np.array(args[1:] + (0.0,)), windows, out)
@@ -130,3 +133,24 @@ def test_settling_around_the_final_value():
     from tdeadrc.sim.metrics import settling_time as st
     y = tdeadrc.simulate(scn2, "ADRC-DI").y
     assert own == pytest.approx(st(y, DT, y[-1], 0.002, 0.0))
+
+
+def _np_trapezoid_indices(t, e, t0, t1):
+    # independent transcription: the samples with t0 <= t <= t1, numpy's trapezoid rule
+    sel = (t >= t0 - 1e-12) & (t <= t1 + 1e-12)
+    ts, es = t[sel], e[sel]
+    trap = getattr(np, "trapezoid", None) or np.trapz
+    return trap(ts * np.abs(es), ts), trap(np.abs(es), ts), trap(es**2, ts)
+
+
+def test_windowed_integrals_match_numpy_trapezoid():
+    from tdeadrc.sim.metrics import metric_vector
+
+    y = 1 - np.exp(-T / 0.7) * np.cos(2.0 * T)
+    ref = REF
+    for t0, t1 in [(0.0, 20.0), (2.0, 7.5), (3.0004, 9.9996), (12.5, 12.502)]:
+        windows = np.array([[t0, t1, 1], [t0, t1, 2], [t0, t1, 3]])
+        out = np.empty(5 + 3)
+        metric_vector(y, ref, DT, np.array([20.0, 1.0, 0.02, 0.0, 0.1, 0.9, 0.0]), windows, out)
+        np.testing.assert_allclose(out[5:], _np_trapezoid_indices(T, ref - y, t0, t1),
+                                   rtol=1e-9, atol=1e-15)

@@ -219,3 +219,40 @@ def test_result_to_pandas_without_pandas_says_how(motor, monkeypatch):
     monkeypatch.setitem(sys.modules, "pandas", None)  # import pandas now fails
     with pytest.raises(ModuleNotFoundError, match=r"tdeadrc\[pandas\]"):
         r.to_pandas()
+
+
+def _trap(f, t):
+    trap = getattr(np, "trapezoid", None) or np.trapz
+    return float(trap(f, t))
+
+
+def test_windowed_indices_of_a_run_match_numpy(motor):
+    scn = with_values(motor, {"metrics.windows": {"late": [1.0, 2.5]}})
+    res = tdeadrc.simulate(scn, "LADRC")
+    sel = (res.t >= 1.0 - 1e-12) & (res.t <= 2.5 + 1e-12)
+    t, e = res.t[sel], (res.signals["r"] - res.y)[sel]
+    assert res.metrics["itae_late"] == pytest.approx(_trap(t * abs(e), t), rel=1e-9)
+    assert res.metrics["iae_late"] == pytest.approx(_trap(abs(e), t), rel=1e-9)
+    assert res.metrics["ise_late"] == pytest.approx(_trap(e**2, t), rel=1e-9)
+    # the whole-run indices are unchanged by adding a window
+    assert {k: v for k, v in res.metrics.items() if "late" not in k} == \
+        tdeadrc.simulate(motor, "LADRC").metrics
+
+
+def test_window_table_is_validated(motor):
+    for win, word in [({"w": [2.0, 1.0]}, "t0 must be < t1"),
+                      ({"w": [0.5, 99.0]}, "after t_final"),
+                      ({"bad name": [0.5, 1.0]}, "identifier")]:
+        with pytest.raises(ConfigError, match=word):
+            with_values(motor, {"metrics.windows": win})
+
+
+def test_tune_on_a_windowed_index(motor):
+    scn = with_values(motor, {"metrics.windows": {"late": [0.5, 1.5]}})
+    res = _quiet(tune, scn, P, objective="itae_late", require="iae_late < 10", **SMALL)
+    r = res.simulate()
+    assert np.isfinite(res.objective) and res.objective > 0.0
+    assert res.objective == pytest.approx(r.metrics["itae_late"], rel=1e-12)
+    assert r.metrics["iae_late"] < 10
+    # the search window differs from the whole run, so the two indices do too
+    assert r.metrics["itae_late"] < r.metrics["itae"]

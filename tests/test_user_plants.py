@@ -18,6 +18,7 @@ import numpy as np
 import pytest
 
 import tdeadrc
+from tdeadrc.scenario.config import ConfigError
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -100,3 +101,29 @@ def test_custom_plant_example_converges(tmp_path):
     assert len(lines) == 2 and all("status=converged" in ln and "nan" not in ln for ln in lines)
     settle = [float(re.search(r"settling=([0-9.]+) s", ln).group(1)) for ln in lines]
     assert all(s < 10.0 for s in settle)  # of a 20 s run
+
+
+def test_load_scenario_takes_a_python_control_plant():
+    control = pytest.importorskip("control")
+    from tdeadrc.plants.lti import LTIPlant
+    from tdeadrc.scenario.load import load_scenario
+
+    paper = load_scenario("paper-4.1")
+    ref = tdeadrc.simulate(paper, "TDE-ADRC", record=False)
+    sys_ = control.tf([2], [1, 3, 2])
+    data = paper.given()
+    data["plant"] = LTIPlant.from_control(sys_, output_delay=0.1)
+    got = tdeadrc.simulate(load_scenario(data), "TDE-ADRC", record=False)
+    # another realisation of the same 2/(s^2+3s+2) e^{-0.1 s}: equal up to rounding
+    np.testing.assert_allclose(got.y, ref.y, rtol=1e-9, atol=1e-12)
+    # a bare control system is taken with no delay
+    data["plant"] = sys_
+    bare = load_scenario(data)
+    assert bare.plant.output_delay == 0.0 and bare.plant.input_delay == 0.0
+    ref0 = tdeadrc.simulate(load_scenario(paper, "plant.output_delay=0"), "TDE-ADRC",
+                            record=False)
+    np.testing.assert_allclose(tdeadrc.simulate(bare, "TDE-ADRC", record=False).y, ref0.y,
+                               rtol=1e-9, atol=1e-12)
+    data["plant"] = control.tf([[[1]], [[1]]], [[[1, 1]], [[1, 2]]])  # two outputs
+    with pytest.raises(ConfigError, match="SISO"):
+        load_scenario(data)

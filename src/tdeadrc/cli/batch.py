@@ -186,7 +186,7 @@ def _check_plot_args(scn, axes, metrics, args) -> None:
     from ..studies.sweep import axes_from_scenario
     from .main import UsageError
 
-    have = BASE_METRICS + tuple(scn.overshoot_windows())
+    have = BASE_METRICS + tuple(scn.window_metrics())
     for m in metrics:
         if m not in have:
             raise UsageError(f"--metric = {m!r}: unknown index (have {', '.join(have)})")

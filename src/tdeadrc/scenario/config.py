@@ -726,6 +726,9 @@ class Metrics(_Model):
                                  "response's last value (useful with a steady offset)")
     overshoot_windows: dict[str, tuple[NonNegativeFloat, NonNegativeFloat]] = Field(
         default_factory=dict, description="name -> (t0, t1) [s]; default {'overshoot': whole run}")
+    windows: dict[str, tuple[NonNegativeFloat, NonNegativeFloat]] = Field(
+        default_factory=dict, description="name -> (t0, t1) [s]: ITAE, IAE and ISE over [t0, t1] "
+                                          "as itae_<name>, iae_<name>, ise_<name> (t from 0)")
 
     @model_validator(mode="after")
     def _windows(self) -> "Metrics":
@@ -735,6 +738,13 @@ class Metrics(_Model):
         for name, (t0, t1) in self.overshoot_windows.items():
             if not t0 < t1:
                 raise ValueError(f"overshoot_windows.{name} = [{t0}, {t1}]: t0 must be < t1")
+        for name, (t0, t1) in self.windows.items():
+            if not t0 < t1:
+                raise ValueError(f"windows.{name} = [{t0}, {t1}]: t0 must be < t1")
+            if not name.isidentifier():
+                # the indices are names in objective and constraint expressions
+                raise ValueError(f"windows.{name!r}: a window name must be an identifier "
+                                 "(letters, digits, underscores)")
         return self
 
 
@@ -776,6 +786,40 @@ class Sweep(_Model):
                     "field -> list of values, or 'a:b:n' (linear) / 'a:b:n:log'")
 
 
+def plant_table(plant) -> dict[str, Any] | None:
+    """The ``[plant]`` table of a plant object, or ``None`` if ``plant`` is not one.
+
+    A :class:`~tdeadrc.plants.nonlinear.NonlinearPlant` from expressions becomes
+    ``kind = "nonlinear"`` with its text, one of Python functions is carried as
+    ``plant.python``; an :class:`~tdeadrc.plants.lti.LTIPlant` becomes its ``A, B, C`` and
+    delays [s]; a continuous-time SISO ``control.TransferFunction`` or ``control.StateSpace``
+    becomes its state-space realisation with no delay (give the delays with
+    ``LTIPlant.from_control(sys, input_delay=.., output_delay=..)``).
+    """
+    from ..plants.lti import LTIPlant
+    from ..plants.nonlinear import NonlinearPlant
+
+    if type(plant).__module__.split(".")[0] == "control" and hasattr(plant, "ninputs"):
+        try:
+            plant = LTIPlant.from_control(plant)
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+    if isinstance(plant, LTIPlant):
+        new = {"A": plant.A.tolist(), "B": plant.B.tolist(), "C": plant.C.tolist()}
+    elif isinstance(plant, NonlinearPlant):
+        new = {"kind": "nonlinear", "x0": plant.x0.tolist(), "params": dict(plant.params),
+               "substeps": plant.substeps}
+        if plant.expressions is not None:
+            e = plant.expressions
+            new.update(states=list(e.states), f=list(e.f_text), y=e.y_text)
+        else:
+            new["python"] = plant
+    else:
+        return None
+    new.update(input_delay=plant.input_delay, output_delay=plant.output_delay)
+    return new
+
+
 class Scenario(_Model):
     """A complete experiment: one plant and conditions, one or more controllers."""
 
@@ -805,6 +849,14 @@ class Scenario(_Model):
         if self.metrics.horizon is not None and self.metrics.horizon > t_end + 1e-12:
             raise ValueError(f"metrics.horizon = {self.metrics.horizon} is after t_final = "
                              f"{t_end}")
+        for name, (_, t1) in self.metrics.windows.items():
+            if t1 > t_end + 1e-12:
+                raise ValueError(f"metrics.windows.{name}: t1 = {t1} is after t_final = {t_end}")
+            clash = {f"{k}_{name}" for k in ("itae", "iae", "ise")} & set(
+                self.metrics.overshoot_windows)
+            if clash:
+                raise ValueError(f"metrics.windows.{name}: its index {sorted(clash)[0]} is "
+                                 "also an overshoot window's name")
         if self.sweep is not None:
             for cname in self.sweep.per_controller:
                 if cname not in names:
@@ -844,25 +896,13 @@ class Scenario(_Model):
             one of Python functions is carried as ``plant.python``; an LTI plant as its
             ``A, B, C``.  The plant's delays replace the scenario's.
         """
-        from ..plants.lti import LTIPlant
-        from ..plants.nonlinear import NonlinearPlant
-
         old = self.plant.model_dump(exclude_defaults=True)
         keep = {k: old[k] for k in ("switches", "delay_schedule") if k in old}
-        if isinstance(plant, LTIPlant):
-            new = {"A": plant.A.tolist(), "B": plant.B.tolist(), "C": plant.C.tolist()}
-        elif isinstance(plant, NonlinearPlant):
-            new = {"kind": "nonlinear", "x0": plant.x0.tolist(), "params": dict(plant.params),
-                   "substeps": plant.substeps}
-            if plant.expressions is not None:
-                e = plant.expressions
-                new.update(states=list(e.states), f=list(e.f_text), y=e.y_text)
-            else:
-                new["python"] = plant
-        else:
+        new = plant_table(plant)
+        if new is None:
             raise TypeError(f"with_plant: expected a NonlinearPlant or LTIPlant, got "
                             f"{type(plant).__name__}")
-        new.update(keep, input_delay=plant.input_delay, output_delay=plant.output_delay)
+        new.update(keep)
         data = self.model_dump()
         data["plant"] = new
         return validate_scenario(data, self.name)
@@ -870,6 +910,18 @@ class Scenario(_Model):
     def overshoot_windows(self) -> dict[str, tuple[float, float]]:
         return dict(self.metrics.overshoot_windows) or {
             "overshoot": (0.0, self.simulation.t_final)}
+
+    def window_metrics(self) -> dict[str, tuple[float, float, int]]:
+        """Every windowed index: name -> ``(t0, t1, kind)`` [s], in output order.
+
+        The overshoot windows first (kind 0), then ``itae_``, ``iae_``, ``ise_<name>`` of
+        each ``metrics.windows`` entry (kinds 1, 2, 3; see :mod:`tdeadrc.sim.metrics`).
+        """
+        out = {n: (t0, t1, 0) for n, (t0, t1) in self.overshoot_windows().items()}
+        for n, (t0, t1) in self.metrics.windows.items():
+            for kind, idx in enumerate(("itae", "iae", "ise"), start=1):
+                out[f"{idx}_{n}"] = (t0, t1, kind)
+        return out
 
     def horizon(self) -> float:
         return self.metrics.horizon if self.metrics.horizon is not None else \

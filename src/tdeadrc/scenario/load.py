@@ -13,7 +13,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any, Iterable
 
-from .config import ConfigError, HysteresisLoop, Scenario, validate_scenario
+from .config import ConfigError, HysteresisLoop, Scenario, plant_table, validate_scenario
 
 _PACKAGE_DIR = "shipped"
 
@@ -157,7 +157,10 @@ def load_scenario(source: str | Path | dict | Scenario | HysteresisLoop,
     ----------
     source : str, Path, dict, Scenario or HysteresisLoop
         A TOML file, a shipped scenario name (``paper-4.1`` …), a raw mapping, or an
-        already validated scenario.  A validated one is returned as it is when there are no
+        already validated scenario.  A mapping's ``"plant"`` may be a plant object instead of
+        a table: a SISO ``control.TransferFunction``/``StateSpace`` (no delay), an
+        ``LTIPlant`` (``LTIPlant.from_control(sys, output_delay=0.5)`` carries delays) or a
+        ``NonlinearPlant`` (see :func:`tdeadrc.scenario.config.plant_table`).  A validated one is returned as it is when there are no
         overrides; with overrides, a new scenario is validated from the values it was given
         (:meth:`Scenario.given`), so that defaults derived from an overridden field are
         derived again, as for a file.
@@ -181,7 +184,11 @@ def load_scenario(source: str | Path | dict | Scenario | HysteresisLoop,
             return source
         data, label = source.model_dump(exclude_unset=True), source.name
     elif isinstance(source, dict):
-        data, label = copy.deepcopy(source), "(mapping)"
+        plant = plant_table(source.get("plant"))
+        data, label = copy.deepcopy({k: v for k, v in source.items()
+                                     if not (k == "plant" and plant is not None)}), "(mapping)"
+        if plant is not None:
+            data["plant"] = plant
     else:
         data, label = read_raw(source)
     for ov in overrides:

@@ -375,7 +375,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         if window_names is None:
             window_names = run.window_names
         elif run.window_names != window_names:
-            raise ConfigError("the sets of a batch must share their overshoot windows "
+            raise ConfigError("the sets of a batch must share their metric windows "
                               f"(set {i} has {run.window_names}, not {window_names})")
         valid[i] = True
         fp_rows.append(fp)
@@ -387,7 +387,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         kernels.add(run.kernel)
 
     if window_names is None:
-        window_names = tuple(scn.overshoot_windows())
+        window_names = tuple(scn.window_metrics())
     nv = len(fp_rows)
     prep = Prepared(
         fp=np.array(fp_rows, dtype=float).reshape(nv, loop.NF),

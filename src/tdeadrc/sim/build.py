@@ -52,7 +52,7 @@ class CompiledRun:
     d_in: np.ndarray
     d_out: np.ndarray
     dt: float
-    windows: np.ndarray          # (W, 2) overshoot windows [s]
+    windows: np.ndarray          # (W, 3) windowed indices: t0, t1 [s], kind (metrics.W_*)
     window_names: tuple[str, ...]
     metric_settings: np.ndarray  # layout: tdeadrc.sim.metrics.M_*
     status_settings: np.ndarray  # layout: tdeadrc.sim.status.S_*
@@ -398,7 +398,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         d_out += _signal(s, t)
     fp[loop.F_BOUND] = divergence_bound(sim, output_scale(scn.reference.amplitude, d_out))
     st = scn.status
-    windows = scn.overshoot_windows()
+    windows = scn.window_metrics()
     m = scn.metrics
     S = sched.start.shape[0]
     if scn.plant.kind == "nonlinear":
@@ -413,7 +413,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     return CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=input_disturbance(scn, t), d_out=d_out, dt=dt,
-        windows=np.array(list(windows.values()), dtype=float).reshape(-1, 2),
+        windows=np.array(list(windows.values()), dtype=float).reshape(-1, 3),
         window_names=tuple(windows),
         metric_settings=np.array([scn.horizon(), scn.reference.amplitude, m.band,
                                   m.settling_from, m.rise_low, m.rise_high,

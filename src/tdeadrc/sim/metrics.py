@@ -128,7 +128,7 @@ def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> f
     return (peak - abs(final)) / abs(final) * 100.0
 
 
-#: order of the entries written by :func:`metric_vector` (overshoot windows follow)
+#: order of the entries written by :func:`metric_vector` (the windowed indices follow)
 BASE_METRICS = ("itae", "iae", "ise", "rise_time", "settling_time")
 
 #: layout of the settings vector of :func:`metric_vector`
@@ -141,12 +141,20 @@ M_RISE_HIGH = 5
 M_SETTLE_TO_FINAL = 6  # 1: settle around the last sample of y instead of final
 NM = 7
 
+#: kinds of a row ``(t0, t1, kind)`` of the windows of :func:`metric_vector`
+W_OVERSHOOT = 0
+W_ITAE = 1
+W_IAE = 2
+W_ISE = 3
+
 
 @jit
 def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, settings: np.ndarray,
                   windows: np.ndarray, out: np.ndarray) -> None:
-    """Every index of one run into ``out``: :data:`BASE_METRICS`, then one overshoot per
-    row ``(t0, t1)`` of ``windows``.  Used by single runs and batches alike.
+    """Every index of one run into ``out``: :data:`BASE_METRICS`, then one entry per row
+    ``(t0, t1, kind)`` of ``windows``: the overshoot (``kind`` :data:`W_OVERSHOOT`) or the
+    ITAE, IAE or ISE over ``[t0, t1]`` (:data:`W_ITAE`, :data:`W_IAE`, :data:`W_ISE`).
+    Used by single runs and batches alike.
 
     ``settings`` is laid out as the ``M_*`` indices of this module.
 
@@ -159,7 +167,12 @@ def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, settings: np.ndarra
     settle = y[y.shape[0] - 1] if settings[M_SETTLE_TO_FINAL] != 0.0 else final
     out[4] = settling_time(y, dt, settle, settings[M_BAND], settings[M_SETTLE_FROM])
     for i in range(windows.shape[0]):
-        out[5 + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1])
+        kind = int(windows[i, 2])
+        if kind == W_OVERSHOOT:
+            out[5 + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1])
+        else:
+            # ITAE keeps t measured from 0, as over the whole run
+            out[5 + i] = _integrals(y, ref, dt, windows[i, 0], windows[i, 1])[kind - 1]
 
 
 def improvement(p0: float | None, p1: float | None) -> float | None:

@@ -145,7 +145,7 @@ class Problem:
         from ..sim.loop import EFFORT_METRICS
         from ..sim.metrics import BASE_METRICS
 
-        return (BASE_METRICS + tuple(self.scn.overshoot_windows()) + EFFORT_METRICS
+        return (BASE_METRICS + tuple(self.scn.window_metrics()) + EFFORT_METRICS
                 + MARGIN_NAMES)
 
     @staticmethod
