@@ -36,7 +36,23 @@ class Result:
     t : ndarray
         Sample instants [s] up to the last completed step.
     signals : dict[str, ndarray]
-        Recorded channels (:data:`tdeadrc.sim.loop.CHANNELS`); only ``"y"`` when not recorded.
+        Recorded channels (:data:`tdeadrc.sim.layout.CHANNELS`); only ``"y"`` when not
+        recorded.  One sample per instant of ``t``:
+
+        - ``y``: measured plant output (delays and output disturbance included);
+        - ``u``: controller output before the actuator limits;
+        - ``u_A``: the ADRC law's part of the command (``u0`` through the control law);
+        - ``u_p``: what reaches the plant (after limits, hysteresis and input disturbance);
+        - ``z1, z2, z3``: ESO states (output, its rate, total disturbance; ``z3`` is 0 for a
+          first-order ESO);
+        - ``y_hat``: output the ESO is fed, the predictor's delay-free estimate (``y``
+          without a predictor);
+        - ``delta_hat``: the predictor's delay-compensation term subtracted from ``u_A``
+          (0 without one);
+        - ``zeta_hat``: time-delay estimate of the lumped disturbance (0 without TDE);
+        - ``w``: hysteresis output (0 without hysteresis);
+        - ``u_sat``: the command after the actuator limits (``u`` when unlimited);
+        - ``r``: reference; ``e``: tracking error ``r − y``.
     status : str
         ``"converged"``, ``"oscillating"`` or ``"diverged"`` (:mod:`tdeadrc.sim.status`).
         A run that left the divergence bound (or became non-finite) stopped there; a run
@@ -45,10 +61,12 @@ class Result:
         Time of divergence [s]: where the run stopped, or, for a growing oscillation, the
         first instant its envelope exceeded its earlier level; ``None`` unless diverged.
     metrics : dict[str, float or None]
-        ``itae, iae, ise, rise_time, settling_time``, one entry per overshoot window, and
-        the control-effort indices ``peak_u`` (max ``|u_sat|``), ``tv_u`` (total variation
-        ``Σ|Δu_sat|``), ``int_u2`` (``∫u_sat² dt``) and ``sat_time`` (time with the
-        limits acting, ``u ≠ u_sat``) [s] over the whole run (:data:`tdeadrc.sim.loop.EFFORT_METRICS`);
+        ``itae, iae, ise, rise_time, settling_time``, one entry per overshoot window,
+        ``itae_<name>, iae_<name>, ise_<name>`` per ``[metrics] windows`` entry (over its
+        ``[t0, t1]``, ITAE with ``t`` from 0), and the control-effort indices over the whole
+        run (:data:`tdeadrc.sim.loop.EFFORT_METRICS`): ``peak_u`` (max ``|u_sat|``),
+        ``tv_u`` (total variation ``Σ|Δu_sat|``), ``int_u2`` (``∫u_sat² dt``) and
+        ``sat_time`` (time with the limits acting, ``u ≠ u_sat``) [s];
         all ``None`` for a run stopped at the divergence bound, and ``None`` for a level
         never reached or a response that never settles.  They are computed for every run
         that ran to the end, converged or not: read them with :attr:`status`.
