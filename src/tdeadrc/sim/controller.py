@@ -31,6 +31,7 @@ from .._jit import jit
 from ..blocks.delay import new_ring, ring_read, ring_write
 from ..blocks.eso import INPUT_UA, eso1_step, eso_step
 from ..blocks.espo import INPUT_UP
+from ..blocks.limiter import limit
 from ..blocks.linalg import affine_step, dot
 from ..blocks.nlsef import control_law, nlsef
 from ..blocks.td import HAN, td_accel
@@ -160,14 +161,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     else:
         u = base
     # 5b. actuator limits
-    va = u
-    if external:
-        va = u_applied
-    elif sat:
-        va = min(max(va, umin), umax)
-        if rate_on:
-            va = min(max(va, v_lim - rate_dt), v_lim + rate_dt)
-        v_lim = va
+    va, v_lim = limit(u, v_lim, external, u_applied, sat, umin, umax, rate_on, rate_dt)
     fed_limited = aw or external
     if fed_limited and (sat or external):
         excess = u - va
@@ -262,14 +256,7 @@ def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         fb, z3 = predicted_output(y_m, err, z3, fsp, ftf, lead_ratio, dt, finv)
     u, ed, d_term = pid_command(kp, kd, bw, cw, inv, ref, fb, z1, z2)
     # actuator limits (as in controller_step)
-    va = u
-    if external:
-        va = u_applied
-    elif sat:
-        va = min(max(va, umin), umax)
-        if rate_on:
-            va = min(max(va, v_lim - rate_dt), v_lim + rate_dt)
-        v_lim = va
+    va, v_lim = limit(u, v_lim, external, u_applied, sat, umin, umax, rate_on, rate_dt)
     z1 = integrator_step(z1, ref - fb, u, va, dt, ki, aw_kind, aw_gain)
     z2 = lag_step(z2, ed, tf, dt, inv)
     if smith:
