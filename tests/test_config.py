@@ -47,7 +47,8 @@ def test_several_problems_reported_together():
 def test_structure_and_model_consistency():
     assert "controller names must be unique" in _err(["controllers.1.name=\"ADRC-DI\""])
     assert "either as A, B, C or as num, den" in _err(["plant.num=[1.0]", "plant.den=[1.0, 1.0]"])
-    assert "t = 50.0 is after t_final" in _err(["plant.switches.0.t=50.0"], "paper-4.3")
+    assert ("plant.switches[0].t = 50.0: is after the end of the run (simulation.t_final = "
+            "40.0)") in _err(["plant.switches.0.t=50.0"], "paper-4.3")
 
 
 def test_delay_not_on_grid_refused_before_running():

@@ -59,7 +59,12 @@ def ackermann_observer(A: np.ndarray, C: np.ndarray, poles_poly: np.ndarray) -> 
         If ``(A, C)`` is not observable.
     """
     m = A.shape[0]
-    O = np.vstack([C @ np.linalg.matrix_power(A, i) for i in range(m)])
+    with np.errstate(all="ignore"):
+        O = np.vstack([C @ np.linalg.matrix_power(A, i) for i in range(m)])
+    if not np.isfinite(O).all():
+        # LAPACK would print to the terminal about the non-finite entries, then fail
+        raise ValueError("espo: the observability matrix of the model overflows; its "
+                         "entries are too large to place the predictor gains")
     if np.linalg.matrix_rank(O) < m:
         raise ValueError("espo: the augmented model (A, C) is not observable; "
                          "the predictor gains cannot be placed")

@@ -53,10 +53,21 @@ class LTIPlant:
     def from_ss(cls, A, B, C, D=0.0, input_delay: float = 0.0,
                 output_delay: float = 0.0, field_name: str = "plant") -> "LTIPlant":
         """Build from state-space matrices; ``D`` must be zero (strictly proper)."""
-        A = np.atleast_2d(np.asarray(A, dtype=float))
-        B = np.asarray(B, dtype=float).reshape(-1)
-        C = np.asarray(C, dtype=float).reshape(-1)
+        arrays = []
+        for name, v in (("A", A), ("B", B), ("C", C)):
+            try:
+                arrays.append(np.asarray(v, dtype=float))
+            except (TypeError, ValueError):
+                raise ValueError(f"{field_name}.{name}: must be "
+                                 f"{'a square matrix' if name == 'A' else 'a vector'} of "
+                                 "numbers") from None
+        A = np.atleast_2d(arrays[0])
+        B = arrays[1].reshape(-1)
+        C = arrays[2].reshape(-1)
         n = A.shape[0]
+        if A.ndim != 2 or n == 0:
+            raise ValueError(f"{field_name}.A: must be a non-empty square matrix, got shape "
+                             f"{A.shape}")
         if A.shape != (n, n):
             raise ValueError(f"{field_name}.A: must be square, got shape {A.shape}")
         if B.shape != (n,):
@@ -67,8 +78,8 @@ class LTIPlant:
         if Dv.size != 1:
             raise ValueError(f"{field_name}.D: must be a scalar (SISO), got {Dv.size} entries")
         if Dv[0] != 0.0:
-            raise ValueError(f"{field_name}.D = {Dv[0]!r}: only strictly proper plants (D = 0) "
-                             "are supported")
+            raise ValueError(f"{field_name}.D = {float(Dv[0])!r}: only strictly proper plants "
+                             "(D = 0) are supported")
         for name, arr in (("A", A), ("B", B), ("C", C)):
             if not np.all(np.isfinite(arr)):
                 raise ValueError(f"{field_name}.{name}: entries must be finite numbers")

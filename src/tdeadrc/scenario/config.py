@@ -5,7 +5,11 @@ realisation switches and delay schedule), hysteresis, disturbances, metric defin
 one or more :class:`Controller` entries.  Every interpretation choice of the paper is a
 named option here, with the default that reproduces the paper.  Unknown keys and impossible
 values are refused; :func:`format_errors` turns pydantic's report into one line per
-problem that names the key, the value and the rule.
+problem that names the key, the value and the rule (helpers in
+:mod:`tdeadrc.scenario.rules`).
+
+The module is long because every field of a scenario is here with its default, its units
+and the rules that tie it to the others, so that one file documents the whole format.
 """
 
 from __future__ import annotations
@@ -24,6 +28,20 @@ from pydantic import (
     model_validator,
 )
 
+from .rules import (
+    NOT_NUMBERS,
+    NUMERIC_FIELDS,
+    brief,
+    inv_square,
+    key_part,
+    numeric_fields,
+    plain_numbers,
+    refuse_non_number,
+    rule,
+    shown,
+    square,
+)
+
 #: the four controllers of the paper plus linear ADRC (with and without TDE)
 STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC")
 Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC", "TDE-LADRC"]
@@ -33,9 +51,44 @@ PAPER_A = [[-3.0, 1.0], [-2.0, 0.0]]
 PAPER_B = [0.0, 2.0]
 PAPER_C = [1.0, 0.0]
 
+#: most steps a run may have (``t_final / dt``)
+MAX_STEPS = 5e7
+
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+    # validate_assignment: a model changed in place (``scn.simulation.dt = -1``) is checked
+    # like a file; creating models (files, batches, copies) costs the same as before
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True,
+                              validate_assignment=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _strict_numbers(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        spec = NUMERIC_FIELDS.get(cls)
+        if spec is None:
+            spec = numeric_fields(cls)
+        fields, scalar_keys, container_keys = spec
+        get = data.get
+        # the common case (numbers, or nothing) is decided without the annotations: this
+        # runs for every model of every scenario a batch validates
+        bad = NOT_NUMBERS
+        for key in scalar_keys:
+            if type(get(key)) in bad:
+                refuse_non_number(key, fields[key], get(key))
+        for key in container_keys:
+            v = get(key)
+            if v is not None and not plain_numbers(v):
+                refuse_non_number(key, fields[key], v)
+        return data
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        try:
+            super().__setattr__(name, value)
+        except ValidationError as e:
+            raise ConfigError(format_errors(e, f"(setting {type(self).__name__}.{name})")
+                              ) from None
 
 
 class Simulation(_Model):
@@ -52,7 +105,7 @@ class Simulation(_Model):
     def _grid(self) -> "Simulation":
         if self.t_final < self.dt:
             raise ValueError(f"t_final = {self.t_final} must be at least dt = {self.dt}")
-        if self.t_final / self.dt > 5e7:
+        if self.t_final / self.dt > MAX_STEPS:
             raise ValueError(f"t_final/dt = {self.t_final / self.dt:.3g} steps is more than "
                              "the 5e7 allowed")
         return self
@@ -71,6 +124,12 @@ class Signal(_Model):
     offset: float = 0.0
     std: NonNegativeFloat = 1.0
     seed: NonNegativeInt = 0
+
+    @model_validator(mode="after")
+    def _interval(self) -> "Signal":
+        if self.t_end is not None and not self.t_end > self.t_start:
+            raise rule("t_end", self.t_end, f"must be after t_start = {self.t_start}")
+        return self
 
 
 class Reference(_Model):
@@ -99,17 +158,60 @@ class PlantModel(_Model):
 
     @model_validator(mode="after")
     def _one_form(self) -> "PlantModel":
-        ss = [v is not None for v in (self.A, self.B, self.C)]
-        tf = [v is not None for v in (self.num, self.den)]
-        if any(ss) and any(tf):
+        n_ss = (self.A is not None) + (self.B is not None) + (self.C is not None)
+        n_tf = (self.num is not None) + (self.den is not None)
+        if n_ss and n_tf:
             raise ValueError("give the model either as A, B, C or as num, den, not both")
-        if any(ss) and not all(ss):
+        if 0 < n_ss < 3:
             raise ValueError("a state-space model needs all of A, B and C")
-        if any(tf) and not all(tf):
+        if n_tf == 1:
             raise ValueError("a transfer-function model needs both num and den")
-        if not any(ss) and not any(tf):
+        if not n_ss and not n_tf:
             raise ValueError("a model needs A, B, C or num, den")
+        if self.D != 0.0:
+            raise rule("D", self.D, "must be 0: only strictly proper plants (no direct "
+                                     "feedthrough) are supported")
+        if n_ss:
+            self._check_ss()
+        else:
+            self._check_tf()
         return self
+
+    def _check_ss(self) -> None:
+        n = len(self.A)
+        if n == 0:
+            raise rule("A", self.A, "must have at least one row (a plant of order >= 1)")
+        for i, row in enumerate(self.A):
+            if len(row) != n:
+                raise rule("A", self.A, f"must be square ({n} rows of {n} numbers); row {i} "
+                                         f"has {len(row)}")
+        for name in ("B", "C"):
+            v = getattr(self, name)
+            if len(v) != n:
+                raise rule(name, v, f"must have {n} entries, one per state of A ({n}x{n}), "
+                                     f"not {len(v)}")
+
+    def _check_tf(self) -> None:
+        num, den = self.num, self.den
+        if len(den) < 2:
+            raise rule("den", den, "needs at least two coefficients (a plant of order >= 1), "
+                                    "highest power first")
+        if den[0] == 0.0:
+            raise rule("den", den, "the leading coefficient (highest power) must not be 0")
+        trimmed = list(num)
+        while trimmed and trimmed[0] == 0.0:
+            trimmed.pop(0)
+        if not trimmed:
+            raise rule("num", num, "must have a non-zero coefficient")
+        if len(trimmed) >= len(den):
+            raise rule("num", num, f"degree {len(trimmed) - 1} must be below the degree "
+                                    f"{len(den) - 1} of den (strictly proper: no direct "
+                                    "feedthrough)")
+        # the state-space form divides by den[0]: refuse coefficients it cannot represent
+        for name, v in (("num", num), ("den", den)):
+            if not all(math.isfinite(x / den[0]) for x in v):
+                raise rule(name, v, f"dividing by the leading coefficient of den "
+                                     f"({den[0]!r}) overflows; rescale num and den")
 
     def lti(self, input_delay: float = 0.0, output_delay: float = 0.0, field: str = "plant"):
         """The realisation as a :class:`tdeadrc.plants.lti.LTIPlant`."""
@@ -223,19 +325,30 @@ class NLSEF(_Model):
     omega_c: PositiveFloat | None = Field(None, description="linear: kp = ωc², kd = 2ωc")
 
     def pd_gains(self) -> tuple[float, float]:
-        """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1)."""
+        """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1).
+
+        IEEE arithmetic throughout: a gain out of the float range is ``inf`` or ``0``
+        (validation refuses the settings that make one infinite).
+        """
         if self.kind == "fhan":
-            return 1.0 / self.h1**2, 2.0 * self.c / self.h1
+            return inv_square(self.h1), 2.0 * self.c / self.h1
         if self.kp is not None and self.kd is not None:
             return self.kp, self.kd
         if self.omega_c is not None:
-            return self.omega_c**2, 2.0 * self.omega_c
-        return 1.0 / self.h1**2, 2.0 * self.c / self.h1
+            return square(self.omega_c), 2.0 * self.omega_c
+        return inv_square(self.h1), 2.0 * self.c / self.h1
 
     @model_validator(mode="after")
     def _pair(self) -> "NLSEF":
         if (self.kp is None) != (self.kd is None):
             raise ValueError("give both kp and kd, or neither")
+        kp, kd = self.pd_gains()
+        if not (math.isfinite(kp) and math.isfinite(kd)):
+            if self.kind == "linear" and self.kp is None and self.omega_c is not None:
+                raise rule("omega_c", self.omega_c, f"the gains kp = omega_c^2 = {kp:g} and "
+                                                     f"kd = 2 omega_c = {kd:g} must be finite")
+            raise rule("h1", self.h1, f"the linear-zone gains kp = 1/h1^2 = {kp:g} and "
+                                       f"kd = 2c/h1 = {kd:g} (c = {self.c:g}) must be finite")
         return self
 
 
@@ -263,6 +376,18 @@ class ESO(_Model):
                 self.beta01, self.beta02, self.beta03)
             return b[0], b[1], b[2], 1.0, 1.0
         return self.beta01, self.beta02, self.beta03, self.a2, self.a3
+
+    @model_validator(mode="after")
+    def _finite_gains(self) -> "ESO":
+        if self.kind == "linear" and self.omega_o:
+            try:
+                ok = all(math.isfinite(g) for g in self.gains())
+            except OverflowError:
+                ok = False
+            if not ok:
+                raise rule("omega_o", self.omega_o, "the observer gains 3 omega_o, "
+                                                     "3 omega_o^2, omega_o^3 must be finite")
+        return self
 
 
 class Law(_Model):
@@ -333,7 +458,8 @@ class Controller(_Model):
     @model_validator(mode="after")
     def _name(self) -> "Controller":
         if not self.name:
-            self.name = self.structure
+            # not through __setattr__: that would validate the model again
+            self.__dict__["name"] = self.structure
         return self
 
     @property
@@ -367,7 +493,8 @@ class Metrics(_Model):
                              f"{self.rise_high}")
         for name, (t0, t1) in self.overshoot_windows.items():
             if not t0 < t1:
-                raise ValueError(f"overshoot_windows.{name} = [{t0}, {t1}]: t0 must be < t1")
+                raise ValueError(f"overshoot_windows.{key_part(name)} = [{t0}, {t1}]: t0 "
+                                 "must be < t1")
         return self
 
 
@@ -405,19 +532,43 @@ class Scenario(_Model):
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise ValueError(f"controller names must be unique; repeated: {sorted(dup)}")
-        t_end = self.simulation.t_final
-        for s in self.plant.switches:
-            if s.t > t_end:
-                raise ValueError(f"plant.switches: t = {s.t} is after t_final = {t_end}")
-        if self.metrics.horizon is not None and self.metrics.horizon > t_end + 1e-12:
-            raise ValueError(f"metrics.horizon = {self.metrics.horizon} is after t_final = "
-                             f"{t_end}")
+        self._times_in_run()
         if self.sweep is not None:
             for cname in self.sweep.per_controller:
                 if cname not in names:
                     raise ValueError(f"sweep.per_controller: no controller named {cname!r} "
                                      f"(have {names})")
         return self
+
+    def _times_in_run(self) -> None:
+        """Every time of the scenario lies within the run ``[0, simulation.t_final]``."""
+        t_end = self.simulation.t_final
+
+        def refuse(key: str, t: float) -> None:
+            raise rule(key, t, f"is after the end of the run (simulation.t_final = {t_end})")
+
+        # plain loops: this runs for every validated scenario (batches validate thousands)
+        if self.reference.t_start > t_end:
+            refuse("reference.t_start", self.reference.t_start)
+        if self.metrics.settling_from > t_end:
+            refuse("metrics.settling_from", self.metrics.settling_from)
+        if self.metrics.horizon is not None and self.metrics.horizon > t_end + 1e-12:
+            refuse("metrics.horizon", self.metrics.horizon)
+        for i, sw in enumerate(self.plant.switches):
+            if sw.t > t_end:
+                refuse(f"plant.switches[{i}].t", sw.t)
+        for i, ch in enumerate(self.plant.delay_schedule):
+            if ch.t > t_end:
+                refuse(f"plant.delay_schedule[{i}].t", ch.t)
+        for name, (t0, _) in self.metrics.overshoot_windows.items():
+            if t0 > t_end:
+                refuse(f"metrics.overshoot_windows.{key_part(name)}[0]", t0)
+        for i, sg in enumerate(self.disturbance.input):
+            if sg.t_start > t_end:
+                refuse(f"disturbance.input[{i}].t_start", sg.t_start)
+        for i, sg in enumerate(self.disturbance.output):
+            if sg.t_start > t_end:
+                refuse(f"disturbance.output[{i}].t_start", sg.t_start)
 
     def controller(self, name: str) -> Controller:
         """The controller called ``name`` (a clear error lists the ones there are)."""
@@ -444,6 +595,16 @@ class LoopInput(_Model):
     t_final: PositiveFloat = 10.0
     dt: PositiveFloat = 0.001
 
+    @model_validator(mode="after")
+    def _grid(self) -> "LoopInput":
+        if self.t_final < self.dt:
+            raise rule("t_final", self.t_final, f"must be at least dt = {self.dt}")
+        if self.t_final / self.dt > MAX_STEPS:
+            raise rule("t_final", self.t_final, f"t_final/dt = {self.t_final / self.dt:.3g} "
+                                                 f"steps is more than the {MAX_STEPS:.0e} "
+                                                 "allowed")
+        return self
+
 
 class HysteresisLoop(_Model):
     """An open-loop hysteresis experiment (the paper's Figure 1), ``kind = "hysteresis-loop"``."""
@@ -466,7 +627,7 @@ def _loc(loc: tuple) -> str:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + str(part)
+            out += ("." if out else "") + key_part(part)
     return out
 
 
@@ -479,18 +640,22 @@ def format_errors(err: ValidationError, source: str = "") -> str:
         key = _loc(loc) or "(top level)"
         value = e.get("input")
         msg = e["msg"]
-        if e["type"] == "extra_forbidden":
-            lines.append(f"{key}: unknown key (value {value!r})")
+        if e["type"] == "field_rule":
+            ctx = e["ctx"]
+            sub = ctx["field"]
+            if key == "(top level)":
+                key = sub
+            else:
+                key += ("" if sub.startswith("[") else ".") + sub
+            lines.append(f"{key} = {shown(ctx['value'])}: {ctx['rule']}")
+        elif e["type"] == "extra_forbidden":
+            lines.append(f"{key}: unknown key (value {brief(repr(value))})")
         elif e["type"] == "missing":
             lines.append(f"{key}: required key is missing")
         else:
-            if isinstance(value, dict):
-                shown = "{...}"
-            elif isinstance(value, float) and not math.isfinite(value):
-                shown = str(value)
-            else:
-                shown = repr(value)
-            lines.append(f"{key} = {shown}: {msg}")
+            lines.append(f"{key} = {shown(value)}: {msg}")
+    if not source.isprintable():
+        source = repr(source)
     head = f"invalid scenario{' ' + source if source else ''}:"
     return head + "\n  " + "\n  ".join(lines)
 

@@ -165,7 +165,7 @@ def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:
             raise ConfigError(f"field {name!r}: {'.'.join(rest[:depth])!r} is a value, "
                               "not a table")
     if isinstance(node, (BaseModel, dict, list, tuple)) or not numeric:
-        raise ConfigError(f"field {name!r} ({path}): not a numeric field")
+        raise ConfigError(f"field {name!r} ({path!r}): not a numeric field")
     cblock = None
     sblock = None
     if keys[:2] == ["controllers", ci] and len(keys) == 4 and isinstance(keys[3], str):

@@ -35,22 +35,40 @@ def read_raw(source: str | Path) -> tuple[dict, str]:
         text, label = _shipped_text(src), src
     else:
         path = Path(src)
-        if not path.is_file():
-            raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario "
-                              f"(shipped: {', '.join(shipped_names())})")
-        text, label = path.read_text("utf-8"), str(path)
+        try:
+            if not path.is_file():
+                raise ConfigError(f"scenario {src!r}: no such file, and not a shipped "
+                                  f"scenario (shipped: {', '.join(shipped_names())})")
+            text, label = path.read_text("utf-8"), str(path)
+            if not label.isprintable():
+                label = repr(label)         # one line, whatever the file is called
+        except UnicodeDecodeError as e:
+            raise ConfigError(f"scenario {src!r}: not a UTF-8 text file ({e.reason} at "
+                              f"byte {e.start})") from None
+        except (OSError, ValueError) as e:
+            if isinstance(e, ConfigError):
+                raise
+            raise ConfigError(f"scenario {src!r}: cannot be read "
+                              f"({getattr(e, 'strerror', None) or e})") from None
     try:
         return tomllib.loads(text), label
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"invalid scenario {label}: TOML syntax error: {e}") from None
+        raise ConfigError(f"invalid scenario {label}: TOML syntax error: "
+                          f"{str(e).splitlines()[0]}") from None
+    except RecursionError:
+        raise ConfigError(f"invalid scenario {label}: values nested too deeply") from None
 
 
 def parse_value(text: str) -> Any:
     """A ``--set`` value: any TOML value (``0.2``, ``true``, ``[1, 2]``, ``"x"``), else a string."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ConfigError(f"--set value {text[:40]!r}...: nested too deeply") from None
+    # a value with a line break could define further keys; it is then text, not TOML
+    return doc["v"] if set(doc) == {"v"} else text
 
 
 def apply_override(data: dict, assignment: str) -> None:
@@ -84,7 +102,7 @@ def set_path(data: dict, path: str, value: Any) -> None:
     elif isinstance(node, dict):
         node[last] = value
     else:
-        raise ConfigError(f"--set {path}: {keys[-2]!r} is a value, not a table")
+        raise ConfigError(f"--set {path!r}: {keys[-2]!r} is a value, not a table")
 
 
 def list_index(items: list, key: str, where: str) -> int:
@@ -105,14 +123,14 @@ def list_index(items: list, key: str, where: str) -> int:
 
 
 def _index(lst: list, key: str, keys: list[str]) -> int:
-    return list_index(lst, key, f"--set {'.'.join(keys)}")
+    return list_index(lst, key, f"--set {'.'.join(keys)!r}")
 
 
 def _child(node: Any, key: str, keys: list[str], create: bool) -> Any:
     if isinstance(node, list):
         return node[_index(node, key, keys)]
     if not isinstance(node, dict):
-        raise ConfigError(f"--set {'.'.join(keys)}: {keys[-2] if len(keys) > 1 else key!r} "
+        raise ConfigError(f"--set {'.'.join(keys)!r}: {keys[-2] if len(keys) > 1 else key!r} "
                           "is a value, not a table")
     if key not in node and create:
         node[key] = {}
@@ -127,8 +145,9 @@ def load_scenario(source: str | Path | dict, overrides: Iterable[str] = ()
     ----------
     source : str, Path or dict
         A TOML file, a shipped scenario name (``paper-4.1`` …) or a raw mapping.
-    overrides : iterable of str
-        ``key.path=value`` assignments applied before validation.
+    overrides : str or iterable of str
+        ``key.path=value`` assignments applied before validation (a single string is one
+        assignment).
 
     Raises
     ------
@@ -137,9 +156,16 @@ def load_scenario(source: str | Path | dict, overrides: Iterable[str] = ()
     """
     if isinstance(source, dict):
         data, label = copy.deepcopy(source), "(mapping)"
+    elif not isinstance(source, (str, Path)):
+        raise ConfigError(f"scenario {source!r}: expected a file name, a shipped scenario "
+                          "name or a mapping")
     else:
         data, label = read_raw(source)
+    if isinstance(overrides, str):
+        overrides = [overrides]
     for ov in overrides:
+        if not isinstance(ov, str):
+            raise ConfigError(f"override {ov!r}: expected a string key.path=value")
         apply_override(data, ov)
     return validate_scenario(data, label)
 

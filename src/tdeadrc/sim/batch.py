@@ -57,10 +57,10 @@ from ..scenario.config import ConfigError, Controller, Scenario
 from ..scenario.fields import resolve_field
 from . import loop
 from .batchprep import _NA, ARRAY_ARGS, FAST_FIELDS, Prepared, prepare
-from .build import time_grid
+from .build import check_memory, n_steps, ring_bytes, time_grid
 from .executor import get_executor
 from .metrics import BASE_METRICS, metric_vector
-from .timeresp import _controller
+from .timeresp import _controller, as_scenario
 
 # GNU OpenMP (numba's default threading layer here) keeps its threads spinning for a while
 # after each parallel region; between two batches they would then compete with the Python
@@ -99,14 +99,15 @@ def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout
 @numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
 def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
                   P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, windows, msets,
-                  keep_y, y_keep, keep_rec, rec_keep, done, metrics, lanes):
+                  keep_y, y_keep, keep_rec, rec_keep, rows, done, metrics, lanes):
     """Run ``fp.shape[0]`` closed loops in parallel and measure each.
 
     Set ``i`` reads ``fp[i]``, ``ip[i]`` and, for array argument ``a``, its copy
     ``stack_a[idx[i, a]]``.  ``msets[i]`` holds the metric settings (layout
     ``tdeadrc.sim.metrics.M_*``).  Writes the completed step count to ``done[i]`` and the
     indices to ``metrics[i]`` (``NaN`` when the run did not complete).  With ``keep_y``
-    the output goes to ``y_keep[i]``; with ``keep_rec`` every channel to ``rec_keep[i]``.
+    the output goes to ``y_keep[rows[i]]``; with ``keep_rec`` every channel to
+    ``rec_keep[rows[i]]`` (the caller's final arrays: nothing is copied afterwards).
     ``lanes`` is how many interleaved groups of sets share the threads (a few per thread).
     """
     B = fp.shape[0]
@@ -121,8 +122,8 @@ def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin
         no_rec = np.zeros((0, loop.NREC))
         for i in range(lane, B, lanes):
             N = ip[i, loop.I_N]
-            y = y_keep[i] if keep_y else scratch[:N]
-            rec = rec_keep[i] if keep_rec else no_rec
+            y = y_keep[rows[i]] if keep_y else scratch[:N]
+            rec = rec_keep[rows[i]] if keep_rec else no_rec
             a = idx[i]
             done[i] = _run_one(fp[i], ip[i], seg_start[a[0]], seg_Ad[a[1]], seg_Bd[a[2]],
                                seg_Ed[a[3]], seg_C[a[4]], seg_nin[a[5]], seg_nout[a[6]],
@@ -143,25 +144,76 @@ def _groups(prep: Prepared) -> dict[tuple, np.ndarray]:
     return {k: np.array(v, dtype=np.int64) for k, v in out.items()}
 
 
-def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
+def _lanes(B: int, threads: int | None) -> tuple[int, int]:
+    n = numba.get_num_threads() if threads is None else max(
+        1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
+    return max(1, min(B, 4 * n)), n
+
+
+def batch_bytes(sets: int, n_steps: int, keep: str, threads: int | None = None,
+                max_lag: int | None = None) -> int:
+    """Estimated memory [B] of running ``sets`` runs of ``n_steps`` samples as one batch.
+
+    Kept trajectories, ``8 B × sets × N`` for ``keep="y"`` and ``NREC`` times that for
+    ``"all"`` (whose ``y`` is a view of its first channel), plus the working memory of
+    the runs in flight: an output buffer per lane and the ring buffers of each thread.
+    """
+    lanes, n_threads = _lanes(sets, threads)
+    per = {"none": 0, "y": 1, "all": loop.NREC}[keep]
+    lag = n_steps if max_lag is None else min(max_lag, n_steps)
+    work = (0 if keep == "y" else lanes * 8 * n_steps) + n_threads * 7 * ring_bytes(lag)
+    return sets * 8 * n_steps * per + work
+
+
+def _keep_advice(keep: str) -> str:
+    out = "use fewer sets (or chunks), shorten simulation.t_final or increase simulation.dt"
+    if keep == "all":
+        out += ", or keep only y (keep=\"y\")"
+    elif keep == "y":
+        out += ", or keep no trajectories (keep=\"none\")"
+    return out
+
+
+def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
+                 rows: np.ndarray | None = None, n_rows: int | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
     """Run prepared sets through :func:`_batch_kernel`.
 
     Returns ``(done, metrics, y, rec)``: completed steps ``(B,)``, indices ``(B, M)``
-    (``NaN`` if not completed or undefined) and, if kept, outputs ``(B, N)`` and every
-    channel ``(B, N, NREC)``.
+    (``NaN`` if not completed or undefined) and, if kept, outputs ``(n_rows, N)`` and every
+    channel ``(n_rows, N, NREC)``, prepared set ``i`` in row ``rows[i]`` (default: row
+    ``i`` of ``B``; rows no set writes stay zero).  With ``keep="all"`` the outputs are a
+    view of channel ``y``.
+
+    Raises
+    ------
+    tdeadrc.sim.build.MemoryLimitError
+        Before anything is allocated, when :func:`batch_bytes` exceeds the budget.
     """
     B = prep.fp.shape[0]
     M = len(BASE_METRICS) + len(prep.window_names)
     done = np.zeros(B, dtype=np.int64)
     metrics = np.full((B, M), np.nan)
-    keep_y = keep in ("y", "all")
+    # "all" records y among its channels: a separate copy would only double the memory
+    keep_y = keep == "y"
     keep_rec = keep == "all"
     if (keep_y or keep_rec) and B and prep.n_steps is None:
         raise ConfigError("keeping trajectories needs one run length for every set")
+    rows = np.arange(B, dtype=np.int64) if rows is None else np.asarray(rows, dtype=np.int64)
+    n_rows = B if n_rows is None else int(n_rows)
     N = prep.n_steps or 0
-    y_all = np.zeros((B, N)) if keep_y else None
-    rec_all = np.zeros((B, N, loop.NREC)) if keep_rec else None
+    if B:
+        n_max = int(prep.ip[:, loop.I_N].max())
+        lags = [int(prep.ip[:, c].max()) for c in (loop.I_ND, loop.I_NL)]
+        lags += [int(v.max(initial=0)) for a in (5, 6) for v in prep.variants[a]]
+        check_memory(batch_bytes(n_rows if (keep_y or keep_rec) else B, max(N, n_max), keep,
+                                 threads, max(lags)),
+                     f"a batch of {n_rows} sets of {max(N, n_max)} steps (keep={keep!r})",
+                     _keep_advice(keep))
+    y_all = np.zeros((n_rows, N)) if keep_y else None
+    rec_all = np.zeros((n_rows, N, loop.NREC)) if keep_rec else None
+    if keep_rec:
+        y_all = rec_all[:, :, loop.R_Y]
     if B == 0:
         return done, metrics, y_all, rec_all
     with _KERNEL_LOCK:
@@ -182,19 +234,15 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None
                     idx[:, a] = inv
                 g_done = np.zeros(sel.shape[0], dtype=np.int64)
                 g_met = np.empty((sel.shape[0], M))
-                y_g = (np.zeros((sel.shape[0], N)) if keep_y else np.zeros((0, 0)))
-                r_g = (np.zeros((sel.shape[0], N, loop.NREC)) if keep_rec
-                       else np.zeros((0, 0, loop.NREC)))
+                y_g = y_all if keep_y else np.zeros((0, 0))
+                r_g = rec_all if keep_rec else np.zeros((0, 0, loop.NREC))
                 _batch_kernel(np.ascontiguousarray(prep.fp[sel]),
                               np.ascontiguousarray(prep.ip[sel]), idx, *stacks,
                               np.ascontiguousarray(prep.msets[sel]), keep_y, y_g, keep_rec,
-                              r_g, g_done, g_met, 4 * numba.get_num_threads())
+                              r_g, np.ascontiguousarray(rows[sel]), g_done, g_met,
+                              4 * numba.get_num_threads())
                 done[sel] = g_done
                 metrics[sel] = g_met
-                if keep_y:
-                    y_all[sel] = y_g
-                if keep_rec:
-                    rec_all[sel] = r_g
         finally:
             numba.set_parallel_chunksize(old_chunk)
             if threads is not None:
@@ -233,7 +281,8 @@ class BatchResult:
     n_steps : int or None
         Samples per run when every set has the same length.
     y : ndarray, shape (B, N), optional
-        Measured outputs (``keep="y"`` or ``"all"``); zero after divergence.
+        Measured outputs (``keep="y"`` or ``"all"``, then a view of ``signals[:, :, 0]``);
+        zero after divergence.
     signals : ndarray, shape (B, N, NREC), optional
         Every channel of :data:`tdeadrc.sim.loop.CHANNELS` (``keep="all"``).
     errors : dict
@@ -289,6 +338,7 @@ class BatchResult:
             errors.update({offset + k: v for k, v in p.errors.items()})
             offset += len(p)
         lengths = {p.n_steps for p in parts if len(p)}
+        signals = None if first.signals is None else np.concatenate([p.signals for p in parts])
         return cls(
             fields=first.fields, paths=first.paths,
             values=np.concatenate([p.values for p in parts]),
@@ -298,10 +348,36 @@ class BatchResult:
             metric_names=first.metric_names,
             metrics=np.concatenate([p.metrics for p in parts]),
             dt=first.dt, n_steps=lengths.pop() if len(lengths) == 1 else None,
-            y=None if first.y is None else np.concatenate([p.y for p in parts]),
-            signals=None if first.signals is None else np.concatenate(
-                [p.signals for p in parts]),
+            # with every channel kept, y stays a view of channel y (no second copy)
+            y=None if first.y is None else signals[:, :, loop.R_Y] if signals is not None
+            else np.concatenate([p.y for p in parts]),
+            signals=signals,
             errors=errors)
+
+
+def _numbers(name: str, v: Any) -> np.ndarray:
+    """``v`` as a float array; a string or another non-number is refused, naming ``name``."""
+    try:
+        # an array is checked by its dtype; anything else element by element (NumPy would
+        # read True as 1.0 and "0.5" as a string array)
+        arr = v if isinstance(v, np.ndarray) else np.asarray(v, dtype=object)
+        if arr.dtype == object:
+            for x in arr.reshape(-1):
+                if isinstance(x, (bool, np.bool_)) or not isinstance(
+                        x, (int, float, np.integer, np.floating)):
+                    if isinstance(x, (list, tuple, np.ndarray)):
+                        raise ValueError("ragged")
+                    x = x.item() if isinstance(x, np.generic) else x
+                    raise ConfigError(f"{name} = {x!r}: must be a number")
+        elif arr.dtype.kind not in "fiu":
+            x = arr.reshape(-1)[0].item() if arr.size else arr.dtype
+            raise ConfigError(f"{name} = {x!r}: must be a number")
+        return arr.astype(float)
+    except ValueError as e:
+        if isinstance(e, ConfigError):
+            raise
+        raise ConfigError(f"{name}: rows of different lengths, not a table of numbers"
+                          ) from None
 
 
 def _as_table(params: Mapping[str, Sequence[float]] | None, fields: Sequence[str] | None,
@@ -309,8 +385,17 @@ def _as_table(params: Mapping[str, Sequence[float]] | None, fields: Sequence[str
     if params is not None:
         if fields is not None or values is not None:
             raise TypeError("give params, or fields and values, not both")
-        names = list(params)
-        cols = [np.asarray(params[n], dtype=float).reshape(-1) for n in names]
+        if not isinstance(params, Mapping):
+            raise ConfigError(f"params: expected a mapping field -> values, not "
+                              f"{type(params).__name__}")
+        names = [str(n) for n in params]
+        cols = []
+        for n in params:
+            col = _numbers(f"params[{n!r}]", params[n])
+            if col.ndim > 1:
+                raise ConfigError(f"params[{n!r}]: expected one value per set (a 1-D "
+                                  f"sequence), got an array of shape {col.shape}")
+            cols.append(col.reshape(-1))
         lengths = {c.shape[0] for c in cols}
         if len(lengths) > 1:
             raise ConfigError(f"the parameter columns have different lengths "
@@ -318,9 +403,10 @@ def _as_table(params: Mapping[str, Sequence[float]] | None, fields: Sequence[str
         n = lengths.pop() if lengths else 0
         table = np.column_stack(cols) if cols else np.zeros((n, 0))
         return names, table.reshape(n, len(names))
+    if isinstance(fields, str):
+        fields = [fields]
     names = list(fields or [])
-    table = np.asarray(values if values is not None else np.zeros((0, len(names))),
-                       dtype=float)
+    table = _numbers("values", values if values is not None else np.zeros((0, len(names))))
     if table.ndim == 1:
         table = table.reshape(-1, len(names)) if names else table.reshape(-1, 0)
     if table.ndim != 2 or table.shape[1] != len(names):
@@ -338,8 +424,9 @@ def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.n
     ctrl = scn.controller(controller)
     refs = [resolve_field(scn, ctrl, n) for n in names]
     prep, valid, errors = prepare(scn, ctrl, refs, values, on_invalid, fast, offset)
-    done, met, y, rec = run_prepared(prep, keep, threads)
     B = values.shape[0]
+    done, met, y, rec = run_prepared(prep, keep, threads, rows=np.flatnonzero(valid),
+                                     n_rows=B)
     steps = np.full(B, -1, dtype=np.int64)
     metrics = np.full((B, met.shape[1]), np.nan)
     steps[valid] = done
@@ -351,16 +438,9 @@ def run_chunk(scn: Scenario, controller: str, names: Sequence[str], values: np.n
     stable = np.zeros(B, dtype=bool)
     if valid.any():
         stable[valid] = done == prep.ip[:, loop.I_N]
-    y_full = rec_full = None
-    if y is not None:
-        y_full = np.zeros((B, y.shape[1]))
-        y_full[valid] = y
-    if rec is not None:
-        rec_full = np.zeros((B,) + rec.shape[1:])
-        rec_full[valid] = rec
     return BatchResult(tuple(names), tuple(r.path for r in refs), values, valid, stable,
                        steps, BASE_METRICS + prep.window_names, metrics, prep.dt, n_steps,
-                       y_full, rec_full, errors)
+                       y, rec, errors)
 
 
 def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | None = None,
@@ -383,7 +463,9 @@ def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | N
         Controller under study (may be omitted when the scenario has one).
     keep : {"none", "y", "all"}
         Keep no trajectories (default), the measured output, or every channel.  Memory is
-        ``8 B × sets × samples`` for ``"y"`` and 11× that for ``"all"``.
+        ``8 B × sets × samples`` for ``"y"`` and ``NREC`` = 11 times that for ``"all"``
+        (its ``y`` is a view of the first channel); a batch above the budget of
+        :func:`tdeadrc.sim.build.memory_limit` is refused before it starts.
     on_invalid : {"raise", "mark"}
         What to do with a set that fails validation or compilation.
     executor : optional
@@ -412,6 +494,7 @@ def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | N
         raise ConfigError(f"keep = {keep!r}: must be 'none', 'y' or 'all'")
     if on_invalid not in ("raise", "mark"):
         raise ConfigError(f"on_invalid = {on_invalid!r}: must be 'raise' or 'mark'")
+    scenario = as_scenario(scenario)
     ctrl = _controller(scenario, controller)
     if not any(c is ctrl for c in scenario.controllers):
         scenario = scenario.model_copy(update={"controllers": [ctrl]})
@@ -429,7 +512,15 @@ def run_batch(ex, scn: Scenario, controller: str, names: Sequence[str], values: 
               *, keep: str = "none", on_invalid: str = "raise", fast: bool = True,
               threads: int | None = None, chunk_size: int | None = None) -> BatchResult:
     """Run a batch on executor ``ex`` (:mod:`tdeadrc.sim.executor`): cut into the chunks
-    it asks for, each run by :func:`run_chunk`, joined in order."""
+    it asks for, each run by :func:`run_chunk`, joined in order.
+
+    The kept trajectories of the whole batch end up here: they are checked against the
+    memory budget (:func:`batch_bytes`) before any set is prepared.
+    """
+    if keep != "none":
+        B, N = values.shape[0], n_steps(scn)
+        check_memory(batch_bytes(B, N, keep, threads), f"a batch of {B} sets of {N} steps "
+                     f"(keep={keep!r})", _keep_advice(keep))
     parts = ex.chunks(values.shape[0], chunk_size)
     results = ex.map(run_chunk, scn, [(controller, list(names), np.ascontiguousarray(values[s]),
                                       keep, on_invalid, fast, threads, s.start)

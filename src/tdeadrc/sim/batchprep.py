@@ -36,7 +36,7 @@ from ..scenario.config import (
 )
 from ..scenario.fields import FieldRef, set_raw
 from . import loop
-from .build import CompiledRun, CompileError, compile_run
+from .build import CompiledRun, CompileError, MemoryLimitError, check_delay, compile_run
 from .metrics import NM
 
 #: positions of the deduplicated arrays in the index matrix (kernel_args order, then windows)
@@ -71,6 +71,7 @@ def _pack_eso(m: ESO, fp, ip, ctx) -> None:
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
     fp[loop.F_DELTA] = m.delta
     fp[loop.F_B0] = m.b0
+    check_delay("eso.design_delay", m.design_delay, ctx.t_final)
     nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
     ip[loop.I_ND] = nd
     ip[loop.I_NP] = nd
@@ -84,6 +85,7 @@ def _pack_law(m: Law, fp, ip, ctx) -> None:
 def _pack_tde(m: TDE, fp, ip, ctx) -> None:
     fp[loop.F_ETA] = m.eta
     if ctx.uses_tde:
+        check_delay("tde.L", m.L, ctx.t_final)
         nL = delay_samples(m.L, ctx.dt, "tde.L", ctx.rounding)
         if m.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
@@ -163,6 +165,7 @@ class _Ctx:
     dt: float
     rounding: str
     uses_tde: bool
+    t_final: float
 
 
 def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
@@ -314,7 +317,9 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
                     s_i, c_i = scn, ctrl
                     run = _base_run(scn, ctrl)
                 base = (s_i, c_i, run, dedup.add(_arrays_of(run)))
-            except (ConfigError, CompileError, DelayError, ValueError) as e:
+            except MemoryLimitError:
+                raise            # about the batch as a whole, not this set
+            except (ConfigError, CompileError, DelayError, ValueError, ArithmeticError) as e:
                 base = str(e)
             base_cache[skey] = base
         if isinstance(base, str):
@@ -322,7 +327,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
             continue
         s_i, c_i, run, arr_idx = base
         # a slow field may be the step or the rounding rule: take them from this variant
-        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde)
+        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
+                   s_i.simulation.t_final)
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:
@@ -337,7 +343,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
                 except ValidationError as e:
                     raise ConfigError(_block_errors(e, key)) from None
                 packer(m, fp, ip, ctx)
-        except (ConfigError, CompileError, DelayError) as e:
+        except (ConfigError, CompileError, DelayError, ValueError, ArithmeticError) as e:
             fail(i, str(e))
             continue
         if window_names is None:

@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from ..output.files import atomic_write
-from ..scenario.config import Controller, Scenario
+from ..scenario.config import ConfigError, Controller, HysteresisLoop, Scenario
 from . import loop
-from .build import CompiledRun, compile_run, time_grid
+from .build import CompiledRun, check_memory, compile_run, n_steps, run_bytes, time_grid
 from .metrics import BASE_METRICS, metric_vector
 
 
@@ -110,25 +110,78 @@ def execute(run: CompiledRun, record: bool = True) -> tuple[int, np.ndarray, np.
     return int(done), y, rec
 
 
+def as_scenario(scenario: Any) -> Scenario:
+    """``scenario`` as a validated :class:`Scenario`: a scenario itself, or a raw mapping,
+    a TOML file or a shipped name, loaded by :func:`tdeadrc.load_scenario`.
+
+    Raises
+    ------
+    ConfigError
+        Anything that is not, or does not validate as, a closed-loop scenario.
+    """
+    if isinstance(scenario, Scenario):
+        return scenario
+    if isinstance(scenario, (dict, str)) or hasattr(scenario, "__fspath__"):
+        from ..scenario.load import load_scenario
+
+        scenario = load_scenario(scenario)
+        if isinstance(scenario, Scenario):
+            return scenario
+    if isinstance(scenario, HysteresisLoop):
+        raise ConfigError(f"scenario {scenario.name!r} is an open-loop hysteresis experiment, "
+                          "not a closed-loop scenario")
+    raise ConfigError(f"expected a Scenario, a mapping or a scenario file, not "
+                      f"{type(scenario).__name__}")
+
+
 def _controller(scn: Scenario, controller: str | Controller | None) -> Controller:
     if controller is None:
         if len(scn.controllers) != 1:
-            raise ValueError(f"scenario {scn.name!r} has {len(scn.controllers)} controllers; "
-                             "name one")
+            raise ConfigError(f"scenario {scn.name!r} has {len(scn.controllers)} controllers "
+                              f"({', '.join(c.name for c in scn.controllers)}); name one")
         return scn.controllers[0]
     if isinstance(controller, Controller):
         return controller
+    if not isinstance(controller, str):
+        raise ConfigError(f"controller {controller!r}: expected a controller name or a "
+                          "Controller")
     return scn.controller(controller)
 
 
-def simulate(scenario: Scenario, controller: str | Controller | None = None,
+def check_run_memory(scn: Scenario, runs: int = 1, record: bool = True,
+                     extra_per_sample: int = 0) -> None:
+    """Refuse ``runs`` results of ``scn`` kept together when they would not fit in memory.
+
+    Each kept result holds ``N`` samples of its channels (``N × (NREC + 1)`` numbers with
+    ``record``, else 2: ``y`` and ``t``) plus ``extra_per_sample`` numbers per sample for
+    what is made of it (figures: about 6); one run's working memory (:func:`run_bytes`,
+    whichever controller needs most) comes on top.
+
+    Raises
+    ------
+    tdeadrc.sim.build.MemoryLimitError
+    """
+    N = n_steps(scn)
+    kept = 8 * N * ((loop.NREC + 1) if record else 2)
+    peak = max(run_bytes(scn, c, record) for c in scn.controllers)
+    what = (f"{runs} run{'s' if runs != 1 else ''} of {N} steps"
+            + (f" recording {loop.NREC} channels" if record else ""))
+    advice = "shorten simulation.t_final or increase simulation.dt"
+    if record:
+        advice += " (or do not record every channel: record=False, `tdeadrc run` without --out)"
+    check_memory(max(0, runs - 1) * kept + peak + runs * 8 * N * extra_per_sample, what,
+                 advice)
+
+
+def simulate(scenario: Scenario | dict, controller: str | Controller | None = None,
              record: bool = True) -> Result:
     """Simulate one controller of ``scenario`` and measure its response.
 
     Parameters
     ----------
-    scenario : Scenario
-        Validated scenario (see :func:`tdeadrc.load_scenario`).
+    scenario : Scenario, mapping or path
+        Validated scenario (see :func:`tdeadrc.load_scenario`), or what that function
+        accepts (a raw mapping, a TOML file, a shipped name).
     controller : str or Controller, optional
         Controller name in the scenario, or a controller object; may be omitted when the
         scenario has exactly one.
@@ -138,8 +191,19 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
     Returns
     -------
     Result
+
+    Raises
+    ------
+    ConfigError, tdeadrc.sim.build.CompileError
+        Before any run: an invalid scenario, or one that cannot be simulated (a delay
+        longer than the run, more memory than the budget, non-finite numbers).
     """
+    scenario = as_scenario(scenario)
     ctrl = _controller(scenario, controller)
+    if record:
+        check_memory(run_bytes(scenario, ctrl, True), f"a run of {ctrl.name} recording "
+                     f"{loop.NREC} channels", "shorten simulation.t_final, increase "
+                     "simulation.dt or do not record every channel (record=False)")
     run = compile_run(scenario, ctrl)
     done, y, rec = execute(run, record)
     N = run.n_steps
@@ -158,6 +222,12 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
                   metrics)
 
 
-def simulate_all(scenario: Scenario, record: bool = True) -> dict[str, Result]:
-    """Simulate every controller of ``scenario``; keyed by controller name."""
+def simulate_all(scenario: Scenario | dict, record: bool = True) -> dict[str, Result]:
+    """Simulate every controller of ``scenario``; keyed by controller name.
+
+    The results are kept together: :func:`check_run_memory` refuses, before the first
+    run, a scenario whose results would not fit in memory.
+    """
+    scenario = as_scenario(scenario)
+    check_run_memory(scenario, len(scenario.controllers), record)
     return {c.name: simulate(scenario, c, record) for c in scenario.controllers}

@@ -18,7 +18,7 @@ from ..output.files import write_json
 from ..output.tables import fmt, markdown_table
 from ..scenario.config import HysteresisLoop, Scenario
 from ..scenario.load import load_scenario, with_values
-from ..sim.timeresp import Result, simulate
+from ..sim.timeresp import Result, check_run_memory, simulate
 
 
 @dataclass
@@ -131,8 +131,14 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
     from ..output import figures
     from ..sim.build import compile_run
 
-    spec = load_scenario(source, list(overrides))
+    spec = load_scenario(source, overrides if isinstance(overrides, str) else list(overrides))
     if isinstance(spec, HysteresisLoop):
+        from ..sim.build import check_memory
+
+        n = int(round(spec.input.t_final / spec.input.dt)) + 1
+        # t, v, w and the model's work arrays; the figure and CSV about as much again
+        check_memory(8 * n * (6 if out_dir is None else 12), f"a hysteresis loop of {n} steps",
+                     "shorten input.t_final or increase input.dt")
         res = run_loop_experiment(spec)
         summary = res.summary()
         if out_dir is not None:
@@ -151,7 +157,11 @@ def run_scenario(source: str | Path, overrides: Iterable[str] = (), out_dir: Pat
                   f"loop width at v = 0: {fmt(summary['loop_width_at_v0'])}", file=sys.stderr)
         return summary
 
-    for ctrl in spec.controllers:  # refuse what cannot be simulated before any run
+    # refuse what cannot be simulated before any run (and before any allocation)
+    check_run_memory(spec, len(spec.controllers) if spec.sweep is None else sum(
+        len(spec.sweep.per_controller.get(c.name, spec.sweep.values)) for c in spec.controllers),
+        record=out_dir is not None, extra_per_sample=6 if out_dir is not None else 0)
+    for ctrl in spec.controllers:
         compile_run(spec, ctrl)
     cases = run_cases(spec, record=out_dir is not None)
     summary = {"scenario": spec.name, "experiment": spec.experiment,

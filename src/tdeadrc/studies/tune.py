@@ -28,7 +28,7 @@ import sys
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Callable, Mapping, Sequence
+from typing import Any, Callable, Iterable, Mapping, Sequence
 
 import numpy as np
 
@@ -38,7 +38,7 @@ from ..scenario.load import with_values
 from ..sim.batch import BatchResult, run_batch, simulate_batch
 from ..sim.executor import get_executor
 from ..sim.metrics import BASE_METRICS
-from ..sim.timeresp import _controller
+from ..sim.timeresp import _controller, as_scenario
 from .ga import GAOptions, genetic_algorithm
 
 METHODS = ("de", "ga")
@@ -81,7 +81,14 @@ def parse_objective(spec: str | Mapping[str, float], metric_names: Sequence[str]
     or a mapping.  Every name must be one of ``metric_names``.
     """
     if isinstance(spec, Mapping):
-        terms = {str(k): float(v) for k, v in spec.items()}
+        terms = {}
+        for k, v in spec.items():
+            if isinstance(v, (bool, str)) or not isinstance(v, (int, float, np.number)):
+                raise ConfigError(f"objective: weight of {k} = {v!r} is not a number")
+            terms[str(k)] = float(v)
+    elif not isinstance(spec, str):
+        raise ConfigError(f"objective {spec!r}: expected an index name, a weighted sum such "
+                          "as 'itae + 0.05*overshoot' or a mapping {index: weight}")
     else:
         terms = {}
         text = spec.replace(" ", "")
@@ -92,7 +99,11 @@ def parse_objective(spec: str | Mapping[str, float], metric_names: Sequence[str]
             if not m:
                 raise ConfigError(f"objective {spec!r}: cannot read term {part!r} "
                                   "(expected NAME or WEIGHT*NAME joined by +)")
-            w = float(m.group(1)) if m.group(1) else 1.0
+            try:
+                w = float(m.group(1)) if m.group(1) else 1.0
+            except ValueError:
+                raise ConfigError(f"objective {spec!r}: weight {m.group(1)!r} of "
+                                  f"{m.group(2)} is not a number") from None
             terms[m.group(2)] = terms.get(m.group(2), 0.0) + w
     if not terms:
         raise ConfigError("objective: no terms")
@@ -299,14 +310,46 @@ def print_progress(stream=None, every: int = 10) -> Callable[[TuneProgress], Non
 
 # ---- entry point -------------------------------------------------------------------------
 
+def _bound(name: str, v: Any) -> float:
+    if isinstance(v, (bool, np.bool_, str, bytes)) or not isinstance(
+            v, (int, float, np.integer, np.floating)):
+        raise ConfigError(f"parameter {name}: bound {v!r} is not a number")
+    return float(v)
+
+
+def _bounds(name: str, v: Any) -> tuple[str, float, float]:
+    """``(name, low, high)`` from a ``(low, high)`` pair."""
+    if isinstance(v, (str, bytes)) or not isinstance(v, Sequence) and not (
+            isinstance(v, np.ndarray) and v.ndim == 1):
+        raise ConfigError(f"parameter {name}: bounds {v!r} must be a pair (low, high)")
+    if len(v) != 2:
+        raise ConfigError(f"parameter {name}: bounds {tuple(v)!r} must be a pair (low, high), "
+                          f"not {len(v)} numbers")
+    lo, hi = _bound(name, v[0]), _bound(name, v[1])
+    check_bounds(name, lo, hi)
+    return name, lo, hi
+
+
 def _param_table(params) -> list[tuple[str, float, float]]:
+    """``(name, low, high)`` per tuned parameter from ``{name: (low, high)}``, strings
+    ``"name=low:high"`` or triples ``(name, low, high)``."""
+    if isinstance(params, str):
+        params = [params]
     if isinstance(params, Mapping):
-        items = [(str(k), float(v[0]), float(v[1])) for k, v in params.items()]
-        for name, lo, hi in items:
-            check_bounds(name, lo, hi)
-        return items
-    return [parse_param(p) if isinstance(p, str) else (str(p[0]), float(p[1]), float(p[2]))
-            for p in params]
+        return [_bounds(str(k), v) for k, v in params.items()]
+    if not isinstance(params, Iterable):
+        raise ConfigError(f"params {params!r}: expected {{name: (low, high)}} or a list of "
+                          "'name=low:high' strings")
+    out = []
+    for p in list(params):
+        if isinstance(p, str):
+            out.append(parse_param(p))
+        elif isinstance(p, Sequence) and len(p) == 3 and isinstance(p[0], str):
+            out.append(_bounds(p[0], tuple(p[1:])))
+        else:
+            raise ConfigError(f"parameter {p!r}: expected 'name=low:high' or "
+                              "(name, low, high)")
+    return out
 
 
 def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequence[str], *,
@@ -375,12 +418,13 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     """
     if method not in METHODS:
         raise ConfigError(f"method = {method!r}: must be one of {', '.join(METHODS)}")
-    if not (math.isfinite(penalty) and penalty > 0):
+    if isinstance(penalty, (bool, str)) or not (math.isfinite(penalty) and penalty > 0):
         raise ConfigError(f"penalty = {penalty!r}: must be a positive number")
+    scenario = as_scenario(scenario)
     ctrl = _controller(scenario, controller)
     scn = scenario
     if horizon is not None:
-        if not (math.isfinite(horizon) and horizon > 0):
+        if isinstance(horizon, (bool, str)) or not (math.isfinite(horizon) and horizon > 0):
             raise ConfigError(f"horizon = {horizon!r}: must be a positive number of seconds")
         scn = with_values(scenario, {"simulation.t_final": float(horizon),
                                      "metrics.horizon": float(horizon)})
