@@ -48,6 +48,7 @@ from .build import (
     pack_pid,
     unset,
 )
+from .limits import MemoryLimitError, check_delay, check_settings
 from .metrics import NM
 from .status import NS
 
@@ -84,6 +85,7 @@ def _pack_eso(m: ESO, fp, ip, ctx) -> None:
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
     fp[loop.F_DELTA] = eso_delta(m)
     fp[loop.F_B0] = m.b0
+    check_delay("eso.design_delay", m.design_delay, ctx.t_final)
     nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
     ip[loop.I_ND] = nd
     ip[loop.I_NP] = nd
@@ -97,6 +99,7 @@ def _pack_law(m: Law, fp, ip, ctx) -> None:
 def _pack_tde(m: TDE, fp, ip, ctx) -> None:
     if ctx.uses_tde:
         fp[loop.F_ETA] = m.eta
+        check_delay("tde.L", m.L, ctx.t_final)
         nL = delay_samples(m.L, ctx.dt, "tde.L", ctx.rounding)
         if m.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
@@ -189,6 +192,7 @@ class _Ctx:
     rounding: str
     uses_tde: bool
     scale: float        # output scale of the divergence bound (build.output_scale)
+    t_final: float
     order: int = 2
 
 
@@ -345,7 +349,9 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
                     s_i, c_i = scn, ctrl
                     run = _base_run(scn, ctrl)
                 base = (s_i, c_i, run, dedup.add(_arrays_of(run)))
-            except (ConfigError, CompileError, DelayError, ValueError) as e:
+            except MemoryLimitError:
+                raise            # about the batch as a whole, not this set
+            except (ConfigError, CompileError, DelayError, ValueError, ArithmeticError) as e:
                 base = str(e)
             base_cache[skey] = base
         if isinstance(base, str):
@@ -354,7 +360,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         s_i, c_i, run, arr_idx = base
         # a slow field may be the step or the rounding rule: take them from this variant
         ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
-                   output_scale(s_i.reference.amplitude, run.d_out), c_i.eso.order)
+                   output_scale(s_i.reference.amplitude, run.d_out), s_i.simulation.t_final,
+                   c_i.eso.order)
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:
@@ -369,7 +376,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
                 except ValidationError as e:
                     raise ConfigError(_block_errors(e, key)) from None
                 packer(m, fp, ip, ctx)
-        except (ConfigError, CompileError, DelayError) as e:
+            check_settings(fp)
+        except (ConfigError, CompileError, DelayError, ValueError, ArithmeticError) as e:
             fail(i, str(e))
             continue
         if window_names is None:

@@ -8,6 +8,7 @@ so the single-run, batch, tuning and analysis paths all see the same discretisat
 from __future__ import annotations
 
 import math
+from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Callable
 
@@ -29,10 +30,8 @@ from ..scenario.config import PID, Controller, Scenario, Simulation
 from . import controller as ctrl_mod
 from . import loop
 from . import status as status_mod
-
-
-class CompileError(ValueError):
-    """The configuration is valid on its own but cannot be simulated as given."""
+from .limits import (CompileError, _check_finite, _extreme_signal, _failure, _recheck,
+                     check_delays, check_memory, run_bytes)
 
 
 def unset(x: float | None) -> float:
@@ -303,7 +302,23 @@ def divergence_bound(sim: Simulation, scale: float) -> float:
 
 def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     """Pack ``(scn, ctrl)`` for the compiled loop; raises :class:`CompileError` or
-    :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run."""
+    :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run.
+
+    Refused before anything is allocated: a delay longer than the run, a run whose
+    working memory (:func:`run_bytes`) exceeds the budget (:class:`MemoryLimitError`).
+    Every number handed to the loop is checked to be finite.
+    """
+    _recheck(scn)
+    check_delays(scn, ctrl)
+    check_memory(run_bytes(scn, ctrl), f"a run of {ctrl.name}",
+                 "shorten simulation.t_final or increase simulation.dt")
+    run, extreme = _compile(scn, ctrl)
+    _check_finite(run, scn, ctrl, samples=extreme)
+    return run
+
+
+def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
+    """The run, and whether its disturbance samples could have overflowed."""
     sim = scn.simulation
     dt = sim.dt
     rnd = sim.delay_rounding
@@ -318,11 +333,20 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     if eq.enabled and eq.state_index >= order:
         raise CompileError(f"disturbance.eq26.state_index = {eq.state_index}: the plant has "
                            f"only {order} states")
-    sched = plant_schedule(scn, hy.state_index if hy.placement == "state" else -1)
-    pred = predictor(scn, ctrl, sched)
+    # NumPy's overflow warnings are silenced: a non-finite matrix is refused afterwards
+    # with a message of its own (limits._check_finite)
+    what = "plant"
     n_smith = 0
-    if ctrl.uses_smith:
-        pred, n_smith = smith_matrices(scn, ctrl, sched)
+    try:
+        with np.errstate(all="ignore"):
+            sched = plant_schedule(scn, hy.state_index if hy.placement == "state" else -1)
+            what = f"espo (predictor of {ctrl.name})"
+            pred = predictor(scn, ctrl, sched)
+            if ctrl.uses_smith:
+                what = f"smith (internal model of {ctrl.name})"
+                pred, n_smith = smith_matrices(scn, ctrl, sched)
+    except (ArithmeticError, ValueError) as e:
+        raise _failure(what, e) from None
 
     fp = np.zeros(loop.NF)
     ip = np.zeros(loop.NI, dtype=np.int64)
@@ -382,7 +406,9 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     ip[loop.I_SAT] = int(ctrl.saturation.enabled)
     ip[loop.I_AW] = int(ctrl.saturation.observers == "applied")
     ip[loop.I_DSTATE] = int(eq.enabled)
-    ip[loop.I_DIDX] = eq.state_index
+    # unused unless the disturbance is on (then state_index < order, checked above); capped
+    # so that any index the configuration accepts fits the int64 vector
+    ip[loop.I_DIDX] = min(eq.state_index, order)
     ip[loop.I_ORDER] = ctrl.eso.order
     pack_pid(ctrl.pid, dt, fp, ip)   # always, so a batch's fast path packs the same
     if ctrl.is_pid:
@@ -393,9 +419,20 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
             fp[loop.F_STF], fp[loop.F_SLR] = _smith_filter(ctrl, smith_model(scn, ctrl).delay)
 
     ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+    quiet = any(_extreme_signal(sim.t_final, s.amplitude, s.offset, s.std, s.period,
+                                s.frequency)
+                for s in scn.disturbance.input + scn.disturbance.output) or (
+        eq.enabled and _extreme_signal(sim.t_final, eq.square_amplitude,
+                                       period=eq.square_period))
     d_out = np.zeros_like(t)
-    for s in scn.disturbance.output:
-        d_out += _signal(s, t)
+    # not silenced unless needed: NumPy's fast sin is twice as slow under errstate
+    try:
+        with np.errstate(all="ignore") if quiet else nullcontext():
+            for s in scn.disturbance.output:
+                d_out += _signal(s, t)
+            d_in = input_disturbance(scn, t)
+    except (ArithmeticError, ValueError) as e:
+        raise _failure("disturbance", e) from None
     fp[loop.F_BOUND] = divergence_bound(sim, output_scale(scn.reference.amplitude, d_out))
     st = scn.status
     windows = scn.window_metrics()
@@ -410,9 +447,9 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         seg_P = np.zeros((S, 1))
         x0 = np.zeros(order)
         kernel = loop.run_loop
-    return CompiledRun(
+    run = CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
-        d_in=input_disturbance(scn, t), d_out=d_out, dt=dt,
+        d_in=d_in, d_out=d_out, dt=dt,
         windows=np.array(list(windows.values()), dtype=float).reshape(-1, 3),
         window_names=tuple(windows),
         metric_settings=np.array([scn.horizon(), scn.reference.amplitude, m.band,
@@ -423,3 +460,4 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
                                                    st.band, st.rest_level),
         seg_P=seg_P, x0=x0, kernel=kernel,
     )
+    return run, quiet

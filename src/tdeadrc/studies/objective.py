@@ -48,7 +48,10 @@ _OPS = ("<=", ">=", "<", ">")
 def _parse(text: str, names: Sequence[str], key: str):
     from ..plants.expressions import ExpressionError, parse_expression
 
-    if not isinstance(text, str) or not text.strip():
+    if not isinstance(text, str):
+        raise ConfigError(f"{key} = {text!r}: expected an index name, an expression such as "
+                          "'itae + 0.05*overshoot' or a mapping {index: weight}")
+    if not text.strip():
         raise ConfigError(f"{key}: empty expression")
     try:
         return parse_expression(text, list(names), key)
