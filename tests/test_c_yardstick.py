@@ -23,7 +23,8 @@ from tdeadrc.sim.build import CompiledRun
 BENCH = Path(__file__).resolve().parent.parent / "benchmarks" / "bench_c_yardstick.py"
 
 #: 2 s of Section 4.4 with its perturbation (and the 100 -> 120 sample delay) at 1 s
-SHORT = ["simulation.t_final=2.0", "plant.switches.0.t=1.0", "plant.delay_schedule.0.t=1.0"]
+SHORT = ["simulation.t_final=2.0", "plant.switches.0.t=1.0", "plant.delay_schedule.0.t=1.0",
+         "metrics.overshoot_windows.overshoot_20_22=[1.0, 2.0]"]
 
 
 @pytest.fixture(scope="module")

@@ -54,6 +54,7 @@ BASE, _ = read_raw("paper-4.4")
 BASE["simulation"]["t_final"] = 2.5
 BASE["plant"]["switches"][0]["t"] = 1.0
 BASE["plant"]["delay_schedule"][0]["t"] = 1.0
+BASE["metrics"]["overshoot_windows"]["overshoot_20_22"] = [1.0, 2.5]
 
 _SAT = {"enabled": True, "u_min": -1.0, "u_max": 1.6, "rate_max": 20.0}
 _LIN = {"nlsef": {"omega_c": 1.0}, "eso": {"omega_o": 10.0, "b0": 3.0}}
@@ -297,7 +298,7 @@ def test_exported_controller_in_a_c_plant_loop_reproduces_the_closed_loop(tmp_pa
     sys.modules[spec.name] = bench
     spec.loader.exec_module(bench)
     short = ["simulation.t_final=2.0", "plant.switches.0.t=1.0",
-             "plant.delay_schedule.0.t=1.0"]
+             "plant.delay_schedule.0.t=1.0", "metrics.overshoot_windows.overshoot_20_22=[1.0, 2.0]"]
     run = bench.yard.load_run(short)
     export_c(tdeadrc.load_scenario("paper-4.4", overrides=short), "TDE-PESO-ADRC", tmp_path)
     lib = bench.yard.CLoop(bench.build_export_loop(tmp_path, tmp_path / "libloop44x.so"))
