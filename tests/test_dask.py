@@ -75,3 +75,14 @@ def test_sweep_on_dask_equals_local(client, paper_scenario):
     for c in local.controllers:
         _same(local.batches[c], remote.batches[c])
     assert local.rows() == remote.rows()
+
+
+def test_nonlinear_plant_batch_on_dask_equals_local(client):
+    # the pendulum's compiled loop is built from its expressions on the worker side too
+    scn = tdeadrc.load_scenario("plant-pendulum", ["simulation.t_final=2.0"])
+    params = {"plant.params.l": [0.4, 0.5, 0.6, 0.7]}
+    local = tdeadrc.simulate_batch(scn, params, controller="TDE-ADRC", keep="y")
+    remote = tdeadrc.simulate_batch(scn, params, controller="TDE-ADRC", keep="y",
+                                    executor=client, chunk_size=2)
+    _same(local, remote)
+    assert np.array_equal(local.y, remote.y)
