@@ -121,7 +121,7 @@ class LinearLoop(LinearModel):
         w = np.atleast_1d(np.asarray(omega, float))
         Mc = self._closed_system(w)
         rhs = np.zeros(Mc.shape[:2], complex)
-        nw = Mc.shape[1] - self._plant.order - 1
+        nw = Mc.shape[1] - self.plant_order - 1
         if source == "r":
             _, _, br = self._system(w)
             rhs[:, :nw] = br
@@ -151,7 +151,7 @@ class LinearLoop(LinearModel):
         (:meth:`_closed_system`), normalised by ``(jω + 1)^{n}`` (``z^{n}``): an
         independent check of the Nyquist verdict ``Z = P + N``.
         """
-        n_dyn = self.n_controller_states + self._plant.order
+        n_dyn = self.n_controller_states + self.plant_order
         nq, m = self._state_orders()
 
         def f(w):
@@ -159,7 +159,7 @@ class LinearLoop(LinearModel):
             if self.mode == "continuous":
                 return d / (1j * w + 1.0) ** n_dyn
             z = np.exp(1j * w * self.dt)
-            return d / ((z / self.dt) ** nq * z ** (m + self._plant.order))
+            return d / ((z / self.dt) ** nq * z ** (m + self.plant_order))
 
         hi = self._omega_max() * (1.0 if self.mode == "discrete" else 1e3)
         grid = np.concatenate([[0.0], np.geomspace(1e-7, hi, int(60 * math.log10(hi / 1e-7)))])

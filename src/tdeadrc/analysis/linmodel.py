@@ -15,13 +15,16 @@ from dataclasses import dataclass
 import numpy as np
 
 from ..blocks.delay import delay_samples
+from ..blocks.eso import zoh_gains, zoh_matrices
 from ..blocks.espo import continuous as espo_continuous
 from ..blocks.linalg import zoh
 from ..scenario.config import Controller, Scenario
-from ..blocks.linalg import zoh
-from ..sim.build import _smith_filter, base_plant, plant_schedule, predictor, smith_model
+from ..sim.build import (TS_NAME, _smith_filter, base_plant, plant_schedule, predictor,
+                         sample_time, smith_model)
 
 MODES = ("continuous", "discrete")
+#: ``mode = "auto"`` picks one of :data:`MODES` (:func:`default_mode`)
+AUTO = "auto"
 BREAKS = ("input", "output")
 
 #: below this singular-value ratio the controller matrix counts as singular at s = 0
@@ -32,6 +35,19 @@ class LinearizationError(ValueError):
     """The configured loop has no linear model here (the message names the field)."""
 
 
+def default_mode(scenario: Scenario, controller: Controller) -> str:
+    """The time base that matches what the simulator computes for ``controller``.
+
+    ``"discrete"`` when the controller samples slower than the simulation
+    (``sample_time > dt``) or runs the exact ZOH ESO, whose effects the continuous design
+    model does not show; otherwise ``"continuous"`` (the design, SPEC §14, from which the
+    Euler loop at ``dt`` differs by a phase lag of about ``ω dt``).
+    """
+    _, ns = sample_time(scenario, controller)
+    zoh_eso = not controller.is_pid and controller.eso.discretization == "zoh"
+    return "discrete" if ns > 1 or zoh_eso else "continuous"
+
+
 @dataclass
 class _Blocks:
     """Numbers of the linear controller in one time base."""
@@ -39,6 +55,11 @@ class _Blocks:
     A_o: np.ndarray           # (3, 3) ESO state matrix with linear-zone gains
     l: np.ndarray             # (3,) ESO output-injection gains
     b0: float
+    # ZOH ESO (discrete mode): x̂ = x̂⁻ + L (y − x̂⁻_1), x̂⁻⁺ = Φ x̂ + Γ b0 u, i.e.
+    # (zI − F) x̂ = z L y + G b0 u with F = (I − L C) Φ, G = (I − L C) Γ (None: Euler)
+    zoh_F: np.ndarray | None
+    zoh_L: np.ndarray | None
+    zoh_G: np.ndarray | None
     K: np.ndarray             # (3,) u_A = sc (kp v1 + kd v2) − K·z
     sc: float
     kp: float
@@ -90,8 +111,10 @@ class LinearModel:
         Validated scenario (the plant's initial realisation and base delays are used).
     controller : str or Controller
         A controller of ``scenario`` or a controller object.
-    mode : {"continuous", "discrete"}
-        Time base of the model (see the module docstring).
+    mode : {"continuous", "discrete", "auto"}
+        Time base of the model (see the module docstring); ``"auto"`` is
+        :func:`default_mode`.  The discrete model runs at the controller's sample time
+        ``Ts`` (:attr:`dt`), with the ESO discretised as configured.
     actuator_gain : float
         Static gain between controller output and plant input (1: no actuator model).
 
@@ -103,17 +126,21 @@ class LinearModel:
 
     def __init__(self, scenario: Scenario, controller: str | Controller,
                  mode: str = "continuous", actuator_gain: float = 1.0):
-        if mode not in MODES:
-            raise LinearizationError(f"mode = {mode!r}: must be one of {MODES}")
+        if mode not in MODES + (AUTO,):
+            raise LinearizationError(f"mode = {mode!r}: must be one of {MODES + (AUTO,)}")
         if not (math.isfinite(actuator_gain) and actuator_gain != 0.0):
             raise LinearizationError(f"actuator_gain = {actuator_gain!r}: must be a finite, "
                                      "non-zero number")
         self.scenario = scenario
         self.controller = (controller if isinstance(controller, Controller)
                            else scenario.controller(controller))
+        if mode == AUTO:
+            mode = default_mode(scenario, self.controller)
         self.mode = mode
         self.actuator_gain = float(actuator_gain)
-        self.dt = scenario.simulation.dt
+        # the sampled loop's period: the controller's sample time Ts (a multiple of the
+        # simulation step, over which the plant is held)
+        self.dt, self._ns = sample_time(scenario, self.controller)
         self.notes: list[str] = []
         ctrl = self.controller
         if ctrl.uses_tde and ctrl.tde.kind == "classical":
@@ -130,7 +157,7 @@ class LinearModel:
 
     # ---- construction -------------------------------------------------------------------
     def _samples(self, tau: float, name: str) -> int:
-        return delay_samples(tau, self.dt, name, self._rounding)
+        return delay_samples(tau, self.dt, name, self._rounding, TS_NAME)
 
     def _build_blocks(self) -> _Blocks:
         ctrl, scn = self.controller, self.scenario
@@ -157,6 +184,13 @@ class LinearModel:
             tau_d = self._samples(tau_d, "eso.design_delay") * self.dt
             if ctrl.uses_tde:
                 tau_L = self._samples(tau_L, "tde.L") * self.dt
+        zF = zL = zG = None
+        if discrete and ctrl.eso.discretization == "zoh":
+            ne = A_o.shape[0]
+            Phi_e, Gam_e = zoh_matrices(ne, self.dt)
+            zL = np.array(zoh_gains(ne, ctrl.eso.omega_o, self.dt))
+            ILC = np.eye(ne) - np.outer(zL, np.eye(ne)[0])
+            zF, zG = ILC @ Phi_e, ILC @ Gam_e
         peso = ctrl.uses_predictor
         if peso:
             if discrete:
@@ -167,7 +201,8 @@ class LinearModel:
         else:
             Phi = np.zeros((0, 0))
             Gu = Gi = c = g = np.zeros(0)
-        return _Blocks(A_o=A_o, l=l, b0=b0, K=K, sc=sc, kp=kp, kd=kd,
+        return _Blocks(A_o=A_o, l=l, b0=b0, zoh_F=zF, zoh_L=zL, zoh_G=zG, K=K, sc=sc, kp=kp,
+                       kd=kd,
                        td=ctrl.td.kind == "han", h0=ctrl.td.h0,
                        eso_applied=ctrl.eso.input == "applied", peso=peso,
                        Phi=np.asarray(Phi, float), Gu=np.asarray(Gu, float),
@@ -188,7 +223,7 @@ class LinearModel:
             theta = sm.delay
             if self.mode == "discrete":
                 theta = self._samples(theta, "smith.delay") * self.dt
-                if sm.nominal:
+                if sm.nominal and self._ns == 1:
                     seg = plant_schedule(scn).segments[0]
                     Am, Bm = seg.Ad, seg.Bd
                 else:
@@ -208,10 +243,42 @@ class LinearModel:
         if self.mode == "discrete":
             seg = plant_schedule(self.scenario).segments[0]
             self._Ad, self._Bd, self._Cd = seg.Ad, seg.Bd, seg.C
-            if self.scenario.plant.kind == "nonlinear":  # the loop integrates f itself
+            if self.scenario.plant.kind == "nonlinear" or self._ns > 1:
+                # the loop integrates f itself / the input is held over Ts, not dt
                 self._Ad, self._Bd = zoh(p.A, p.B, self.dt)
                 self._Cd = p.C
-            self._tau_plant = (seg.n_in + seg.n_out) * self.dt
+            n_tot = seg.n_in + seg.n_out         # [simulation steps]
+            m, r = divmod(n_tot, self._ns)
+            self._tau_plant = m * self.dt
+            if r:
+                self._fractional_delay(r * self.scenario.simulation.dt)
+
+    def _fractional_delay(self, lam: float) -> None:
+        """Sampled plant with a delay ``λ`` (``0 < λ < Ts``) on top of whole samples.
+
+        The held input ``u_k`` reaches the plant ``λ`` late, so over a period it sees
+        ``u_{k−1}`` for ``λ`` and ``u_k`` for ``Ts − λ``: ``x⁺ = Φ x + Γ1 u_{k−1} + Γ0 u_k``
+        with ``Γ0 = ∫₀^{Ts−λ} e^{As} ds B`` and ``Γ1 = e^{A(Ts−λ)} ∫₀^λ e^{As} ds B``
+        (the modified z-transform).  Realised with ``u_{k−1}`` as an extra state.
+        """
+        p, ts = self._plant, self.dt
+        E0, G0 = zoh(p.A, p.B, ts - lam)
+        _, Gl = zoh(p.A, p.B, lam)
+        n = p.order
+        Ad = np.zeros((n + 1, n + 1))
+        Ad[:n, :n] = self._Ad
+        Ad[:n, n] = E0 @ Gl
+        Bd = np.zeros(n + 1)
+        Bd[:n] = G0
+        Bd[n] = 1.0
+        self._Ad, self._Bd = Ad, Bd
+        self._Cd = np.concatenate([np.asarray(p.C, float), [0.0]])
+
+    @property
+    def plant_order(self) -> int:
+        """States of the plant model in this time base (the sampled plant with a
+        fractional delay has one more, the previous input)."""
+        return self._plant.order if self.mode == "continuous" else self._Ad.shape[0]
 
     def _collect_notes(self) -> None:
         scn, ctrl = self.scenario, self.controller
@@ -431,13 +498,22 @@ class LinearModel:
         M = np.zeros((N, nw, nw), complex)
         by = np.zeros((N, nw), complex)
         br = np.zeros((N, nw), complex)
-        # ESO: (qI − A_o) z − l y_m − e2 b0 Dd u_E = 0
-        M[:, iz, iz] = q[:, None, None] * np.eye(ne) - b.A_o
-        if b.peso:
-            M[:, iz, ix] -= b.l[None, :, None] * (Dp[:, None, None] * b.c[None, None, :])
+        # ESO: (qI − A_o) z − l y_m − e2 b0 Dd u_E = 0 (Euler); the ZOH ESO, divided by
+        # Ts so that its rows grow like q: ((zI − F) z − z L y_m − G b0 Dd u_E)/Ts = 0
+        iuE = iu if b.eso_applied else ia
+        if b.zoh_F is None:
+            M[:, iz, iz] = q[:, None, None] * np.eye(ne) - b.A_o
+            ly = np.broadcast_to(b.l, (N, ne)).astype(complex)
+            M[:, ne - 2, iuE] -= b.b0 * Dd
         else:
-            by[:, iz] += b.l
-        M[:, ne - 2, iu if b.eso_applied else ia] -= b.b0 * Dd
+            h = self.dt
+            M[:, iz, iz] = (p[:, None, None] * np.eye(ne) - b.zoh_F) / h
+            ly = p[:, None] * b.zoh_L[None, :] / h
+            M[:, iz, iuE] -= (b.b0 / h) * Dd[:, None] * b.zoh_G[None, :]
+        if b.peso:
+            M[:, iz, ix] -= ly[:, :, None] * (Dp[:, None, None] * b.c[None, None, :])
+        else:
+            by[:, iz] += ly
         # ESPO: (pI − Φ + Gi c Dp) ξ − Gu u_X = Gi y,  u_X = u_A − g·ξ or u
         if b.peso:
             M[:, ix, ix] = (p[:, None, None] * np.eye(m) - b.Phi

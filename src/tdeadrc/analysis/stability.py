@@ -467,8 +467,10 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "continu
     ----------
     scn : Scenario
     controller : str or Controller
-    mode : {"continuous", "discrete"}
-        Time base of the main analysis (:class:`~tdeadrc.analysis.freqresp.LinearLoop`).
+    mode : {"continuous", "discrete", "auto"}
+        Time base of the main analysis (:class:`~tdeadrc.analysis.freqresp.LinearLoop`);
+        ``"auto"``: the one matching the simulator
+        (:func:`~tdeadrc.analysis.linmodel.default_mode`).
     actuator_gain : float
         Actuator gain of the main analysis (1 ignores hysteresis).
     at : {"input", "output"}
@@ -491,7 +493,7 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "continu
     ps = ll.paper_style_margins()
     other = None
     if discrete_check:
-        alt = "discrete" if mode == "continuous" else "continuous"
+        alt = "discrete" if ll.mode == "continuous" else "continuous"
         other = LinearLoop(scn, ctrl, alt, actuator_gain).margins(at)
     ss = None
     g_ss = hysteresis_small_signal_gain(scn)

@@ -38,7 +38,8 @@ class RoundedDelayWarning(UserWarning):
         return type(self), (str(self), self.field)
 
 
-def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "reject") -> int:
+def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "reject",
+                  step: str = "dt") -> int:
     """Convert a delay in seconds to a whole number of samples.
 
     Parameters
@@ -52,6 +53,8 @@ def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "
     rounding : {"reject", "round"}
         What to do when ``tau`` is not a multiple of ``dt``: refuse (default) or round to
         the nearest sample.
+    step : str
+        Name of the step in messages (``"dt"``, or the controller's sample time).
 
     Returns
     -------
@@ -71,13 +74,13 @@ def delay_samples(tau: float, dt: float, field: str = "delay", rounding: str = "
     if abs(ratio - n) > SAMPLE_TOLERANCE * max(1.0, abs(ratio)):
         if rounding == "reject":
             raise DelayError(
-                f"{field} = {tau!r} s is not a whole number of steps of dt = {dt!r} s "
-                f"({ratio:.6g} steps); use a multiple of dt or set "
+                f"{field} = {tau!r} s is not a whole number of steps of {step} = {dt!r} s "
+                f"({ratio:.6g} steps); use a multiple of {step} or set "
                 f"simulation.delay_rounding = \"round\" to round it to {n * dt!r} s")
         if rounding != "round":
             raise DelayError(f"delay_rounding = {rounding!r}: must be 'reject' or 'round'")
         warnings.warn(RoundedDelayWarning(f"{field} = {tau!r} s rounded to {n} steps = "
-                                          f"{n * dt!r} s (dt = {dt!r} s)", field),
+                                          f"{n * dt!r} s ({step} = {dt!r} s)", field),
                       stacklevel=2)
     return n
 

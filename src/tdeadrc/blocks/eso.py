@@ -8,7 +8,9 @@
 
 ``y_m`` is the measured output (ADRC-DI) or the predicted output ``ŷ`` (PESO-ADRC);
 ``τd`` is the *design* delay, which need not equal the plant's.  Integrated by explicit
-Euler at the loop step.  The nonlinear ESO uses ``a2 = 0.5, a3 = 0.25``; the linear
+Euler at the controller's sample time ``Ts`` (:func:`eso_step`), or, for the linear ESO,
+discretised exactly under a zero-order hold in current-estimator form
+(:func:`zoh_gains`, :func:`zoh_correct`, :func:`zoh_predict`).  The nonlinear ESO uses ``a2 = 0.5, a3 = 0.25``; the linear
 (bandwidth-parameterised) ESO is the same observer with ``a2 = a3 = 1`` and
 ``β = (3ωo, 3ωo², ωo³)`` (:func:`linear_eso_gains`).
 """
@@ -23,6 +25,10 @@ from .han import fal_scaled
 #: ESO input selector: ``b0 u_A(t - τd)`` (paper) or the total applied control delayed by τd
 INPUT_UA = 0
 INPUT_APPLIED = 1
+
+#: discretisation selector (``eso.discretization``)
+EULER = 0
+ZOH = 1
 
 
 def linear_eso_gains(omega_o: float) -> tuple[float, float, float]:
@@ -86,3 +92,108 @@ def eso_step(z1: float, z2: float, z3: float, y_meas: float, u_in: float, dt: fl
     d2 = z3 - beta02 * fal_scaled(e, a2, delta, delta_pow2) + b0 * u_in
     d3 = -beta03 * fal_scaled(e, a3, delta, delta_pow3)
     return z1 + dt * d1, z2 + dt * d2, z3 + dt * d3
+
+
+# ---- exact (ZOH) discrete linear ESO, current-estimator form ------------------------------
+#
+# The linear ESO of order n (n + 1 states: the output, its n − 1 derivatives, the total
+# disturbance) is a chain of integrators  ẋ = A x + B b0 u,  y = C x  with A the upper
+# shift matrix, B = e_n (the input enters the last derivative) and C = e_1.  Under a
+# zero-order hold over Ts its exact discretisation is
+#
+#     Φ = e^{A Ts},  Φ[i, j] = Ts^(j−i) / (j − i)!  (j ≥ i),   Γ = ∫_0^Ts e^{A s} ds B,
+#     Γ[i] = Ts^(n−i) / (n − i)!  (1-based i ≤ n),  Γ[n+1] = 0,
+#
+# and the current estimator (Franklin, Powell & Workman; Miklosovic & Gao's discrete
+# LADRC) is, per sample k,
+#
+#     correction   x̂_k   = x̂⁻_k + L (y_k − C x̂⁻_k)
+#     prediction   x̂⁻_{k+1} = Φ x̂_k + Γ b0 u_k
+#
+# so that the control of sample k already uses y_k.  Its error obeys
+# e_{k+1} = (I − L C) Φ e_k; L puts every eigenvalue of (I − L C) Φ at β = e^{−ωo Ts},
+# the image of the continuous design's poles at −ωo.
+
+
+def zoh_gains(n_states: int, omega_o: float, ts: float) -> tuple[float, ...]:
+    """Current-estimator gains ``L`` of the ZOH linear ESO: all poles at ``β = e^{−ωo Ts}``.
+
+    Closed forms (with ``β = e^{−ωo Ts}``), solutions of
+    ``det(zI − (I − L C) Φ) = (z − β)^{n_states}``:
+
+    * 2 states (first-order ADRC): ``l1 = 1 − β²``, ``l2 = (1 − β)² / Ts``;
+    * 3 states (second-order ADRC): ``l1 = 1 − β³``,
+      ``l2 = 3 (1 − β)² (1 + β) / (2 Ts)``, ``l3 = (1 − β)³ / Ts²``.
+
+    Another number of states is placed by Ackermann's formula on the pair ``(Φ, C Φ)``
+    (``(I − L C) Φ = Φ − L (C Φ)``): ``L = p(Φ) O⁻¹ e_n`` with ``O`` the rows
+    ``C Φ^j``, ``j = 1 … n`` and ``p(z) = (z − β)^n``.
+
+    Parameters
+    ----------
+    n_states : int
+        ESO states (order + 1).
+    omega_o : float
+        Observer bandwidth ωo [rad/s].
+    ts : float
+        Controller sample time Ts [s].
+
+    Returns
+    -------
+    tuple of float
+        ``(l1, …, l_n)`` (``l1`` dimensionless, ``l_j`` in 1/s^(j−1)).
+    """
+    b = float(np.exp(-omega_o * ts))
+    if n_states == 2:
+        return 1.0 - b * b, (1.0 - b) ** 2 / ts
+    if n_states == 3:
+        return (1.0 - b ** 3, 1.5 * (1.0 - b) ** 2 * (1.0 + b) / ts, (1.0 - b) ** 3 / ts ** 2)
+    phi, _ = zoh_matrices(n_states, ts)
+    obs = np.array([np.linalg.matrix_power(phi, j)[0] for j in range(1, n_states + 1)])
+    p = np.poly(np.full(n_states, b))          # coefficients of (z − β)^n
+    pphi = sum(c * np.linalg.matrix_power(phi, n_states - i) for i, c in enumerate(p))
+    e = np.zeros(n_states)
+    e[-1] = 1.0
+    return tuple(float(v) for v in pphi @ np.linalg.solve(obs, e))
+
+
+def zoh_matrices(n_states: int, ts: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(Φ, Γ)`` of the ZOH linear ESO (see the comment above :func:`zoh_gains`);
+    ``Γ`` is the input column without ``b0``."""
+    phi = np.zeros((n_states, n_states))
+    gam = np.zeros(n_states)
+    fact = 1.0
+    for d in range(n_states):
+        for i in range(n_states - d):
+            phi[i, i + d] = ts ** d / fact
+        fact *= d + 1
+    n = n_states - 1
+    fact = 1.0
+    for i in range(n - 1, -1, -1):
+        fact *= n - i
+        gam[i] = ts ** (n - i) / fact
+    return phi, gam
+
+
+@jit
+def zoh_correct(z1: float, z2: float, z3: float, y_meas: float, l1: float, l2: float,
+                l3: float) -> tuple[float, float, float]:
+    """Correction ``x̂ = x̂⁻ + L (y − x̂⁻_1)`` (``l3 = 0`` for the 2-state ESO)."""
+    e = y_meas - z1
+    return z1 + l1 * e, z2 + l2 * e, z3 + l3 * e
+
+
+@jit
+def zoh_predict(z1: float, z2: float, z3: float, u_in: float, ts: float,
+                b0: float) -> tuple[float, float, float]:
+    """Prediction ``x̂⁻ = Φ x̂ + Γ b0 u`` of the 3-state ESO (second-order ADRC)."""
+    h2 = 0.5 * ts * ts
+    bu = b0 * u_in
+    return z1 + ts * z2 + h2 * z3 + h2 * bu, z2 + ts * z3 + ts * bu, z3
+
+
+@jit
+def zoh1_predict(z1: float, z2: float, u_in: float, ts: float,
+                 b0: float) -> tuple[float, float]:
+    """Prediction ``x̂⁻ = Φ x̂ + Γ b0 u`` of the 2-state ESO (first-order ADRC)."""
+    return z1 + ts * z2 + ts * b0 * u_in, z2

@@ -30,8 +30,10 @@ def register(subparsers) -> None:
     p.add_argument("--controller", action="append", default=[], metavar="NAME",
                    help="analyse only this controller (repeatable; default: all)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
-    p.add_argument("--mode", choices=("continuous", "discrete"), default="continuous",
-                   help="time base of the linear model (default: continuous)")
+    p.add_argument("--mode", choices=("auto", "continuous", "discrete"), default="auto",
+                   help="time base of the linear model (default auto: discrete for a "
+                        "controller with sample_time > dt or the ZOH ESO, which the "
+                        "continuous model does not show; otherwise continuous)")
     p.add_argument("--break-at", dest="break_at", choices=("input", "output"),
                    default="input", help="where the loop is broken (default: plant input)")
     p.add_argument("--actuator-gain", dest="actuator_gain", default="1",
@@ -84,11 +86,15 @@ def run(args) -> int:
                              f"{scn.name!r} (have: {', '.join(names)})")
     chosen = args.controller or names
     gain = _gain(args.actuator_gain, scn)
+    from ..analysis.linmodel import default_mode
+
+    modes = {n: (default_mode(scn, scn.controller(n)) if args.mode == "auto" else args.mode)
+             for n in chosen}
     out = []
     written = []
     for name in chosen:
         try:
-            a = analyse(scn, name, mode=args.mode, actuator_gain=gain, at=args.break_at,
+            a = analyse(scn, name, mode=modes[name], actuator_gain=gain, at=args.break_at,
                         discrete_check=False, small_signal=False,
                         simulate_sweep=args.simulate)
         except (LinearizationError, MarginError) as e:
@@ -99,17 +105,19 @@ def run(args) -> int:
             raise UsageError(f"controller {name!r}: the loop gain never crosses 0 dB between "
                              f"{lo:.3g} and {hi:.4g} rad/s, so it has no phase or delay margin")
         d = a.to_dict()
-        d["mode"] = args.mode
+        d["mode"] = modes[name]
         d["break_at"] = args.break_at
         out.append(d)
         if args.out is not None:
-            written.append(_figure(scn, name, args, gain, m))
+            written.append(_figure(scn, name, args, gain, m, modes[name]))
     if args.json:
         print(json.dumps({"scenario": scn.name, "controllers": out}, indent=2,
                          allow_nan=False))
         _list_written(written)
         return 0
-    print(f"{scn.name}: loop broken at the plant {args.break_at}, {args.mode} time, exact "
+    shown = sorted(set(modes.values()))
+    mode_text = shown[0] if len(shown) == 1 else "/".join(shown) + " (per controller)"
+    print(f"{scn.name}: loop broken at the plant {args.break_at}, {mode_text} time, exact "
           f"delays, actuator gain {gain:g}")
     for d in out:
         st = {True: "stable", False: "UNSTABLE", None: "undetermined"}[d["closed_loop_stable"]]
@@ -136,19 +144,19 @@ def run(args) -> int:
     return 0
 
 
-def _figure(scn, name: str, args, gain: float, m):
+def _figure(scn, name: str, args, gain: float, m, mode: str):
     """Write the Bode/Nyquist figure of controller ``name`` into ``args.out``; its path."""
     from ..analysis.freqresp import LinearLoop
     from ..analysis.plots import stability_figure
     from ..output.files import out_path
 
-    ll = LinearLoop(scn, scn.controller(name), args.mode, gain)
+    ll = LinearLoop(scn, scn.controller(name), mode, gain)
     # the figure draws the loop broken at the plant input: its margins are marked on it
     if args.break_at != "input":
         m = ll.margins("input")
     path = out_path(args.out, f"stability_{name}", ".png", "controller name")
     return stability_figure(ll, m, path, f"{scn.name}, {name}: loop broken at the plant "
-                                         f"input, {args.mode} time, exact delays")
+                                         f"input, {mode} time, exact delays")
 
 
 def _list_written(paths) -> None:

@@ -64,11 +64,13 @@ def scenario_warnings(scn) -> list[tuple[type[TdeadrcWarning], str]]:
     out: list[tuple[type[TdeadrcWarning], str]] = []
     if not hasattr(scn, "controllers"):
         return out
-    dt = scn.simulation.dt
     for i, c in enumerate(scn.controllers):
         if c.is_pid:
             continue          # no ESO, TD or ADRC law to check
         where = f"controllers[{i}] ({c.name})"
+        # the controller's blocks are integrated at its own sample time
+        dt = scn.simulation.dt if c.sample_time is None else c.sample_time
+        step = "dt" if dt == scn.simulation.dt else "sample_time"
         law, eso = c.law, c.eso
         if law.kind == "paper":
             prod = law.g0 * law.b0dc * eso.b0
@@ -79,12 +81,14 @@ def scenario_warnings(scn) -> list[tuple[type[TdeadrcWarning], str]]:
                             f"than {LAW_TOLERANCE:.0%} from 1): the estimated disturbance is "
                             "not cancelled; set g0 = 1/(b0·b0dc) or use law.kind = 'textbook'"))
         l1, l2, l3 = eso.linear_zone_gains()
-        rho = spectral_radius(eso_euler_matrix(l1, l2, l3, dt))
+        # the ZOH ESO's poles are e^(-ωo·Ts), inside the unit circle for every Ts
+        rho = (0.0 if eso.discretization == "zoh" else
+               spectral_radius(eso_euler_matrix(l1, l2, l3, dt)))
         if not rho < 1.0:
-            bw = (f"omega_o·dt = {eso.omega_o * dt:.3g} (stable below 2)"
+            bw = (f"omega_o·{step} = {eso.omega_o * dt:.3g} (stable below 2)"
                   if eso.omega_o is not None else f"beta01·dt = {l1 * dt:.3g}")
             out.append((DiscretizationWarning,
-                        f"{where}: the ESO integrated by explicit Euler at dt = {dt:g} s is "
+                        f"{where}: the ESO integrated by explicit Euler at {step} = {dt:g} s is "
                         f"unstable (linear-zone gains {l1:.4g}, {l2:.4g}, {l3:.4g}: spectral "
                         f"radius {rho:.4g} >= 1; {bw}); lower the observer gains or the step"))
         if c.td.kind == "han":
@@ -92,8 +96,9 @@ def scenario_warnings(scn) -> list[tuple[type[TdeadrcWarning], str]]:
             if not rho < 1.0:
                 out.append((DiscretizationWarning,
                             f"{where}: the tracking differentiator integrated by explicit "
-                            f"Euler at dt = {dt:g} s is unstable (dt/h0 = {dt / c.td.h0:.3g}, "
-                            "stable below 2); raise td.h0 or lower the step"))
+                            f"Euler at {step} = {dt:g} s is unstable ({step}/h0 = "
+                            f"{dt / c.td.h0:.3g}, stable below 2); raise td.h0 or lower the "
+                            "step"))
     return out
 
 

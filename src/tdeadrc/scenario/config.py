@@ -227,7 +227,9 @@ class Plant(PlantModel):
     ``states``, initial state ``x0`` (default zeros), parameters ``params`` and one text
     expression per state in ``f`` and the output expression ``y`` (grammar:
     :mod:`tdeadrc.plants.expressions`), integrated by ``substeps`` RK4 steps per simulation
-    step under a zero-order hold of the input.  ``python`` holds a
+    step under a zero-order hold of the input.  An LTI plant takes ``x0`` too: the initial
+    state of its realisation (``A, B, C`` as given; for ``num, den`` the realisation of
+    :meth:`tdeadrc.plants.lti.LTIPlant.from_tf`), default zeros.  ``python`` holds a
     :class:`tdeadrc.plants.nonlinear.NonlinearPlant` built from Python functions instead of
     ``f``/``y`` (set by :meth:`Scenario.with_plant`).
     """
@@ -250,7 +252,7 @@ class Plant(PlantModel):
     def _one_form(self) -> "Plant":
         if self.kind == "lti":
             for k in _NONLINEAR_KEYS:
-                if getattr(self, k) not in (None, {}):
+                if k != "x0" and getattr(self, k) not in (None, {}):
                     raise PydanticCustomError("plant_definition", "{msg}", {
                         "msg": f"plant.{k}: only for kind = \"nonlinear\" (this plant is LTI)"})
             for i, sw in enumerate(self.switches):
@@ -443,6 +445,14 @@ class ESO(_Model):
     design_delay: NonNegativeFloat | None = Field(None, description="τd fed to the ESO [s]; "
                                                                     "default: the plant's delay")
     input: Literal["u_A", "applied"] = "u_A"
+    discretization: Literal["euler", "zoh"] = Field(
+        "euler", description="explicit Euler at the sample time, or (kind = 'linear') the "
+                             "exact ZOH observer in current-estimator form, poles at "
+                             "e^(-ωo·Ts)")
+    init: Literal["zero", "output"] = Field(
+        "zero", description="initial z1: z0[0] (zero), or the first measurement y(0)")
+    z0: list[float] | None = Field(None, description="initial ESO state (z1, z2[, z3]); "
+                                                     "default zeros")
 
     _unused = field_validator("a2", "a3", "delta")(
         classmethod(_not_for("kind", ("linear",), "eso")))
@@ -474,7 +484,18 @@ class ESO(_Model):
             raise ValueError(f"b0 = {self.b0}: the input gain estimate must be non-zero")
         if self.order == 1 and self.kind != "linear":
             raise ValueError("order = 1: only the linear ESO (kind = 'linear') is available")
+        if self.discretization == "zoh" and self.kind != "linear":
+            raise ValueError("discretization = 'zoh': the exact discrete ESO is linear; needs "
+                             "kind = 'linear' (or discretization = 'euler')")
+        if self.z0 is not None and len(self.z0) != self.order + 1:
+            raise ValueError(f"z0 = {self.z0!r}: needs {self.order + 1} values (z1 … "
+                             f"z{self.order + 1}) for order = {self.order}")
         return self
+
+    def initial_state(self) -> tuple[float, float, float]:
+        """``(z1, z2, z3)`` at ``t = 0`` (``eso.z0``, zeros when not given)."""
+        z = list(self.z0 or ()) + [0.0, 0.0, 0.0]
+        return float(z[0]), float(z[1]), float(z[2])
 
 
 class Law(_Model):
@@ -631,6 +652,10 @@ class Controller(_Model):
     saturation: Saturation = Saturation()
     pid: PID = PID()
     smith: Smith = Smith()
+    sample_time: PositiveFloat | None = Field(
+        None, description="controller sample time Ts [s], a whole number of simulation "
+                          "steps: the controller computes every Ts and holds its output in "
+                          "between; default simulation.dt")
 
     # derived values: "block.field" -> (formula, dotted sources); filled by resolve_controllers
     _derived: dict[str, tuple[str, tuple[str, ...]]] = PrivateAttr(default_factory=dict)

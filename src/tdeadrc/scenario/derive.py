@@ -98,7 +98,8 @@ def resolve_controllers(scn: "Scenario") -> list[str]:
                    ``design_delay = plant.input_delay + plant.output_delay``
     td han         ``h0 = 1/ωc``, ``r0 = 10·|A|/h0²``
     espo           ``ωe = ωo/5`` (``ωo = β01/3`` when only the gains are given)
-    tde            ``L = dt``; ``η = 0`` (paper law) or ``1/b0`` (classical)
+    sample_time    ``Ts = simulation.dt``
+    tde            ``L = Ts``; ``η = 0`` (paper law) or ``1/b0`` (classical)
     ============== =========================================================
 
     Values are filled in without marking them as given (:meth:`Scenario.given` leaves
@@ -124,6 +125,16 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
     def given(block: BaseModel, field: str) -> bool:
         return field in block.model_fields_set and getattr(block, field) is not None
 
+    # controller sample time: a whole number of simulation steps (every structure)
+    dt = scn.simulation.dt
+    if ctrl.sample_time is None:
+        _fill(ctrl, "sample_time", dt)   # Ts = dt: today's loop (not marked as given)
+    else:
+        ratio = ctrl.sample_time / dt
+        if round(ratio) < 1 or abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio):
+            problems.append(f"{where}.sample_time = {ctrl.sample_time!r}: must be a whole "
+                            f"multiple of simulation.dt = {dt!r} (it is {ratio:.6g} steps)")
+            return problems
     if ctrl.is_pid:
         return problems      # PID family: its gains are given, nothing to derive
     eso, nl, law, td = ctrl.eso, ctrl.nlsef, ctrl.law, ctrl.td
@@ -230,6 +241,10 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
                 problems.append(f"{where}.eso.{b} = {getattr(eso, b)!r} contradicts "
                                 f"eso.omega_o = {wo!r} (which gives {b} = {t} = {w!r}); give "
                                 "one of them")
+    if eso.discretization == "zoh" and eso.omega_o is None:
+        problems.append(f"{where}.eso.omega_o: required key is missing (eso.discretization "
+                        "= 'zoh' places the observer poles at e^(-ωo·Ts))")
+        return problems
     if eso.design_delay is None:
         put(eso, "eso", "design_delay", scn.plant.input_delay + scn.plant.output_delay,
             "plant.input_delay + plant.output_delay", "plant.input_delay",
@@ -265,7 +280,7 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
             _fill(ctrl, "tde", TDE())
         tde = ctrl.tde
         if tde.L is None:
-            put(tde, "tde", "L", scn.simulation.dt, "simulation.dt", "simulation.dt")
+            put(tde, "tde", "L", ctrl.sample_time, "sample_time", "sample_time")
         if tde.eta is None:
             if tde.kind == "classical":
                 put(tde, "tde", "eta", 1.0 / b0, "1/eso.b0", "eso.b0", "tde.kind")

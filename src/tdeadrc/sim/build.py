@@ -83,6 +83,22 @@ def eso_delta(eso) -> float:
     return 1.0 if eso.delta is None else eso.delta
 
 
+#: how messages name the controller's step
+TS_NAME = "sample_time Ts"
+
+
+def sample_time(scn: Scenario, ctrl: Controller) -> tuple[float, int]:
+    """``(Ts, Ts/dt)``: the controller's sample time [s] and its number of simulation steps.
+
+    Every discretisation inside the controller (ESO, TD, TDE derivative, PID integrator and
+    filter, predictor and Smith model) uses ``Ts``, and its delays are whole numbers of
+    ``Ts``; the validated configuration guarantees ``Ts`` is a multiple of ``dt``.
+    """
+    dt = scn.simulation.dt
+    ts = dt if ctrl.sample_time is None else float(ctrl.sample_time)
+    return ts, max(1, int(round(ts / dt)))
+
+
 def time_grid(scn: Scenario) -> np.ndarray:
     """Sample instants ``k dt``, ``k = 0 … round(t_final/dt)`` [s]."""
     dt = scn.simulation.dt
@@ -192,7 +208,7 @@ def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> Predicto
     if not ctrl.uses_predictor:
         return PredictorMatrices.empty()
     e = ctrl.espo
-    dt = scn.simulation.dt
+    dt, ns = sample_time(scn, ctrl)
     if e.kind == "model_free":
         return espo_mod.model_free(ctrl.eso.b0, e.omega_e, dt, e.discretization)
     if e.model is not None:
@@ -202,7 +218,7 @@ def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> Predicto
         return espo_mod.model_based(base_plant(scn), e.omega_e, dt, e.discretization)
     seg0 = sched.segments[0]
     return espo_mod.model_based(base_plant(scn), e.omega_e, dt, e.discretization,
-                                plant_zoh=(seg0.Ad, seg0.Bd))
+                                plant_zoh=(seg0.Ad, seg0.Bd) if ns == 1 else None)
 
 
 @dataclass
@@ -253,14 +269,15 @@ def smith_matrices(scn: Scenario, ctrl: Controller, sched: PlantSchedule
     """ZOH internal model in the predictor layout, and its delay in samples."""
     sm = smith_model(scn, ctrl)
     seg0 = sched.segments[0]
-    n = delay_samples(sm.delay, scn.simulation.dt, "smith.delay",
-                      scn.simulation.delay_rounding)
-    return model_matrices(sm.A, sm.B, sm.C, scn.simulation.dt,
-                          (seg0.Ad, seg0.Bd) if sm.nominal else None), n
+    ts, ns = sample_time(scn, ctrl)
+    n = delay_samples(sm.delay, ts, "smith.delay", scn.simulation.delay_rounding, TS_NAME)
+    return model_matrices(sm.A, sm.B, sm.C, ts,
+                          (seg0.Ad, seg0.Bd) if sm.nominal and ns == 1 else None), n
 
 
 def pack_pid(p: PID, dt: float, fp: np.ndarray, ip: np.ndarray) -> None:
-    """The PID block's entries of ``fp``/``ip`` (layout ``F_P*``, ``I_PAW``)."""
+    """The PID block's entries of ``fp``/``ip`` (layout ``F_P*``, ``I_PAW``); ``dt`` is the
+    controller's sample time ``Ts`` [s]."""
     fp[loop.F_PKP], fp[loop.F_PKI], fp[loop.F_PKD] = p.kp, p.ki, p.kd
     fp[loop.F_PTF], fp[loop.F_PB], fp[loop.F_PC] = p.tf, p.b, p.c
     tt = p.tracking_time()
@@ -301,11 +318,24 @@ def divergence_bound(sim: Simulation, scale: float) -> float:
     return float(sim.divergence_factor * scale)
 
 
+def pack_eso(eso, ts: float, fp: np.ndarray, ip: np.ndarray) -> None:
+    """The ESO's discretisation and initial state in ``fp``/``ip`` (``F_EL*``, ``F_Z0*``,
+    ``I_ESOD``, ``I_EINIT``); ``ts`` is the controller's sample time [s]."""
+    zoh = eso.discretization == "zoh"
+    ip[loop.I_ESOD] = eso_mod.ZOH if zoh else eso_mod.EULER
+    gains = eso_mod.zoh_gains(eso.order + 1, eso.omega_o, ts) if zoh else ()
+    gains = tuple(gains) + (0.0,) * (3 - len(gains))
+    fp[loop.F_EL1], fp[loop.F_EL2], fp[loop.F_EL3] = gains
+    fp[loop.F_Z01], fp[loop.F_Z02], fp[loop.F_Z03] = eso.initial_state()
+    ip[loop.I_EINIT] = int(eso.init == "output")
+
+
 def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     """Pack ``(scn, ctrl)`` for the compiled loop; raises :class:`CompileError` or
     :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run."""
     sim = scn.simulation
     dt = sim.dt
+    ts, ns = sample_time(scn, ctrl)
     rnd = sim.delay_rounding
     t = time_grid(scn)
     N = t.shape[0]
@@ -333,6 +363,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         b01, b02, b03, a2, a3 = ctrl.eso.gains()
         kp, kd = ctrl.nlsef.pd_gains(ctrl.eso.order)
     fp[loop.F_DT] = dt
+    fp[loop.F_TS] = ts
+    ip[loop.I_NS] = ns
     fp[loop.F_R0] = unset(ctrl.td.r0)
     fp[loop.F_H0] = unset(ctrl.td.h0)
     fp[loop.F_C] = unset(ctrl.nlsef.c)
@@ -354,8 +386,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     fp[loop.F_DEXP] = eq.exp_cos_gain
     fp[loop.F_DU] = eq.control_gain
 
-    nd = 0 if ctrl.is_pid else delay_samples(ctrl.eso.design_delay, dt, "eso.design_delay",
-                                             rnd)
+    nd = 0 if ctrl.is_pid else delay_samples(ctrl.eso.design_delay, ts, "eso.design_delay",
+                                             rnd, TS_NAME)
     ip[loop.I_N] = N
     ip[loop.I_ND] = nd
     ip[loop.I_TD] = td_mod.HAN if ctrl.td.kind == "han" else td_mod.NONE
@@ -367,7 +399,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
                           ctrl.espo.input == "applied" else espo_mod.INPUT_UP)
     ip[loop.I_NP] = nd
     if ctrl.uses_tde:
-        nL = delay_samples(ctrl.tde.L, dt, "tde.L", rnd)
+        nL = delay_samples(ctrl.tde.L, ts, "tde.L", rnd, TS_NAME)
         if ctrl.tde.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {ctrl.tde.L!r}: classical time-delay control is "
                                "recursive and needs L >= one step")
@@ -384,7 +416,9 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     ip[loop.I_DSTATE] = int(eq.enabled)
     ip[loop.I_DIDX] = eq.state_index
     ip[loop.I_ORDER] = ctrl.eso.order
-    pack_pid(ctrl.pid, dt, fp, ip)   # always, so a batch's fast path packs the same
+    pack_pid(ctrl.pid, ts, fp, ip)   # always, so a batch's fast path packs the same
+    if not ctrl.is_pid:
+        pack_eso(ctrl.eso, ts, fp, ip)
     if ctrl.is_pid:
         ip[loop.I_PID] = {"PID": ctrl_mod.PID, "SP-PID": ctrl_mod.SMITH,
                           "FSP-PID": ctrl_mod.FSP}[ctrl.structure]
@@ -409,6 +443,11 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     else:
         seg_P = np.zeros((S, 1))
         x0 = np.zeros(order)
+        if scn.plant.x0 is not None:
+            if len(scn.plant.x0) != order:
+                raise CompileError(f"plant.x0 = {scn.plant.x0!r}: needs {order} values, one "
+                                   "per state of the plant's realisation")
+            x0 = np.array(scn.plant.x0, dtype=float)
         kernel = loop.run_loop
     return CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,

@@ -4,7 +4,10 @@
 the same compiled function is what :class:`tdeadrc.sim.realtime.RealTimeController` calls
 once per sample outside the simulator, so a deployed controller computes exactly what the
 simulation did.  Per sample ``k`` (``t = k dt``), given the reference ``r`` and the
-measured output ``y``:
+measured output ``y``.  The controller runs at its own sample time ``Ts``
+(``controller.sample_time``, a multiple of the simulation step): ``k`` counts controller
+samples, every discretisation below uses ``Ts``, and the loop holds the outputs between
+samples.  Per sample:
 
 2. predictor outputs ``ŷ = c·ξ(t − τd)`` and ``δ̂ = g·ξ`` (PESO only);
 3. tracking differentiator derivative (or ``v1 = r``, ``v2 = 0`` without TD);
@@ -12,7 +15,9 @@ measured output ``y``:
 5. time-delay estimation ``ζ̂`` and the command ``u``; the actuator limits (magnitude, then
    rate) give ``u_sat`` (or the caller gives the applied value); with anti-windup on,
    every observer input loses the excess ``u − u_sat``;
-6. ESO Euler step (tracking ``y`` or ``ŷ``, fed ``b0 u_A(t − τd)``);
+6. ESO Euler step (tracking ``y`` or ``ŷ``, fed ``b0 u_A(t − τd)``); or, for the ZOH ESO
+   in current-estimator form, the correction with this sample's measurement before step 4
+   (so the control law uses it) and the prediction here;
 7. TD Euler step;  8. ESPO step.
 
 State is split the way the compiled loop wants it: the scalars (ESO ``z1..z3``, TD
@@ -29,7 +34,8 @@ import numpy as np
 
 from .._jit import jit
 from ..blocks.delay import new_ring, ring_read, ring_write
-from ..blocks.eso import INPUT_UA, eso1_step, eso_step
+from ..blocks.eso import (INPUT_UA, ZOH, eso1_step, eso_step, zoh1_predict, zoh_correct,
+                          zoh_predict)
 from ..blocks.espo import INPUT_UP
 from ..blocks.limiter import limit
 from ..blocks.linalg import affine_step, dot
@@ -38,9 +44,9 @@ from ..blocks.td import HAN, td_accel
 from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, ydd_backward
 from ..blocks.pid import integrator_step, lag_step, pid_command
 from ..blocks.smith import predicted_output
-from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_ORDER,
-                     I_PAW, I_PID, I_SN)
-from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT, F_ETA,
+from .layout import (F_EL1, F_EL2, F_EL3, F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF,
+                     F_SLR, F_STF, F_TS, I_EINIT, I_ESOD, I_ORDER, I_PAW, I_PID, I_SN)
+from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_ETA,
                      F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN, I_AW,
                      I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO, I_SAT,
                      I_TD, I_TDE, I_YDD)
@@ -51,18 +57,22 @@ STATE_NAMES = ("z1", "z2", "z3", "v1", "v2", "u_sat_prev")
 
 @jit
 def controller_settings(fp: np.ndarray, ip: np.ndarray):
-    """The controller's settings as two tuples ``(floats, flags)``, read once per run."""
-    dt = fp[F_DT]
+    """The controller's settings as two tuples ``(floats, flags)``, read once per run.
+
+    The step of every discretisation is the controller's sample time ``fp[F_TS]``.
+    """
+    dt = fp[F_TS]
     delta = fp[F_DELTA]
     a2 = fp[F_A2]
     a3 = fp[F_A3]
     rate_dt = fp[F_RATE] * dt
     f = (dt, fp[F_R0], fp[F_H0], fp[F_C], fp[F_R], fp[F_H1], fp[F_KP], fp[F_KD], fp[F_B01],
          fp[F_B02], fp[F_B03], a2, a3, delta, fp[F_B0], fp[F_G0], fp[F_B0DC], fp[F_ETA],
-         fp[F_UMIN], fp[F_UMAX], rate_dt, delta ** (1.0 - a2), delta ** (1.0 - a3))
+         fp[F_UMIN], fp[F_UMAX], rate_dt, delta ** (1.0 - a2), delta ** (1.0 - a3),
+         fp[F_EL1], fp[F_EL2], fp[F_EL3])
     i = (ip[I_ND], ip[I_NL], ip[I_TD], ip[I_NLSEF], ip[I_LAW], ip[I_ESO_IN], ip[I_PESO] != 0,
          ip[I_ESPO_IN], ip[I_NP], ip[I_TDE], ip[I_YDD], ip[I_SAT] != 0, ip[I_AW] != 0,
-         rate_dt < math.inf, ip[I_ORDER] == 1)
+         rate_dt < math.inf, ip[I_ORDER] == 1, ip[I_ESOD] == ZOH, ip[I_EINIT] != 0)
     return f, i
 
 
@@ -95,7 +105,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         Ring buffers from :func:`controller_rings`; updated in place.  (Separate
         arguments, not a tuple: a tuple of arrays costs reference counting every step.)
     k : int
-        Sample index (``t = k dt``); the rings read zeros before ``k = 0``.
+        Controller sample index (``t = k Ts``); the rings read zeros before ``k = 0``.
     ref, y : float
         Reference and measured output at this sample.
     z1, z2, z3, v1, v2, v_lim : float
@@ -112,9 +122,11 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         (``z*_k`` are the ESO estimates used at this sample).
     """
     (dt, r0, h0, c, r, h1, kp, kd, b01, b02, b03, a2, a3, delta, b0, g0, b0dc, eta, umin,
-     umax, rate_dt, dpow2, dpow3) = f
+     umax, rate_dt, dpow2, dpow3, l1, l2, l3) = f
     (nd, nL, td_kind, nlsef_kind, law, eso_in_kind, peso, espo_in_kind, npd, tde_kind,
-     ydd_kind, sat, aw, rate_on, first) = i
+     ydd_kind, sat, aw, rate_on, first, zoh, init_out) = i
+    if init_out and k == 0:  # eso.init = "output": z1 starts at the first measurement
+        z1 = y
     ring_write(y_ring, k, y)
     # 2. predictor outputs
     if peso:
@@ -131,7 +143,9 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         v1 = ref
         v2 = 0.0
         fv = 0.0
-    # 4. NLSEF and control law
+    # 4. NLSEF and control law (the ZOH ESO first corrects with this sample's output)
+    if zoh:
+        z1, z2, z3 = zoh_correct(z1, z2, z3, y_hat, l1, l2, l3)
     z1k = z1
     z2k = z2
     z3k = z3
@@ -175,7 +189,12 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     ring_write(u_ring, k, u_obs)
     # 6. ESO
     eso_in = u_a_d if eso_in_kind == INPUT_UA else ring_read(u_ring, k, nd)
-    if first:
+    if zoh:
+        if first:
+            z1, z2 = zoh1_predict(z1, z2, eso_in, dt, b0)
+        else:
+            z1, z2, z3 = zoh_predict(z1, z2, z3, eso_in, dt, b0)
+    elif first:
         z1, z2 = eso1_step(z1, z2, y_hat, eso_in, dt, b01, b02, b0)
     else:
         z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
@@ -201,8 +220,9 @@ FSP = 3
 
 @jit
 def pid_settings(fp: np.ndarray, ip: np.ndarray):
-    """Settings of :func:`pid_step` as two tuples ``(floats, flags)``, read once per run."""
-    dt = fp[F_DT]
+    """Settings of :func:`pid_step` as two tuples ``(floats, flags)``, read once per run
+    (the step is the controller's sample time ``fp[F_TS]``)."""
+    dt = fp[F_TS]
     tf = fp[F_PTF]
     ftf = fp[F_STF]
     rate_dt = fp[F_RATE] * dt

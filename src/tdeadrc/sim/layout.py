@@ -45,7 +45,14 @@ F_PC = 32       # PID setpoint weight c (derivative term)
 F_PAW = 33      # PID back-calculation gain dt/tt (0: none)
 F_STF = 34      # Smith robustness filter time constant [s] (0: SP, no filter)
 F_SLR = 35      # Smith robustness filter lead ratio lead/tf
-NF = 36
+F_TS = 36       # controller sample time Ts [s] (a whole number I_NS of steps dt)
+F_EL1 = 37      # ZOH ESO current-estimator gains l1, l2, l3 (eso.discretization = "zoh")
+F_EL2 = 38
+F_EL3 = 39
+F_Z01 = 40      # ESO initial state z1(0), z2(0), z3(0) (eso.z0)
+F_Z02 = 41
+F_Z03 = 42
+NF = 43
 
 # ---- integer parameter layout -----------------------------------------------------------
 I_N = 0         # number of steps
@@ -70,7 +77,10 @@ I_PID = 18      # pid.ADRC (0) / PID / SMITH / FSP: which controller family runs
 I_PAW = 19      # pid.BACK_CALCULATION / CLAMPING / NO_ANTI_WINDUP
 I_SN = 20       # Smith internal model delay [samples]
 I_ORDER = 21    # ADRC order: 1 (first-order LADRC, 2-state ESO) or 2 (0 reads as 2)
-NI = 22
+I_NS = 22       # controller sample time Ts in simulation steps (>= 1)
+I_ESOD = 23     # eso.EULER / eso.ZOH: the ESO's discretisation
+I_EINIT = 24    # 1: z1 starts from the first measurement (eso.init = "output")
+NI = 25
 
 H_OFF = 0
 H_SERIES = 1

@@ -8,7 +8,9 @@ callers); :mod:`tdeadrc.sim.build` builds them from a validated configuration.
 One step ``k`` (``t = k dt``), in this order (SPEC §11):
 
 1. plant output through its output delay (+ output disturbance); divergence check;
-2.–8. the controller sample, :func:`tdeadrc.sim.controller.controller_step`: predictor
+2.–8. the controller sample (only on the steps ``k`` that are multiples of the controller's
+   sample time ``Ts = ip[I_NS] dt``; in between its outputs are held, a zero-order hold),
+   :func:`tdeadrc.sim.controller.controller_step`: predictor
    outputs, tracking differentiator, NLSEF and control law, TDE, actuator limits (with
    anti-windup), ESO, TD and ESPO updates; for the PID family (``ip[I_PID] != 0``)
    :func:`tdeadrc.sim.controller.pid_step` instead (Smith model, PID, limits);
@@ -34,9 +36,10 @@ from .codegen import splice
 from .controller import (ADRC, controller_rings, controller_settings, controller_step,
                          pid_settings, pid_step)
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
-from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DT, F_DU, F_GAMMA, H_ADDITIVE, H_OFF,
-                     H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH, I_HYST, I_N, I_PID, R_DHAT, R_E,
-                     R_R, R_U, R_UA, R_UP, R_USAT, R_W, R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
+from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DT, F_DU, F_GAMMA, F_Z01, F_Z02,
+                     F_Z03, H_ADDITIVE, H_OFF, H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH,
+                     I_HYST, I_N, I_NS, I_PID, R_DHAT, R_E, R_R, R_U, R_UA, R_UP, R_USAT, R_W,
+                     R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
 
 
 def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
@@ -117,9 +120,9 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     u_plant = new_ring(max_in)
     y_ring, ua_ring, u_ring, ydd_ring, yh_ring = controller_rings(ip)
 
-    z1 = 0.0
-    z2 = 0.0
-    z3 = 0.0
+    z1 = fp[F_Z01] if adrc else 0.0
+    z2 = fp[F_Z02] if adrc else 0.0
+    z3 = fp[F_Z03] if adrc else 0.0
     v1 = 0.0
     v2 = 0.0
     v_lim = 0.0      # limiter output of the previous step (the rate limit's memory)
@@ -131,6 +134,19 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     e_u2 = 0.0       # sum va^2 (times dt at the end)
     e_sat = 0        # steps with u != va (the limits acted)
     va_last = 0.0
+    # controller sample and hold: it runs when `hold` reaches 0, as sample `kc`
+    ns = max(ip[I_NS], 1)
+    hold = 0
+    kc = 0
+    u = 0.0
+    va = 0.0
+    u_a = 0.0
+    y_hat = 0.0
+    d_hat = 0.0
+    zeta = 0.0
+    z1k = 0.0
+    z2k = 0.0
+    z3k = 0.0
     seg = 0
     for k in range(N):
         while seg + 1 < S and k >= seg_start[seg + 1]:
@@ -143,16 +159,21 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         if not (abs(y) <= bound):
             return k
         y_out[k] = y
-        # 2.-8. the controller (ADRC family, or PID / Smith predictor)
-        if adrc:
-            (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
-             z3k) = controller_step(f, iflags, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
-                                    ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
-        else:
-            (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
-             z3k) = pid_step(f_pid, i_pid, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
-                             ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1,
-                             v2, v_lim, False, 0.0)
+        # 2.-8. the controller (ADRC family, or PID / Smith predictor), every Ts
+        if hold == 0:
+            hold = ns
+            if adrc:
+                (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+                 z3k) = controller_step(f, iflags, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin,
+                                        y_ring, ua_ring, u_ring, ydd_ring, yh_ring, kc, ref[k],
+                                        y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
+            else:
+                (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+                 z3k) = pid_step(f_pid, i_pid, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
+                                 ua_ring, u_ring, ydd_ring, yh_ring, kc, ref[k], y, z1, z2,
+                                 z3, v1, v2, v_lim, False, 0.0)
+            kc += 1
+        hold -= 1
         a_va = abs(va)
         if a_va > e_peak:
             e_peak = a_va

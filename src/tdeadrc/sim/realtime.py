@@ -24,7 +24,7 @@ from .build import compile_run
 from .controller import (ADRC, STATE_NAMES, controller_rings, controller_settings,
                          controller_step,
                          pid_settings, pid_step)
-from .layout import I_PID
+from .layout import F_TS, F_Z01, F_Z02, F_Z03, I_PID
 
 # what one call reports besides the actuator value (layout of the `out` vector)
 OUT_NAMES = ("u", "u_sat", "u_A", "y_hat", "delta_hat", "zeta_hat")
@@ -137,16 +137,17 @@ class RealTimeController:
     Parameters
     ----------
     scenario : Scenario
-        Supplies the controller's settings, the sample time ``simulation.dt`` [s] and,
+        Supplies the controller's settings, the sample time ``Ts`` [s] and,
         for PESO structures, the nominal plant of the predictor.
     controller : str or Controller
         A controller of ``scenario`` (by name) or a controller object.
 
     Notes
     -----
-    The sample time is the scenario's ``simulation.dt``: call :meth:`step` every ``dt``
-    seconds.  The state is zero at construction (as at the start of a simulation);
-    :meth:`reset` returns to it.
+    The sample time is the controller's ``sample_time`` ``Ts`` (default the scenario's
+    ``simulation.dt``), :attr:`dt`: call :meth:`step` every ``Ts`` seconds.  The state at
+    construction is the one a simulation starts from (zero, but the ESO's ``eso.z0`` and
+    ``eso.init``); :meth:`reset` returns to it.
     """
 
     def __init__(self, scenario: Scenario, controller: str | Controller) -> None:
@@ -165,7 +166,7 @@ class RealTimeController:
         run = compile_run(self.scenario, ctrl)
         self.fp = run.fp.copy()
         self.ip = run.ip.copy()
-        self.dt = float(run.dt)
+        self.dt = float(run.fp[F_TS])     # the controller's own sample time Ts
         self.pred = _pack_predictor(run.predictor)
         sizes = _ring_sizes(self.ip)
         self.offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
@@ -178,10 +179,13 @@ class RealTimeController:
         controller works on the deviations ``r − y0`` and ``y − y0`` (as the exported C
         controller's ``reset`` does), so a plant resting at ``y0`` with ``r = y0`` gets
         exactly zero, and neither the ESO nor the TDE sees a jump at the first sample.
-        ``reset(0.0)`` is the state a simulation starts from.
+        ``reset(0.0)`` is the state a simulation starts from (the ESO at ``eso.z0``, zeros
+        by default; with ``eso.init = "output"`` ``z1`` takes the first measurement).
         """
         m = self.pred.shape[1]
         self.state = np.zeros(_NS + 2 * m)
+        if self.ip[I_PID] == ADRC:
+            self.state[:3] = self.fp[[F_Z01, F_Z02, F_Z03]]
         self.rings = np.zeros(int(self.offs[-1]))
         self.k = 0
         self.origin = float(y0)
