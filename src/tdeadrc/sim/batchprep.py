@@ -43,9 +43,12 @@ from .build import (
     CompileError,
     compile_run,
     divergence_bound,
+    TS_NAME,
     eso_delta,
     output_scale,
+    pack_eso,
     pack_pid,
+    sample_time,
     unset,
 )
 from .metrics import NM
@@ -84,9 +87,10 @@ def _pack_eso(m: ESO, fp, ip, ctx) -> None:
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
     fp[loop.F_DELTA] = eso_delta(m)
     fp[loop.F_B0] = m.b0
-    nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
+    nd = delay_samples(m.design_delay, ctx.ts, "eso.design_delay", ctx.rounding, TS_NAME)
     ip[loop.I_ND] = nd
     ip[loop.I_NP] = nd
+    pack_eso(m, ctx.ts, fp, ip)
 
 
 def _pack_law(m: Law, fp, ip, ctx) -> None:
@@ -97,7 +101,7 @@ def _pack_law(m: Law, fp, ip, ctx) -> None:
 def _pack_tde(m: TDE, fp, ip, ctx) -> None:
     if ctx.uses_tde:
         fp[loop.F_ETA] = m.eta
-        nL = delay_samples(m.L, ctx.dt, "tde.L", ctx.rounding)
+        nL = delay_samples(m.L, ctx.ts, "tde.L", ctx.rounding, TS_NAME)
         if m.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
                                "recursive and needs L >= one step")
@@ -112,7 +116,7 @@ def _pack_sat(m: Saturation, fp, ip, ctx) -> None:
 
 
 def _pack_pid(m: PID, fp, ip, ctx) -> None:
-    pack_pid(m, ctx.dt, fp, ip)
+    pack_pid(m, ctx.ts, fp, ip)
 
 
 def _pack_hyst(m: Hysteresis, fp, ip, ctx) -> None:
@@ -190,6 +194,7 @@ class _Ctx:
     uses_tde: bool
     scale: float        # output scale of the divergence bound (build.output_scale)
     order: int = 2
+    ts: float = 0.0     # the controller's sample time Ts [s] (its delays' and gains' step)
 
 
 def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
@@ -354,7 +359,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         s_i, c_i, run, arr_idx = base
         # a slow field may be the step or the rounding rule: take them from this variant
         ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
-                   output_scale(s_i.reference.amplitude, run.d_out), c_i.eso.order)
+                   output_scale(s_i.reference.amplitude, run.d_out), c_i.eso.order,
+                   sample_time(s_i, c_i)[0])
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:

@@ -58,7 +58,7 @@ from .build import CompileError, compile_run
 from . import controller as ctrl_mod
 from ..blocks import pid as pid_mod
 from .controller import controller_rings
-from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT,
+from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_TS,
                      F_ETA, F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN,
                      I_AW, I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO,
                      I_SAT, I_TD, I_TDE, I_YDD)
@@ -330,6 +330,8 @@ ADRC_STRUCTURES = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC",
 #: every controller option the ADRC template implements
 _ADRC_OPTIONS: dict[str, Any] = {
     "name": ANY,
+    # the C controller runs at the controller's own sample time, one sample per call
+    "sample_time": ANY,
     "structure": set(ADRC_STRUCTURES),
     "td": {"kind": {"han", "none"}, "r0": ANY, "h0": ANY},
     "nlsef": {"kind": {"fhan", "linear"}, "c": ANY, "h1": ANY, "r": ANY, "kp": ANY,
@@ -391,7 +393,7 @@ def _adrc_context(scn: Scenario, ctrl: Controller, single: bool
         "need_uobs": u_ring or (peso and not espo_up),
     }
 
-    dt = float(fp[F_DT])
+    dt = float(fp[F_TS])      # the controller's sample time Ts
     nd, nL, npd = int(ip[I_ND]), int(ip[I_NL]), int(ip[I_NP])
     y_r, ua_r, u_r, ydd_r, yh_r = (int(b.shape[0]) for b in controller_rings(ip))
     P = run.predictor
@@ -448,10 +450,10 @@ def _adrc_context(scn: Scenario, ctrl: Controller, single: bool
                ("espo_g", P.g, f"[{M}]", "predictor disturbance row: d_hat = g.xi [u/xi]")]
         for cname, a, dims, what in arr:
             params.append((cname + dims, _array_literal(np.asarray(a, float), lit, cname),
-                           what, "espo, discretised at dt"))
+                           what, "espo, discretised at the sample time"))
 
     values = {
-        "dt": lit(dt, "simulation.dt"), "nd": str(nd), "nL": str(nL), "np": str(npd),
+        "dt": lit(dt, "sample_time"), "nd": str(nd), "nL": str(nL), "np": str(npd),
         "m": str(m), "nd_s": repr(nd * dt), "nL_s": repr(nL * dt), "np_s": repr(npd * dt),
         "ua_len": str(ua_r), "u_len": str(u_r), "y_len": str(y_r), "ydd_len": str(ydd_r),
         "yh_len": str(yh_r), "aw": str(int(aw)), "sat": str(int(sat)),
@@ -549,6 +551,7 @@ PID_STRUCTURES = ("PID", "SP-PID", "FSP-PID")
 #: the same controller; the Smith model reaches the C code as its discrete matrices.
 _PID_OPTIONS: dict[str, Any] = {
     "name": ANY,
+    "sample_time": ANY,
     "structure": set(PID_STRUCTURES),
     "td": ANY, "nlsef": ANY, "eso": ANY, "law": ANY, "espo": ANY, "tde": ANY,
     "pid": {"kp": ANY, "ki": ANY, "kd": ANY, "tf": ANY, "b": ANY, "c": ANY,
@@ -587,7 +590,7 @@ def _pid_context(scn: Scenario, ctrl: Controller, single: bool
     flags = {"smith": smith, "fsp": fsp, "sat": sat,
              "aw_back": aw == pid_mod.BACK_CALCULATION, "aw_clamp": aw == pid_mod.CLAMPING,
              "aw_none": aw == pid_mod.NO_ANTI_WINDUP}
-    dt = float(fp[F_DT])
+    dt = float(fp[F_TS])      # the controller's sample time Ts
     nsm = int(ip[I_SN])
     m = int(P.Phi.shape[0])
     ym_len = int(controller_rings(ip)[4].shape[0])
@@ -648,7 +651,7 @@ def _pid_context(scn: Scenario, ctrl: Controller, single: bool
                                         "integrator's anti-windup and the model see the "
                                         "limited value" if sat else
                                         "none (the command is the actuator value)"))
-    values = {"dt": lit(dt, "simulation.dt"), "nsm": str(nsm), "nsm_s": repr(nsm * dt),
+    values = {"dt": lit(dt, "sample_time"), "nsm": str(nsm), "nsm_s": repr(nsm * dt),
               "m": str(m), "ym_len": str(ym_len), "config_summary": _wrap_summary(lines)}
     values["params_fields"], values["params_defaults"] = _params_text(params)
     return flags, values
