@@ -4,7 +4,13 @@
 TD, predictor observer, TDE) and of the plant, in continuous or exact discrete time, and
 evaluates the controller's internal linear system and the plant at given frequencies.
 :class:`tdeadrc.analysis.freqresp.LinearLoop` closes the loop from these and analyses it;
-see its module for the linear model and the two time bases.
+see its module for the linear model and the two time bases.  The discrete model runs at
+the controller's sample time ``Ts`` (the plant sampled under its hold, a delay that is not a
+whole number of ``Ts`` by the modified z-transform) with the ESO as configured (explicit
+Euler, or the exact ZOH current estimator).
+
+The module is long because the rows of every block, for the ADRC and the PID families and
+in both time bases, are transcribed here side by side, next to the sampled plant.
 """
 
 from __future__ import annotations
@@ -19,8 +25,8 @@ from ..blocks.eso import zoh_gains, zoh_matrices
 from ..blocks.espo import continuous as espo_continuous
 from ..blocks.linalg import zoh
 from ..scenario.config import Controller, Scenario
-from ..sim.build import (TS_NAME, _smith_filter, base_plant, plant_schedule, predictor,
-                         sample_time, smith_model)
+from ..sim.build import (_smith_filter, base_plant, plant_schedule, predictor,
+                         sample_time, smith_model, step_name)
 
 MODES = ("continuous", "discrete")
 #: ``mode = "auto"`` picks one of :data:`MODES` (:func:`default_mode`)
@@ -157,7 +163,7 @@ class LinearModel:
 
     # ---- construction -------------------------------------------------------------------
     def _samples(self, tau: float, name: str) -> int:
-        return delay_samples(tau, self.dt, name, self._rounding, TS_NAME)
+        return delay_samples(tau, self.dt, name, self._rounding, step_name(self._ns))
 
     def _build_blocks(self) -> _Blocks:
         ctrl, scn = self.controller, self.scenario

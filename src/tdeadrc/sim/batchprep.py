@@ -43,12 +43,12 @@ from .build import (
     CompileError,
     compile_run,
     divergence_bound,
-    TS_NAME,
     eso_delta,
     output_scale,
     pack_eso,
     pack_pid,
     sample_time,
+    step_name,
     unset,
 )
 from .metrics import NM
@@ -87,7 +87,8 @@ def _pack_eso(m: ESO, fp, ip, ctx) -> None:
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
     fp[loop.F_DELTA] = eso_delta(m)
     fp[loop.F_B0] = m.b0
-    nd = delay_samples(m.design_delay, ctx.ts, "eso.design_delay", ctx.rounding, TS_NAME)
+    nd = delay_samples(m.design_delay, ctx.ts, "eso.design_delay", ctx.rounding,
+                       step_name(ctx.ns))
     ip[loop.I_ND] = nd
     ip[loop.I_NP] = nd
     pack_eso(m, ctx.ts, fp, ip)
@@ -101,7 +102,7 @@ def _pack_law(m: Law, fp, ip, ctx) -> None:
 def _pack_tde(m: TDE, fp, ip, ctx) -> None:
     if ctx.uses_tde:
         fp[loop.F_ETA] = m.eta
-        nL = delay_samples(m.L, ctx.ts, "tde.L", ctx.rounding, TS_NAME)
+        nL = delay_samples(m.L, ctx.ts, "tde.L", ctx.rounding, step_name(ctx.ns))
         if m.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
                                "recursive and needs L >= one step")
@@ -195,6 +196,7 @@ class _Ctx:
     scale: float        # output scale of the divergence bound (build.output_scale)
     order: int = 2
     ts: float = 0.0     # the controller's sample time Ts [s] (its delays' and gains' step)
+    ns: int = 1         # Ts in simulation steps
 
 
 def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
@@ -360,7 +362,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         # a slow field may be the step or the rounding rule: take them from this variant
         ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
                    output_scale(s_i.reference.amplitude, run.d_out), c_i.eso.order,
-                   sample_time(s_i, c_i)[0])
+                   *sample_time(s_i, c_i))
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:

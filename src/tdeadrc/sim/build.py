@@ -83,8 +83,13 @@ def eso_delta(eso) -> float:
     return 1.0 if eso.delta is None else eso.delta
 
 
-#: how messages name the controller's step
+#: how messages name the controller's step when it is not the simulation step
 TS_NAME = "sample_time Ts"
+
+
+def step_name(ns: int) -> str:
+    """``"dt"`` for a controller sampling every step, else :data:`TS_NAME` (messages)."""
+    return "dt" if ns == 1 else TS_NAME
 
 
 def sample_time(scn: Scenario, ctrl: Controller) -> tuple[float, int]:
@@ -270,7 +275,8 @@ def smith_matrices(scn: Scenario, ctrl: Controller, sched: PlantSchedule
     sm = smith_model(scn, ctrl)
     seg0 = sched.segments[0]
     ts, ns = sample_time(scn, ctrl)
-    n = delay_samples(sm.delay, ts, "smith.delay", scn.simulation.delay_rounding, TS_NAME)
+    n = delay_samples(sm.delay, ts, "smith.delay", scn.simulation.delay_rounding,
+                      step_name(ns))
     return model_matrices(sm.A, sm.B, sm.C, ts,
                           (seg0.Ad, seg0.Bd) if sm.nominal and ns == 1 else None), n
 
@@ -387,7 +393,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     fp[loop.F_DU] = eq.control_gain
 
     nd = 0 if ctrl.is_pid else delay_samples(ctrl.eso.design_delay, ts, "eso.design_delay",
-                                             rnd, TS_NAME)
+                                             rnd, step_name(ns))
     ip[loop.I_N] = N
     ip[loop.I_ND] = nd
     ip[loop.I_TD] = td_mod.HAN if ctrl.td.kind == "han" else td_mod.NONE
@@ -399,7 +405,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
                           ctrl.espo.input == "applied" else espo_mod.INPUT_UP)
     ip[loop.I_NP] = nd
     if ctrl.uses_tde:
-        nL = delay_samples(ctrl.tde.L, ts, "tde.L", rnd, TS_NAME)
+        nL = delay_samples(ctrl.tde.L, ts, "tde.L", rnd, step_name(ns))
         if ctrl.tde.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {ctrl.tde.L!r}: classical time-delay control is "
                                "recursive and needs L >= one step")
