@@ -65,7 +65,7 @@ SHORT = 0.2       # run length [s] the shipped scenarios are cut to (at least; s
 
 # ``  key = value: rule``, or ``  key: rule`` for a rule about a whole table (its text names
 # the keys) and for unknown or missing keys
-_PROBLEM = re.compile(r"^  \S.* = .*: .+$|^  [^\s:]+: .+$")
+_PROBLEM = re.compile(r'^  \S.* = .*: .+$|^  ("[^"]*"|[^\s:]+)\S*: .+$')
 
 
 def check_outcome(rc: int, err: str) -> None:

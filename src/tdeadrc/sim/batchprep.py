@@ -45,7 +45,10 @@ from .build import (
     divergence_bound,
     eso_delta,
     output_scale,
+    pack_eso,
     pack_pid,
+    sample_time,
+    step_name,
     unset,
 )
 from .limits import MemoryLimitError, check_delay, check_settings
@@ -86,9 +89,11 @@ def _pack_eso(m: ESO, fp, ip, ctx) -> None:
     fp[loop.F_DELTA] = eso_delta(m)
     fp[loop.F_B0] = m.b0
     check_delay("eso.design_delay", m.design_delay, ctx.t_final)
-    nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
+    nd = delay_samples(m.design_delay, ctx.ts, "eso.design_delay", ctx.rounding,
+                       step_name(ctx.ns))
     ip[loop.I_ND] = nd
     ip[loop.I_NP] = nd
+    pack_eso(m, ctx.ts, fp, ip)
 
 
 def _pack_law(m: Law, fp, ip, ctx) -> None:
@@ -100,7 +105,7 @@ def _pack_tde(m: TDE, fp, ip, ctx) -> None:
     if ctx.uses_tde:
         fp[loop.F_ETA] = m.eta
         check_delay("tde.L", m.L, ctx.t_final)
-        nL = delay_samples(m.L, ctx.dt, "tde.L", ctx.rounding)
+        nL = delay_samples(m.L, ctx.ts, "tde.L", ctx.rounding, step_name(ctx.ns))
         if m.kind == "classical" and nL < 1:
             raise CompileError(f"tde.L = {m.L!r}: classical time-delay control is "
                                "recursive and needs L >= one step")
@@ -115,7 +120,7 @@ def _pack_sat(m: Saturation, fp, ip, ctx) -> None:
 
 
 def _pack_pid(m: PID, fp, ip, ctx) -> None:
-    pack_pid(m, ctx.dt, fp, ip)
+    pack_pid(m, ctx.ts, fp, ip)
 
 
 def _pack_hyst(m: Hysteresis, fp, ip, ctx) -> None:
@@ -194,6 +199,8 @@ class _Ctx:
     scale: float        # output scale of the divergence bound (build.output_scale)
     t_final: float
     order: int = 2
+    ts: float = 0.0     # the controller's sample time Ts [s] (its delays' and gains' step)
+    ns: int = 1         # Ts in simulation steps
 
 
 def _block_model(scn: Scenario, ctrl: Controller, key: tuple[str, ...]):
@@ -361,7 +368,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         # a slow field may be the step or the rounding rule: take them from this variant
         ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
                    output_scale(s_i.reference.amplitude, run.d_out), s_i.simulation.t_final,
-                   c_i.eso.order)
+                   c_i.eso.order, *sample_time(s_i, c_i))
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:

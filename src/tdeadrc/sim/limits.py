@@ -234,6 +234,9 @@ FP_FIELDS = {
     layout.F_PKP: "pid.kp", layout.F_PKI: "pid.ki", layout.F_PKD: "pid.kd", layout.F_PTF: "pid.tf",
     layout.F_PB: "pid.b", layout.F_PC: "pid.c", layout.F_PAW: "pid.tt (dt/tt)",
     layout.F_STF: "smith.filter_time", layout.F_SLR: "smith.filter_lead (ratio to filter_time)",
+    layout.F_TS: "sample_time", layout.F_EL1: "eso (ZOH observer gain l1)",
+    layout.F_EL2: "eso (ZOH observer gain l2)", layout.F_EL3: "eso (ZOH observer gain l3)",
+    layout.F_Z01: "eso.z0[0]", layout.F_Z02: "eso.z0[1]", layout.F_Z03: "eso.z0[2]",
 }
 
 
