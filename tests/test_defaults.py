@@ -239,6 +239,17 @@ def test_euler_eso_stability_limit_of_the_bandwidth_design(wo_dt, warns):
     assert (DiscretizationWarning in _categories(scn)) == warns
 
 
+@pytest.mark.parametrize("wo_dt, warns", [(1.0, False), (1.9, False), (2.1, True)])
+def test_euler_eso_stability_limit_of_the_first_order_design(wo_dt, warns):
+    # first-order LADRC: a 2-state ESO, poles at −ωo, Euler eigenvalue 1 − ωo dt (double);
+    # it used to be checked as a 3-state ESO with l3 = 0, whose eigenvalue 1 always warned
+    dt = 0.1
+    scn = _quiet([{"structure": "LADRC", "nlsef": {"omega_c": 0.3},
+                 "eso": {"order": 1, "b0": 0.1, "omega_o": wo_dt / dt}}],
+               plant={"num": [1.0], "den": [10.0, 1.0]}, simulation={"dt": dt})
+    assert (DiscretizationWarning in _categories(scn)) == warns
+
+
 def test_euler_eso_check_matches_the_eigenvalues_of_the_update_matrix():
     rng = np.random.default_rng(5)
     dt = 0.01

@@ -42,10 +42,13 @@ class DiscretizationWarning(TdeadrcWarning):
 LAW_TOLERANCE = 0.01
 
 
-def eso_euler_matrix(l1: float, l2: float, l3: float, dt: float) -> np.ndarray:
-    """``I + dt·A_o``: one explicit-Euler step of the linear(-zone) ESO's error dynamics."""
-    A_o = np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
-    return np.eye(3) + dt * A_o
+def eso_euler_matrix(gains, dt: float) -> np.ndarray:
+    """``I + dt·A_o``: one explicit-Euler step of the linear(-zone) ESO's error dynamics,
+    ``A_o`` the companion matrix with first column ``−(l1, …, ln)`` (``n`` = order + 1)."""
+    n = len(gains)
+    A_o = np.diag(np.ones(n - 1), 1)
+    A_o[:, 0] = -np.asarray(gains, dtype=float)
+    return np.eye(n) + dt * A_o
 
 
 def td_euler_matrix(h0: float, dt: float) -> np.ndarray:
@@ -80,16 +83,18 @@ def scenario_warnings(scn) -> list[tuple[type[TdeadrcWarning], str]]:
                             f", but 1/b0 = {1.0 / eso.b0:.6g} (g0·b0dc·b0 = {prod:.6g}, more "
                             f"than {LAW_TOLERANCE:.0%} from 1): the estimated disturbance is "
                             "not cancelled; set g0 = 1/(b0·b0dc) or use law.kind = 'textbook'"))
-        l1, l2, l3 = eso.linear_zone_gains()
+        # a first-order ESO has two states (its l3 slot is an unused 0)
+        gains = eso.linear_zone_gains()[:eso.order + 1]
+        l1 = gains[0]
         # the ZOH ESO's poles are e^(-ωo·Ts), inside the unit circle for every Ts
         rho = (0.0 if eso.discretization == "zoh" else
-               spectral_radius(eso_euler_matrix(l1, l2, l3, dt)))
+               spectral_radius(eso_euler_matrix(gains, dt)))
         if not rho < 1.0:
             bw = (f"omega_o·{step} = {eso.omega_o * dt:.3g} (stable below 2)"
                   if eso.omega_o is not None else f"beta01·dt = {l1 * dt:.3g}")
             out.append((DiscretizationWarning,
                         f"{where}: the ESO integrated by explicit Euler at {step} = {dt:g} s is "
-                        f"unstable (linear-zone gains {l1:.4g}, {l2:.4g}, {l3:.4g}: spectral "
+                        f"unstable (linear-zone gains {', '.join(f'{g:.4g}' for g in gains)}: spectral "
                         f"radius {rho:.4g} >= 1; {bw}); lower the observer gains or the step"))
         if c.td.kind == "han":
             rho = spectral_radius(td_euler_matrix(c.td.h0, dt))
