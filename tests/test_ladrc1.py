@@ -87,7 +87,9 @@ def test_first_order_ladrc_linear_model_and_checks():
     assert not LinearLoop(fast, "c").margins().closed_loop_stable
     r = tdeadrc.simulate(fast, "c")
     assert r.status == "diverged" or r.metrics["overshoot"] > 100.0   # growing oscillation
-    with pytest.raises(ConfigError, match="order"):
-        _scn({"name": "c", "structure": "TDE-LADRC", "eso": {"order": 1}})
+    # fhan is a second-order law: asking for it at order 1 is refused by name
+    with pytest.raises(ConfigError, match=r"eso\.order = 1: nlsef\.kind = 'fhan'"):
+        _scn({"name": "c", "structure": "ADRC-DI", "eso": {"order": 1, "b0": 0.1},
+              "nlsef": {"kind": "fhan", "omega_c": 1.0}})
     with pytest.raises(ConfigError, match="b0"):
         _scn({"name": "c", "structure": "LADRC", "eso": {"b0": 0.0}})

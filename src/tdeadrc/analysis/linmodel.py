@@ -36,10 +36,10 @@ class LinearizationError(ValueError):
 class _Blocks:
     """Numbers of the linear controller in one time base."""
 
-    A_o: np.ndarray           # (3, 3) ESO state matrix with linear-zone gains
-    l: np.ndarray             # (3,) ESO output-injection gains
+    A_o: np.ndarray           # (n+1, n+1) ESO state matrix with linear-zone gains
+    l: np.ndarray             # (n+1,) ESO output-injection gains
     b0: float
-    K: np.ndarray             # (3,) u_A = sc (kp v1 + kd v2) − K·z
+    K: np.ndarray             # (n+1,) u_A = sc (kp v1 + kd v2) − K·z
     sc: float
     kp: float
     kd: float
@@ -134,22 +134,20 @@ class LinearModel:
 
     def _build_blocks(self) -> _Blocks:
         ctrl, scn = self.controller, self.scenario
+        # ESO of n + 1 states: −l in the first column, ones on the superdiagonal
+        n = ctrl.eso.order
         l = np.array(ctrl.eso.linear_zone_gains())
-        A_o = np.array([[-l[0], 1.0, 0.0], [-l[1], 0.0, 1.0], [-l[2], 0.0, 0.0]])
+        A_o = np.diag(np.ones(n), 1)
+        A_o[:, 0] = -l
         b0 = ctrl.eso.b0
-        kp, kd = ctrl.nlsef.pd_gains()
+        kp, kd, kdd = ctrl.nlsef.state_gains(n)
         if ctrl.law.kind == "paper":
-            sc, kz3 = 1.0, ctrl.law.g0 * ctrl.law.b0dc
+            sc, kz = 1.0, ctrl.law.g0 * ctrl.law.b0dc
         else:
-            sc, kz3 = 1.0 / b0, 1.0
-        K = sc * np.array([kp, kd, kz3])
-        K[2] = sc * kz3
-        if ctrl.eso.order == 1:  # 2-state ESO; u_A = (kp (r − z1) − z2)/b0
-            l = np.array(ctrl.eso.linear_zone_gains()[:2])
-            A_o = np.array([[-l[0], 1.0], [-l[1], 0.0]])
-            kp, kd = ctrl.nlsef.pd_gains(1)
-            sc = 1.0 / b0
-            K = sc * np.array([kp, 1.0])
+            sc, kz = 1.0 / b0, 1.0
+        # u_A = sc (kp (v1 − z1) + kd (v2 − z2) + kdd (0 − z3)) − (sc kz) z_{n+1}
+        K = sc * np.array([kp, kd, kdd][:n] + [kz])
+        K[n] = sc * kz
         tau_d = ctrl.eso.design_delay
         tau_L = ctrl.tde.L if ctrl.uses_tde else 0.0
         discrete = self.mode == "discrete"
@@ -228,7 +226,7 @@ class LinearModel:
         if scn.plant.switches or scn.plant.delay_schedule:
             self.notes.append("the plant's initial realisation and delays are used; later "
                               "switches and delay changes are not")
-        if not ctrl.is_pid and (ctrl.nlsef.kind == "fhan" or ctrl.td.kind == "han"
+        if not ctrl.is_pid and (ctrl.nlsef.kind in ("fhan", "fal") or ctrl.td.kind == "han"
                                 or ctrl.eso.kind == "nonlinear"):
             self.notes.append("fhan and fal are replaced by their linear zones")
 
@@ -243,6 +241,13 @@ class LinearModel:
         q = (z - 1.0) / self.dt
         zi = 1.0 / z
         return q, z, ((1.0 - zi) / self.dt) ** 2
+
+    def _derivative(self, omega: np.ndarray, n: int) -> np.ndarray:
+        """``d^n/dt^n``: ``s^n``, or the ``n``-th backward difference ``((1 − z⁻¹)/dt)^n``."""
+        w = np.asarray(omega, float)
+        if self.mode == "continuous":
+            return (1j * w) ** n
+        return ((1.0 - np.exp(-1j * w * self.dt)) / self.dt) ** n
 
     @staticmethod
     def _delay(omega: np.ndarray, tau: float) -> np.ndarray:
@@ -425,6 +430,9 @@ class LinearModel:
         nw = ne + 2 + m
         iz, ix, ia, iu = slice(0, ne), slice(ne, ne + m), ne + m, ne + 1 + m
         q, p, s2 = self._vars(w)
+        n = ne - 1
+        if n != 2:      # the TDE's n-th derivative of y
+            s2 = self._derivative(w, n)
         Dd = self._delay(w, b.tau_d)
         Dp = self._delay(w, b.tau_p)
         DL = self._delay(w, b.tau_L)
@@ -461,7 +469,7 @@ class LinearModel:
         if b.tde:
             M[:, iu, ia] -= DL
             if b.ydd_eso:
-                M[:, iu, 2] += b.eta * DL
+                M[:, iu, ne - 1] += b.eta * DL
                 M[:, iu, ia] += b.eta * b.b0 * DL * Dd
             else:
                 by[:, iu] -= b.eta * DL * s2

@@ -11,6 +11,14 @@
 Euler at the loop step.  The nonlinear ESO uses ``a2 = 0.5, a3 = 0.25``; the linear
 (bandwidth-parameterised) ESO is the same observer with ``a2 = a3 = 1`` and
 ``β = (3ωo, 3ωo², ωo³)`` (:func:`linear_eso_gains`).
+
+ADRC of order ``n`` (``y⁽ⁿ⁾ = f + b0 u`` instead of ``ÿ``) has an ESO of ``n + 1`` states:
+``ż_i = z_{i+1} − β_i fal(e, a_i, δ)`` for ``i ≤ n`` (``a_1 = 1``), ``b0 u`` entering the
+equation of ``z_n``, and ``ż_{n+1} = −β_{n+1} fal(e, a_{n+1}, δ)``.  Order 1 is
+:func:`eso1_step` (``z2`` the total disturbance), order 2 :func:`eso_step`, order 3
+:func:`eso3_step` (``z4`` the total disturbance, exponent ``a4`` on its equation).  The
+bandwidth gains are the binomial coefficients of ``(s + ωo)^(n+1)``
+(:func:`linear_eso_gains_n`).
 """
 
 from __future__ import annotations
@@ -38,16 +46,53 @@ def linear_eso1_gains(omega_o: float) -> tuple[float, float]:
     return 2.0 * omega_o, omega_o**2
 
 
+def linear_eso_gains_n(omega_o: float, order: int) -> tuple[float, ...]:
+    """Gains of the ``order + 1``-state linear ESO, all poles at ``-ωo`` [rad/s].
+
+    ``β_i = C(n+1, i) ωo^i`` (the coefficients of ``(s + ωo)^(n+1)``): order 1
+    ``(2ωo, ωo²)``, order 2 ``(3ωo, 3ωo², ωo³)``, order 3 ``(4ωo, 6ωo², 4ωo³, ωo⁴)``.
+    """
+    if order == 1:
+        return linear_eso1_gains(omega_o)
+    if order == 2:
+        return linear_eso_gains(omega_o)
+    return 4.0 * omega_o, 6.0 * omega_o**2, 4.0 * omega_o**3, omega_o**4
+
+
 @jit
 def eso1_step(z1: float, z2: float, y_meas: float, u_in: float, dt: float, beta1: float,
-              beta2: float, b0: float) -> tuple[float, float]:
-    """One explicit-Euler step of the linear 2-state ESO of first-order ADRC.
+              beta2: float, b0: float, a2: float, delta: float,
+              delta_pow2: float) -> tuple[float, float]:
+    """One explicit-Euler step of the 2-state ESO of first-order ADRC.
 
-    ``ż1 = z2 + b0 u − β1 (z1 − y)``, ``ż2 = −β2 (z1 − y)``: ``z1`` tracks the output and
-    ``z2`` the total disturbance of ``ẏ = f + b0 u``.
+    ``ż1 = z2 + b0 u − β1 e``, ``ż2 = −β2 fal(e, a2, δ)`` with ``e = z1 − y``: ``z1``
+    tracks the output and ``z2`` the total disturbance of ``ẏ = f + b0 u``.  With
+    ``a2 = 1`` (and ``delta_pow2 = delta ** (1 - a2) = 1``) fal is the identity and this
+    is the linear ESO.
     """
     e = z1 - y_meas
-    return z1 + dt * (z2 - beta1 * e + b0 * u_in), z2 + dt * (-beta2 * e)
+    return (z1 + dt * (z2 - beta1 * e + b0 * u_in),
+            z2 + dt * (-beta2 * fal_scaled(e, a2, delta, delta_pow2)))
+
+
+@jit
+def eso3_step(z1: float, z2: float, z3: float, z4: float, y_meas: float, u_in: float,
+              dt: float, beta01: float, beta02: float, beta03: float, beta04: float,
+              a2: float, a3: float, a4: float, delta: float, b0: float, delta_pow2: float,
+              delta_pow3: float, delta_pow4: float) -> tuple[float, float, float, float]:
+    """One explicit-Euler step of the 4-state ESO of third-order ADRC.
+
+    ``ż1 = z2 − β1 e``, ``ż2 = z3 − β2 fal(e, a2)``, ``ż3 = z4 − β3 fal(e, a3) + b0 u``,
+    ``ż4 = −β4 fal(e, a4)`` with ``e = z1 − y``: ``z1..z3`` track ``y, ẏ, ÿ`` and ``z4``
+    the total disturbance of ``y⁽³⁾ = f + b0 u``.  Exponents 1 give the linear ESO;
+    ``delta_pow*`` are ``delta ** (1 - a*)``.  Other arguments as :func:`eso_step`.
+    """
+    e = z1 - y_meas
+    d1 = z2 - beta01 * e
+    d2 = z3 - beta02 * fal_scaled(e, a2, delta, delta_pow2)
+    d3 = z4 - beta03 * fal_scaled(e, a3, delta, delta_pow3) + b0 * u_in
+    d4 = -beta04 * fal_scaled(e, a4, delta, delta_pow4)
+    return z1 + dt * d1, z2 + dt * d2, z3 + dt * d3, z4 + dt * d4
 
 
 @jit

@@ -13,6 +13,10 @@ With the paper's ``η = 0.001`` the ``η ÿ`` term is tiny, so the law mostly ad
 ``(y[j] − 2y[j−1] + y[j−2]) / dt²`` at ``j = k − L/dt`` (default), or the ESO's estimate
 ``z3 + b0 u_A(t − τd)``.
 
+For ADRC of order ``n`` the law uses the ``n``-th derivative ``y⁽ⁿ⁾`` in place of ``ÿ``:
+the ``n``-th backward difference (:func:`yn_backward`) or the ESO's
+``z_{n+1} + b0 u_A(t − τd)``.
+
 Classical time-delay control (Hsia 1990; Youcef-Toumi & Ito 1990) is offered too: the
 controller output is ``u(t) = u(t − L) + η (u0(t) − ÿ(t − L))``, recursive in the total
 applied control; the ESO's ``z3`` and the predictor's ``δ̂`` are then not used for
@@ -41,6 +45,24 @@ def ydd_backward(y_ring: np.ndarray, k: int, lag: int, dt: float) -> float:
     y1 = ring_read(y_ring, k, lag + 1)
     y2 = ring_read(y_ring, k, lag + 2)
     return (y0 - 2.0 * y1 + y2) / (dt * dt)
+
+
+@jit
+def yn_backward(y_ring: np.ndarray, k: int, lag: int, dt: float, order: int) -> float:
+    """``order``-th backward difference of ``y`` at step ``k − lag`` (order 1, 2 or 3).
+
+    ``(y0 − y1)/dt``, :func:`ydd_backward`, ``(y0 − 3y1 + 3y2 − y3)/dt³`` with
+    ``y_j = y[k − lag − j]`` (zero before ``t = 0``).
+    """
+    if order == 2:
+        return ydd_backward(y_ring, k, lag, dt)
+    y0 = ring_read(y_ring, k, lag)
+    y1 = ring_read(y_ring, k, lag + 1)
+    if order == 1:
+        return (y0 - y1) / dt
+    y2 = ring_read(y_ring, k, lag + 2)
+    y3 = ring_read(y_ring, k, lag + 3)
+    return (y0 - 3.0 * y1 + 3.0 * y2 - y3) / (dt * dt * dt)
 
 
 @jit

@@ -42,10 +42,16 @@ class DiscretizationWarning(TdeadrcWarning):
 LAW_TOLERANCE = 0.01
 
 
-def eso_euler_matrix(l1: float, l2: float, l3: float, dt: float) -> np.ndarray:
-    """``I + dt·A_o``: one explicit-Euler step of the linear(-zone) ESO's error dynamics."""
-    A_o = np.array([[-l1, 1.0, 0.0], [-l2, 0.0, 1.0], [-l3, 0.0, 0.0]])
-    return np.eye(3) + dt * A_o
+def eso_euler_matrix(gains, dt: float) -> np.ndarray:
+    """``I + dt·A_o``: one explicit-Euler step of the linear(-zone) ESO's error dynamics.
+
+    ``gains`` are the ``n + 1`` linear-zone gains ``l_i`` (ADRC of order ``n``):
+    ``A_o`` has ``−l`` in its first column and ones on its superdiagonal.
+    """
+    m = len(gains)
+    A_o = np.diag(np.ones(m - 1), 1)
+    A_o[:, 0] = -np.asarray(gains, float)
+    return np.eye(m) + dt * A_o
 
 
 def td_euler_matrix(h0: float, dt: float) -> np.ndarray:
@@ -78,15 +84,17 @@ def scenario_warnings(scn) -> list[tuple[type[TdeadrcWarning], str]]:
                             f", but 1/b0 = {1.0 / eso.b0:.6g} (g0·b0dc·b0 = {prod:.6g}, more "
                             f"than {LAW_TOLERANCE:.0%} from 1): the estimated disturbance is "
                             "not cancelled; set g0 = 1/(b0·b0dc) or use law.kind = 'textbook'"))
-        l1, l2, l3 = eso.linear_zone_gains()
-        rho = spectral_radius(eso_euler_matrix(l1, l2, l3, dt))
+        gains = eso.linear_zone_gains()
+        rho = spectral_radius(eso_euler_matrix(gains, dt))
         if not rho < 1.0:
-            bw = (f"omega_o·dt = {eso.omega_o * dt:.3g} (stable below 2)"
-                  if eso.omega_o is not None else f"beta01·dt = {l1 * dt:.3g}")
+            bw = (f"omega_o·dt = {eso.omega_o * dt:.3g}"
+                  + (" (stable below 2)" if eso.order == 2 else "")
+                  if eso.omega_o is not None else f"beta01·dt = {gains[0] * dt:.3g}")
             out.append((DiscretizationWarning,
                         f"{where}: the ESO integrated by explicit Euler at dt = {dt:g} s is "
-                        f"unstable (linear-zone gains {l1:.4g}, {l2:.4g}, {l3:.4g}: spectral "
-                        f"radius {rho:.4g} >= 1; {bw}); lower the observer gains or the step"))
+                        f"unstable (linear-zone gains {', '.join(f'{g:.4g}' for g in gains)}"
+                        f": spectral radius {rho:.4g} >= 1; {bw}); lower the observer gains "
+                        "or the step"))
         if c.td.kind == "han":
             rho = spectral_radius(td_euler_matrix(c.td.h0, dt))
             if not rho < 1.0:

@@ -55,6 +55,8 @@ Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC"
                     "PID", "SP-PID", "FSP-PID"]
 #: the structures whose controller is a PID (alone or inside a Smith predictor)
 PID_STRUCTURES = ("PID", "SP-PID", "FSP-PID")
+#: the structures whose NLSEF and ESO default to the nonlinear ones
+ADRC_NONLINEAR = ("ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC")
 
 
 class _Model(BaseModel):
@@ -369,7 +371,7 @@ class TD(_Model):
 
 
 class NLSEF(_Model):
-    """State error feedback: fhan (Eq. 8) or a linear PD (linear ADRC).
+    """State error feedback: fhan (Eq. 8), a linear PD (linear ADRC) or a fal combination.
 
     Set from the controller bandwidth ``omega_c`` (ωc, rad/s), the gains follow so that the
     feedback is the critically damped PD ``u0 = s (ωc² e1 + 2 ωc e2)``, where ``s = 1``
@@ -378,9 +380,18 @@ class NLSEF(_Model):
     ``kp = 1/h1²``, ``kd = 2c/h1``), ``r = 10·|A|/h1²`` (linear for errors up to ten
     reference amplitudes); linear ``kp = s ωc²``, ``kd = 2 s ωc``.  Explicit values win;
     ``h1``, ``kp`` or ``kd`` that contradict a given ``omega_c`` are refused.
+
+    ADRC of order ``n`` (``eso.order``) feeds back ``e_i = v_i − z_i``, ``i = 1..n``, with
+    ``v1, v2`` from the TD (``v2 = 0`` without it) and ``v3 = 0``: ``u0 = s (kp e1 + kd e2
+    + kdd e3)``, gains from ``(σ + ωc)^n``: order 1 ``kp = ωc``; order 3 ``kp = ωc³``,
+    ``kd = 3ωc²``, ``kdd = 3ωc``.  Kind ``"fal"`` is Han's nonlinear combination
+    ``u0 = Σ k_i δ^(1−α_i) fal(e_i, α_i, δ)`` with the same linear-zone gains
+    ``k = (kp, kd, kdd)``: inside ``|e_i| ≤ δ`` it is the linear law.  Defaults:
+    ``α1 = 0.75`` (more gain for small output errors), ``α2 = α3 = 1.5`` (less for small
+    rate errors), ``δ = |A|/10``.  fhan is a second-order law (order 2 only).
     """
 
-    kind: Literal["fhan", "linear"] = "fhan"
+    kind: Literal["fhan", "linear", "fal"] = "fhan"
     c: PositiveFloat | None = Field(None, description="fhan damping factor")
     h1: PositiveFloat | None = Field(None, description="fhan precision factor [s]")
     r: PositiveFloat | None = Field(None, description="fhan gain (bound on |u0|)")
@@ -388,11 +399,21 @@ class NLSEF(_Model):
     kd: float | None = Field(None, description="linear: derivative gain")
     omega_c: PositiveFloat | None = Field(None, description="controller bandwidth ωc [rad/s] "
                                                             "(first order: kp = ωc)")
+    kdd: float | None = Field(None, description="third order: gain on e3 = v3 − z3")
+    alpha1: Annotated[float, Field(gt=0.0, le=2.0)] | None = Field(
+        None, description="fal: exponent on e1")
+    alpha2: Annotated[float, Field(gt=0.0, le=2.0)] | None = Field(
+        None, description="fal: exponent on e2")
+    alpha3: Annotated[float, Field(gt=0.0, le=2.0)] | None = Field(
+        None, description="fal: exponent on e3")
+    delta: PositiveFloat | None = Field(None, description="fal: linear-zone half-width")
 
     _unused_fhan = field_validator("c", "h1", "r")(
         classmethod(_not_for("kind", ("linear",), "nlsef")))
-    _unused_linear = field_validator("kp", "kd")(
+    _unused_linear = field_validator("kp", "kd", "kdd")(
         classmethod(_not_for("kind", ("fhan",), "nlsef")))
+    _unused_fal = field_validator("alpha1", "alpha2", "alpha3", "delta")(
+        classmethod(_not_for("kind", ("fhan", "linear"), "nlsef")))
 
     def pd_gains(self, order: int = 2) -> tuple[float, float]:
         """``(kp, kd)`` of the linear law (for ``fhan``: its linear zone 1/h1², 2c/h1).
@@ -406,6 +427,19 @@ class NLSEF(_Model):
         if self.kind == "fhan":
             return 1.0 / self.h1**2, 2.0 * self.c / self.h1
         return self.kp, self.kd
+
+    def state_gains(self, order: int = 2) -> tuple[float, float, float]:
+        """``(kp, kd, kdd)``: linear(-zone) gains on ``e1, e2, e3`` (0 beyond the order)."""
+        kp, kd = self.pd_gains(order)
+        if order == 3:
+            return kp, kd, self.kdd
+        return kp, kd, 0.0
+
+    def fal_exponents(self) -> tuple[float, float, float]:
+        """``(α1, α2, α3)`` of kind ``"fal"`` (1, the linear law, otherwise)."""
+        if self.kind != "fal":
+            return 1.0, 1.0, 1.0
+        return tuple(1.0 if a is None else a for a in (self.alpha1, self.alpha2, self.alpha3))
 
     @model_validator(mode="after")
     def _pair(self) -> "NLSEF":
@@ -425,26 +459,36 @@ class ESO(_Model):
     reference amplitude, ``a2, a3`` to Han's 0.5, 0.25 and ``design_delay`` to the plant's
     delay (input + output).  Explicit gains win; gains that contradict a given
     ``omega_o`` are refused.
+
+    ``order`` ``n`` (1, 2, 3) is the order of the ADRC model ``y⁽ⁿ⁾ = f + b0 u``; the ESO
+    has ``n + 1`` states and its bandwidth gains are the coefficients of ``(s + ωo)^(n+1)``:
+    order 1 ``(2ωo, ωo²)``, order 3 ``(4ωo, 6ωo², 4ωo³, ωo⁴)`` (``beta04``), each
+    nonlinear ``β_i`` times ``δ^(1−a_i)``.  The fal exponent ``a_i`` sits on the equation of
+    ``z_i``: Han's rule ``a_i = 1/2^(i−1)`` gives the defaults ``a2 = 0.5``, ``a3 = 0.25``,
+    ``a4 = 0.125``; order 1 uses ``a2`` only.
     """
 
     kind: Literal["nonlinear", "linear"] = "nonlinear"
     beta01: PositiveFloat | None = None
     beta02: PositiveFloat | None = None
     beta03: PositiveFloat | None = None
+    beta04: PositiveFloat | None = Field(None, description="third order: gain of z4")
     a2: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
     a3: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
+    a4: Annotated[float, Field(gt=0.0, le=1.0)] | None = Field(
+        None, description="third order: fal exponent of z4")
     delta: PositiveFloat | None = Field(None, description="fal linear-zone half-width")
     omega_o: PositiveFloat | None = Field(None, description="observer bandwidth ωo [rad/s]; "
                                                             "gains (3ωo, 3ωo², ωo³), order 1: (2ωo, ωo²)")
-    order: Literal[1, 2] = Field(2, description="ADRC order: 2 (3-state ESO) or 1 (first-order "
-                                                "LADRC, 2-state ESO)")
+    order: Literal[1, 2, 3] = Field(2, description="ADRC order n: 2 (3-state ESO), 1 or 3 "
+                                                   "(ESO of n + 1 states)")
     b0: float | None = Field(None, description="input gain estimate (required); negative for "
                                                "reverse-acting plants")
     design_delay: NonNegativeFloat | None = Field(None, description="τd fed to the ESO [s]; "
                                                                     "default: the plant's delay")
     input: Literal["u_A", "applied"] = "u_A"
 
-    _unused = field_validator("a2", "a3", "delta")(
+    _unused = field_validator("a2", "a3", "a4", "delta")(
         classmethod(_not_for("kind", ("linear",), "eso")))
 
     def gains(self) -> tuple[float, float, float, float, float]:
@@ -454,17 +498,28 @@ class ESO(_Model):
 
             b = linear_eso1_gains(self.omega_o) if self.omega_o else (self.beta01, self.beta02)
             return b[0], b[1], 0.0, 1.0, 1.0
+        if self.order == 1:  # nonlinear: z2's equation carries a2
+            return self.beta01, self.beta02, 0.0, self.a2, 1.0
         if self.kind == "linear":
             return self.beta01, self.beta02, self.beta03, 1.0, 1.0
         return self.beta01, self.beta02, self.beta03, self.a2, self.a3
 
-    def linear_zone_gains(self) -> tuple[float, float, float]:
-        """``(l1, l2, l3) = (β01, β02 δ^(a2−1), β03 δ^(a3−1))``: the gains inside fal's
-        linear zone (the linear ESO's own gains)."""
+    def gains4(self) -> tuple[float, float]:
+        """``(β04, a4)`` of the third-order ESO (``(0, 1)`` for orders 1 and 2)."""
+        if self.order != 3:
+            return 0.0, 1.0
+        return self.beta04, 1.0 if self.kind == "linear" else self.a4
+
+    def linear_zone_gains(self) -> tuple[float, ...]:
+        """``(l1, .., l_{n+1}) = (β01, β02 δ^(a2−1), ...)``: the gains inside fal's linear
+        zone (the linear ESO's own gains); 2, 3 or 4 of them (orders 1, 2, 3)."""
         b1, b2, b3, a2, a3 = self.gains()
+        b4, a4 = self.gains4()
+        n1 = self.order + 1
         if self.kind == "linear":
-            return b1, b2, b3
-        return b1, b2 * self.delta ** (a2 - 1.0), b3 * self.delta ** (a3 - 1.0)
+            return (b1, b2, b3, b4)[:n1]
+        d = self.delta
+        return (b1, b2 * d ** (a2 - 1.0), b3 * d ** (a3 - 1.0), b4 * d ** (a4 - 1.0))[:n1]
 
 
     @model_validator(mode="after")
@@ -472,8 +527,11 @@ class ESO(_Model):
         # b0 = None is "not given": the controller requires it where it is used
         if self.b0 is not None and (self.b0 == 0.0 or not math.isfinite(self.b0)):
             raise ValueError(f"b0 = {self.b0}: the input gain estimate must be non-zero")
-        if self.order == 1 and self.kind != "linear":
-            raise ValueError("order = 1: only the linear ESO (kind = 'linear') is available")
+        for name, used in (("beta03", self.order >= 2), ("a3", self.order >= 2),
+                           ("beta04", self.order == 3), ("a4", self.order == 3)):
+            if not used and name in self.model_fields_set and getattr(self, name) is not None:
+                raise ValueError(f"{name} is not used by order = {self.order} (an ESO of "
+                                 f"{self.order + 1} states); remove it")
         return self
 
 
@@ -644,6 +702,13 @@ class Controller(_Model):
                 given = data.get(block) or {}
                 if isinstance(given, dict):
                     data[block] = {**defaults, **given}
+        elif isinstance(data, dict) and data.get("structure") in ADRC_NONLINEAR:
+            # fhan is a second-order law: other orders default to the fal combination
+            eso, nl = data.get("eso") or {}, data.get("nlsef") or {}
+            order = eso.get("order") if isinstance(eso, dict) else getattr(eso, "order", 2)
+            if order in (1, 3) and isinstance(nl, dict) and "kind" not in nl:
+                data = dict(data)
+                data["nlsef"] = {**nl, "kind": "fal"}
         return data
 
     @field_validator("name")
@@ -677,13 +742,20 @@ class Controller(_Model):
     def _name(self) -> "Controller":
         if not self.name:
             self.name = self.structure
-        if self.eso.order == 1 and not self.is_pid:
-            if self.structure != "LADRC":
-                raise ValueError(f"eso.order = 1: first-order ADRC is available for LADRC "
-                                 f"only, not {self.structure}")
-            if self.nlsef.kind != "linear" or self.law.kind != "textbook":
-                raise ValueError("eso.order = 1: needs nlsef.kind = 'linear' and law.kind = "
-                                 "'textbook' (u = (kp (r − z1) − z2)/b0)")
+        n = self.eso.order
+        if n != 2 and not self.is_pid:
+            if self.nlsef.kind == "fhan":
+                raise ValueError(f"eso.order = {n}: nlsef.kind = 'fhan' is a second-order law "
+                                 f"(structure {self.structure}); use nlsef.kind = 'fal' or "
+                                 "'linear'")
+            if self.espo is not None and self.espo.kind == "model_free":
+                raise ValueError(f"eso.order = {n}: espo.kind = 'model_free' is the "
+                                 f"double-integrator predictor of order 2 (structure "
+                                 f"{self.structure}); use espo.kind = 'model'")
+        if (n != 3 and "kdd" in self.nlsef.model_fields_set and self.nlsef.kdd is not None
+                and not self.is_pid):
+            raise ValueError(f"nlsef.kdd is not used by eso.order = {n} (only order 3 feeds "
+                             "back e3); remove it")
         return self
 
     @property

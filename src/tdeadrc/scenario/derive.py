@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 from pydantic import BaseModel
 
-from ..blocks.eso import linear_eso_gains
+from ..blocks.eso import linear_eso_gains, linear_eso_gains_n
 from .config import ESPO, TDE, Controller
 
 if TYPE_CHECKING:
@@ -35,6 +35,12 @@ OMEGA_O_PER_OMEGA_E = 5.0
 LINEAR_ZONE_STEPS = 10.0
 #: the ESO's fal linear zone δ as a fraction of the reference amplitude
 DELTA_PER_AMPLITUDE = 0.01
+#: default fal exponents of the ESO's equations of z2, z3, z4 (Han: a_i = 1/2^(i-1))
+ESO_FAL_EXPONENTS = (0.5, 0.25, 0.125)
+#: default exponents of the fal NLSEF on e1, e2, e3 (Han: α1 < 1 < α2)
+NLSEF_FAL_EXPONENTS = (0.75, 1.5, 1.5)
+#: fal NLSEF linear zone: a tenth of the reference amplitude
+NLSEF_DELTA_PER_AMPLITUDE = 0.1
 
 
 def _fill(model: BaseModel, name: str, value: Any) -> None:
@@ -91,10 +97,14 @@ def resolve_controllers(scn: "Scenario") -> list[str]:
     ============== =========================================================
     law (paper)    ``b0dc = 1``, ``g0 = 1/(b0·b0dc)``
     nlsef fhan     ``h1 = 1/(ωc √s)``, ``c = √s``, ``r = 10·|A|/h1²``
-    nlsef linear   ``kp = s ωc²``, ``kd = 2 s ωc``
+    nlsef linear   ``kp = s ωc²``, ``kd = 2 s ωc``; order 1 ``kp = s ωc``, ``kd = 0``;
+                   order 3 ``kp = s ωc³``, ``kd = 3 s ωc²``, ``kdd = 3 s ωc``
+    nlsef fal      gains as linear; ``α = (0.75, 1.5, 1.5)``, ``δ = |A|/10``
     eso            ``ωo = 5 ωc``; nonlinear ``β01 = 3ωo``, ``β02 = 3ωo² δ^(1−a2)``,
                    ``β03 = ωo³ δ^(1−a3)``, ``δ = |A|/100``, ``a2 = 0.5``, ``a3 = 0.25``;
-                   linear ``β = (3ωo, 3ωo², ωo³)``;
+                   linear ``β = (3ωo, 3ωo², ωo³)``; order 1 ``(2ωo, ωo²)``, order 3
+                   ``(4ωo, 6ωo², 4ωo³, ωo⁴)``, ``a4 = 0.125`` (nonlinear: times
+                   ``δ^(1−a_i)``);
                    ``design_delay = plant.input_delay + plant.output_delay``
     td han         ``h0 = 1/ωc``, ``r0 = 10·|A|/h0²``
     espo           ``ωe = ωo/5`` (``ωo = β01/3`` when only the gains are given)
@@ -177,27 +187,55 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
             problems.append(f"{where}.nlsef.omega_c: required key is missing (the controller "
                             "bandwidth ωc [rad/s]; or give nlsef.kp and nlsef.kd)")
             return problems
+        n = eso.order
+        if n == 3 and wc is None and nl.kdd is None:
+            problems.append(f"{where}.nlsef.kdd: required key is missing (eso.order = 3 feeds "
+                            "back e3; give nlsef.omega_c or nlsef.kdd)")
+            return problems
         if wc is not None:
-            first = eso.order == 1    # first-order LADRC: u = (ωc (r − z1) − z2)/b0
-            kp, kd = (s * wc, 0.0) if first else (s * wc**2, 2.0 * s * wc)
+            # bandwidth tuning: the closed loop's poles at −ωc, (σ + ωc)^n
+            if n == 1:      # u = (ωc (r − z1) − z2)/b0
+                kp, kd, kdd = s * wc, 0.0, None
+                texts = (f"nlsef.omega_c{s_text}", "0 (first order)", "")
+            elif n == 2:
+                kp, kd, kdd = s * wc**2, 2.0 * s * wc, None
+                texts = (f"nlsef.omega_c²{s_text}", f"2·nlsef.omega_c{s_text}", "")
+            else:
+                kp, kd, kdd = s * wc**3, 3.0 * s * wc**2, 3.0 * s * wc
+                texts = (f"nlsef.omega_c³{s_text}", f"3·nlsef.omega_c²{s_text}",
+                         f"3·nlsef.omega_c{s_text}")
             if nl.kp is None:
-                put(nl, "nlsef", "kp", kp, f"nlsef.omega_c{'' if first else '²'}{s_text}",
-                    "nlsef.omega_c", "eso.order", *s_src)
-                put(nl, "nlsef", "kd", kd, "0 (first order)" if first else
-                    f"2·nlsef.omega_c{s_text}", "nlsef.omega_c", "eso.order", *s_src)
+                put(nl, "nlsef", "kp", kp, texts[0], "nlsef.omega_c", "eso.order", *s_src)
+                put(nl, "nlsef", "kd", kd, texts[1], "nlsef.omega_c", "eso.order", *s_src)
             elif given(nl, "omega_c") and (nl.kp != kp or nl.kd != kd):
                 problems.append(f"{where}.nlsef.kp, kd = {nl.kp!r}, {nl.kd!r} contradict "
                                 f"nlsef.omega_c = {wc!r} (which gives kp, kd = {kp!r}, "
                                 f"{kd!r}); give one of them")
+            if kdd is not None:
+                if nl.kdd is None:
+                    put(nl, "nlsef", "kdd", kdd, texts[2], "nlsef.omega_c", "eso.order",
+                        *s_src)
+                elif given(nl, "omega_c") and nl.kdd != kdd:
+                    problems.append(f"{where}.nlsef.kdd = {nl.kdd!r} contradicts "
+                                    f"nlsef.omega_c = {wc!r} (which gives kdd = {kdd!r}); "
+                                    "give one of them")
+        if nl.kind == "fal":
+            for name, value in zip(("alpha1", "alpha2", "alpha3")[:n], NLSEF_FAL_EXPONENTS):
+                if getattr(nl, name) is None:
+                    _fill(nl, name, value)
+            if nl.delta is None:
+                put(nl, "nlsef", "delta", NLSEF_DELTA_PER_AMPLITUDE * amp,
+                    "|reference.amplitude|/10", "reference.amplitude")
 
-    # extended state observer
-    betas = ("beta01", "beta02", "beta03")
+    # extended state observer (n + 1 states)
+    n = eso.order
+    betas = ("beta01", "beta02", "beta03", "beta04")[:n + 1]
+    exps = ("a2", "a3", "a4")[:n]
     nonlinear = eso.kind == "nonlinear"
     if nonlinear:
-        if eso.a2 is None:
-            _fill(eso, "a2", 0.5)
-        if eso.a3 is None:
-            _fill(eso, "a3", 0.25)
+        for a, value in zip(exps, ESO_FAL_EXPONENTS):   # Han's a_i = 1/2^(i-1)
+            if getattr(eso, a) is None:
+                _fill(eso, a, value)
         if eso.delta is None:
             put(eso, "eso", "delta", DELTA_PER_AMPLITUDE * amp, "|reference.amplitude|/100",
                 "reference.amplitude")
@@ -213,16 +251,28 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
             wo = OMEGA_O_PER_OMEGA_C * wc
             put(eso, "eso", "omega_o", wo, "5·nlsef.omega_c", "nlsef.omega_c")
     if wo is not None:
-        if nonlinear:
+        if n == 2 and nonlinear:
             want = (3.0 * wo, 3.0 * wo**2 * eso.delta ** (1.0 - eso.a2),
                     wo**3 * eso.delta ** (1.0 - eso.a3))
             text = ("3·eso.omega_o", "3·eso.omega_o²·eso.delta^(1-eso.a2)",
                     "eso.omega_o³·eso.delta^(1-eso.a3)")
             srcs = ("eso.omega_o", "eso.delta", "eso.a2", "eso.a3")
-        else:
+        elif n == 2:
             want = linear_eso_gains(wo)
             text = ("3·eso.omega_o", "3·eso.omega_o²", "eso.omega_o³")
             srcs = ("eso.omega_o",)
+        else:
+            # binomial coefficients of (s + ωo)^(n+1), nonlinear ones scaled by δ^(1−a_i)
+            want = list(linear_eso_gains_n(wo, n))
+            coef = ("2", "") if n == 1 else ("4", "6", "4", "")
+            text = [f"{c}{'·' if c else ''}eso.omega_o{p}"
+                    for c, p in zip(coef, ("", "²", "³", "⁴"))]
+            srcs = ("eso.omega_o", "eso.order")
+            if nonlinear:
+                for j, a in enumerate(exps, start=1):
+                    want[j] = want[j] * eso.delta ** (1.0 - getattr(eso, a))
+                    text[j] += f"·eso.delta^(1-eso.{a})"
+                srcs += ("eso.delta",) + exps
         for b, w, t in zip(betas, want, text):
             if getattr(eso, b) is None:
                 put(eso, "eso", b, w, t, *srcs)
@@ -256,8 +306,11 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
                 put(ctrl.espo, "espo", "omega_e", eso.omega_o / OMEGA_O_PER_OMEGA_E,
                     "eso.omega_o/5", "eso.omega_o")
             else:
-                put(ctrl.espo, "espo", "omega_e", eso.beta01 / (3.0 * OMEGA_O_PER_OMEGA_E),
-                    "eso.beta01/15", "eso.beta01")
+                # β01 = (n + 1) ωo
+                put(ctrl.espo, "espo", "omega_e",
+                    eso.beta01 / ((eso.order + 1.0) * OMEGA_O_PER_OMEGA_E),
+                    f"eso.beta01/{5 * (eso.order + 1)}", "eso.beta01",
+                    *(("eso.order",) if eso.order != 2 else ()))
 
     # time-delay estimation
     if ctrl.uses_tde:

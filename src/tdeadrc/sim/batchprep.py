@@ -76,12 +76,16 @@ def _pack_nlsef(m: NLSEF, fp, ip, ctx) -> None:
     fp[loop.F_H1] = unset(m.h1)
     fp[loop.F_KP] = kp
     fp[loop.F_KD] = kd
+    fp[loop.F_KDD] = m.state_gains(ctx.order)[2]
+    fp[loop.F_NA1], fp[loop.F_NA2], fp[loop.F_NA3] = m.fal_exponents()
+    fp[loop.F_NDELTA] = unset(m.delta)
 
 
 def _pack_eso(m: ESO, fp, ip, ctx) -> None:
     b01, b02, b03, a2, a3 = m.gains()
     fp[loop.F_B01], fp[loop.F_B02], fp[loop.F_B03] = b01, b02, b03
     fp[loop.F_A2], fp[loop.F_A3] = a2, a3
+    fp[loop.F_B04], fp[loop.F_A4] = m.gains4()
     fp[loop.F_DELTA] = eso_delta(m)
     fp[loop.F_B0] = m.b0
     nd = delay_samples(m.design_delay, ctx.dt, "eso.design_delay", ctx.rounding)
@@ -131,9 +135,10 @@ def _pack_sim(m: Simulation, fp, ip, ctx) -> None:
 #: block → (model class, packer, fields the packer may take from a changed block)
 _FAST_BLOCKS: dict[tuple[str, ...], tuple[type, Any, tuple[str, ...]]] = {
     ("td",): (TD, _pack_td, ("r0", "h0")),
-    ("nlsef",): (NLSEF, _pack_nlsef, ("c", "h1", "r", "kp", "kd")),
-    ("eso",): (ESO, _pack_eso, ("beta01", "beta02", "beta03", "a2", "a3", "delta", "b0",
-                                "design_delay")),
+    ("nlsef",): (NLSEF, _pack_nlsef, ("c", "h1", "r", "kp", "kd", "kdd", "alpha1", "alpha2",
+                                      "alpha3", "delta")),
+    ("eso",): (ESO, _pack_eso, ("beta01", "beta02", "beta03", "beta04", "a2", "a3", "a4",
+                                "delta", "b0", "design_delay")),
     ("law",): (Law, _pack_law, ("g0", "b0dc")),
     ("tde",): (TDE, _pack_tde, ("eta", "L")),
     ("saturation",): (Saturation, _pack_sat, ("u_min", "u_max", "rate_max")),

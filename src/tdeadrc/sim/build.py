@@ -123,6 +123,16 @@ def operating_point(scn: Scenario) -> tuple[np.ndarray, float]:
         raise CompileError(str(e)) from None
 
 
+def pack_order_n(ctrl: Controller, fp: np.ndarray) -> None:
+    """The slots of orders 1 and 3 and of the fal NLSEF (inert values otherwise)."""
+    b04, a4 = (0.0, 1.0) if ctrl.is_pid else ctrl.eso.gains4()
+    kdd = 0.0 if ctrl.is_pid else ctrl.nlsef.state_gains(ctrl.eso.order)[2]
+    na = (1.0, 1.0, 1.0) if ctrl.is_pid else ctrl.nlsef.fal_exponents()
+    fp[loop.F_B04], fp[loop.F_A4], fp[loop.F_KDD] = b04, a4, kdd
+    fp[loop.F_NA1], fp[loop.F_NA2], fp[loop.F_NA3] = na
+    fp[loop.F_NDELTA] = unset(None if ctrl.is_pid else ctrl.nlsef.delta)
+
+
 def plant_order(scn: Scenario) -> int:
     """Number of plant states."""
     p = scn.plant
@@ -332,6 +342,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     else:
         b01, b02, b03, a2, a3 = ctrl.eso.gains()
         kp, kd = ctrl.nlsef.pd_gains(ctrl.eso.order)
+    pack_order_n(ctrl, fp)
     fp[loop.F_DT] = dt
     fp[loop.F_R0] = unset(ctrl.td.r0)
     fp[loop.F_H0] = unset(ctrl.td.h0)
@@ -359,7 +370,8 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     ip[loop.I_N] = N
     ip[loop.I_ND] = nd
     ip[loop.I_TD] = td_mod.HAN if ctrl.td.kind == "han" else td_mod.NONE
-    ip[loop.I_NLSEF] = nlsef_mod.FHAN if ctrl.nlsef.kind == "fhan" else nlsef_mod.LINEAR
+    ip[loop.I_NLSEF] = {"fhan": nlsef_mod.FHAN, "linear": nlsef_mod.LINEAR,
+                        "fal": nlsef_mod.FAL}[ctrl.nlsef.kind]
     ip[loop.I_LAW] = nlsef_mod.LAW_PAPER if ctrl.law.kind == "paper" else nlsef_mod.LAW_TEXTBOOK
     ip[loop.I_ESO_IN] = eso_mod.INPUT_UA if ctrl.eso.input == "u_A" else eso_mod.INPUT_APPLIED
     ip[loop.I_PESO] = int(ctrl.uses_predictor)

@@ -15,10 +15,15 @@ measured output ``y``:
 6. ESO Euler step (tracking ``y`` or ``ŷ``, fed ``b0 u_A(t − τd)``);
 7. TD Euler step;  8. ESPO step.
 
-State is split the way the compiled loop wants it: the scalars (ESO ``z1..z3``, TD
+State is split the way the compiled loop wants it: the scalars (ESO ``z1..z4``, TD
 ``v1, v2``, the rate limiter's memory) travel in and out as values, so that inside the
 loop they stay in registers; the predictor state ``ξ`` and the ring buffers are arrays.
 Settings are unpacked once into two tuples (:func:`controller_settings`).
+
+The ADRC order ``n`` (``eso.order``, read once per run) picks the ESO of ``n + 1``
+states (order 1: ``z1, z2``; order 2: ``z1..z3``; order 3: ``z1..z4``, ``z_{n+1}`` the
+total disturbance), the feedback on ``e1..en`` (``e3 = −z3``: the TD gives no third
+reference derivative, ``v3 = 0``) and the TDE's ``n``-th derivative of ``y``.
 """
 
 from __future__ import annotations
@@ -29,24 +34,25 @@ import numpy as np
 
 from .._jit import jit
 from ..blocks.delay import new_ring, ring_read, ring_write
-from ..blocks.eso import INPUT_UA, eso1_step, eso_step
+from ..blocks.eso import INPUT_UA, eso1_step, eso3_step, eso_step
 from ..blocks.espo import INPUT_UP
 from ..blocks.limiter import limit
 from ..blocks.linalg import affine_step, dot
-from ..blocks.nlsef import control_law, nlsef
+from ..blocks.nlsef import FAL, control_law, nlsef, nlsef_n
 from ..blocks.td import HAN, td_accel
-from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, ydd_backward
+from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, yn_backward
 from ..blocks.pid import integrator_step, lag_step, pid_command
 from ..blocks.smith import predicted_output
 from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_ORDER,
                      I_PAW, I_PID, I_SN)
+from .layout import F_A4, F_B04, F_KDD, F_NA1, F_NA2, F_NA3, F_NDELTA
 from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT, F_ETA,
                      F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN, I_AW,
                      I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO, I_SAT,
                      I_TD, I_TDE, I_YDD)
 
-#: order of the controller's scalar state (see :func:`controller_step`)
-STATE_NAMES = ("z1", "z2", "z3", "v1", "v2", "u_sat_prev")
+#: order of the controller's scalar state (see :func:`controller_step`; ``z4``: order 3)
+STATE_NAMES = ("z1", "z2", "z3", "v1", "v2", "u_sat_prev", "z4")
 
 
 @jit
@@ -57,12 +63,33 @@ def controller_settings(fp: np.ndarray, ip: np.ndarray):
     a2 = fp[F_A2]
     a3 = fp[F_A3]
     rate_dt = fp[F_RATE] * dt
+    a4 = fp[F_A4]
+    order = ip[I_ORDER]
+    if order == 0:
+        order = 2
+    # feedback gains on e1..e3; the fal NLSEF's carry δ^(1−α) so its linear zone is kp e1 ...
+    k1 = fp[F_KP]
+    k2 = fp[F_KD]
+    k3 = fp[F_KDD]
+    na1 = fp[F_NA1]
+    na2 = fp[F_NA2]
+    na3 = fp[F_NA3]
+    nde = fp[F_NDELTA]
+    np1 = 1.0
+    np2 = 1.0
+    np3 = 1.0
+    if ip[I_NLSEF] == FAL:
+        np1 = nde ** (1.0 - na1)
+        np2 = nde ** (1.0 - na2)
+        np3 = nde ** (1.0 - na3)
     f = (dt, fp[F_R0], fp[F_H0], fp[F_C], fp[F_R], fp[F_H1], fp[F_KP], fp[F_KD], fp[F_B01],
          fp[F_B02], fp[F_B03], a2, a3, delta, fp[F_B0], fp[F_G0], fp[F_B0DC], fp[F_ETA],
-         fp[F_UMIN], fp[F_UMAX], rate_dt, delta ** (1.0 - a2), delta ** (1.0 - a3))
+         fp[F_UMIN], fp[F_UMAX], rate_dt, delta ** (1.0 - a2), delta ** (1.0 - a3),
+         fp[F_B04], a4, delta ** (1.0 - a4), k1 * np1, k2 * np2, k3 * np3, na1, na2, na3,
+         nde, np1, np2, np3)
     i = (ip[I_ND], ip[I_NL], ip[I_TD], ip[I_NLSEF], ip[I_LAW], ip[I_ESO_IN], ip[I_PESO] != 0,
          ip[I_ESPO_IN], ip[I_NP], ip[I_TDE], ip[I_YDD], ip[I_SAT] != 0, ip[I_AW] != 0,
-         rate_dt < math.inf, ip[I_ORDER] == 1)
+         rate_dt < math.inf, order)
     return f, i
 
 
@@ -71,7 +98,9 @@ def controller_rings(ip: np.ndarray):
     """Zeroed ring buffers ``(y, u_A, u, ÿ, ŷ)`` sized for the controller's delays."""
     nd = ip[I_ND]
     nL = ip[I_NL]
-    return (new_ring(nL), new_ring(max(nd, nL)), new_ring(max(nd, nL)), new_ring(nL),
+    # the third backward difference reads one sample further back than the second
+    ny = nL + 1 if ip[I_ORDER] == 3 else nL
+    return (new_ring(ny), new_ring(max(nd, nL)), new_ring(max(nd, nL)), new_ring(nL),
             new_ring(max(ip[I_NP], ip[I_SN])))
 
 
@@ -79,8 +108,9 @@ def controller_rings(ip: np.ndarray):
 def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
                     P_c: np.ndarray, P_g: np.ndarray, xi: np.ndarray, xin: np.ndarray,
                     y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
-                    ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float, z1: float, z2: float, z3: float,
-                    v1: float, v2: float, v_lim: float, external: bool, u_applied: float):
+                    ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float,
+                    z1: float, z2: float, z3: float, v1: float, v2: float, v_lim: float,
+                    z4: float, external: bool, u_applied: float):
     """One controller sample.
 
     Parameters
@@ -98,8 +128,9 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         Sample index (``t = k dt``); the rings read zeros before ``k = 0``.
     ref, y : float
         Reference and measured output at this sample.
-    z1, z2, z3, v1, v2, v_lim : float
-        Scalar state (:data:`STATE_NAMES`): ESO, TD, last limited output.
+    z1, z2, z3, v1, v2, v_lim, z4 : float
+        Scalar state (:data:`STATE_NAMES`): ESO, TD, last limited output, the fourth ESO
+        state (order 3; carried unchanged otherwise).
     external, u_applied : bool, float
         When ``external``, ``u_applied`` is what the actuator got (limited outside); the
         observers are then fed it and the settings' limits are not applied here.
@@ -107,14 +138,16 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     Returns
     -------
     tuple
-        ``(u, u_sat, z1, z2, z3, v1, v2, v_lim, u_A, ŷ, δ̂, ζ̂, z1_k, z2_k, z3_k)``: the command,
-        what the actuator gets, the new scalar state, and the signals a recording keeps
-        (``z*_k`` are the ESO estimates used at this sample).
+        ``(u, u_sat, z1, z2, z3, v1, v2, v_lim, z4, u_A, ŷ, δ̂, ζ̂, z1_k, z2_k, z3_k)``: the
+        command, what the actuator gets, the new scalar state, and the signals a recording
+        keeps (``z*_k`` are the ESO estimates used at this sample; order 3's ``z4`` is not
+        recorded).
     """
     (dt, r0, h0, c, r, h1, kp, kd, b01, b02, b03, a2, a3, delta, b0, g0, b0dc, eta, umin,
-     umax, rate_dt, dpow2, dpow3) = f
+     umax, rate_dt, dpow2, dpow3, b04, a4, dpow4, g1, g2, g3, na1, na2, na3, ndelta, np1, np2,
+     np3) = f
     (nd, nL, td_kind, nlsef_kind, law, eso_in_kind, peso, espo_in_kind, npd, tde_kind,
-     ydd_kind, sat, aw, rate_on, first) = i
+     ydd_kind, sat, aw, rate_on, order) = i
     ring_write(y_ring, k, y)
     # 2. predictor outputs
     if peso:
@@ -135,21 +168,24 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     z1k = z1
     z2k = z2
     z3k = z3
-    if first:  # first-order LADRC: z2 is the total disturbance
-        u0 = kp * (v1 - z1k)
-        u_a = (u0 - z2k) / b0
-    else:
+    z4k = z4
+    if order == 2 and nlsef_kind != FAL:
         u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
-        u_a = control_law(law, u0, z3k, b0, g0, b0dc)
+    else:  # e3 = v3 − z3 with v3 = 0 (the TD gives v1, v2 only)
+        u0 = nlsef_n(nlsef_kind, order, v1 - z1k, v2 - z2k, -z3k, g1, g2, g3, na1, na2, na3,
+                     ndelta, np1, np2, np3)
+    # z_{n+1}: the total disturbance
+    z_ext = z3k if order == 2 else (z2k if order == 1 else z4k)
+    u_a = control_law(law, u0, z_ext, b0, g0, b0dc)
     ring_write(ua_ring, k, u_a)
     u_a_d = ring_read(ua_ring, k, nd)
-    ring_write(ydd_ring, k, z3k + b0 * u_a_d)
+    ring_write(ydd_ring, k, z_ext + b0 * u_a_d)
     base = u_a - d_hat
     # 5. time-delay estimation
     zeta = 0.0
     if tde_kind != 0:
         if ydd_kind == YDD_MEASURED:
-            ydd = ydd_backward(y_ring, k, nL, dt)
+            ydd = yn_backward(y_ring, k, nL, dt, order)
         else:
             ydd = ring_read(ydd_ring, k, nL)
         if tde_kind == PAPER:
@@ -169,17 +205,20 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
             # the observers must not integrate what never reached the plant
             ring_write(ua_ring, k, u_a - excess)
             u_a_d = ring_read(ua_ring, k, nd)
-            ring_write(ydd_ring, k, z3k + b0 * u_a_d)
+            ring_write(ydd_ring, k, z_ext + b0 * u_a_d)
             base -= excess
     u_obs = va if fed_limited else u
     ring_write(u_ring, k, u_obs)
     # 6. ESO
     eso_in = u_a_d if eso_in_kind == INPUT_UA else ring_read(u_ring, k, nd)
-    if first:
-        z1, z2 = eso1_step(z1, z2, y_hat, eso_in, dt, b01, b02, b0)
-    else:
+    if order == 2:
         z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
                               b0, dpow2, dpow3)
+    elif order == 1:
+        z1, z2 = eso1_step(z1, z2, y_hat, eso_in, dt, b01, b02, b0, a2, delta, dpow2)
+    else:
+        z1, z2, z3, z4 = eso3_step(z1, z2, z3, z4, y_hat, eso_in, dt, b01, b02, b03, b04, a2,
+                                   a3, a4, delta, b0, dpow2, dpow3, dpow4)
     # 7. TD
     if td_kind == HAN:
         v1, v2 = v1 + dt * v2, v2 + dt * fv
@@ -189,7 +228,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         affine_step(P_Phi, xi, P_Gu, espo_u, P_Gi, y - y_hat, xin)
         for j in range(xi.shape[0]):
             xi[j] = xin[j]
-    return (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k, z3k)
+    return (u, va, z1, z2, z3, v1, v2, v_lim, z4, u_a, y_hat, d_hat, zeta, z1k, z2k, z3k)
 
 
 #: ``ip[I_PID]``: which controller family runs (ADRC: :func:`controller_step`)
@@ -219,7 +258,7 @@ def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
              y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
              ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float,
              z1: float, z2: float, z3: float, v1: float, v2: float, v_lim: float,
-             external: bool, u_applied: float):
+             z4: float, external: bool, u_applied: float):
     """One sample of the PID, SP-PID or FSP-PID controller.
 
     Same call and return shape as :func:`controller_step` (so the loop and a real-time
@@ -231,9 +270,9 @@ def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
       delay line of ``y_m``; ``P_Gi, P_g`` and the other rings are not used;
     * scalar state ``z1`` = integral term ``I_k``, ``z2`` = derivative filter memory
       ``x_{k−1}``, ``z3`` = robustness filter state ``x_f`` (FSP); ``v1, v2`` unused;
-      ``v_lim`` the rate limiter's memory.
+      ``v_lim`` the rate limiter's memory; ``z4`` unused.
 
-    Returns ``(u, u_sat, z1, z2, z3, v1, v2, v_lim, u_A, ŷ, δ̂, ζ̂, z1_k, z2_k, z3_k)`` with
+    Returns ``(u, u_sat, z1, z2, z3, v1, v2, v_lim, z4, u_A, ŷ, δ̂, ζ̂, z1_k, z2_k, z3_k)`` with
     ``u_A = u`` (the command), ``ŷ`` = the output the PID is fed (``y`` for PID, the
     prediction ``y_p`` for the Smith structures), ``δ̂`` = the derivative term ``D_k``,
     ``ζ̂`` = the prediction error ``y − y_m(t − θm)`` (0 for PID) and ``z*_k`` the state
@@ -264,4 +303,4 @@ def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         affine_step(P_Phi, xi, P_Gu, va, P_Gi, 0.0, xin)
         for j in range(xi.shape[0]):
             xi[j] = xin[j]
-    return (u, va, z1, z2, z3, v1, v2, v_lim, u, fb, d_term, err, z1k, z2k, z3k)
+    return (u, va, z1, z2, z3, v1, v2, v_lim, z4, u, fb, d_term, err, z1k, z2k, z3k)

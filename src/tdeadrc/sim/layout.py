@@ -45,7 +45,14 @@ F_PC = 32       # PID setpoint weight c (derivative term)
 F_PAW = 33      # PID back-calculation gain dt/tt (0: none)
 F_STF = 34      # Smith robustness filter time constant [s] (0: SP, no filter)
 F_SLR = 35      # Smith robustness filter lead ratio lead/tf
-NF = 36
+F_B04 = 36      # third-order ESO: gain and fal exponent of z4
+F_A4 = 37
+F_KDD = 38      # third-order NLSEF gain on e3
+F_NA1 = 39      # fal NLSEF exponents on e1, e2, e3 (1: linear)
+F_NA2 = 40
+F_NA3 = 41
+F_NDELTA = 42   # fal NLSEF linear zone
+NF = 43
 
 # ---- integer parameter layout -----------------------------------------------------------
 I_N = 0         # number of steps
@@ -69,7 +76,7 @@ I_AW = 17       # 1: observers and TDE see the limited signal (anti-windup)
 I_PID = 18      # pid.ADRC (0) / PID / SMITH / FSP: which controller family runs
 I_PAW = 19      # pid.BACK_CALCULATION / CLAMPING / NO_ANTI_WINDUP
 I_SN = 20       # Smith internal model delay [samples]
-I_ORDER = 21    # ADRC order: 1 (first-order LADRC, 2-state ESO) or 2 (0 reads as 2)
+I_ORDER = 21    # ADRC order n = 1, 2, 3 (ESO of n + 1 states; 0 reads as 2)
 NI = 22
 
 H_OFF = 0

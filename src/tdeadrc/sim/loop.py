@@ -120,6 +120,7 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     z1 = 0.0
     z2 = 0.0
     z3 = 0.0
+    z4 = 0.0         # fourth ESO state (third-order ADRC only)
     v1 = 0.0
     v2 = 0.0
     v_lim = 0.0      # limiter output of the previous step (the rate limit's memory)
@@ -145,14 +146,15 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         y_out[k] = y
         # 2.-8. the controller (ADRC family, or PID / Smith predictor)
         if adrc:
-            (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+            (u, va, z1, z2, z3, v1, v2, v_lim, z4, u_a, y_hat, d_hat, zeta, z1k, z2k,
              z3k) = controller_step(f, iflags, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
-                                    ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
+                                    ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2,
+                                    z3, v1, v2, v_lim, z4, False, 0.0)
         else:
-            (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+            (u, va, z1, z2, z3, v1, v2, v_lim, z4, u_a, y_hat, d_hat, zeta, z1k, z2k,
              z3k) = pid_step(f_pid, i_pid, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
                              ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1,
-                             v2, v_lim, False, 0.0)
+                             v2, v_lim, z4, False, 0.0)
         a_va = abs(va)
         if a_va > e_peak:
             e_peak = a_va

@@ -50,7 +50,7 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
     pred : ndarray, shape (5, m, m+?)
         Predictor observer packed as rows ``[Phi | Gu | Gi | c | g]`` (see
         :meth:`RealTimeController.arrays`).
-    state : ndarray, shape (6 + 2 m,)
+    state : ndarray, shape (7 + 2 m,)
         Scalar state (:data:`~tdeadrc.sim.controller.STATE_NAMES`), then ``ξ`` and a
         scratch vector; updated in place.
     rings, offs : ndarray
@@ -80,22 +80,23 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
     y_ring, ua_ring, u_ring, ydd_ring, yh_ring = _rings_of(rings, offs)
     if ip[I_PID] == ADRC:
         f, i = controller_settings(fp, ip)
-        (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, _z1, _z2,
+        (u, va, z1, z2, z3, v1, v2, v_lim, z4, u_a, y_hat, d_hat, zeta, _z1, _z2,
          _z3) = controller_step(f, i, Phi, Gu, Gi, c, g, xi, xin, y_ring, ua_ring, u_ring,
                                 ydd_ring, yh_ring, k, r, y, state[0], state[1], state[2],
-                                state[3], state[4], state[5], external, u_applied)
+                                state[3], state[4], state[5], state[6], external, u_applied)
     else:
         fq, iq = pid_settings(fp, ip)
-        (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, _z1, _z2,
+        (u, va, z1, z2, z3, v1, v2, v_lim, z4, u_a, y_hat, d_hat, zeta, _z1, _z2,
          _z3) = pid_step(fq, iq, Phi, Gu, Gi, c, g, xi, xin, y_ring, ua_ring, u_ring,
                          ydd_ring, yh_ring, k, r, y, state[0], state[1], state[2], state[3],
-                         state[4], state[5], external, u_applied)
+                         state[4], state[5], state[6], external, u_applied)
     state[0] = z1
     state[1] = z2
     state[2] = z3
     state[3] = v1
     state[4] = v2
     state[5] = v_lim
+    state[6] = z4
     out[0] = u
     out[1] = va
     out[2] = u_a
@@ -236,8 +237,9 @@ class RealTimeController:
     # ---- state and parameters -------------------------------------------------------------
     @property
     def state_dict(self) -> dict[str, Any]:
-        """The named state: ESO ``z1..z3``, TD ``v1, v2``, the rate limiter's memory
-        ``u_sat_prev``, the predictor state ``xi`` and the sample count ``k``."""
+        """The named state: ESO ``z1..z3`` (and ``z4``, order 3), TD ``v1, v2``, the rate
+        limiter's memory ``u_sat_prev``, the predictor state ``xi`` and the sample count
+        ``k``."""
         m = self.pred.shape[1]
         out: dict[str, Any] = dict(zip(STATE_NAMES, self.state[:_NS].tolist()))
         out["xi"] = self.state[_NS:_NS + m].copy()
