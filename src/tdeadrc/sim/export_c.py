@@ -364,6 +364,11 @@ def _codes(ip: np.ndarray, ctrl: Controller) -> None:
 
 def _adrc_context(scn: Scenario, ctrl: Controller, single: bool
                   ) -> tuple[dict[str, bool], dict[str, str]]:
+    if ctrl.eso.order != 2:
+        # the template is the second-order loop (3-state ESO); the order is named first,
+        # before the order-specific options it brings along (nlsef.kdd, eso.beta04, ...)
+        raise ExportError(f"controller {ctrl.name!r}: option eso.order = {ctrl.eso.order} is "
+                          "not supported by the C export (ADRC family supports 2)")
     check_options(ctrl, _ADRC_OPTIONS, "ADRC")
     run = compile_run(scn, ctrl)
     fp, ip = run.fp, run.ip
