@@ -184,6 +184,31 @@ def test_third_order_margins_match_python_control():
     assert m.closed_loop_stable
 
 
+@pytest.mark.parametrize("n", [1, 3])
+def test_tde_ladrc_linear_model_uses_the_nth_derivative(n):
+    # continuous model of TDE-LADRC with τd = 0: u_A = −G y with
+    # G = k (sI − A_o + b0 e_n k)⁻¹ l, and the TDE adds u_A(t − L) − η y⁽ⁿ⁾(t − L):
+    # C_y = (1 + e^{−sL}) G + η e^{−sL} sⁿ
+    wc, wo, b0, L, eta = 1.0, 6.0, 1.0, 0.05, 0.02
+    den = [1.0, 1.0] if n == 1 else THIRD
+    scn = _scn({"name": "c", "structure": "TDE-LADRC",
+                "eso": {"order": n, "omega_o": wo, "b0": b0, "design_delay": 0.0},
+                "nlsef": {"omega_c": wc}, "tde": {"L": L, "eta": eta}}, den=den)
+    l = np.array([math.comb(n + 1, i) * wo**i for i in range(1, n + 2)])
+    A_o = np.diag(np.ones(n), 1)
+    A_o[:, 0] = -l
+    Bu = np.zeros(n + 1)
+    Bu[n - 1] = b0
+    k = np.array([math.comb(n, i) * wc**(n - i) for i in range(n)] + [1.0]) / b0
+    w = np.array([0.03, 0.3, 3.0, 30.0])
+    s = 1j * w
+    G = np.array([k @ np.linalg.solve(si * np.eye(n + 1) - A_o + np.outer(Bu, k), l)
+                  for si in s])
+    DL = np.exp(-s * L)
+    _, Cy = LinearLoop(scn, "c").controller_response(w)
+    np.testing.assert_allclose(Cy, (1.0 + DL) * G + eta * DL * s**n, rtol=1e-11)
+
+
 def test_batch_and_realtime_equal_single_runs_at_orders_1_and_3():
     ctrls = [_ladrc3(1.0, 8.0, 1.0),
              {"name": "c", "structure": "TDE-PESO-ADRC",

@@ -43,8 +43,9 @@ class Result:
         - ``u``: controller output before the actuator limits;
         - ``u_A``: the ADRC law's part of the command (``u0`` through the control law);
         - ``u_p``: what reaches the plant (after limits, hysteresis and input disturbance);
-        - ``z1, z2, z3``: ESO states (output, its rate, total disturbance; ``z3`` is 0 for a
-          first-order ESO);
+        - ``z1, z2, z3``: ESO states (output, its rate, total disturbance; order 1: ``z2``
+          is the disturbance and ``z3`` is 0; order 3: ``z3`` is ``ÿ`` and ``z4``, the
+          disturbance, is not recorded);
         - ``y_hat``: output the ESO is fed, the predictor's delay-free estimate (``y``
           without a predictor);
         - ``delta_hat``: the predictor's delay-compensation term subtracted from ``u_A``
