@@ -122,6 +122,9 @@ FAST_VALUES = {
     "pid.kp": 2.0, "pid.ki": 1.5, "pid.kd": 0.2, "pid.tf": 0.02, "pid.b": 0.8, "pid.c": 0.5,
     "pid.tt": 0.4,
     "simulation.divergence_factor": 50.0,
+    # third-order ESO and the fal NLSEF (controller "O3")
+    "nlsef.kdd": 2.5, "nlsef.alpha1": 0.7, "nlsef.alpha2": 1.4, "nlsef.alpha3": 1.3,
+    "nlsef.delta": 0.12, "eso.beta04": 500.0, "eso.a4": 0.15,
 }
 
 PAPER_PLANT = {"A": [[-3.0, 1.0], [-2.0, 0.0]], "B": [0.0, 2.0], "C": [1.0, 0.0],
@@ -150,7 +153,13 @@ def _fast_scenario(espo_kind: str = "model") -> Scenario:
              "tde": {"eta": 0.001, "L": 0.001}},
             {"structure": "FSP-PID", "saturation": {"enabled": True, "u_min": -8, "u_max": 8},
              "pid": {"kp": 2.0, "ki": 1.0, "kd": 0.1, "tf": 0.01},
-             "smith": {"filter_tf": 0.05, "gain_factor": 1.1}}]})
+             "smith": {"filter_tf": 0.05, "gain_factor": 1.1}},
+            {"structure": "TDE-ADRC", "name": "O3", "tde": {"eta": 0.001, "L": 0.001},
+             "nlsef": {"kind": "fal", "kp": 1.0, "kd": 3.0, "kdd": 3.0, "alpha1": 0.75,
+                       "alpha2": 1.5, "alpha3": 1.5, "delta": 0.1},
+             "eso": {"order": 3, "beta01": 40.0, "beta02": 600.0, "beta03": 4000.0,
+                     "beta04": 10000.0, "a2": 0.5, "a3": 0.25, "a4": 0.125, "delta": 0.01,
+                     "b0": 3.0, "design_delay": 0.1}}]})
 
 
 def test_every_fast_field_is_checked():
@@ -168,7 +177,7 @@ def _in_force(scn, ctrl, name) -> bool:
 def test_fast_path_covers_every_fast_field():
     scn = _fast_scenario()
     tested = set()
-    for ctrl in ("TDE-PESO-ADRC", "TDE-LADRC", "FSP-PID"):
+    for ctrl in ("TDE-PESO-ADRC", "TDE-LADRC", "FSP-PID", "O3"):
         c = scn.controller(ctrl)
         for name in FAST_VALUES:
             if _in_force(scn, ctrl, name):
@@ -177,7 +186,7 @@ def test_fast_path_covers_every_fast_field():
     assert tested == set(FAST_FIELDS)
 
 
-@pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "TDE-LADRC", "FSP-PID"])
+@pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "TDE-LADRC", "FSP-PID", "O3"])
 def test_fast_path_equals_slow_path(ctrl):
     scn = _fast_scenario()
     for name, v in FAST_VALUES.items():
