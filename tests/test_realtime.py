@@ -117,7 +117,7 @@ def test_state_and_parameters():
     for _ in range(100):
         ctrl.step(1.0, 0.0)
     s = ctrl.state_dict
-    assert set(s) == {"z1", "z2", "z3", "v1", "v2", "u_sat_prev", "xi", "k"} and s["k"] == 100
+    assert set(s) == {"z1", "z2", "z3", "v1", "v2", "u_sat_prev", "z4", "xi", "k"} and s["k"] == 100
     fp = ctrl.fp.copy()
     ctrl.set_params({"nlsef.c": 0.9})
     assert ctrl.state_dict["z3"] == s["z3"] and not np.array_equal(ctrl.fp, fp)

@@ -38,14 +38,16 @@ enum {
     F_DELTA, F_B0, F_G0, F_B0DC, F_ETA, F_GAMMA, F_ALPHA, F_BETA, F_UMIN, F_UMAX, F_DEXP,
     F_DU, F_BOUND, F_RATE,
     /* PID / Smith entries: read only by the PID family, which this yardstick does not run */
-    F_PKP, F_PKI, F_PKD, F_PTF, F_PB, F_PC, F_PAW, F_STF, F_SLR, NF
+    F_PKP, F_PKI, F_PKD, F_PTF, F_PB, F_PC, F_PAW, F_STF, F_SLR,
+    /* orders 1 and 3 and the fal NLSEF: not run here (second-order ADRC only) */
+    F_B04, F_A4, F_KDD, F_NA1, F_NA2, F_NA3, F_NDELTA, NF
 };
 
 /* ---- integer parameter layout (tdeadrc.loop.I_*) ----------------------------------- */
 enum {
     I_N = 0, I_ND, I_NL, I_TD, I_NLSEF, I_LAW, I_ESO_IN, I_PESO, I_ESPO_IN, I_NP, I_TDE,
     I_YDD, I_HYST, I_HMETH, I_SAT, I_DSTATE, I_DIDX, I_AW,
-    I_PID, I_PAW, I_SN, I_ORDER, NI  /* PID family and first-order ADRC: not run here */
+    I_PID, I_PAW, I_SN, I_ORDER, NI  /* PID family and orders 1, 3: not run here */
 };
 
 /* codes of the one configuration transcribed here (tdeadrc.td, nlsef, eso, espo, tde,
@@ -213,7 +215,8 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
         ip[I_TDE] != TDE_PAPER || ip[I_YDD] != YDD_MEASURED || ip[I_HYST] != H_SERIES ||
         (ip[I_SAT] != 0 && (ip[I_AW] != 0 || isfinite(fp[F_RATE]))) ||
         (ip[I_HMETH] != HYST_EXACT && ip[I_HMETH] != HYST_EULER) || n < 1 || m < 1 ||
-        S < 1 || (ip[I_DSTATE] != 0 && (ip[I_DIDX] < 0 || ip[I_DIDX] >= n)))
+        S < 1 || (ip[I_DSTATE] != 0 && (ip[I_DIDX] < 0 || ip[I_DIDX] >= n)) ||
+        (ip[I_ORDER] != 0 && ip[I_ORDER] != 2))
         return LOOP44_UNSUPPORTED;
 
     const int64_t N = ip[I_N];
