@@ -43,6 +43,25 @@ NLSEF_FAL_EXPONENTS = (0.75, 1.5, 1.5)
 NLSEF_DELTA_PER_AMPLITUDE = 0.1
 
 
+def _pow(x: float, p: float) -> float:
+    """``x**p`` as IEEE arithmetic gives it: ``inf`` where Python raises ``OverflowError``
+    (identical to ``x**p`` wherever that has a value)."""
+    try:
+        return x**p
+    except OverflowError:
+        return math.inf
+    except ZeroDivisionError:      # 0.0 ** negative
+        return math.inf
+
+
+def _div(a: float, b: float) -> float:
+    """``a / b`` as IEEE arithmetic gives it (``±inf`` or ``nan`` for ``b = 0``)."""
+    try:
+        return a / b
+    except ZeroDivisionError:
+        return math.nan if a == 0.0 else math.copysign(math.inf, a) * math.copysign(1.0, b)
+
+
 def _fill(model: BaseModel, name: str, value: Any) -> None:
     """Set a derived or default value without marking the field as given by the user.
 
@@ -117,8 +136,67 @@ def resolve_controllers(scn: "Scenario") -> list[str]:
     problems: list[str] = []
     amp = abs(scn.reference.amplitude)
     for i, ctrl in enumerate(scn.controllers):
-        problems += _resolve_one(scn, i, ctrl, amp)
+        try:
+            found = _resolve_one(scn, i, ctrl, amp)
+        except ArithmeticError:
+            # Python floats raise where IEEE arithmetic would give inf or 0 (ωo³ past
+            # 1e308, 1/h1² when h1² underflows): such settings have no usable gains
+            found = [f"controllers[{i}]: the derived gains are out of the float range "
+                     f"({_extremes(ctrl)}); use settings of an ordinary size"]
+        problems += found or _not_finite(i, ctrl)
     return problems
+
+
+def _extremes(ctrl: Controller) -> str:
+    """The given settings the gains are computed from, for a message."""
+    out = []
+    for block, names in (("nlsef", ("omega_c", "h1", "c", "kp", "kd")),
+                         ("eso", ("omega_o", "b0", "delta", "beta01", "beta02", "beta03")),
+                         ("td", ("h0",))):
+        model = getattr(ctrl, block)
+        for n in names:
+            if n in model.model_fields_set and getattr(model, n) is not None:
+                out.append(f"{block}.{n} = {getattr(model, n)!r}")
+    return ", ".join(out) or "defaults"
+
+
+def _value(ctrl: Controller, path: str) -> Any:
+    block, field = path.split(".", 1)
+    model = getattr(ctrl, block, None)
+    return getattr(model, field, None) if isinstance(model, BaseModel) else None
+
+
+def _not_finite(i: int, ctrl: Controller) -> list[str]:
+    """A problem line for the first gain in force that is not a finite number: a derived
+    value (named with the given values it came from) or a linear-zone gain."""
+    where = f"controllers[{i}]"
+    for path, (formula, sources) in ctrl._derived.items():
+        v = _value(ctrl, path)
+        if isinstance(v, float) and not math.isfinite(v):
+            given = [f"{p} = {_value(ctrl, p)!r}" for p in sources
+                     if p not in ctrl._derived and isinstance(_value(ctrl, p), float)]
+            return [f"{where}.{path} = {v!r}: derived as {formula}"
+                    f"{' from ' + ', '.join(given) if given else ''}; it must be finite: "
+                    "use settings of an ordinary size"]
+    if ctrl.is_pid:
+        return []
+    nl, eso = ctrl.nlsef, ctrl.eso
+    kp, kd = nl.pd_gains(eso.order)
+    if not (math.isfinite(kp) and math.isfinite(kd)):
+        key = "h1" if nl.kind == "fhan" or nl.kp is None else "kp"
+        return [f"{where}.nlsef.{key} = {getattr(nl, key)!r}: the linear-zone gains kp = "
+                f"{kp:g}, kd = {kd:g} must be finite"]
+    if eso.kind == "nonlinear" and not all(math.isfinite(g) for g in _zone_gains(eso)):
+        return [f"{where}.eso.delta = {eso.delta!r}: the linear-zone gains "
+                "beta0i·delta^(ai−1) must be finite"]
+    return []
+
+
+def _zone_gains(eso) -> tuple[float, ...]:
+    try:
+        return eso.linear_zone_gains()
+    except ArithmeticError:
+        return (math.inf,)
 
 
 def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[str]:
@@ -148,7 +226,7 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
         if law.b0dc is None:
             put(law, "law", "b0dc", 1.0, "1")
         if law.g0 is None:
-            put(law, "law", "g0", 1.0 / (b0 * law.b0dc), "1/(eso.b0·law.b0dc)", "eso.b0",
+            put(law, "law", "g0", _div(1.0, b0 * law.b0dc), "1/(eso.b0·law.b0dc)", "eso.b0",
                 "law.b0dc")
         s, s_text, s_src = 1.0 / b0, "/eso.b0", ("eso.b0", "law.kind")
         if b0 < 0.0 and (nl.omega_c is not None and nl.kind == "fhan"):
@@ -169,7 +247,7 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
                             "is not given)")
             return problems
         if wc is not None:
-            h1 = 1.0 / (wc * math.sqrt(s))
+            h1 = _div(1.0, wc * math.sqrt(s))
             if nl.h1 is None:
                 put(nl, "nlsef", "h1", h1, "sqrt(eso.b0)/nlsef.omega_c" if s_text else
                     "1/nlsef.omega_c", "nlsef.omega_c", *s_src)
@@ -180,7 +258,7 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
                 put(nl, "nlsef", "c", math.sqrt(s), "1/sqrt(eso.b0) (critical damping)"
                     if s_text else "1 (critical damping)", *s_src)
         if nl.r is None:
-            put(nl, "nlsef", "r", LINEAR_ZONE_STEPS * amp / nl.h1**2,
+            put(nl, "nlsef", "r", _div(LINEAR_ZONE_STEPS * amp, _pow(nl.h1, 2)),
                 "10·|reference.amplitude|/nlsef.h1²", "nlsef.h1", "reference.amplitude")
     else:
         if wc is None and nl.kp is None:
@@ -198,10 +276,10 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
                 kp, kd, kdd = s * wc, 0.0, None
                 texts = (f"nlsef.omega_c{s_text}", "0 (first order)", "")
             elif n == 2:
-                kp, kd, kdd = s * wc**2, 2.0 * s * wc, None
+                kp, kd, kdd = s * _pow(wc, 2), 2.0 * s * wc, None
                 texts = (f"nlsef.omega_c²{s_text}", f"2·nlsef.omega_c{s_text}", "")
             else:
-                kp, kd, kdd = s * wc**3, 3.0 * s * wc**2, 3.0 * s * wc
+                kp, kd, kdd = s * _pow(wc, 3), 3.0 * s * _pow(wc, 2), 3.0 * s * wc
                 texts = (f"nlsef.omega_c³{s_text}", f"3·nlsef.omega_c²{s_text}",
                          f"3·nlsef.omega_c{s_text}")
             if nl.kp is None:
@@ -252,25 +330,31 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
             put(eso, "eso", "omega_o", wo, "5·nlsef.omega_c", "nlsef.omega_c")
     if wo is not None:
         if n == 2 and nonlinear:
-            want = (3.0 * wo, 3.0 * wo**2 * eso.delta ** (1.0 - eso.a2),
-                    wo**3 * eso.delta ** (1.0 - eso.a3))
+            want = (3.0 * wo, 3.0 * _pow(wo, 2) * _pow(eso.delta, 1.0 - eso.a2),
+                    _pow(wo, 3) * _pow(eso.delta, 1.0 - eso.a3))
             text = ("3·eso.omega_o", "3·eso.omega_o²·eso.delta^(1-eso.a2)",
                     "eso.omega_o³·eso.delta^(1-eso.a3)")
             srcs = ("eso.omega_o", "eso.delta", "eso.a2", "eso.a3")
         elif n == 2:
-            want = linear_eso_gains(wo)
+            try:
+                want = linear_eso_gains(wo)
+            except OverflowError:       # ωo² or ωo³ past the float range
+                want = (3.0 * wo, 3.0 * _pow(wo, 2), _pow(wo, 3))
             text = ("3·eso.omega_o", "3·eso.omega_o²", "eso.omega_o³")
             srcs = ("eso.omega_o",)
         else:
             # binomial coefficients of (s + ωo)^(n+1), nonlinear ones scaled by δ^(1−a_i)
-            want = list(linear_eso_gains_n(wo, n))
+            try:
+                want = list(linear_eso_gains_n(wo, n))
+            except OverflowError:       # a power of ωo past the float range
+                want = [math.comb(n + 1, i) * _pow(wo, i) for i in range(1, n + 2)]
             coef = ("2", "") if n == 1 else ("4", "6", "4", "")
             text = [f"{c}{'·' if c else ''}eso.omega_o{p}"
                     for c, p in zip(coef, ("", "²", "³", "⁴"))]
             srcs = ("eso.omega_o", "eso.order")
             if nonlinear:
                 for j, a in enumerate(exps, start=1):
-                    want[j] = want[j] * eso.delta ** (1.0 - getattr(eso, a))
+                    want[j] = want[j] * _pow(eso.delta, 1.0 - getattr(eso, a))
                     text[j] += f"·eso.delta^(1-eso.{a})"
                 srcs += ("eso.delta",) + exps
         for b, w, t in zip(betas, want, text):
@@ -294,7 +378,7 @@ def _resolve_one(scn: "Scenario", i: int, ctrl: Controller, amp: float) -> list[
                 return problems
             put(td, "td", "h0", 1.0 / wc, "1/nlsef.omega_c", "nlsef.omega_c")
         if td.r0 is None:
-            put(td, "td", "r0", LINEAR_ZONE_STEPS * amp / td.h0**2,
+            put(td, "td", "r0", _div(LINEAR_ZONE_STEPS * amp, _pow(td.h0, 2)),
                 "10·|reference.amplitude|/td.h0²", "td.h0", "reference.amplitude")
 
     # predictor observer
