@@ -41,14 +41,16 @@ enum {
     F_PKP, F_PKI, F_PKD, F_PTF, F_PB, F_PC, F_PAW, F_STF, F_SLR,
     /* controller sample time, ZOH ESO gains, ESO initial state: only Ts = dt, the Euler
        ESO and a zero initial state are run here (checked below) */
-    F_TS, F_EL1, F_EL2, F_EL3, F_Z01, F_Z02, F_Z03, NF
+    F_TS, F_EL1, F_EL2, F_EL3, F_Z01, F_Z02, F_Z03,
+    /* orders 1 and 3 and the fal NLSEF: not run here (second-order ADRC only) */
+    F_B04, F_A4, F_KDD, F_NA1, F_NA2, F_NA3, F_NDELTA, NF
 };
 
 /* ---- integer parameter layout (tdeadrc.loop.I_*) ----------------------------------- */
 enum {
     I_N = 0, I_ND, I_NL, I_TD, I_NLSEF, I_LAW, I_ESO_IN, I_PESO, I_ESPO_IN, I_NP, I_TDE,
     I_YDD, I_HYST, I_HMETH, I_SAT, I_DSTATE, I_DIDX, I_AW,
-    I_PID, I_PAW, I_SN, I_ORDER,     /* PID family and first-order ADRC: not run here */
+    I_PID, I_PAW, I_SN, I_ORDER,     /* PID family and orders 1, 3: not run here */
     I_NS, I_ESOD, I_EINIT, NI        /* Ts = dt, Euler ESO, zero initial state only */
 };
 
@@ -219,7 +221,8 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
         (ip[I_HMETH] != HYST_EXACT && ip[I_HMETH] != HYST_EULER) || n < 1 || m < 1 ||
         S < 1 || (ip[I_DSTATE] != 0 && (ip[I_DIDX] < 0 || ip[I_DIDX] >= n)) ||
         ip[I_NS] != 1 || ip[I_ESOD] != 0 || ip[I_EINIT] != 0 || fp[F_TS] != fp[F_DT] ||
-        fp[F_Z01] != 0.0 || fp[F_Z02] != 0.0 || fp[F_Z03] != 0.0)
+        fp[F_Z01] != 0.0 || fp[F_Z02] != 0.0 || fp[F_Z03] != 0.0 ||
+        (ip[I_ORDER] != 0 && ip[I_ORDER] != 2))
         return LOOP44_UNSUPPORTED;
 
     const int64_t N = ip[I_N];

@@ -52,7 +52,14 @@ F_EL3 = 39
 F_Z01 = 40      # ESO initial state z1(0), z2(0), z3(0) (eso.z0)
 F_Z02 = 41
 F_Z03 = 42
-NF = 43
+F_B04 = 43      # third-order ESO: gain and fal exponent of z4
+F_A4 = 44
+F_KDD = 45      # third-order NLSEF gain on e3
+F_NA1 = 46      # fal NLSEF exponents on e1, e2, e3 (1: linear)
+F_NA2 = 47
+F_NA3 = 48
+F_NDELTA = 49   # fal NLSEF linear zone
+NF = 50
 
 # ---- integer parameter layout -----------------------------------------------------------
 I_N = 0         # number of steps
@@ -76,7 +83,7 @@ I_AW = 17       # 1: observers and TDE see the limited signal (anti-windup)
 I_PID = 18      # pid.ADRC (0) / PID / SMITH / FSP: which controller family runs
 I_PAW = 19      # pid.BACK_CALCULATION / CLAMPING / NO_ANTI_WINDUP
 I_SN = 20       # Smith internal model delay [samples]
-I_ORDER = 21    # ADRC order: 1 (first-order LADRC, 2-state ESO) or 2 (0 reads as 2)
+I_ORDER = 21    # ADRC order n = 1, 2, 3 (ESO of n + 1 states; 0 reads as 2)
 I_NS = 22       # controller sample time Ts in simulation steps (>= 1)
 I_ESOD = 23     # eso.EULER / eso.ZOH: the ESO's discretisation
 I_EINIT = 24    # 1: z1 starts from the first measurement (eso.init = "output")

@@ -237,6 +237,9 @@ FP_FIELDS = {
     layout.F_TS: "sample_time", layout.F_EL1: "eso (ZOH observer gain l1)",
     layout.F_EL2: "eso (ZOH observer gain l2)", layout.F_EL3: "eso (ZOH observer gain l3)",
     layout.F_Z01: "eso.z0[0]", layout.F_Z02: "eso.z0[1]", layout.F_Z03: "eso.z0[2]",
+    layout.F_B04: "eso.beta04", layout.F_A4: "eso.a4",
+    layout.F_KDD: "nlsef.kdd (3 omega_c at order 3)", layout.F_NA1: "nlsef.alpha1",
+    layout.F_NA2: "nlsef.alpha2", layout.F_NA3: "nlsef.alpha3", layout.F_NDELTA: "nlsef.delta",
 }
 
 

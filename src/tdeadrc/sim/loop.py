@@ -123,6 +123,7 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     z1 = fp[F_Z01] if adrc else 0.0
     z2 = fp[F_Z02] if adrc else 0.0
     z3 = fp[F_Z03] if adrc else 0.0
+    z4 = 0.0         # fourth ESO state (third-order ADRC only)
     v1 = 0.0
     v2 = 0.0
     v_lim = 0.0      # limiter output of the previous step (the rate limit's memory)
@@ -163,15 +164,15 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         if hold == 0:
             hold = ns
             if adrc:
-                (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+                (u, va, z1, z2, z3, v1, v2, v_lim, z4, u_a, y_hat, d_hat, zeta, z1k, z2k,
                  z3k) = controller_step(f, iflags, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin,
                                         y_ring, ua_ring, u_ring, ydd_ring, yh_ring, kc, ref[k],
-                                        y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
+                                        y, z1, z2, z3, v1, v2, v_lim, z4, False, 0.0)
             else:
-                (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
+                (u, va, z1, z2, z3, v1, v2, v_lim, z4, u_a, y_hat, d_hat, zeta, z1k, z2k,
                  z3k) = pid_step(f_pid, i_pid, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
                                  ua_ring, u_ring, ydd_ring, yh_ring, kc, ref[k], y, z1, z2,
-                                 z3, v1, v2, v_lim, False, 0.0)
+                                 z3, v1, v2, v_lim, z4, False, 0.0)
             kc += 1
         hold -= 1
         a_va = abs(va)
