@@ -90,7 +90,9 @@ def test_improvement_index():
 def _separate(y, ref, dt, horizon, final, band, settle_from, lo, hi, windows):
     return [itae(y, ref, dt, 0.0, horizon), iae(y, ref, dt, 0.0, horizon),
             ise(y, ref, dt, 0.0, horizon), rise_time(y, dt, final, lo, hi),
-            settling_time(y, dt, final, band, settle_from)] + \
+            settling_time(y, dt, final, band, settle_from),
+            # steady-state error over [18, 20] s: mean |r - y| of the samples, by hand
+            float(np.mean(np.abs(ref - y)[(np.arange(y.size) * dt >= 18.0 - 1e-9)]))] + \
         [overshoot(y, dt, final, a, b) if k == 0 else (itae, iae, ise)[int(k) - 1](y, ref, dt, a, b)
          for a, b, k in windows]
 
@@ -112,11 +114,14 @@ def test_fused_metric_vector_equals_the_separate_indices(case):
     # (t0, t1, kind): overshoot windows, then windowed ITAE, IAE and ISE
     windows = np.array([[0.0, 3.0, 0], [10.0, 12.0, 0], [0.0, 20.0, 0],
                         [2.0, 7.5, 1], [2.0, 7.5, 2], [2.0, 7.5, 3]])
-    out = np.empty(5 + len(windows))
+    out = np.empty(6 + len(windows))
     args = (DT, 15.0, final, 0.02, 0.5, 0.1, 0.9)
-    metric_vector(y, ref, DT, np.array(args[1:] + (0.0,)), windows, out)
+    # settings: ..., settle to final = 0, steady-state window [18, 20] s, a single move
+    metric_vector(y, ref, DT, np.array(args[1:] + (0.0, 18.0, 20.0, 1.0)), windows, out)
     expected = _separate(y, ref, *args, windows)
-    np.testing.assert_array_equal(out, np.array(expected))
+    np.testing.assert_array_equal(out[:5], np.array(expected[:5]))
+    assert out[5] == pytest.approx(expected[5], rel=1e-12)   # summation order may differ
+    np.testing.assert_array_equal(out[6:], np.array(expected[6:]))
 
 
 def test_settling_around_the_final_value():
@@ -150,7 +155,8 @@ def test_windowed_integrals_match_numpy_trapezoid():
     ref = REF
     for t0, t1 in [(0.0, 20.0), (2.0, 7.5), (3.0004, 9.9996), (12.5, 12.502)]:
         windows = np.array([[t0, t1, 1], [t0, t1, 2], [t0, t1, 3]])
-        out = np.empty(5 + 3)
-        metric_vector(y, ref, DT, np.array([20.0, 1.0, 0.02, 0.0, 0.1, 0.9, 0.0]), windows, out)
-        np.testing.assert_allclose(out[5:], _np_trapezoid_indices(T, ref - y, t0, t1),
+        out = np.empty(6 + 3)
+        metric_vector(y, ref, DT, np.array([20.0, 1.0, 0.02, 0.0, 0.1, 0.9, 0.0, 18.0, 20.0,
+                                            1.0]), windows, out)
+        np.testing.assert_allclose(out[6:], _np_trapezoid_indices(T, ref - y, t0, t1),
                                    rtol=1e-9, atol=1e-15)

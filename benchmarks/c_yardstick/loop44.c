@@ -45,7 +45,8 @@ enum {
 enum {
     I_N = 0, I_ND, I_NL, I_TD, I_NLSEF, I_LAW, I_ESO_IN, I_PESO, I_ESPO_IN, I_NP, I_TDE,
     I_YDD, I_HYST, I_HMETH, I_SAT, I_DSTATE, I_DIDX, I_AW,
-    I_PID, I_PAW, I_SN, I_ORDER, NI  /* PID family and first-order ADRC: not run here */
+    I_PID, I_PAW, I_SN, I_ORDER,     /* PID family and first-order ADRC: not run here */
+    I_REFD, NI                       /* profile derivatives of the reference: not run here */
 };
 
 /* codes of the one configuration transcribed here (tdeadrc.td, nlsef, eso, espo, tde,

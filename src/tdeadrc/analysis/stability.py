@@ -119,7 +119,7 @@ def convergence(result: Result, tail_fraction: float | None = None,
     sw = d.swing if swing is None else swing
     bd = d.band if band is None else band
     scn = result.scenario
-    scale = abs(scn.reference.amplitude)
+    scale = scn.reference_scale()
     dt = scn.simulation.dt
     n_total = time_grid(scn).shape[0]
     y = np.ascontiguousarray(result.y, dtype=float)
@@ -347,7 +347,9 @@ def _td_trajectory(scn: Scenario, ctrl: Controller, t: np.ndarray) -> tuple[np.n
     """
     from ..blocks.td import HAN, td_accel
 
-    ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+    ref, dref, _ = scn.reference.samples(t)
+    if scn.reference.derivatives == "profile":
+        return ref, dref
     if ctrl.td.kind != "han":
         return ref, np.zeros_like(ref)
     dt = scn.simulation.dt
@@ -402,7 +404,7 @@ def linear_zone_report(result: Result, final_window_s: float | None = None) -> L
         zones.append(_zone("fhan (NLSEF)", _fhan_ratio(v1 - sig["z1"], n.c * (v2 - sig["z2"]),
                                                        n.r, n.h1), t, t_end0))
     if adrc and ctrl.td.kind == "han":
-        ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+        ref = scn.reference.samples(t)[0]
         zones.append(_zone("fhan (TD)", _fhan_ratio(v1 - ref, v2, ctrl.td.r0, ctrl.td.h0),
                            t, t_end0))
     if ctrl.saturation.enabled:

@@ -2,8 +2,9 @@
 
 ``tdeadrc compare SCENARIO [--set KEY=VALUE] [--out DIR] [--json]`` prints one table with
 each controller's run status, time-domain indices, control effort (peak ``|u|``, total
-variation of ``u``) and Gm/Pm/DM with the Nyquist verdict, then which controller is best on
-each column; ``--out`` also writes ``compare.json`` and one figure ``compare.png`` (output
+variation of ``u``, time in saturation) and Gm/Pm/DM with the Nyquist verdict, then which
+controller wins on what (lowest ITAE, fastest settling, least effort, largest margins …),
+each with its value and the runner-up's, computed from this run; ``--out`` also writes ``compare.json`` and one figure ``compare.png`` (output
 and command of every controller).  See :mod:`tdeadrc.studies.compare`.
 """
 
@@ -41,7 +42,7 @@ def run(args) -> int:
     from ..scenario.config import HysteresisLoop
     from ..scenario.load import load_scenario
     from ..sim.build import compile_run
-    from ..studies.compare import compare, table, winners
+    from ..studies.compare import compare, report, table, winners
 
     scn = load_scenario(args.scenario, list(args.overrides))
     if isinstance(scn, HysteresisLoop):
@@ -51,7 +52,7 @@ def run(args) -> int:
     rows, results = compare(scn)
     best = winners(rows)
     summary = {"scenario": scn.name, "controllers": [_clean(r.to_dict()) for r in rows],
-               "best": best}
+               "best": best, "report": report(rows)}
     if args.out:
         from ..output.figures import output_and_control
         from ..output.files import write_json
@@ -64,8 +65,8 @@ def run(args) -> int:
         return 0
     print(f"{scn.name}: {scn.description}" if scn.description else scn.name)
     print(table(rows))
-    for col, name in best.items():
-        print(f"best {col}: {name}")
+    for line in report(rows):
+        print(line)
     for r in rows:
         for n in r.notes:
             print(f"note ({r.controller}): {n}")

@@ -113,18 +113,251 @@ class Signal(_Model):
     seed: NonNegativeInt = 0
 
 
-class Reference(_Model):
-    """Reference input; the metrics take ``amplitude`` as the final value."""
+#: reference kinds (see :mod:`tdeadrc.blocks.reference`)
+REFERENCE_KINDS = ("step", "steps", "ramp", "trapezoid", "s-curve", "sine", "table")
+#: keys each reference kind reads (besides kind and derivatives)
+_REFERENCE_KEYS = {
+    "step": ("amplitude", "t_start"),
+    "steps": ("levels",),
+    "ramp": ("slope", "t_start", "t_end", "target"),
+    "trapezoid": ("target", "v_max", "a_max", "t_start"),
+    "s-curve": ("target", "v_max", "a_max", "j_max", "t_start"),
+    "sine": ("amplitude", "frequency", "offset", "phase", "t_start"),
+    "table": ("file", "table"),
+}
+#: keys that must be given for each kind
+_REFERENCE_REQUIRED = {"steps": ("levels",), "ramp": ("slope",),
+                       "trapezoid": ("target", "v_max", "a_max"),
+                       "s-curve": ("target", "v_max", "a_max", "j_max"),
+                       "sine": ("frequency",)}
 
-    kind: Literal["step"] = "step"
+
+class Reference(_Model):
+    """Reference input ``r(t)`` (see :mod:`tdeadrc.blocks.reference` for the profiles).
+
+    ``kind = "step"`` (the default) is ``amplitude`` from ``t_start`` on.  The other kinds:
+    ``steps`` (``levels = [[t, value], ...]``), ``ramp`` (``slope`` [unit/s] from
+    ``t_start``, held from ``t_end`` or once it reaches ``target``), ``trapezoid`` and
+    ``s-curve`` (a move from 0 to ``target`` with ``v_max`` [unit/s], ``a_max``
+    [unit/s²] and, for the S-curve, ``j_max`` [unit/s³]), ``sine`` (``amplitude``,
+    ``frequency`` [Hz], ``offset``, ``phase`` [rad]) and ``table`` (``(t, r)`` rows
+    inline as ``table = [[t, r], ...]`` or from a CSV ``file`` with two columns, relative
+    to the scenario file; linear interpolation, held outside).  A key the kind does not
+    read is an error naming it.
+
+    ``derivatives = "td"`` (default) feeds the controller the tracking differentiator's
+    ``v1, v2`` (or ``r, 0`` without one); ``"profile"`` feeds it the profile's own ``r``
+    and ``dr/dt``, and adds ``d²r/dt²`` (``dr/dt`` for a first-order ADRC) to ``u0`` as
+    acceleration feedforward (ADRC family; the PID family uses ``r`` only).
+    """
+
+    kind: Literal["step", "steps", "ramp", "trapezoid", "s-curve", "sine", "table"] = "step"
     amplitude: float = 1.0
     t_start: NonNegativeFloat = 0.0
+    levels: list[tuple[NonNegativeFloat, float]] | None = None
+    slope: float | None = None
+    t_end: PositiveFloat | None = None
+    target: float | None = None
+    v_max: PositiveFloat | None = None
+    a_max: PositiveFloat | None = None
+    j_max: PositiveFloat | None = None
+    frequency: PositiveFloat | None = None
+    offset: float = 0.0
+    phase: float = 0.0
+    file: str | None = None
+    table: list[tuple[float, float]] | None = None
+    derivatives: Literal["td", "profile"] = "td"
+    _rows: Any = PrivateAttr(None)
 
     @model_validator(mode="after")
-    def _nonzero(self) -> "Reference":
-        if self.amplitude == 0.0:
-            raise ValueError("amplitude = 0: a step reference needs a non-zero amplitude")
+    def _profile(self) -> "Reference":
+        k = self.kind
+        used = _REFERENCE_KEYS[k]
+        for name in self.model_fields_set - {"kind", "derivatives"}:
+            # a dumped scenario carries every key at its default: only a value counts
+            if name not in used and getattr(self, name) != type(self).model_fields[name].default:
+                raise ValueError(f"{name} is not used by kind = {k!r} (it reads "
+                                 f"{', '.join(used)}); remove it")
+        for name in _REFERENCE_REQUIRED.get(k, ()):
+            if getattr(self, name) is None:
+                raise ValueError(f"kind = {k!r} needs {name}")
+        if k in ("step", "sine") and self.amplitude == 0.0:
+            raise ValueError(f"amplitude = 0: a {k} reference needs a non-zero amplitude")
+        if k == "steps":
+            _increasing("levels", [t for t, _ in self.levels])
+            if all(v == 0.0 for _, v in self.levels):
+                raise ValueError("levels: every level is 0; the reference must leave 0")
+        if k == "ramp":
+            if self.slope == 0.0:
+                raise ValueError("slope = 0: a ramp needs a non-zero slope")
+            if self.t_end is not None and self.target is not None:
+                raise ValueError("give the ramp's end as t_end or as target, not both")
+            if self.t_end is not None and not self.t_end > self.t_start:
+                raise ValueError(f"t_end = {self.t_end} must be after t_start = "
+                                 f"{self.t_start}")
+            if self.target is not None and not self.target / self.slope > 0.0:
+                raise ValueError(f"target = {self.target}: a ramp of slope {self.slope} "
+                                 "never reaches it (zero or of the other sign)")
+        if k in ("trapezoid", "s-curve") and self.target == 0.0:
+            raise ValueError("target = 0: a move needs a non-zero target")
+        if k == "table":
+            if (self.file is None) == (self.table is None):
+                raise ValueError("kind = 'table' needs either file (a CSV path) or table "
+                                 "(inline [[t, r], ...]), not both")
+            rows = _csv_rows(self.file) if self.file is not None else self.table
+            if len(rows) < 1:
+                raise ValueError("table: no rows")
+            _increasing("file" if self.file is not None else "table", [t for t, _ in rows])
+            if all(v == 0.0 for _, v in rows):
+                raise ValueError("table: every r is 0; the reference must leave 0")
+            self._rows = [(float(t), float(v)) for t, v in rows]
         return self
+
+    @property
+    def rows(self) -> list[tuple[float, float]] | None:
+        """The ``(t, r)`` rows of a table reference (read from ``file`` when given)."""
+        return self._rows
+
+    def stop_time(self) -> float:
+        """Instant [s] after which the reference stays constant (``inf`` if never)."""
+        k = self.kind
+        if k == "step":
+            return self.t_start
+        if k == "steps":
+            return self.levels[-1][0]
+        if k == "ramp":
+            if self.t_end is not None:
+                return self.t_end
+            if self.target is not None:
+                return self.t_start + self.target / self.slope
+            return math.inf
+        if k in ("trapezoid", "s-curve"):
+            from ..blocks.reference import motion_duration
+
+            return self.t_start + motion_duration(self.target, self.v_max, self.a_max,
+                                                  self.j_max if k == "s-curve" else None)
+        if k == "table":
+            return self._rows[-1][0]
+        return math.inf
+
+    def params(self) -> dict[str, Any]:
+        """Keyword arguments of this kind's profile in :mod:`tdeadrc.blocks.reference`."""
+        k = self.kind
+        if k == "step":
+            return {"amplitude": self.amplitude, "t_start": self.t_start}
+        if k == "steps":
+            return {"times": [t for t, _ in self.levels], "values": [v for _, v in self.levels]}
+        if k == "ramp":
+            return {"slope": self.slope, "t_start": self.t_start, "t_stop": self.stop_time()}
+        if k in ("trapezoid", "s-curve"):
+            return {"target": self.target, "v_max": self.v_max, "a_max": self.a_max,
+                    "t_start": self.t_start, "j_max": self.j_max if k == "s-curve" else None}
+        if k == "sine":
+            return {"amplitude": self.amplitude, "frequency": self.frequency,
+                    "offset": self.offset, "phase": self.phase, "t_start": self.t_start}
+        return {"times": [t for t, _ in self._rows], "values": [v for _, v in self._rows]}
+
+    def samples(self, t):
+        """``(r, dr/dt, d²r/dt²)`` on the grid ``t`` [s] (:mod:`tdeadrc.blocks.reference`)."""
+        from ..blocks.reference import reference_samples
+
+        return reference_samples(self.kind, t, self.params())
+
+    @property
+    def single_move(self) -> bool:
+        """A single rest-to-rest change from 0 to a constant final value (step, trapezoid,
+        S-curve, ramp with an end): rise time, settling time and overshoot apply."""
+        return self.kind in ("step", "trapezoid", "s-curve") or (
+            self.kind == "ramp" and math.isfinite(self.stop_time()))
+
+    def final_value(self, t_final: float) -> float:
+        """``r(t_final)``: the level the step metrics and the steady-state error refer to."""
+        import numpy as np
+
+        return float(self.samples(np.array([float(t_final)]))[0][0])
+
+    def scale(self, t_final: float, dt: float) -> float:
+        """``max |r|`` over the run (``|amplitude|`` for a step; ``|offset| + |amplitude|``
+        for a sine, the largest ``|r_i|`` of a table): the output scale of the divergence
+        bound, the status thresholds and the derived defaults.  ``dt`` is not used (the
+        scale is in closed form) but kept for callers that pass the grid."""
+        k = self.kind
+        if k == "step":
+            return abs(self.amplitude)
+        # closed forms (bounds where the peak falls between samples): no grid needed
+        if k == "steps":
+            return max(abs(v) for _, v in self.levels)
+        if k == "ramp":
+            return abs(self.slope) * max(min(self.stop_time(), t_final) - self.t_start, 0.0)
+        if k in ("trapezoid", "s-curve"):
+            return abs(self.target)
+        if k == "sine":
+            return abs(self.offset) + abs(self.amplitude)
+        return max(abs(v) for _, v in self._rows)
+
+    def level(self, t_final: float, dt: float) -> float:
+        """Signed characteristic level: the step ``amplitude``, else the final value, or
+        (when that is 0) the signed peak of ``r``: where a nonlinear plant is linearised."""
+        if self.kind == "step":
+            return self.amplitude
+        f = self.final_value(t_final)
+        return f if f != 0.0 else self.scale(t_final, dt)
+
+
+def _reference_times(ref: Reference, t_final: float) -> None:
+    """The reference's instants must fall inside the run (one-line errors)."""
+    eps = 1e-12
+    if ref.t_start > t_final + eps and "t_start" in _REFERENCE_KEYS[ref.kind]:
+        raise ValueError(f"reference.t_start = {ref.t_start} is after t_final = {t_final}")
+    if ref.kind == "steps":
+        for i, (t, _) in enumerate(ref.levels):
+            if t > t_final + eps:
+                raise ValueError(f"reference.levels[{i}]: t = {t} is after t_final = "
+                                 f"{t_final}")
+    if ref.kind == "ramp" and ref.t_end is not None and ref.t_end > t_final + eps:
+        raise ValueError(f"reference.t_end = {ref.t_end} is after t_final = {t_final}")
+    if ref.kind in ("trapezoid", "s-curve") and ref.stop_time() > t_final + eps:
+        raise ValueError(f"reference: the {ref.kind} move ends at t = {ref.stop_time():.6g} s, "
+                         f"after t_final = {t_final}; lengthen the run or speed up the move")
+    if ref.kind == "table" and ref.rows[0][0] > t_final + eps:
+        raise ValueError(f"reference.table: the first time {ref.rows[0][0]} is after "
+                         f"t_final = {t_final}")
+
+
+def _increasing(key: str, times: list[float]) -> None:
+    for i in range(1, len(times)):
+        if not times[i] > times[i - 1]:
+            raise ValueError(f"{key}: times must increase strictly; row {i} has t = "
+                             f"{times[i]} after t = {times[i - 1]}")
+
+
+def _csv_rows(path: str) -> list[tuple[float, float]]:
+    """``(t, r)`` rows of a two-column CSV (an optional header line of non-numbers)."""
+    import csv
+
+    try:
+        with open(path, newline="", encoding="utf-8") as f:
+            lines = [row for row in csv.reader(f) if row and any(c.strip() for c in row)]
+    except OSError as e:
+        raise ValueError(f"file = {path!r}: cannot be read ({e.strerror or e})") from None
+    except UnicodeDecodeError:
+        raise ValueError(f"file = {path!r}: not UTF-8 text") from None
+    rows = []
+    for i, row in enumerate(lines):
+        try:
+            vals = [float(c) for c in row]
+        except ValueError:
+            if i == 0:
+                continue   # a header
+            raise ValueError(f"file = {path!r}: line {i + 1} {row!r} is not two numbers"
+                             ) from None
+        if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
+            raise ValueError(f"file = {path!r}: line {i + 1} {row!r} must be two finite "
+                             "numbers t, r")
+        rows.append((vals[0], vals[1]))
+    if not rows:
+        raise ValueError(f"file = {path!r}: no (t, r) rows")
+    return rows
 
 
 class PlantModel(_Model):
@@ -729,6 +962,9 @@ class Metrics(_Model):
     windows: dict[str, tuple[NonNegativeFloat, NonNegativeFloat]] = Field(
         default_factory=dict, description="name -> (t0, t1) [s]: ITAE, IAE and ISE over [t0, t1] "
                                           "as itae_<name>, iae_<name>, ise_<name> (t from 0)")
+    steady_state: tuple[NonNegativeFloat, NonNegativeFloat] | None = Field(
+        None, description="(t0, t1) [s] over which the steady-state error sse = mean |r - y| "
+                          "of the samples is taken; default: the last 10 % of the run")
 
     @model_validator(mode="after")
     def _windows(self) -> "Metrics":
@@ -741,6 +977,8 @@ class Metrics(_Model):
         for name, (t0, t1) in self.windows.items():
             if not t0 < t1:
                 raise ValueError(f"windows.{name} = [{t0}, {t1}]: t0 must be < t1")
+        if self.steady_state is not None and not self.steady_state[0] < self.steady_state[1]:
+            raise ValueError(f"steady_state = {list(self.steady_state)}: t0 must be < t1")
             if not name.isidentifier():
                 # the indices are names in objective and constraint expressions
                 raise ValueError(f"windows.{name!r}: a window name must be an identifier "
@@ -846,6 +1084,10 @@ class Scenario(_Model):
         for s in self.plant.switches:
             if s.t > t_end:
                 raise ValueError(f"plant.switches: t = {s.t} is after t_final = {t_end}")
+        _reference_times(self.reference, t_end)
+        ss = self.metrics.steady_state
+        if ss is not None and ss[1] > t_end + 1e-12:
+            raise ValueError(f"metrics.steady_state: t1 = {ss[1]} is after t_final = {t_end}")
         if self.metrics.horizon is not None and self.metrics.horizon > t_end + 1e-12:
             raise ValueError(f"metrics.horizon = {self.metrics.horizon} is after t_final = "
                              f"{t_end}")
@@ -922,6 +1164,24 @@ class Scenario(_Model):
             for kind, idx in enumerate(("itae", "iae", "ise"), start=1):
                 out[f"{idx}_{n}"] = (t0, t1, kind)
         return out
+
+    def steady_state_window(self) -> tuple[float, float]:
+        """``(t0, t1)`` [s] of the steady-state error: ``metrics.steady_state`` or the last
+        10 % of the run."""
+        if self.metrics.steady_state is not None:
+            return tuple(self.metrics.steady_state)
+        t = self.simulation.t_final
+        return 0.9 * t, t
+
+    def reference_scale(self) -> float:
+        """``max |r|`` over the run (``|amplitude|`` for a step; see
+        :meth:`Reference.scale`)."""
+        return self.reference.scale(self.simulation.t_final, self.simulation.dt)
+
+    def reference_level(self) -> float:
+        """Signed level of the reference (:meth:`Reference.level`): the step amplitude or
+        the final value."""
+        return self.reference.level(self.simulation.t_final, self.simulation.dt)
 
     def horizon(self) -> float:
         return self.metrics.horizon if self.metrics.horizon is not None else \

@@ -105,7 +105,7 @@ def resolve_controllers(scn: "Scenario") -> list[str]:
     them out), and each derived one is recorded in :meth:`Controller.derived`.
     """
     problems: list[str] = []
-    amp = abs(scn.reference.amplitude)
+    amp = scn.reference_scale()
     for i, ctrl in enumerate(scn.controllers):
         problems += _resolve_one(scn, i, ctrl, amp)
     return problems

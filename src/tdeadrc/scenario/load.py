@@ -48,9 +48,16 @@ def read_raw(source: str | Path) -> tuple[dict, str]:
             raise ConfigError(f"scenario {label!r}: cannot be read ({e.strerror or e})"
                               ) from None
     try:
-        return tomllib.loads(text), label
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
         raise ConfigError(f"invalid scenario {label}: TOML syntax error: {e}") from None
+    ref = data.get("reference")
+    if src not in shipped_names() and isinstance(ref, dict) and isinstance(ref.get("file"), str):
+        # a reference table's CSV path is relative to the scenario file, not the cwd
+        f = Path(ref["file"]).expanduser()
+        if not f.is_absolute():
+            ref["file"] = str(Path(src).resolve().parent / f)
+    return data, label
 
 
 def parse_value(text: str) -> Any:

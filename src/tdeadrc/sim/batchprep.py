@@ -354,7 +354,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         s_i, c_i, run, arr_idx = base
         # a slow field may be the step or the rounding rule: take them from this variant
         ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
-                   output_scale(s_i.reference.amplitude, run.d_out), c_i.eso.order)
+                   output_scale(s_i.reference_scale(), run.d_out), c_i.eso.order)
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:

@@ -27,6 +27,7 @@ from ..blocks.smith import model_matrices
 from ..plants.lti import LTIPlant, PlantSchedule, PlantSegment, discretize_segment
 from ..scenario.config import PID, Controller, Scenario, Simulation
 from . import controller as ctrl_mod
+from . import metrics as metrics_mod
 from . import loop
 from . import status as status_mod
 
@@ -48,7 +49,7 @@ class CompiledRun:
     ip: np.ndarray
     plant: PlantSchedule
     predictor: PredictorMatrices
-    ref: np.ndarray
+    ref: np.ndarray              # r, then dr/dt and d²r/dt² with derivatives = "profile"
     d_in: np.ndarray
     d_out: np.ndarray
     dt: float
@@ -59,6 +60,7 @@ class CompiledRun:
     seg_P: np.ndarray            # (S, n_params + 1): parameters and RK4 substeps per segment
     x0: np.ndarray               # (n,) initial plant state
     kernel: Callable = loop.run_loop  # the closed loop specialised for this plant
+    noise: np.ndarray | None = None   # (N,) the measurement-noise part of d_out, if any
 
     @property
     def n_steps(self) -> int:
@@ -94,7 +96,7 @@ def base_plant(scn: Scenario) -> LTIPlant:
     """The plant's initial realisation with its base delays.
 
     A nonlinear plant is linearised (exact Jacobians for expressions) at its operating
-    point for the reference amplitude (:func:`operating_point`), with its initial
+    point for the reference level (:func:`operating_point`), with its initial
     parameters; raises :class:`CompileError` when there is none.
     """
     p = scn.plant
@@ -109,7 +111,8 @@ def base_plant(scn: Scenario) -> LTIPlant:
 
 
 def operating_point(scn: Scenario) -> tuple[np.ndarray, float]:
-    """``(x*, u*)`` of a nonlinear plant with ``f = 0`` and ``h = r`` (the reference amplitude).
+    """``(x*, u*)`` of a nonlinear plant with ``f = 0`` and ``h = r`` (the step amplitude, or
+    the final value of another reference: :meth:`Scenario.reference_level`).
 
     Raises
     ------
@@ -118,7 +121,7 @@ def operating_point(scn: Scenario) -> tuple[np.ndarray, float]:
     """
     nl = scn.plant.nonlinear()
     try:
-        return nl.operating_point(scn.reference.amplitude)
+        return nl.operating_point(scn.reference_level())
     except ValueError as e:
         raise CompileError(str(e)) from None
 
@@ -301,6 +304,40 @@ def divergence_bound(sim: Simulation, scale: float) -> float:
     return float(sim.divergence_factor * scale)
 
 
+def reference_array(scn: Scenario, t: np.ndarray) -> np.ndarray:
+    """The loop's ``ref`` argument: the samples of ``r`` (shape ``(N,)``), followed by those
+    of ``dr/dt`` and ``d²r/dt²`` (shape ``(3N,)``) when ``reference.derivatives =
+    "profile"`` (the loop reads them at ``N + k`` and ``2N + k``, see ``I_REFD``)."""
+    ref = scn.reference
+    if ref.kind == "step":   # the expression of every earlier version (bit-identical runs)
+        r = np.where(t >= ref.t_start, ref.amplitude, 0.0)
+        if ref.derivatives == "td":
+            return r
+        return np.concatenate([r, np.zeros_like(t), np.zeros_like(t)])
+    r, dr, ddr = ref.samples(t)
+    if ref.derivatives == "td":
+        return np.ascontiguousarray(r, dtype=float)
+    return np.ascontiguousarray(np.concatenate([r, dr, ddr]), dtype=float)
+
+
+def metric_settings(scn: Scenario) -> np.ndarray:
+    """The settings vector of :func:`tdeadrc.sim.metrics.metric_vector` (layout ``M_*``)."""
+    m = scn.metrics
+    final = (scn.reference.amplitude if scn.reference.kind == "step"
+             else scn.reference.final_value(scn.simulation.t_final))
+    s = np.zeros(metrics_mod.NM)
+    s[metrics_mod.M_HORIZON] = scn.horizon()
+    s[metrics_mod.M_FINAL] = final
+    s[metrics_mod.M_BAND] = m.band
+    s[metrics_mod.M_SETTLE_FROM] = m.settling_from
+    s[metrics_mod.M_RISE_LOW] = m.rise_low
+    s[metrics_mod.M_RISE_HIGH] = m.rise_high
+    s[metrics_mod.M_SETTLE_TO_FINAL] = float(m.settling_reference == "final_value")
+    s[metrics_mod.M_SS_T0], s[metrics_mod.M_SS_T1] = scn.steady_state_window()
+    s[metrics_mod.M_SINGLE_MOVE] = float(scn.reference.single_move and final != 0.0)
+    return s
+
+
 def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     """Pack ``(scn, ctrl)`` for the compiled loop; raises :class:`CompileError` or
     :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run."""
@@ -392,11 +429,16 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         if ctrl.uses_smith:
             fp[loop.F_STF], fp[loop.F_SLR] = _smith_filter(ctrl, smith_model(scn, ctrl).delay)
 
-    ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+    ref = reference_array(scn, t)
+    ip[loop.I_REFD] = int(scn.reference.derivatives == "profile")
     d_out = np.zeros_like(t)
+    noise = None
     for s in scn.disturbance.output:
-        d_out += _signal(s, t)
-    fp[loop.F_BOUND] = divergence_bound(sim, output_scale(scn.reference.amplitude, d_out))
+        sig = _signal(s, t)
+        d_out += sig
+        if s.kind == "noise":
+            noise = sig if noise is None else noise + sig
+    fp[loop.F_BOUND] = divergence_bound(sim, output_scale(scn.reference_scale(), d_out))
     st = scn.status
     windows = scn.window_metrics()
     m = scn.metrics
@@ -415,11 +457,9 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         d_in=input_disturbance(scn, t), d_out=d_out, dt=dt,
         windows=np.array(list(windows.values()), dtype=float).reshape(-1, 3),
         window_names=tuple(windows),
-        metric_settings=np.array([scn.horizon(), scn.reference.amplitude, m.band,
-                                  m.settling_from, m.rise_low, m.rise_high,
-                                  float(m.settling_reference == "final_value")]),
-        status_settings=status_mod.settings_vector(scn.reference.amplitude, st.tail_fraction,
+        metric_settings=metric_settings(scn),
+        status_settings=status_mod.settings_vector(scn.reference_scale(), st.tail_fraction,
                                                    st.decay_rate, st.growth_rate, st.swing,
                                                    st.band, st.rest_level),
-        seg_P=seg_P, x0=x0, kernel=kernel,
+        seg_P=seg_P, x0=x0, kernel=kernel, noise=noise,
     )

@@ -39,7 +39,7 @@ from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, ydd_backward
 from ..blocks.pid import integrator_step, lag_step, pid_command
 from ..blocks.smith import predicted_output
 from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_ORDER,
-                     I_PAW, I_PID, I_SN)
+                     I_PAW, I_PID, I_REFD, I_SN)
 from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_DT, F_ETA,
                      F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN, I_AW,
                      I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO, I_SAT,
@@ -62,7 +62,7 @@ def controller_settings(fp: np.ndarray, ip: np.ndarray):
          fp[F_UMIN], fp[F_UMAX], rate_dt, delta ** (1.0 - a2), delta ** (1.0 - a3))
     i = (ip[I_ND], ip[I_NL], ip[I_TD], ip[I_NLSEF], ip[I_LAW], ip[I_ESO_IN], ip[I_PESO] != 0,
          ip[I_ESPO_IN], ip[I_NP], ip[I_TDE], ip[I_YDD], ip[I_SAT] != 0, ip[I_AW] != 0,
-         rate_dt < math.inf, ip[I_ORDER] == 1)
+         rate_dt < math.inf, ip[I_ORDER] == 1, ip[I_REFD] != 0)
     return f, i
 
 
@@ -79,7 +79,8 @@ def controller_rings(ip: np.ndarray):
 def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
                     P_c: np.ndarray, P_g: np.ndarray, xi: np.ndarray, xin: np.ndarray,
                     y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
-                    ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float, z1: float, z2: float, z3: float,
+                    ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float,
+                    ref_d1: float, ref_d2: float, y: float, z1: float, z2: float, z3: float,
                     v1: float, v2: float, v_lim: float, external: bool, u_applied: float):
     """One controller sample.
 
@@ -98,6 +99,11 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         Sample index (``t = k dt``); the rings read zeros before ``k = 0``.
     ref, y : float
         Reference and measured output at this sample.
+    ref_d1, ref_d2 : float
+        The reference's ``dr/dt`` and ``d²r/dt²``, read only with
+        ``reference.derivatives = "profile"`` (``ip[I_REFD]``): then ``v1 = r``,
+        ``v2 = dr/dt`` replace the TD, and ``u0`` gets the feedforward ``d²r/dt²``
+        (``dr/dt`` for a first-order ADRC, whose ``u0`` is a velocity).
     z1, z2, z3, v1, v2, v_lim : float
         Scalar state (:data:`STATE_NAMES`): ESO, TD, last limited output.
     external, u_applied : bool, float
@@ -114,7 +120,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     (dt, r0, h0, c, r, h1, kp, kd, b01, b02, b03, a2, a3, delta, b0, g0, b0dc, eta, umin,
      umax, rate_dt, dpow2, dpow3) = f
     (nd, nL, td_kind, nlsef_kind, law, eso_in_kind, peso, espo_in_kind, npd, tde_kind,
-     ydd_kind, sat, aw, rate_on, first) = i
+     ydd_kind, sat, aw, rate_on, first, profile) = i
     ring_write(y_ring, k, y)
     # 2. predictor outputs
     if peso:
@@ -124,8 +130,12 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     else:
         y_hat = y
         d_hat = 0.0
-    # 3. tracking differentiator
-    if td_kind == HAN:
+    # 3. tracking differentiator (or the profile's own derivatives)
+    if profile:
+        v1 = ref
+        v2 = ref_d1
+        fv = 0.0
+    elif td_kind == HAN:
         fv = td_accel(td_kind, v1, v2, ref, r0, h0)
     else:
         v1 = ref
@@ -137,9 +147,13 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     z3k = z3
     if first:  # first-order LADRC: z2 is the total disturbance
         u0 = kp * (v1 - z1k)
+        if profile:   # velocity feedforward
+            u0 += ref_d1
         u_a = (u0 - z2k) / b0
     else:
         u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
+        if profile:   # acceleration feedforward
+            u0 += ref_d2
         u_a = control_law(law, u0, z3k, b0, g0, b0dc)
     ring_write(ua_ring, k, u_a)
     u_a_d = ring_read(ua_ring, k, nd)
@@ -181,7 +195,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         z1, z2, z3 = eso_step(z1, z2, z3, y_hat, eso_in, dt, b01, b02, b03, a2, a3, delta,
                               b0, dpow2, dpow3)
     # 7. TD
-    if td_kind == HAN:
+    if td_kind == HAN and not profile:
         v1, v2 = v1 + dt * v2, v2 + dt * fv
     # 8. ESPO
     if peso:
@@ -217,7 +231,8 @@ def pid_settings(fp: np.ndarray, ip: np.ndarray):
 def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
              P_c: np.ndarray, P_g: np.ndarray, xi: np.ndarray, xin: np.ndarray,
              y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
-             ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float,
+             ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, ref_d1: float,
+             ref_d2: float, y: float,
              z1: float, z2: float, z3: float, v1: float, v2: float, v_lim: float,
              external: bool, u_applied: float):
     """One sample of the PID, SP-PID or FSP-PID controller.
@@ -226,6 +241,8 @@ def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     caller can pick either), with these meanings:
 
     * ``f, i``: settings from :func:`pid_settings`;
+    * ``ref_d1, ref_d2``: not used (the PID family follows ``r`` alone; its derivative term
+      differentiates ``c·r − y`` through its own filter);
     * ``P_Phi, P_Gu, P_c``: the Smith internal model ``x⁺ = Φ x + Γ v``, ``y_m = c·x``
       (:func:`tdeadrc.blocks.smith.model_matrices`); ``xi`` its state, ``yh_ring`` the
       delay line of ``y_m``; ``P_Gi, P_g`` and the other rings are not used;

@@ -24,7 +24,7 @@ from ..blocks import td as td_mod
 from ..scenario.config import ConfigError, Controller, Scenario
 from .controller import STATE_NAMES
 from .controller import ADRC
-from .layout import F_A2, F_A3, I_NLSEF, I_PID, I_SAT, I_TD
+from .layout import F_A2, F_A3, I_NLSEF, I_PID, I_REFD, I_SAT, I_TD
 from .realtime import RealTimeController, rt_step
 
 _NS = len(STATE_NAMES)
@@ -35,6 +35,9 @@ def _check_linear(rt: RealTimeController) -> None:
     if rt.ip[I_SAT] != 0:
         raise ConfigError(f"controllers.{name}.saturation.enabled = true: actuator limits "
                           "are nonlinear; disable them for a linear model")
+    if rt.ip[I_REFD] != 0:
+        raise ConfigError("reference.derivatives = 'profile': the model (r, y) -> u has no "
+                          "inputs for dr/dt and d2r/dt2; use reference.derivatives = 'td'")
     if rt.ip[I_PID] != ADRC:
         return  # PID, SP-PID, FSP-PID: linear as long as nothing limits them
     if rt.ip[I_TD] != td_mod.NONE:
@@ -88,8 +91,8 @@ def to_statespace(scenario: Scenario, controller: str | Controller):
 
     def step(vec: np.ndarray, r: float, y: float) -> tuple[np.ndarray, float]:
         load(vec)
-        rt_step(rt.fp, rt.ip, rt.pred, rt.state, rt.rings, rt.offs, k0, r, y, False, 0.0,
-                out)
+        rt_step(rt.fp, rt.ip, rt.pred, rt.state, rt.rings, rt.offs, k0, r, 0.0, 0.0, y, False,
+                0.0, out)
         return read(), float(out[0])
 
     A = np.zeros((n, n))

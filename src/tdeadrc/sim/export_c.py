@@ -63,7 +63,7 @@ from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA
                      I_AW, I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO,
                      I_SAT, I_TD, I_TDE, I_YDD)
 from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
-                     I_PID, I_SN)
+                     I_PID, I_REFD, I_SN)
 
 
 class ExportError(CompileError):
@@ -367,6 +367,9 @@ def _adrc_context(scn: Scenario, ctrl: Controller, single: bool
     check_options(ctrl, _ADRC_OPTIONS, "ADRC")
     run = compile_run(scn, ctrl)
     fp, ip = run.fp, run.ip
+    if ip[I_REFD] != 0:
+        raise ExportError("reference.derivatives = 'profile': the exported C controller takes "
+                          "r and y only; export with reference.derivatives = 'td'")
     _codes(ip, ctrl)
     td_han = ip[I_TD] == td_mod.HAN
     nlsef_fhan = ip[I_NLSEF] == nlsef_mod.FHAN

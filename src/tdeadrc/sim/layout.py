@@ -70,7 +70,8 @@ I_PID = 18      # pid.ADRC (0) / PID / SMITH / FSP: which controller family runs
 I_PAW = 19      # pid.BACK_CALCULATION / CLAMPING / NO_ANTI_WINDUP
 I_SN = 20       # Smith internal model delay [samples]
 I_ORDER = 21    # ADRC order: 1 (first-order LADRC, 2-state ESO) or 2 (0 reads as 2)
-NI = 22
+I_REFD = 22     # 1: reference.derivatives = "profile": ref holds r, dr/dt, d2r/dt2 (3N)
+NI = 23
 
 H_OFF = 0
 H_SERIES = 1

@@ -35,7 +35,8 @@ from .controller import (ADRC, controller_rings, controller_settings, controller
                          pid_settings, pid_step)
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
 from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DT, F_DU, F_GAMMA, H_ADDITIVE, H_OFF,
-                     H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH, I_HYST, I_N, I_PID, R_DHAT, R_E,
+                     H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH, I_HYST, I_N, I_PID, I_REFD,
+                     R_DHAT, R_E,
                      R_R, R_U, R_UA, R_UP, R_USAT, R_W, R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
 
 
@@ -59,7 +60,9 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     P_Phi, P_Gu, P_Gi, P_c, P_g : ndarray
         Predictor observer ``ξ⁺ = Φξ + Γu u + Γi (y − ŷ)``, ``ŷ = c·ξ(t − τd)``, ``δ̂ = g·ξ``.
     ref, d_in, d_out : ndarray, shape (N,)
-        Reference, plant-input disturbance and output disturbance samples.
+        Reference, plant-input disturbance and output disturbance samples.  With
+        ``ip[I_REFD]`` (``reference.derivatives = "profile"``) ``ref`` has shape ``(3N,)``:
+        ``r``, then ``dr/dt``, then ``d²r/dt²``.
     seg_P : ndarray, shape (S, n_params + 1)
         Nonlinear plants: per segment, the parameter vector ``p`` followed by the number of
         RK4 substeps per step (LTI plants: shape (S, 1), unused).
@@ -97,6 +100,9 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     dstate = ip[I_DSTATE] != 0
     didx = ip[I_DIDX]
     record = rec.shape[0] >= N
+    refd = ip[I_REFD] != 0
+    rd1 = 0.0
+    rd2 = 0.0
 
     n = x0.shape[0]
     S = seg_start.shape[0]
@@ -144,15 +150,19 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
             return k
         y_out[k] = y
         # 2.-8. the controller (ADRC family, or PID / Smith predictor)
+        if refd:
+            rd1 = ref[N + k]
+            rd2 = ref[2 * N + k]
         if adrc:
             (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
              z3k) = controller_step(f, iflags, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
-                                    ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
+                                    ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], rd1, rd2,
+                                    y, z1, z2, z3, v1, v2, v_lim, False, 0.0)
         else:
             (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, z1k, z2k,
              z3k) = pid_step(f_pid, i_pid, P_Phi, P_Gu, P_Gi, P_c, P_g, xi, xin, y_ring,
-                             ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], y, z1, z2, z3, v1,
-                             v2, v_lim, False, 0.0)
+                             ua_ring, u_ring, ydd_ring, yh_ring, k, ref[k], rd1, rd2, y, z1,
+                             z2, z3, v1, v2, v_lim, False, 0.0)
         a_va = abs(va)
         if a_va > e_peak:
             e_peak = a_va

@@ -128,8 +128,25 @@ def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> f
     return (peak - abs(final)) / abs(final) * 100.0
 
 
+@jit
+def steady_state_error(y: np.ndarray, ref: np.ndarray, dt: float, t0: float,
+                       t1: float) -> float:
+    """Steady-state error: the mean of ``|r_k − y_k|`` over the samples ``k dt`` in
+    ``[t0, t1]`` [unit]; ``nan`` when the window holds no sample."""
+    k0, k1 = _window(y.shape[0], dt, t0, t1)
+    if k1 < k0:
+        return math.nan
+    s = 0.0
+    for k in range(k0, k1 + 1):
+        s += abs(ref[k] - y[k])
+    return s / (k1 - k0 + 1)
+
+
 #: order of the entries written by :func:`metric_vector` (the windowed indices follow)
-BASE_METRICS = ("itae", "iae", "ise", "rise_time", "settling_time")
+BASE_METRICS = ("itae", "iae", "ise", "rise_time", "settling_time", "sse")
+#: entries of :data:`BASE_METRICS` that only a single move (step, trapezoid, S-curve, ramp
+#: to a hold) has; ``nan`` (``None`` in results) for the other references
+MOVE_METRICS = ("rise_time", "settling_time")
 
 #: layout of the settings vector of :func:`metric_vector`
 M_HORIZON = 0          # integrals over [0, horizon] [s]
@@ -139,7 +156,11 @@ M_SETTLE_FROM = 3      # settling looks at t >= this [s]
 M_RISE_LOW = 4         # rise-time levels, fractions of final
 M_RISE_HIGH = 5
 M_SETTLE_TO_FINAL = 6  # 1: settle around the last sample of y instead of final
-NM = 7
+M_SS_T0 = 7            # steady-state error window [t0, t1] [s]
+M_SS_T1 = 8
+M_SINGLE_MOVE = 9      # 1: the reference is one move from 0 to final (rise, settling and
+                       # overshoot apply); 0: they are nan
+NM = 10
 
 #: kinds of a row ``(t0, t1, kind)`` of the windows of :func:`metric_vector`
 W_OVERSHOOT = 0
@@ -156,23 +177,36 @@ def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, settings: np.ndarra
     ITAE, IAE or ISE over ``[t0, t1]`` (:data:`W_ITAE`, :data:`W_IAE`, :data:`W_ISE`).
     Used by single runs and batches alike.
 
-    ``settings`` is laid out as the ``M_*`` indices of this module.
+    ``settings`` is laid out as the ``M_*`` indices of this module.  Rise time, settling
+    time and overshoot are measured around the reference's final value ``M_FINAL`` and
+    only for a single move (``M_SINGLE_MOVE``); for a staircase, a sine, a table or an
+    endless ramp they are ``nan``: there is no one level to rise to.  ``sse`` is
+    :func:`steady_state_error` over ``[M_SS_T0, M_SS_T1]``.  ``ref`` may be longer than
+    ``y`` (it then carries the profile's derivatives after its first ``len(y)`` samples).
 
     The three integrals share one pass; rise and settling times stop scanning as soon as
     they have their answer.  Equal bit for bit to calling the functions one by one.
     """
     final = settings[M_FINAL]
+    move = settings[M_SINGLE_MOVE] != 0.0
     out[0], out[1], out[2] = _integrals(y, ref, dt, 0.0, settings[M_HORIZON])
-    out[3] = rise_time(y, dt, final, settings[M_RISE_LOW], settings[M_RISE_HIGH])
-    settle = y[y.shape[0] - 1] if settings[M_SETTLE_TO_FINAL] != 0.0 else final
-    out[4] = settling_time(y, dt, settle, settings[M_BAND], settings[M_SETTLE_FROM])
+    if move:
+        out[3] = rise_time(y, dt, final, settings[M_RISE_LOW], settings[M_RISE_HIGH])
+        settle = y[y.shape[0] - 1] if settings[M_SETTLE_TO_FINAL] != 0.0 else final
+        out[4] = settling_time(y, dt, settle, settings[M_BAND], settings[M_SETTLE_FROM])
+    else:
+        out[3] = math.nan
+        out[4] = math.nan
+    out[5] = steady_state_error(y, ref, dt, settings[M_SS_T0], settings[M_SS_T1])
+    nb = 6
     for i in range(windows.shape[0]):
         kind = int(windows[i, 2])
         if kind == W_OVERSHOOT:
-            out[5 + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1])
+            out[nb + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1]) if move \
+                else math.nan
         else:
             # ITAE keeps t measured from 0, as over the whole run
-            out[5 + i] = _integrals(y, ref, dt, windows[i, 0], windows[i, 1])[kind - 1]
+            out[nb + i] = _integrals(y, ref, dt, windows[i, 0], windows[i, 1])[kind - 1]
 
 
 def improvement(p0: float | None, p1: float | None) -> float | None:

@@ -39,8 +39,8 @@ def _rings_of(buf, offs):
 
 @jit
 def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
-            rings: np.ndarray, offs: np.ndarray, k: int, r: float, y: float,
-            external: bool, u_applied: float, out: np.ndarray) -> float:
+            rings: np.ndarray, offs: np.ndarray, k: int, r: float, dr: float, ddr: float,
+            y: float, external: bool, u_applied: float, out: np.ndarray) -> float:
     """One controller sample on packed state (the compiled entry for numba users).
 
     Parameters
@@ -59,6 +59,9 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
         Sample index.
     r, y : float
         Reference and measured output of this sample.
+    dr, ddr : float
+        The reference's ``dr/dt`` [unit/s] and ``d²r/dt²`` [unit/s²]; read only when the
+        scenario has ``reference.derivatives = "profile"``.
     external, u_applied : bool, float
         Feed the observers ``u_applied`` (the actuator is limited outside).
     out : ndarray, shape (6,)
@@ -82,13 +85,15 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
         f, i = controller_settings(fp, ip)
         (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, _z1, _z2,
          _z3) = controller_step(f, i, Phi, Gu, Gi, c, g, xi, xin, y_ring, ua_ring, u_ring,
-                                ydd_ring, yh_ring, k, r, y, state[0], state[1], state[2],
+                                ydd_ring, yh_ring, k, r, dr, ddr, y, state[0], state[1],
+                                state[2],
                                 state[3], state[4], state[5], external, u_applied)
     else:
         fq, iq = pid_settings(fp, ip)
         (u, va, z1, z2, z3, v1, v2, v_lim, u_a, y_hat, d_hat, zeta, _z1, _z2,
          _z3) = pid_step(fq, iq, Phi, Gu, Gi, c, g, xi, xin, y_ring, ua_ring, u_ring,
-                         ydd_ring, yh_ring, k, r, y, state[0], state[1], state[2], state[3],
+                         ydd_ring, yh_ring, k, r, dr, ddr, y, state[0], state[1], state[2],
+                         state[3],
                          state[4], state[5], external, u_applied)
     state[0] = z1
     state[1] = z2
@@ -106,13 +111,13 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
 
 
 @jit
-def rt_run(fp, ip, pred, state, rings, offs, k0: int, r: np.ndarray, y: np.ndarray,
-           u_out: np.ndarray, out: np.ndarray) -> None:
-    """:func:`rt_step` over whole traces ``r``, ``y`` from sample ``k0``; ``u_out`` gets
-    the actuator values."""
+def rt_run(fp, ip, pred, state, rings, offs, k0: int, r: np.ndarray, dr: np.ndarray,
+           ddr: np.ndarray, y: np.ndarray, u_out: np.ndarray, out: np.ndarray) -> None:
+    """:func:`rt_step` over whole traces ``r``, ``dr``, ``ddr``, ``y`` from sample ``k0``;
+    ``u_out`` gets the actuator values."""
     for j in range(r.shape[0]):
-        u_out[j] = rt_step(fp, ip, pred, state, rings, offs, k0 + j, r[j], y[j], False, 0.0,
-                           out)
+        u_out[j] = rt_step(fp, ip, pred, state, rings, offs, k0 + j, r[j], dr[j], ddr[j],
+                           y[j], False, 0.0, out)
 
 
 def _pack_predictor(p) -> np.ndarray:
@@ -187,13 +192,17 @@ class RealTimeController:
         self.origin = float(y0)
 
     # ---- stepping -------------------------------------------------------------------------
-    def step(self, r: float, y: float, u_applied: float | None = None) -> float:
+    def step(self, r: float, y: float, u_applied: float | None = None, dr: float = 0.0,
+             ddr: float = 0.0) -> float:
         """One sample: reference ``r`` and measured output ``y`` → actuator value.
 
         Parameters
         ----------
         r, y : float
             Reference and measurement of this sample (output units).
+        dr, ddr : float
+            ``dr/dt`` [unit/s] and ``d²r/dt²`` [unit/s²] of the reference, used when the
+            scenario has ``reference.derivatives = "profile"`` (ignored otherwise).
         u_applied : float, optional
             What the actuator actually applies over this sample when it is limited outside
             the controller (anti-windup input): the observers and the TDE are fed it instead
@@ -207,24 +216,33 @@ class RealTimeController:
         """
         ext = u_applied is not None
         va = rt_step(self.fp, self.ip, self.pred, self.state, self.rings, self.offs, self.k,
-                     float(r) - self.origin, float(y) - self.origin, ext,
+                     float(r) - self.origin, float(dr), float(ddr), float(y) - self.origin, ext,
                      float(u_applied) if ext else 0.0, self._out)
         self.k += 1
         return float(self._out[0]) if ext else float(va)
 
-    def run(self, r: Any, y: Any) -> np.ndarray:
-        """Step through whole traces ``r`` and ``y`` (same length); the actuator values."""
+    def run(self, r: Any, y: Any, dr: Any = None, ddr: Any = None) -> np.ndarray:
+        """Step through whole traces ``r`` and ``y`` (same length) and, with
+        ``reference.derivatives = "profile"``, the reference's ``dr``, ``ddr`` (default 0);
+        returns the actuator values."""
         r = np.ascontiguousarray(r, dtype=float)
         y = np.ascontiguousarray(y, dtype=float)
         if r.ndim != 1 or r.shape != y.shape:
             raise ConfigError(f"run: r and y must be 1-D of the same length (got shapes "
                               f"{r.shape} and {y.shape})")
+        ders = []
+        for name, v in (("dr", dr), ("ddr", ddr)):
+            v = np.zeros_like(r) if v is None else np.ascontiguousarray(v, dtype=float)
+            if v.shape != r.shape:
+                raise ConfigError(f"run: {name} must have the shape of r ({r.shape}); got "
+                                  f"{v.shape}")
+            ders.append(v)
         if self.origin != 0.0:
             r = r - self.origin
             y = y - self.origin
         u = np.empty_like(r)
-        rt_run(self.fp, self.ip, self.pred, self.state, self.rings, self.offs, self.k, r, y,
-               u, self._out)
+        rt_run(self.fp, self.ip, self.pred, self.state, self.rings, self.offs, self.k, r,
+               ders[0], ders[1], y, u, self._out)
         self.k += r.shape[0]
         return u
 

@@ -52,7 +52,10 @@ class Result:
         - ``zeta_hat``: time-delay estimate of the lumped disturbance (0 without TDE);
         - ``w``: hysteresis output (0 without hysteresis);
         - ``u_sat``: the command after the actuator limits (``u`` when unlimited);
-        - ``r``: reference; ``e``: tracking error ``r − y``.
+        - ``r``: reference; ``e``: tracking error ``r − y``;
+        - ``y_true`` (only when ``disturbance.output`` has a ``noise`` signal): the output
+          without the measurement noise, ``y − n`` (the plant's output with the other
+          output disturbances; equal to it up to rounding).
     status : str
         ``"converged"``, ``"oscillating"`` or ``"diverged"`` (:mod:`tdeadrc.sim.status`).
         A run that left the divergence bound (or became non-finite) stopped there; a run
@@ -66,10 +69,18 @@ class Result:
         ``[t0, t1]``, ITAE with ``t`` from 0), and the control-effort indices over the whole
         run (:data:`tdeadrc.sim.loop.EFFORT_METRICS`): ``peak_u`` (max ``|u_sat|``),
         ``tv_u`` (total variation ``Σ|Δu_sat|``), ``int_u2`` (``∫u_sat² dt``) and
-        ``sat_time`` (time with the limits acting, ``u ≠ u_sat``) [s];
+        ``sat_time`` (time with the limits acting, ``u ≠ u_sat``) [s]; ``sse`` is the
+        steady-state error, the mean ``|r − y|`` over ``metrics.steady_state`` (default
+        the last 10 % of the run).  Rise time, settling time and overshoot are measured
+        around the reference's final value and only for a single move (a step, a
+        trapezoid or S-curve move, a ramp to a hold); ``None`` for other references;
         all ``None`` for a run stopped at the divergence bound, and ``None`` for a level
         never reached or a response that never settles.  They are computed for every run
         that ran to the end, converged or not: read them with :attr:`status`.
+    metrics_noise_free : dict or None
+        With measurement noise (a ``noise`` signal in ``disturbance.output``): the indices
+        of :attr:`metrics` that depend on the output (not the effort ones), computed on
+        ``y_true`` instead of the measured ``y``; ``None`` without noise.
     """
 
     scenario: Scenario
@@ -79,6 +90,7 @@ class Result:
     status: str
     diverged_at: float | None
     metrics: dict[str, float | None] = field(default_factory=dict)
+    metrics_noise_free: dict[str, float | None] | None = None
 
     @property
     def name(self) -> str:
@@ -106,9 +118,12 @@ class Result:
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: controller, status and metrics."""
-        return {"controller": self.name, "structure": self.controller.structure,
-                "status": self.status, "converged": self.converged,
-                "diverged_at": self.diverged_at, "metrics": dict(self.metrics)}
+        out = {"controller": self.name, "structure": self.controller.structure,
+               "status": self.status, "converged": self.converged,
+               "diverged_at": self.diverged_at, "metrics": dict(self.metrics)}
+        if self.metrics_noise_free is not None:
+            out["metrics_noise_free"] = dict(self.metrics_noise_free)
+        return out
 
     def to_csv(self, path) -> None:
         """Write ``t`` and every recorded channel as CSV (atomically)."""
@@ -284,6 +299,13 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
         signals = {name: rec[:done, i].copy() for i, name in enumerate(loop.CHANNELS)}
     else:
         signals = {"y": y[:done].copy()}
+    clean = None
+    if run.noise is not None:
+        # the loop measures y = plant output + output disturbances + noise
+        y_true = y - run.noise
+        signals["y_true"] = y_true[:done].copy()
+        clean = (metrics_from_output(run, y_true) if done == N else
+                 {n: None for n in BASE_METRICS + run.window_names})
     if done == N:
         metrics = metrics_from_output(run, y)
         metrics.update({n: (float(v) if math.isfinite(v) else None)
@@ -292,7 +314,7 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
         names = BASE_METRICS + run.window_names + loop.EFFORT_METRICS
         metrics = {n: None for n in names}
     return Result(scenario, ctrl, t, signals, STATUS_NAMES[code],
-                  k_div * run.dt if code == DIVERGED else None, metrics)
+                  k_div * run.dt if code == DIVERGED else None, metrics, clean)
 
 
 def simulate_all(scenario: Scenario, record: bool = True) -> dict[str, Result]:
