@@ -48,3 +48,38 @@ def test_compare_fopdt_benchmark_rows_match_simulate_and_margins(tmp_path, capsy
 def test_compare_refuses_bad_input(capsys):
     assert main(["compare", "paper-fig1"]) == 2
     assert "no controllers" in capsys.readouterr().err
+
+
+def test_motor_position_converges_and_compares(capsys):
+    scn = tdeadrc.load_scenario("motor-position")
+    rows, results = compare(scn)
+    assert {r.controller for r in rows} == {"SIMC-PID", "LADRC", "TDE-LADRC", "TDE-ADRC"}
+    for r in rows:
+        assert r.status == "converged" and r.verdict == "stable", r
+        # the motor reaches the target: 2 % band around one revolution by the end
+        assert abs(results[r.controller].y[-1] - 6.2832) < 0.02 * 6.2832
+    assert main(["compare", "motor-position"]) == 0
+    text = capsys.readouterr().out
+    best = winners(rows)
+    assert f"lowest ITAE: {best['itae'].split(', ')[0]}" in text
+
+
+def test_report_follows_the_numbers():
+    from tdeadrc.studies.compare import Row, report
+
+    def row(name, itae, pm, status="converged"):
+        vals = dict.fromkeys(("iae", "overshoot", "rise_time", "settling_time", "sse",
+                              "peak_u", "tv_u", "sat_time", "gain_margin_db",
+                              "delay_margin_s"))
+        vals.update(itae=itae, phase_margin_deg=pm)
+        return Row(name, "LADRC", status, vals, "stable")
+
+    lines = report([row("A", 2.0, 40.0), row("B", 1.0, 60.0), row("C", 0.5, 90.0, "diverged")])
+    assert lines[0] == "not converged (left out of the ranking): C (diverged)"
+    assert "lowest ITAE: B (1; next A 2)" in lines
+    assert "largest phase margin: B (60 deg; next A 40 deg)" in lines
+    swapped = report([row("A", 1.0, 40.0), row("B", 2.0, 60.0)])
+    assert "lowest ITAE: A (1; next B 2)" in swapped
+    tie = report([row("A", 1.0, 40.0), row("B", 1.0001, 40.0), row("D", 3.0, 40.0)])
+    assert "lowest ITAE: A, B (1; next D 3)" in tie
+    assert "largest phase margin: all equal (40 deg)" in tie

@@ -269,3 +269,17 @@ def test_bad_csv_content(tmp_path):
     p.write_text("t,r\n0,0\n1,abc\n")
     with pytest.raises(ConfigError, match=r"line 3 .* not two numbers"):
         tdeadrc.load_scenario(_ladrc(kind="table", file=str(p)))
+
+
+def test_exports_refuse_profile_derivatives(tmp_path):
+    from tdeadrc.sim.export import to_statespace
+    from tdeadrc.sim.export_c import ExportError, export_c
+
+    d = _ladrc(kind="ramp", slope=0.5, t_end=2.0, derivatives="profile")
+    scn = tdeadrc.load_scenario(d)
+    with pytest.raises(ConfigError, match="reference.derivatives = 'profile'"):
+        to_statespace(scn, "LADRC")
+    with pytest.raises(ExportError, match="reference.derivatives = 'profile'"):
+        export_c(scn, "LADRC", tmp_path)
+    d["reference"]["derivatives"] = "td"
+    to_statespace(tdeadrc.load_scenario(d), "LADRC")    # the same loop without: accepted
