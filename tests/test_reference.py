@@ -283,3 +283,12 @@ def test_exports_refuse_profile_derivatives(tmp_path):
         export_c(scn, "LADRC", tmp_path)
     d["reference"]["derivatives"] = "td"
     to_statespace(tdeadrc.load_scenario(d), "LADRC")    # the same loop without: accepted
+
+
+@pytest.mark.parametrize("ss, words", [([2.0, 1.0], "t0 must be < t1"),
+                                       ([1.0, 9.0], "after t_final")])
+def test_bad_steady_state_window(ss, words):
+    d = _ladrc()
+    d["metrics"] = {"steady_state": ss}
+    with pytest.raises(ConfigError, match=words):
+        tdeadrc.load_scenario(d)

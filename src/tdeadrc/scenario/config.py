@@ -977,12 +977,12 @@ class Metrics(_Model):
         for name, (t0, t1) in self.windows.items():
             if not t0 < t1:
                 raise ValueError(f"windows.{name} = [{t0}, {t1}]: t0 must be < t1")
-        if self.steady_state is not None and not self.steady_state[0] < self.steady_state[1]:
-            raise ValueError(f"steady_state = {list(self.steady_state)}: t0 must be < t1")
             if not name.isidentifier():
                 # the indices are names in objective and constraint expressions
                 raise ValueError(f"windows.{name!r}: a window name must be an identifier "
                                  "(letters, digits, underscores)")
+        if self.steady_state is not None and not self.steady_state[0] < self.steady_state[1]:
+            raise ValueError(f"steady_state = {list(self.steady_state)}: t0 must be < t1")
         return self
 
 
