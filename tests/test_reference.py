@@ -292,3 +292,27 @@ def test_bad_steady_state_window(ss, words):
     d["metrics"] = {"steady_state": ss}
     with pytest.raises(ConfigError, match=words):
         tdeadrc.load_scenario(d)
+
+
+def test_status_judges_the_tracking_error_of_a_moving_reference():
+    # a stable loop following a sine (with feedforward): y keeps swinging by the sine's
+    # amplitude, its error settles; an unstable one (observer too slow for the gain) is
+    # still caught
+    d = _ladrc(kind="sine", amplitude=0.5, frequency=0.2, derivatives="profile")
+    d["simulation"]["t_final"] = 40.0
+    d["controllers"][0]["nlsef"]["omega_c"] = 10.0
+    res = tdeadrc.simulate(tdeadrc.load_scenario(d))
+    tail = res.t >= 20.0
+    assert np.ptp(res.y[tail]) > 0.9          # y swings ...
+    assert np.ptp(res.signals["e"][tail]) < 0.02 * 0.5   # ... its error does not
+    assert res.status == "converged"
+    from tdeadrc.analysis.stability import convergence
+    from tdeadrc.sim.batch import simulate_batch
+
+    assert convergence(res).status == "converged"
+    b = simulate_batch(tdeadrc.load_scenario(d), {"controllers.LADRC.nlsef.omega_c": [10.0]})
+    assert b.status_names() == ["converged"]
+    d["controllers"][0]["eso"]["omega_o"] = 2.0
+    d["controllers"][0]["nlsef"]["omega_c"] = 20.0
+    bad = tdeadrc.simulate(tdeadrc.load_scenario(d))
+    assert bad.status != "converged"

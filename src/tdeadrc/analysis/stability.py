@@ -31,7 +31,7 @@ import numpy as np
 
 from ..scenario.config import Controller, Scenario
 from ..sim import status as st
-from ..sim.build import time_grid
+from ..sim.build import time_grid, tracks_error
 from ..sim.timeresp import Result, simulate
 from .freqresp import LinearLoop, hysteresis_small_signal_gain
 from .margins import Margins
@@ -123,6 +123,8 @@ def convergence(result: Result, tail_fraction: float | None = None,
     dt = scn.simulation.dt
     n_total = time_grid(scn).shape[0]
     y = np.ascontiguousarray(result.y, dtype=float)
+    if tracks_error(scn):   # the reference moves in the judged tail: judge y - r
+        y = y - scn.reference.samples(result.t)[0]
     code, k_div, sigma, a2, swing_v = st.classify(y, y.shape[0], n_total, dt, scale, f, decay,
                                                   grow, sw, bd, rest)
     div_at = k_div * dt if code == st.DIVERGED else None

@@ -320,6 +320,14 @@ def reference_array(scn: Scenario, t: np.ndarray) -> np.ndarray:
     return np.ascontiguousarray(np.concatenate([r, dr, ddr]), dtype=float)
 
 
+def tracks_error(scn: Scenario) -> bool:
+    """Whether the run status judges ``y − r`` instead of ``y``: the reference (other than
+    a step, judged on ``y`` as always) still changes in the tail the status looks at."""
+    ref = scn.reference
+    t_final = scn.simulation.t_final
+    return ref.kind != "step" and ref.stop_time() > t_final * (1.0 - scn.status.tail_fraction)
+
+
 def metric_settings(scn: Scenario) -> np.ndarray:
     """The settings vector of :func:`tdeadrc.sim.metrics.metric_vector` (layout ``M_*``)."""
     m = scn.metrics
@@ -460,6 +468,7 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         metric_settings=metric_settings(scn),
         status_settings=status_mod.settings_vector(scn.reference_scale(), st.tail_fraction,
                                                    st.decay_rate, st.growth_rate, st.swing,
-                                                   st.band, st.rest_level),
+                                                   st.band, st.rest_level,
+                                                   track=tracks_error(scn)),
         seg_P=seg_P, x0=x0, kernel=kernel, noise=noise,
     )

@@ -36,7 +36,11 @@ In this order:
     everything else: bounded, not growing measurably, not settling by the end of the run
     (a limit cycle, a sustained or too slowly decaying oscillation).
 
-``|r|`` is the reference amplitude.  The rate of change is used rather than ``y − r`` so
+``|r|`` is the reference amplitude (for other references the largest ``|r|``).  When the
+reference still moves during the judged tail (a sine, an endless ramp, a level change late
+in the run: ``S_TRACK``), the same rules are applied to the tracking error ``y − r``
+instead of ``y``: a loop that follows a sine converges when its error settles.  The rate of
+change is used rather than ``y − r`` so
 that a static offset (the paper's control law leaves one of 1e-4) or a creeping one
 (hysteresis) is not mistaken for an oscillation.
 
@@ -66,7 +70,9 @@ S_GROWTH = 3    # growth_rate [1/s]
 S_SWING = 4     # swing, fraction of the scale
 S_REST = 5      # rest_level [1/s, fraction of the scale]
 S_BAND = 6      # band, fraction of the scale
-NS = 7
+S_TRACK = 7     # 1: judge the tracking error y - r instead of y (the reference still moves
+                # in the judged tail: a sine, an endless ramp, a late level change)
+NS = 8
 
 #: default thresholds (also the defaults of the scenario's ``[status]`` table)
 DEFAULTS = {"tail_fraction": 0.5, "decay_rate": 1e-3, "growth_rate": 1e-2, "swing": 0.5,
@@ -188,8 +194,9 @@ def classify_run(y: np.ndarray, n_done: int, n_total: int, dt: float,
 
 def settings_vector(scale: float, tail_fraction: float, decay_rate: float,
                     growth_rate: float, swing: float, band: float,
-                    rest_level: float) -> np.ndarray:
-    """The settings vector of :func:`classify_run` (layout ``S_*``)."""
+                    rest_level: float, track: bool = False) -> np.ndarray:
+    """The settings vector of :func:`classify_run` (layout ``S_*``).  With ``track`` the
+    caller classifies the tracking error ``y − r`` instead of ``y`` (:data:`S_TRACK`)."""
     s = np.zeros(NS)
     s[S_SCALE] = abs(scale)
     s[S_TAIL] = tail_fraction
@@ -198,6 +205,7 @@ def settings_vector(scale: float, tail_fraction: float, decay_rate: float,
     s[S_SWING] = swing
     s[S_BAND] = band
     s[S_REST] = rest_level
+    s[S_TRACK] = float(track)
     return s
 
 

@@ -20,7 +20,7 @@ from ..scenario.config import Controller, Scenario
 from . import loop
 from .build import CompiledRun, compile_run, time_grid
 from .metrics import BASE_METRICS, metric_vector
-from .status import CONVERGED, DIVERGED, STATUS_NAMES, classify_run
+from .status import CONVERGED, DIVERGED, S_TRACK, STATUS_NAMES, classify_run
 
 
 @dataclass
@@ -293,7 +293,8 @@ def simulate(scenario: Scenario, controller: str | Controller | None = None,
     eff = np.full(loop.NEFF, np.nan)
     done, y, rec = execute(run, record, eff)
     N = run.n_steps
-    code, k_div = classify_run(y, done, N, run.dt, run.status_settings)
+    judged = y - run.ref[:N] if run.status_settings[S_TRACK] != 0.0 else y
+    code, k_div = classify_run(judged, done, N, run.dt, run.status_settings)
     t = time_grid(scenario)[:done]
     if record:
         signals = {name: rec[:done, i].copy() for i, name in enumerate(loop.CHANNELS)}
