@@ -316,3 +316,18 @@ def test_status_judges_the_tracking_error_of_a_moving_reference():
     d["controllers"][0]["nlsef"]["omega_c"] = 20.0
     bad = tdeadrc.simulate(tdeadrc.load_scenario(d))
     assert bad.status != "converged"
+
+
+def test_paper_law_feedforward_in_the_laws_scale():
+    # with g0·b0DC = 1/b0 the paper's law u_A = u0 − g0 b0DC z3 is the textbook law
+    # (u0' − z3)/b0 with u0 = u0'/b0 (derived gains are scaled so); the acceleration
+    # feedforward must be scaled the same way for the two to give the same command
+    d = _ladrc(kind="trapezoid", target=1.0, v_max=1.0, a_max=4.0, t_start=0.2,
+               derivatives="profile")
+    d["controllers"][0]["eso"]["b0"] = 2.0
+    d["plant"]["num"] = [2.0]
+    text = tdeadrc.simulate(tdeadrc.load_scenario(d))
+    d["controllers"][0]["law"] = {"kind": "paper", "g0": 0.5, "b0dc": 1.0}
+    paper = tdeadrc.simulate(tdeadrc.load_scenario(d))
+    assert np.allclose(paper.signals["u"], text.signals["u"], rtol=0, atol=1e-9)
+    assert paper.metrics["itae"] == pytest.approx(text.metrics["itae"], rel=1e-9)

@@ -33,7 +33,7 @@ from ..blocks.eso import INPUT_UA, eso1_step, eso_step
 from ..blocks.espo import INPUT_UP
 from ..blocks.limiter import limit
 from ..blocks.linalg import affine_step, dot
-from ..blocks.nlsef import control_law, nlsef
+from ..blocks.nlsef import LAW_PAPER, control_law, nlsef
 from ..blocks.td import HAN, td_accel
 from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, ydd_backward
 from ..blocks.pid import integrator_step, lag_step, pid_command
@@ -103,7 +103,9 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         The reference's ``dr/dt`` and ``d²r/dt²``, read only with
         ``reference.derivatives = "profile"`` (``ip[I_REFD]``): then ``v1 = r``,
         ``v2 = dr/dt`` replace the TD, and ``u0`` gets the feedforward ``d²r/dt²``
-        (``dr/dt`` for a first-order ADRC, whose ``u0`` is a velocity).
+        (``dr/dt`` for a first-order ADRC, whose ``u0`` is a velocity; ``g0 b0DC d²r/dt²``
+        under the paper's law, whose ``u0`` is already divided by ``b0``, as its ``z3``
+        term is).
     z1, z2, z3, v1, v2, v_lim : float
         Scalar state (:data:`STATE_NAMES`): ESO, TD, last limited output.
     external, u_applied : bool, float
@@ -152,8 +154,8 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         u_a = (u0 - z2k) / b0
     else:
         u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
-        if profile:   # acceleration feedforward
-            u0 += ref_d2
+        if profile:   # acceleration feedforward, in the law's scale (u0/b0 or u0 itself)
+            u0 += ref_d2 if law != LAW_PAPER else g0 * b0dc * ref_d2
         u_a = control_law(law, u0, z3k, b0, g0, b0dc)
     ring_write(ua_ring, k, u_a)
     u_a_d = ring_read(ua_ring, k, nd)
