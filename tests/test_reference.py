@@ -286,7 +286,7 @@ def test_exports_refuse_profile_derivatives(tmp_path):
 
 
 @pytest.mark.parametrize("ss, words", [([2.0, 1.0], "t0 must be < t1"),
-                                       ([1.0, 9.0], "after t_final")])
+                                       ([1.0, 9.0], r"steady_state\[1\] = 9.0: is after the end of the run")])
 def test_bad_steady_state_window(ss, words):
     d = _ladrc()
     d["metrics"] = {"steady_state": ss}
