@@ -193,6 +193,13 @@ def _shorten(doc: dict) -> dict:
     for key in ("overshoot_windows", "windows"):
         for name in doc.get("metrics", {}).get(key, {}):
             doc["metrics"][key][name] = [0.0, short]
+    ref = doc.get("reference", {})
+    if "target" in ref and "v_max" in ref:
+        # a motion profile sped up to end by 3/8 of the run: D/v + v/a + a/j <= 3 short/8
+        d = abs(ref["target"])
+        ref.update(t_start=0.0, v_max=8 * d / short, a_max=64 * d / short ** 2)
+        if "j_max" in ref:
+            ref["j_max"] = 512 * d / short ** 3
     sweep = doc.get("sweep")
     if sweep:
         sweep["values"] = sweep["values"][:2]
