@@ -31,7 +31,7 @@ import numpy as np
 
 from ..scenario.config import Controller, Scenario
 from ..sim import status as st
-from ..sim.build import time_grid
+from ..sim.build import time_grid, tracks_error
 from ..sim.timeresp import Result, simulate
 from .freqresp import LinearLoop, hysteresis_small_signal_gain
 from .margins import Margins
@@ -119,10 +119,12 @@ def convergence(result: Result, tail_fraction: float | None = None,
     sw = d.swing if swing is None else swing
     bd = d.band if band is None else band
     scn = result.scenario
-    scale = abs(scn.reference.amplitude)
+    scale = scn.reference_scale()
     dt = scn.simulation.dt
     n_total = time_grid(scn).shape[0]
     y = np.ascontiguousarray(result.y, dtype=float)
+    if tracks_error(scn):   # the reference moves in the judged tail: judge y - r
+        y = y - scn.reference.samples(result.t)[0]
     code, k_div, sigma, a2, swing_v = st.classify(y, y.shape[0], n_total, dt, scale, f, decay,
                                                   grow, sw, bd, rest)
     div_at = k_div * dt if code == st.DIVERGED else None
@@ -347,7 +349,9 @@ def _td_trajectory(scn: Scenario, ctrl: Controller, t: np.ndarray) -> tuple[np.n
     """
     from ..blocks.td import HAN, td_accel
 
-    ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+    ref, dref, _ = scn.reference.samples(t)
+    if scn.reference.derivatives == "profile":
+        return ref, dref
     if ctrl.td.kind != "han":
         return ref, np.zeros_like(ref)
     dt = scn.simulation.dt
@@ -402,7 +406,7 @@ def linear_zone_report(result: Result, final_window_s: float | None = None) -> L
         zones.append(_zone("fhan (NLSEF)", _fhan_ratio(v1 - sig["z1"], n.c * (v2 - sig["z2"]),
                                                        n.r, n.h1), t, t_end0))
     if adrc and ctrl.td.kind == "han":
-        ref = np.where(t >= scn.reference.t_start, scn.reference.amplitude, 0.0)
+        ref = scn.reference.samples(t)[0]
         zones.append(_zone("fhan (TD)", _fhan_ratio(v1 - ref, v2, ctrl.td.r0, ctrl.td.h0),
                            t, t_end0))
     if ctrl.saturation.enabled:

@@ -44,13 +44,14 @@ from ..blocks.eso import (INPUT_UA, ZOH, eso1_step, eso3_step, eso_step, zoh1_pr
 from ..blocks.espo import INPUT_UP
 from ..blocks.limiter import limit
 from ..blocks.linalg import affine_step, dot
-from ..blocks.nlsef import FAL, control_law, nlsef, nlsef_n
+from ..blocks.nlsef import FAL, LAW_PAPER, control_law, nlsef, nlsef_n
 from ..blocks.td import HAN, td_accel
 from ..blocks.tde import PAPER, YDD_MEASURED, tde_estimate, yn_backward
 from ..blocks.pid import integrator_step, lag_step, pid_command
 from ..blocks.smith import predicted_output
 from .layout import (F_EL1, F_EL2, F_EL3, F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF,
-                     F_SLR, F_STF, F_TS, I_EINIT, I_ESOD, I_ORDER, I_PAW, I_PID, I_SN)
+                     F_SLR, F_STF, F_TS, I_EINIT, I_ESOD, I_ORDER, I_PAW, I_PID, I_REFD,
+                     I_SN)
 from .layout import F_A4, F_B04, F_KDD, F_NA1, F_NA2, F_NA3, F_NDELTA
 from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_ETA,
                      F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN, I_AW,
@@ -99,7 +100,7 @@ def controller_settings(fp: np.ndarray, ip: np.ndarray):
          nde, np1, np2, np3)
     i = (ip[I_ND], ip[I_NL], ip[I_TD], ip[I_NLSEF], ip[I_LAW], ip[I_ESO_IN], ip[I_PESO] != 0,
          ip[I_ESPO_IN], ip[I_NP], ip[I_TDE], ip[I_YDD], ip[I_SAT] != 0, ip[I_AW] != 0,
-         rate_dt < math.inf, order, ip[I_ESOD] == ZOH, ip[I_EINIT] != 0)
+         rate_dt < math.inf, order, ip[I_ESOD] == ZOH, ip[I_EINIT] != 0, ip[I_REFD] != 0)
     return f, i
 
 
@@ -118,9 +119,10 @@ def controller_rings(ip: np.ndarray):
 def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
                     P_c: np.ndarray, P_g: np.ndarray, xi: np.ndarray, xin: np.ndarray,
                     y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
-                    ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float,
-                    z1: float, z2: float, z3: float, v1: float, v2: float, v_lim: float,
-                    z4: float, external: bool, u_applied: float):
+                    ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float,
+                    ref_d1: float, ref_d2: float, y: float, z1: float, z2: float, z3: float,
+                    v1: float, v2: float, v_lim: float, z4: float, external: bool,
+                    u_applied: float):
     """One controller sample.
 
     Parameters
@@ -138,6 +140,14 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         Controller sample index (``t = k Ts``); the rings read zeros before ``k = 0``.
     ref, y : float
         Reference and measured output at this sample.
+    ref_d1, ref_d2 : float
+        The reference's ``dr/dt`` and ``d²r/dt²``, read only with
+        ``reference.derivatives = "profile"`` (``ip[I_REFD]``): then ``v1 = r``,
+        ``v2 = dr/dt`` replace the TD, and ``u0`` gets the feedforward of the reference's
+        ``n``-th derivative: ``dr/dt`` at order 1 (``u0`` is a velocity), ``d²r/dt²`` at
+        order 2, none at order 3 (whose error ``e3`` uses ``d²r/dt²`` as ``v3``); times
+        ``g0 b0DC`` under the paper's law, whose ``u0`` is already divided by ``b0``, as
+        its ``z_(n+1)`` term is.
     z1, z2, z3, v1, v2, v_lim, z4 : float
         Scalar state (:data:`STATE_NAMES`): ESO, TD, last limited output, the fourth ESO
         state (order 3; carried unchanged otherwise).
@@ -157,7 +167,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
      umax, rate_dt, dpow2, dpow3, l1, l2, l3, b04, a4, dpow4, g1, g2, g3, na1, na2, na3,
      ndelta, np1, np2, np3) = f
     (nd, nL, td_kind, nlsef_kind, law, eso_in_kind, peso, espo_in_kind, npd, tde_kind,
-     ydd_kind, sat, aw, rate_on, order, zoh, init_out) = i
+     ydd_kind, sat, aw, rate_on, order, zoh, init_out, profile) = i
     if init_out and k == 0:  # eso.init = "output": z1 starts at the first measurement
         z1 = y
     ring_write(y_ring, k, y)
@@ -169,8 +179,12 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     else:
         y_hat = y
         d_hat = 0.0
-    # 3. tracking differentiator
-    if td_kind == HAN:
+    # 3. tracking differentiator (or the profile's own derivatives)
+    if profile:
+        v1 = ref
+        v2 = ref_d1
+        fv = 0.0
+    elif td_kind == HAN:
         fv = td_accel(td_kind, v1, v2, ref, r0, h0)
     else:
         v1 = ref
@@ -185,9 +199,13 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     z4k = z4
     if order == 2 and nlsef_kind != FAL:
         u0 = nlsef(nlsef_kind, v1 - z1k, v2 - z2k, c, r, h1, kp, kd)
-    else:  # e3 = v3 − z3 with v3 = 0 (the TD gives v1, v2 only)
-        u0 = nlsef_n(nlsef_kind, order, v1 - z1k, v2 - z2k, -z3k, g1, g2, g3, na1, na2, na3,
+    else:  # e3 = v3 − z3: v3 = d²r/dt² of the profile, or 0 (the TD gives v1, v2 only)
+        e3 = (ref_d2 if profile else 0.0) - z3k
+        u0 = nlsef_n(nlsef_kind, order, v1 - z1k, v2 - z2k, e3, g1, g2, g3, na1, na2, na3,
                      ndelta, np1, np2, np3)
+    if profile and order != 3:  # feedforward of the n-th derivative, in the law's scale
+        ff = ref_d1 if order == 1 else ref_d2
+        u0 += ff if law != LAW_PAPER else g0 * b0dc * ff
     # z_{n+1}: the total disturbance
     z_ext = z3k if order == 2 else (z2k if order == 1 else z4k)
     u_a = control_law(law, u0, z_ext, b0, g0, b0dc)
@@ -239,7 +257,7 @@ def controller_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
         z1, z2, z3, z4 = eso3_step(z1, z2, z3, z4, y_hat, eso_in, dt, b01, b02, b03, b04, a2,
                                    a3, a4, delta, b0, dpow2, dpow3, dpow4)
     # 7. TD
-    if td_kind == HAN:
+    if td_kind == HAN and not profile:
         v1, v2 = v1 + dt * v2, v2 + dt * fv
     # 8. ESPO
     if peso:
@@ -276,7 +294,8 @@ def pid_settings(fp: np.ndarray, ip: np.ndarray):
 def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
              P_c: np.ndarray, P_g: np.ndarray, xi: np.ndarray, xin: np.ndarray,
              y_ring: np.ndarray, ua_ring: np.ndarray, u_ring: np.ndarray,
-             ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, y: float,
+             ydd_ring: np.ndarray, yh_ring: np.ndarray, k: int, ref: float, ref_d1: float,
+             ref_d2: float, y: float,
              z1: float, z2: float, z3: float, v1: float, v2: float, v_lim: float,
              z4: float, external: bool, u_applied: float):
     """One sample of the PID, SP-PID or FSP-PID controller.
@@ -285,6 +304,8 @@ def pid_step(f, i, P_Phi: np.ndarray, P_Gu: np.ndarray, P_Gi: np.ndarray,
     caller can pick either), with these meanings:
 
     * ``f, i``: settings from :func:`pid_settings`;
+    * ``ref_d1, ref_d2``: not used (the PID family follows ``r`` alone; its derivative term
+      differentiates ``c·r − y`` through its own filter);
     * ``P_Phi, P_Gu, P_c``: the Smith internal model ``x⁺ = Φ x + Γ v``, ``y_m = c·x``
       (:func:`tdeadrc.blocks.smith.model_matrices`); ``xi`` its state, ``yh_ring`` the
       delay line of ``y_m``; ``P_Gi, P_g`` and the other rings are not used;

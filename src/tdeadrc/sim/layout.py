@@ -87,7 +87,8 @@ I_ORDER = 21    # ADRC order n = 1, 2, 3 (ESO of n + 1 states; 0 reads as 2)
 I_NS = 22       # controller sample time Ts in simulation steps (>= 1)
 I_ESOD = 23     # eso.EULER / eso.ZOH: the ESO's discretisation
 I_EINIT = 24    # 1: z1 starts from the first measurement (eso.init = "output")
-NI = 25
+I_REFD = 25     # 1: reference.derivatives = "profile": ref holds r, dr/dt, d2r/dt2 (3N)
+NI = 26
 
 H_OFF = 0
 H_SERIES = 1

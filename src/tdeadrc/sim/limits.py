@@ -144,7 +144,12 @@ def run_bytes(scn: Scenario, ctrl: Controller | None = None, record: bool = Fals
     N = n_steps(scn)
     # a delay line longer than the run is refused elsewhere; here it counts as the run
     lag = min(max([tau for _, tau in _delays(scn, ctrl)] + [0.0]) / scn.simulation.dt, N)
-    total = 8 * N * _WORK_ARRAYS + _RINGS * ring_bytes(int(lag) + 1)
+    work = _WORK_ARRAYS
+    if scn.reference.kind != "step":       # the profile's r, dr/dt, d2r/dt2
+        work += 3
+    if scn.reference.derivatives == "profile":   # the loop's (3N,) reference
+        work += 3
+    total = 8 * N * work + _RINGS * ring_bytes(int(lag) + 1)
     if record:
         total += 8 * N * (2 * layout.NREC + 1)
     return total
