@@ -536,7 +536,6 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
     fp[loop.F_BOUND] = divergence_bound(sim, output_scale(scn.reference_scale(), d_out))
     st = scn.status
     windows = scn.window_metrics()
-    m = scn.metrics
     S = sched.start.shape[0]
     if scn.plant.kind == "nonlinear":
         nl = scn.plant.nonlinear()
