@@ -3,6 +3,11 @@
 :func:`compile_run` is the only place where a :class:`~tdeadrc.scenario.config.Scenario` and a
 :class:`~tdeadrc.scenario.config.Controller` are turned into numbers for :func:`tdeadrc.sim.loop.run_loop`,
 so the single-run, batch, tuning and analysis paths all see the same discretisation.
+
+The module is long because it packs every block of every structure (plant schedule,
+predictor or Smith model, ESO with its discretisation and initial state, PID, reference
+samples and metric settings) into the one layout the loop reads; split, the packing rules
+of one run would be spread over several files that must agree index for index.
 """
 
 from __future__ import annotations
