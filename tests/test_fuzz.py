@@ -20,7 +20,6 @@ from __future__ import annotations
 import contextlib
 import copy
 import io
-import json
 import math
 import os
 import re
@@ -37,6 +36,7 @@ from hypothesis import HealthCheck, given, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
 from tdeadrc.cli.main import main  # noqa: E402
+from tdeadrc.scenario import toml as tdeadrc_toml  # noqa: E402
 from tdeadrc.scenario.load import _shipped_text, shipped_names  # noqa: E402
 
 LONG = int(os.environ.get("TDEADRC_FUZZ_EXAMPLES", "0") or 0)
@@ -101,37 +101,11 @@ def _budget(monkeypatch):
     assert grown < RSS_GROWTH_KB, f"peak memory grew by {grown / 1e3:.0f} MB while fuzzing"
 
 
-# ---- TOML writing ------------------------------------------------------------------------
+# ---- TOML writing: the package's own writer (its round trip is tested in test_toml) ------
 
-def toml_value(v) -> str:
-    """``v`` as a TOML value (inline tables and arrays; every float spelled as TOML does)."""
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, int):
-        return str(v)
-    if isinstance(v, float):
-        if math.isnan(v):
-            return "nan"
-        if math.isinf(v):
-            return "inf" if v > 0 else "-inf"
-        return repr(v)
-    if isinstance(v, str):
-        return toml_string(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(toml_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{toml_string(str(k))} = {toml_value(x)}"
-                               for k, x in v.items()) + "}"
-    raise TypeError(type(v))
-
-
-def toml_string(s: str) -> str:
-    # JSON escapes are TOML escapes, except that TOML also wants DEL escaped
-    return json.dumps(s).replace("\x7f", "\\u007f")
-
-
-def toml_document(doc: dict) -> str:
-    return "".join(f"{toml_string(k)} = {toml_value(v)}\n" for k, v in doc.items())
+toml_value = tdeadrc_toml.value
+toml_string = tdeadrc_toml.string
+toml_document = tdeadrc_toml.dumps
 
 
 # ---- strategies ---------------------------------------------------------------------------

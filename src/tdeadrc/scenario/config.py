@@ -1332,21 +1332,18 @@ class Scenario(_Model):
             refuse("metrics.settling_from", self.metrics.settling_from)
         if self.metrics.horizon is not None and self.metrics.horizon > t_end + 1e-12:
             refuse("metrics.horizon", self.metrics.horizon)
-        for i, sw in enumerate(self.plant.switches):
-            if sw.t > t_end:
-                refuse(f"plant.switches[{i}].t", sw.t)
-        for i, ch in enumerate(self.plant.delay_schedule):
-            if ch.t > t_end:
-                refuse(f"plant.delay_schedule[{i}].t", ch.t)
+        for key, items in (("plant.switches", self.plant.switches),
+                           ("plant.delay_schedule", self.plant.delay_schedule)):
+            for i, item in enumerate(items):
+                if item.t > t_end:
+                    refuse(f"{key}[{i}].t", item.t)
         for name, (t0, _) in self.metrics.overshoot_windows.items():
             if t0 > t_end:
                 refuse(f"metrics.overshoot_windows.{key_part(name)}[0]", t0)
-        for i, sg in enumerate(self.disturbance.input):
-            if sg.t_start > t_end:
-                refuse(f"disturbance.input[{i}].t_start", sg.t_start)
-        for i, sg in enumerate(self.disturbance.output):
-            if sg.t_start > t_end:
-                refuse(f"disturbance.output[{i}].t_start", sg.t_start)
+        for side in ("input", "output"):
+            for i, sg in enumerate(getattr(self.disturbance, side)):
+                if sg.t_start > t_end:
+                    refuse(f"disturbance.{side}[{i}].t_start", sg.t_start)
 
     def controller(self, name: str) -> Controller:
         """The controller called ``name`` (a clear error lists the ones there are)."""

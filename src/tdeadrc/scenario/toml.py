@@ -59,6 +59,16 @@ def _value(v: Any) -> str:
     raise TypeError(f"cannot write a {type(v).__name__} as TOML")
 
 
+def value(v: Any) -> str:
+    """TOML text of one value (inline tables and arrays; floats as TOML spells them)."""
+    return _value(v)
+
+
+def string(s: str) -> str:
+    """``s`` as a TOML basic string, every control character escaped."""
+    return _string(s)
+
+
 def _is_table(v: Any) -> bool:
     return isinstance(v, Mapping) and len(v) > 0
 
