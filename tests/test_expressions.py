@@ -227,6 +227,24 @@ def test_cse_gives_the_same_values():
     np.testing.assert_array_equal(a, b)
 
 
+def test_scalar_source_matches_reference():
+    # the scalar form (unrolled RK4 of the closed loop) against the closed-form reference
+    # of the pendulum and against sympy's own substitution
+    plant = PlantExpressions(**PENDULUM)
+    ns: dict = {"math": math}
+    exec(compile(plant.scalar_source("q_"), "<scalar>", "exec"), ns)  # noqa: S102
+    jit = numba.njit(error_model="numpy")
+    fs, hs = jit(ns["q_fs"]), jit(ns["q_hs"])
+    p = plant.param_values
+    for x, u in points([0.7, -1.1], 0.4, 3):
+        dx = fs(0.5, *x, u, *p)
+        assert isinstance(dx, tuple) and len(dx) == plant.order
+        np.testing.assert_allclose(dx, pendulum_ref(x, u, p), rtol=1e-13, atol=1e-13)
+        ref_dx, ref_y = plant.evaluate(0.5, x, u)
+        np.testing.assert_allclose(dx, ref_dx, rtol=1e-12, atol=1e-12)
+        assert hs(0.5, *x, u, *p) == pytest.approx(ref_y)
+
+
 # ---------------------------------------------------------------------------------------
 # Non-smooth functions and conditionals in generated code (numba and plain Python)
 # ---------------------------------------------------------------------------------------

@@ -1100,6 +1100,36 @@ class PlantExpressions:
             define("dhdu", False, [None], [jac.D[0, 0]])
         return "\n".join(lines).rstrip() + "\n"
 
+    def scalar_source(self, func_name_prefix: str = "") -> str:
+        """Source text of ``f`` and ``h`` over scalar arguments, for unrolled integrators.
+
+        Defines ``{prefix}fs(t, x_0, ..., x_{n-1}, u, p_0, ..., p_{m-1})`` returning the
+        tuple ``(f_0, ..., f_{n-1})`` and ``{prefix}hs(...)`` (same arguments) returning
+        ``h``, with states and parameters in declared order.  The arithmetic of every
+        expression is printed exactly as :meth:`python_source` prints it, so both give the
+        same floats; taking scalars lets a generated RK4 step keep the stages in registers
+        instead of array rows (no loads and stores through memory the compiler must assume
+        aliased).
+        """
+        if not isinstance(func_name_prefix, str) or not _PREFIX_RE.fullmatch(func_name_prefix):
+            raise ValueError(f"func_name_prefix {func_name_prefix!r} is not an identifier")
+        names = {s: f"_x{i}" for i, s in enumerate(self.state_symbols)}
+        names.update({s: f"_p{j}" for j, s in enumerate(self.param_symbols)})
+        names[self.u] = "u"
+        names[self.t] = "t"
+        printer = _NumbaPrinter(names)
+        args = ", ".join(["t"] + [f"_x{i}" for i in range(self.order)] + ["u"]
+                         + [f"_p{j}" for j in range(len(self.param_symbols))])
+
+        def text(e: sp.Expr) -> str:
+            if e.has(sp.DiracDelta):
+                e = e.replace(sp.DiracDelta, lambda *a: sp.S.Zero)
+            return printer.doprint(e)
+
+        fs = ", ".join(f"float({text(e)})" for e in self.f_exprs)
+        return (f"def {func_name_prefix}fs({args}):\n    return ({fs},)\n\n\n"
+                f"def {func_name_prefix}hs({args}):\n    return float({text(self.h_expr)})\n")
+
     def functions(self, func_name_prefix: str = "", jacobians: bool = False,
                   cse: bool = False, njit: bool = False) -> dict[str, Callable]:
         """Run :meth:`python_source` (generated code only) and return its functions.

@@ -15,8 +15,9 @@ Integration
 -----------
 The plant input is held constant over each simulation step (zero-order hold) and the
 state is advanced by ``substeps`` classical Runge-Kutta (RK4) steps of ``dt/substeps``.
-The step is written once, as the template :data:`INTEGRATOR_SOURCE`, and placed in a
-generated module next to the plant's compiled ``f`` and ``h`` (:meth:`NonlinearPlant.module`);
+The step is written once, by the generator :func:`integrator_source` (unrolled per state,
+since the order is known), and placed in a generated module next to the plant's compiled
+``f`` and ``h`` (:meth:`NonlinearPlant.module`);
 the closed loop (:func:`tdeadrc.sim.loop.loop_for`) and :func:`simulate_open_loop` both use
 it.  A non-finite state after a step is reported to the caller, which ends the run there.
 
@@ -37,7 +38,6 @@ from __future__ import annotations
 import inspect
 import itertools
 import math
-import textwrap
 from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 
 import numpy as np
@@ -46,7 +46,7 @@ from .._jit import load_generated
 from ..blocks.delay import delay_samples
 from .lti import LTIPlant
 
-__all__ = ["INTEGRATOR_SOURCE", "NonlinearPlant", "PlantError", "cached_expression_plant",
+__all__ = ["NonlinearPlant", "PlantError", "cached_expression_plant",
            "simulate_open_loop"]
 
 
@@ -54,56 +54,86 @@ class PlantError(ValueError):
     """A nonlinear plant cannot be built or analysed as given (one-line message)."""
 
 
-#: Output and RK4 step templates; ``plant_f``/``plant_h`` are the plant's compiled functions
-#: in the generated module.  Signatures match :func:`tdeadrc.plants.lti.lti_output` and
-#: :func:`tdeadrc.plants.lti.lti_advance`, whose places they take in the closed loop.
-INTEGRATOR_SOURCE = '''
-def plant_output(C, P, seg, x, t, u):
-    """Undelayed output h(t, x, u, p) of segment ``seg``."""
-    return plant_h(t, x, u, P[seg, 1:])
+def integrator_source(n: int, n_params: int, scalar: bool) -> str:
+    """Output and RK4 step of an ``n``-state plant, unrolled per state (generated text).
 
+    ``plant_output`` and ``plant_advance`` have the signatures of
+    :func:`tdeadrc.plants.lti.lti_output` and :func:`tdeadrc.plants.lti.lti_advance`, whose
+    places they take in the closed loop (the loop splices their bodies in).  The step is
+    written out per state because ``n`` is known when the plant's module is generated: the
+    four stages live in scalar locals (registers) rather than in rows of a work array, and
+    the parameters are read once per step.  The arithmetic per state is the textbook RK4
+    in a fixed order, the same for every plant.
 
-def plant_advance(Ad, Bd, Ed, P, seg, x, u, w_state, out, t, dt, work):
-    """RK4 over one step of length dt with u held; ``out`` receives x(t + dt).
+    Parameters
+    ----------
+    n, n_params : int
+        Number of states and of parameters.
+    scalar : bool
+        True: the module defines ``plant_fs``/``plant_hs`` over scalar states and
+        parameters (expression plants, :meth:`PlantExpressions.scalar_source`).  False:
+        ``plant_fs`` takes ``(t, x_0, ..., x_{n-1}, u, p, work)`` with the parameter row
+        ``p`` and the ``(5, n)`` scratch ``work``, and the output calls ``plant_h`` on
+        the state array (Python-function plants, whose functions take arrays).
 
-    ``Ed[seg]`` is the column through which ``w_state`` enters (hysteresis placed on a
-    state).  Returns False when the new state is not finite.
+    Returns
+    -------
+    str
+        Module text defining ``plant_output``, ``plant_advance`` and ``open_loop``; it
+        needs ``math``, ``np``, ``_decorator``, ``plant_fs`` and ``plant_hs`` (scalar) or
+        ``plant_h`` (not scalar).
     """
-    p = P[seg, 1:]
-    nsub = int(P[seg, 0])
-    hs = dt / nsub
-    n = x.shape[0]
-    k1 = work[0]
-    k2 = work[1]
-    k3 = work[2]
-    k4 = work[3]
-    xs = work[4]
-    for i in range(n):
-        out[i] = x[i]
-    for s in range(nsub):
-        ts = t + s * hs
-        plant_f(ts, out, u, p, k1)
-        for i in range(n):
-            k1[i] += Ed[seg, i] * w_state
-            xs[i] = out[i] + 0.5 * hs * k1[i]
-        plant_f(ts + 0.5 * hs, xs, u, p, k2)
-        for i in range(n):
-            k2[i] += Ed[seg, i] * w_state
-            xs[i] = out[i] + 0.5 * hs * k2[i]
-        plant_f(ts + 0.5 * hs, xs, u, p, k3)
-        for i in range(n):
-            k3[i] += Ed[seg, i] * w_state
-            xs[i] = out[i] + hs * k3[i]
-        plant_f(ts + hs, xs, u, p, k4)
-        for i in range(n):
-            k4[i] += Ed[seg, i] * w_state
-            out[i] = out[i] + hs / 6.0 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
-    finite = True
-    for i in range(n):
-        if not math.isfinite(out[i]):
-            finite = False
-    return finite
+    r = range(n)
 
+    def seq(fmt: str) -> str:
+        return ", ".join(fmt.format(i=i) for i in r)
+
+    if scalar:
+        hoist = [f"    p{j} = P[seg, {j + 1}]" for j in range(n_params)]
+        pargs = "".join(f", p{j}" for j in range(n_params))
+    else:
+        hoist = ["    p = P[seg, 1:]"]
+        pargs = ", p, work"
+
+    def stage(tgt: str, t: str, xs: str) -> list[str]:
+        # one evaluation of f, plus the state-hysteresis input through Ed (k += Ed w)
+        return ([f"        {seq(tgt + '{i}')}, = plant_fs({t}, {xs}, u{pargs})"]
+                + [f"        {tgt}{i} += e{i}" for i in r])
+
+    lines = [
+        "def plant_output(C, P, seg, x, t, u):",
+        '    """Undelayed output h(t, x, u, p) of segment ``seg``."""',
+        *(hoist + [f"    return plant_hs(t, {seq('x[{i}]')}, u{pargs})"] if scalar else
+          ["    return plant_h(t, x, u, P[seg, 1:])"]),
+        "",
+        "",
+        "def plant_advance(Ad, Bd, Ed, P, seg, x, u, w_state, out, t, dt, work):",
+        '    """RK4 over one step of length dt with u held; ``out`` receives x(t + dt).',
+        "",
+        "    ``Ed[seg]`` is the column through which ``w_state`` enters (hysteresis placed on",
+        "    a state).  Returns False when the new state is not finite.",
+        '    """',
+        *hoist,
+        "    nsub = int(P[seg, 0])",
+        "    hs = dt / nsub",
+        *[f"    e{i} = Ed[seg, {i}] * w_state" for i in r],
+        *[f"    o{i} = x[{i}]" for i in r],
+        "    for s in range(nsub):",
+        "        ts = t + s * hs",
+        *stage("a", "ts", seq("o{i}")),
+        *stage("b", "ts + 0.5 * hs", seq("o{i} + 0.5 * hs * a{i}")),
+        *stage("c", "ts + 0.5 * hs", seq("o{i} + 0.5 * hs * b{i}")),
+        *stage("d", "ts + hs", seq("o{i} + hs * c{i}")),
+        *[f"        o{i} = o{i} + hs / 6.0 * (a{i} + 2.0 * b{i} + 2.0 * c{i} + d{i})"
+          for i in r],
+        *[f"    out[{i}] = o{i}" for i in r],
+        f"    return {' and '.join(f'math.isfinite(o{i})' for i in r)}",
+    ]
+    return "\n".join(lines) + "\n" + _OPEN_LOOP_SOURCE
+
+
+#: open-loop response through the closed loop's own plant step (``_advance``)
+_OPEN_LOOP_SOURCE = '''
 
 @_decorator
 def open_loop(P, x0, u, n_in, n_out, dt, y):
@@ -117,7 +147,7 @@ def open_loop(P, x0, u, n_in, n_out, dt, y):
     u_held = 0.0
     done = N
     for k in range(N):
-        y[k] = plant_h(k * dt, x, u_held, P[0, 1:])
+        y[k] = _output(Ed, P, 0, x, k * dt, u_held)
         u_held = u[k - n_in] if k - n_in >= 0 else 0.0
         if not _advance(Ed, Ed, Ed, P, 0, x, u_held, 0.0, xn, k * dt, dt, work):
             done = k + 1
@@ -129,8 +159,20 @@ def open_loop(P, x0, u, n_in, n_out, dt, y):
     return done
 
 
+_output = _decorator(plant_output)
 _advance = _decorator(plant_advance)
 '''
+
+def _python_scalar_wrappers(n: int) -> str:
+    # plant_fs of a Python-function plant: the scalar states go through the work
+    # array's last row, f writes its first row (the user's f takes and fills arrays)
+    xs = ", ".join(f"x{i}" for i in range(n))
+    put = "".join(f"    xs[{i}] = x{i}\n" for i in range(n))
+    ks = ", ".join(f"k[{i}]" for i in range(n))
+    return (f"\n\n@_decorator\ndef plant_fs(t, {xs}, u, p, work):\n"
+            f"    xs = work[4]\n    k = work[0]\n{put}    plant_f(t, xs, u, p, k)\n"
+            f"    return ({ks},)\n")
+
 
 # Python plants: their compiled functions, looked up by the generated module that wraps them
 _REGISTRY: dict[str, tuple[Callable, Callable]] = {}
@@ -458,7 +500,8 @@ class NonlinearPlant:
             return self._shared["module"]
         if self.expressions is not None:
             decorator = "tdeadrc._jit:jit"
-            src = self.expressions.python_source(func_name_prefix="plant_")
+            src = (self.expressions.python_source(func_name_prefix="plant_") + "\n\n"
+                   + self.expressions.scalar_source(func_name_prefix="plant_"))
             src = "\n".join(("@_decorator\n" + ln) if ln.startswith("def ") else ln
                             for ln in src.splitlines())
             body = src.replace("import math\n", "", 1)
@@ -473,14 +516,15 @@ class NonlinearPlant:
                     f"_user_f, _user_h = _REGISTRY[{key!r}]\n\n\n"
                     f"@_decorator\ndef plant_f(t, x, u, p, out):\n{f_call}\n\n"
                     f"@_decorator\ndef plant_h(t, x, u, p):\n"
-                    f"    return float(_user_h(t, x, u, p))\n")
+                    f"    return float(_user_h(t, x, u, p))\n" + _python_scalar_wrappers(self.order))
         dmod, dattr = decorator.split(":")
         text = ('"""Generated by tdeadrc.plants.nonlinear; do not edit (see that module)."""\n'
                 "import math\n\nimport numpy as np\n\n"
                 f"from {dmod} import {dattr} as _decorator\n\n"
                 f"DECORATOR = {decorator!r}\nN_STATES = {self.order}\n"
                 f"N_PARAMS = {len(self.params)}\n\n" + body.strip("\n") + "\n\n"
-                + textwrap.dedent(INTEGRATOR_SOURCE))
+                + integrator_source(self.order, len(self.params),
+                                    self.expressions is not None))
         self._shared["module"] = load_generated(text, "plant")
         return self._shared["module"]
 
