@@ -361,7 +361,7 @@ def main(argv: list[str] | None = None) -> int:
               f"computes cost {t_met * 1e3:.3f} ms/run = {t_met / t_nb * 100:.1f} % of a run)")
         res = simulate_batch(scn, {"eta": etas}, controller=CONTROLLER, keep="none",
                              threads=threads)
-        if not res.stable.all():
+        if "diverged" in res.status_names():
             failures.append("numba batch: a set diverged")
         # the batch runs are the same runs: check a few against single kernel runs
         done_b, y_last = libs["O2"].many(run, etas, threads)

@@ -86,6 +86,12 @@ jit = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 #: source (a user's Python plant functions): a cached copy could outlive an edit of them
 jit_nocache = numba.njit(cache=False, nogil=True, error_model="numpy", inline="always")
 
+#: for the closed loops (entry points called once per run): not inlined into their callers,
+#: so the batch kernel links the loop's compiled (and cached) code instead of compiling
+#: the whole loop again inside itself; the blocks are still inlined into the loop
+jit_loop = numba.njit(cache=True, nogil=True, error_model="numpy")
+jit_nocache_loop = numba.njit(cache=False, nogil=True, error_model="numpy")
+
 
 def generated_dir() -> Path:
     """Folder of generated modules, next to the compiled-code cache."""
@@ -122,4 +128,4 @@ def load_generated(text: str, stem: str) -> ModuleType:
     return module
 
 
-__all__ = ["generated_dir", "jit", "jit_nocache", "load_generated"]
+__all__ = ["generated_dir", "jit", "jit_loop", "jit_nocache", "jit_nocache_loop", "load_generated"]

@@ -90,11 +90,12 @@ os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
 _KERNEL_LOCK = threading.Lock()
 
 
-# The single-run path compiles ``run_loop`` as its own entry point, with its blocks inlined
-# into it.  Calling it from this ordinary (non-parallel) function compiles it the same way
-# and keeps its body out of the parallel region, where numba's parfor passes would
-# otherwise re-analyse the whole loop (a 30 s compilation) for nothing.  The error model
-# matches :data:`tdeadrc._jit.jit`'s, since inlined code is lowered with the caller's.
+# The loop is compiled as its own entry point, with its blocks inlined into it, and is not
+# inlined into its callers (:data:`tdeadrc._jit.jit_loop`): this function calls the very
+# machine code a single run uses (one call per run), loaded from the disk cache, and keeps
+# the loop out of the parallel region, where numba's parfor passes would otherwise
+# re-analyse the whole loop (a 30 s compilation) for nothing.  The error model matches
+# :data:`tdeadrc._jit.jit`'s, since the inlined indices are lowered with the caller's.
 @numba.njit(cache=True, nogil=True, error_model="numpy")
 def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
              P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, seg_P, x0, y, rec, windows, m, s,

@@ -384,7 +384,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         ss_rows.append(np.array(run.status_settings, dtype=float))
         idx_rows.append(arr_idx)
         n_steps.add(run.n_steps)
-        kernels.add(run.kernel)
+        # the fast path may change a flag of the structure (a finite rate limit, say)
+        kernels.add(run.kernel if not blocks else loop.restructured(run.kernel, fp, ip))
 
     if window_names is None:
         window_names = tuple(scn.window_metrics())
@@ -397,7 +398,12 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         idx=np.array(idx_rows, dtype=np.int64).reshape(nv, _NA),
         variants=dedup.variants, window_names=window_names, dt=scn.simulation.dt,
         n_steps=n_steps.pop() if len(n_steps) == 1 else None,
-        kernel=kernels.pop() if kernels else loop.run_loop)
-    if kernels:  # the varied fields cannot change the plant's functions, only numbers
-        raise ConfigError("the sets of a batch must share one plant model")
+        kernel=kernels.pop() if len(kernels) == 1 else loop.run_loop)
+    if kernels:
+        # sets of several structures: the plant's general loop, which reads the flags of
+        # each set (the varied fields cannot change the plant's functions, only numbers)
+        general = {loop.general_loop(k) for k in kernels}
+        if len(general) != 1:
+            raise ConfigError("the sets of a batch must share one plant model")
+        prep.kernel = general.pop()
     return prep, valid, errors

@@ -405,11 +405,13 @@ def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         nl = scn.plant.nonlinear()
         seg_P = nl.param_table([seg.params for seg in sched.segments])
         x0 = np.ascontiguousarray(nl.x0, dtype=float)
-        kernel = loop.loop_for(nl.module())
+        module = nl.module()
     else:
         seg_P = np.zeros((S, 1))
         x0 = np.zeros(order)
-        kernel = loop.run_loop
+        module = None
+    # the loop compiled for this plant and this structure (flags fixed, dead branches out)
+    kernel = loop.loop_for(module, loop.structure(fp, ip))
     return CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=input_disturbance(scn, t), d_out=d_out, dt=dt,

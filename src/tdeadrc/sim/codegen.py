@@ -22,7 +22,7 @@ import builtins
 import inspect
 import textwrap
 import types
-from typing import Callable
+from typing import Callable, Mapping
 
 from .._jit import load_generated
 
@@ -108,6 +108,175 @@ class _Splicer(ast.NodeTransformer):
         return node
 
 
+class _FixConstants(ast.NodeTransformer):
+    """Assignments of the named locals become constants (``a, b = t`` gives ``a, _b = t``
+    followed by ``b = <constant>``)."""
+
+    def __init__(self, constants: Mapping[str, object]) -> None:
+        self.constants = constants
+        self.seen: dict[str, int] = {}
+
+    def generic_visit(self, node):
+        super().generic_visit(node)
+        for field in ("body", "orelse"):
+            stmts = getattr(node, field, None)
+            if not isinstance(stmts, list):
+                continue
+            new = []
+            for s in stmts:
+                new.append(s)
+                if not (isinstance(s, ast.Assign) and len(s.targets) == 1):
+                    continue
+                tgt = s.targets[0]
+                if isinstance(tgt, ast.Name) and tgt.id in self.constants:
+                    self.seen[tgt.id] = self.seen.get(tgt.id, 0) + 1
+                    s.value = ast.Constant(self.constants[tgt.id])
+                elif isinstance(tgt, ast.Tuple):
+                    for j, el in enumerate(tgt.elts):
+                        if isinstance(el, ast.Name) and el.id in self.constants:
+                            self.seen[el.id] = self.seen.get(el.id, 0) + 1
+                            tgt.elts[j] = ast.Name(id="_unused" + el.id, ctx=ast.Store())
+                            new.append(ast.Assign(
+                                targets=[ast.Name(id=el.id, ctx=ast.Store())],
+                                value=ast.Constant(self.constants[el.id])))
+            setattr(node, field, new)
+        return node
+
+
+_NOT_KNOWN = object()
+_COMPARE = {ast.Eq: lambda a, b: a == b, ast.NotEq: lambda a, b: a != b,
+            ast.Lt: lambda a, b: a < b, ast.LtE: lambda a, b: a <= b,
+            ast.Gt: lambda a, b: a > b, ast.GtE: lambda a, b: a >= b}
+
+
+def _value(node: ast.AST, known: Mapping[str, object]):
+    """The value of a test made of constants, known names, not/and/or and comparisons."""
+    if isinstance(node, ast.Constant):
+        return node.value
+    if isinstance(node, ast.Name):
+        return known.get(node.id, _NOT_KNOWN)
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.Not):
+        v = _value(node.operand, known)
+        return _NOT_KNOWN if v is _NOT_KNOWN else (not v)
+    if isinstance(node, ast.BoolOp):
+        values = [_value(v, known) for v in node.values]
+        decisive = isinstance(node.op, ast.Or)     # the value that settles the operator
+        if any(v is not _NOT_KNOWN and bool(v) == decisive for v in values):
+            return decisive
+        return _NOT_KNOWN if any(v is _NOT_KNOWN for v in values) else (not decisive)
+    if isinstance(node, ast.Compare) and len(node.ops) == 1 and type(node.ops[0]) in _COMPARE:
+        a = _value(node.left, known)
+        b = _value(node.comparators[0], known)
+        if a is _NOT_KNOWN or b is _NOT_KNOWN:
+            return _NOT_KNOWN
+        return _COMPARE[type(node.ops[0])](a, b)
+    return _NOT_KNOWN
+
+
+def _assign_counts(fn: ast.FunctionDef) -> dict[str, int]:
+    counts: dict[str, int] = {}
+    for node in ast.walk(fn):
+        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
+            counts[node.id] = counts.get(node.id, 0) + 1
+        elif isinstance(node, ast.AugAssign) and isinstance(node.target, ast.Name):
+            counts[node.target.id] = counts.get(node.target.id, 0) + 1
+    return counts
+
+
+class _Fold(ast.NodeTransformer):
+    """Keep only the taken branch of every ``if`` and ``x if c else y`` whose test is known.
+
+    A name is known when it is assigned exactly once in the function, to a constant or to
+    a test of known names (in statement order), or is a numeric module constant.
+    """
+
+    def __init__(self, known: dict[str, object], once: set[str]) -> None:
+        self.known = known
+        self.once = once
+
+    def _stmts(self, stmts: list[ast.stmt]) -> list[ast.stmt]:
+        out: list[ast.stmt] = []
+        for s in stmts:
+            if isinstance(s, ast.If):
+                v = _value(s.test, self.known)
+                if v is not _NOT_KNOWN:
+                    out.extend(self._stmts(s.body if v else s.orelse))
+                    continue
+            s = self.visit(s)
+            if (isinstance(s, ast.Assign) and len(s.targets) == 1
+                    and isinstance(s.targets[0], ast.Name) and s.targets[0].id in self.once):
+                v = _value(s.value, self.known)
+                if v is not _NOT_KNOWN and isinstance(v, (bool, int, float)):
+                    self.known[s.targets[0].id] = v
+            out.append(s)
+        return out
+
+    def generic_visit(self, node):
+        for field in ("body", "orelse"):
+            stmts = getattr(node, field, None)
+            if isinstance(stmts, list) and stmts and isinstance(stmts[0], ast.stmt):
+                setattr(node, field, self._stmts(stmts) or [ast.Pass()])
+        for name, value in ast.iter_fields(node):
+            if name in ("body", "orelse") and isinstance(value, list):
+                continue
+            if isinstance(value, ast.AST):
+                setattr(node, name, self.visit(value))
+            elif isinstance(value, list):
+                setattr(node, name, [self.visit(v) if isinstance(v, ast.AST) else v
+                                     for v in value])
+        return node
+
+    def visit_IfExp(self, node: ast.IfExp) -> ast.AST:
+        v = _value(node.test, self.known)
+        if v is not _NOT_KNOWN:
+            return self.visit(node.body if v else node.orelse)
+        return self.generic_visit(node)
+
+
+def specialise(fn: ast.FunctionDef, constants: Mapping[str, object],
+               module_constants: Mapping[str, object]) -> ast.FunctionDef:
+    """Fix locals of ``fn`` to constants and drop the branches that become dead.
+
+    Parameters
+    ----------
+    fn : ast.FunctionDef
+        A (spliced) function.
+    constants : mapping
+        Local name → value; each must be assigned exactly once in ``fn`` (plain or tuple
+        assignment), which is what makes replacing it sound.
+    module_constants : mapping
+        Module-level names the tests may compare against (``HAN``, ``H_OFF`` ...).
+
+    Raises
+    ------
+    TypeError
+        When a name of ``constants`` is not assigned exactly once.
+    """
+    fixer = _FixConstants(constants)
+    fixer.visit(fn)
+    bad = [k for k in constants if fixer.seen.get(k, 0) != 1]
+    counts = _assign_counts(fn)
+    bad += [k for k in constants if counts.get(k, 0) != 1 and k not in bad]
+    if bad:
+        raise TypeError(f"{fn.name}: cannot fix {', '.join(sorted(bad))} (not assigned "
+                        "exactly once)")
+    once = {k for k, c in counts.items() if c == 1}
+    params = {a.arg for a in fn.args.args}
+    known = {k: v for k, v in module_constants.items()
+             if isinstance(v, (bool, int, float)) and k not in counts and k not in params}
+    known.update(constants)
+    return _Fold(known, once).visit(fn)
+
+
+def unpacked_names(fn: Callable, source: str) -> tuple[str, ...]:
+    """Target names of the statement ``(a, b, ...) = source`` in ``fn``'s body."""
+    for node in ast.walk(_source_tree(fn)):
+        if (isinstance(node, ast.Assign) and isinstance(node.value, ast.Name)
+                and node.value.id == source and isinstance(node.targets[0], ast.Tuple)):
+            return tuple(el.id for el in node.targets[0].elts)
+    raise TypeError(f"{fn.__name__}: no tuple assignment from {source!r}")
+
+
 def _globals_used(fn: Callable, tree: ast.AST) -> dict[str, object]:
     g = getattr(fn, "py_func", fn).__globals__
     names = {n.id for n in ast.walk(tree) if isinstance(n, ast.Name)}
@@ -131,7 +300,7 @@ def _import_lines(used: dict[str, object]) -> list[str]:
 
 
 def splice(template: Callable, callees: dict[str, Callable], name: str,
-           decorator: str) -> Callable:
+           decorator: str, constants: Mapping[str, object] | None = None) -> Callable:
     """Compile ``template`` with every call statement of ``callees`` spliced in.
 
     Parameters
@@ -144,6 +313,10 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
         Name of the generated function.
     decorator : str
         ``"module:attribute"`` of the decorator that compiles it (e.g. ``tdeadrc._jit:jit``).
+    constants : mapping, optional
+        Locals of the spliced function (callee locals under their private prefix
+        ``_<callee>_``) fixed to these values, with the branches they make dead removed
+        (:func:`specialise`): the same statements of the same blocks, fewer of them.
 
     Returns
     -------
@@ -160,6 +333,10 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
         used.update(_globals_used(f, trees[k]))
     for k in callees:
         used.pop(k, None)
+    if constants:
+        spliced = specialise(spliced, constants, used)
+        names = {n.id for n in ast.walk(spliced) if isinstance(n, ast.Name)}
+        used = {k: v for k, v in used.items() if k in names}
     for b in list(used):
         if hasattr(builtins, b) and used[b] is getattr(builtins, b):
             used.pop(b)
@@ -171,4 +348,4 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
     return getattr(load_generated(text, name), name)
 
 
-__all__ = ["splice"]
+__all__ = ["specialise", "splice", "unpacked_names"]

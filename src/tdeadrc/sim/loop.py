@@ -30,7 +30,7 @@ from ..blocks.delay import new_ring, ring_read, ring_write
 from ..blocks.disturbance import state_disturbance
 from ..blocks.hysteresis import duhem_step
 from ..plants.lti import lti_advance, lti_output
-from .codegen import splice
+from .codegen import splice, unpacked_names
 from .controller import (ADRC, controller_rings, controller_settings, controller_step,
                          pid_settings, pid_step)
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
@@ -219,25 +219,56 @@ EFFORT_METRICS = ("peak_u", "tv_u", "int_u2", "sat_time")
 NEFF = len(EFFORT_METRICS)
 
 
-#: the compiled closed loop of an LTI plant: :func:`_run_loop_template` with the controller
-#: sample and the exact ZOH plant step spliced in at the source level (see
-#: :mod:`tdeadrc.sim.codegen` for why)
-run_loop = splice(_run_loop_template, {"controller_step": controller_step,
-                                       "pid_step": pid_step,
-                                       "plant_output": lti_output,
-                                       "plant_advance": lti_advance}, "run_loop",
-                  "tdeadrc._jit:jit")
+#: locals of the loop and of the controller samples (under their splice prefix) that fix the
+#: *structure* of a run: which blocks act and which branch of each.  Numbers (gains,
+#: delays, limits) are not among them, so one specialised loop serves every run, batch set
+#: and tuning candidate of a structure.
+LOOP_FLAGS = ("adrc", "hyst", "hmeth", "dstate")
+ADRC_FLAGS = ("td_kind", "nlsef_kind", "law", "eso_in_kind", "peso", "espo_in_kind",
+              "tde_kind", "ydd_kind", "sat", "aw", "rate_on", "first")
+PID_FLAGS = ("aw_kind", "smith", "fsp", "sat", "rate_on")
 
 
-def loop_for(plant_module) -> "Callable":
-    """The closed loop specialised for a nonlinear plant.
+def _plain(v):
+    return bool(v) if isinstance(v, (bool, np.bool_)) else int(v)
+
+
+def structure(fp: np.ndarray, ip: np.ndarray) -> tuple[tuple[str, object], ...]:
+    """The structure of a run as ``(local name, value)`` pairs (see :data:`LOOP_FLAGS`).
+
+    The controller's flags are taken from the very tuples :func:`controller_settings` and
+    :func:`pid_settings` build (run as plain Python here), matched by position to the
+    names :func:`controller_step` and :func:`pid_step` unpack them into; only the family
+    that runs is included, and the hysteresis method only when hysteresis is on.
+    """
+    adrc = bool(ip[I_PID] == ADRC)
+    hyst = int(ip[I_HYST])
+    out = [("adrc", adrc), ("hyst", hyst), ("dstate", bool(ip[I_DSTATE] != 0))]
+    if hyst != H_OFF:
+        out.append(("hmeth", int(ip[I_HMETH])))
+    if adrc:
+        fn, flags, wanted = controller_step, controller_settings.py_func(fp, ip)[1], ADRC_FLAGS
+    else:
+        fn, flags, wanted = pid_step, pid_settings.py_func(fp, ip)[1], PID_FLAGS
+    prefix = f"_{fn.__name__}_"
+    names = unpacked_names(fn, "i")
+    out += [(prefix + n, _plain(v)) for n, v in zip(names, flags) if n in wanted]
+    return tuple(out)
+
+
+def loop_for(plant_module=None, structure: tuple | None = None) -> "Callable":
+    """The closed loop specialised for a plant and, optionally, a structure.
 
     Parameters
     ----------
-    plant_module : module
+    plant_module : module, optional
         A generated plant module (:func:`tdeadrc.plants.nonlinear.NonlinearPlant.module`)
         defining ``plant_output`` and ``plant_advance`` (RK4 under a zero-order hold) around
-        the plant's compiled ``f`` and ``h``.
+        the plant's compiled ``f`` and ``h``; None for the exact ZOH step of LTI plants.
+    structure : tuple, optional
+        :func:`structure` of the runs it is for: those flags become compile-time
+        constants and the branches they rule out are left out of the compiled code.
+        None: the general loop, which reads every flag at run time.
 
     Returns
     -------
@@ -246,15 +277,43 @@ def loop_for(plant_module) -> "Callable":
         cache, named by the digest of its text, so that another process loads it from the
         cache instead of compiling it.
     """
-    hit = _LOOPS.get(plant_module.__name__)
+    key = (None if plant_module is None else plant_module.__name__, structure)
+    hit = _LOOPS.get(key)
     if hit is None:
+        if plant_module is None:
+            plant = {"plant_output": lti_output, "plant_advance": lti_advance}
+            decorator = "tdeadrc._jit:jit_loop"
+        else:
+            plant = {"plant_output": plant_module.plant_output,
+                     "plant_advance": plant_module.plant_advance}
+            decorator = plant_module.DECORATOR + "_loop"   # jit_loop or jit_nocache_loop
         hit = splice(_run_loop_template, {"controller_step": controller_step,
-                                          "pid_step": pid_step,
-                                          "plant_output": plant_module.plant_output,
-                                          "plant_advance": plant_module.plant_advance},
-                     "run_loop", plant_module.DECORATOR)
-        _LOOPS[plant_module.__name__] = hit
+                                          "pid_step": pid_step, **plant},
+                     "run_loop", decorator, dict(structure) if structure else None)
+        _LOOPS[key] = hit
+        _GENERAL[hit] = hit if structure is None else loop_for(plant_module)
+        _PLANT_OF[hit] = plant_module
     return hit
 
 
-_LOOPS: dict[str, Callable] = {}
+def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray) -> "Callable":
+    """The loop of :func:`loop_for` for the same plant as ``kernel``, specialised for the
+    structure of the settings ``(fp, ip)`` (``kernel`` itself when that is its structure)."""
+    if kernel not in _PLANT_OF:
+        return kernel
+    return loop_for(_PLANT_OF[kernel], structure(fp, ip))
+
+
+def general_loop(kernel: "Callable") -> "Callable":
+    """The general (unspecialised) loop of the plant a loop of :func:`loop_for` is for."""
+    return _GENERAL.get(kernel, kernel)
+
+
+_LOOPS: dict[tuple, Callable] = {}
+_GENERAL: dict = {}
+_PLANT_OF: dict = {}
+
+#: the compiled closed loop of an LTI plant: :func:`_run_loop_template` with the controller
+#: sample and the exact ZOH plant step spliced in at the source level (see
+#: :mod:`tdeadrc.sim.codegen` for why); reads every flag at run time
+run_loop = loop_for()
