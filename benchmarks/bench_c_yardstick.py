@@ -19,7 +19,9 @@ The script
 3. times one run of the kernel and of each C variant (same process, compilation or cache
    load excluded, outputs preallocated, the contestants taking turns so that load from
    other processes hits them alike) and prints ns/step and the ratio numba/C, and the
-   fixed cost of one call (a one-step run);
+   fixed cost of one call (a one-step run); numba contestants: the loop ``compile_run``
+   picks (specialised for the controller family, :data:`tdeadrc.sim.loop.SPECIALISE`),
+   the loop with every structural flag fixed at compile time, and the general loop;
 4. times a batch of runs differing only in ``tde.eta``: numba's
    :func:`tdeadrc.simulate_batch` (``keep="none"``, all numba threads) and its kernel alone
    (:func:`tdeadrc.sim.batch.run_prepared` on prepared sets) against C on as many Python
@@ -36,6 +38,7 @@ The default takes about half a minute; ``--quick`` a few seconds.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import ctypes
 import os
 import resource
@@ -193,11 +196,11 @@ class CLoop:
 
 
 def numba_run(run: CompiledRun, y: np.ndarray | None = None) -> tuple[int, np.ndarray]:
-    """One run of :func:`tdeadrc.sim.loop.run_loop` into a preallocated ``y`` (nothing recorded)."""
+    """One run of the loop ``compile_run`` picked into a preallocated ``y`` (nothing recorded)."""
     if y is None:
         y = np.zeros(run.n_steps)
     rec = np.zeros((0, loop.NREC))
-    return int(loop.run_loop(*run.kernel_args(), y, rec, np.zeros(loop.NEFF))), y
+    return int(run.kernel(*run.kernel_args(), y, rec, np.zeros(loop.NEFF))), y
 
 
 def load_run(overrides: list[str] | tuple[str, ...] = ()) -> CompiledRun:
@@ -303,7 +306,18 @@ def main(argv: list[str] | None = None) -> int:
         y = np.zeros(N)
         rec = np.zeros((0, loop.NREC))
         kargs = run.kernel_args()
-        calls = {"numba": lambda: loop.run_loop(*kargs, y, rec, np.zeros(loop.NEFF))}
+        # the loop compile_run gives (specialised for the controller family), the loop with
+        # every structural flag fixed at compile time, and the general loop
+        kernels = {"numba": run.kernel,
+                   "numba structure": loop.restructured(run.kernel, run.fp, run.ip)
+                   if loop.SPECIALISE == "structure" else loop.loop_for(
+                       None, loop.structure(run.fp, run.ip, "structure")),
+                   "numba general": loop.general_loop(run.kernel)}
+        for kern in kernels.values():
+            kern(*kargs, y, rec, np.zeros(loop.NEFF))     # compile / load
+            assert np.array_equal(y, y_nb)
+        calls = {k: (lambda kern=kern: kern(*kargs, y, rec, np.zeros(loop.NEFF)))
+                 for k, kern in kernels.items()}
         calls.update({f"C {name}": lib.raw_call(run, y) for name, lib in libs.items()})
         best = {k: v[0] for k, v in best_interleaved(calls, rounds, 5).items()}
         # fixed cost of a call (dispatch, argument unboxing, allocations): a one-step run
@@ -311,13 +325,15 @@ def main(argv: list[str] | None = None) -> int:
         ip1[loop.I_N] = 1
         run1 = CompiledRun(**{**run.__dict__, "ip": ip1})
         kargs1 = run1.kernel_args()
-        calls1 = {"numba": lambda: loop.run_loop(*kargs1, y, rec, np.zeros(loop.NEFF))}
+        calls1 = {k: (lambda kern=kern: kern(*kargs1, y, rec, np.zeros(loop.NEFF)))
+                  for k, kern in kernels.items()}
         calls1.update({f"C {name}": lib.raw_call(run1, y) for name, lib in libs.items()})
         best1 = {k: v[0] for k, v in best_interleaved(calls1, 3, 100).items()}
         print(f"\none {N}-step run, best of {rounds} interleaved rounds of 5 (same process)")
         t_nb = best["numba"]
         for k, t in best.items():
-            ratio = "" if k == "numba" else f"   numba/C = {t_nb / t:.2f}"
+            ratio = (f"   numba/C = {t_nb / t:.2f}" if k.startswith("C ") else
+                     f"   /C O2 = {t / best['C O2']:.2f}")
             print(f"  {k:16s} {t * 1e3:7.3f} ms/run  {t / N * 1e9:6.1f} ns/step"
                   f"   (per-call overhead {best1[k] * 1e6:5.1f} us){ratio}")
 
@@ -334,22 +350,28 @@ def main(argv: list[str] | None = None) -> int:
               f"{time.perf_counter() - t0:.2f} s")
         ctrl = scn.controller(CONTROLLER)
         prep, _, _ = prepare(scn, ctrl, [resolve_field(scn, ctrl, "eta")], etas.reshape(-1, 1))
+        prep_s = dataclasses.replace(prep, kernel=kernels["numba structure"])
+        run_prepared(prep_s, "none", threads)    # compile / load its batch kernel
         bcalls = {
             "numba simulate_batch": lambda: simulate_batch(
                 scn, {"eta": etas}, controller=CONTROLLER, keep="none", threads=threads),
             "numba kernel only": lambda: run_prepared(prep, "none", threads),
+            "numba kernel only, structure": lambda: run_prepared(prep_s, "none", threads),
         }
         bcalls.update({f"C {name}": (lambda lib=libs[name]: lib.many(run, etas, threads))
                        for name in ("O2", "O3-native")})
         bb = best_interleaved(bcalls, brounds, 1)
         bbest = {k: v[0] for k, v in bb.items()}
         notes = {"numba simulate_batch": "preparation + loops + metrics",
-                 "numba kernel only": "loops + metrics, sets prepared"}
+                 "numba kernel only": "loops + metrics, sets prepared",
+                 "numba kernel only, structure": "the same, every structural flag fixed"}
         for k, (t, cpu) in bb.items():
             print(f"  {k:22s} {t:7.3f} s  {B / t:7.1f} runs/s  cores busy {cpu / t:4.2f}   "
                   + (notes[k] if k in notes else
                      f"C faster by {bbest['numba simulate_batch'] / t:.2f}x (simulate_batch),"
                      f" {bbest['numba kernel only'] / t:.2f}x (kernel)"))
+        print("  throughput numba/C O2: " + ", ".join(
+            f"{k} {bbest['C O2'] / bbest[k]:.2f}" for k in bbest if k.startswith("numba")))
         # what the numba batch does on top of the loop: the indices of every run
         out = np.empty(len(BASE_METRICS) + run.windows.shape[0])
         windows = np.ascontiguousarray(run.windows, dtype=float)

@@ -75,26 +75,33 @@ def test_specialised_loop_equals_general_loop_bit_for_bit(scenario, controller):
     scn = tdeadrc.load_scenario(scenario)
     run = compile_run(scn, scn.controller(controller))
     general = loop.general_loop(run.kernel)
-    assert general is not run.kernel
+    full = loop.loop_for(loop._PLANT_OF[run.kernel],
+                         loop.structure(run.fp, run.ip, "structure"))
+    assert len({general, run.kernel, full}) == 3
     outs = []
-    for kernel in (run.kernel, general):
+    for kernel in (run.kernel, full, general):
         y = np.zeros(run.n_steps)
         rec = np.zeros((run.n_steps, loop.NREC))
         eff = np.zeros(loop.NEFF)
         done = kernel(*run.kernel_args(), y, rec, eff)
         outs.append((done, y, rec, eff))
-    assert outs[0][0] == outs[1][0] == run.n_steps
-    for a, b in zip(outs[0][1:], outs[1][1:]):
-        assert np.array_equal(a, b)
+    assert outs[0][0] == outs[1][0] == outs[2][0] == run.n_steps
+    for other in outs[1:]:
+        for a, b in zip(outs[0][1:], other[1:]):
+            assert np.array_equal(a, b)
 
 
 def test_structure_names_flags_not_numbers():
     scn = tdeadrc.load_scenario("paper-4.4")
     run = compile_run(scn, scn.controller("TDE-PESO-ADRC"))
-    s = dict(loop.structure(run.fp, run.ip))
+    s = dict(loop.structure(run.fp, run.ip, "structure"))
     assert s["adrc"] is True and s["_controller_step_peso"] is True
     assert "_controller_step_nd" not in s          # a delay is a number, not structure
+    assert loop.structure(run.fp, run.ip, "family") == (("adrc", True),)
     fp = run.fp.copy()
     fp[loop.F_ETA] *= 2.0                           # other gains: the same structure
-    assert loop.structure(fp, run.ip) == loop.structure(run.fp, run.ip)
+    assert loop.structure(fp, run.ip, "structure") == loop.structure(run.fp, run.ip,
+                                                                     "structure")
     assert loop.restructured(run.kernel, fp, run.ip) is run.kernel
+    with pytest.raises(ValueError, match="specialisation level = 'all'"):
+        loop.structure(run.fp, run.ip, "all")

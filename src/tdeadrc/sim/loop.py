@@ -233,15 +233,34 @@ def _plain(v):
     return bool(v) if isinstance(v, (bool, np.bool_)) else int(v)
 
 
-def structure(fp: np.ndarray, ip: np.ndarray) -> tuple[tuple[str, object], ...]:
+#: how far :func:`structure` (and so :func:`tdeadrc.sim.build.compile_run`) specialises
+#: the loop by default.  ``"family"``: the controller family only (ADRC or PID), two loops
+#: per plant; most of the gain (the general loop carries both families' state through
+#: every step), no extra compilation for the paper's twelve ADRC structures.
+#: ``"structure"``: every flag of :data:`LOOP_FLAGS`, :data:`ADRC_FLAGS` and
+#: :data:`PID_FLAGS`; the fastest loop, one compilation (~5-10 s, then cached on disk) per
+#: structure, worth it for long batches and tuning runs of one structure.
+SPECIALISE = "family"
+SPECIALISE_LEVELS = ("family", "structure")
+
+
+def structure(fp: np.ndarray, ip: np.ndarray, level: str | None = None
+              ) -> tuple[tuple[str, object], ...]:
     """The structure of a run as ``(local name, value)`` pairs (see :data:`LOOP_FLAGS`).
 
-    The controller's flags are taken from the very tuples :func:`controller_settings` and
+    ``level`` is one of :data:`SPECIALISE_LEVELS` (default :data:`SPECIALISE`).  The
+    controller's flags are taken from the very tuples :func:`controller_settings` and
     :func:`pid_settings` build (run as plain Python here), matched by position to the
     names :func:`controller_step` and :func:`pid_step` unpack them into; only the family
     that runs is included, and the hysteresis method only when hysteresis is on.
     """
+    level = SPECIALISE if level is None else level
+    if level not in SPECIALISE_LEVELS:
+        raise ValueError(f"specialisation level = {level!r}: must be one of "
+                         f"{', '.join(SPECIALISE_LEVELS)}")
     adrc = bool(ip[I_PID] == ADRC)
+    if level == "family":
+        return (("adrc", adrc),)
     hyst = int(ip[I_HYST])
     out = [("adrc", adrc), ("hyst", hyst), ("dstate", bool(ip[I_DSTATE] != 0))]
     if hyst != H_OFF:
