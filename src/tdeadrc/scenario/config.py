@@ -15,7 +15,7 @@ plant's delay (all derived in :mod:`tdeadrc.scenario.derive`).  A value given ex
 always wins over a derived one; a block or key the chosen structure does not use is an
 error naming the key.  Unknown keys and impossible values are refused;
 :func:`format_errors` turns pydantic's report into one line per problem that names the
-key, the value and the rule.
+key, the value and the rule (helpers in :mod:`tdeadrc.scenario.rules`).
 
 Plants are LTI (state space or transfer function) or nonlinear (``kind =
 "nonlinear"``: text expressions or Python functions).
@@ -46,6 +46,19 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from ..output.files import name_rule
+from .rules import (
+    NOT_NUMBERS,
+    NUMERIC_FIELDS,
+    brief,
+    inv_square,
+    key_part,
+    numeric_fields,
+    plain_numbers,
+    refuse_non_number,
+    rule,
+    shown,
+    square,
+)
 
 #: the four controllers of the paper, linear ADRC (with and without TDE), and the
 #: baselines: PID, Smith predictor with PID primary, filtered Smith predictor
@@ -56,9 +69,44 @@ Structure = Literal["ADRC-DI", "PESO-ADRC", "TDE-ADRC", "TDE-PESO-ADRC", "LADRC"
 #: the structures whose controller is a PID (alone or inside a Smith predictor)
 PID_STRUCTURES = ("PID", "SP-PID", "FSP-PID")
 
+#: most steps a run may have (``t_final / dt``)
+MAX_STEPS = 5e7
+
 
 class _Model(BaseModel):
-    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True)
+    # validate_assignment: a model changed in place (``scn.simulation.dt = -1``) is checked
+    # like a file; creating models (files, batches, copies) costs the same as before
+    model_config = ConfigDict(extra="forbid", allow_inf_nan=False, validate_default=True,
+                              validate_assignment=True)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _strict_numbers(cls, data: Any) -> Any:
+        if not isinstance(data, dict):
+            return data
+        spec = NUMERIC_FIELDS.get(cls)
+        if spec is None:
+            spec = numeric_fields(cls)
+        fields, scalar_keys, container_keys = spec
+        get = data.get
+        # the common case (numbers, or nothing) is decided without the annotations: this
+        # runs for every model of every scenario a batch validates
+        bad = NOT_NUMBERS
+        for key in scalar_keys:
+            if type(get(key)) in bad:
+                refuse_non_number(key, fields[key], get(key))
+        for key in container_keys:
+            v = get(key)
+            if v is not None and not plain_numbers(v):
+                refuse_non_number(key, fields[key], v)
+        return data
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        try:
+            super().__setattr__(name, value)
+        except ValidationError as e:
+            raise ConfigError(format_errors(e, f"(setting {type(self).__name__}.{name})")
+                              ) from None
 
 
 def _not_for(kind_field: str, kinds: tuple[str, ...], what: str):
@@ -92,7 +140,7 @@ class Simulation(_Model):
     def _grid(self) -> "Simulation":
         if self.t_final < self.dt:
             raise ValueError(f"t_final = {self.t_final} must be at least dt = {self.dt}")
-        if self.t_final / self.dt > 5e7:
+        if self.t_final / self.dt > MAX_STEPS:
             raise ValueError(f"t_final/dt = {self.t_final / self.dt:.3g} steps is more than "
                              "the 5e7 allowed")
         return self
@@ -111,6 +159,12 @@ class Signal(_Model):
     offset: float = 0.0
     std: NonNegativeFloat = 1.0
     seed: NonNegativeInt = 0
+
+    @model_validator(mode="after")
+    def _interval(self) -> "Signal":
+        if self.t_end is not None and not self.t_end > self.t_start:
+            raise rule("t_end", self.t_end, f"must be after t_start = {self.t_start}")
+        return self
 
 
 class Reference(_Model):
@@ -154,17 +208,60 @@ class PlantModel(_Model):
 
     @model_validator(mode="after")
     def _one_form(self) -> "PlantModel":
-        ss = [v is not None for v in (self.A, self.B, self.C)]
-        tf = [v is not None for v in (self.num, self.den)]
-        if any(ss) and any(tf):
+        n_ss = (self.A is not None) + (self.B is not None) + (self.C is not None)
+        n_tf = (self.num is not None) + (self.den is not None)
+        if n_ss and n_tf:
             raise ValueError("give the model either as A, B, C or as num, den, not both")
-        if any(ss) and not all(ss):
+        if 0 < n_ss < 3:
             raise ValueError("a state-space model needs all of A, B and C")
-        if any(tf) and not all(tf):
+        if n_tf == 1:
             raise ValueError("a transfer-function model needs both num and den")
-        if not any(ss) and not any(tf):
+        if not n_ss and not n_tf:
             raise ValueError("a model needs A, B, C or num, den")
+        if self.D not in (None, 0.0):
+            raise rule("D", self.D, "must be 0: only strictly proper plants (no direct "
+                                     "feedthrough) are supported")
+        if n_ss:
+            self._check_ss()
+        else:
+            self._check_tf()
         return self
+
+    def _check_ss(self) -> None:
+        n = len(self.A)
+        if n == 0:
+            raise rule("A", self.A, "must have at least one row (a plant of order >= 1)")
+        for i, row in enumerate(self.A):
+            if len(row) != n:
+                raise rule("A", self.A, f"must be square ({n} rows of {n} numbers); row {i} "
+                                         f"has {len(row)}")
+        for name in ("B", "C"):
+            v = getattr(self, name)
+            if len(v) != n:
+                raise rule(name, v, f"must have {n} entries, one per state of A ({n}x{n}), "
+                                     f"not {len(v)}")
+
+    def _check_tf(self) -> None:
+        num, den = self.num, self.den
+        if len(den) < 2:
+            raise rule("den", den, "needs at least two coefficients (a plant of order >= 1), "
+                                    "highest power first")
+        if den[0] == 0.0:
+            raise rule("den", den, "the leading coefficient (highest power) must not be 0")
+        trimmed = list(num)
+        while trimmed and trimmed[0] == 0.0:
+            trimmed.pop(0)
+        if not trimmed:
+            raise rule("num", num, "must have a non-zero coefficient")
+        if len(trimmed) >= len(den):
+            raise rule("num", num, f"degree {len(trimmed) - 1} must be below the degree "
+                                    f"{len(den) - 1} of den (strictly proper: no direct "
+                                    "feedthrough)")
+        # the state-space form divides by den[0]: refuse coefficients it cannot represent
+        for name, v in (("num", num), ("den", den)):
+            if not all(math.isfinite(x / den[0]) for x in v):
+                raise rule(name, v, f"dividing by the leading coefficient of den "
+                                     f"({den[0]!r}) overflows; rescale num and den")
 
     def lti(self, input_delay: float = 0.0, output_delay: float = 0.0, field: str = "plant"):
         """The realisation as a :class:`tdeadrc.plants.lti.LTIPlant`."""
@@ -402,9 +499,10 @@ class NLSEF(_Model):
         if order == 1:
             if self.omega_c is not None and self.kp is None:
                 return self.omega_c, 0.0
-            return (self.kp if self.kp is not None else 1.0 / self.h1**2), 0.0
+            return (self.kp if self.kp is not None else inv_square(self.h1)), 0.0
         if self.kind == "fhan":
-            return 1.0 / self.h1**2, 2.0 * self.c / self.h1
+            # IEEE arithmetic: a gain out of the float range is inf or 0 (derive refuses those)
+            return inv_square(self.h1), 2.0 * self.c / self.h1
         return self.kp, self.kd
 
     @model_validator(mode="after")
@@ -676,7 +774,8 @@ class Controller(_Model):
     @model_validator(mode="after")
     def _name(self) -> "Controller":
         if not self.name:
-            self.name = self.structure
+            # not through __setattr__: that would validate the model again
+            self.__dict__["name"] = self.structure
         if self.eso.order == 1 and not self.is_pid:
             if self.structure != "LADRC":
                 raise ValueError(f"eso.order = 1: first-order ADRC is available for LADRC "
@@ -737,7 +836,8 @@ class Metrics(_Model):
                              f"{self.rise_high}")
         for name, (t0, t1) in self.overshoot_windows.items():
             if not t0 < t1:
-                raise ValueError(f"overshoot_windows.{name} = [{t0}, {t1}]: t0 must be < t1")
+                raise ValueError(f"overshoot_windows.{key_part(name)} = [{t0}, {t1}]: t0 "
+                                 "must be < t1")
         for name, (t0, t1) in self.windows.items():
             if not t0 < t1:
                 raise ValueError(f"windows.{name} = [{t0}, {t1}]: t0 must be < t1")
@@ -842,13 +942,8 @@ class Scenario(_Model):
         dup = {n for n in names if names.count(n) > 1}
         if dup:
             raise ValueError(f"controller names must be unique; repeated: {sorted(dup)}")
+        self._times_in_run()
         t_end = self.simulation.t_final
-        for s in self.plant.switches:
-            if s.t > t_end:
-                raise ValueError(f"plant.switches: t = {s.t} is after t_final = {t_end}")
-        if self.metrics.horizon is not None and self.metrics.horizon > t_end + 1e-12:
-            raise ValueError(f"metrics.horizon = {self.metrics.horizon} is after t_final = "
-                             f"{t_end}")
         for name, (_, t1) in self.metrics.windows.items():
             if t1 > t_end + 1e-12:
                 raise ValueError(f"metrics.windows.{name}: t1 = {t1} is after t_final = {t_end}")
@@ -877,6 +972,36 @@ class Scenario(_Model):
         dependent default again.  :meth:`model_dump` has every value filled in.
         """
         return self.model_dump(exclude_unset=True)
+
+    def _times_in_run(self) -> None:
+        """Every time of the scenario lies within the run ``[0, simulation.t_final]``."""
+        t_end = self.simulation.t_final
+
+        def refuse(key: str, t: float) -> None:
+            raise rule(key, t, f"is after the end of the run (simulation.t_final = {t_end})")
+
+        # plain loops: this runs for every validated scenario (batches validate thousands)
+        if self.reference.t_start > t_end:
+            refuse("reference.t_start", self.reference.t_start)
+        if self.metrics.settling_from > t_end:
+            refuse("metrics.settling_from", self.metrics.settling_from)
+        if self.metrics.horizon is not None and self.metrics.horizon > t_end + 1e-12:
+            refuse("metrics.horizon", self.metrics.horizon)
+        for i, sw in enumerate(self.plant.switches):
+            if sw.t > t_end:
+                refuse(f"plant.switches[{i}].t", sw.t)
+        for i, ch in enumerate(self.plant.delay_schedule):
+            if ch.t > t_end:
+                refuse(f"plant.delay_schedule[{i}].t", ch.t)
+        for name, (t0, _) in self.metrics.overshoot_windows.items():
+            if t0 > t_end:
+                refuse(f"metrics.overshoot_windows.{key_part(name)}[0]", t0)
+        for i, sg in enumerate(self.disturbance.input):
+            if sg.t_start > t_end:
+                refuse(f"disturbance.input[{i}].t_start", sg.t_start)
+        for i, sg in enumerate(self.disturbance.output):
+            if sg.t_start > t_end:
+                refuse(f"disturbance.output[{i}].t_start", sg.t_start)
 
     def controller(self, name: str) -> Controller:
         """The controller called ``name`` (a clear error lists the ones there are)."""
@@ -936,6 +1061,16 @@ class LoopInput(_Model):
     t_final: PositiveFloat = 10.0
     dt: PositiveFloat = 0.001
 
+    @model_validator(mode="after")
+    def _grid(self) -> "LoopInput":
+        if self.t_final < self.dt:
+            raise rule("t_final", self.t_final, f"must be at least dt = {self.dt}")
+        if self.t_final / self.dt > MAX_STEPS:
+            raise rule("t_final", self.t_final, f"t_final/dt = {self.t_final / self.dt:.3g} "
+                                                 f"steps is more than the {MAX_STEPS:.0e} "
+                                                 "allowed")
+        return self
+
 
 class HysteresisLoop(_Model):
     """An open-loop hysteresis experiment (the paper's Figure 1), ``kind = "hysteresis-loop"``."""
@@ -958,7 +1093,7 @@ def _loc(loc: tuple) -> str:
         if isinstance(part, int):
             out += f"[{part}]"
         else:
-            out += ("." if out else "") + str(part)
+            out += ("." if out else "") + key_part(part)
     return out
 
 
@@ -1035,8 +1170,16 @@ def format_errors(err: ValidationError, source: str = "") -> str:
             msg = str(e.get("ctx", {}).get("error", msg))
         if e["type"] == "plant_definition":
             lines.append(msg)
+        elif e["type"] == "field_rule":
+            ctx = e["ctx"]
+            sub = ctx["field"]
+            if key == "(top level)":
+                key = sub
+            else:
+                key += ("" if sub.startswith("[") else ".") + sub
+            lines.append(f"{key} = {shown(ctx['value'])}: {ctx['rule']}")
         elif e["type"] == "extra_forbidden":
-            lines.append(f"{key}: unknown key (value {value!r})"
+            lines.append(f"{key}: unknown key (value {brief(repr(value))})"
                          f"{_did_you_mean(root, tuple(e['loc']))}")
         elif e["type"] == "missing":
             lines.append(f"{key}: required key is missing")
@@ -1045,13 +1188,9 @@ def format_errors(err: ValidationError, source: str = "") -> str:
             # a rule about a whole table: its message names the keys itself
             lines.append(msg if key == "(top level)" else f"{key}: {msg}")
         else:
-            if isinstance(value, dict):
-                shown = "{...}"
-            elif isinstance(value, float) and not math.isfinite(value):
-                shown = str(value)
-            else:
-                shown = repr(value)
-            lines.append(f"{key} = {shown}: {msg}")
+            lines.append(f"{key} = {shown(value)}: {msg}")
+    if not source.isprintable():
+        source = repr(source)
     head = f"invalid scenario{' ' + source if source else ''}:"
     return head + "\n  " + "\n  ".join(lines)
 

@@ -39,26 +39,35 @@ def read_raw(source: str | Path) -> tuple[dict, str]:
             raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario "
                               f"(shipped: {', '.join(shipped_names())})")
         label = str(path)
+        if not label.isprintable():
+            label = repr(label)         # one line, whatever the file is called
         try:
             text = path.read_text("utf-8")
         except UnicodeDecodeError as e:
             raise ConfigError(f"scenario {label!r}: not UTF-8 text (byte {e.object[e.start]:#04x} "
                               f"at offset {e.start}); save the file as UTF-8") from None
-        except OSError as e:
+        except (OSError, ValueError) as e:
             raise ConfigError(f"scenario {label!r}: cannot be read ({e.strerror or e})"
                               ) from None
     try:
         return tomllib.loads(text), label
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"invalid scenario {label}: TOML syntax error: {e}") from None
+        raise ConfigError(f"invalid scenario {label}: TOML syntax error: "
+                          f"{str(e).splitlines()[0]}") from None
+    except RecursionError:
+        raise ConfigError(f"invalid scenario {label}: values nested too deeply") from None
 
 
 def parse_value(text: str) -> Any:
     """A ``--set`` value: any TOML value (``0.2``, ``true``, ``[1, 2]``, ``"x"``), else a string."""
     try:
-        return tomllib.loads(f"v = {text}")["v"]
+        doc = tomllib.loads(f"v = {text}")
     except tomllib.TOMLDecodeError:
         return text
+    except RecursionError:
+        raise ConfigError(f"--set value {text[:40]!r}...: nested too deeply") from None
+    # a value with a line break could define further keys; it is then text, not TOML
+    return doc["v"] if set(doc) == {"v"} else text
 
 
 def apply_override(data: dict, assignment: str) -> None:
@@ -103,7 +112,7 @@ def set_path(data: dict, path: str, value: Any) -> None:
     elif isinstance(node, dict):
         node[last] = value
     else:
-        raise ConfigError(f"--set {path}: {keys[-2]!r} is a value, not a table")
+        raise ConfigError(f"--set {path!r}: {keys[-2]!r} is a value, not a table")
 
 
 def list_index(items: list, key: str, where: str) -> int:
@@ -124,7 +133,7 @@ def list_index(items: list, key: str, where: str) -> int:
 
 
 def _index(lst: list, key: str, keys: list[str]) -> int:
-    return list_index(lst, key, f"--set {'.'.join(keys)}")
+    return list_index(lst, key, f"--set {'.'.join(keys)!r}")
 
 
 #: the ``--set`` path segment that appends to a list
@@ -139,7 +148,7 @@ def _child(node: Any, key: str, keys: list[str], create: bool, new: Any = None) 
             return node[-1]
         return node[_index(node, key, keys)]
     if not isinstance(node, dict):
-        raise ConfigError(f"--set {'.'.join(keys)}: {keys[-2] if len(keys) > 1 else key!r} "
+        raise ConfigError(f"--set {'.'.join(keys)!r}: {keys[-2] if len(keys) > 1 else key!r} "
                           "is a value, not a table")
     if key == APPEND:
         raise ConfigError(f"--set {'.'.join(keys)}: '+' appends to a list, and "
@@ -189,6 +198,9 @@ def load_scenario(source: str | Path | dict | Scenario | HysteresisLoop,
                                      if not (k == "plant" and plant is not None)}), "(mapping)"
         if plant is not None:
             data["plant"] = plant
+    elif not isinstance(source, (str, Path)):
+        raise ConfigError(f"scenario {source!r}: expected a file name, a shipped scenario "
+                          "name, a mapping or a Scenario")
     else:
         data, label = read_raw(source)
     for ov in overrides:
