@@ -546,7 +546,7 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
         nl = scn.plant.nonlinear()
         seg_P = nl.param_table([seg.params for seg in sched.segments])
         x0 = np.ascontiguousarray(nl.x0, dtype=float)
-        kernel = loop.loop_for(nl.module())
+        module = nl.module()
     else:
         seg_P = np.zeros((S, 1))
         x0 = np.zeros(order)
@@ -555,7 +555,9 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
                 raise CompileError(f"plant.x0 = {scn.plant.x0!r}: needs {order} values, one "
                                    "per state of the plant's realisation")
             x0 = np.array(scn.plant.x0, dtype=float)
-        kernel = loop.run_loop
+        module = None
+    # the loop compiled for this plant and this structure (flags fixed, dead branches out)
+    kernel = loop.loop_for(module, loop.structure(fp, ip))
     run = CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=d_in, d_out=d_out, dt=dt,
