@@ -85,30 +85,35 @@ def _inline_call(stmt: ast.Assign, callee: ast.FunctionDef, prefix: str) -> list
     return pre + body + [ast.Assign(targets=stmt.targets, value=value)]
 
 
-class _Splicer(ast.NodeTransformer):
-    def __init__(self, callees: dict[str, ast.FunctionDef]) -> None:
-        self.callees = callees
+class _StatementRewriter(ast.NodeTransformer):
+    """Replaces every statement of every statement list (``body``, ``orelse``), innermost
+    first, by the statements :meth:`rewrite` returns for it."""
+
+    def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
+        return [s]
 
     def generic_visit(self, node):
         super().generic_visit(node)
         for field in ("body", "orelse"):
             stmts = getattr(node, field, None)
-            if not isinstance(stmts, list):
-                continue
-            new = []
-            for s in stmts:
-                if (isinstance(s, ast.Assign) and isinstance(s.value, ast.Call)
-                        and isinstance(s.value.func, ast.Name)
-                        and s.value.func.id in self.callees):
-                    name = s.value.func.id
-                    new.extend(_inline_call(s, self.callees[name], f"_{name}_"))
-                else:
-                    new.append(s)
-            setattr(node, field, new)
+            if isinstance(stmts, list):
+                setattr(node, field, [t for s in stmts for t in self.rewrite(s)])
         return node
 
 
-class _FixConstants(ast.NodeTransformer):
+class _Splicer(_StatementRewriter):
+    def __init__(self, callees: dict[str, ast.FunctionDef]) -> None:
+        self.callees = callees
+
+    def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
+        if (isinstance(s, ast.Assign) and isinstance(s.value, ast.Call)
+                and isinstance(s.value.func, ast.Name) and s.value.func.id in self.callees):
+            name = s.value.func.id
+            return _inline_call(s, self.callees[name], f"_{name}_")
+        return [s]
+
+
+class _FixConstants(_StatementRewriter):
     """Assignments of the named locals become constants (``a, b = t`` gives ``a, _b = t``
     followed by ``b = <constant>``)."""
 
@@ -116,31 +121,22 @@ class _FixConstants(ast.NodeTransformer):
         self.constants = constants
         self.seen: dict[str, int] = {}
 
-    def generic_visit(self, node):
-        super().generic_visit(node)
-        for field in ("body", "orelse"):
-            stmts = getattr(node, field, None)
-            if not isinstance(stmts, list):
-                continue
-            new = []
-            for s in stmts:
-                new.append(s)
-                if not (isinstance(s, ast.Assign) and len(s.targets) == 1):
-                    continue
-                tgt = s.targets[0]
-                if isinstance(tgt, ast.Name) and tgt.id in self.constants:
-                    self.seen[tgt.id] = self.seen.get(tgt.id, 0) + 1
-                    s.value = ast.Constant(self.constants[tgt.id])
-                elif isinstance(tgt, ast.Tuple):
-                    for j, el in enumerate(tgt.elts):
-                        if isinstance(el, ast.Name) and el.id in self.constants:
-                            self.seen[el.id] = self.seen.get(el.id, 0) + 1
-                            tgt.elts[j] = ast.Name(id="_unused" + el.id, ctx=ast.Store())
-                            new.append(ast.Assign(
-                                targets=[ast.Name(id=el.id, ctx=ast.Store())],
-                                value=ast.Constant(self.constants[el.id])))
-            setattr(node, field, new)
-        return node
+    def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
+        new = [s]
+        if not (isinstance(s, ast.Assign) and len(s.targets) == 1):
+            return new
+        tgt = s.targets[0]
+        if isinstance(tgt, ast.Name) and tgt.id in self.constants:
+            self.seen[tgt.id] = self.seen.get(tgt.id, 0) + 1
+            s.value = ast.Constant(self.constants[tgt.id])
+        elif isinstance(tgt, ast.Tuple):
+            for j, el in enumerate(tgt.elts):
+                if isinstance(el, ast.Name) and el.id in self.constants:
+                    self.seen[el.id] = self.seen.get(el.id, 0) + 1
+                    tgt.elts[j] = ast.Name(id="_unused" + el.id, ctx=ast.Store())
+                    new.append(ast.Assign(targets=[ast.Name(id=el.id, ctx=ast.Store())],
+                                          value=ast.Constant(self.constants[el.id])))
+        return new
 
 
 _NOT_KNOWN = object()
