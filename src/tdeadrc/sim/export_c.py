@@ -126,6 +126,14 @@ class CFamily:
 FAMILIES: dict[str, CFamily] = {}
 
 
+def _add_limits(add) -> None:
+    """The actuator limits' rows of a parameter table (both families use the same)."""
+    add("u_min", F_UMIN, "actuator lower limit [u]", "saturation.u_min")
+    add("u_max", F_UMAX, "actuator upper limit [u]", "saturation.u_max")
+    add("rate_max", F_RATE, "actuator rate limit [u/s] (INFINITY: none)",
+        "saturation.rate_max")
+
+
 def register_family(family: CFamily) -> None:
     """Make ``family`` the exporter of each of its structures."""
     for s in family.structures:
@@ -444,10 +452,7 @@ def _adrc_context(scn: Scenario, ctrl: Controller, single: bool
         add("eta", F_ETA, "TDE gain eta, zeta = u(t - L) - eta y''(t - L) [u s^2/y]",
             "tde.eta")
     if sat:
-        add("u_min", F_UMIN, "actuator lower limit [u]", "saturation.u_min")
-        add("u_max", F_UMAX, "actuator upper limit [u]", "saturation.u_max")
-        add("rate_max", F_RATE, "actuator rate limit [u/s] (INFINITY: none)",
-            "saturation.rate_max")
+        _add_limits(add)
     if peso:
         M = "@{PREFIX}_M"
         arr = [("espo_Phi", P.Phi, f"[{M}][{M}]",
@@ -623,10 +628,7 @@ def _pid_context(scn: Scenario, ctrl: Controller, single: bool
     if aw == pid_mod.BACK_CALCULATION:
         add("aw_gain", F_PAW, "back-calculation gain DT/tt [-] (0: none)", "pid.tt")
     if sat:
-        add("u_min", F_UMIN, "actuator lower limit [u]", "saturation.u_min")
-        add("u_max", F_UMAX, "actuator upper limit [u]", "saturation.u_max")
-        add("rate_max", F_RATE, "actuator rate limit [u/s] (INFINITY: none)",
-            "saturation.rate_max")
+        _add_limits(add)
     if fsp:
         add("filter_tf", F_STF, "robustness filter time constant T_f [s]", "smith.filter_tf")
         add("lead_ratio", F_SLR, "robustness filter lead over T_f, lambda/T_f [-]",
