@@ -14,15 +14,17 @@ zones then equal the linear (bandwidth) design; the ESO's design delay defaults 
 plant's delay (all derived in :mod:`tdeadrc.scenario.derive`).  A value given explicitly
 always wins over a derived one; a block or key the chosen structure does not use is an
 error naming the key.  Unknown keys and impossible values are refused;
-:func:`format_errors` turns pydantic's report into one line per problem that names the
+:func:`~tdeadrc.scenario.errors.format_errors` turns pydantic's report into one line per problem that names the
 key, the value and the rule (helpers in :mod:`tdeadrc.scenario.rules`).
 
 Plants are LTI (state space or transfer function) or nonlinear (``kind =
 "nonlinear"``: text expressions or Python functions).
 
 The module is long because it is the whole schema, one model per table of a scenario file
-(every block of every structure: ADRC family, PID, Smith predictor), kept in one place so
-that it reads as the reference of every field.
+(every block of every structure: ADRC family, PID, Smith predictor; every reference
+profile), kept in one place so that it reads as the reference of every field.  What is not
+schema lives beside it: error reports in :mod:`tdeadrc.scenario.errors`, shared rules in
+:mod:`tdeadrc.scenario.rules`, derived defaults in :mod:`tdeadrc.scenario.derive`.
 """
 
 from __future__ import annotations
@@ -46,17 +48,16 @@ from pydantic import (
 from pydantic_core import PydanticCustomError
 
 from ..output.files import name_rule
+from .errors import ConfigError, format_errors
 from .rules import (
     NOT_NUMBERS,
     NUMERIC_FIELDS,
-    brief,
     inv_square,
     key_part,
     numeric_fields,
     plain_numbers,
     refuse_non_number,
     rule,
-    shown,
 )
 
 #: the four controllers of the paper, linear ADRC (with and without TDE), and the
@@ -1441,118 +1442,6 @@ class HysteresisLoop(_Model):
     experiment: str | None = None
     hysteresis: Hysteresis = Hysteresis(enabled=True, gamma=1.0)
     input: LoopInput = LoopInput()
-
-
-class ConfigError(ValueError):
-    """A scenario failed validation; the message has one line per problem."""
-
-
-def _loc(loc: tuple) -> str:
-    out = ""
-    for part in loc:
-        if isinstance(part, int):
-            out += f"[{part}]"
-        else:
-            out += ("." if out else "") + key_part(part)
-    return out
-
-
-def _flat_types(tp: Any) -> list:
-    """The alternatives of an annotation: ``Annotated`` stripped, unions split, ``None`` out."""
-    import types as _types
-    import typing
-
-    origin = typing.get_origin(tp)
-    if origin is Annotated:
-        return _flat_types(typing.get_args(tp)[0])
-    if origin is typing.Union or origin is _types.UnionType:
-        return [t for a in typing.get_args(tp) for t in _flat_types(a)]
-    return [] if tp is type(None) else [tp]
-
-
-def allowed_keys(root: type, loc: tuple) -> list[str]:
-    """Keys of the table at ``loc`` (a pydantic error location) below the model ``root``.
-
-    Walks the location through field annotations (models, lists, dicts, unions); parts that
-    match nothing (tags pydantic adds for unions and validators) are passed over.  Empty
-    when the table is not a model.
-    """
-    import typing
-
-    current = [root]
-    for part in loc:
-        nxt = []
-        for tp in (t for c in current for t in _flat_types(c)):
-            origin, args = typing.get_origin(tp), typing.get_args(tp)
-            if isinstance(part, int):
-                if origin in (list, tuple) and args:
-                    nxt.append(args[0])
-            elif isinstance(tp, type) and issubclass(tp, BaseModel):
-                if part in tp.model_fields:
-                    nxt.append(tp.model_fields[part].annotation)
-            elif origin is dict and len(args) == 2:
-                nxt.append(args[1])
-        if nxt:
-            current = nxt
-    keys: list[str] = []
-    for tp in (t for c in current for t in _flat_types(c)):
-        if isinstance(tp, type) and issubclass(tp, BaseModel):
-            keys += [k for k in tp.model_fields if k not in keys]
-    return keys
-
-
-def _did_you_mean(root: type | None, raw_loc: tuple) -> str:
-    """``"; did you mean 'omega_c'?"`` for an unknown key close to an allowed one, else ``""``."""
-    import difflib
-
-    if root is None or not raw_loc or not isinstance(raw_loc[-1], str):
-        return ""
-    close = difflib.get_close_matches(raw_loc[-1], allowed_keys(root, raw_loc[:-1]), n=1)
-    return f"; did you mean {close[0]!r}?" if close else ""
-
-
-def format_errors(err: ValidationError, source: str = "") -> str:
-    """One line per problem: ``source: key.path = value: rule``.
-
-    An unknown key close to one the table allows gets a suggestion ("did you mean ...?").
-    """
-    root = globals().get(err.title)
-    if not (isinstance(root, type) and issubclass(root, BaseModel)):
-        root = None
-    lines = []
-    for e in err.errors(include_url=False):
-        loc = tuple(p for p in e["loc"] if not (isinstance(p, str) and
-                                              (p.startswith("function-") or p in STRUCTURES)))
-        key = _loc(loc) or "(top level)"
-        value = e.get("input")
-        msg = e["msg"]
-        if e["type"] == "value_error":
-            msg = str(e.get("ctx", {}).get("error", msg))
-        if e["type"] == "plant_definition":
-            lines.append(msg)
-        elif e["type"] == "field_rule":
-            ctx = e["ctx"]
-            sub = ctx["field"]
-            if key == "(top level)":
-                key = sub
-            else:
-                key += ("" if sub.startswith("[") else ".") + sub
-            lines.append(f"{key} = {shown(ctx['value'])}: {ctx['rule']}")
-        elif e["type"] == "extra_forbidden":
-            lines.append(f"{key}: unknown key (value {brief(repr(value))})"
-                         f"{_did_you_mean(root, tuple(e['loc']))}")
-        elif e["type"] == "missing":
-            lines.append(f"{key}: required key is missing")
-        elif e["type"] == "value_error" and (key == "(top level)" or
-                                             isinstance(value, (dict, list))):
-            # a rule about a whole table: its message names the keys itself
-            lines.append(msg if key == "(top level)" else f"{key}: {msg}")
-        else:
-            lines.append(f"{key} = {shown(value)}: {msg}")
-    if not source.isprintable():
-        source = repr(source)
-    head = f"invalid scenario{' ' + source if source else ''}:"
-    return head + "\n  " + "\n  ".join(lines)
 
 
 def validate_scenario(data: dict, source: str = "", warn: bool = True

@@ -21,7 +21,7 @@ from pydantic_core import PydanticCustomError
 def rule(field: str, value: Any, text: str) -> PydanticCustomError:
     """A validation error about ``field`` (a key below the model that raises it, e.g.
     ``"B"`` or ``"reference.t_start"``), printed by
-    :func:`tdeadrc.scenario.config.format_errors` as ``model.field = value: text``."""
+    :func:`tdeadrc.scenario.errors.format_errors` as ``model.field = value: text``."""
     return PydanticCustomError("field_rule", "{field} = {value}: {rule}",
                                {"field": field, "value": value, "rule": text})
 
