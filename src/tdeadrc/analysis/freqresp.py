@@ -88,21 +88,22 @@ class LinearLoop(LinearModel):
         if at not in BREAKS:
             raise LinearizationError(f"break point at = {at!r}: must be one of {BREAKS}")
         w = np.atleast_1d(np.asarray(omega, float))
-        _, Cy = self.controller_response(w)
+        Cy = self._feedback_response(w)
         P = self.plant_response(w)
         if at == "input":
             return self.actuator_gain * Cy * P
         return P * (self.actuator_gain * Cy)
 
-    def _closed_system(self, omega: np.ndarray) -> np.ndarray:
+    def _closed_system(self, omega: np.ndarray, system: tuple | None = None) -> np.ndarray:
         """The whole loop as one linear system in ``(w, x, y)`` (controller, plant, output).
 
         Rows: ``M w − b_y y = b_r r``; ``(sI − A) x − g B u = B d``; ``y − e^{−jωτ} C x = n``
         (discrete: ``zI − A_d``, ``B_d``, ``z^{-n}``).  Solving it directly keeps the
         closed-loop responses finite where the controller alone has a pole (``s = 0``).
+        ``system`` is :meth:`_system` at ``omega`` when the caller has it already.
         """
         w = np.atleast_1d(np.asarray(omega, float))
-        M, by, _ = self._system(w)
+        M, by, _ = self._system(w) if system is None else system
         if self.mode == "continuous":
             A, B, C, p = self._plant.A, self._plant.B, self._plant.C, 1j * w
         else:
@@ -119,12 +120,12 @@ class LinearLoop(LinearModel):
 
     def _closed_solve(self, omega: np.ndarray, source: str) -> np.ndarray:
         w = np.atleast_1d(np.asarray(omega, float))
-        Mc = self._closed_system(w)
+        system = self._system(w)       # built once: the matrix and the reference column
+        Mc = self._closed_system(w, system)
         rhs = np.zeros(Mc.shape[:2], complex)
         nw = Mc.shape[1] - self.plant_order - 1
         if source == "r":
-            _, _, br = self._system(w)
-            rhs[:, :nw] = br
+            rhs[:, :nw] = system[2]
         elif source == "d":
             B = self._plant.B if self.mode == "continuous" else self._Bd
             rhs[:, nw:-1] = B

@@ -557,18 +557,31 @@ class LinearModel:
                 by[:, iu] -= b.eta * DL * s2
         return M, by, br
 
-    def controller_response(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(C_r, C_y)`` with ``u = C_r r − C_y y`` at the frequencies ``omega`` [rad/s]."""
-        M, by, br = self._system(omega)
+    def _solve(self, M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+        """``M x = rhs`` at every frequency (``rhs`` of shape ``(N, n, k)``)."""
         try:
-            x = np.linalg.solve(M, np.stack([by, br], axis=-1))
+            return np.linalg.solve(M, rhs)
         except np.linalg.LinAlgError:
             raise LinearizationError(
                 f"controller {self.controller.name!r}: its response is infinite at one of "
                 "the frequencies asked for (a controller pole on the contour, e.g. the "
                 "integrator of the predictor at s = 0)") from None
+
+    def controller_response(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(C_r, C_y)`` with ``u = C_r r − C_y y`` at the frequencies ``omega`` [rad/s]."""
+        M, by, br = self._system(omega)
+        x = self._solve(M, np.stack([by, br], axis=-1))
         iu = M.shape[1] - 1
         return x[:, iu, 1], -x[:, iu, 0]
+
+    def _feedback_response(self, omega: np.ndarray) -> np.ndarray:
+        """``C_y`` alone, what the loop transfer needs.
+
+        LAPACK's ``getrs`` substitutes each right-hand side on its own, so this is, bit for
+        bit, the ``C_y`` of :meth:`controller_response`, without the work for ``C_r``.
+        """
+        M, by, _ = self._system(omega)
+        return -self._solve(M, by[..., None])[:, M.shape[1] - 1, 0]
 
     def controller_determinant(self, omega: np.ndarray) -> np.ndarray:
         """``det M(ω)`` normalised to tend to 1: ``/(jω + 1)^n`` or ``/(z/dt)^{n_q} z^{n_p}``."""

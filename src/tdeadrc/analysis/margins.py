@@ -57,8 +57,8 @@ from typing import Any
 
 import numpy as np
 
-from .nyquist import (BOUNDARY_TOL, FrequencyFunction, MarginError, _bisect, _initial_grid,
-                      boundary_classes, lti_pole_counts, nyquist_winding, refine_grid,
+from .nyquist import (BOUNDARY_TOL, FrequencyFunction, MarginError, _bisect_shared,
+                      _initial_grid, boundary_classes, lti_pole_counts, nyquist_winding, refine_grid,
                       response_function, winding_turns)
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
@@ -383,11 +383,15 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
                           "rad/s (a pole on the imaginary axis?)")
 
     notes: list[str] = []
+    # The crossovers are located by bisection on the exact response; the gain and the
+    # phase brackets are bisected together (one evaluation of the loop per step for
+    # both), and the values at the grid points are taken from the grid (the same
+    # function at the same points, which gives the same numbers).
     # ---- gain crossovers ----------------------------------------------------------------
-    def logmag(x: np.ndarray) -> np.ndarray:
-        return np.log(np.abs(fun(x)))
+    def logmag(v: np.ndarray) -> np.ndarray:
+        return np.log(np.abs(v))
 
-    lm = np.log(np.abs(L))
+    lm = logmag(L)
     wc = []
     brackets = []
     for i in np.flatnonzero(np.sign(lm[1:]) != np.sign(lm[:-1])):
@@ -397,33 +401,35 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
             wc.append(w[i + 1])  # |L| = 1 exactly on a grid point: no bracket to bisect
         elif w[i] != 0.0:
             brackets.append(i)
-    if brackets:
-        b = np.array(brackets)
-        wc.extend(_bisect(logmag, w[b], w[b + 1]).tolist())
-    wc = np.unique(np.array([x for x in wc if x > 0.0], float))
-    Lc = fun(wc) if wc.size else np.zeros(0, complex)
-    pm = np.remainder(np.angle(Lc, deg=True), 360.0) - 180.0
-    dm = np.remainder(pm, 360.0) * (math.pi / 180.0) / wc if wc.size else np.zeros(0)
+    gb = np.array(brackets, dtype=np.int64)
 
     # ---- phase crossovers ---------------------------------------------------------------
-    def negarg(x: np.ndarray) -> np.ndarray:
-        return np.angle(-fun(x))
+    def negarg(v: np.ndarray) -> np.ndarray:
+        return np.angle(-v)
 
     im = L.imag
     cand = np.flatnonzero((np.sign(im[1:]) != np.sign(im[:-1])) &
                           ((L.real[1:] < 0) | (L.real[:-1] < 0)))
     cand = cand[w[cand] != 0.0]
     wp = []
+    pb = np.zeros(0, dtype=np.int64)
     if cand.size:
-        a, b = negarg(w[cand]), negarg(w[cand + 1])
+        a, b = negarg(L[cand]), negarg(L[cand + 1])
         wp.extend(w[cand][a == 0.0].tolist())
         ok = (a != 0.0) & (np.sign(a) != np.sign(b)) & (np.abs(a - b) < math.pi)
-        if ok.any():
-            wp.extend(_bisect(negarg, w[cand][ok], w[cand + 1][ok]).tolist())
+        pb = cand[ok]
+    roots = _bisect_shared(fun, [(logmag, w[gb], w[gb + 1], lm[gb]),
+                                 (negarg, w[pb], w[pb + 1], negarg(L[pb]))])
+    wc.extend(roots[0].tolist())
+    wp.extend(roots[1].tolist())
+    wc = np.unique(np.array([x for x in wc if x > 0.0], float))
     if w[0] == 0.0 and L[0].real < 0.0 and abs(L[0].imag) <= 1e-12 * abs(L[0]):
         wp.append(0.0)  # a static loop gain below -1 is a crossing at DC (allmargin counts it)
     wp = np.unique(np.array(wp, float))
-    Lp = fun(wp) if wp.size else np.zeros(0, complex)
+    Lcp = fun(np.concatenate([wc, wp])) if wc.size + wp.size else np.zeros(0, complex)
+    Lc, Lp = Lcp[:wc.size], Lcp[wc.size:]
+    pm = np.remainder(np.angle(Lc, deg=True), 360.0) - 180.0
+    dm = np.remainder(pm, 360.0) * (math.pi / 180.0) / wc if wc.size else np.zeros(0)
     keep = Lp.real <= 0.0
     wp, Lp = wp[keep], Lp[keep]
     with np.errstate(divide="ignore"):

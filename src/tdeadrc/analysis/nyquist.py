@@ -155,6 +155,42 @@ def _bisect(g: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarra
     return 0.5 * (lo + hi)
 
 
+def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
+                   ) -> list[np.ndarray]:
+    """:func:`_bisect` of several functions of one response, with pooled evaluations.
+
+    Each set ``(g, lo, hi, g_lo)`` is bisected exactly as ``_bisect(lambda x: g(fun(x)),
+    lo, hi)`` does it: the same midpoints, sign tests and stopping rule, ``g_lo`` being
+    ``g(fun(lo))`` (the caller has it from its grid).  Only the calls of ``fun`` are
+    shared: one per iteration for the midpoints of every bracket still open, which gives
+    the same numbers because ``fun`` evaluates each frequency on its own (its value at a
+    point does not depend on the other points of the array).  Returns the roots per set.
+    """
+    state = [[np.array(lo, float), np.array(hi, float), np.array(glo, float), g]
+             for g, lo, hi, glo in sets]
+    for _ in range(max_iter):
+        mids = [0.5 * (lo + hi) for lo, hi, _, _ in state]
+        opens = [(m > lo) & (m < hi) for m, (lo, hi, _, _) in zip(mids, state)]
+        if not any(o.any() for o in opens):
+            break
+        Lm = fun(np.concatenate([m[o] for m, o in zip(mids, opens)]))
+        start = 0
+        for st, mid, open_ in zip(state, mids, opens):
+            k = int(open_.sum())
+            if not k:
+                continue
+            lo, hi, g_lo, g = st
+            g_mid = np.zeros(mid.shape)
+            g_mid[open_] = g(Lm[start:start + k])
+            start += k
+            exact = g_mid == 0.0
+            right = (np.sign(g_mid) == np.sign(g_lo)) & ~exact
+            st[0] = np.where(open_ & (right | exact), mid, lo)
+            st[2] = np.where(open_ & right, g_mid, g_lo)
+            st[1] = np.where(open_ & (~right | exact), mid, hi)
+    return [0.5 * (lo + hi) for lo, hi, _, _ in state]
+
+
 def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float = 0.15,
                 max_log_step: float = 0.1, max_points: int = 400_000,
                 extra: Callable[[np.ndarray], np.ndarray] | None = None

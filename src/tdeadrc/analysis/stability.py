@@ -25,7 +25,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 
@@ -168,9 +168,9 @@ class DelaySweep:
     at_threshold : Convergence or None
         Verdict of the first non-converging run.
     runs : int
-        Simulations done.
+        Simulations of the search (the recorded run behind :attr:`zones` not counted).
     zones : LinearZones or None
-        Linear-zone report of the last converging run (recorded).
+        Linear-zone report of the last converging run (:attr:`zones`).
     """
 
     controller: str
@@ -182,7 +182,20 @@ class DelaySweep:
     nominal: Convergence
     at_threshold: Convergence | None
     runs: int
-    zones: "LinearZones | None" = None
+    # the report, or the function that records the run and makes it (on first use)
+    _zones: "LinearZones | Callable[[], LinearZones] | None" = field(default=None,
+                                                                     repr=False)
+
+    @property
+    def zones(self) -> "LinearZones | None":
+        """Linear-zone report of the last converging run, ``None`` without one.
+
+        The run is simulated again, recording every channel, when this is first read:
+        the report costs a run and the TD's trajectory, which a search alone does not need.
+        """
+        if callable(self._zones):
+            self._zones = self._zones()
+        return self._zones
 
     @property
     def relative_difference(self) -> float | None:
@@ -229,7 +242,8 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
     sigma_tol : float
         See :func:`convergence`.
     zones : bool
-        Record the last converging run and attach its :func:`linear_zone_report`.
+        Attach the :func:`linear_zone_report` of the last converging run (that run is
+        recorded when :attr:`DelaySweep.zones` is first read).
     scan_steps : int
         Coarse steps up to the predicted margin.
 
@@ -289,8 +303,9 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
             hi, hit = mid, v
     zr = None
     if zones:
-        _, res = verdict(lo, record=True)
-        zr = linear_zone_report(res)
+        def zr() -> LinearZones:
+            res = simulate(with_extra_delay(scn, lo * dt, t_final), ctrl, record=True)
+            return linear_zone_report(res)
     return DelaySweep(ctrl.name, hi * dt, lo * dt, step * dt, hi * dt, predicted_s, nominal,
                       hit, runs, zr)
 
