@@ -208,7 +208,9 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
     turns (the grid aliasing with ``2π/τ``).  So once every interval looks smooth, each is
     probed at two irrational fractions of its (logarithmic) width — ``0.382`` and ``0.707``
     — and refinement goes on wherever a probe shows a steep step; it ends when a probe pass
-    finds nothing.
+    finds nothing.  An interval a probe pass found smooth and that is still whole is not
+    probed again: the same points would give the same values and the same verdict (``fun``
+    and ``extra`` evaluate each frequency on its own).
 
     Returns
     -------
@@ -217,6 +219,9 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
     w = np.asarray(omega, float)
     L = fun(w)
     small_gain = None
+    # intervals found smooth by a probe pass, as lo + 1j·hi, and the small_gain they were
+    # judged with
+    smooth, smooth_gain = np.zeros(0, complex), None
 
     def steep(v: np.ndarray, ww: np.ndarray) -> np.ndarray:
         bad = _steep(v, max_phase_step, max_log_step, small_gain)
@@ -239,18 +244,24 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
         else:
             if w.size >= max_points:
                 break
-            lo, hi = w[:-1], w[1:]
+            pairs = w[:-1] + 1j * w[1:]
+            todo = (np.ones(pairs.size, bool) if smooth_gain != small_gain or not smooth.size
+                    else ~np.isin(pairs, smooth))
+            lo, hi = w[:-1][todo], w[1:][todo]
             q = _fractions(lo, hi, (0.381966011250105, 0.707106781186548))
             n = lo.size
             Lq = fun(q)
             # each interval as the path lo -> q1 -> q2 -> hi, one row per interval; the step
             # from a row's end to the next row's start is zero
-            seq = np.stack([L[:-1], Lq[:n], Lq[n:], L[1:]], axis=1).reshape(-1)
+            seq = np.stack([L[:-1][todo], Lq[:n], Lq[n:], L[1:][todo]], axis=1).reshape(-1)
             wseq = np.stack([lo, q[:n], q[n:], hi], axis=1).reshape(-1)
-            hidden = np.append(steep(seq, wseq), False).reshape(n, 4)[:, :3].any(axis=1)
+            hid = np.append(steep(seq, wseq), False).reshape(n, 4)[:, :3].any(axis=1)
+            hidden = np.zeros(pairs.size, bool)
+            hidden[todo] = hid
+            smooth, smooth_gain = pairs[~hidden], small_gain
             if not hidden.any() or w.size + 2 * hidden.sum() > max_points:
                 break
-            keep = np.concatenate([hidden, hidden])
+            keep = np.concatenate([hid, hid])
             w = np.concatenate([w, q[keep]])
             L = np.concatenate([L, Lq[keep]])
             order = np.argsort(w, kind="stable")
