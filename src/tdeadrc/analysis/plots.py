@@ -31,7 +31,12 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
     marks = list(margins.gain_crossovers) + list(margins.phase_crossovers[:1])
     w_top = min(math.pi / loop.dt, max(100.0, 3.0 * max(marks, default=30.0)))
     w = np.geomspace(1e-2, w_top, 3000)
-    L = loop.loop(w)
+    # the Nyquist curve's frequencies: a decade below the Bode plot's, then the same; the
+    # loop is evaluated once for both (its value at a frequency does not depend on the
+    # other frequencies of the call)
+    wn = np.concatenate([np.geomspace(1e-3, 1e-2, 50, endpoint=False), w])
+    Ln = loop.loop(wn)
+    L = Ln[50:]
     T = loop.closed_loop(w)
     col = _COLORS.get(loop.controller.structure, "k")
     fig = plt.figure(figsize=(11, 5.2))
@@ -71,8 +76,6 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
     for ax in (am, ap):
         ax.grid(True, which="both", alpha=0.3)
     # Nyquist: positive and mirrored negative frequencies, zoomed on the critical region
-    wn = np.concatenate([np.geomspace(1e-3, 1e-2, 50, endpoint=False), w])
-    Ln = loop.loop(wn)
     an.plot(Ln.real, Ln.imag, color=col, label="ω > 0")
     an.plot(Ln.real, -Ln.imag, color=col, ls="--", alpha=0.6, label="ω < 0")
     an.plot([-1.0], [0.0], "r+", ms=14, mew=2, label="−1")
