@@ -130,3 +130,122 @@ def test_bad_input_is_refused():
         LinearLoop(_scn(), "NOPE")
     with pytest.raises(LinearizationError, match="break"):
         LinearLoop(_scn(), "ADRC-DI").loop(W, at="middle")
+
+
+# ---- a grid evaluation is the pointwise one -----------------------------------------------
+# The margin routines evaluate the loop on whole grids and pool the bisection steps of many
+# crossovers into one call; that relies on the response at a frequency not depending on
+# the other frequencies of the call.
+GRID_PLANT = {"num": [1.0], "den": [1.0, 2.0, 1.0], "output_delay": 0.05}
+GRID_CONTROLLERS = {
+    "ADRC-DI": {"structure": "ADRC-DI", "td": {"kind": "han"}, "nlsef": {"omega_c": 3.0},
+                "eso": {"b0": 1.0}},
+    "TDE-ADRC": {"structure": "TDE-ADRC", "nlsef": {"omega_c": 2.0}, "eso": {"b0": 1.0},
+                 "tde": {"eta": 0.001, "L": 0.003}},
+    "PESO-ADRC": {"structure": "PESO-ADRC", "nlsef": {"omega_c": 2.0}, "eso": {"b0": 1.0},
+                  "espo": {"omega_e": 3.0}},
+    "TDE-PESO-ADRC": {"structure": "TDE-PESO-ADRC", "nlsef": {"omega_c": 2.0},
+                      "eso": {"b0": 1.0}, "tde": {"eta": 0.001}},
+    "LADRC": {"structure": "LADRC", "nlsef": {"omega_c": 3.0},
+              "eso": {"b0": 1.0, "omega_o": 15.0}},
+    "LADRC-1": {"structure": "LADRC", "nlsef": {"omega_c": 1.0},
+                "eso": {"order": 1, "b0": 0.5, "omega_o": 5.0}},
+    "LADRC-ZOH-Ts": {"structure": "LADRC", "nlsef": {"omega_c": 3.0}, "sample_time": 0.004,
+                     "eso": {"b0": 1.0, "omega_o": 15.0, "discretization": "zoh",
+                             "design_delay": 0.048}},  # the plant's 0.05 s: 12.5 samples
+    "TDE-LADRC": {"structure": "TDE-LADRC", "nlsef": {"omega_c": 3.0},
+                  "eso": {"b0": 1.0, "omega_o": 15.0}, "tde": {"eta": 0.002, "L": 0.002}},
+    "PID": {"structure": "PID", "pid": {"kp": 2.0, "ki": 1.0, "kd": 0.3, "tf": 0.05}},
+    "SP-PID": {"structure": "SP-PID", "pid": {"kp": 1.0, "ki": 0.5, "kd": 0.1, "tf": 0.02}},
+    "FSP-PID": {"structure": "FSP-PID", "pid": {"kp": 1.0, "ki": 0.5},
+                "smith": {"filter_tf": 0.1, "filter_lead": 0.3}},
+}
+
+
+def _grid_scn(kind, plant=GRID_PLANT, dt=0.001, **ctrl):
+    c = {"name": "c", **GRID_CONTROLLERS[kind]}
+    for block, values in ctrl.items():
+        c[block] = {**c.get(block, {}), **values}
+    return tdeadrc.load_scenario({"name": "g", "simulation": {"dt": dt, "t_final": 4.0},
+                                  "plant": plant, "controllers": [c]})
+
+
+@pytest.mark.parametrize("mode", ["continuous", "discrete"])
+@pytest.mark.parametrize("kind", list(GRID_CONTROLLERS))
+def test_response_on_a_grid_is_the_pointwise_response(kind, mode):
+    ll = LinearLoop(_grid_scn(kind), "c", mode)
+    rng = np.random.default_rng(7)
+    # unsorted, with repeats, up to the Nyquist frequency of the sampled loop
+    w = np.concatenate([np.geomspace(1e-3, math.pi / ll.dt, 120), rng.uniform(0.1, 50.0, 40)])
+    w = rng.permutation(np.concatenate([w, w[:5]]))
+    fns = {"loop": ll.loop, "closed_loop": ll.closed_loop, "sensitivity": ll.sensitivity,
+           "disturbance": ll.disturbance_response, "det": ll.controller_determinant,
+           "C_r": lambda x: ll.controller_response(x)[0],
+           "C_y": lambda x: ll.controller_response(x)[1]}
+    for name, f in fns.items():
+        grid = f(w)
+        point = np.concatenate([f(w[i:i + 1]) for i in range(w.size)])
+        chunks = np.concatenate([f(w[i:i + 7]) for i in range(0, w.size, 7)])
+        assert np.all(np.isfinite(grid)), name
+        np.testing.assert_allclose(grid, point, rtol=1e-13, atol=0, err_msg=name)
+        np.testing.assert_allclose(grid, chunks, rtol=1e-13, atol=0, err_msg=name)
+    # the loop transfer solves for C_y alone: the same C_y
+    Cy = ll.controller_response(w)[1]
+    P = ll.plant_response(w)
+    np.testing.assert_allclose(ll.loop(w), Cy * P, rtol=1e-13, atol=0)
+
+
+def _ladrc_cy(wc, wo, b0, ts=None):
+    """``C_y`` of linear ADRC (textbook law, r = 0) written out here: ``u = −K ẑ`` around
+    the ESO ``ż = A ẑ + l (y − ẑ1) + e2 b0 u``; Euler at ``ts`` when given."""
+    A = np.diag([1.0, 1.0], 1)
+    B = np.array([[0.0], [1.0], [0.0]])
+    C = np.array([[1.0, 0.0, 0.0]])
+    l = np.array([[3 * wo], [3 * wo**2], [wo**3]])
+    K = np.array([[wc * wc, 2.0 * wc, 1.0]]) / b0
+    Ac = A - l @ C - B * b0 @ K
+    if ts is None:
+        return control.ss(Ac, l, K, 0.0)           # −u = K ẑ
+    return control.ss(np.eye(3) + ts * Ac, ts * l, K, 0.0, ts)
+
+
+def test_grid_response_equals_python_control_continuous():
+    # LADRC and PID, exact plant delay as the factor e^{-jωτ}
+    w = np.geomspace(1e-3, 1e3, 500)
+    tau = GRID_PLANT["output_delay"]
+    P = control.tf([1.0], [1.0, 2.0, 1.0])
+    delay = np.exp(-1j * w * tau)
+    # the ESO without input delay (its design delay defaults to the plant's)
+    ll = LinearLoop(_grid_scn("LADRC", eso={"design_delay": 0.0}), "c")
+    ref = control.frequency_response(_ladrc_cy(3.0, 15.0, 1.0) * P, w).complex.reshape(-1)
+    np.testing.assert_allclose(ll.loop(w), ref * delay, rtol=1e-10)
+    s = control.tf("s")
+    Cpid = 2.0 + 1.0 / s + 0.3 * s / (0.05 * s + 1)
+    ref = control.frequency_response(Cpid * P, w).complex.reshape(-1)
+    np.testing.assert_allclose(LinearLoop(_grid_scn("PID"), "c").loop(w), ref * delay,
+                               rtol=1e-10)
+
+
+def test_grid_response_equals_python_control_discrete():
+    # LADRC (Euler ESO), PID and SP-PID sampled at h; the plant delay is m whole samples
+    h, m = 0.01, 5
+    plant = {**GRID_PLANT, "output_delay": m * h}
+    w = np.geomspace(1e-3, math.pi / h, 500)
+    P = control.sample_system(control.tf([1.0], [1.0, 2.0, 1.0]), h, "zoh")
+    zm = control.tf([1.0], [1.0] + [0.0] * m, h)
+    z = control.tf([1.0, 0.0], [1.0], h)
+
+    def response(sys):
+        return control.frequency_response(sys, w).complex.reshape(-1)
+
+    ll = LinearLoop(_grid_scn("LADRC", plant, h, eso={"design_delay": 0.0}), "c", "discrete")
+    np.testing.assert_allclose(ll.loop(w), response(_ladrc_cy(3.0, 15.0, 1.0, h) * P * zm),
+                               rtol=1e-9)
+    # forward-Euler integral, backward-Euler filtered derivative (blocks/pid.py)
+    kp, ki, kd, tf = 1.0, 0.5, 0.1, 0.02
+    Cpid = kp + ki * h / (z - 1) + kd * (z - 1) / ((tf + h) * z - tf)
+    ll = LinearLoop(_grid_scn("SP-PID", plant, h), "c", "discrete")
+    # Smith predictor with the nominal model: y_p = y + G_m (1 − z^{-m}) u
+    Cy = response(Cpid) / (1.0 + response(Cpid) * response(P) * (1.0 - response(zm)))
+    np.testing.assert_allclose(ll.controller_response(w)[1], Cy, rtol=1e-9)
+    np.testing.assert_allclose(ll.loop(w), Cy * response(P * zm), rtol=1e-9)
