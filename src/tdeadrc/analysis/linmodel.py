@@ -35,6 +35,8 @@ BREAKS = ("input", "output")
 
 #: below this singular-value ratio the controller matrix counts as singular at s = 0
 _SINGULAR = 1e-11
+#: numbers per matrix-vector product small enough for OpenBLAS to keep on one thread
+_BLAS_BLOCK = 4096
 
 
 class LinearizationError(ValueError):
@@ -344,7 +346,13 @@ class LinearModel:
         n = A.shape[0]
         Mp = p[:, None, None] * np.eye(n) - A[None, :, :]
         x = np.linalg.solve(Mp, np.broadcast_to(B.astype(complex), (w.size, n))[..., None])
-        P = (x[..., 0] @ C.astype(complex))
+        # C x row by row, in blocks of a few thousand numbers: OpenBLAS splits a longer
+        # matrix-vector product over threads, whose hand-over cost ~300x the product on
+        # a busy machine (3.5 ms instead of 0.01 ms for 4000 frequencies); each row is
+        # the same dot product either way
+        xs, Cc = x[..., 0], C.astype(complex)
+        step = max(1, _BLAS_BLOCK // n)
+        P = np.concatenate([xs[i:i + step] @ Cc for i in range(0, max(xs.shape[0], 1), step)])
         if with_delay:
             P = P * self._delay(w, self._tau_plant)
         return P
