@@ -385,8 +385,8 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     notes: list[str] = []
     # The crossovers are located by bisection on the exact response; the gain and the
     # phase brackets are bisected together (one evaluation of the loop per step for
-    # both), and the values at the grid points are taken from the grid (the same
-    # function at the same points, which gives the same numbers).
+    # both, see _bisect_shared), and the values at the grid points are taken from the
+    # grid (the same function at the same points).
     # ---- gain crossovers ----------------------------------------------------------------
     def logmag(v: np.ndarray) -> np.ndarray:
         return np.log(np.abs(v))

@@ -164,7 +164,9 @@ def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
     ``g(fun(lo))`` (the caller has it from its grid).  Only the calls of ``fun`` are
     shared: one per iteration for the midpoints of every bracket still open, which gives
     the same numbers because ``fun`` evaluates each frequency on its own (its value at a
-    point does not depend on the other points of the array).  Returns the roots per set.
+    point does not depend on the other points of the array; NumPy may take other
+    instructions for arrays above 256 kB, which can move a last bit, and only the signs
+    of the values steer the bisection).  Returns the roots per set.
     """
     state = [[np.array(lo, float), np.array(hi, float), np.array(glo, float), g]
              for g, lo, hi, glo in sets]
