@@ -109,7 +109,8 @@ class LinearLoop(LinearModel):
         else:
             A, B, C, p = self._Ad, self._Bd, self._Cd, np.exp(1j * w * self.dt)
         nw, n = M.shape[1], A.shape[0]
-        Mc = np.zeros((w.size, nw + n + 1, nw + n + 1), complex)
+        # frequency-last, as the controller's system (linmodel._frequency_last)
+        Mc = np.zeros((nw + n + 1, nw + n + 1, w.size), complex).transpose(2, 0, 1)
         Mc[:, :nw, :nw] = M
         Mc[:, :nw, -1] = -by
         Mc[:, nw:nw + n, nw:nw + n] = p[:, None, None] * np.eye(n) - A
