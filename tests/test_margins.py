@@ -305,3 +305,25 @@ def test_phase_crossovers_at_small_gain_closed_form():
     r = allmargin(control.tf([k], [1.0, 3.0, 2.0, 0.0]))
     assert r.phase_crossovers.tolist() == [pytest.approx(math.sqrt(2), rel=1e-12)]
     assert r.gain_margin_db == pytest.approx(20 * math.log10(6 / k), rel=1e-12)
+
+
+def test_lockstep_bounded_minima_are_scipys_bit_for_bit():
+    # the stability margin's minimisations run together as coroutines; each must take
+    # SciPy's bounded Brent steps exactly (parabolic and golden ones, both stopping rules)
+    from scipy.optimize import minimize_scalar
+
+    from tdeadrc.analysis.margins import _bounded_minima
+
+    funcs = [lambda x: (x - 0.3) ** 2, lambda x: np.cos(3.0 * x) + 0.1 * x,
+             lambda x: np.abs(x - 1.7) + 0.01 * x * x, lambda x: np.exp(-x) * np.sin(5 * x),
+             lambda x: np.abs(1.0 + 2.0 * np.exp(-1j * x) / (1j * x + 0.5))]
+    bounds = [(-1.0, 2.0), (0.1, 4.0), (1.0, 3.0), (0.0, 1.5), (0.5, 9.0), (2.0, 2.0 + 1e-9)]
+    for f in funcs:
+        for maxiter in (500, 7):
+            tols = [1e-14 * hi for _, hi in bounds]
+            ours = _bounded_minima(lambda x: np.array([float(f(v)) for v in x]), bounds,
+                                   tols, maxiter)
+            for (lo, hi), tol, (x, fx) in zip(bounds, tols, ours):
+                ref = minimize_scalar(lambda v: float(f(v)), bounds=(lo, hi), method="bounded",
+                                      options={"xatol": tol, "maxiter": maxiter})
+                assert x == ref.x and fx == ref.fun, (lo, hi, maxiter)
