@@ -26,6 +26,7 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
+    from ..output.plotting import fixed_layout
     from ..output.files import save_figure
 
     marks = list(margins.gain_crossovers) + list(margins.phase_crossovers[:1])
@@ -98,7 +99,10 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
                 f" rad/s, Pm {paper['phase_margin_deg']:g}° @ "
                 f"{paper['gain_crossover_rad_s']} rad/s, DM {paper['delay_margin_s']} s)")
     fig.suptitle(sub, fontsize=10)
-    fig.tight_layout()
+    # fixed margins [in] (fitting them to the text costs more than drawing the figure):
+    # the title's lines on top, the Bode plots' x labels between them
+    fixed_layout(fig, left=0.85, right=0.2, bottom=0.55, top=0.4 + 0.18 * (sub.count("\n") + 1),
+                 wspace=0.75, hspace=0.45, ncols=2, nrows=2)
     out = save_figure(fig, path, dpi=120)
     plt.close(fig)
     return out

@@ -3,6 +3,12 @@
 Each function takes simulation results and a path, draws one figure in the layout of the
 paper's figure of the same number, and writes it atomically.  Colours are fixed per
 controller so that a reader can compare figures at a glance.
+
+Two things keep a figure cheap to draw (a reproduction writes two dozen): margins are fixed
+in inches (:func:`fixed_layout`) instead of being fitted to the text of each figure, which
+costs two extra passes over every label; and long time series are thinned to what the
+pixel width can show (:func:`tdeadrc.output.plotting.decimate`), keeping each pixel
+column's extremes.
 """
 
 from __future__ import annotations
@@ -16,6 +22,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
+from .plotting import decimate, figure_columns, fixed_layout  # noqa: E402,F401
 from .files import save_figure  # noqa: E402
 
 COLORS = {"ADRC-DI": "#1f77b4", "TDE-ADRC": "#d62728", "PESO-ADRC": "#2ca02c",
@@ -31,8 +38,12 @@ def _style(ax, xlabel: str, ylabel: str) -> None:
     ax.spines[["top", "right"]].set_visible(False)
 
 
+def _thin(fig, x, y):
+    """``(x, y)`` thinned to the pixel width of ``fig`` (at :data:`DPI`)."""
+    return decimate(x, y, figure_columns(fig, DPI))
+
+
 def _finish(fig, path: Path) -> Path:
-    fig.tight_layout()
     out = save_figure(fig, path, dpi=DPI)
     plt.close(fig)
     return out
@@ -46,6 +57,7 @@ def hysteresis_loop(v: np.ndarray, w: np.ndarray, path: Path, title: str) -> Pat
     ax.axvline(0, color="k", lw=0.5)
     ax.set_title(title, fontsize=10)
     _style(ax, "input v", "output w(v)")
+    fixed_layout(fig, left=0.75, right=0.2, bottom=0.55, top=0.5)
     return _finish(fig, path)
 
 
@@ -76,12 +88,13 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
             if col == 1:
                 m = (t >= zoom[0]) & (t <= zoom[1])
                 t, sig = t[m], sig[m]
-            ax.plot(t, sig, STYLES.get(name, "-"), color=COLORS.get(name), lw=1.4, label=label)
+            ax.plot(*_thin(fig, t, sig), STYLES.get(name, "-"), color=COLORS.get(name), lw=1.4,
+                    label=label)
             sat = res.signals.get("u_sat")
             if channel == "u" and sat is not None and not np.array_equal(sat, res.signals["u"]):
                 # the actuator got less than the command: show what it got
                 sat = sat[m] if col == 1 else sat
-                ax.plot(t, sat, ":", color=COLORS.get(name), lw=1.2,
+                ax.plot(*_thin(fig, t, sat), ":", color=COLORS.get(name), lw=1.2,
                         label=f"{name}: u_sat (limited)")
         if channel == "y" and first is not None:
             ref_t = first.scenario.reference
@@ -94,6 +107,7 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
             ax.set_title(f"zoom {zoom[0]:g}–{zoom[1]:g} s", fontsize=9)
     axes[0][0].set_title(title, fontsize=10)
     axes[0][0].legend(fontsize=8, loc="best")
+    fixed_layout(fig, left=0.75, right=0.2, bottom=0.55, top=0.35, wspace=0.8, ncols=ncols)
     return _finish(fig, path)
 
 
@@ -112,7 +126,8 @@ def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path
         for i, tau in enumerate(taus):
             res = results[tau]
             label = f"τs = {tau:.2f} s" + ("" if res.converged else f" ({res.status})")
-            ax.plot(res.t, res.y, color=cmap(i / max(1, len(taus) - 1)), lw=1.1, label=label)
+            ax.plot(*_thin(fig, res.t, res.y), color=cmap(i / max(1, len(taus) - 1)), lw=1.1,
+                    label=label)
         ax.plot([0, first.scenario.simulation.t_final], [amp] * 2, ":", color="k", lw=1,
                 label="reference")
         _style(ax, "time (s)", "output y")
@@ -121,6 +136,7 @@ def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path
     axes[0].set_title(title, fontsize=10)
     axes[1].set_title("full range", fontsize=9)
     axes[0].legend(fontsize=8, ncol=2, loc="lower right")
+    fixed_layout(fig, left=0.75, right=0.2, bottom=0.55, top=0.35, wspace=0.8, ncols=2)
     return _finish(fig, path)
 
 
@@ -137,9 +153,30 @@ def comparison_bars(rows: Sequence[tuple[str, float | None, float | None]], path
     ax.bar(np.arange(len(rows)), np.nan_to_num(rel, nan=0.0), color=colors)
     ax.axhspan(-5, 5, color="#2ca02c", alpha=0.08)
     ax.axhline(0, color="k", lw=0.6)
-    ax.set_xticks(np.arange(len(rows)), labels, rotation=60, ha="right", fontsize=7)
+    angle = 60.0
+    ax.set_xticks(np.arange(len(rows)), labels, rotation=angle, ha="right", fontsize=7)
     ax.set_title(title, fontsize=10)
     _style(ax, "", "ours vs paper (%)")
+    # room for the slanted labels: their extent from their widths (measured, not laid out)
+    from matplotlib.font_manager import FontProperties
+
+    renderer = fig.canvas.get_renderer()
+    prop = FontProperties(size=7)
+    sizes = [renderer.get_text_width_height_descent(lab, prop, ismath=False)[:2]
+             for lab in labels]
+    c, s = np.cos(np.radians(angle)), np.sin(np.radians(angle))
+    tick_gap = 0.12   # tick length and pad [in]
+    bottom = max([(w * s + h * c) / fig.dpi for w, h in sizes], default=0.0) + tick_gap + 0.1
+    # the first labels reach left of the axes: keep them inside the figure
+    fw = fig.get_figwidth()
+    x0, x1 = ax.get_xlim()
+    left = 0.8
+    for _ in range(2):
+        scale = (fw - left - 0.2) / (x1 - x0)   # inches per bar
+        over = max([(w * c + h * s) / fig.dpi - (k - x0) * scale
+                    for k, (w, h) in enumerate(sizes)], default=0.0)
+        left = max(0.8, over + 0.1)
+    fixed_layout(fig, left=left, right=0.2, bottom=bottom, top=0.35)
     return _finish(fig, path)
 
 
@@ -152,8 +189,8 @@ def output_and_control(results: Mapping[str, object], path: Path, title: str) ->
         first = first or res
         color = plt.get_cmap("tab10")(i % 10)
         label = name if res.status != "diverged" else f"{name} (diverged at {res.diverged_at:.2f} s)"
-        ay.plot(res.t, res.signals["y"], color=color, lw=1.3, label=label)
-        au.plot(res.t, res.signals["u"], color=color, lw=1.1, label=name)
+        ay.plot(*_thin(fig, res.t, res.signals["y"]), color=color, lw=1.3, label=label)
+        au.plot(*_thin(fig, res.t, res.signals["u"]), color=color, lw=1.1, label=name)
     if first is not None:
         ref = first.scenario.reference
         ay.plot([ref.t_start, first.scenario.simulation.t_final], [ref.amplitude] * 2, ":",
@@ -162,4 +199,5 @@ def output_and_control(results: Mapping[str, object], path: Path, title: str) ->
     _style(au, "time (s)", "controller output u")
     ay.set_title(title, fontsize=10)
     ay.legend(fontsize=8, loc="best")
+    fixed_layout(fig, left=0.75, right=0.2, bottom=0.55, top=0.35, hspace=0.3, nrows=2)
     return _finish(fig, path)

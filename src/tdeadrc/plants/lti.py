@@ -169,14 +169,37 @@ class PlantSchedule:
         )
 
 
+# ZOH matrices of recent (A, B, dt, state) inputs.  A batch or sweep compiles the same
+# realisations for every parameter set (a sweep of the delay, of a disturbance or of a gain
+# does not change them), and the matrix exponentials were most of a compile; equal inputs
+# give equal matrices, so reusing them changes no number.
+_ZOH_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
+_ZOH_CACHE_SIZE = 64
+
+
+def _segment_zoh(A: np.ndarray, B: np.ndarray, dt: float, state_index: int
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    A = np.ascontiguousarray(A, dtype=float)
+    B = np.ascontiguousarray(B, dtype=float)
+    key = (A.shape, A.tobytes(), B.shape, B.tobytes(), float(dt), int(state_index))
+    hit = _ZOH_CACHE.get(key)
+    if hit is None:
+        Ad, Bd = zoh(A, B, dt)
+        e = np.zeros(A.shape[0])
+        if 0 <= state_index < A.shape[0]:
+            e[state_index] = 1.0
+        _, Ed = zoh(A, e, dt)
+        if len(_ZOH_CACHE) >= _ZOH_CACHE_SIZE:
+            _ZOH_CACHE.pop(next(iter(_ZOH_CACHE)))
+        hit = _ZOH_CACHE[key] = (Ad, Bd, Ed)
+    # copies: a caller may change its segment's matrices in place
+    return hit[0].copy(), hit[1].copy(), hit[2].copy()
+
+
 def discretize_segment(plant: LTIPlant, start: int, dt: float, n_in: int, n_out: int,
                        state_index: int) -> PlantSegment:
     """ZOH matrices of ``plant`` plus the input column for a disturbance on one state."""
-    Ad, Bd = zoh(plant.A, plant.B, dt)
-    e = np.zeros(plant.order)
-    if 0 <= state_index < plant.order:
-        e[state_index] = 1.0
-    _, Ed = zoh(plant.A, e, dt)
+    Ad, Bd, Ed = _segment_zoh(plant.A, plant.B, dt, state_index)
     return PlantSegment(start, Ad, Bd, Ed, np.ascontiguousarray(plant.C, dtype=float), n_in, n_out)
 
 

@@ -312,6 +312,8 @@ class SweepResult:
         import matplotlib.pyplot as plt
         from matplotlib.colors import LogNorm, Normalize
 
+        from ..output.plotting import fixed_layout
+
         if metric not in self.metric_names:
             raise KeyError(f"no metric {metric!r}; have {list(self.metric_names)}")
         auto = x is None and y is None
@@ -326,7 +328,9 @@ class SweepResult:
                 if a.name not in (x, y)}
         note = (", " + ", ".join(f"{k} = {v:g}" for k, v in held.items())) if held else ""
         if y is None:
-            fig, ax = plt.subplots(figsize=(6.4, 3.8), layout="constrained")
+            fig, ax = plt.subplots(figsize=(6.4, 3.8))
+            # fixed margins [in]: fitting them to the labels costs more than the drawing
+            fixed_layout(fig, left=0.85, right=0.15, bottom=0.55, top=0.3)
             for k, c in enumerate(ctrls):
                 xs, _, vals, st = self.grid_of(c, metric, x, None, fixed)
                 color = f"C{k}"
@@ -354,8 +358,9 @@ class SweepResult:
             ax.set_title(f"{self.scenario}: {metric} against {x}{note}", fontsize=9)
             return fig
         n = len(ctrls)
-        fig, axs = plt.subplots(1, n, figsize=(4.4 * n + 0.8, 3.8), layout="constrained",
-                                squeeze=False)
+        fig, axs = plt.subplots(1, n, figsize=(4.4 * n + 0.8, 3.8), squeeze=False)
+        # fixed margins [in] (see above); the colour bar takes its room from the panels
+        fixed_layout(fig, left=0.85, right=0.75, bottom=0.55, top=0.45, wspace=0.95, ncols=n)
         grids = [self.grid_of(c, metric, x, y, fixed) for c in ctrls]
         allv = np.concatenate([g[2][np.isfinite(g[2]) & (g[3] == CONVERGED)] for g in grids])
         if allv.size and allv.min() > 0 and allv.max() / allv.min() > 20:
@@ -387,7 +392,7 @@ class SweepResult:
             ax.set_ylabel(y)
             ax.set_title(f"{c}", fontsize=9)
         if mesh is not None:
-            fig.colorbar(mesh, ax=axs[0].tolist(), label=metric)
+            fig.colorbar(mesh, ax=axs[0].tolist(), label=metric, fraction=0.05, pad=0.03)
         fig.suptitle(f"{self.scenario}: {metric} over ({x}, {y}){note}; colour: converged "
                      "runs only; light grey ○: oscillating, dark grey ×: diverged", fontsize=9)
         return fig
