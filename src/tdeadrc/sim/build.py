@@ -12,6 +12,8 @@ of one run would be spread over several files that must agree index for index.
 
 from __future__ import annotations
 
+import dataclasses
+
 import math
 from contextlib import nullcontext
 from dataclasses import dataclass
@@ -239,8 +241,30 @@ def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> Predicto
     if scn.plant.kind == "nonlinear":  # the linearised plant is the nominal model
         return espo_mod.model_based(base_plant(scn), e.omega_e, dt, e.discretization)
     seg0 = sched.segments[0]
-    return espo_mod.model_based(base_plant(scn), e.omega_e, dt, e.discretization,
-                                plant_zoh=(seg0.Ad, seg0.Bd) if ns == 1 else None)
+    return _model_based(base_plant(scn), e.omega_e, dt, e.discretization,
+                        (seg0.Ad, seg0.Bd) if ns == 1 else None)
+
+
+# Model-based predictors of recent inputs (see _ZOH_CACHE in tdeadrc.plants.lti: a sweep
+# builds the same predictor for every set; its matrices depend on these inputs only).
+_PRED_CACHE: dict[tuple, PredictorMatrices] = {}
+_PRED_CACHE_SIZE = 16
+
+
+def _model_based(plant: LTIPlant, omega_e: float, dt: float, discretization: str,
+                 plant_zoh: tuple[np.ndarray, np.ndarray] | None) -> PredictorMatrices:
+    arrays = [plant.A, plant.B, plant.C] + (list(plant_zoh) if plant_zoh else [])
+    key = (tuple((a.shape, a.dtype.str, a.tobytes()) for a in arrays), plant_zoh is None,
+           float(omega_e), float(dt), discretization)
+    hit = _PRED_CACHE.get(key)
+    if hit is None:
+        hit = espo_mod.model_based(plant, omega_e, dt, discretization, plant_zoh=plant_zoh)
+        if len(_PRED_CACHE) >= _PRED_CACHE_SIZE:
+            _PRED_CACHE.pop(next(iter(_PRED_CACHE)))
+        _PRED_CACHE[key] = hit
+    # copies: the caller owns its run's arrays
+    return dataclasses.replace(hit, **{f.name: getattr(hit, f.name).copy()
+                                       for f in dataclasses.fields(hit)})
 
 
 @dataclass
@@ -310,8 +334,27 @@ def pack_pid(p: PID, dt: float, fp: np.ndarray, ip: np.ndarray) -> None:
                       "none": pid_mod.NO_ANTI_WINDUP}[p.anti_windup]
 
 
+# Input-disturbance samples of recent (disturbance, time grid) pairs: a batch or a sweep
+# compiles the same disturbance for every set (the samples are most of a compile once the
+# plant's matrices are reused); the samples are a function of the two, so no number changes.
+_DIST_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
+_DIST_CACHE_SIZE = 4
+
+
 def input_disturbance(scn: Scenario, t: np.ndarray) -> np.ndarray:
     """Time-only plant-input disturbance samples (Eq. 26's square wave included)."""
+    key = (repr(scn.disturbance.model_dump()), t.shape, t.dtype.str, hash(t.tobytes()))
+    hit = _DIST_CACHE.get(key)
+    if hit is not None and np.array_equal(hit[0], t):
+        return hit[1].copy()   # a copy: the caller owns its run's arrays
+    d = _input_disturbance(scn, t)
+    if len(_DIST_CACHE) >= _DIST_CACHE_SIZE:
+        _DIST_CACHE.pop(next(iter(_DIST_CACHE)))
+    _DIST_CACHE[key] = (t.copy(), d.copy())
+    return d
+
+
+def _input_disturbance(scn: Scenario, t: np.ndarray) -> np.ndarray:
     d = np.zeros_like(t)
     eq = scn.disturbance.eq26
     if eq.enabled:
