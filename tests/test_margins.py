@@ -312,7 +312,7 @@ def test_lockstep_bounded_minima_are_scipys_bit_for_bit():
     # SciPy's bounded Brent steps exactly (parabolic and golden ones, both stopping rules)
     from scipy.optimize import minimize_scalar
 
-    from tdeadrc.analysis.margins import _bounded_minima
+    from tdeadrc.analysis.nyquist import _bounded_minima
 
     funcs = [lambda x: (x - 0.3) ** 2, lambda x: np.cos(3.0 * x) + 0.1 * x,
              lambda x: np.abs(x - 1.7) + 0.01 * x * x, lambda x: np.exp(-x) * np.sin(5 * x),

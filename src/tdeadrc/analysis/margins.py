@@ -58,7 +58,7 @@ from typing import Any
 import numpy as np
 
 from .nyquist import (BOUNDARY_TOL, FrequencyFunction, MarginError, _bisect_shared,
-                      _initial_grid, boundary_classes, lti_pole_counts, nyquist_winding, refine_grid,
+                      _bounded_minima, _initial_grid, boundary_classes, lti_pole_counts, nyquist_winding, refine_grid,
                       response_function, winding_turns)
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
@@ -517,104 +517,3 @@ def _stability_margin(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray
         if fx < sm:
             sm, w_sm = float(fx), float(x)
     return sm, w_sm
-
-
-def _bounded_minima(f: FrequencyFunction, bounds: list[tuple[float, float]],
-                    xatol: list[float], maxiter: int) -> list[tuple[float, float]]:
-    """``(x, f(x))`` at the minimum of ``f`` in each interval, all searched together.
-
-    Each search is :func:`_brent_bounded`, SciPy's bounded Brent method step for step;
-    the searches advance in lockstep, so ``f`` (vectorised, evaluating each point on its
-    own) is called once per step for every search still running rather than once per
-    point: ~40 calls instead of ~40 per interval.
-    """
-    gens = [_brent_bounded(lo, hi, tol, maxiter) for (lo, hi), tol in zip(bounds, xatol)]
-    xs = [next(g) for g in gens]
-    out: list = [None] * len(gens)
-    active = list(range(len(gens)))
-    while active:
-        vals = f(np.array([xs[i] for i in active], float))
-        running = []
-        for i, v in zip(active, vals):
-            try:
-                xs[i] = gens[i].send(float(v))
-                running.append(i)
-            except StopIteration as stop:
-                out[i] = stop.value
-        active = running
-    return out
-
-
-def _brent_bounded(x1: float, x2: float, xatol: float, maxiter: int):
-    """Bounded Brent minimisation of a scalar function on ``[x1, x2]``, as a generator.
-
-    The arithmetic of SciPy's ``optimize._optimize._minimize_scalar_bounded`` (golden
-    section steps, parabolic steps when acceptable, the same stopping tolerance), written
-    as a coroutine: it yields each ``x`` to evaluate, is sent ``f(x)`` and returns
-    ``(x_min, f(x_min))``.  Tests check it against ``minimize_scalar`` bit for bit.
-    """
-    sqrt_eps = np.sqrt(2.2e-16)
-    golden_mean = 0.5 * (3.0 - np.sqrt(5.0))
-    a, b = x1, x2
-    fulc = a + golden_mean * (b - a)
-    nfc, xf = fulc, fulc
-    rat = e = 0.0
-    x = xf
-    fx = yield x
-    num = 1
-    ffulc = fnfc = fx
-    xm = 0.5 * (a + b)
-    tol1 = sqrt_eps * np.abs(xf) + xatol / 3.0
-    tol2 = 2.0 * tol1
-    while np.abs(xf - xm) > (tol2 - 0.5 * (b - a)):
-        golden = True
-        if np.abs(e) > tol1:        # try a parabola through the three best points
-            golden = False
-            r = (xf - nfc) * (fx - ffulc)
-            q = (xf - fulc) * (fx - fnfc)
-            p = (xf - fulc) * q - (xf - nfc) * r
-            q = 2.0 * (q - r)
-            if q > 0.0:
-                p = -p
-            q = np.abs(q)
-            r = e
-            e = rat
-            if (np.abs(p) < np.abs(0.5 * q * r)) and (p > q * (a - xf)) and (p < q * (b - xf)):
-                rat = (p + 0.0) / q
-                x = xf + rat
-                if ((x - a) < tol2) or ((b - x) < tol2):
-                    si = np.sign(xm - xf) + ((xm - xf) == 0)
-                    rat = tol1 * si
-            else:
-                golden = True
-        if golden:                  # golden-section step into the larger part
-            e = a - xf if xf >= xm else b - xf
-            rat = golden_mean * e
-        si = np.sign(rat) + (rat == 0)
-        x = xf + si * np.maximum(np.abs(rat), tol1)
-        fu = yield x
-        num += 1
-        if fu <= fx:
-            if x >= xf:
-                a = xf
-            else:
-                b = xf
-            fulc, ffulc = nfc, fnfc
-            nfc, fnfc = xf, fx
-            xf, fx = x, fu
-        else:
-            if x < xf:
-                a = x
-            else:
-                b = x
-            if (fu <= fnfc) or (nfc == xf):
-                fulc, ffulc = nfc, fnfc
-                nfc, fnfc = x, fu
-            elif (fu <= ffulc) or (fulc == xf) or (fulc == nfc):
-                fulc, ffulc = x, fu
-        xm = 0.5 * (a + b)
-        tol1 = sqrt_eps * np.abs(xf) + xatol / 3.0
-        tol2 = 2.0 * tol1
-        if num >= maxiter:
-            break
-    return xf, fx
