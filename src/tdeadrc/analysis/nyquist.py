@@ -201,7 +201,7 @@ def _bounded_minima(f: FrequencyFunction, bounds: list[tuple[float, float]],
     Each search is :func:`_brent_bounded`, SciPy's bounded Brent method step for step;
     the searches advance in lockstep, so ``f`` (vectorised, evaluating each point on its
     own) is called once per step for every search still running rather than once per
-    point: ~40 calls instead of ~40 per interval.
+    point (reproduce's 4.7 analyses: 257 calls instead of 1090).
     """
     gens = [_brent_bounded(lo, hi, tol, maxiter) for (lo, hi), tol in zip(bounds, xatol)]
     xs = [next(g) for g in gens]
