@@ -86,9 +86,11 @@ jit = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 #: source (a user's Python plant functions): a cached copy could outlive an edit of them
 jit_nocache = numba.njit(cache=False, nogil=True, error_model="numpy", inline="always")
 
-#: for the closed loops (entry points called once per run): not inlined into their callers,
-#: so the batch kernel links the loop's compiled (and cached) code instead of compiling
-#: the whole loop again inside itself; the blocks are still inlined into the loop
+#: for the closed loops and the other functions called once per run (indices, status):
+#: not inlined into their callers, so the batch kernel links their compiled (and cached)
+#: code instead of compiling them again inside itself (a call per run costs nothing; an
+#: inlined copy costs seconds of compilation per caller); the blocks are still inlined
+#: into them
 jit_loop = numba.njit(cache=True, nogil=True, error_model="numpy")
 jit_nocache_loop = numba.njit(cache=False, nogil=True, error_model="numpy")
 

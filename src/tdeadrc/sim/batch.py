@@ -1,16 +1,22 @@
-"""Batch simulation: many parameter sets of one scenario in one parallel kernel call.
+"""Batch simulation: many parameter sets of one scenario, run in parallel.
 
-The module is long because the compiled kernel, its Python driver and :class:`BatchResult`
-share the layout of the stacked inputs and outputs; the preparation of the inputs is in
+The module is long because the threaded driver and :class:`BatchResult` share the
+layout of the inputs and outputs, and the public entry points (in-process and chunked
+through an executor) sit next to them; the preparation of the inputs is in
 :mod:`tdeadrc.sim.batchprep`.
 
 :func:`simulate_batch` runs ``B`` variants of a scenario's controller, each variant
 being the scenario with some numeric fields changed (gains, η, L, ωe, plant delay,
 hysteresis, disturbance amplitude …; see :mod:`tdeadrc.scenario.fields`).  Each variant is
-compiled by :func:`tdeadrc.sim.build.compile_run`, exactly as a single run is, and the
-compiled kernel :func:`_batch_kernel` runs the closed loop :func:`tdeadrc.sim.loop.run_loop`
-and the indices :func:`tdeadrc.sim.metrics.metric_vector` for all of them inside a numba
-``prange``, so a batch gives, bit for bit, what running each variant alone gives.
+compiled by :func:`tdeadrc.sim.build.compile_run`, exactly as a single run is, and
+:func:`run_prepared` runs each through the very compiled functions a single run calls
+(the closed loop of :func:`tdeadrc.sim.loop.loop_for`, the indices
+:func:`tdeadrc.sim.metrics.metric_vector`, the status :func:`tdeadrc.sim.status.classify_run`),
+on as many threads as there are cores: those functions release the GIL, so the threads
+run side by side, and a batch gives, bit for bit, what running each variant alone gives.
+Nothing is compiled for a batch beyond what a single run of the same plant and structure
+compiles (no parallel kernel of its own, whose compilation re-optimised the whole loop
+inside it, 8–9 s per plant).
 
 Preparation (Python side, :mod:`tdeadrc.sim.batchprep`)
 -----------------------------------------------------------
@@ -30,15 +36,12 @@ Kernel inputs
 ``fp`` and ``ip`` are stacked per set, shape ``(B, NF)`` and ``(B, NI)``.  Every other
 array of :meth:`~tdeadrc.sim.build.CompiledRun.kernel_args` (plant segments, predictor
 matrices, reference and disturbance samples) and the overshoot windows are
-*deduplicated*: each distinct array is stored once in a stack ``(U, ...)`` and an index
-matrix ``idx[set, argument]`` points each set at its copy.  Arrays of different shapes
-(a different number of plant segments or predictor states, another run length) cannot
-share a stack, so sets are grouped by the shapes of their arrays and each group is one
-kernel call.
+*deduplicated*: each distinct array is stored once and an index matrix
+``idx[set, argument]`` points each set at its copy.
 
 Status, diverging or invalid sets
 ---------------------------------
-Each run is classified inside the kernel by :func:`tdeadrc.sim.status.classify_run`, the
+Each run is classified right after it ends by :func:`tdeadrc.sim.status.classify_run`, the
 function :func:`tdeadrc.simulate` uses, so ``status`` needs no kept trajectory.  A run
 whose output leaves the divergence bound is a result: its status is diverged, its metrics
 are ``NaN`` and ``steps`` tells where it stopped.  An oscillating run (or one diverging by
@@ -52,15 +55,12 @@ them.  A set that fails validation or compilation raises
 from __future__ import annotations
 
 import math
-import os
-import sys
 import threading
 from dataclasses import dataclass, field
 from typing import Any, Mapping, Sequence
 
 import numba
 import numpy as np
-from numba import prange
 
 from ..scenario.config import ConfigError, Controller, Scenario
 from ..scenario.fields import resolve_field
@@ -76,149 +76,20 @@ from .timeresp import _controller, as_scenario
 #: status code of a set that failed validation (``on_invalid="mark"``)
 INVALID = -1
 
-# GNU OpenMP (numba's default threading layer here) keeps its threads spinning for a while
-# after each parallel region; between two batches they would then compete with the Python
-# side (validation, SciPy's matrix exponentials of the next batch) for the same cores,
-# which made a one-set batch 2.5x slower.  Passive waiting costs microseconds per launch.
-# Only a default: a value the user set is kept, and it takes effect only if OpenMP has
-# not been started yet in this process.
-os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
+# ---- running -----------------------------------------------------------------------------
 
-# ---- compiled batch kernel --------------------------------------------------------------
-
-# one launch at a time per process: two concurrent parallel kernels (threads of a Dask
-# worker, or a user's own threads) would only oversubscribe the cores
+# one batch at a time per process: two concurrent batches (threads of a Dask worker, or a
+# user's own threads) would only oversubscribe the cores
 _KERNEL_LOCK = threading.Lock()
 
 
-# The loop is compiled as its own entry point, with its blocks inlined into it, and is not
-# inlined into its callers (:data:`tdeadrc._jit.jit_loop`): this function calls the very
-# machine code a single run uses (one call per run), loaded from the disk cache, and keeps
-# the loop out of the parallel region, where numba's parfor passes would otherwise
-# re-analyse the whole loop (a 30 s compilation) for nothing.  The error model matches
-# :data:`tdeadrc._jit.jit`'s, since the inlined indices are lowered with the caller's.
-@numba.njit(cache=True, nogil=True, error_model="numpy")
-def _run_one(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-             P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, seg_P, x0, y, rec, windows, m, s,
-             out, st):
-    """One closed loop, its indices and its status (``st = [code, step of divergence]``);
-    returns the completed step count.  ``out`` ends with the effort indices
-    (:data:`tdeadrc.sim.loop.EFFORT_METRICS`), which the loop writes itself."""
-    eff = out[out.shape[0] - loop.NEFF:]
-    d = loop.run_loop(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-                      P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, seg_P, x0, y, rec, eff)
-    N = ip[loop.I_N]
-    if d == N:
-        metric_vector(y, ref, fp[loop.F_DT], m, windows, out)
-    else:
-        for j in range(out.shape[0]):
-            out[j] = np.nan
-    if s[S_TRACK] != 0.0:   # the reference moves in the judged tail: judge y - r
-        e = np.empty(N)
-        for k in range(d):
-            e[k] = y[k] - ref[k]
-        code, k_div = classify_run(e, d, N, fp[loop.F_DT], s)
-    else:
-        code, k_div = classify_run(y, d, N, fp[loop.F_DT], s)
-    st[0] = code
-    st[1] = k_div
-    return d
-
-
-@numba.njit(parallel=True, cache=True, nogil=True, error_model="numpy")
-def _batch_kernel(fp, ip, idx, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-                  P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, seg_P, x0, windows, msets, ssets,
-                  keep_y, y_keep, keep_rec, rec_keep, rows, done, metrics, status, lanes):
-    """Run ``fp.shape[0]`` closed loops in parallel and measure each.
-
-    Set ``i`` reads ``fp[i]``, ``ip[i]`` and, for array argument ``a``, its copy
-    ``stack_a[idx[i, a]]``.  ``msets[i]`` holds the metric settings (layout
-    ``tdeadrc.sim.metrics.M_*``), ``ssets[i]`` the status settings (layout
-    ``tdeadrc.sim.status.S_*``).  Writes the completed step count to ``done[i]``, the
-    indices to ``metrics[i]`` (``NaN`` when the run did not complete) and
-    ``[status code, step of divergence]`` to ``status[i]``.  With ``keep_y`` the output
-    goes to ``y_keep[rows[i]]``; with ``keep_rec`` every channel to ``rec_keep[rows[i]]``
-    (the caller's final arrays: nothing is copied afterwards).
-    ``lanes`` is how many interleaved groups of sets share the threads (a few per thread).
-    """
-    B = fp.shape[0]
-    # Sets are dealt to a few lanes per thread; each lane allocates its output buffer once,
-    # because a fresh 20,000-sample buffer per run costs page faults on every run.
-    lanes = max(1, min(B, lanes))
-    n_max = 0
-    for i in range(B):
-        n_max = max(n_max, ip[i, loop.I_N])
-    for lane in prange(lanes):
-        scratch = np.zeros(0 if keep_y else n_max)
-        no_rec = np.zeros((0, loop.NREC))
-        for i in range(lane, B, lanes):
-            N = ip[i, loop.I_N]
-            y = y_keep[rows[i]] if keep_y else scratch[:N]
-            rec = rec_keep[rows[i]] if keep_rec else no_rec
-            a = idx[i]
-            done[i] = _run_one(fp[i], ip[i], seg_start[a[0]], seg_Ad[a[1]], seg_Bd[a[2]],
-                               seg_Ed[a[3]], seg_C[a[4]], seg_nin[a[5]], seg_nout[a[6]],
-                               P_Phi[a[7]], P_Gu[a[8]], P_Gi[a[9]], P_c[a[10]], P_g[a[11]],
-                               ref[a[12]], d_in[a[13]], d_out[a[14]], seg_P[a[15]],
-                               x0[a[16]], y, rec, windows[a[17]], msets[i], ssets[i],
-                               metrics[i], status[i])
-
-
-_KERNELS: dict = {}
-
-
-def batch_kernel_for(run_loop):
-    """:func:`_batch_kernel` calling ``run_loop`` (a loop of :func:`tdeadrc.sim.loop.loop_for`).
-
-    The source of :func:`_run_one` and :func:`_batch_kernel` is copied into a generated
-    module that imports that loop, so each plant gets its own compiled batch kernel,
-    cached on disk like the loop (not for plants of Python functions, whose loop is not).
-    """
-    if run_loop is loop.run_loop:
-        return _batch_kernel
-    hit = _KERNELS.get(run_loop)
-    if hit is not None:
-        return hit
-    import inspect
-
-    from .._jit import load_generated
-
-    cache = run_loop.__module__ is not None and "jit_nocache" not in inspect.getsource(
-        sys.modules[run_loop.__module__])
-    parts = []
-    for fn in (_run_one, _batch_kernel):
-        src = inspect.getsource(fn.py_func)
-        src = src.replace("loop.run_loop(", "_loop(")
-        if not cache:
-            src = src.replace("cache=True", "cache=False")
-        parts.append(src)
-    text = ('"""Generated by tdeadrc.sim.batch; do not edit (see batch_kernel_for)."""\n'
-            "import numba\nimport numpy as np\nfrom numba import prange\n\n"
-            "from tdeadrc.sim import loop\nfrom tdeadrc.sim.metrics import metric_vector\n"
-            "from tdeadrc.sim.status import CONVERGED, DIVERGED, S_TRACK, classify_run\n"
-            f"from {run_loop.__module__} import run_loop as _loop\n\n\n"
-            + "\n\n".join(parts))
-    kernel = load_generated(text, "batch")._batch_kernel
-    _KERNELS[run_loop] = kernel
-    return kernel
-
-
-# ---- running -----------------------------------------------------------------------------
-
-def _groups(prep: Prepared) -> dict[tuple, np.ndarray]:
-    """Set indices grouped by the shapes of their arrays (one kernel call per group)."""
-    shapes = [[v.shape for v in var] for var in prep.variants]
-    out: dict[tuple, list[int]] = {}
-    for i in range(prep.idx.shape[0]):
-        key = tuple(shapes[a][prep.idx[i, a]] for a in range(_NA))
-        out.setdefault(key, []).append(i)
-    return {k: np.array(v, dtype=np.int64) for k, v in out.items()}
-
-
-def _lanes(B: int, threads: int | None) -> tuple[int, int]:
-    n = numba.get_num_threads() if threads is None else max(
-        1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
-    return max(1, min(B, 4 * n)), n
+def batch_threads(threads: int | None = None) -> int:
+    """Threads a batch runs on: ``threads`` (at least 1, at most numba's thread count
+    ``NUMBA_NUM_THREADS``, the CPUs by default), or numba's current setting
+    (:func:`numba.get_num_threads`) when None."""
+    if threads is None:
+        return numba.get_num_threads()
+    return max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS))
 
 
 def batch_bytes(sets: int, n_steps: int, keep: str, threads: int | None = None,
@@ -227,12 +98,12 @@ def batch_bytes(sets: int, n_steps: int, keep: str, threads: int | None = None,
 
     Kept trajectories, ``8 B × sets × N`` for ``keep="y"`` and ``NREC`` times that for
     ``"all"`` (whose ``y`` is a view of its first channel), plus the working memory of
-    the runs in flight: an output buffer per lane and the ring buffers of each thread.
+    the runs in flight: an output buffer and the ring buffers of each thread.
     """
-    lanes, n_threads = _lanes(sets, threads)
+    n_threads = min(batch_threads(threads), max(sets, 1))
     per = {"none": 0, "y": 1, "all": loop.NREC}[keep]
     lag = n_steps if max_lag is None else min(max_lag, n_steps)
-    work = (0 if keep == "y" else lanes * 8 * n_steps) + n_threads * 7 * ring_bytes(lag)
+    work = (0 if keep == "y" else n_threads * 8 * n_steps) + n_threads * 7 * ring_bytes(lag)
     return sets * 8 * n_steps * per + work
 
 
@@ -245,11 +116,46 @@ def _keep_advice(keep: str) -> str:
     return out
 
 
+def _run_set(kernel, prep: Prepared, arrays: list[list[np.ndarray]], i: int, y: np.ndarray,
+             rec: np.ndarray, out: np.ndarray, st: np.ndarray) -> int:
+    """Set ``i``: its closed loop, then its indices into ``out`` (``NaN`` when the run did
+    not complete; the loop itself writes the effort indices at the end of ``out``) and
+    ``[status code, step of divergence]`` into ``st``.  Returns the completed steps.
+
+    The three calls are compiled functions that release the GIL, so the threads of a
+    batch run them side by side; what is Python here costs microseconds per run.
+    """
+    fp, ip = prep.fp[i], prep.ip[i]
+    a = prep.idx[i]
+    (seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout, P_Phi, P_Gu, P_Gi, P_c,
+     P_g, ref, d_in, d_out, seg_P, x0, windows) = [arrays[j][a[j]] for j in range(_NA)]
+    eff = out[out.shape[0] - loop.NEFF:]
+    d = int(kernel(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
+                   P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, seg_P, x0, y, rec, eff))
+    N = int(ip[loop.I_N])
+    dt = float(fp[loop.F_DT])
+    s = prep.ssets[i]
+    if d == N:
+        metric_vector(y, ref, dt, prep.msets[i], windows, out)
+    else:
+        out[:] = np.nan
+    if s[S_TRACK] != 0.0:   # the reference moves in the judged tail: judge y - r
+        e = np.empty(N)
+        np.subtract(y[:d], ref[:d], out=e[:d])
+        code, k_div = classify_run(e, d, N, dt, s)
+    else:
+        code, k_div = classify_run(y, d, N, dt, s)
+    st[0] = code
+    st[1] = k_div
+    return d
+
+
 def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
                  rows: np.ndarray | None = None, n_rows: int | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray | None,
                             np.ndarray | None]:
-    """Run prepared sets through :func:`_batch_kernel`.
+    """Run prepared sets, each through the very compiled loop, indices and status
+    functions a single run calls, on :func:`batch_threads` threads.
 
     Returns ``(done, metrics, status, y, rec)``: completed steps ``(B,)``, indices
     ``(B, M)`` (``NaN`` if not completed or undefined), ``[status code, step of
@@ -257,6 +163,11 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
     channel ``(n_rows, N, NREC)``, prepared set ``i`` in row ``rows[i]`` (default: row
     ``i`` of ``B``; rows no set writes stay zero).  With ``keep="all"`` the outputs are a
     view of channel ``y``.
+
+    The threads take the next set as they finish one (a run that diverges early frees
+    its thread early), and every set writes only its own rows, so the results do not
+    depend on the thread count or on which thread ran which set.  An interrupt
+    (``KeyboardInterrupt``) stops the threads after the runs they are in.
 
     Raises
     ------
@@ -276,6 +187,7 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
     rows = np.arange(B, dtype=np.int64) if rows is None else np.asarray(rows, dtype=np.int64)
     n_rows = B if n_rows is None else int(n_rows)
     N = prep.n_steps or 0
+    n_max = 0
     if B:
         n_max = int(prep.ip[:, loop.I_N].max())
         lags = [int(prep.ip[:, c].max()) for c in (loop.I_ND, loop.I_NL)]
@@ -290,43 +202,58 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
         y_all = rec_all[:, :, loop.R_Y]
     if B == 0:
         return done, metrics, status, y_all, rec_all
+    # the compiled loop is specialised for C-contiguous arrays: another layout would
+    # compile it again
+    arrays = [[np.ascontiguousarray(v) for v in var] for var in prep.variants]
+    kernel = prep.kernel
+    no_rec = np.zeros((0, loop.NREC))
+    sets = iter(range(B))
+    take = threading.Lock()
+    stop = threading.Event()
+
+    def work() -> None:
+        # each thread reuses one output buffer: a fresh one per run costs page faults
+        scratch = None if keep_y else np.zeros(n_max)
+        while not stop.is_set():
+            with take:
+                i = next(sets, None)
+            if i is None:
+                return
+            n = int(prep.ip[i, loop.I_N])
+            y = y_all[rows[i]] if keep_y else scratch[:n]
+            rec = rec_all[rows[i]] if keep_rec else no_rec
+            done[i] = _run_set(kernel, prep, arrays, i, y, rec, metrics[i], status[i])
+
+    n_threads = min(batch_threads(threads), B)
     with _KERNEL_LOCK:
-        old_threads = numba.get_num_threads()
-        if threads is not None:
-            numba.set_num_threads(max(1, min(int(threads), numba.config.NUMBA_NUM_THREADS)))
-        old_chunk = numba.get_parallel_chunksize()
-        # hand out one set at a time: runs that diverge early finish early
-        numba.set_parallel_chunksize(1)
-        try:
-            for sel in _groups(prep).values():
-                stacks = []
-                idx = np.empty((sel.shape[0], _NA), dtype=np.int64)
-                for a in range(_NA):
-                    used, inv = np.unique(prep.idx[sel, a], return_inverse=True)
-                    stacks.append(np.ascontiguousarray(
-                        np.stack([prep.variants[a][u] for u in used])))
-                    idx[:, a] = inv
-                g_done = np.zeros(sel.shape[0], dtype=np.int64)
-                g_met = np.empty((sel.shape[0], M))
-                g_st = np.zeros((sel.shape[0], 2), dtype=np.int64)
-                y_g = y_all if keep_y else np.zeros((0, 0))
-                r_g = rec_all if keep_rec else np.zeros((0, 0, loop.NREC))
-                batch_kernel_for(prep.kernel)(np.ascontiguousarray(prep.fp[sel]),
-                              np.ascontiguousarray(prep.ip[sel]), idx, *stacks,
-                              np.ascontiguousarray(prep.msets[sel]),
-                              np.ascontiguousarray(prep.ssets[sel]), keep_y, y_g, keep_rec,
-                              r_g, np.ascontiguousarray(rows[sel]), g_done, g_met, g_st,
-                              4 * numba.get_num_threads())
-                done[sel] = g_done
-                metrics[sel] = g_met
-                status[sel] = g_st
-        finally:
-            numba.set_parallel_chunksize(old_chunk)
-            if threads is not None:
-                # only when changed: resetting the count makes the next launch rebuild
-                # the thread team (milliseconds per call)
-                numba.set_num_threads(old_threads)
+        if n_threads == 1:
+            work()
+        else:
+            pool = [threading.Thread(target=_guarded, args=(work, stop, errors := []),
+                                     name=f"tdeadrc-batch-{t}", daemon=True)
+                    for t in range(n_threads)]
+            for t in pool:
+                t.start()
+            try:
+                for t in pool:
+                    t.join()
+            except BaseException:
+                stop.set()
+                for t in pool:
+                    t.join()
+                raise
+            if errors:
+                raise errors[0]
     return done, metrics, status, y_all, rec_all
+
+
+def _guarded(fn, stop: threading.Event, errors: list) -> None:
+    """Run ``fn``; on an exception, keep it for the caller and stop the other threads."""
+    try:
+        fn()
+    except BaseException as exc:   # re-raised in the calling thread
+        errors.append(exc)
+        stop.set()
 
 
 # ---- public API --------------------------------------------------------------------------
@@ -579,8 +506,8 @@ def simulate_batch(scenario: Scenario, params: Mapping[str, Sequence[float]] | N
     chunk_size : int, optional
         Sets per task on a Dask cluster (default: about four tasks per worker).
     threads : int, optional
-        Numba threads for the kernel, ``>= 1`` (default: all cores; more than numba
-        started with are capped at that number).
+        Threads of the batch, ``>= 1`` (default: numba's thread count, all cores unless
+        set; more than ``NUMBA_NUM_THREADS`` are capped at that number).
     fast : bool
         Patch :data:`FAST_FIELDS` directly instead of compiling every set.
 

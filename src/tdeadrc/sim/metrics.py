@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_loop
 
 
 @jit
@@ -169,7 +169,7 @@ W_IAE = 2
 W_ISE = 3
 
 
-@jit
+@jit_loop
 def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, settings: np.ndarray,
                   windows: np.ndarray, out: np.ndarray) -> None:
     """Every index of one run into ``out``: :data:`BASE_METRICS`, then one entry per row

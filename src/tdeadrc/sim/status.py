@@ -54,7 +54,7 @@ import math
 
 import numpy as np
 
-from .._jit import jit
+from .._jit import jit, jit_loop
 
 CONVERGED = 0
 OSCILLATING = 1
@@ -181,7 +181,7 @@ def classify(y: np.ndarray, n_done: int, n_total: int, dt: float, scale: float,
     return OSCILLATING, -1, sigma, a2, swing
 
 
-@jit
+@jit_loop
 def classify_run(y: np.ndarray, n_done: int, n_total: int, dt: float,
                  settings: np.ndarray) -> tuple[int, int]:
     """:func:`classify` with its thresholds read from a settings vector (layout ``S_*``);
