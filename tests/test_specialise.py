@@ -97,7 +97,10 @@ def test_structure_names_flags_not_numbers():
     s = dict(loop.structure(run.fp, run.ip, "structure"))
     assert s["adrc"] is True and s["_controller_step_peso"] is True
     assert "_controller_step_nd" not in s          # a delay is a number, not structure
-    assert loop.structure(run.fp, run.ip, "family") == (("adrc", True),)
+    fam = loop.structure(run.fp, run.ip, "family")
+    assert fam == (("adrc", True), ("_controller_step_order", 2), ("_controller_step_zoh", False),
+                   ("_controller_step_init_out", False), ("_controller_step_profile", False))
+    assert set(fam) <= set(loop.structure(run.fp, run.ip, "structure"))
     fp = run.fp.copy()
     fp[loop.F_ETA] *= 2.0                           # other gains: the same structure
     assert loop.structure(fp, run.ip, "structure") == loop.structure(run.fp, run.ip,
@@ -105,3 +108,78 @@ def test_structure_names_flags_not_numbers():
     assert loop.restructured(run.kernel, fp, run.ip) is run.kernel
     with pytest.raises(ValueError, match="specialisation level = 'all'"):
         loop.structure(run.fp, run.ip, "all")
+
+
+# ---- source-level splicing of the blocks (sim.codegen.splice_blocks) ----------------------
+
+from tdeadrc.blocks.delay import ring_read, ring_write          # noqa: E402
+from tdeadrc.blocks.han import fal_scaled, fhan, sign            # noqa: E402
+from tdeadrc.blocks.hysteresis import duhem_step                 # noqa: E402
+from tdeadrc.sim.codegen import splice                           # noqa: E402
+
+
+def _blocks_template(e: float, a: float, x2: float, buf: np.ndarray, k: int, lag: int):
+    # calls as statements, inside expressions, in an if test, with expression arguments,
+    # and one under a conditional expression (must stay a call)
+    ring_write(buf, k, e)
+    f = fal_scaled(e, a, 0.1, 0.1 ** (1.0 - a))
+    g = 2.0 * fhan(e, x2, 10.0, 0.01) + sign(x2 - e) * fal_scaled(x2, 0.5, 0.2, 0.2 ** 0.5)
+    if ring_read(buf, k, lag) > 0.0:
+        g += 1.0
+    h = duhem_step(0, e, x2, e + x2, 0.5, 1.0, 0.3)
+    w = ring_read(buf, k, lag) if lag > 0 else -1.0
+    return f, g, h, w
+
+
+def _call_names(fn) -> set[str]:
+    tree = ast.parse(inspect.getsource(fn.py_func))
+    return {n.func.id for n in ast.walk(tree)
+            if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)}
+
+
+def test_blocks_are_spliced_at_source_level_and_compute_the_same_floats():
+    """Every call of a block becomes its statements (multiple returns folded into one
+    exit, nested calls hoisted), except the one under ``a if c else b``; the spliced
+    function returns what the blocks called one by one (plain Python) return."""
+    spliced = splice(_blocks_template, {}, "_blocks_spliced", "tdeadrc._jit:jit_nocache")
+    names = _call_names(spliced)
+    assert not names & {"fal_scaled", "fhan", "sign", "duhem_step", "ring_write"}
+    assert "ring_read" in names          # the conditional one
+    rng = np.random.default_rng(7)
+    for _ in range(300):
+        e, x2 = rng.normal(scale=rng.choice([0.05, 1.0, 30.0]), size=2)
+        a = float(rng.choice([0.25, 0.5, 0.75, 1.0]))
+        k, lag = int(rng.integers(0, 40)), int(rng.integers(0, 5))
+        buf1 = rng.normal(size=8)
+        buf2 = buf1.copy()
+        got = spliced(e, a, x2, buf1, k, lag)
+        want = _blocks_template(e, a, x2, buf2, k, lag)    # the blocks compiled one by one
+        py = (fal_scaled.py_func(e, a, 0.1, 0.1 ** (1.0 - a)),)
+        assert got == want and got[0] == py[0]
+        assert np.array_equal(buf1, buf2)
+
+
+def test_single_exit_moves_the_rest_into_the_branches():
+    from tdeadrc.sim.codegen import _single_exit
+
+    src = textwrap.dedent('''
+    def f(x):
+        if x > 1:
+            if x > 3:
+                return 3
+            x = x * 2
+        elif x < -1:
+            return -1
+        y = x + 1
+        return y
+    ''')
+    fn = ast.parse(src).body[0]
+    body = _single_exit(fn.body, [ast.Name(id="r", ctx=ast.Store())])
+    assert not any(isinstance(n, ast.Return) for s in body for n in ast.walk(s))
+    ns: dict = {}
+    code = "def g(x):\n" + textwrap.indent(ast.unparse(ast.fix_missing_locations(
+        ast.Module(body, []))), "    ") + "\n    return r\n"
+    exec(code, ns)
+    exec(src, ns)
+    for x in (-5, -1, 0, 1, 2, 3, 4):
+        assert ns["g"](x) == ns["f"](x)

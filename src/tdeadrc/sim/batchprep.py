@@ -426,4 +426,9 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         if len(general) != 1:
             raise ConfigError("the sets of a batch must share one plant model")
         prep.kernel = general.pop()
+    elif nv and int(prep.ip[:, loop.I_N].sum()) >= loop.STRUCTURE_STEPS:
+        # a large batch of one structure: the loop specialised for all of it
+        full = {loop.structure(prep.fp[i], prep.ip[i], "structure") for i in range(nv)}
+        if len(full) == 1:
+            prep.kernel = loop.restructured(prep.kernel, prep.fp[0], prep.ip[0], "structure")
     return prep, valid, errors

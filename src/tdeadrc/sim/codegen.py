@@ -10,6 +10,13 @@ and its final ``return (…)`` turned into the assignment.  The result is writte
 file named by a digest of its text (next to the compiled-code cache, see
 :mod:`tdeadrc._jit`) and imported, so numba caches it like any module.
 
+The blocks the controller calls (ESO, NLSEF, fhan, ring buffers, hysteresis ...) are
+spliced the same way, recursively (:func:`splice_blocks`), instead of being left to
+numba's inlining at its IR level: that inlining deep-copies and re-analyses the callee's
+IR at every call site, which made compiling one loop cost 12 s, most of it there.  The
+machine code is the same statements either way.  A block that cannot be spliced (a
+``return`` inside a loop, keyword arguments) is left as a call, which numba inlines.
+
 There is still one implementation of every block: the loop and
 :class:`tdeadrc.sim.realtime.RealTimeController` compile the same source text of
 :func:`tdeadrc.sim.controller.controller_step`.
@@ -19,6 +26,7 @@ from __future__ import annotations
 
 import ast
 import builtins
+import copy
 import inspect
 import textwrap
 import types
@@ -56,33 +64,64 @@ class _Rename(ast.NodeTransformer):
         return node
 
 
-def _inline_call(stmt: ast.Assign, callee: ast.FunctionDef, prefix: str) -> list[ast.stmt]:
+def _has_return(node: ast.AST) -> bool:
+    return any(isinstance(n, ast.Return) for n in ast.walk(node))
+
+
+def _single_exit(stmts: list[ast.stmt], targets: list[ast.expr] | None) -> list[ast.stmt]:
+    """``stmts`` with every ``return v`` turned into ``targets = v`` (or dropped, for no
+    targets) and nothing left after it on its path: the statements that follow an ``if``
+    holding a return are moved into both of its branches (the branch that returned drops
+    them again).  Returns inside loops are refused (TypeError)."""
+    out: list[ast.stmt] = []
+    for i, st in enumerate(stmts):
+        if isinstance(st, ast.Return):
+            if targets is not None and st.value is not None:
+                out.append(ast.Assign(targets=targets, value=st.value))
+            return out
+        if isinstance(st, ast.If) and _has_return(st):
+            rest = stmts[i + 1:]
+            body = _single_exit(st.body + rest, targets) or [ast.Pass()]
+            orelse = _single_exit(st.orelse + rest, targets)
+            out.append(ast.If(test=st.test, body=body, orelse=orelse))
+            return out
+        if _has_return(st):
+            raise TypeError("a return inside a loop or a with block cannot be spliced")
+        out.append(st)
+    return out
+
+
+def _inline_call(stmt: ast.stmt, callee: ast.FunctionDef, prefix: str) -> list[ast.stmt]:
+    """The statements that replace ``stmt`` (``targets = callee(args)`` or a bare call
+    ``callee(args)``): the callee's body with its parameters bound to the arguments and
+    its other locals renamed with ``prefix``, ending in the assignment of the targets."""
     call = stmt.value
-    assert isinstance(call, ast.Call) and not call.keywords
+    assert isinstance(call, ast.Call)
+    if call.keywords or any(isinstance(a, ast.Starred) for a in call.args):
+        raise TypeError(f"{callee.name}: keyword or starred arguments cannot be spliced")
     params = [a.arg for a in callee.args.args]
     if len(call.args) != len(params):
         raise TypeError(f"{callee.name}: {len(call.args)} arguments for {len(params)} "
                         "parameters")
+    assigned = _assigned_names(callee)
     pre: list[ast.stmt] = []
     mapping: dict[str, str] = {}
     for p, a in zip(params, call.args):
-        if isinstance(a, ast.Name):
+        if isinstance(a, ast.Name) and p not in assigned:
             mapping[p] = a.id
-        else:  # an expression argument is evaluated once, into a private local
+        else:  # an expression argument, or a parameter the callee assigns: a private copy
             mapping[p] = prefix + p
             pre.append(ast.Assign(targets=[ast.Name(id=prefix + p, ctx=ast.Store())],
                                   value=a))
-    for name in _assigned_names(callee) - set(params):
+    for name in assigned - set(params):
         mapping[name] = prefix + name
-    body = [s for s in callee.body
-            if not (isinstance(s, ast.Expr) and isinstance(s.value, ast.Constant))]
-    ret = body[-1]
-    if not isinstance(ret, ast.Return) or any(isinstance(n, ast.Return)
-                                              for s in body[:-1] for n in ast.walk(s)):
-        raise TypeError(f"{callee.name}: only a single final return can be spliced")
-    body = [_Rename(mapping).visit(s) for s in body[:-1]]
-    value = _Rename(mapping).visit(ret.value)
-    return pre + body + [ast.Assign(targets=stmt.targets, value=value)]
+    body = [st for st in callee.body
+            if not (isinstance(st, ast.Expr) and isinstance(st.value, ast.Constant))]
+    targets = stmt.targets if isinstance(stmt, ast.Assign) else None
+    if not body or not isinstance(body[-1], ast.Return):
+        body = body + [ast.Return(value=None)]
+    body = [_Rename(mapping).visit(st) for st in body]
+    return pre + _single_exit(body, targets)
 
 
 class _StatementRewriter(ast.NodeTransformer):
@@ -111,6 +150,74 @@ class _Splicer(_StatementRewriter):
             name = s.value.func.id
             return _inline_call(s, self.callees[name], f"_{name}_")
         return [s]
+
+
+class _Hoist(_StatementRewriter):
+    """Calls of ``names`` nested in a statement's expressions become statements of their
+    own, ``_hN = callee(args)`` just before it, so that :class:`_BlockSplicer` can splice
+    them.  Calls under a conditional expression (``a if c else b``, ``and``/``or``), in a
+    ``while`` test or a comprehension stay where they are: hoisting would evaluate them
+    when the original does not."""
+
+    def __init__(self, names: set[str]) -> None:
+        self.names = names
+        self.n = 0
+
+    def _hoistable(self, node: ast.AST, out: list[ast.stmt]) -> ast.AST:
+        if isinstance(node, (ast.IfExp, ast.BoolOp, ast.Lambda, ast.ListComp, ast.SetComp,
+                             ast.DictComp, ast.GeneratorExp)):
+            return node
+        for field, value in ast.iter_fields(node):
+            if isinstance(value, ast.expr):
+                setattr(node, field, self._hoistable(value, out))
+            elif isinstance(value, list):
+                setattr(node, field, [self._hoistable(v, out) if isinstance(v, ast.expr)
+                                      else v for v in value])
+        if (isinstance(node, ast.Call) and isinstance(node.func, ast.Name)
+                and node.func.id in self.names):
+            self.n += 1
+            tmp = f"_h{self.n}"
+            out.append(ast.Assign(targets=[ast.Name(id=tmp, ctx=ast.Store())], value=node))
+            return ast.Name(id=tmp, ctx=ast.Load())
+        return node
+
+    def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
+        pre: list[ast.stmt] = []
+        if isinstance(s, (ast.Assign, ast.Expr)) and isinstance(s.value, ast.Call):
+            # the call itself is spliced in place; only its arguments are hoisted
+            s.value.args = [self._hoistable(a, pre) for a in s.value.args]
+        elif isinstance(s, (ast.Assign, ast.AugAssign, ast.Expr, ast.Return)):
+            if s.value is not None:
+                s.value = self._hoistable(s.value, pre)
+        elif isinstance(s, ast.If):
+            s.test = self._hoistable(s.test, pre)
+        elif isinstance(s, ast.For):
+            s.iter = self._hoistable(s.iter, pre)
+        return pre + [s]
+
+
+class _BlockSplicer(_StatementRewriter):
+    """Splices the calls of ``callees`` (statements ``targets = f(args)`` or ``f(args)``),
+    each call site under its own prefix ``_<name><n>_``; a call that cannot be spliced
+    is left as it is."""
+
+    def __init__(self, callees: dict[str, ast.FunctionDef]) -> None:
+        self.callees = callees
+        self.n = 0
+        self.spliced: set[str] = set()
+
+    def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
+        if not (isinstance(s, (ast.Assign, ast.Expr)) and isinstance(s.value, ast.Call)
+                and isinstance(s.value.func, ast.Name) and s.value.func.id in self.callees):
+            return [s]
+        name = s.value.func.id
+        self.n += 1
+        try:
+            out = _inline_call(s, copy.deepcopy(self.callees[name]), f"_{name}{self.n}_")
+        except TypeError:
+            return [s]
+        self.spliced.add(name)
+        return out
 
 
 class _FixConstants(_StatementRewriter):
@@ -295,6 +402,52 @@ def _import_lines(used: dict[str, object]) -> list[str]:
     return lines
 
 
+def _block_functions(used: Mapping[str, object]) -> dict[str, Callable]:
+    """The names of ``used`` bound to the package's compiled blocks that numba would
+    inline (decorated with :data:`tdeadrc._jit.jit`)."""
+    out = {}
+    for k, v in used.items():
+        py = getattr(v, "py_func", None)
+        opts = getattr(v, "targetoptions", {})
+        if (py is not None and opts.get("inline") == "always"
+                and (py.__module__ or "").startswith("tdeadrc.")):
+            out[k] = v
+    return out
+
+
+def splice_blocks(tree: ast.FunctionDef, used: dict[str, object],
+                  max_depth: int = 8) -> ast.FunctionDef:
+    """Splice every call of a package block (see :func:`_block_functions`) found in
+    ``tree``, then the blocks those call, and so on; ``used`` (the globals the source
+    refers to) gains the globals of the spliced blocks.
+
+    Raises
+    ------
+    TypeError
+        When two spliced sources bind one global name to different objects.
+    """
+    for _ in range(max_depth):
+        blocks = _block_functions(used)
+        names = {n.func.id for n in ast.walk(tree)
+                 if isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+                 and n.func.id in blocks}
+        if not names:
+            break
+        trees = {k: _source_tree(blocks[k]) for k in names}
+        _Hoist(names).visit(tree)
+        splicer = _BlockSplicer(trees)
+        tree = splicer.visit(tree)
+        if not splicer.spliced:
+            break
+        for k in splicer.spliced:
+            for g, obj in _globals_used(blocks[k], trees[k]).items():
+                if g in used and used[g] is not obj:
+                    raise TypeError(f"{k}: global {g!r} means another object in the code "
+                                    "it is spliced into")
+                used[g] = obj
+    return tree
+
+
 def splice(template: Callable, callees: dict[str, Callable], name: str,
            decorator: str, constants: Mapping[str, object] | None = None) -> Callable:
     """Compile ``template`` with every call statement of ``callees`` spliced in.
@@ -331,8 +484,9 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
         used.pop(k, None)
     if constants:
         spliced = specialise(spliced, constants, used)
-        names = {n.id for n in ast.walk(spliced) if isinstance(n, ast.Name)}
-        used = {k: v for k, v in used.items() if k in names}
+    spliced = splice_blocks(spliced, used)
+    names = {n.id for n in ast.walk(spliced) if isinstance(n, ast.Name)}
+    used = {k: v for k, v in used.items() if k in names}
     for b in list(used):
         if hasattr(builtins, b) and used[b] is getattr(builtins, b):
             used.pop(b)
@@ -344,4 +498,4 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
     return getattr(load_generated(text, name), name)
 
 
-__all__ = ["specialise", "splice", "unpacked_names"]
+__all__ = ["specialise", "splice", "splice_blocks", "unpacked_names"]

@@ -264,15 +264,28 @@ def _plain(v):
     return bool(v) if isinstance(v, (bool, np.bool_)) else int(v)
 
 
+#: controller flags fixed already at the ``"family"`` level: they choose between
+#: different sets of states and code paths (ESO order, its discretisation and start,
+#: the reference feedforward) rather than a branch inside one, are rarely varied within
+#: a batch, and leaving them out shrinks the loop that has to be compiled by a third
+#: (11.8 s → 7.5 s of compilation for the paper's ADRC loop).
+FAMILY_FLAGS = ("order", "zoh", "init_out", "profile")
+
 #: how far :func:`structure` (and so :func:`tdeadrc.sim.build.compile_run`) specialises
-#: the loop by default.  ``"family"``: the controller family only (ADRC or PID), two loops
-#: per plant; most of the gain (the general loop carries both families' state through
-#: every step), no extra compilation for the paper's twelve ADRC structures.
+#: the loop by default.  ``"family"``: the controller family (ADRC or PID) and, for ADRC,
+#: :data:`FAMILY_FLAGS`; one loop serves all of the paper's twelve ADRC structures.
 #: ``"structure"``: every flag of :data:`LOOP_FLAGS`, :data:`ADRC_FLAGS` and
-#: :data:`PID_FLAGS`; the fastest loop, one compilation (~5-10 s, then cached on disk) per
-#: structure, worth it for long batches and tuning runs of one structure.
+#: :data:`PID_FLAGS`; the fastest loop (about 10 % fewer ns per step), one compilation
+#: (~4-5 s, then cached on disk) per structure.  Large batches take it anyway (see
+#: :data:`STRUCTURE_STEPS`).
 SPECIALISE = "family"
 SPECIALISE_LEVELS = ("family", "structure")
+
+#: a batch of at least this many steps in all (sets × steps per set) runs the loop
+#: specialised for its whole structure whatever :data:`SPECIALISE` says: its ~10 % per
+#: step pays for a one-time compilation (cached on disk for the next batch) within
+#: a few such batches, and tuning and sweeps run many.
+STRUCTURE_STEPS = 20_000_000
 
 
 def structure(fp: np.ndarray, ip: np.ndarray, level: str | None = None
@@ -291,19 +304,28 @@ def structure(fp: np.ndarray, ip: np.ndarray, level: str | None = None
                          f"{', '.join(SPECIALISE_LEVELS)}")
     adrc = bool(ip[I_PID] == ADRC)
     if level == "family":
-        return (("adrc", adrc),)
+        out = [("adrc", adrc)]
+        if adrc:
+            out += _controller_flags(controller_step, controller_settings, fp, ip,
+                                     FAMILY_FLAGS)
+        return tuple(out)
     hyst = int(ip[I_HYST])
     out = [("adrc", adrc), ("hyst", hyst), ("dstate", bool(ip[I_DSTATE] != 0))]
     if hyst != H_OFF:
         out.append(("hmeth", int(ip[I_HMETH])))
     if adrc:
-        fn, flags, wanted = controller_step, controller_settings.py_func(fp, ip)[1], ADRC_FLAGS
+        out += _controller_flags(controller_step, controller_settings, fp, ip, ADRC_FLAGS)
     else:
-        fn, flags, wanted = pid_step, pid_settings.py_func(fp, ip)[1], PID_FLAGS
+        out += _controller_flags(pid_step, pid_settings, fp, ip, PID_FLAGS)
+    return tuple(out)
+
+
+def _controller_flags(fn, settings, fp: np.ndarray, ip: np.ndarray,
+                      wanted: tuple[str, ...]) -> list[tuple[str, object]]:
+    flags = settings.py_func(fp, ip)[1]
     prefix = f"_{fn.__name__}_"
     names = unpacked_names(fn, "i")
-    out += [(prefix + n, _plain(v)) for n, v in zip(names, flags) if n in wanted]
-    return tuple(out)
+    return [(prefix + n, _plain(v)) for n, v in zip(names, flags) if n in wanted]
 
 
 def loop_for(plant_module=None, structure: tuple | None = None) -> "Callable":
@@ -346,12 +368,14 @@ def loop_for(plant_module=None, structure: tuple | None = None) -> "Callable":
     return hit
 
 
-def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray) -> "Callable":
+def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray,
+                 level: str | None = None) -> "Callable":
     """The loop of :func:`loop_for` for the same plant as ``kernel``, specialised for the
-    structure of the settings ``(fp, ip)`` (``kernel`` itself when that is its structure)."""
+    structure of the settings ``(fp, ip)`` at ``level`` (see :func:`structure`;
+    ``kernel`` itself when that is its structure)."""
     if kernel not in _PLANT_OF:
         return kernel
-    return loop_for(_PLANT_OF[kernel], structure(fp, ip))
+    return loop_for(_PLANT_OF[kernel], structure(fp, ip, level))
 
 
 def general_loop(kernel: "Callable") -> "Callable":
