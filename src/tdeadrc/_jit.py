@@ -23,6 +23,7 @@ import os
 import shutil
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 from types import ModuleType
@@ -112,22 +113,32 @@ def load_generated(text: str, stem: str) -> ModuleType:
     """
     digest = hashlib.sha256(text.encode()).hexdigest()[:16]
     mod_name = f"_tdeadrc_gen_{stem}_{digest}"
-    if mod_name in sys.modules:
-        return sys.modules[mod_name]
+    if mod_name in _LOADED:
+        return _LOADED[mod_name]
     path = generated_dir() / f"{mod_name}.py"
     if not path.exists():
         tmp = path.with_suffix(f".{os.getpid()}.tmp")
         tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
-    spec = importlib.util.spec_from_file_location(mod_name, path)
-    module = importlib.util.module_from_spec(spec)
-    sys.modules[mod_name] = module
-    try:
-        spec.loader.exec_module(module)
-    except BaseException:
-        sys.modules.pop(mod_name, None)
-        raise
+    with _LOAD_LOCK:  # threads of a Dask worker may generate the same module at once
+        if mod_name in _LOADED:
+            return _LOADED[mod_name]
+        spec = importlib.util.spec_from_file_location(mod_name, path)
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[mod_name] = module
+        try:
+            spec.loader.exec_module(module)
+        except BaseException:
+            sys.modules.pop(mod_name, None)
+            raise
+        _LOADED[mod_name] = module
     return module
+
+
+# one generated module imported at a time (CPython 3.11's parser is not safe for two
+# threads compiling at once), re-entrant: a generated module may import another
+_LOAD_LOCK = threading.RLock()
+_LOADED: dict[str, ModuleType] = {}   # fully executed generated modules
 
 
 __all__ = ["generated_dir", "jit", "jit_loop", "jit_nocache", "jit_nocache_loop", "load_generated"]

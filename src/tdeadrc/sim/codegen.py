@@ -27,17 +27,26 @@ from __future__ import annotations
 import ast
 import builtins
 import copy
+import functools
 import inspect
 import textwrap
+import threading
 import types
 from typing import Callable, Mapping
 
 from .._jit import load_generated
 
 
+# CPython 3.11's parser keeps a process-wide recursion counter that two threads parsing at
+# once can corrupt ("AST constructor recursion depth mismatch"); Dask workers compile runs
+# on several threads
+_PARSE_LOCK = threading.Lock()
+
+
 def _source_tree(fn: Callable) -> ast.FunctionDef:
     src = textwrap.dedent(inspect.getsource(getattr(fn, "py_func", fn)))
-    tree = ast.parse(src)
+    with _PARSE_LOCK:
+        tree = ast.parse(src)
     node = tree.body[0]
     assert isinstance(node, ast.FunctionDef)
     node.decorator_list = []
@@ -371,8 +380,10 @@ def specialise(fn: ast.FunctionDef, constants: Mapping[str, object],
     return _Fold(known, once).visit(fn)
 
 
+@functools.lru_cache(maxsize=None)
 def unpacked_names(fn: Callable, source: str) -> tuple[str, ...]:
-    """Target names of the statement ``(a, b, ...) = source`` in ``fn``'s body."""
+    """Target names of the statement ``(a, b, ...) = source`` in ``fn``'s body (parsed
+    once per function: the loop's structure is read for every run and batch set)."""
     for node in ast.walk(_source_tree(fn)):
         if (isinstance(node, ast.Assign) and isinstance(node.value, ast.Name)
                 and node.value.id == source and isinstance(node.targets[0], ast.Tuple)):
