@@ -41,7 +41,7 @@ def main() -> None:
     ctrl = "ADRC-DI"
     rng = np.random.default_rng(0)
     cores = numba.config.NUMBA_NUM_THREADS
-    print(f"ADRC-DI, paper-4.1, 20 s runs (20,001 steps); {cores} numba threads")
+    print(f"ADRC-DI, paper-4.1, 20 s runs (20,001 steps); {cores} threads")
     simulate_batch(scn, {"c": [0.7645]}, controller=ctrl)           # compile / load cache
 
     run = compile_run(scn, scn.controller(ctrl))

@@ -23,7 +23,7 @@ The script
    picks (specialised for the controller family, :data:`tdeadrc.sim.loop.SPECIALISE`),
    the loop with every structural flag fixed at compile time, and the general loop;
 4. times a batch of runs differing only in ``tde.eta``: numba's
-   :func:`tdeadrc.simulate_batch` (``keep="none"``, all numba threads) and its kernel alone
+   :func:`tdeadrc.simulate_batch` (``keep="none"``, one thread per core) and its kernel alone
    (:func:`tdeadrc.sim.batch.run_prepared` on prepared sets) against C on as many Python
    threads (ctypes releases the GIL), each running its share of the sets in one call.
    The numba batch also computes every index of each run (ITAE, rise, settling,
