@@ -1,4 +1,5 @@
 import json
+import os
 import subprocess
 import sys
 
@@ -185,3 +186,15 @@ def test_run_out_lists_what_it_wrote(tmp_path, capsys, scenario):
     # one line per file, and exactly the files that are in the folder afterwards
     assert len(listed) == len(set(listed))
     assert {str(p) for p in out.iterdir()} == set(listed)
+
+
+def test_command_line_keeps_blas_to_one_thread():
+    """The runs are the parallelism; BLAS threads would only spin on their cores."""
+    code = ("from tdeadrc.cli.main import main; import threadpoolctl; main(['list']); "
+            "print(sorted({i['num_threads'] for i in threadpoolctl.threadpool_info() "
+            "if i['user_api'] == 'blas'}))")
+    env = {**os.environ, "OPENBLAS_NUM_THREADS": ""}
+    env.pop("OPENBLAS_NUM_THREADS")
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                         env=env, check=True).stdout.strip().splitlines()[-1]
+    assert out == "[1]"

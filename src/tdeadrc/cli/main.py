@@ -294,6 +294,9 @@ def main(argv: list[str] | None = None) -> int:
         return e.code if isinstance(e.code, int) else 2
     debug = os.environ.get("TDEADRC_DEBUG", "") not in ("", "0")
     where = f"tdeadrc {args.command}"
+    from ..sim.executor import single_blas_thread
+
+    single_blas_thread()
     caught: list[int] = []
     with warnings.catch_warnings(), _signals(caught, where):
         from ..blocks.delay import RoundedDelayWarning

@@ -111,6 +111,9 @@ def _worker_init(parent: int, out: Path) -> None:
     writing.  The compiled kernels release the GIL, so the watchdog runs during them too.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    from ..sim.executor import single_blas_thread
+
+    single_blas_thread()   # as in the parent: a spawned process starts with the defaults
 
     def watch() -> None:
         while os.getppid() == parent:

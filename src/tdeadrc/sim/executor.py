@@ -3,20 +3,40 @@
 An executor knows nothing of what it runs: :func:`tdeadrc.sim.batch.run_batch` asks it how
 to cut a batch (:meth:`~LocalExecutor.chunks`) and has it apply one function to every
 chunk (:meth:`~LocalExecutor.map`).  :class:`LocalExecutor` takes the whole batch as one
-chunk, run in this process by one parallel kernel call over all cores.
+chunk, run in this process on one thread per core.
 :class:`DaskExecutor` cuts it into chunks, runs each on a Dask worker (which prepares and
 runs it with its own cores) and returns the results in order.  Each set's result depends
 on nothing but the set, so both give the same numbers.
 
+The parallelism is the batch's own threads: BLAS (OpenBLAS's threads under NumPy and
+SciPy) gains nothing on the project's matrices of a few rows, and its idle threads spin
+on the cores the runs need.  :func:`single_blas_thread` keeps it to one thread; the
+command line and the reproduction's worker processes call it.
+
 Dask is optional (``pip install tdeadrc[dask]``).  On a cluster, run one worker process
-per machine (``dask worker ADDRESS --nworkers 1``): each kernel call already uses all
-cores of its machine, and a process runs one kernel at a time.
+per machine (``dask worker ADDRESS --nworkers 1``): each chunk already uses all cores of
+its machine, and a process runs one chunk at a time.
 """
 
 from __future__ import annotations
 
 import math
 from typing import Any, Callable, Sequence
+
+
+def single_blas_thread() -> None:
+    """Limit the BLAS libraries loaded in this process (OpenBLAS, MKL) to one thread.
+
+    A matrix exponential of a 3 × 3 system took 8 ms with OpenBLAS's default threads on a
+    busy 2-core machine and 0.02 ms with one: the threads woken for a tiny product spin
+    and compete with the compiled runs.  Uses ``threadpoolctl``, which acts on the
+    libraries loaded when it is called: NumPy's and SciPy's are loaded first.
+    """
+    import numpy  # noqa: F401
+    import scipy.linalg  # noqa: F401
+    from threadpoolctl import threadpool_limits
+
+    threadpool_limits(limits=1, user_api="blas")
 
 
 class LocalExecutor:
@@ -34,7 +54,7 @@ class LocalExecutor:
         return None
 
     def chunks(self, n: int, chunk_size: int | None = None) -> list[slice]:
-        """The whole batch as one chunk: one kernel call uses every core."""
+        """The whole batch as one chunk: its threads use every core."""
         return [slice(0, n)]
 
     def map(self, fn: Callable, shared: Any, args: Sequence[tuple]) -> list:
