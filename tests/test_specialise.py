@@ -183,3 +183,19 @@ def test_single_exit_moves_the_rest_into_the_branches():
     exec(src, ns)
     for x in (-5, -1, 0, 1, 2, 3, 4):
         assert ns["g"](x) == ns["f"](x)
+
+
+def test_a_spliced_module_is_found_again_by_what_it_is_made_from():
+    """The generated module is keyed by its inputs: the same inputs find it without
+    splicing; other constants or another template make another module."""
+    from tdeadrc._jit import find_generated
+    from tdeadrc.sim.codegen import _splice_key
+
+    f1 = splice(_blocks_template, {}, "_blocks_keyed", "tdeadrc._jit:jit_nocache")
+    key = _splice_key(_blocks_template, {}, "_blocks_keyed", "tdeadrc._jit:jit_nocache", None)
+    mod = find_generated("_blocks_keyed", key)
+    assert mod is not None and mod._blocks_keyed is f1
+    assert _splice_key(_blocks_template, {}, "_blocks_keyed", "tdeadrc._jit:jit_nocache",
+                       {"f": 1.0}) != key
+    assert _splice_key(_sample, {}, "_blocks_keyed", "tdeadrc._jit:jit_nocache", None) != key
+    assert find_generated("_blocks_keyed", "0" * 16) is None

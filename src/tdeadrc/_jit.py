@@ -41,6 +41,18 @@ def _source_digest(root: Path) -> str:
     return h.hexdigest()[:16]
 
 
+def package_digest() -> str:
+    """Digest of the package's source (and of numba's version): what the compiled-code
+    cache folder is named by; for keys of generated code that depends on any block."""
+    global _PACKAGE_DIGEST
+    if _PACKAGE_DIGEST is None:
+        _PACKAGE_DIGEST = _source_digest(Path(__file__).resolve().parent)
+    return _PACKAGE_DIGEST
+
+
+_PACKAGE_DIGEST: str | None = None
+
+
 def _writable(path: Path) -> bool:
     try:
         path.mkdir(parents=True, exist_ok=True)
@@ -56,7 +68,7 @@ def _configure_cache() -> None:
     if os.environ.get("NUMBA_CACHE_DIR"):
         return
     root = Path(__file__).resolve().parent
-    name = f"numba-{_source_digest(root)}"
+    name = f"numba-{package_digest()}"
     candidates = [root / "__pycache__" / name,
                   Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache")) / "tdeadrc" / name]
     for cand in candidates:
@@ -105,21 +117,39 @@ def generated_dir() -> Path:
     return path
 
 
-def load_generated(text: str, stem: str) -> ModuleType:
+
+
+def load_generated(text: str, stem: str, key: str | None = None) -> ModuleType:
     """Write ``text`` once as module ``_tdeadrc_gen_<stem>_<digest>`` and import it.
 
-    The module is named by the digest of its text, so numba's cache of the functions it
-    defines is found again by another process that generates the same text.
+    The module is named by the digest of its text, or by ``key`` when given (a digest of
+    everything the text is made from, see :func:`find_generated`), so numba's cache of
+    the functions it defines is found again by another process that generates it.
     """
-    digest = hashlib.sha256(text.encode()).hexdigest()[:16]
+    digest = key or hashlib.sha256(text.encode()).hexdigest()[:16]
     mod_name = f"_tdeadrc_gen_{stem}_{digest}"
     if mod_name in _LOADED:
         return _LOADED[mod_name]
     path = generated_dir() / f"{mod_name}.py"
     if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.tmp")
+        tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
         tmp.write_text(text, encoding="utf-8")
         os.replace(tmp, path)
+    return _import_generated(mod_name, path)
+
+
+def find_generated(stem: str, key: str) -> ModuleType | None:
+    """The module :func:`load_generated` wrote under ``key``, or None when there is none
+    yet: generating the same text again (source analysis, ~0.3 s for a closed loop) is
+    skipped in every process after the first."""
+    mod_name = f"_tdeadrc_gen_{stem}_{key}"
+    if mod_name in _LOADED:
+        return _LOADED[mod_name]
+    path = generated_dir() / f"{mod_name}.py"
+    return _import_generated(mod_name, path) if path.exists() else None
+
+
+def _import_generated(mod_name: str, path: Path) -> ModuleType:
     with _LOAD_LOCK:  # threads of a Dask worker may generate the same module at once
         if mod_name in _LOADED:
             return _LOADED[mod_name]
@@ -141,4 +171,5 @@ _LOAD_LOCK = threading.RLock()
 _LOADED: dict[str, ModuleType] = {}   # fully executed generated modules
 
 
-__all__ = ["generated_dir", "jit", "jit_loop", "jit_nocache", "jit_nocache_loop", "load_generated"]
+__all__ = ["find_generated", "generated_dir", "jit", "jit_loop", "jit_nocache", "jit_nocache_loop",
+           "load_generated", "package_digest"]

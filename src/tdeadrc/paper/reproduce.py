@@ -111,6 +111,9 @@ def _worker_init(parent: int, out: Path) -> None:
     writing.  The compiled kernels release the GIL, so the watchdog runs during them too.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits the command line's SIGTERM handler; the parent's
+    # terminate() must simply end it
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
     from ..sim.executor import single_blas_thread
 
     single_blas_thread()   # as in the parent: a spawned process starts with the defaults
@@ -153,8 +156,11 @@ def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int,
 
     The parts are independent of the paper's experiments and of each other, so with
     ``jobs > 1`` the last ``jobs − 1`` of them run in workers while this process runs the
-    experiments and then the remaining parts.  Workers are spawned (not forked): this
-    process may already hold numba and BLAS thread pools.
+    experiments and then the remaining parts.  On Linux the workers are forked, before
+    this process has run anything: they start at once with the modules already imported
+    (a spawned worker spends a second importing NumPy, SciPy, numba and matplotlib again)
+    and the process holds no thread a fork could leave in a bad state (batches use
+    threads only while they run, BLAS is kept to one thread).  Elsewhere they are spawned.
     """
     n = min(jobs - 1, len(REPORT_EXTENSIONS))
     if n <= 0:
@@ -169,10 +175,16 @@ def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int,
     # Python, so a Ctrl-C while a worker is still importing cannot give it a traceback
     with _sigint_ignored():
         pool = ProcessPoolExecutor(max_workers=n,
-                                   mp_context=multiprocessing.get_context("spawn"),
+                                   mp_context=multiprocessing.get_context(
+                                       "fork" if sys.platform.startswith("linux") else "spawn"),
                                    initializer=_worker_init, initargs=(os.getpid(), out))
         futures = {i: pool.submit(_run_extension, REPORT_EXTENSIONS[i], out, quiet, t0)
                    for i in range(first, len(REPORT_EXTENSIONS))}
+    # OpenBLAS shuts its threads down for a fork and starts them again afterwards with
+    # its default count: keep it to one thread here too
+    from ..sim.executor import single_blas_thread
+
+    single_blas_thread()
     return pool, futures
 
 

@@ -28,13 +28,14 @@ import ast
 import builtins
 import copy
 import functools
+import hashlib
 import inspect
 import textwrap
 import threading
 import types
 from typing import Callable, Mapping
 
-from .._jit import load_generated
+from .._jit import find_generated, load_generated, package_digest
 
 
 # CPython 3.11's parser keeps a process-wide recursion counter that two threads parsing at
@@ -482,8 +483,14 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
     -------
     function
         The decorated generated function, from a module written under the compiled-code
-        cache and named by the digest of its source.
+        cache and named by a digest of what it is made from (the sources of ``template``
+        and ``callees``, the package's source for the blocks, ``constants``), so that a
+        later process imports it without splicing again.
     """
+    key = _splice_key(template, callees, name, decorator, constants)
+    done = find_generated(name, key)
+    if done is not None:
+        return getattr(done, name)
     tree = _source_tree(template)
     trees = {k: _source_tree(f) for k, f in callees.items()}
     spliced = _Splicer(trees).visit(tree)
@@ -506,7 +513,20 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
               "from __future__ import annotations", f"from {dmod} import {dattr} as _decorator"]
     text = "\n".join(header + _import_lines(used)) + "\n\n\n@_decorator\n" + \
         ast.unparse(ast.fix_missing_locations(spliced)) + "\n"
-    return getattr(load_generated(text, name), name)
+    return getattr(load_generated(text, name, key), name)
+
+
+def _splice_key(template: Callable, callees: dict[str, Callable], name: str,
+                decorator: str, constants: Mapping[str, object] | None) -> str:
+    """Digest of everything :func:`splice` makes its text from."""
+    h = hashlib.sha256(package_digest().encode())
+    for part in (name, decorator, repr(sorted((constants or {}).items()))):
+        h.update(part.encode() + b"\0")
+    for k, f in [("", template)] + sorted(callees.items()):
+        py = getattr(f, "py_func", f)
+        h.update(f"{k}={py.__module__}.{py.__qualname__}\0".encode())
+        h.update(inspect.getsource(py).encode())
+    return h.hexdigest()[:16]
 
 
 __all__ = ["specialise", "splice", "splice_blocks", "unpacked_names"]
