@@ -77,3 +77,32 @@ def test_bad_plants_rejected():
         LTIPlant.from_ss(A, [1.0, 2.0, 3.0], C)
     with pytest.raises(ValueError, match="SISO"):
         LTIPlant.from_control(control.ss(np.eye(2) * -1, np.eye(2), np.eye(2), np.zeros((2, 2))))
+
+
+def test_recent_cache_keeps_the_last_keys_and_is_safe_under_threads():
+    import threading
+
+    from tdeadrc.plants.lti import RecentCache
+
+    c = RecentCache(3)
+    for k in range(5):
+        c.put(k, k * 10)
+    assert [c.get(k) for k in range(5)] == [None, None, 20, 30, 40]
+    c.put(2, 21)                     # an existing key is replaced, nothing dropped
+    assert [c.get(k) for k in (2, 3, 4)] == [21, 30, 40]
+    errors = []
+
+    def hammer(base):
+        try:
+            for k in range(2000):
+                c.put((base, k), k)
+                c.get((base, k - 1))
+        except Exception as e:       # a dict changed during iteration, say
+            errors.append(e)
+
+    threads = [threading.Thread(target=hammer, args=(b,)) for b in range(4)]
+    for t in threads:
+        t.start()
+    for t in threads:
+        t.join()
+    assert errors == [] and len(c._items) == 3

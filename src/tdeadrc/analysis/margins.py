@@ -58,8 +58,8 @@ from typing import Any
 import numpy as np
 
 from .nyquist import (BOUNDARY_TOL, FrequencyFunction, MarginError, _bisect_shared,
-                      _bounded_minima, _initial_grid, boundary_classes, lti_pole_counts, nyquist_winding, refine_grid,
-                      response_function, winding_turns)
+                      _bounded_minima, _initial_grid, boundary_classes, lti_pole_counts,
+                      nyquist_winding, refine_grid, response_function, winding_turns)
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]

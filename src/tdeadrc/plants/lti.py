@@ -18,6 +18,7 @@ integral for an input entering one chosen state equation directly (hysteresis pl
 
 from __future__ import annotations
 
+import threading
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -169,12 +170,34 @@ class PlantSchedule:
         )
 
 
+class RecentCache:
+    """The values of the last ``size`` keys put (the oldest dropped first), safe to share
+    between threads (the threads of a Dask worker compile runs side by side).
+
+    For results that are a function of their key alone, so that reusing one changes no
+    number: the callers hand out copies, since a run may change its arrays in place.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.size = size
+        self._items: dict = {}
+        self._lock = threading.Lock()
+
+    def get(self, key):
+        with self._lock:
+            return self._items.get(key)
+
+    def put(self, key, value) -> None:
+        with self._lock:
+            if key not in self._items and len(self._items) >= self.size:
+                self._items.pop(next(iter(self._items)))
+            self._items[key] = value
+
+
 # ZOH matrices of recent (A, B, dt, state) inputs.  A batch or sweep compiles the same
 # realisations for every parameter set (a sweep of the delay, of a disturbance or of a gain
-# does not change them), and the matrix exponentials were most of a compile; equal inputs
-# give equal matrices, so reusing them changes no number.
-_ZOH_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray, np.ndarray]] = {}
-_ZOH_CACHE_SIZE = 64
+# does not change them), and the matrix exponentials were most of a compile.
+_ZOH_CACHE = RecentCache(64)
 
 
 def _segment_zoh(A: np.ndarray, B: np.ndarray, dt: float, state_index: int
@@ -189,10 +212,8 @@ def _segment_zoh(A: np.ndarray, B: np.ndarray, dt: float, state_index: int
         if 0 <= state_index < A.shape[0]:
             e[state_index] = 1.0
         _, Ed = zoh(A, e, dt)
-        if len(_ZOH_CACHE) >= _ZOH_CACHE_SIZE:
-            _ZOH_CACHE.pop(next(iter(_ZOH_CACHE)))
-        hit = _ZOH_CACHE[key] = (Ad, Bd, Ed)
-    # copies: a caller may change its segment's matrices in place
+        hit = (Ad, Bd, Ed)
+        _ZOH_CACHE.put(key, hit)
     return hit[0].copy(), hit[1].copy(), hit[2].copy()
 
 

@@ -32,7 +32,7 @@ from ..blocks.delay import delay_samples
 from ..blocks.disturbance import signal_samples
 from ..blocks.espo import PredictorMatrices
 from ..blocks.smith import model_matrices
-from ..plants.lti import LTIPlant, PlantSchedule, PlantSegment, discretize_segment
+from ..plants.lti import LTIPlant, PlantSchedule, PlantSegment, RecentCache, discretize_segment
 from ..scenario.config import PID, Controller, Scenario, Simulation
 from . import controller as ctrl_mod
 from . import metrics as metrics_mod
@@ -247,8 +247,7 @@ def predictor(scn: Scenario, ctrl: Controller, sched: PlantSchedule) -> Predicto
 
 # Model-based predictors of recent inputs (see _ZOH_CACHE in tdeadrc.plants.lti: a sweep
 # builds the same predictor for every set; its matrices depend on these inputs only).
-_PRED_CACHE: dict[tuple, PredictorMatrices] = {}
-_PRED_CACHE_SIZE = 16
+_PRED_CACHE = RecentCache(16)
 
 
 def _model_based(plant: LTIPlant, omega_e: float, dt: float, discretization: str,
@@ -259,9 +258,7 @@ def _model_based(plant: LTIPlant, omega_e: float, dt: float, discretization: str
     hit = _PRED_CACHE.get(key)
     if hit is None:
         hit = espo_mod.model_based(plant, omega_e, dt, discretization, plant_zoh=plant_zoh)
-        if len(_PRED_CACHE) >= _PRED_CACHE_SIZE:
-            _PRED_CACHE.pop(next(iter(_PRED_CACHE)))
-        _PRED_CACHE[key] = hit
+        _PRED_CACHE.put(key, hit)
     # copies: the caller owns its run's arrays
     return dataclasses.replace(hit, **{f.name: getattr(hit, f.name).copy()
                                        for f in dataclasses.fields(hit)})
@@ -337,8 +334,7 @@ def pack_pid(p: PID, dt: float, fp: np.ndarray, ip: np.ndarray) -> None:
 # Input-disturbance samples of recent (disturbance, time grid) pairs: a batch or a sweep
 # compiles the same disturbance for every set (the samples are most of a compile once the
 # plant's matrices are reused); the samples are a function of the two, so no number changes.
-_DIST_CACHE: dict[tuple, tuple[np.ndarray, np.ndarray]] = {}
-_DIST_CACHE_SIZE = 4
+_DIST_CACHE = RecentCache(4)
 
 
 def input_disturbance(scn: Scenario, t: np.ndarray) -> np.ndarray:
@@ -348,9 +344,7 @@ def input_disturbance(scn: Scenario, t: np.ndarray) -> np.ndarray:
     if hit is not None and np.array_equal(hit[0], t):
         return hit[1].copy()   # a copy: the caller owns its run's arrays
     d = _input_disturbance(scn, t)
-    if len(_DIST_CACHE) >= _DIST_CACHE_SIZE:
-        _DIST_CACHE.pop(next(iter(_DIST_CACHE)))
-    _DIST_CACHE[key] = (t.copy(), d.copy())
+    _DIST_CACHE.put(key, (t.copy(), d.copy()))
     return d
 
 
