@@ -199,3 +199,25 @@ def test_a_spliced_module_is_found_again_by_what_it_is_made_from():
                        {"f": 1.0}) != key
     assert _splice_key(_sample, {}, "_blocks_keyed", "tdeadrc._jit:jit_nocache", None) != key
     assert find_generated("_blocks_keyed", "0" * 16) is None
+
+
+def test_a_large_batch_of_one_structure_runs_the_fully_specialised_loop(monkeypatch):
+    """Past loop.STRUCTURE_STEPS steps in all, a batch of one structure takes the loop
+    with every flag fixed, and gives what the family loop of single runs gives."""
+    from tdeadrc.scenario.fields import resolve_field
+    from tdeadrc.sim.batch import prepare, run_prepared
+
+    scn = tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=2.0"])
+    ctrl = scn.controller("TDE-PESO-ADRC")
+    etas = np.array([[0.05], [0.1], [0.2]])
+    refs = [resolve_field(scn, ctrl, "eta")]
+    small, _, _ = prepare(scn, ctrl, refs, etas, "raise")
+    monkeypatch.setattr(loop, "STRUCTURE_STEPS", 3 * 2001)
+    big, _, _ = prepare(scn, ctrl, refs, etas, "raise")
+    run = compile_run(scn, ctrl)
+    full = loop.loop_for(None, loop.structure(run.fp, run.ip, "structure"))
+    assert small.kernel is run.kernel and big.kernel is full
+    done_s, met_s, st_s, y_s, _ = run_prepared(small, "y")
+    done_b, met_b, st_b, y_b, _ = run_prepared(big, "y")
+    assert np.array_equal(y_s, y_b) and np.array_equal(met_s, met_b, equal_nan=True)
+    assert np.array_equal(done_s, done_b) and np.array_equal(st_s, st_b)
