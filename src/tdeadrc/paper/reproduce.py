@@ -111,9 +111,11 @@ def _worker_init(parent: int, out: Path) -> None:
     writing.  The compiled kernels release the GIL, so the watchdog runs during them too.
     """
     signal.signal(signal.SIGINT, signal.SIG_IGN)
-    # a forked worker inherits the command line's SIGTERM handler; the parent's
-    # terminate() must simply end it
+    # a forked worker inherits the command line's SIGTERM handler and its wake-up pipe:
+    # the parent's terminate() must simply end it, and its signals are not the parent's
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if os.name == "posix":
+        signal.set_wakeup_fd(-1)
     from ..sim.executor import single_blas_thread
 
     single_blas_thread()   # as in the parent: a spawned process starts with the defaults

@@ -29,14 +29,23 @@ def single_blas_thread() -> None:
 
     A matrix exponential of a 3 × 3 system took 8 ms with OpenBLAS's default threads on a
     busy 2-core machine and 0.02 ms with one: the threads woken for a tiny product spin
-    and compete with the compiled runs.  Uses ``threadpoolctl``, which acts on the
-    libraries loaded when it is called: NumPy's and SciPy's are loaded first.
+    and compete with the compiled runs.  Uses ``threadpoolctl``.  Its search for the
+    libraries (NumPy's and SciPy's, loaded first) runs once per process: it goes through
+    a ctypes callback, and a Ctrl-C or SIGTERM that lands in one is lost (Python reports
+    and drops exceptions raised there), so later calls (after a fork, say) only set the
+    thread count, with plain foreign calls.
     """
-    import numpy  # noqa: F401
-    import scipy.linalg  # noqa: F401
-    from threadpoolctl import threadpool_limits
+    global _BLAS
+    if _BLAS is None:
+        import numpy  # noqa: F401
+        import scipy.linalg  # noqa: F401
+        from threadpoolctl import ThreadpoolController
 
-    threadpool_limits(limits=1, user_api="blas")
+        _BLAS = ThreadpoolController()
+    _BLAS.limit(limits=1, user_api="blas")
+
+
+_BLAS = None   # threadpoolctl's controller of this process's BLAS libraries
 
 
 class LocalExecutor:
