@@ -341,3 +341,24 @@ def test_windowed_metric_indices_batch_equals_single_run():
         ref = _single(scn, "TDE-ADRC", {"tau_s": params["tau_s"][i]})
         _assert_same(res, i, ref)
         assert ref.metrics["itae_after_load"] > 0.0
+
+
+def test_an_error_in_any_batch_thread_reaches_the_caller(monkeypatch):
+    """Whichever thread fails (here only the first), the batch raises its error."""
+    import threading
+
+    from tdeadrc.sim import batch
+
+    real = batch._run_set
+
+    def failing(*args):
+        if threading.current_thread().name == "tdeadrc-batch-0":
+            raise RuntimeError("set failed")
+        return real(*args)
+
+    scn = tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=1.0"])
+    monkeypatch.setattr(batch, "_run_set", failing)
+    monkeypatch.setattr(batch.numba.config, "NUMBA_NUM_THREADS", 2)   # even on one core
+    with pytest.raises(RuntimeError, match="set failed"):
+        tdeadrc.simulate_batch(scn, {"c": [0.5, 0.6, 0.7, 0.8]}, controller="ADRC-DI",
+                               threads=2)

@@ -80,7 +80,7 @@ INVALID = -1
 
 # one batch at a time per process: two concurrent batches (threads of a Dask worker, or a
 # user's own threads) would only oversubscribe the cores
-_KERNEL_LOCK = threading.Lock()
+_BATCH_LOCK = threading.Lock()
 
 
 def batch_threads(threads: int | None = None) -> int:
@@ -224,36 +224,36 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
             rec = rec_all[rows[i]] if keep_rec else no_rec
             done[i] = _run_set(kernel, prep, arrays, i, y, rec, metrics[i], status[i])
 
+    errors: list[BaseException] = []
+
+    def guarded() -> None:
+        # an exception ends this thread, stops the others and is raised by the caller
+        try:
+            work()
+        except BaseException as exc:
+            errors.append(exc)
+            stop.set()
+
     n_threads = min(batch_threads(threads), B)
-    with _KERNEL_LOCK:
+    with _BATCH_LOCK:
         if n_threads == 1:
             work()
-        else:
-            pool = [threading.Thread(target=_guarded, args=(work, stop, errors := []),
-                                     name=f"tdeadrc-batch-{t}", daemon=True)
-                    for t in range(n_threads)]
+            return done, metrics, status, y_all, rec_all
+        pool = [threading.Thread(target=guarded, name=f"tdeadrc-batch-{t}", daemon=True)
+                for t in range(n_threads)]
+        for t in pool:
+            t.start()
+        try:
             for t in pool:
-                t.start()
-            try:
-                for t in pool:
-                    t.join()
-            except BaseException:
-                stop.set()
-                for t in pool:
-                    t.join()
-                raise
-            if errors:
-                raise errors[0]
+                t.join()
+        except BaseException:   # an interrupt: the threads end after their current runs
+            stop.set()
+            for t in pool:
+                t.join()
+            raise
+    if errors:
+        raise errors[0]
     return done, metrics, status, y_all, rec_all
-
-
-def _guarded(fn, stop: threading.Event, errors: list) -> None:
-    """Run ``fn``; on an exception, keep it for the caller and stop the other threads."""
-    try:
-        fn()
-    except BaseException as exc:   # re-raised in the calling thread
-        errors.append(exc)
-        stop.set()
 
 
 # ---- public API --------------------------------------------------------------------------
