@@ -2,9 +2,11 @@
 
 * ``cache=True``: machine code is cached on disk, so a second process does not compile
   again.
-* ``inline="always"``: the blocks are inlined into the closed loop at numba's IR level,
-  which removes call and array reference-counting overhead from the hot loop (a 4x speed-up
-  measured on the paper's loops).
+* ``inline="always"``: a block called from another compiled function is inlined at
+  numba's IR level, which removes call and array reference-counting overhead (a 4x
+  speed-up measured on the paper's loops).  The closed loops do not rely on it: their
+  blocks are spliced in at the source level (:mod:`tdeadrc.sim.codegen`), which gives the
+  same code for a fraction of the compilation time.
 * ``error_model="numpy"``: no Python-style zero-division checks in the arithmetic.
 * ``fastmath`` stays off: results are IEEE-exact and reproducible bit for bit.
 
@@ -100,10 +102,9 @@ jit = numba.njit(cache=True, nogil=True, error_model="numpy", inline="always")
 jit_nocache = numba.njit(cache=False, nogil=True, error_model="numpy", inline="always")
 
 #: for the closed loops and the other functions called once per run (indices, status):
-#: not inlined into their callers, so the batch kernel links their compiled (and cached)
-#: code instead of compiling them again inside itself (a call per run costs nothing; an
-#: inlined copy costs seconds of compilation per caller); the blocks are still inlined
-#: into them
+#: not inlined into their callers, so every caller runs the one compiled (and cached) copy
+#: (a call per run costs nothing; an inlined copy costs seconds of compilation per
+#: caller); the blocks are still inlined into them
 jit_loop = numba.njit(cache=True, nogil=True, error_model="numpy")
 jit_nocache_loop = numba.njit(cache=False, nogil=True, error_model="numpy")
 
@@ -127,15 +128,14 @@ def load_generated(text: str, stem: str, key: str | None = None) -> ModuleType:
     the functions it defines is found again by another process that generates it.
     """
     digest = key or hashlib.sha256(text.encode()).hexdigest()[:16]
-    mod_name = f"_tdeadrc_gen_{stem}_{digest}"
-    if mod_name in _LOADED:
-        return _LOADED[mod_name]
-    path = generated_dir() / f"{mod_name}.py"
-    if not path.exists():
-        tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    return _import_generated(mod_name, path)
+    found = find_generated(stem, digest)
+    if found is not None:
+        return found
+    path = generated_dir() / f"_tdeadrc_gen_{stem}_{digest}.py"
+    tmp = path.with_suffix(f".{os.getpid()}.{threading.get_ident()}.tmp")
+    tmp.write_text(text, encoding="utf-8")
+    os.replace(tmp, path)
+    return _import_generated(path.stem, path)
 
 
 def find_generated(stem: str, key: str) -> ModuleType | None:

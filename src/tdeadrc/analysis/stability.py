@@ -304,8 +304,7 @@ def simulated_delay_margin(scn: Scenario, controller: str | Controller, *,
     zr = None
     if zones:
         def zr() -> LinearZones:
-            res = simulate(with_extra_delay(scn, lo * dt, t_final), ctrl, record=True)
-            return linear_zone_report(res)
+            return linear_zone_report(verdict(lo, record=True)[1])
     return DelaySweep(ctrl.name, hi * dt, lo * dt, step * dt, hi * dt, predicted_s, nominal,
                       hit, runs, zr)
 

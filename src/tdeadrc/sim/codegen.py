@@ -150,21 +150,9 @@ class _StatementRewriter(ast.NodeTransformer):
         return node
 
 
-class _Splicer(_StatementRewriter):
-    def __init__(self, callees: dict[str, ast.FunctionDef]) -> None:
-        self.callees = callees
-
-    def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
-        if (isinstance(s, ast.Assign) and isinstance(s.value, ast.Call)
-                and isinstance(s.value.func, ast.Name) and s.value.func.id in self.callees):
-            name = s.value.func.id
-            return _inline_call(s, self.callees[name], f"_{name}_")
-        return [s]
-
-
 class _Hoist(_StatementRewriter):
     """Calls of ``names`` nested in a statement's expressions become statements of their
-    own, ``_hN = callee(args)`` just before it, so that :class:`_BlockSplicer` can splice
+    own, ``_hN = callee(args)`` just before it, so that :class:`_Splicer` can splice
     them.  Calls under a conditional expression (``a if c else b``, ``and``/``or``), in a
     ``while`` test or a comprehension stay where they are: hoisting would evaluate them
     when the original does not."""
@@ -206,13 +194,18 @@ class _Hoist(_StatementRewriter):
         return pre + [s]
 
 
-class _BlockSplicer(_StatementRewriter):
-    """Splices the calls of ``callees`` (statements ``targets = f(args)`` or ``f(args)``),
-    each call site under its own prefix ``_<name><n>_``; a call that cannot be spliced
-    is left as it is."""
+class _Splicer(_StatementRewriter):
+    """Splices the calls of ``callees`` (statements ``targets = f(args)`` or ``f(args)``).
 
-    def __init__(self, callees: dict[str, ast.FunctionDef]) -> None:
+    ``numbered``: each call site gets its own prefix ``_<name><n>_`` and a call that cannot
+    be spliced is left as it is (the blocks, :func:`splice_blocks`).  Otherwise the prefix
+    is ``_<name>_`` (the names :func:`tdeadrc.sim.loop.structure` fixes refer to it) and a
+    call that cannot be spliced is an error (the callees :func:`splice` is given).
+    """
+
+    def __init__(self, callees: dict[str, ast.FunctionDef], numbered: bool) -> None:
         self.callees = callees
+        self.numbered = numbered
         self.n = 0
         self.spliced: set[str] = set()
 
@@ -221,6 +214,9 @@ class _BlockSplicer(_StatementRewriter):
                 and isinstance(s.value.func, ast.Name) and s.value.func.id in self.callees):
             return [s]
         name = s.value.func.id
+        if not self.numbered:
+            self.spliced.add(name)
+            return _inline_call(s, self.callees[name], f"_{name}_")
         self.n += 1
         try:
             out = _inline_call(s, copy.deepcopy(self.callees[name]), f"_{name}{self.n}_")
@@ -447,7 +443,7 @@ def splice_blocks(tree: ast.FunctionDef, used: dict[str, object],
             break
         trees = {k: _source_tree(blocks[k]) for k in names}
         _Hoist(names).visit(tree)
-        splicer = _BlockSplicer(trees)
+        splicer = _Splicer(trees, numbered=True)
         tree = splicer.visit(tree)
         if not splicer.spliced:
             break
@@ -493,7 +489,7 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
         return getattr(done, name)
     tree = _source_tree(template)
     trees = {k: _source_tree(f) for k, f in callees.items()}
-    spliced = _Splicer(trees).visit(tree)
+    spliced = _Splicer(trees, numbered=False).visit(tree)
     spliced.name = name
     used = _globals_used(template, tree)
     for k, f in callees.items():
