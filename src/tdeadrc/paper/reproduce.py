@@ -35,6 +35,7 @@ from ..output.files import atomic_write, remove_tmp_files, write_json, write_tex
 from ..output.tables import ReportPart, fmt, markdown_table
 from ..scenario.config import ConfigError
 from ..scenario.load import load_scenario
+from ..sim.executor import single_blas_thread
 from ..sim.metrics import improvement
 from ..studies.runner import run_cases, run_loop_experiment
 from . import tables as paper
@@ -116,8 +117,6 @@ def _worker_init(parent: int, out: Path) -> None:
     signal.signal(signal.SIGTERM, signal.SIG_DFL)
     if os.name == "posix":
         signal.set_wakeup_fd(-1)
-    from ..sim.executor import single_blas_thread
-
     single_blas_thread()   # as in the parent: a spawned process starts with the defaults
 
     def watch() -> None:
@@ -161,8 +160,10 @@ def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int,
     experiments and then the remaining parts.  On Linux the workers are forked, before
     this process has run anything: they start at once with the modules already imported
     (a spawned worker spends a second importing NumPy, SciPy, numba and matplotlib again)
-    and the process holds no thread a fork could leave in a bad state (batches use
-    threads only while they run, BLAS is kept to one thread).  Elsewhere they are spawned.
+    and no thread of this process holds anything a fork could leave in a bad state
+    (batches use threads only while they run, BLAS is kept to one thread, the command
+    line's signal watcher only waits on a pipe, which the worker gives up).  Elsewhere
+    they are spawned.
     """
     n = min(jobs - 1, len(REPORT_EXTENSIONS))
     if n <= 0:
@@ -184,8 +185,6 @@ def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int,
                    for i in range(first, len(REPORT_EXTENSIONS))}
     # OpenBLAS shuts its threads down for a fork and starts them again afterwards with
     # its default count: keep it to one thread here too
-    from ..sim.executor import single_blas_thread
-
     single_blas_thread()
     return pool, futures
 
