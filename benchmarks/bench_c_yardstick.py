@@ -20,8 +20,9 @@ The script
    load excluded, outputs preallocated, the contestants taking turns so that load from
    other processes hits them alike) and prints ns/step and the ratio numba/C, and the
    fixed cost of one call (a one-step run); numba contestants: the loop ``compile_run``
-   picks (specialised for the controller family, :data:`tdeadrc.sim.loop.SPECIALISE`),
-   the loop with every structural flag fixed at compile time, and the general loop;
+   picks (specialised for the controller family, :data:`tdeadrc.sim.loop.SPECIALISE`, and
+   the state counts), the loop with every structural flag fixed at compile time as well,
+   and the general loop (flags and state counts read at run time);
 4. times a batch of runs differing only in ``tde.eta``: numba's
    :func:`tdeadrc.simulate_batch` (``keep="none"``, one thread per core) and its kernel alone
    (:func:`tdeadrc.sim.batch.run_prepared` on prepared sets) against C on as many Python
@@ -309,9 +310,8 @@ def main(argv: list[str] | None = None) -> int:
         # the loop compile_run gives (specialised for the controller family), the loop with
         # every structural flag fixed at compile time, and the general loop
         kernels = {"numba": run.kernel,
-                   "numba structure": loop.restructured(run.kernel, run.fp, run.ip)
-                   if loop.SPECIALISE == "structure" else loop.loop_for(
-                       None, loop.structure(run.fp, run.ip, "structure")),
+                   "numba structure": loop.restructured(run.kernel, run.fp, run.ip,
+                                                        "structure"),
                    "numba general": loop.general_loop(run.kernel)}
         for kern in kernels.values():
             kern(*kargs, y, rec, np.zeros(loop.NEFF))     # compile / load

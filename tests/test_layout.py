@@ -1,7 +1,9 @@
 """The package layout's import rule: dependencies point one way.
 
-output and _jit are leaves; blocks < plants < scenario < sim < analysis < studies < paper
-< cli.  A module may import its own subpackage and the ones below it, never above.
+_jit is a leaf; output (files, tables, figures) may use it (its figure cache lives beside
+the compiled-code cache and is keyed by the package's source digest) and nothing else;
+blocks < plants < scenario < sim < analysis < studies < paper < cli.  A module may import
+its own subpackage and the ones below it, never above.
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ LEAVES = {"_jit", "output"}
 
 
 def _allowed(sub: str) -> set[str]:
+    if sub == "output":
+        return {"_jit", "output"}
     if sub in LEAVES:
         return {sub}
     return set(ORDER[:ORDER.index(sub) + 1])

@@ -75,17 +75,19 @@ def test_specialised_loop_equals_general_loop_bit_for_bit(scenario, controller):
     scn = tdeadrc.load_scenario(scenario)
     run = compile_run(scn, scn.controller(controller))
     general = loop.general_loop(run.kernel)
-    full = loop.loop_for(loop._PLANT_OF[run.kernel],
+    full = loop.restructured(run.kernel, run.fp, run.ip, "structure")
+    # the same structure with the state counts read at run time
+    free = loop.loop_for(loop._PLANT_OF[run.kernel],
                          loop.structure(run.fp, run.ip, "structure"))
-    assert len({general, run.kernel, full}) == 3
+    assert len({general, run.kernel, full, free}) == 4
     outs = []
-    for kernel in (run.kernel, full, general):
+    for kernel in (run.kernel, full, free, general):
         y = np.zeros(run.n_steps)
         rec = np.zeros((run.n_steps, loop.NREC))
         eff = np.zeros(loop.NEFF)
         done = kernel(*run.kernel_args(), y, rec, eff)
         outs.append((done, y, rec, eff))
-    assert outs[0][0] == outs[1][0] == outs[2][0] == run.n_steps
+    assert {o[0] for o in outs} == {run.n_steps}
     for other in outs[1:]:
         for a, b in zip(outs[0][1:], other[1:]):
             assert np.array_equal(a, b)
@@ -215,9 +217,96 @@ def test_a_large_batch_of_one_structure_runs_the_fully_specialised_loop(monkeypa
     monkeypatch.setattr(loop, "STRUCTURE_STEPS", 3 * 2001)
     big, _, _ = prepare(scn, ctrl, refs, etas, "raise")
     run = compile_run(scn, ctrl)
-    full = loop.loop_for(None, loop.structure(run.fp, run.ip, "structure"))
+    full = loop.restructured(run.kernel, run.fp, run.ip, "structure")
     assert small.kernel is run.kernel and big.kernel is full
     done_s, met_s, st_s, y_s, _ = run_prepared(small, "y")
     done_b, met_b, st_b, y_b, _ = run_prepared(big, "y")
     assert np.array_equal(y_s, y_b) and np.array_equal(met_s, met_b, equal_nan=True)
     assert np.array_equal(done_s, done_b) and np.array_equal(st_s, st_b)
+
+
+# ---- state counts fixed at compile time (sim.codegen.fix_shapes) --------------------------
+
+def _shaped_template(a, b):
+    n = a.shape[0]
+    c = np.zeros(n)
+    acc = 0.0
+    for i in range(a.shape[0]):
+        c[i] = a[i] * b[i, i]
+        acc += c[i]
+    return acc + c.shape[0] + b.shape[1]
+
+
+def test_fixed_shapes_become_constants_and_are_checked_on_entry():
+    import inspect
+
+    fn = splice(_shaped_template, {}, "_shaped_fixed", "tdeadrc._jit:jit_nocache",
+                shapes={"a": (3,), "b": (3, None), "c": (3,)})
+    text = inspect.getsource(fn.py_func)
+    assert "a.shape[0]" not in text.split("raise")[1]    # only the entry check reads it
+    assert "b.shape[1]" in text and "c.shape" not in text
+    a = np.array([1.0, 2.0, 3.0])
+    b = np.arange(12.0).reshape(3, 4)
+    # by hand: sum a_i b_ii + len(c) + columns of b
+    assert fn(a, b) == 1.0 * 0.0 + 2.0 * 5.0 + 3.0 * 10.0 + 3 + 4
+    with pytest.raises(ValueError, match="array lengths differ"):
+        fn(np.ones(2), np.ones((2, 2)))
+    with pytest.raises(ValueError, match="array lengths differ"):
+        fn(np.ones(3), np.ones((2, 4)))
+
+
+def _reassigned_template(a):
+    a = a + 1.0
+    return a.shape[0]
+
+
+def test_shape_of_a_reassigned_array_cannot_be_fixed():
+    with pytest.raises(TypeError, match="cannot fix the shape of a"):
+        splice(_reassigned_template, {}, "_reassigned_fixed", "tdeadrc._jit:jit_nocache",
+               shapes={"a": (2,)})
+
+
+def test_loop_for_the_state_counts_refuses_other_counts():
+    scn = tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=0.5"])
+    peso = compile_run(scn, scn.controller("TDE-PESO-ADRC"))
+    plain = compile_run(scn, scn.controller("TDE-ADRC"))
+    assert loop.dims(peso.x0, peso.predictor.Phi) == (2, 3)
+    assert loop.dims(plain.x0, plain.predictor.Phi) == (2, 1)   # the inert placeholder
+    assert peso.kernel is not plain.kernel
+    y = np.zeros(plain.n_steps)
+    with pytest.raises(ValueError, match="array lengths differ"):
+        peso.kernel(*plain.kernel_args(), y, np.zeros((0, loop.NREC)), np.zeros(loop.NEFF))
+
+
+def test_common_loop_reads_at_run_time_only_what_differs():
+    s = (("adrc", True), ("_controller_step_order", 2), ("_controller_step_zoh", False),
+         ("_controller_step_init_out", False), ("_controller_step_profile", False))
+    a, b = loop.loop_for(None, s, (2, 3)), loop.loop_for(None, s, (2, 1))
+    assert loop.common_loop({a}) is a
+    assert loop.common_loop({a, b}) is loop.loop_for(None, s)
+    other = loop.loop_for(None, s[:1] + (("_controller_step_order", 1),) + s[2:], (2, 3))
+    assert loop.common_loop({a, other}) is loop.run_loop
+    assert loop.loop_for(None, None, (2, 3)) is loop.run_loop    # no structure, no dims
+
+
+@pytest.mark.parametrize("scenario, controller", [
+    ("paper-4.4", "TDE-PESO-ADRC"), ("paper-4.1", "ADRC-DI"), ("fopdt-benchmark", "SP-PI"),
+    ("motor-position", "TDE-LADRC"),
+])
+def test_structure_memo_key_covers_what_the_flags_read(scenario, controller):
+    """structure() is remembered by ip and the finiteness of the rate limit: no other
+    entry of fp may change a flag."""
+    scn = tdeadrc.load_scenario(scenario)
+    run = compile_run(scn, scn.controller(controller))
+    rng = np.random.default_rng(7)
+    for level in loop.SPECIALISE_LEVELS:
+        ref = loop._structure(run.fp, run.ip, level)
+        assert loop.structure(run.fp, run.ip, level) == ref
+        for _ in range(200):
+            fp = run.fp.copy()
+            j = rng.integers(loop.NF, size=rng.integers(1, loop.NF))
+            fp[j] = rng.choice([0.0, -1.0, 1e-300, 3.7, 1e300, np.inf, -np.inf, np.nan],
+                               size=j.shape)
+            with np.errstate(all="ignore"):    # the settings' arithmetic on inf, nan
+                fresh = loop._structure(fp, run.ip, level)
+                assert loop.structure(fp, run.ip, level) == fresh

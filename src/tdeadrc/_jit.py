@@ -19,6 +19,7 @@ the user, is respected as is.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import importlib.util
 import os
@@ -29,8 +30,14 @@ import threading
 import time
 from pathlib import Path
 from types import ModuleType
+from typing import Iterator
 
 import numba
+
+try:
+    import fcntl
+except ImportError:   # not POSIX
+    fcntl = None
 
 
 def _source_digest(root: Path) -> str:
@@ -165,11 +172,51 @@ def _import_generated(mod_name: str, path: Path) -> ModuleType:
     return module
 
 
+@contextlib.contextmanager
+def compile_lock(name: str, wait: bool = True) -> Iterator[bool]:
+    """Hold the machine-wide lock of compiling ``name`` (a lock file beside the generated
+    modules): processes that need one loop at once compile it once, the others then load
+    it from the cache.  Yields ``False`` without waiting when ``wait`` is false and another
+    process holds it.  Where there are no file locks (not POSIX) it locks nothing.
+    """
+    if fcntl is None:
+        yield True
+        return
+    path = generated_dir() / f".{name}.lock"
+    with open(path, "a+b") as f:
+        try:
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
+        finally:
+            fcntl.flock(f.fileno(), fcntl.LOCK_UN)
+
+
+def compile_once(fn, args: tuple) -> bool:
+    """Compile (or load from the cache) the cached compiled function ``fn`` for the types
+    of ``args`` under :func:`compile_lock`, unless it has a compiled version already.
+
+    Two processes starting the same new loop at once would otherwise both spend its
+    compilation (seconds).  Returns whether ``fn`` has a compiled version now.
+    """
+    if fn.overloads:
+        return True
+    if type(fn._cache).__name__ == "NullCache":    # not cached: nothing to share
+        return False
+    sig = tuple(numba.typeof(a) for a in args)
+    with compile_lock(f"{fn.py_func.__module__}.{fn.py_func.__qualname__}"):
+        fn.compile(sig)
+    return True
+
+
 # one generated module imported at a time (CPython 3.11's parser is not safe for two
 # threads compiling at once), re-entrant: a generated module may import another
 _LOAD_LOCK = threading.RLock()
 _LOADED: dict[str, ModuleType] = {}   # fully executed generated modules
 
 
-__all__ = ["find_generated", "generated_dir", "jit", "jit_loop", "jit_nocache", "jit_nocache_loop",
+__all__ = ["compile_lock", "compile_once", "find_generated", "generated_dir", "jit", "jit_loop", "jit_nocache", "jit_nocache_loop",
            "load_generated", "package_digest"]

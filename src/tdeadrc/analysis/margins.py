@@ -52,6 +52,7 @@ there (then the missing arc changes ``∠(1 + L)`` by less than a quarter turn) 
 from __future__ import annotations
 
 import math
+import sys
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -305,11 +306,11 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     MarginError
         For an empty or invalid range, or a callable loop without ``P``.
     """
-    import control
-
     fun, sdt = response_function(loop, dt)
-    frd = isinstance(loop, control.FrequencyResponseData)
-    lti = isinstance(loop, control.LTI) and not frd
+    # only a python-control object needs python-control (not imported for a callable)
+    control = sys.modules.get("control")
+    frd = control is not None and isinstance(loop, control.FrequencyResponseData)
+    lti = control is not None and isinstance(loop, control.LTI) and not frd
     data_range = None
     if lti:
         P0, k0 = lti_pole_counts(loop)

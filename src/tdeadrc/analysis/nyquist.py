@@ -10,6 +10,7 @@ bounded Brent), and the winding number of ``1 + L`` along the Nyquist contour (s
 from __future__ import annotations
 
 import math
+import sys as _sys
 from typing import Any, Callable
 
 import numpy as np
@@ -43,7 +44,13 @@ def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunct
     -------
     (function, dt)
     """
-    import control
+    control = _sys.modules.get("control")
+    if control is None:
+        # python-control is not imported, so sys cannot be one of its objects: importing
+        # it (and scipy.signal, half a second) just to find that out is skipped
+        if callable(sys):
+            return (lambda w: np.asarray(sys(np.asarray(w, float)), complex).reshape(-1)), dt
+        raise MarginError(f"margins: cannot evaluate a loop of type {type(sys).__name__}")
 
     if isinstance(sys, control.FrequencyResponseData):
         if not sys.issiso():

@@ -7,6 +7,7 @@ from pathlib import Path
 
 import numpy as np
 
+from ..output.figcache import cached_figure
 from .freqresp import LinearLoop
 from .margins import Margins
 
@@ -14,6 +15,7 @@ _COLORS = {"ADRC-DI": "#1f77b4", "TDE-ADRC": "#d62728", "PESO-ADRC": "#2ca02c",
            "TDE-PESO-ADRC": "#9467bd"}
 
 
+@cached_figure
 def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
                      paper: dict[str, float] | None = None) -> Path:
     """Bode plot of ``L`` with every margin marked, and its Nyquist plot with −1.

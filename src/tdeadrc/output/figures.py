@@ -4,7 +4,8 @@ Each function takes simulation results and a path, draws one figure in the layou
 paper's figure of the same number, and writes it atomically.  Colours are fixed per
 controller so that a reader can compare figures at a glance.
 
-Two things keep a figure cheap to draw (a reproduction writes two dozen): margins are fixed
+A figure already drawn from the same inputs is copied instead of drawn again
+(:mod:`tdeadrc.output.figcache`).  Two things keep a figure cheap to draw (a reproduction writes two dozen): margins are fixed
 in inches (:func:`fixed_layout`) instead of being fitted to the text of each figure, which
 costs two extra passes over every label; and long time series are thinned to what the
 pixel width can show (:func:`tdeadrc.output.plotting.decimate`), keeping each pixel
@@ -23,6 +24,7 @@ import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .plotting import decimate, figure_columns, fixed_layout  # noqa: E402,F401
+from .figcache import cached_figure  # noqa: E402
 from .files import save_figure  # noqa: E402
 
 COLORS = {"ADRC-DI": "#1f77b4", "TDE-ADRC": "#d62728", "PESO-ADRC": "#2ca02c",
@@ -49,6 +51,7 @@ def _finish(fig, path: Path) -> Path:
     return out
 
 
+@cached_figure
 def hysteresis_loop(v: np.ndarray, w: np.ndarray, path: Path, title: str) -> Path:
     """Figure 1: hysteresis output ``w`` against input ``v``."""
     fig, ax = plt.subplots(figsize=(5.2, 4.4))
@@ -61,6 +64,7 @@ def hysteresis_loop(v: np.ndarray, w: np.ndarray, path: Path, title: str) -> Pat
     return _finish(fig, path)
 
 
+@cached_figure
 def responses(results: Mapping[str, object], names: Sequence[str], path: Path, title: str,
               zoom: tuple[float, float] | None = None, channel: str = "y",
               ylabel: str = "output y") -> Path:
@@ -111,6 +115,7 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
     return _finish(fig, path)
 
 
+@cached_figure
 def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path:
     """Figures 14-15: responses of one controller for several plant delays ``tau_s``.
 
@@ -140,6 +145,7 @@ def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path
     return _finish(fig, path)
 
 
+@cached_figure
 def comparison_bars(rows: Sequence[tuple[str, float | None, float | None]], path: Path,
                     title: str) -> Path:
     """Ours against the paper, one bar pair per table entry (relative difference on top)."""
@@ -180,6 +186,7 @@ def comparison_bars(rows: Sequence[tuple[str, float | None, float | None]], path
     return _finish(fig, path)
 
 
+@cached_figure
 def output_and_control(results: Mapping[str, object], path: Path, title: str) -> Path:
     """One figure, two panels: the output ``y`` (with the reference) and the command ``u``
     of every run in ``results`` (a side-by-side comparison of controllers)."""

@@ -129,6 +129,34 @@ def _worker_init(parent: int, out: Path) -> None:
         threading.Thread(target=watch, name="tdeadrc-parent-watch", daemon=True).start()
 
 
+def _warm_up() -> None:
+    """In a worker, first: compile the closed loops of the paper's runs, in the reverse of
+    the order the experiments need them, while this process's parent compiles them in
+    that order.  With :func:`tdeadrc._jit.compile_once` a loop is compiled by one process
+    and loaded from the cache by the other, so the first run on a new machine compiles
+    its loops side by side instead of twice each.  Best effort: an error here shows again,
+    reported, where the experiments run.
+    """
+    import numpy as np
+
+    from .._jit import compile_once
+    from ..sim import loop
+    from ..sim.build import compile_run
+
+    seen = set()
+    try:
+        for exp in reversed(TABLE_EXPERIMENTS):
+            scn = load_scenario(f"paper-{exp}")
+            for ctrl in reversed(scn.controllers):
+                run = compile_run(scn, ctrl)
+                if run.kernel not in seen:
+                    seen.add(run.kernel)
+                    compile_once(run.kernel, (*run.kernel_args(), np.zeros(run.n_steps),
+                                              np.zeros((0, loop.NREC)), np.zeros(loop.NEFF)))
+    except Exception:   # noqa: BLE001 (see the docstring)
+        pass
+
+
 def _stop_workers(pool, out: Path, grace_s: float = 2.0) -> None:
     """End the worker processes now (after an error or an interrupt) and remove the
     temporary files they were writing.
@@ -181,6 +209,7 @@ def _start_extensions(out: Path, quiet: bool, jobs: int) -> tuple[Any, dict[int,
                                    mp_context=multiprocessing.get_context(
                                        "fork" if sys.platform.startswith("linux") else "spawn"),
                                    initializer=_worker_init, initargs=(os.getpid(), out))
+        pool.submit(_warm_up)
         futures = {i: pool.submit(_run_extension, REPORT_EXTENSIONS[i], out, quiet, t0)
                    for i in range(first, len(REPORT_EXTENSIONS))}
     # OpenBLAS shuts its threads down for a fork and starts them again afterwards with

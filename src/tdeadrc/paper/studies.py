@@ -8,6 +8,7 @@ from typing import Any, Callable, Mapping
 
 import numpy as np
 
+from ..output.figcache import cached_figure
 from ..output.files import save_figure
 from ..sim.batch import BatchResult
 from ..sim.status import DIVERGED, OSCILLATING
@@ -20,6 +21,18 @@ def _fmt(v: float | None) -> str:
     return fmt(v)
 
 
+@cached_figure
+def _sweep_figure(res: SweepResult, metric: str, axes: Mapping[str, str], path: Path) -> Path:
+    """:meth:`SweepResult.plot` of ``metric`` written to ``path`` (PNG)."""
+    import matplotlib.pyplot as plt
+
+    fig = res.plot(metric, **axes)
+    try:
+        return save_figure(fig, path, dpi=120)
+    finally:
+        plt.close(fig)
+
+
 def report_part(out_dir: Path, progress: Callable[[str], None]):
     """Run the shipped studies and describe them for the reproduction report.
 
@@ -29,8 +42,6 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
     -------
     tdeadrc.output.tables.ReportPart
     """
-    import matplotlib.pyplot as plt
-
     from ..output.tables import ReportPart, markdown_table
     from ..scenario.load import load_scenario
 
@@ -44,9 +55,8 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
     scn = load_scenario("study-tde-sensitivity")
     res = sweep(scn, progress=progress)
     files.append(res.to_csv(sub / f"{scn.name}.csv"))
-    fig = res.plot("itae", x="eta", y="L")
-    files.append(save_figure(fig, sub / f"{scn.name}-itae.png", dpi=120))
-    plt.close(fig)
+    files.append(_sweep_figure(res, "itae", {"x": "eta", "y": "L"},
+                               sub / f"{scn.name}-itae.png"))
     md.append(f"### TDE sensitivity: η and L ({scn.name})\n\n{scn.description.strip()}\n")
     md.append(f"![ITAE over (η, L)](sweeps/{scn.name}-itae.png)\n")
     rows = []
@@ -83,9 +93,7 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
     files.append(res.to_csv(sub / f"{scn.name}.csv"))
     for metric in ("itae", "overshoot"):
         if metric in res.metric_names:
-            fig = res.plot(metric)
-            files.append(save_figure(fig, sub / f"{scn.name}-{metric}.png", dpi=120))
-            plt.close(fig)
+            files.append(_sweep_figure(res, metric, {}, sub / f"{scn.name}-{metric}.png"))
     md.append(f"### Plant-delay robustness ({scn.name})\n\n{scn.description.strip()}\n")
     md.append(f"![ITAE against τs](sweeps/{scn.name}-itae.png)\n")
     rows = []

@@ -62,6 +62,7 @@ from typing import Any, Mapping, Sequence
 import numba
 import numpy as np
 
+from .._jit import compile_once
 from ..scenario.config import ConfigError, Controller, Scenario
 from ..scenario.fields import resolve_field
 from . import loop
@@ -207,6 +208,11 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
     arrays = [[np.ascontiguousarray(v) for v in var] for var in prep.variants]
     kernel = prep.kernel
     no_rec = np.zeros((0, loop.NREC))
+    # compiled (or loaded) here, once per machine, rather than by the first thread's run
+    a = prep.idx[0]
+    compile_once(kernel, (prep.fp[0], prep.ip[0], *[arrays[j][a[j]] for j in range(_NA - 1)],
+                          y_all[rows[0]] if keep_y else np.zeros(int(prep.ip[0, loop.I_N])),
+                          rec_all[rows[0]] if keep_rec else no_rec, np.zeros(loop.NEFF)))
     sets = iter(range(B))
     take = threading.Lock()
     stop = threading.Event()

@@ -196,7 +196,7 @@ def _block_errors(err: ValidationError, key: tuple[str, ...]) -> str:
     return "; ".join(lines)
 
 
-@dataclass
+@dataclass(frozen=True)
 class _Ctx:
     dt: float
     rounding: str
@@ -360,7 +360,14 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
                 else:
                     s_i, c_i = scn, ctrl
                     run = _base_run(scn, ctrl)
-                base = (s_i, c_i, run, dedup.add(_arrays_of(run)))
+                # a slow field may be the step or the rounding rule: take them from
+                # this variant
+                ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
+                           output_scale(s_i.reference_scale(), run.d_out),
+                           s_i.simulation.t_final, c_i.eso.order, *sample_time(s_i, c_i))
+                base = (s_i, c_i, run, dedup.add(_arrays_of(run)), ctx,
+                        np.array(run.metric_settings, dtype=float),
+                        np.array(run.status_settings, dtype=float))
             except MemoryLimitError:
                 raise            # about the batch as a whole, not this set
             except (ConfigError, CompileError, DelayError, ValueError, ArithmeticError) as e:
@@ -369,11 +376,7 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         if isinstance(base, str):
             fail(i, base)
             continue
-        s_i, c_i, run, arr_idx = base
-        # a slow field may be the step or the rounding rule: take them from this variant
-        ctx = _Ctx(s_i.simulation.dt, s_i.simulation.delay_rounding, c_i.uses_tde,
-                   output_scale(s_i.reference_scale(), run.d_out), s_i.simulation.t_final,
-                   c_i.eso.order, *sample_time(s_i, c_i))
+        s_i, c_i, run, arr_idx, ctx, ms_row, ss_row = base
         fp = run.fp.copy()
         ip = run.ip.copy()
         try:
@@ -400,8 +403,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         valid[i] = True
         fp_rows.append(fp)
         ip_rows.append(ip)
-        ms_rows.append(np.array(run.metric_settings, dtype=float))
-        ss_rows.append(np.array(run.status_settings, dtype=float))
+        ms_rows.append(ms_row)
+        ss_rows.append(ss_row)
         idx_rows.append(arr_idx)
         n_steps.add(run.n_steps)
         # the fast path may change a flag of the structure (a finite rate limit, say)
@@ -420,12 +423,12 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         n_steps=n_steps.pop() if len(n_steps) == 1 else None,
         kernel=kernels.pop() if len(kernels) == 1 else loop.run_loop)
     if kernels:
-        # sets of several structures: the plant's general loop, which reads the flags of
-        # each set (the varied fields cannot change the plant's functions, only numbers)
-        general = {loop.general_loop(k) for k in kernels}
-        if len(general) != 1:
-            raise ConfigError("the sets of a batch must share one plant model")
-        prep.kernel = general.pop()
+        # sets of several structures or state counts: the plant's loop that reads what
+        # differs at run time (the varied fields cannot change the plant's functions)
+        try:
+            prep.kernel = loop.common_loop(kernels)
+        except ValueError:
+            raise ConfigError("the sets of a batch must share one plant model") from None
     elif nv and int(prep.ip[:, loop.I_N].sum()) >= loop.STRUCTURE_STEPS:
         # a large batch of one structure: the loop specialised for all of it
         full = {loop.structure(prep.fp[i], prep.ip[i], "structure") for i in range(nv)}

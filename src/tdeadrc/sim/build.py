@@ -593,8 +593,9 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
                                    "per state of the plant's realisation")
             x0 = np.array(scn.plant.x0, dtype=float)
         module = None
-    # the loop compiled for this plant and this structure (flags fixed, dead branches out)
-    kernel = loop.loop_for(module, loop.structure(fp, ip))
+    # the loop compiled for this plant, this structure (flags fixed, dead branches out)
+    # and these state counts (constant trip counts)
+    kernel = loop.loop_for(module, loop.structure(fp, ip), loop.dims(x0, pred.Phi))
     run = CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=d_in, d_out=d_out, dt=dt,

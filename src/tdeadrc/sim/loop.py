@@ -36,8 +36,8 @@ from .codegen import splice, unpacked_names
 from .controller import (ADRC, controller_rings, controller_settings, controller_step,
                          pid_settings, pid_step)
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
-from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DT, F_DU, F_GAMMA, F_Z01, F_Z02,
-                     F_Z03, H_ADDITIVE, H_OFF, H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH,
+from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DT, F_DU, F_GAMMA, F_RATE, F_TS,
+                     F_Z01, F_Z02, F_Z03, H_ADDITIVE, H_OFF, H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH,
                      I_HYST, I_N, I_NS, I_PID, I_REFD, R_DHAT, R_E, R_R, R_U, R_UA, R_UP, R_USAT, R_W,
                      R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
 
@@ -275,14 +275,15 @@ FAMILY_FLAGS = ("order", "zoh", "init_out", "profile")
 #: the loop by default.  ``"family"``: the controller family (ADRC or PID) and, for ADRC,
 #: :data:`FAMILY_FLAGS`; one loop serves all of the paper's twelve ADRC structures.
 #: ``"structure"``: every flag of :data:`LOOP_FLAGS`, :data:`ADRC_FLAGS` and
-#: :data:`PID_FLAGS`; the fastest loop (about 10 % fewer ns per step), one compilation
-#: (~4-5 s, then cached on disk) per structure.  Large batches take it anyway (see
+#: :data:`PID_FLAGS`; the fastest loop (about 6 % fewer ns per step), one compilation
+#: (~4-5 s, then cached on disk) per structure.  Both levels also fix the plant's and the
+#: predictor's state counts (:func:`dims`).  Large batches take it anyway (see
 #: :data:`STRUCTURE_STEPS`).
 SPECIALISE = "family"
 SPECIALISE_LEVELS = ("family", "structure")
 
 #: a batch of at least this many steps in all (sets × steps per set) runs the loop
-#: specialised for its whole structure whatever :data:`SPECIALISE` says: its ~10 % per
+#: specialised for its whole structure whatever :data:`SPECIALISE` says: its ~6 % per
 #: step pays for a one-time compilation (cached on disk for the next batch) within
 #: a few such batches, and tuning and sweeps run many.
 STRUCTURE_STEPS = 20_000_000
@@ -302,6 +303,22 @@ def structure(fp: np.ndarray, ip: np.ndarray, level: str | None = None
     if level not in SPECIALISE_LEVELS:
         raise ValueError(f"specialisation level = {level!r}: must be one of "
                          f"{', '.join(SPECIALISE_LEVELS)}")
+    # a batch asks for the structure of every set: the flags read ``ip`` and, of ``fp``,
+    # only whether the rate limit per sample is finite (a test checks that no other
+    # entry of fp changes them)
+    key = (level, ip.tobytes(), bool(fp[F_RATE] * fp[F_TS] < math.inf))
+    hit = _STRUCTURES.get(key)
+    if hit is None:
+        if len(_STRUCTURES) >= 512:
+            _STRUCTURES.clear()
+        hit = _STRUCTURES[key] = _structure(fp, ip, level)
+    return hit
+
+
+_STRUCTURES: dict[tuple, tuple] = {}
+
+
+def _structure(fp: np.ndarray, ip: np.ndarray, level: str) -> tuple[tuple[str, object], ...]:
     adrc = bool(ip[I_PID] == ADRC)
     if level == "family":
         out = [("adrc", adrc)]
@@ -328,8 +345,26 @@ def _controller_flags(fn, settings, fp: np.ndarray, ip: np.ndarray,
     return [(prefix + n, _plain(v)) for n, v in zip(names, flags) if n in wanted]
 
 
-def loop_for(plant_module=None, structure: tuple | None = None) -> "Callable":
-    """The closed loop specialised for a plant and, optionally, a structure.
+#: the arrays of :func:`_run_loop_template` whose lengths :func:`loop_for` can fix, as
+#: functions of the plant's state count ``n`` and the predictor's ``m`` (``None``: a
+#: length that stays a run-time value, the number of plant segments)
+def _shapes(n: int, m: int) -> dict[str, tuple[int | None, ...]]:
+    return {"x0": (n,), "x": (n,), "xn": (n,), "work": (None, n),
+            "seg_Ad": (None, n, n), "seg_Bd": (None, n), "seg_Ed": (None, n),
+            "seg_C": (None, n), "P_Phi": (m, m), "P_Gu": (m,), "P_Gi": (m,), "P_c": (m,),
+            "P_g": (m,), "xi": (m,), "xin": (m,)}
+
+
+def dims(x0: np.ndarray, P_Phi: np.ndarray) -> tuple[int, int]:
+    """``(n, m)``: the plant's state count and the predictor's (the lengths of ``x0`` and
+    ``P_Phi``), what :func:`loop_for` specialises a loop for besides its structure."""
+    return int(x0.shape[0]), int(P_Phi.shape[0])
+
+
+def loop_for(plant_module=None, structure: tuple | None = None,
+             dims: tuple[int, int] | None = None) -> "Callable":
+    """The closed loop specialised for a plant and, optionally, a structure and the sizes
+    of the plant and predictor states.
 
     Parameters
     ----------
@@ -341,6 +376,12 @@ def loop_for(plant_module=None, structure: tuple | None = None) -> "Callable":
         :func:`structure` of the runs it is for: those flags become compile-time
         constants and the branches they rule out are left out of the compiled code.
         None: the general loop, which reads every flag at run time.
+    dims : (int, int), optional
+        :func:`dims` of the runs it is for: the state counts become compile-time
+        constants, so the loops over the states (plant step, predictor update, outputs)
+        have constant trip counts and are unrolled (:func:`tdeadrc.sim.codegen.fix_shapes`);
+        the loop refuses arrays of other lengths (``ValueError``).  Only with a
+        ``structure``.  None: lengths read at run time.
 
     Returns
     -------
@@ -349,7 +390,9 @@ def loop_for(plant_module=None, structure: tuple | None = None) -> "Callable":
         cache, named by the digest of its text, so that another process loads it from the
         cache instead of compiling it.
     """
-    key = (None if plant_module is None else plant_module.__name__, structure)
+    if structure is None:
+        dims = None
+    key = (None if plant_module is None else plant_module.__name__, structure, dims)
     hit = _LOOPS.get(key)
     if hit is None:
         if plant_module is None:
@@ -361,21 +404,23 @@ def loop_for(plant_module=None, structure: tuple | None = None) -> "Callable":
             decorator = plant_module.DECORATOR + "_loop"   # jit_loop or jit_nocache_loop
         hit = splice(_run_loop_template, {"controller_step": controller_step,
                                           "pid_step": pid_step, **plant},
-                     "run_loop", decorator, dict(structure) if structure else None)
+                     "run_loop", decorator, dict(structure) if structure else None,
+                     _shapes(*dims) if dims else None)
         _LOOPS[key] = hit
         _GENERAL[hit] = hit if structure is None else loop_for(plant_module)
         _PLANT_OF[hit] = plant_module
+        _KEY_OF[hit] = key
     return hit
 
 
 def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray,
                  level: str | None = None) -> "Callable":
-    """The loop of :func:`loop_for` for the same plant as ``kernel``, specialised for the
-    structure of the settings ``(fp, ip)`` at ``level`` (see :func:`structure`;
-    ``kernel`` itself when that is its structure)."""
+    """The loop of :func:`loop_for` for the same plant (and state counts) as ``kernel``,
+    specialised for the structure of the settings ``(fp, ip)`` at ``level`` (see
+    :func:`structure`; ``kernel`` itself when that is its structure)."""
     if kernel not in _PLANT_OF:
         return kernel
-    return loop_for(_PLANT_OF[kernel], structure(fp, ip, level))
+    return loop_for(_PLANT_OF[kernel], structure(fp, ip, level), _KEY_OF[kernel][2])
 
 
 def general_loop(kernel: "Callable") -> "Callable":
@@ -383,7 +428,32 @@ def general_loop(kernel: "Callable") -> "Callable":
     return _GENERAL.get(kernel, kernel)
 
 
+def common_loop(kernels: "set[Callable] | list[Callable]") -> "Callable":
+    """The most specialised loop that runs whatever each of ``kernels`` (loops of
+    :func:`loop_for` for one plant) runs: one of them when they are all the same, the loop
+    of their common structure with the state counts read at run time when only those
+    differ, else the plant's general loop.
+
+    Raises
+    ------
+    ValueError
+        When the loops are for different plant models.
+    """
+    kernels = set(kernels)
+    if len(kernels) == 1:
+        return next(iter(kernels))
+    general = {general_loop(k) for k in kernels}
+    if len(general) != 1:
+        raise ValueError("the loops are for different plant models")
+    keys = {_KEY_OF[k][:2] if k in _KEY_OF else None for k in kernels}
+    if len(keys) == 1 and None not in keys:
+        (_, struct), = keys
+        return loop_for(_PLANT_OF[next(iter(kernels))], struct)
+    return general.pop()
+
+
 _LOOPS: dict[tuple, Callable] = {}
+_KEY_OF: dict = {}
 _GENERAL: dict = {}
 _PLANT_OF: dict = {}
 

@@ -15,6 +15,7 @@ from typing import Any
 
 import numpy as np
 
+from .._jit import compile_once
 from ..output.files import atomic_write
 from ..scenario.config import ConfigError, Controller, HysteresisLoop, Scenario
 from . import loop
@@ -257,7 +258,9 @@ def execute(run: CompiledRun, record: bool = True, effort: np.ndarray | None = N
     y = np.zeros(N)
     rec = np.zeros((N if record else 0, loop.NREC))
     eff = np.full(loop.NEFF, np.nan) if effort is None else effort
-    done = run.kernel(*run.kernel_args(), y, rec, eff)
+    args = (*run.kernel_args(), y, rec, eff)
+    compile_once(run.kernel, args)     # one compilation per machine, not per process
+    done = run.kernel(*args)
     return int(done), y, rec
 
 

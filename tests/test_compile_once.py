@@ -1,0 +1,85 @@
+"""One compilation per machine: processes that need the same cached function at once
+compile it once between them (tdeadrc._jit.compile_lock, compile_once)."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import textwrap
+import time
+
+import numpy as np
+
+from tdeadrc import _jit
+
+_MODULE = '''
+import numba
+
+@numba.njit(cache=True)
+def f(x):
+    acc = 0.0
+    for i in range(x.shape[0]):
+        acc += x[i] * x[i] - 0.5 * x[i]
+    return acc
+'''
+
+# waits for the go file, then compiles f through compile_once and reports whether it was
+# compiled here or loaded from the cache
+_WORKER = '''
+import json, os, sys, time
+sys.path.insert(0, sys.argv[1])
+import numpy as np
+from tdeadrc import _jit
+import nbmod
+go = os.path.join(sys.argv[1], "go")
+while not os.path.exists(go):
+    time.sleep(0.005)
+_jit.compile_once(nbmod.f, (np.zeros(3),))
+print(json.dumps({"hits": sum(nbmod.f._cache_hits.values()),
+                  "misses": sum(nbmod.f._cache_misses.values())}))
+'''
+
+
+def test_two_processes_starting_together_compile_once(tmp_path):
+    (tmp_path / "nbmod.py").write_text(textwrap.dedent(_MODULE))
+    worker = tmp_path / "worker.py"
+    worker.write_text(_WORKER)
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    procs = [subprocess.Popen([sys.executable, str(worker), str(tmp_path)], env=env,
+                              stdout=subprocess.PIPE, text=True) for _ in range(2)]
+    time.sleep(1.5)                      # both imported and waiting
+    (tmp_path / "go").write_text("")
+    outs = [json.loads(p.communicate(timeout=120)[0]) for p in procs]
+    assert all(p.returncode == 0 for p in procs)
+    assert sorted((o["misses"], o["hits"]) for o in outs) == [(0, 1), (1, 0)]
+
+
+def test_compile_lock_does_not_wait_when_asked_not_to(tmp_path):
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time; from tdeadrc import _jit\n"
+         "with _jit.compile_lock('probe-lock'):\n"
+         "    print('held', flush=True); time.sleep(30)"],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with _jit.compile_lock("probe-lock", wait=False) as got:
+            assert got is False
+    finally:
+        holder.kill()
+        holder.wait()
+    with _jit.compile_lock("probe-lock", wait=False) as got:
+        assert got is True
+
+
+def test_compile_once_leaves_uncached_and_compiled_functions_alone():
+    fn = _jit.jit_nocache_loop(lambda x: x + 1.0)
+    assert _jit.compile_once(fn, (1.0,)) is False and not fn.overloads
+    import tdeadrc
+    from tdeadrc.sim.metrics import metric_vector
+
+    tdeadrc.simulate(tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=0.2"]), "ADRC-DI")
+    assert metric_vector.overloads
+    # already compiled: it returns before looking at the arguments
+    assert _jit.compile_once(metric_vector, (object(),)) is True
