@@ -10,7 +10,6 @@ import sys
 import textwrap
 import time
 
-import numpy as np
 
 from tdeadrc import _jit
 
@@ -56,21 +55,26 @@ def test_two_processes_starting_together_compile_once(tmp_path):
     assert sorted((o["misses"], o["hits"]) for o in outs) == [(0, 1), (1, 0)]
 
 
-def test_compile_lock_does_not_wait_when_asked_not_to(tmp_path):
+def test_compile_lock_waits_for_another_process_holding_it():
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time; from tdeadrc import _jit\n"
+        [sys.executable, "-c", "import time; from tdeadrc import _jit\n"
          "with _jit.compile_lock('probe-lock'):\n"
-         "    print('held', flush=True); time.sleep(30)"],
-        stdout=subprocess.PIPE, text=True)
+         "    print('held', flush=True); time.sleep(1.5)\n"
+         "print('released', flush=True)"],
+        stdout=subprocess.PIPE, text=True,
+        # the lock file of this process: the same compiled-code cache folder
+        env=dict(os.environ, NUMBA_CACHE_DIR=str(_jit.generated_dir().parent)))
     try:
         assert holder.stdout.readline().strip() == "held"
-        with _jit.compile_lock("probe-lock", wait=False) as got:
-            assert got is False
+        t0 = time.monotonic()
+        with _jit.compile_lock("probe-lock"):
+            waited = time.monotonic() - t0
+            # the holder gave it up before this process got it
+            assert holder.stdout.readline().strip() == "released"
+        assert waited > 0.5
     finally:
         holder.kill()
         holder.wait()
-    with _jit.compile_lock("probe-lock", wait=False) as got:
-        assert got is True
 
 
 def test_compile_once_leaves_uncached_and_compiled_functions_alone():

@@ -168,3 +168,15 @@ def test_old_files_are_pruned(tmp_path, monkeypatch):
         os.utime(f, (1000 + i, 1000 + i))
     figcache._prune(tmp_path)
     assert sorted(p.name for p in tmp_path.iterdir()) == ["2.png", "3.png", "4.png"]
+
+
+def test_a_change_of_matplotlib_settings_draws_again(cache, tmp_path):
+    import matplotlib
+
+    calls = []
+    fig = _counting_figure(calls)
+    fig({"a": 1}, tmp_path / "a.png")
+    with matplotlib.rc_context({"lines.linewidth": 3.0}):
+        fig({"a": 1}, tmp_path / "a.png")
+    fig({"a": 1}, tmp_path / "a.png")
+    assert len(calls) == 2

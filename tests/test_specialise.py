@@ -77,7 +77,7 @@ def test_specialised_loop_equals_general_loop_bit_for_bit(scenario, controller):
     general = loop.general_loop(run.kernel)
     full = loop.restructured(run.kernel, run.fp, run.ip, "structure")
     # the same structure with the state counts read at run time
-    free = loop.loop_for(loop._PLANT_OF[run.kernel],
+    free = loop.loop_for(loop._ORIGIN[run.kernel][0],
                          loop.structure(run.fp, run.ip, "structure"))
     assert len({general, run.kernel, full, free}) == 4
     outs = []

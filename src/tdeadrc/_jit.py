@@ -125,8 +125,6 @@ def generated_dir() -> Path:
     return path
 
 
-
-
 def load_generated(text: str, stem: str, key: str | None = None) -> ModuleType:
     """Write ``text`` once as module ``_tdeadrc_gen_<stem>_<digest>`` and import it.
 
@@ -173,24 +171,19 @@ def _import_generated(mod_name: str, path: Path) -> ModuleType:
 
 
 @contextlib.contextmanager
-def compile_lock(name: str, wait: bool = True) -> Iterator[bool]:
+def compile_lock(name: str) -> Iterator[None]:
     """Hold the machine-wide lock of compiling ``name`` (a lock file beside the generated
-    modules): processes that need one loop at once compile it once, the others then load
-    it from the cache.  Yields ``False`` without waiting when ``wait`` is false and another
-    process holds it.  Where there are no file locks (not POSIX) it locks nothing.
+    modules), waiting for another process that holds it: processes that need one loop at
+    once compile it once, the others then load it from the cache.  Where there are no
+    file locks (not POSIX) it locks nothing.
     """
     if fcntl is None:
-        yield True
+        yield
         return
-    path = generated_dir() / f".{name}.lock"
-    with open(path, "a+b") as f:
+    with open(generated_dir() / f".{name}.lock", "a+b") as f:
+        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
         try:
-            fcntl.flock(f.fileno(), fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
-        except BlockingIOError:
-            yield False
-            return
-        try:
-            yield True
+            yield
         finally:
             fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
@@ -218,5 +211,5 @@ _LOAD_LOCK = threading.RLock()
 _LOADED: dict[str, ModuleType] = {}   # fully executed generated modules
 
 
-__all__ = ["compile_lock", "compile_once", "find_generated", "generated_dir", "jit", "jit_loop", "jit_nocache", "jit_nocache_loop",
-           "load_generated", "package_digest"]
+__all__ = ["compile_lock", "compile_once", "find_generated", "generated_dir", "jit",
+           "jit_loop", "jit_nocache", "jit_nocache_loop", "load_generated", "package_digest"]

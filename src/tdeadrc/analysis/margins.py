@@ -52,15 +52,15 @@ there (then the missing arc changes ``∠(1 + L)`` by less than a quarter turn) 
 from __future__ import annotations
 
 import math
-import sys
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from .nyquist import (BOUNDARY_TOL, FrequencyFunction, MarginError, _bisect_shared,
-                      _bounded_minima, _initial_grid, boundary_classes, lti_pole_counts,
-                      nyquist_winding, refine_grid, response_function, winding_turns)
+                      _bounded_minima, _initial_grid, boundary_classes, loaded_control,
+                      lti_pole_counts, nyquist_winding, refine_grid, response_function,
+                      winding_turns)
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]
@@ -307,8 +307,7 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         For an empty or invalid range, or a callable loop without ``P``.
     """
     fun, sdt = response_function(loop, dt)
-    # only a python-control object needs python-control (not imported for a callable)
-    control = sys.modules.get("control")
+    control = loaded_control()
     frd = control is not None and isinstance(loop, control.FrequencyResponseData)
     lti = control is not None and isinstance(loop, control.LTI) and not frd
     data_range = None

@@ -26,6 +26,16 @@ FrequencyFunction = Callable[[np.ndarray], np.ndarray]
 #: ``max(1, max|root|)`` in continuous time, absolute in ``z``); see :func:`boundary_classes`
 BOUNDARY_TOL = 1e-9
 
+def loaded_control():
+    """The ``control`` module if python-control is imported in this process, else None.
+
+    An object can be a python-control system only once python-control is imported, so
+    code that accepts such objects tests for it without importing python-control (and
+    scipy.signal with it, half a second) for a plain callable.
+    """
+    return _sys.modules.get("control")
+
+
 def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunction,
                                                                   float | None]:
     """A vectorised ``ω -> L(jω)`` for a callable or a python-control system.
@@ -44,10 +54,9 @@ def response_function(sys: Any, dt: float | None = None) -> tuple[FrequencyFunct
     -------
     (function, dt)
     """
-    control = _sys.modules.get("control")
+    control = loaded_control()
     if control is None:
-        # python-control is not imported, so sys cannot be one of its objects: importing
-        # it (and scipy.signal, half a second) just to find that out is skipped
+        # sys cannot be a python-control object (see loaded_control)
         if callable(sys):
             return (lambda w: np.asarray(sys(np.asarray(w, float)), complex).reshape(-1)), dt
         raise MarginError(f"margins: cannot evaluate a loop of type {type(sys).__name__}")
@@ -137,44 +146,22 @@ def _initial_grid(omega_min: float, omega_max: float, ppd: int, start_at_zero: b
     return w
 
 
-def _bisect(g: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray,
-            max_iter: int = 80) -> np.ndarray:
-    """Roots of ``g`` in every bracket ``[lo_i, hi_i]`` (a sign change each), all at once.
-
-    Vectorised bisection: every iteration evaluates ``g`` at all midpoints in one call, so
-    the cost is a few dozen evaluations of the loop whatever the number of crossings
-    (a scalar root finder per crossing needed thousands).  Stops when every bracket is
-    within a few ulps.
-    """
-    lo = np.array(lo, float)
-    hi = np.array(hi, float)
-    g_lo = g(lo)
-    for _ in range(max_iter):
-        mid = 0.5 * (lo + hi)
-        open_ = (mid > lo) & (mid < hi)
-        if not open_.any():
-            break
-        g_mid = g(mid)
-        exact = g_mid == 0.0
-        right = (np.sign(g_mid) == np.sign(g_lo)) & ~exact
-        lo = np.where(open_ & (right | exact), mid, lo)
-        g_lo = np.where(open_ & right, g_mid, g_lo)
-        hi = np.where(open_ & (~right | exact), mid, hi)
-    return 0.5 * (lo + hi)
-
-
 def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
                    ) -> list[np.ndarray]:
-    """:func:`_bisect` of several functions of one response, with pooled evaluations.
+    """Roots in every bracket of several functions of one response, by bisection, with
+    pooled evaluations of the response.
 
-    Each set ``(g, lo, hi, g_lo)`` is bisected exactly as ``_bisect(lambda x: g(fun(x)),
-    lo, hi)`` does it: the same midpoints, sign tests and stopping rule, ``g_lo`` being
-    ``g(fun(lo))`` (the caller has it from its grid).  Only the calls of ``fun`` are
-    shared: one per iteration for the midpoints of every bracket still open, which gives
-    the same numbers because ``fun`` evaluates each frequency on its own (its value at a
-    point does not depend on the other points of the array; NumPy may take other
-    instructions for arrays above 256 kB, which can move a last bit, and only the signs
-    of the values steer the bisection).  Returns the roots per set.
+    Each set ``(g, lo, hi, g_lo)`` holds brackets ``[lo_i, hi_i]`` over which
+    ``g(fun(ω))`` changes sign, ``g_lo`` being ``g(fun(lo))`` (the caller has it from its
+    grid).  Every iteration halves every bracket still open (a midpoint strictly inside
+    it), keeping the half whose ends differ in sign, until each is within a few ulps; the
+    cost is a few dozen calls of ``fun`` whatever the number of brackets (a scalar root
+    finder per crossing needed thousands).  One call serves the midpoints of every set,
+    which gives the same numbers as a call per set because ``fun`` evaluates each
+    frequency on its own (its value at a point does not depend on the other points of
+    the array; NumPy may take other instructions for arrays above 256 kB, which can move
+    a last bit, and only the signs of the values steer the bisection).  Returns the
+    roots per set.
     """
     state = [[np.array(lo, float), np.array(hi, float), np.array(glo, float), g]
              for g, lo, hi, glo in sets]

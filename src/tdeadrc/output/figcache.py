@@ -27,7 +27,6 @@ import functools
 import hashlib
 import inspect
 import os
-import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
@@ -139,8 +138,9 @@ def digest(obj: Any) -> str:
     return h.hexdigest()
 
 
-@functools.lru_cache(maxsize=1)
 def _environment() -> str:
+    # read at every call (about 1 ms): a figure drawn after a change of rcParams must not
+    # be taken for one drawn before it
     import matplotlib
     from matplotlib import font_manager
 
@@ -168,21 +168,6 @@ def cache_dir() -> Path | None:
         return path
     except OSError:
         return None
-
-
-def _store(src: Path, dest: Path) -> None:
-    fd, tmp = tempfile.mkstemp(prefix=".fig.", suffix=".tmp", dir=dest.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(src.read_bytes())
-        os.replace(tmp, dest)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except OSError:
-            pass
-        raise
-    _prune(dest.parent)
 
 
 def _prune(folder: Path) -> None:
@@ -237,7 +222,9 @@ def cached_figure(fn: Callable[..., Path]) -> Callable[..., Path]:
             return path
         out = fn(*args, **kwargs)
         try:
-            _store(Path(out), kept)
+            drawn = Path(out).read_bytes()
+            atomic_write(kept, lambda f: f.write(drawn), binary=True)
+            _prune(folder)
         except OSError:
             pass                        # a full disk costs the next run a drawing, no more
         return out

@@ -117,6 +117,17 @@ def _keep_advice(keep: str) -> str:
     return out
 
 
+_REF = ARRAY_ARGS.index("ref")    # the reference among the arrays (windows come last)
+
+
+def _kernel_args(prep: Prepared, arrays: list[list[np.ndarray]], i: int, y: np.ndarray,
+                 rec: np.ndarray, eff: np.ndarray) -> tuple:
+    """The arguments of the closed loop for prepared set ``i`` (``arrays``: the
+    C-contiguous variants of :attr:`Prepared.variants`), outputs ``y, rec, eff``."""
+    a = prep.idx[i]
+    return (prep.fp[i], prep.ip[i], *[arrays[j][a[j]] for j in range(_NA - 1)], y, rec, eff)
+
+
 def _run_set(kernel, prep: Prepared, arrays: list[list[np.ndarray]], i: int, y: np.ndarray,
              rec: np.ndarray, out: np.ndarray, st: np.ndarray) -> int:
     """Set ``i``: its closed loop, then its indices into ``out`` (``NaN`` when the run did
@@ -126,15 +137,12 @@ def _run_set(kernel, prep: Prepared, arrays: list[list[np.ndarray]], i: int, y: 
     The three calls are compiled functions that release the GIL, so the threads of a
     batch run them side by side; what is Python here costs microseconds per run.
     """
-    fp, ip = prep.fp[i], prep.ip[i]
+    args = _kernel_args(prep, arrays, i, y, rec, out[out.shape[0] - loop.NEFF:])
+    d = int(kernel(*args))
     a = prep.idx[i]
-    (seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout, P_Phi, P_Gu, P_Gi, P_c,
-     P_g, ref, d_in, d_out, seg_P, x0, windows) = [arrays[j][a[j]] for j in range(_NA)]
-    eff = out[out.shape[0] - loop.NEFF:]
-    d = int(kernel(fp, ip, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-                   P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, seg_P, x0, y, rec, eff))
-    N = int(ip[loop.I_N])
-    dt = float(fp[loop.F_DT])
+    ref, windows = arrays[_REF][a[_REF]], arrays[_NA - 1][a[_NA - 1]]
+    N = int(prep.ip[i, loop.I_N])
+    dt = float(prep.fp[i, loop.F_DT])
     s = prep.ssets[i]
     if d == N:
         metric_vector(y, ref, dt, prep.msets[i], windows, out)
@@ -209,10 +217,9 @@ def run_prepared(prep: Prepared, keep: str = "none", threads: int | None = None,
     kernel = prep.kernel
     no_rec = np.zeros((0, loop.NREC))
     # compiled (or loaded) here, once per machine, rather than by the first thread's run
-    a = prep.idx[0]
-    compile_once(kernel, (prep.fp[0], prep.ip[0], *[arrays[j][a[j]] for j in range(_NA - 1)],
-                          y_all[rows[0]] if keep_y else np.zeros(int(prep.ip[0, loop.I_N])),
-                          rec_all[rows[0]] if keep_rec else no_rec, np.zeros(loop.NEFF)))
+    compile_once(kernel, _kernel_args(
+        prep, arrays, 0, y_all[rows[0]] if keep_y else np.zeros(int(prep.ip[0, loop.I_N])),
+        rec_all[rows[0]] if keep_rec else no_rec, np.zeros(loop.NEFF)))
     sets = iter(range(B))
     take = threading.Lock()
     stop = threading.Event()

@@ -13,7 +13,6 @@ of one run would be spread over several files that must agree index for index.
 from __future__ import annotations
 
 import dataclasses
-
 import math
 from contextlib import nullcontext
 from dataclasses import dataclass

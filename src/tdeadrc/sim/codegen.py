@@ -61,13 +61,7 @@ def _source_tree(fn: Callable) -> ast.FunctionDef:
 
 
 def _assigned_names(fn: ast.FunctionDef) -> set[str]:
-    out = set()
-    for node in ast.walk(fn):
-        if isinstance(node, ast.Name) and isinstance(node.ctx, ast.Store):
-            out.add(node.id)
-        elif isinstance(node, (ast.For, ast.comprehension)):
-            pass
-    return out
+    return set(_assign_counts(fn))
 
 
 class _Rename(ast.NodeTransformer):

@@ -37,9 +37,9 @@ from .controller import (ADRC, controller_rings, controller_settings, controller
                          pid_settings, pid_step)
 from .layout import *  # noqa: F401,F403  (the layouts, for the loop's callers)
 from .layout import (F_ALPHA, F_BETA, F_BOUND, F_DEXP, F_DT, F_DU, F_GAMMA, F_RATE, F_TS,
-                     F_Z01, F_Z02, F_Z03, H_ADDITIVE, H_OFF, H_SERIES, H_STATE, I_DIDX, I_DSTATE, I_HMETH,
-                     I_HYST, I_N, I_NS, I_PID, I_REFD, R_DHAT, R_E, R_R, R_U, R_UA, R_UP, R_USAT, R_W,
-                     R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
+                     F_Z01, F_Z02, F_Z03, H_ADDITIVE, H_OFF, H_SERIES, H_STATE, I_DIDX,
+                     I_DSTATE, I_HMETH, I_HYST, I_N, I_NS, I_PID, I_REFD, R_DHAT, R_E, R_R, R_U,
+                     R_UA, R_UP, R_USAT, R_W, R_Y, R_YHAT, R_Z1, R_Z2, R_Z3, R_ZETA)
 
 
 def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
@@ -345,10 +345,10 @@ def _controller_flags(fn, settings, fp: np.ndarray, ip: np.ndarray,
     return [(prefix + n, _plain(v)) for n, v in zip(names, flags) if n in wanted]
 
 
-#: the arrays of :func:`_run_loop_template` whose lengths :func:`loop_for` can fix, as
-#: functions of the plant's state count ``n`` and the predictor's ``m`` (``None``: a
-#: length that stays a run-time value, the number of plant segments)
 def _shapes(n: int, m: int) -> dict[str, tuple[int | None, ...]]:
+    """The arrays of :func:`_run_loop_template` whose lengths :func:`loop_for` fixes, for
+    ``n`` plant and ``m`` predictor states (``None``: a length that stays a run-time
+    value, the number of plant segments)."""
     return {"x0": (n,), "x": (n,), "xn": (n,), "work": (None, n),
             "seg_Ad": (None, n, n), "seg_Bd": (None, n), "seg_Ed": (None, n),
             "seg_C": (None, n), "P_Phi": (m, m), "P_Gu": (m,), "P_Gi": (m,), "P_c": (m,),
@@ -407,9 +407,7 @@ def loop_for(plant_module=None, structure: tuple | None = None,
                      "run_loop", decorator, dict(structure) if structure else None,
                      _shapes(*dims) if dims else None)
         _LOOPS[key] = hit
-        _GENERAL[hit] = hit if structure is None else loop_for(plant_module)
-        _PLANT_OF[hit] = plant_module
-        _KEY_OF[hit] = key
+        _ORIGIN[hit] = (plant_module, structure, dims)
     return hit
 
 
@@ -418,14 +416,15 @@ def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray,
     """The loop of :func:`loop_for` for the same plant (and state counts) as ``kernel``,
     specialised for the structure of the settings ``(fp, ip)`` at ``level`` (see
     :func:`structure`; ``kernel`` itself when that is its structure)."""
-    if kernel not in _PLANT_OF:
+    if kernel not in _ORIGIN:
         return kernel
-    return loop_for(_PLANT_OF[kernel], structure(fp, ip, level), _KEY_OF[kernel][2])
+    plant, _, counts = _ORIGIN[kernel]
+    return loop_for(plant, structure(fp, ip, level), counts)
 
 
 def general_loop(kernel: "Callable") -> "Callable":
     """The general (unspecialised) loop of the plant a loop of :func:`loop_for` is for."""
-    return _GENERAL.get(kernel, kernel)
+    return loop_for(_ORIGIN[kernel][0]) if kernel in _ORIGIN else kernel
 
 
 def common_loop(kernels: "set[Callable] | list[Callable]") -> "Callable":
@@ -445,17 +444,16 @@ def common_loop(kernels: "set[Callable] | list[Callable]") -> "Callable":
     general = {general_loop(k) for k in kernels}
     if len(general) != 1:
         raise ValueError("the loops are for different plant models")
-    keys = {_KEY_OF[k][:2] if k in _KEY_OF else None for k in kernels}
-    if len(keys) == 1 and None not in keys:
-        (_, struct), = keys
-        return loop_for(_PLANT_OF[next(iter(kernels))], struct)
+    # (plant, structure) of each; a loop not made by loop_for counts as its own
+    shared = {_ORIGIN[k][:2] if k in _ORIGIN else k for k in kernels}
+    if len(shared) == 1 and kernels <= _ORIGIN.keys():
+        return loop_for(*shared.pop())
     return general.pop()
 
 
 _LOOPS: dict[tuple, Callable] = {}
-_KEY_OF: dict = {}
-_GENERAL: dict = {}
-_PLANT_OF: dict = {}
+#: each loop of loop_for → (plant module, structure, dims) it was made for
+_ORIGIN: dict = {}
 
 #: the compiled closed loop of an LTI plant: :func:`_run_loop_template` with the controller
 #: sample and the exact ZOH plant step spliced in at the source level (see

@@ -1,0 +1,186 @@
+"""The worker processes of ``tdeadrc reproduce``: report parts run beside the experiments.
+
+:func:`start_parts` starts the last report parts in worker processes (forked on Linux)
+while the calling process runs the paper's experiments; each worker first compiles the
+closed loops the experiments will need last (:func:`_warm_up`), so that a new machine
+compiles them side by side.  The workers leave Ctrl-C to their parent, die with it, and
+:func:`stop_workers` ends them at once after an error or an interrupt, removing the
+temporary files they were writing.  :class:`Progress` is the progress line every part
+prints.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import os
+import signal
+import sys
+import threading
+import time
+from pathlib import Path
+from typing import Any
+
+from ..output.files import remove_tmp_files
+from ..output.tables import ReportPart
+from ..scenario.load import load_scenario
+from ..sim.executor import single_blas_thread
+
+
+class Progress:
+    """One line per step on stderr, with the elapsed time since ``t0``."""
+
+    def __init__(self, quiet: bool = False, t0: float | None = None):
+        self.quiet = quiet
+        self.t0 = time.perf_counter() if t0 is None else t0
+
+    def __call__(self, message: str) -> None:
+        if not self.quiet:
+            print(f"[{time.perf_counter() - self.t0:6.1f} s] {message}", file=sys.stderr,
+                  flush=True)
+
+    @property
+    def elapsed(self) -> float:
+        return time.perf_counter() - self.t0
+
+
+def run_part(ext: str, out: Path, quiet: bool, t0: float | None = None) -> ReportPart:
+    """Run one report part given as ``"module:function"`` (also in a worker process)."""
+    mod, _, fn = ext.partition(":")
+    return getattr(importlib.import_module(mod), fn)(out, Progress(quiet, t0))
+
+
+def _init(parent: int, out: Path) -> None:
+    """Set up a worker process: it leaves Ctrl-C to the parent and dies with it.
+
+    Ctrl-C reaches every process of the terminal's group; the parent then ends the
+    workers itself, so a worker ignores SIGINT (else each would print its own traceback).
+    A watchdog thread notices when the parent is gone (the worker is re-parented, even
+    after a SIGKILL that runs no cleanup in the parent), removes the temporary files of
+    this worker and of the dead parent, and exits, so no orphan keeps computing and
+    writing.  The compiled kernels release the GIL, so the watchdog runs during them too.
+    """
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    # a forked worker inherits the command line's SIGTERM handler and its wake-up pipe:
+    # the parent's terminate() must simply end it, and its signals are not the parent's
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    if os.name == "posix":
+        signal.set_wakeup_fd(-1)
+    single_blas_thread()   # as in the parent: a spawned process starts with the defaults
+
+    def watch() -> None:
+        while os.getppid() == parent:
+            time.sleep(0.25)
+        remove_tmp_files(out, [os.getpid(), parent])
+        os._exit(1)
+
+    if os.name == "posix":  # elsewhere a process is not re-parented; getppid stays put
+        threading.Thread(target=watch, name="tdeadrc-parent-watch", daemon=True).start()
+
+
+def _warm_up(experiments: tuple[str, ...]) -> None:
+    """In a worker, first: compile the closed loops of the ``paper-<experiment>`` runs, in
+    the reverse of the order the experiments need them, while this process's parent
+    compiles them in that order.  With :func:`tdeadrc._jit.compile_once` a loop is compiled by one process
+    and loaded from the cache by the other, so the first run on a new machine compiles
+    its loops side by side instead of twice each.  Best effort: an error here shows again,
+    reported, where the experiments run.
+    """
+    import numpy as np
+
+    from .._jit import compile_once
+    from ..sim import loop
+    from ..sim.build import compile_run
+
+    seen = set()
+    try:
+        for exp in reversed(experiments):
+            scn = load_scenario(f"paper-{exp}")
+            for ctrl in reversed(scn.controllers):
+                run = compile_run(scn, ctrl)
+                if run.kernel not in seen:
+                    seen.add(run.kernel)
+                    compile_once(run.kernel, (*run.kernel_args(), np.zeros(run.n_steps),
+                                              np.zeros((0, loop.NREC)), np.zeros(loop.NEFF)))
+    except Exception:   # noqa: BLE001 (see the docstring)
+        pass
+
+
+def stop_workers(pool, out: Path, grace_s: float = 2.0) -> None:
+    """End the worker processes now (after an error or an interrupt) and remove the
+    temporary files they were writing.
+
+    ``shutdown(cancel_futures=True)`` alone lets a running part finish, which takes
+    minutes; the workers are terminated (SIGTERM), then killed if still there after
+    ``grace_s``.
+    """
+    procs = list((getattr(pool, "_processes", None) or {}).values())
+    pool.shutdown(wait=False, cancel_futures=True)
+    for p in procs:
+        if p.is_alive():
+            p.terminate()
+    deadline = time.monotonic() + grace_s
+    for p in procs:
+        p.join(max(0.0, deadline - time.monotonic()))
+    for p in procs:
+        if p.is_alive():
+            p.kill()
+            p.join(1.0)
+    remove_tmp_files(out, [p.pid for p in procs if p.pid is not None])
+
+
+def start_parts(parts: tuple[str, ...], experiments: tuple[str, ...], out: Path, quiet: bool,
+                jobs: int) -> tuple[Any, dict[int, Any]]:
+    """Start report parts (``"module:function"``, see :func:`run_part`) in worker
+    processes; returns the pool (None for none) and ``{index in parts: future}``.
+
+    The parts are independent of the paper's experiments and of each other, so with
+    ``jobs > 1`` the last ``jobs − 1`` of them run in workers while this process runs the
+    experiments and then the remaining parts.  On Linux the workers are forked, before
+    this process has run anything: they start at once with the modules already imported
+    (a spawned worker spends a second importing NumPy, SciPy, numba and matplotlib again)
+    and no thread of this process holds anything a fork could leave in a bad state
+    (batches use threads only while they run, BLAS is kept to one thread, the command
+    line's signal watcher only waits on a pipe, which the worker gives up).  Elsewhere
+    they are spawned.
+    """
+    n = min(jobs - 1, len(parts))
+    if n <= 0:
+        return None, {}
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    # perf_counter is system-wide on Linux, so worker progress shares this process's clock
+    t0 = time.perf_counter()
+    first = len(parts) - n
+    # the workers are started by the submits; an ignored SIGINT is inherited and kept by
+    # Python, so a Ctrl-C while a worker is still importing cannot give it a traceback
+    with _sigint_ignored():
+        pool = ProcessPoolExecutor(max_workers=n,
+                                   mp_context=multiprocessing.get_context(
+                                       "fork" if sys.platform.startswith("linux") else "spawn"),
+                                   initializer=_init, initargs=(os.getpid(), out))
+        pool.submit(_warm_up, experiments)
+        futures = {i: pool.submit(run_part, parts[i], out, quiet, t0)
+                   for i in range(first, len(parts))}
+    # OpenBLAS shuts its threads down for a fork and starts them again afterwards with
+    # its default count: keep it to one thread here too
+    single_blas_thread()
+    return pool, futures
+
+
+@contextlib.contextmanager
+def _sigint_ignored():
+    """Ignore SIGINT inside the block (main thread only; elsewhere nothing changes)."""
+    old = signal.getsignal(signal.SIGINT)
+    if threading.current_thread() is not threading.main_thread() or old is None:
+        yield
+        return
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        yield
+    finally:
+        signal.signal(signal.SIGINT, old)
+
+
+__all__ = ["Progress", "run_part", "start_parts", "stop_workers"]
