@@ -727,3 +727,93 @@ def test_generated_code_matches_direct_evaluation(tree, xv, yv):
     out = np.empty(2)
     plant.functions()["f"](0.0, np.array([xv, yv]), 0.0, np.zeros(0), out)
     assert out[0] == pytest.approx(ref(xv, yv), rel=1e-9, abs=1e-9)
+
+
+# ---------------------------------------------------------------------------------------
+# Evaluation order: what is fixed during a step (parameters, the held input) comes first
+# ---------------------------------------------------------------------------------------
+
+def _chain(node, ops):
+    """Operands of a left-nested chain of ``ops`` (``a*b/c`` -> [a, b, c])."""
+    if isinstance(node, ast.BinOp) and isinstance(node.op, ops):
+        return _chain(node.left, ops) + [node.right]
+    return [node]
+
+
+def _mentions(node, *arrays: str, names: tuple[str, ...] = ()) -> bool:
+    return any((isinstance(n, ast.Subscript) and isinstance(n.value, ast.Name)
+                and n.value.id in arrays) or (isinstance(n, ast.Name) and n.id in names)
+               for n in ast.walk(node))
+
+
+def _varies(node) -> bool:
+    # a state x[i] or the time t appears in the sub-tree
+    return _mentions(node, "x", names=("t",))
+
+
+def _fixed(node) -> bool:
+    # a parameter or the input, and nothing that varies during a step
+    return _mentions(node, "p", names=("u",)) and not _varies(node)
+
+
+ORDER_CASES = [PlantExpressions(**spec) for spec, *_ in MODELS.values()] + [
+    NONSMOOTH,
+    PlantExpressions(["x", "v"], {"a": 1.5, "k": 2.0},
+                     ["v*a - x/k*(x + a) + 3*u*x - a^2/x - a/(x*v) + a/sqrt(x^2 + 1)",
+                      "-x - 2*v*u/a + where(x > a, a*x, -x/a) + exp(-a*x)*u*3/k + t*a"],
+                     "x*a/k"),
+]
+
+
+@pytest.mark.parametrize("plant", ORDER_CASES, ids=lambda p: ",".join(p.f_text)[:30])
+def test_fixed_factors_and_terms_come_first(plant):
+    # In every product and every sum of the generated code, no operand free of the state
+    # and of t follows one that depends on them: left-to-right evaluation then completes
+    # the parameter/input part before the state arrives, and the compiler can share it
+    # between the RK4 stages.
+    tree = ast.parse(plant.python_source(jacobians=True))
+    chains = 0
+    for node in ast.walk(tree):
+        for ops in ((ast.Mult, ast.Div), (ast.Add, ast.Sub)):
+            if isinstance(node, ast.BinOp) and isinstance(node.op, ops):
+                operands = _chain(node, ops)
+                # numeric constants may stand anywhere (sympy's own order)
+                flags = [_varies(o) for o in operands if _varies(o) or _fixed(o)]
+                chains += any(flags) and not all(flags)
+                assert flags == sorted(flags), ast.unparse(node)
+    assert chains > 0
+
+
+def test_pendulum_divisions_leave_the_state_chain():
+    # -g/l*sin(theta) - b/(m*l^2)*omega + u/(m*l^2): every division is by and of parameters
+    # (and u) alone, so none of them waits for the state
+    plant = PlantExpressions(**PENDULUM)
+    line = plant.python_source().splitlines()[7]
+    assert line == "    out[1] = u/(p[1]**2*p[2]) - p[3]/(p[1]**2*p[2])*x[1] - p[0]/p[1]*math.sin(x[0])"
+    divisions = [n for n in ast.walk(ast.parse(line.strip()))
+                 if isinstance(n, ast.BinOp) and isinstance(n.op, ast.Div)]
+    assert len(divisions) == 3 and not any(_varies(d) for d in divisions)
+
+
+@settings(max_examples=60, deadline=None)
+@given(st.lists(st.sampled_from(["a", "b", "x", "y", "u", "t", "2", "0.5"]), min_size=2,
+                max_size=6),
+       st.lists(st.sampled_from(["*", "/", "+", "-"]), min_size=5, max_size=5),
+       st.sampled_from(["", "sin", "exp"]))
+def test_reordered_source_keeps_the_value(names, ops, fn):
+    # a random formula of fixed and varying names: the printed (reordered) code and an
+    # independent evaluation of the formula as written agree to rounding
+    text = names[0]
+    for op, name in zip(ops, names[1:]):
+        text = f"{text} {op} {name}"
+    if fn:
+        text = f"{fn}({text}) * a - {text}"
+    plant = PlantExpressions(["x", "y"], {"a": 1.7, "b": -0.3}, [text, "x"], "y")
+    fn_f = plant.functions()["f"]
+    env = {"a": 1.7, "b": -0.3, "x": 0.8, "y": -1.3, "u": 0.45, "t": 0.9,
+           "sin": math.sin, "exp": math.exp}
+    out = np.empty(2)
+    fn_f(0.9, np.array([0.8, -1.3]), 0.45, plant.param_values, out)
+    # the test's own formula, evaluated by Python in the order it is written
+    want = eval(compile(text, "<formula>", "eval"), {"__builtins__": {}}, env)  # noqa: S307
+    assert out[0] == pytest.approx(want, rel=1e-12, abs=1e-12)

@@ -60,8 +60,8 @@ def test_pendulum_open_loop_matches_solve_ivp():
     assert np.max(np.abs(y)) > 0.01          # the input moved the pendulum
 
 
-def _paper_plant_as_expressions(scn_name):
-    scn = tdeadrc.load_scenario(scn_name)
+def _paper_plant_as_expressions(scn_name, overrides=()):
+    scn = tdeadrc.load_scenario(scn_name, list(overrides))
     data = scn.model_dump()
     plant = {"kind": "nonlinear", "states": ["x1", "x2"],
              "params": {"a1": 3.0, "a0": 2.0, "b": 2.0},
@@ -77,17 +77,22 @@ def _paper_plant_as_expressions(scn_name):
     return scn, validate_scenario(data)
 
 
-@pytest.mark.parametrize("name", ["paper-4.1", "paper-4.4"])
-def test_paper_plant_as_expressions_matches_exact_zoh(name):
-    scn, nl = _paper_plant_as_expressions(name)
+@pytest.mark.parametrize("name, overrides", [
+    ("paper-4.1", []), ("paper-4.4", []),
+    # hysteresis entering the second state equation: the RK4 stages carry Ed·w
+    ("paper-4.2", ['hysteresis.placement="state"'])])
+def test_paper_plant_as_expressions_matches_exact_zoh(name, overrides):
+    scn, nl = _paper_plant_as_expressions(name, overrides)
     if name == "paper-4.4":
         assert len(nl.plant.switches) == 1
     for c in scn.controllers:
-        a = tdeadrc.simulate(scn, c.name, record=False)
-        b = tdeadrc.simulate(nl, c.name, record=False)
+        a = tdeadrc.simulate(scn, c.name, record=bool(overrides))
+        b = tdeadrc.simulate(nl, c.name, record=bool(overrides))
         assert (a.status != "diverged") and (b.status != "diverged")
         dy = np.max(np.abs(a.signals["y"] - b.signals["y"]))
         assert dy <= 1e-8, (c.name, dy)
+        if overrides:
+            assert np.max(np.abs(b.signals["w"])) > 0.1     # the forced stages ran
 
 
 def test_rk4_order_four_in_closed_loop():

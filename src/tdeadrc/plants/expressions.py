@@ -101,6 +101,7 @@ from typing import Callable, Mapping, Sequence
 
 import numpy as np
 import sympy as sp
+from sympy.printing.precedence import PRECEDENCE, precedence
 from sympy.printing.pycode import PythonCodePrinter
 
 __all__ = ["ExpressionError", "Jacobians", "PlantExpressions", "parse_expression",
@@ -754,11 +755,63 @@ def _float_literal(v: float) -> str:
 
 
 class _NumbaPrinter(PythonCodePrinter):
-    """sympy's Python printer, restricted to what numba compiles, with exact literals."""
+    """sympy's Python printer, restricted to what numba compiles, with exact literals.
 
-    def __init__(self, symbols: Mapping[sp.Symbol, str]):
+    ``invariant`` names the symbols that stay fixed while the plant is integrated over one
+    step (the parameters and the held input ``u``).  Products and sums are printed with
+    their invariant part first: ``-g*sin(theta)/l`` as ``-g/l*math.sin(theta)`` and
+    ``a*x + u/m`` as ``u/m + a*x``.  Python, and numba after it, evaluate ``*``, ``/``,
+    ``+`` and ``-`` left to right and never reassociate floating point, so this order
+    decides what depends on the state: here the divisions by parameters are computed once
+    per step (the compiler shares them between the four RK4 stages) instead of on every
+    stage's chain from the state to its derivative.  Both orders are equally exact (one
+    rounding per operation); the results differ from sympy's own order in the last bits.
+    """
+
+    def __init__(self, symbols: Mapping[sp.Symbol, str], invariant=()):
         super().__init__({"fully_qualified_modules": True, "strict": True})
         self._names = dict(symbols)
+        self._invariant = frozenset(invariant)
+
+    def _fixed(self, expr) -> bool:
+        return expr.free_symbols <= self._invariant
+
+    def _print_Mul(self, expr):
+        fixed = [a for a in expr.args if self._fixed(a)]
+        varying = [a for a in expr.args if not self._fixed(a)]
+        if not varying or not any(a.free_symbols for a in fixed):
+            return super()._print_Mul(expr)
+        k, v = sp.Mul(*fixed), sp.Mul(*varying)
+        sign = ""
+        if k.could_extract_minus_sign():
+            sign, k = "-", -k
+        # "k*v" with k printed at product precedence: left to right, k is complete first
+        level = PRECEDENCE["Mul"]
+        head = self.parenthesize(k, level, strict=True)
+        factors = v.args if v.is_Mul else (v,)
+        if all(a.is_Pow and a.exp.is_Rational and a.exp.is_negative for a in factors):
+            # a pure denominator: k/(d) as sympy writes a quotient, not k*1/(d)
+            d = sp.Mul(*(sp.Pow(a.base, -a.exp) for a in factors))
+            return f"{sign}{head}/{self.parenthesize(d, level)}"
+        return f"{sign}{head}*{self.parenthesize(v, level, strict=True)}"
+
+    def _print_Add(self, expr, order=None):
+        terms = self._as_ordered_terms(expr, order=order)
+        terms = ([a for a in terms if self._fixed(a)]
+                 + [a for a in terms if not self._fixed(a)])
+        # the rest as sympy's StrPrinter._print_Add, over the reordered terms
+        prec = precedence(expr)
+        parts: list[str] = []
+        for term in terms:
+            text = self._print(term)
+            sign = "+"
+            if text.startswith("-") and not term.is_Add:
+                sign, text = "-", text[1:]
+            if precedence(term) < prec or term.is_Add:
+                text = f"({text})"
+            parts.extend([sign, text])
+        first = parts.pop(0)
+        return ("" if first == "+" else first) + " ".join(parts)
 
     def _print_Symbol(self, expr):
         if expr in self._names:
@@ -901,7 +954,7 @@ class PlantExpressions:
     >>> plant.jacobians().A[1, 0]
     -g*cos(theta)/l
     >>> print(plant.python_source().splitlines()[7])
-        out[1] = -p[0]*math.sin(x[0])/p[1] + u
+        out[1] = u - p[0]/p[1]*math.sin(x[0])
     """
 
     def __init__(self, states: Sequence[str], params: Mapping[str, float],
@@ -1020,6 +1073,10 @@ class PlantExpressions:
         names[self.t] = "t"
         return names
 
+    def _step_invariant(self) -> set[sp.Symbol]:
+        # fixed during one integration step: the parameters and the held input
+        return {*self.param_symbols, self.u}
+
     def python_source(self, func_name_prefix: str = "", jacobians: bool = False,
                       cse: bool = False) -> str:
         """Source text of numba-compilable functions evaluating ``f`` and ``h``.
@@ -1056,7 +1113,7 @@ class PlantExpressions:
         """
         if not isinstance(func_name_prefix, str) or not _PREFIX_RE.fullmatch(func_name_prefix):
             raise ValueError(f"func_name_prefix {func_name_prefix!r} is not an identifier")
-        printer = _NumbaPrinter(self._symbol_names())
+        printer = _NumbaPrinter(self._symbol_names(), self._step_invariant())
         pre = func_name_prefix
         n = self.order
         lines = ["import math", "",
@@ -1117,7 +1174,7 @@ class PlantExpressions:
         names.update({s: f"_p{j}" for j, s in enumerate(self.param_symbols)})
         names[self.u] = "u"
         names[self.t] = "t"
-        printer = _NumbaPrinter(names)
+        printer = _NumbaPrinter(names, self._step_invariant())
         args = ", ".join(["t"] + [f"_x{i}" for i in range(self.order)] + ["u"]
                          + [f"_p{j}" for j in range(len(self.param_symbols))])
 

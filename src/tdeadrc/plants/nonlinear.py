@@ -95,10 +95,22 @@ def integrator_source(n: int, n_params: int, scalar: bool) -> str:
         hoist = ["    p = P[seg, 1:]"]
         pargs = ", p, work"
 
-    def stage(tgt: str, t: str, xs: str) -> list[str]:
-        # one evaluation of f, plus the state-hysteresis input through Ed (k += Ed w)
-        return ([f"        {seq(tgt + '{i}')}, = plant_fs({t}, {xs}, u{pargs})"]
-                + [f"        {tgt}{i} += e{i}" for i in r])
+    def stage(tgt: str, t: str, xs: str, forced: bool) -> list[str]:
+        # one evaluation of f, plus (forced) the state-hysteresis input through Ed
+        return ([f"            {seq(tgt + '{i}')}, = plant_fs({t}, {xs}, u{pargs})"]
+                + [f"            {tgt}{i} += e{i}" for i in r if forced])
+
+    def substeps(forced: bool) -> list[str]:
+        return [
+            "        for s in range(nsub):",
+            "            ts = t + s * hs",
+            *stage("a", "ts", seq("o{i}"), forced),
+            *stage("b", "ts + 0.5 * hs", seq("o{i} + 0.5 * hs * a{i}"), forced),
+            *stage("c", "ts + 0.5 * hs", seq("o{i} + 0.5 * hs * b{i}"), forced),
+            *stage("d", "ts + hs", seq("o{i} + hs * c{i}"), forced),
+            *[f"            o{i} = o{i} + hs / 6.0 * (a{i} + 2.0 * b{i} + 2.0 * c{i} + d{i})"
+              for i in r],
+        ]
 
     lines = [
         "def plant_output(C, P, seg, x, t, u):",
@@ -111,21 +123,20 @@ def integrator_source(n: int, n_params: int, scalar: bool) -> str:
         '    """RK4 over one step of length dt with u held; ``out`` receives x(t + dt).',
         "",
         "    ``Ed[seg]`` is the column through which ``w_state`` enters (hysteresis placed on",
-        "    a state).  Returns False when the new state is not finite.",
+        "    a state); with ``w_state == 0`` the stages leave it out, which keeps two additions",
+        "    per state off each stage's chain from the state to its derivative (the result",
+        "    can differ only in the sign of a zero).  Returns False when the new state is not",
+        "    finite.",
         '    """',
         *hoist,
         "    nsub = int(P[seg, 0])",
         "    hs = dt / nsub",
-        *[f"    e{i} = Ed[seg, {i}] * w_state" for i in r],
         *[f"    o{i} = x[{i}]" for i in r],
-        "    for s in range(nsub):",
-        "        ts = t + s * hs",
-        *stage("a", "ts", seq("o{i}")),
-        *stage("b", "ts + 0.5 * hs", seq("o{i} + 0.5 * hs * a{i}")),
-        *stage("c", "ts + 0.5 * hs", seq("o{i} + 0.5 * hs * b{i}")),
-        *stage("d", "ts + hs", seq("o{i} + hs * c{i}")),
-        *[f"        o{i} = o{i} + hs / 6.0 * (a{i} + 2.0 * b{i} + 2.0 * c{i} + d{i})"
-          for i in r],
+        "    if w_state == 0.0:",
+        *substeps(False),
+        "    else:",
+        *[f"        e{i} = Ed[seg, {i}] * w_state" for i in r],
+        *substeps(True),
         *[f"    out[{i}] = o{i}" for i in r],
         f"    return {' and '.join(f'math.isfinite(o{i})' for i in r)}",
     ]
