@@ -25,7 +25,7 @@ def run(out: str, cache: str) -> tuple[float, float]:
     """Wall time and CPU time (user + system) of one ``reproduce`` in a child process."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
     t0, c0 = time.perf_counter(), _cpu()
-    subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "reproduce", "--quiet", "--out", out],
+    subprocess.run([sys.executable, "-m", "tdeadrc.cli", "reproduce", "--quiet", "--out", out],
                    env=env, check=True, stdout=subprocess.DEVNULL)
     return time.perf_counter() - t0, _cpu() - c0
 

@@ -180,3 +180,20 @@ def test_a_change_of_matplotlib_settings_draws_again(cache, tmp_path):
         fig({"a": 1}, tmp_path / "a.png")
     fig({"a": 1}, tmp_path / "a.png")
     assert len(calls) == 2
+
+
+def test_a_kept_figure_is_copied_without_pyplot(tmp_path):
+    # a second process asking for a figure it has in the cache copies the file without
+    # importing pyplot (a quarter of a second of a reproduction that draws nothing)
+    code = ("import sys, numpy as np; from pathlib import Path; "
+            "from tdeadrc.output import figures; "
+            "t = np.linspace(0.0, 4.0, 400); "
+            f"figures.hysteresis_loop(np.sin(t), np.cos(t), Path(sys.argv[1]), 'kept'); "
+            "print('matplotlib.pyplot' in sys.modules)")
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    env.pop("TDEADRC_FIGURE_CACHE", None)
+    outs = [subprocess.run([sys.executable, "-c", code, str(tmp_path / f"{i}.png")],
+                           capture_output=True, text=True, check=True, env=env).stdout.strip()
+            for i in range(2)]
+    assert outs == ["True", "False"]
+    assert (tmp_path / "0.png").read_bytes() == (tmp_path / "1.png").read_bytes()

@@ -19,8 +19,9 @@ from typing import Mapping, Sequence
 
 import matplotlib
 
+# the backend is part of every figure's cache key (rcParams), so it is set on import;
+# pyplot itself (a quarter of a second) is imported by the first figure actually drawn
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
 from .plotting import decimate, figure_columns, fixed_layout  # noqa: E402,F401
@@ -45,15 +46,22 @@ def _thin(fig, x, y):
     return decimate(x, y, figure_columns(fig, DPI))
 
 
+def _pyplot():
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
 def _finish(fig, path: Path) -> Path:
     out = save_figure(fig, path, dpi=DPI)
-    plt.close(fig)
+    _pyplot().close(fig)
     return out
 
 
 @cached_figure
 def hysteresis_loop(v: np.ndarray, w: np.ndarray, path: Path, title: str) -> Path:
     """Figure 1: hysteresis output ``w`` against input ``v``."""
+    plt = _pyplot()
     fig, ax = plt.subplots(figsize=(5.2, 4.4))
     ax.plot(v, w, color="#1f77b4", lw=1.6)
     ax.axhline(0, color="k", lw=0.5)
@@ -74,6 +82,7 @@ def responses(results: Mapping[str, object], names: Sequence[str], path: Path, t
     Controllers whose run did not converge are labelled with their status (a run stopped
     at the divergence bound is drawn up to that instant).
     """
+    plt = _pyplot()
     ncols = 2 if zoom else 1
     fig, axes = plt.subplots(1, ncols, figsize=(6.4 * ncols if ncols == 1 else 11.5, 4.2),
                              squeeze=False)
@@ -122,6 +131,7 @@ def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path
     Left: the responses on the scale of the reference; right: the full range, so that a
     run that oscillates or diverges is visible without flattening the others.
     """
+    plt = _pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(12.0, 4.2))
     cmap = plt.get_cmap("viridis")
     taus = sorted(results)
@@ -149,6 +159,7 @@ def delay_sweep(results: Mapping[float, object], path: Path, title: str) -> Path
 def comparison_bars(rows: Sequence[tuple[str, float | None, float | None]], path: Path,
                     title: str) -> Path:
     """Ours against the paper, one bar pair per table entry (relative difference on top)."""
+    plt = _pyplot()
     labels = [r[0] for r in rows]
     ours = np.array([np.nan if r[1] is None else r[1] for r in rows], dtype=float)
     paper = np.array([np.nan if r[2] is None else r[2] for r in rows], dtype=float)
@@ -190,6 +201,7 @@ def comparison_bars(rows: Sequence[tuple[str, float | None, float | None]], path
 def output_and_control(results: Mapping[str, object], path: Path, title: str) -> Path:
     """One figure, two panels: the output ``y`` (with the reference) and the command ``u``
     of every run in ``results`` (a side-by-side comparison of controllers)."""
+    plt = _pyplot()
     fig, (ay, au) = plt.subplots(2, 1, figsize=(7.0, 6.4), sharex=True)
     first = None
     for i, (name, res) in enumerate(results.items()):
