@@ -13,7 +13,8 @@ The script
    ``O2`` (``-O2 -std=c99 -ffp-contract=off``), ``O3-native`` (``-O3 -march=native``,
    contraction still off) and ``O3-native-fma`` (``-ffp-contract=fast``: the compiler may
    fuse multiplies and adds into FMAs, which rounds once instead of twice);
-2. checks each variant's output ``y`` against the kernel's and prints ``max |Δy|``
+2. checks each variant's output ``y`` and control-effort indices (which the kernel
+   accumulates at every step, and so does the C loop) against the kernel's and prints ``max |Δy|``
    (the contraction-free variants must be bit-identical, also with the Euler hysteresis
    update: the script exits with status 1 otherwise);
 3. times one run of the kernel and of each C variant (same process, compilation or cache
@@ -76,9 +77,9 @@ _i64 = np.ctypeslib.ndpointer(dtype=np.int64, flags="C_CONTIGUOUS")
 _c64 = ctypes.c_int64
 
 # loop44_run(fp, ip, S, n, m, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C, seg_nin, seg_nout,
-#            P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y_out)
+#            P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in, d_out, y_out, eff)
 _RUN_ARGTYPES = [_dbl, _i64, _c64, _c64, _c64, _i64, _dbl, _dbl, _dbl, _dbl, _i64, _i64,
-                 _dbl, _dbl, _dbl, _dbl, _dbl, _dbl, _dbl, _dbl, _dbl]
+                 _dbl, _dbl, _dbl, _dbl, _dbl, _dbl, _dbl, _dbl, _dbl, _dbl]
 
 
 def compiler() -> str | None:
@@ -141,13 +142,19 @@ class CLoop:
                 raise ValueError("kernel arguments must be C-contiguous")
         return a[:2] + (S, n, m) + a[2:-2]   # seg_P, x0: nonlinear plants only
 
-    def run(self, run: CompiledRun, y: np.ndarray | None = None) -> tuple[int, np.ndarray]:
-        """One run; returns ``(steps completed, y)`` like :func:`tdeadrc.sim.timeresp.execute`."""
+    def run(self, run: CompiledRun, y: np.ndarray | None = None,
+            eff: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+        """One run; returns ``(steps completed, y)`` like :func:`tdeadrc.sim.timeresp.execute`.
+
+        ``eff`` (``loop.NEFF`` floats), if given, receives the control-effort indices.
+        """
         if y is None:
             y = np.zeros(run.n_steps)
         if y.shape[0] < run.n_steps:
             raise ValueError(f"y has {y.shape[0]} samples; the run needs {run.n_steps}")
-        done = self.lib.loop44_run(*self._arrays(run), y)
+        if eff is None:
+            eff = np.zeros(loop.NEFF)
+        done = self.lib.loop44_run(*self._arrays(run), y, eff)
         if done < 0:
             raise ValueError(f"loop44.c does not transcribe this configuration (code {done}); "
                              f"it covers {SCENARIO} / {CONTROLLER} and its hysteresis method")
@@ -158,10 +165,11 @@ class CLoop:
 
         The arrays must stay alive while the callable is used.
         """
+        self._eff = np.zeros(loop.NEFF)
         args = [(_ptr(v) if isinstance(v, np.ndarray) else ctypes.c_int64(v))
-                for v in self._arrays(run)] + [_ptr(y)]
+                for v in self._arrays(run)] + [_ptr(y), _ptr(self._eff)]
         fn = ctypes.CFUNCTYPE(ctypes.c_int64, *([ctypes.c_void_p] * 2 + [ctypes.c_int64] * 3
-                                               + [ctypes.c_void_p] * 16))(
+                                               + [ctypes.c_void_p] * 17))(
             ctypes.cast(self.lib.loop44_run, ctypes.c_void_p).value)
         return lambda: fn(*args)
 
@@ -169,12 +177,14 @@ class CLoop:
              ) -> tuple[np.ndarray, np.ndarray]:
         """Runs differing only in ``η``, split over ``threads`` Python threads.
 
-        Returns ``(done, y_last)`` per set (the step count and the last output sample).
+        Returns ``(done, y_last)`` per set (the step count and the last output sample);
+        the sets' control-effort indices are left in ``self.eff`` (``(B, loop.NEFF)``).
         """
         etas = np.ascontiguousarray(etas, dtype=np.float64)
         B = etas.shape[0]
         done = np.zeros(B, dtype=np.int64)
         y_last = np.zeros(B)
+        self.eff = eff = np.zeros((B, loop.NEFF))
         base = [(_ptr(v) if isinstance(v, np.ndarray) else ctypes.c_int64(v))
                 for v in self._arrays(run)]
         bounds = np.linspace(0, B, threads + 1).astype(int)
@@ -183,7 +193,8 @@ class CLoop:
         def work(t: int) -> None:
             lo, hi = bounds[t], bounds[t + 1]
             self.lib.loop44_many(ctypes.c_int64(hi - lo), _ptr(etas[lo:hi]), *base,
-                                 _ptr(scratch[t]), _ptr(done[lo:hi]), _ptr(y_last[lo:hi]))
+                                 _ptr(scratch[t]), _ptr(done[lo:hi]), _ptr(y_last[lo:hi]),
+                                 _ptr(eff[lo:hi]))
 
         if threads == 1:
             work(0)
@@ -196,12 +207,15 @@ class CLoop:
         return done, y_last
 
 
-def numba_run(run: CompiledRun, y: np.ndarray | None = None) -> tuple[int, np.ndarray]:
-    """One run of the loop ``compile_run`` picked into a preallocated ``y`` (nothing recorded)."""
+def numba_run(run: CompiledRun, y: np.ndarray | None = None,
+              eff: np.ndarray | None = None) -> tuple[int, np.ndarray]:
+    """One run of the loop ``compile_run`` picked into a preallocated ``y`` (nothing recorded);
+    ``eff``, if given, receives the control-effort indices."""
     if y is None:
         y = np.zeros(run.n_steps)
     rec = np.zeros((0, loop.NREC))
-    return int(run.kernel(*run.kernel_args(), y, rec, np.zeros(loop.NEFF))), y
+    eff = np.zeros(loop.NEFF) if eff is None else eff
+    return int(run.kernel(*run.kernel_args(), y, rec, eff)), y
 
 
 def load_run(overrides: list[str] | tuple[str, ...] = ()) -> CompiledRun:
@@ -275,7 +289,8 @@ def main(argv: list[str] | None = None) -> int:
     print(f"{SCENARIO} {CONTROLLER}: {N} steps of {run.dt} s; {threads} thread(s) for batches")
 
     t0 = time.perf_counter()
-    done_nb, y_nb = numba_run(run)                      # compile or load the cache
+    eff_nb = np.zeros(loop.NEFF)
+    done_nb, y_nb = numba_run(run, eff=eff_nb)          # compile or load the cache
     print(f"numba first call (compile / cache load): {time.perf_counter() - t0:.2f} s")
     assert done_nb == N, "the reference run diverged"
 
@@ -287,9 +302,12 @@ def main(argv: list[str] | None = None) -> int:
         # -- accuracy --------------------------------------------------------------------
         print("\naccuracy against the numba kernel (y over the whole run)")
         for name, (flags, exact) in VARIANTS.items():
-            done_c, y_c = libs[name].run(run)
+            eff_c = np.zeros(loop.NEFF)
+            done_c, y_c = libs[name].run(run, eff=eff_c)
             d = max_abs_diff(y_c[:done_c], y_nb[:done_c])
-            same = done_c == done_nb and np.array_equal(y_c, y_nb)
+            # the control-effort indices too: the C loop accumulates what the kernel does
+            same = (done_c == done_nb and np.array_equal(y_c, y_nb)
+                    and np.array_equal(eff_c, eff_nb))
             print(f"  {name:14s} max|dy| = {d:.3e}  {'bit-identical' if same else 'differs'}"
                   f"  ({' '.join(flags)})")
             if exact and not same:

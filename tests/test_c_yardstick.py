@@ -52,11 +52,14 @@ def cloop(bench, tmp_path_factory):
 ], ids=["2s", "2s-euler", "21s"])
 def test_c_loop_matches_kernel_exactly(bench, cloop, overrides):
     run = bench.load_run(overrides)
-    done_nb, y_nb = bench.numba_run(run)
-    done_c, y_c = cloop.run(run)
+    eff_nb, eff_c = np.zeros(loop.NEFF), np.full(loop.NEFF, np.nan)
+    done_nb, y_nb = bench.numba_run(run, eff=eff_nb)
+    done_c, y_c = cloop.run(run, eff=eff_c)
     assert done_nb == done_c == run.n_steps
     # bit-identical, not merely close: same operations in the same order, no FMA
     assert np.array_equal(y_c, y_nb), f"max |dy| = {np.max(np.abs(y_c - y_nb)):.3e}"
+    # the C loop does the kernel's per-step work, control-effort indices included
+    assert np.array_equal(eff_c, eff_nb) and eff_nb[0] > 0 and eff_nb[1] > 0
     # the switch is inside the run (otherwise the segment logic went untested)
     assert run.plant.start.shape == (2,) and 0 < run.plant.start[1] < run.n_steps
     assert run.plant.n_out.tolist() == [100, 120]
@@ -82,9 +85,11 @@ def test_c_batch_threads_match_single_kernel_runs(bench, cloop):
     for i, eta in enumerate(etas):
         fp = run.fp.copy()
         fp[loop.F_ETA] = eta
-        d, y = bench.numba_run(CompiledRun(**{**run.__dict__, "fp": fp}))
+        eff = np.zeros(loop.NEFF)
+        d, y = bench.numba_run(CompiledRun(**{**run.__dict__, "fp": fp}), eff=eff)
         assert done[i] == d
         assert y_last[i] == y[d - 1]
+        assert np.array_equal(cloop.eff[i], eff)
 
 
 def test_c_loop_refuses_other_structures(bench, cloop):

@@ -302,10 +302,12 @@ def test_exported_controller_in_a_c_plant_loop_reproduces_the_closed_loop(tmp_pa
     run = bench.yard.load_run(short)
     export_c(tdeadrc.load_scenario("paper-4.4", overrides=short), "TDE-PESO-ADRC", tmp_path)
     lib = bench.yard.CLoop(bench.build_export_loop(tmp_path, tmp_path / "libloop44x.so"))
-    done, y = lib.run(run)
-    done_nb, y_nb = bench.yard.numba_run(run)
+    eff, eff_nb = np.full(4, np.nan), np.zeros(4)
+    done, y = lib.run(run, eff=eff)
+    done_nb, y_nb = bench.yard.numba_run(run, eff=eff_nb)
     assert done == done_nb == run.n_steps
     assert np.array_equal(y, y_nb), f"max |dy| = {np.max(np.abs(y - y_nb)):.3e}"
+    assert np.array_equal(eff, eff_nb)      # the commands, as the effort indices see them
 
 
 # ---- reset, set_params ---------------------------------------------------------------------

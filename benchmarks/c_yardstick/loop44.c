@@ -199,12 +199,42 @@ static inline int64_t max64(int64_t a, int64_t b)
     return a > b ? a : b;
 }
 
+/* The kernel's control-effort indices, accumulated over the limited command va at every
+ * step (sim/loop.py, EFFORT_METRICS): peak |va|, total variation, sum of va^2 and the
+ * number of steps the limits acted; effort_out scales the last two by dt. */
+typedef struct {
+    double peak, tv, u2, last;
+    int64_t sat;
+} effort;
+
+static inline void effort_step(effort *e, int64_t k, double u, double va)
+{
+    if (fabs(va) > e->peak)
+        e->peak = fabs(va);
+    if (k > 0)
+        e->tv += fabs(va - e->last);
+    e->last = va;
+    e->u2 += va * va;
+    if (u != va)
+        e->sat += 1;
+}
+
+static inline void effort_out(const effort *e, double dt, double *eff)
+{
+    eff[0] = e->peak;
+    eff[1] = e->tv;
+    eff[2] = e->u2 * dt;
+    eff[3] = (double)e->sat * dt;
+}
+
 /*
  * One closed-loop run; the arguments are tdeadrc.build.CompiledRun.kernel_args() in
  * order (all C-contiguous), with the dimensions made explicit: S plant segments of order
  * n, a predictor of m states.  Writes y_out[0..N) and returns N, or the step at which
  * |y| left fp[F_BOUND] / u became non-finite (as the kernel does), or a negative
- * LOOP44_* code.
+ * LOOP44_* code.  A completed run also writes the kernel's control-effort indices
+ * (peak |u_sat|, total variation, integral of u_sat^2, time in saturation) to eff[0..4),
+ * which the kernel accumulates at every step.
  */
 int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, int64_t m,
                    const int64_t *seg_start, const double *seg_Ad, const double *seg_Bd,
@@ -213,7 +243,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
                    const double *P_Phi, const double *P_Gu, const double *P_Gi,
                    const double *P_c, const double *P_g,
                    const double *ref, const double *d_in, const double *d_out,
-                   double *y_out)
+                   double *y_out, double *eff)
 {
     if (ip[I_TD] != TD_HAN || ip[I_NLSEF] != NLSEF_FHAN || ip[I_LAW] != LAW_PAPER ||
         ip[I_ESO_IN] != ESO_INPUT_UA || ip[I_PESO] == 0 || ip[I_ESPO_IN] != ESPO_INPUT_UP ||
@@ -274,6 +304,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
     double z1 = 0.0, z2 = 0.0, z3 = 0.0;
     double v1 = 0.0, v2 = 0.0;
     double w = 0.0, v_prev = 0.0;
+    effort ef = {0.0, 0.0, 0.0, 0.0, 0};
     int64_t seg = 0;
     int64_t result = N;
     for (int64_t k = 0; k < N; k++) {
@@ -338,6 +369,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
         double va = u;
         if (sat)
             va = fmin(fmax(va, umin), umax);
+        effort_step(&ef, k, u, va);
         w = exact ? duhem_exact(w, v_prev, va, gamma, alpha, beta)
                   : duhem_euler(w, v_prev, va, gamma, alpha, beta);
         v_prev = va;
@@ -364,14 +396,16 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
         }
     }
     free(mem);
+    if (result == N)
+        effort_out(&ef, dt, eff);
     return result;
 }
 
 /*
  * `count` runs that differ only in eta (fp[F_ETA] = etas[i]): the C side of the batch
  * comparison.  y_scratch (ip[I_N] samples) is reused run after run, as the numba batch
- * reuses one buffer per lane; done[i] receives the step count and y_last[i] the last
- * completed output sample, for checking.  Called from several Python threads at once
+ * reuses one buffer per lane; done[i] receives the step count, y_last[i] the last
+ * completed output sample and eff[4 i .. 4 i + 4) the effort indices, for checking.  Called from several Python threads at once
  * (ctypes releases the GIL), each with its own scratch.
  */
 void loop44_many(int64_t count, const double *etas,
@@ -382,7 +416,7 @@ void loop44_many(int64_t count, const double *etas,
                  const double *P_Phi, const double *P_Gu, const double *P_Gi,
                  const double *P_c, const double *P_g,
                  const double *ref, const double *d_in, const double *d_out,
-                 double *y_scratch, int64_t *done, double *y_last)
+                 double *y_scratch, int64_t *done, double *y_last, double *eff)
 {
     double fpi[NF];
     memcpy(fpi, fp, sizeof fpi);
@@ -390,7 +424,7 @@ void loop44_many(int64_t count, const double *etas,
         fpi[F_ETA] = etas[i];
         int64_t d = loop44_run(fpi, ip, S, n, m, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C,
                                seg_nin, seg_nout, P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in,
-                               d_out, y_scratch);
+                               d_out, y_scratch, eff + 4 * i);
         done[i] = d;
         y_last[i] = d > 0 ? y_scratch[d - 1] : NAN;
     }

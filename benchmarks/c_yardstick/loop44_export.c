@@ -31,7 +31,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
                    const double *P_Phi, const double *P_Gu, const double *P_Gi,
                    const double *P_c, const double *P_g,
                    const double *ref, const double *d_in, const double *d_out,
-                   double *y_out)
+                   double *y_out, double *eff)
 {
     /* the controller's matrices are in ctrl_default_params */
     (void)m;
@@ -67,6 +67,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
     ctrl_init(&c, &ctrl_default_params);
 
     double w = 0.0, v_prev = 0.0;
+    effort ef = {0.0, 0.0, 0.0, 0.0, 0};
     int64_t seg = 0;
     int64_t result = N;
     for (int64_t k = 0; k < N; k++) {
@@ -84,6 +85,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
         /* 2.-8. the exported controller */
         double va = ctrl_step(&c, ref[k], y);
         double u = c.u;
+        effort_step(&ef, k, u, va);
         /* 9. actuator: series hysteresis, disturbances */
         w = exact ? duhem_exact(w, v_prev, va, gamma, alpha, beta)
                   : duhem_euler(w, v_prev, va, gamma, alpha, beta);
@@ -112,6 +114,8 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
         }
     }
     free(mem);
+    if (result == N)
+        effort_out(&ef, fp[F_DT], eff);
     return result;
 }
 
