@@ -123,7 +123,7 @@ def integrator_source(n: int, n_params: int, scalar: bool) -> str:
         '    """RK4 over one step of length dt with u held; ``out`` receives x(t + dt).',
         "",
         "    ``Ed[seg]`` is the column through which ``w_state`` enters (hysteresis placed on",
-        "    a state); with ``w_state == 0`` the stages leave it out, which keeps two additions",
+        "    a state); with ``w_state == 0`` the stages leave it out, which takes one addition",
         "    per state off each stage's chain from the state to its derivative (the result",
         "    can differ only in the sign of a zero).  Returns False when the new state is not",
         "    finite.",
