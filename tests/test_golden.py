@@ -4,10 +4,10 @@ committed SHA-256 digests.
 Refactorings (moving modules, specialising the kernel) must leave every number unchanged.
 
 The digests are kept per numerical platform.  The plant matrices come from
-``scipy.linalg.expm``, which runs on the BLAS kernels OpenBLAS picks for the CPU, and the
-last bits of a few entries can depend on them (between two x86-64 machines the first entry
-of the paper plant's ZOH input column differed by one unit in the last place, the rest of
-that ZOH was identical); the closed loop carries such a bit into every later sample.  So a
+``scipy.linalg.expm``, and the last bits of a few entries can depend on the machine, most
+likely on the BLAS kernels OpenBLAS picks for its CPU (between two x86-64 machines the first
+entry of the paper plant's ZOH input column differed by one unit in the last place, the rest
+of that ZOH was identical); the closed loop carries such a bit into every later sample.  So a
 platform is named by the bits of that one ZOH (:func:`platform`), and each platform has its
 own complete set of digests.  A platform with no recorded set fails the test with a message
 saying how to record one (it is never skipped).
