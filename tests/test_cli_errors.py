@@ -361,3 +361,29 @@ def test_unknown_key_far_from_any_no_suggestion(capsys):
     assert main(["show", "paper-4.1", "--set", "simulation.qqqqqq=1"]) == 2
     err = _err_lines(capsys)
     assert len(err) == 1 and "unknown key" in err[0] and "did you mean" not in err[0]
+
+
+@pytest.mark.parametrize("how", ["wrapped", "signal"])
+def test_an_interrupt_turned_into_another_error_is_still_an_interrupt(monkeypatch, capsys,
+                                                                        how):
+    """Code an interrupt passes through may re-raise it as another exception (Python does,
+    while it creates a class during an import: RuntimeError "Error calling __set_name__");
+    the command still ends as interrupted (130, 143 for SIGTERM), not as an internal error."""
+    import tdeadrc.scenario.load as load_mod
+    from tdeadrc.cli.main import main
+
+    def wrapped():
+        raise RuntimeError("Error calling __set_name__") from KeyboardInterrupt()
+
+    def by_signal():
+        try:
+            signal.raise_signal(signal.SIGTERM)   # the CLI's handler raises KeyboardInterrupt
+        except KeyboardInterrupt as e:
+            raise RuntimeError("Error calling __set_name__") from e
+
+    monkeypatch.setattr(load_mod, "describe_shipped", wrapped if how == "wrapped" else by_signal)
+    rc = main(["list"])
+    err = capsys.readouterr().err
+    assert rc == (130 if how == "wrapped" else 143), err
+    assert err.strip().splitlines()[-1].startswith("tdeadrc list: interrupted")
+    assert "internal error" not in err

@@ -280,6 +280,22 @@ INPUT_ERRORS = (ConfigError, CompileError, DelayError, UsageError, KeyError, Uns
                 OutDirError)
 
 
+def _interrupted(e: BaseException, caught: list) -> bool:
+    """Whether ``e`` is what an interrupt became on its way up: once Ctrl-C or SIGTERM
+    has raised KeyboardInterrupt, code it passes through may turn it into another error
+    (Python itself does while a class is being created, as in an import: "Error calling
+    __set_name__"), which is still the interrupt, not an internal error."""
+    if caught:
+        return True
+    seen: set[int] = set()
+    while e is not None and id(e) not in seen:
+        if isinstance(e, KeyboardInterrupt):
+            return True
+        seen.add(id(e))
+        e = e.__cause__ or e.__context__
+    return False
+
+
 def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tdeadrc`` console script.
 
@@ -306,8 +322,13 @@ def main(argv: list[str] | None = None) -> int:
         warnings.simplefilter("always", UserWarning)
         warnings.simplefilter("always", RoundedDelayWarning)
         try:
-            _check_out(args)
-            return int(args.func(args) or 0)
+            try:
+                _check_out(args)
+                return int(args.func(args) or 0)
+            except Exception as e:
+                if _interrupted(e, caught):
+                    raise KeyboardInterrupt from e
+                raise
         except KeyboardInterrupt:
             sig = caught[-1] if caught else signal.SIGINT
             how = "" if sig == signal.SIGINT else f" ({signal.Signals(sig).name})"
