@@ -21,9 +21,12 @@ The script
    load excluded, outputs preallocated, the contestants taking turns so that load from
    other processes hits them alike) and prints ns/step and the ratio numba/C, and the
    fixed cost of one call (a one-step run); numba contestants: the loop ``compile_run``
-   picks (specialised for the controller family, :data:`tdeadrc.sim.loop.SPECIALISE`, and
-   the state counts), the loop with every structural flag fixed at compile time as well,
-   and the general loop (flags and state counts read at run time);
+   picks for this controller alone (a scenario holding only it, as ``tdeadrc run paper-4.4
+   --controller TDE-PESO-ADRC`` makes: every structural flag and the state counts fixed at
+   compile time, :func:`tdeadrc.sim.build.specialisation`), the loop it picks when the
+   scenario holds the four ADRC structures of Section 4.4 (shared by them, specialised for
+   the controller family and the state counts), and the general loop (flags and state
+   counts read at run time);
 4. times a batch of runs differing only in ``tde.eta``: numba's
    :func:`tdeadrc.simulate_batch` (``keep="none"``, one thread per core) and its kernel alone
    (:func:`tdeadrc.sim.batch.run_prepared` on prepared sets) against C on as many Python
@@ -40,7 +43,6 @@ The default takes about half a minute; ``--quick`` a few seconds.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import ctypes
 import os
 import resource
@@ -57,6 +59,7 @@ import numpy as np
 import tdeadrc
 from tdeadrc.sim import loop
 from tdeadrc.sim.build import CompiledRun, compile_run
+from tdeadrc.studies.runner import only_controllers
 
 HERE = Path(__file__).resolve().parent
 C_SOURCE = HERE / "c_yardstick" / "loop44.c"
@@ -325,11 +328,15 @@ def main(argv: list[str] | None = None) -> int:
         y = np.zeros(N)
         rec = np.zeros((0, loop.NREC))
         kargs = run.kernel_args()
-        # the loop compile_run gives (specialised for the controller family), the loop with
-        # every structural flag fixed at compile time, and the general loop
-        kernels = {"numba": run.kernel,
-                   "numba structure": loop.restructured(run.kernel, run.fp, run.ip,
-                                                        "structure"),
+        # the loop compile_run gives this controller alone (as `tdeadrc run --controller`
+        # runs it: every structural flag fixed), the one it gives it beside the other three
+        # (the family's shared loop), and the general loop; the same arrays for all three
+        scn4 = tdeadrc.load_scenario(SCENARIO)
+        alone = compile_run(only_controllers(scn4, [CONTROLLER]), scn4.controller(CONTROLLER))
+        assert alone.level == "structure" and run.level == "family"
+        assert np.array_equal(alone.fp, run.fp) and np.array_equal(alone.ip, run.ip)
+        kernels = {"numba": alone.kernel,
+                   "numba family": run.kernel,
                    "numba general": loop.general_loop(run.kernel)}
         for kern in kernels.values():
             kern(*kargs, y, rec, np.zeros(loop.NEFF))     # compile / load
@@ -368,21 +375,23 @@ def main(argv: list[str] | None = None) -> int:
               f"{time.perf_counter() - t0:.2f} s")
         ctrl = scn.controller(CONTROLLER)
         prep, _, _ = prepare(scn, ctrl, [resolve_field(scn, ctrl, "eta")], etas.reshape(-1, 1))
-        prep_s = dataclasses.replace(prep, kernel=kernels["numba structure"])
-        run_prepared(prep_s, "none", threads)    # compile / load its batch kernel
+        # past loop.STRUCTURE_STEPS steps in all a batch runs the structure's own loop,
+        # whatever else the scenario holds (so does the default batch of 1,000)
+        which = {v: k for k, v in kernels.items()}.get(prep.kernel, "?")
+        print(f"  numba batch loop: {which!r}")
+        assert (prep.kernel is alone.kernel) == (B * N >= loop.STRUCTURE_STEPS)
+        run_prepared(prep, "none", threads)    # compile / load its batch kernel
         bcalls = {
             "numba simulate_batch": lambda: simulate_batch(
                 scn, {"eta": etas}, controller=CONTROLLER, keep="none", threads=threads),
             "numba kernel only": lambda: run_prepared(prep, "none", threads),
-            "numba kernel only, structure": lambda: run_prepared(prep_s, "none", threads),
         }
         bcalls.update({f"C {name}": (lambda lib=libs[name]: lib.many(run, etas, threads))
                        for name in ("O2", "O3-native")})
         bb = best_interleaved(bcalls, brounds, 1)
         bbest = {k: v[0] for k, v in bb.items()}
         notes = {"numba simulate_batch": "preparation + loops + metrics",
-                 "numba kernel only": "loops + metrics, sets prepared",
-                 "numba kernel only, structure": "the same, every structural flag fixed"}
+                 "numba kernel only": "loops + metrics, sets prepared"}
         for k, (t, cpu) in bb.items():
             print(f"  {k:22s} {t:7.3f} s  {B / t:7.1f} runs/s  cores busy {cpu / t:4.2f}   "
                   + (notes[k] if k in notes else

@@ -7,6 +7,7 @@ same statements of the same blocks and only drops branches its fixed flags rule 
 from __future__ import annotations
 
 import ast
+import math
 import inspect
 import textwrap
 
@@ -310,3 +311,81 @@ def test_structure_memo_key_covers_what_the_flags_read(scenario, controller):
             with np.errstate(all="ignore"):    # the settings' arithmetic on inf, nan
                 fresh = loop._structure(fp, run.ip, level)
                 assert loop.structure(fp, run.ip, level) == fresh
+
+
+# ---- which level a run gets (sim.build.specialisation) -------------------------------------
+
+def test_a_controller_alone_in_its_family_gets_its_structures_loop():
+    """The only ADRC (or PID) controller of a scenario runs the loop with every flag
+    fixed; beside others of its family it runs their shared family loop.  The numbers
+    are the same either way, bit for bit."""
+    from tdeadrc.studies.runner import only_controllers
+
+    scn = tdeadrc.load_scenario("paper-4.4")
+    ctrl = scn.controller("TDE-PESO-ADRC")
+    shared = compile_run(scn, ctrl)
+    alone_scn = only_controllers(scn, ["TDE-PESO-ADRC"])
+    alone = compile_run(alone_scn, ctrl)
+    assert (shared.level, alone.level) == ("family", "structure")
+    assert alone.kernel is loop.restructured(shared.kernel, shared.fp, shared.ip, "structure")
+    assert shared.kernel is loop.restructured(alone.kernel, alone.fp, alone.ip, "family")
+    a = tdeadrc.simulate(scn, "TDE-PESO-ADRC")
+    b = tdeadrc.simulate(alone_scn, "TDE-PESO-ADRC")
+    assert a.status == b.status == "converged"
+    assert a.signals.keys() == b.signals.keys()
+    for k in a.signals:
+        assert np.array_equal(a.signals[k], b.signals[k]), k
+    assert a.metrics == b.metrics
+    # the family is what counts: one PID beside ADRC controllers is alone in its own
+    mixed = tdeadrc.load_scenario("fopdt-benchmark")
+    levels = {c.name: compile_run(mixed, c).level for c in mixed.controllers}
+    assert levels == {"SIMC-PI": "family", "SP-PI": "family", "LADRC-1": "family",
+                      "TDE-LADRC": "family"}
+    pid_only = only_controllers(mixed, ["SP-PI", "LADRC-1"])
+    assert {c.name: compile_run(pid_only, c).level for c in pid_only.controllers} == {
+        "SP-PI": "structure", "LADRC-1": "structure"}
+
+
+def test_common_loop_of_structures_within_one_family_is_the_family_loop():
+    s = dict(loop.structure(*_settings("paper-4.4", "TDE-PESO-ADRC"), "structure"))
+    other = {**s, "_controller_step_peso": False}
+    fam = tuple((k, v) for k, v in s.items()
+                if k == "adrc" or k.split("_controller_step_")[-1] in loop.FAMILY_FLAGS)
+    a = loop.loop_for(None, tuple(s.items()), (2, 3))
+    b = loop.loop_for(None, tuple(other.items()), (2, 1))
+    assert loop.common_loop({a, b}) is loop.loop_for(None, fam)
+    assert fam == loop.structure(*_settings("paper-4.4", "TDE-PESO-ADRC"), "family")
+    # a family flag differs: nothing narrower than the general loop runs both
+    c = loop.loop_for(None, tuple({**s, "_controller_step_order": 3}.items()), (2, 3))
+    assert loop.common_loop({a, c}) is loop.run_loop
+
+
+def _settings(scenario: str, controller: str):
+    scn = tdeadrc.load_scenario(scenario)
+    run = compile_run(scn, scn.controller(controller))
+    return run.fp, run.ip
+
+
+def test_a_batch_takes_the_level_of_its_scenarios_runs():
+    """The sets of a one-controller scenario run its structure's loop, also when the fast
+    path turns a flag on (a finite rate limit where the base run has none), and give what
+    single runs give; beside other controllers of the family, the family loop."""
+    from tdeadrc.scenario.fields import resolve_field
+    from tdeadrc.sim.batch import prepare, run_prepared
+    from tdeadrc.studies.runner import only_controllers
+
+    full = tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=2.0"])
+    ctrl = full.controller("TDE-ADRC")
+    rates = np.array([[20.0], [50.0]])
+    for scn, level in ((only_controllers(full, ["TDE-ADRC"]), "structure"), (full, "family")):
+        prep, _, _ = prepare(scn, ctrl, [resolve_field(scn, ctrl, "saturation.rate_max")],
+                             rates, "raise")
+        _, _, _, y, _ = run_prepared(prep, "y")
+        for i, rate in enumerate(rates[:, 0]):
+            raw = scn.model_dump()
+            for c in raw["controllers"]:
+                c["saturation"]["rate_max"] = float(rate)
+            one_scn = tdeadrc.load_scenario(raw)
+            one = compile_run(one_scn, one_scn.controller("TDE-ADRC"))
+            assert one.level == level and prep.kernel is one.kernel
+            assert np.array_equal(y[i], tdeadrc.simulate(one_scn, "TDE-ADRC", False).y)

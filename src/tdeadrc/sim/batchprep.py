@@ -408,7 +408,8 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         idx_rows.append(arr_idx)
         n_steps.add(run.n_steps)
         # the fast path may change a flag of the structure (a finite rate limit, say)
-        kernels.add(run.kernel if not blocks else loop.restructured(run.kernel, fp, ip))
+        kernels.add(run.kernel if not blocks else loop.restructured(run.kernel, fp, ip,
+                                                                     run.level))
 
     if window_names is None:
         window_names = tuple(scn.window_metrics())

@@ -66,6 +66,7 @@ class CompiledRun:
     x0: np.ndarray               # (n,) initial plant state
     kernel: Callable = loop.run_loop  # the closed loop specialised for this plant
     noise: np.ndarray | None = None   # (N,) the measurement-noise part of d_out, if any
+    level: str = loop.SPECIALISE      # how far `kernel` is specialised (specialisation)
 
     @property
     def n_steps(self) -> int:
@@ -429,6 +430,22 @@ def metric_settings(scn: Scenario) -> np.ndarray:
     return s
 
 
+def specialisation(scn: Scenario, ctrl: Controller) -> str:
+    """How far the loop of ``ctrl``'s runs on ``scn`` is specialised: a level of
+    :data:`tdeadrc.sim.loop.SPECIALISE_LEVELS`.
+
+    ``"structure"`` (every structural flag a compile-time constant) when ``ctrl`` is the
+    only controller of its family (ADRC or PID) in the scenario: that loop is both the
+    faster one per step and the quicker one to compile (5.4 s against 8.0 s for the
+    Section 4.4 TDE-PESO-ADRC loop, measured on a 2-core machine).  ``"family"``
+    (:data:`tdeadrc.sim.loop.SPECIALISE`) when the scenario holds other controllers of the
+    same family: they then share one loop, compiled once, instead of one each.  The
+    numbers are the same bit for bit at either level; only the time differs.
+    """
+    others = [c for c in scn.controllers if c.name != ctrl.name and c.is_pid == ctrl.is_pid]
+    return loop.SPECIALISE if others else "structure"
+
+
 def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     """Pack ``(scn, ctrl)`` for the compiled loop; raises :class:`CompileError` or
     :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run.
@@ -594,7 +611,8 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
         module = None
     # the loop compiled for this plant, this structure (flags fixed, dead branches out)
     # and these state counts (constant trip counts)
-    kernel = loop.loop_for(module, loop.structure(fp, ip), loop.dims(x0, pred.Phi))
+    level = specialisation(scn, ctrl)
+    kernel = loop.loop_for(module, loop.structure(fp, ip, level), loop.dims(x0, pred.Phi))
     run = CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=d_in, d_out=d_out, dt=dt,
@@ -605,6 +623,6 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
                                                    st.decay_rate, st.growth_rate, st.swing,
                                                    st.band, st.rest_level,
                                                    track=tracks_error(scn)),
-        seg_P=seg_P, x0=x0, kernel=kernel, noise=noise,
+        seg_P=seg_P, x0=x0, kernel=kernel, noise=noise, level=level,
     )
     return run, quiet

@@ -271,19 +271,22 @@ def _plain(v):
 #: (11.8 s → 7.5 s of compilation for the paper's ADRC loop).
 FAMILY_FLAGS = ("order", "zoh", "init_out", "profile")
 
-#: how far :func:`structure` (and so :func:`tdeadrc.sim.build.compile_run`) specialises
-#: the loop by default.  ``"family"``: the controller family (ADRC or PID) and, for ADRC,
-#: :data:`FAMILY_FLAGS`; one loop serves all of the paper's twelve ADRC structures.
-#: ``"structure"``: every flag of :data:`LOOP_FLAGS`, :data:`ADRC_FLAGS` and
-#: :data:`PID_FLAGS`; the fastest loop (about 6 % fewer ns per step), one compilation
-#: (~4-5 s, then cached on disk) per structure.  Both levels also fix the plant's and the
-#: predictor's state counts (:func:`dims`).  Large batches take it anyway (see
-#: :data:`STRUCTURE_STEPS`).
+#: the two levels of specialisation.  ``"family"``: the controller family (ADRC or PID)
+#: and, for ADRC, :data:`FAMILY_FLAGS`; one loop serves all of the paper's twelve ADRC
+#: structures.  ``"structure"``: every flag of :data:`LOOP_FLAGS`, :data:`ADRC_FLAGS` and
+#: :data:`PID_FLAGS`; the faster loop (about 10 % fewer ns per step than the family
+#: loop) and the smaller one to compile, but one compilation (then cached on disk) per
+#: structure.  Both levels also fix the plant's and the predictor's state counts
+#: (:func:`dims`).  :func:`tdeadrc.sim.build.specialisation` chooses per run: the
+#: structure's own loop for the only controller of its family in a scenario, the shared
+#: family loop when there are several.  Large batches take the structure's loop anyway
+#: (see :data:`STRUCTURE_STEPS`).  :data:`SPECIALISE` is the level :func:`structure`
+#: takes when it is given none.
 SPECIALISE = "family"
 SPECIALISE_LEVELS = ("family", "structure")
 
 #: a batch of at least this many steps in all (sets × steps per set) runs the loop
-#: specialised for its whole structure whatever :data:`SPECIALISE` says: its ~6 % per
+#: specialised for its whole structure whatever level its runs have: its ~10 % per
 #: step pays for a one-time compilation (cached on disk for the next batch) within
 #: a few such batches, and tuning and sweeps run many.
 STRUCTURE_STEPS = 20_000_000
@@ -431,7 +434,8 @@ def common_loop(kernels: "set[Callable] | list[Callable]") -> "Callable":
     """The most specialised loop that runs whatever each of ``kernels`` (loops of
     :func:`loop_for` for one plant) runs: one of them when they are all the same, the loop
     of their common structure with the state counts read at run time when only those
-    differ, else the plant's general loop.
+    differ, the loop of their common family (:data:`SPECIALISE_LEVELS`) when their
+    structures differ within it, else the plant's general loop.
 
     Raises
     ------
@@ -446,9 +450,23 @@ def common_loop(kernels: "set[Callable] | list[Callable]") -> "Callable":
         raise ValueError("the loops are for different plant models")
     # (plant, structure) of each; a loop not made by loop_for counts as its own
     shared = {_ORIGIN[k][:2] if k in _ORIGIN else k for k in kernels}
-    if len(shared) == 1 and kernels <= _ORIGIN.keys():
-        return loop_for(*shared.pop())
+    if kernels <= _ORIGIN.keys():
+        if len(shared) == 1:
+            return loop_for(*shared.pop())
+        # structures that differ only in flags the family loop reads at run time
+        families = {(p, None if s is None else _family_of(s)) for p, s in shared}
+        if len(families) == 1:
+            plant, fam = families.pop()
+            if fam is not None:
+                return loop_for(plant, fam)
     return general.pop()
+
+
+def _family_of(structure: tuple) -> tuple:
+    """The ``"family"``-level structure of a structure of either level: its pairs that
+    :func:`_structure` also gives at that level, in the same order."""
+    keep = {"adrc"} | {f"_{controller_step.__name__}_{n}" for n in FAMILY_FLAGS}
+    return tuple((n, v) for n, v in structure if n in keep)
 
 
 _LOOPS: dict[tuple, Callable] = {}
