@@ -5,7 +5,7 @@ Usage: ``python benchmarks/bench_nonlinear.py [--repeat N]``.
 * *compile*: a fresh process simulates a pendulum whose expression text is new (a random
   constant in it), so its generated plant module and closed loop are compiled from
   scratch; reported: wall time of the first ``simulate`` call, for the shipped scenario
-  (four ADRC controllers: their shared family loop) and for one holding TDE-ADRC alone
+  (three ADRC controllers: their shared family loop) and for one holding TDE-ADRC alone
   (the loop of its structure, :func:`tdeadrc.sim.build.specialisation`).
 * *cached*: another fresh process simulating the same plant loads the compiled loop from
   numba's disk cache; reported: wall time of its first ``simulate`` call (validation and
@@ -82,7 +82,7 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=7)
     args = ap.parse_args()
-    for alone, what in ((False, "beside three other ADRC controllers"),
+    for alone, what in ((False, "beside the two other ADRC controllers"),
                         (True, "alone in its scenario")):
         tag = random.random()
         first, imp = _child(tag, alone)
