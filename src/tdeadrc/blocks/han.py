@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import math
 
-from .._jit import jit
+from .._jit import jit, jit_loop
 
 #: smallest normal double: below it ``d`` and ``a1`` lose their significant digits
 _TINY = 2.2250738585072014e-308
@@ -85,7 +85,10 @@ def fhan(x1: float, x2: float, r: float, h: float) -> float:
     return out
 
 
-@jit
+# compiled once and called rather than spliced into every caller: fhan's two sites in an
+# ADRC loop each carried its ~40 statements, which cost the paper's family loop about a
+# quarter of its compilation and a few ns per step for a path that normal runs never take
+@jit_loop
 def _fhan_extreme(x1: float, x2: float, r: float, h: float) -> float:
     """:func:`fhan` where its formula over- or underflows (the cold path; see there).
 

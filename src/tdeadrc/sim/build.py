@@ -436,8 +436,8 @@ def specialisation(scn: Scenario, ctrl: Controller) -> str:
 
     ``"structure"`` (every structural flag a compile-time constant) when ``ctrl`` is the
     only controller of its family (ADRC or PID) in the scenario: that loop is both the
-    faster one per step and the quicker one to compile (5.4 s against 8.0 s for the
-    Section 4.4 TDE-PESO-ADRC loop, measured on a 2-core machine).  ``"family"``
+    faster one per step and the quicker one to compile (about 5 s against about 7 s for
+    the Section 4.4 TDE-PESO-ADRC loop, measured on a 2-core machine).  ``"family"``
     (:data:`tdeadrc.sim.loop.SPECIALISE`) when the scenario holds other controllers of the
     same family: they then share one loop, compiled once, instead of one each.  The
     numbers are the same bit for bit at either level; only the time differs.

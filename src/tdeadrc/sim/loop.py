@@ -274,7 +274,7 @@ FAMILY_FLAGS = ("order", "zoh", "init_out", "profile")
 #: the two levels of specialisation.  ``"family"``: the controller family (ADRC or PID)
 #: and, for ADRC, :data:`FAMILY_FLAGS`; one loop serves all of the paper's twelve ADRC
 #: structures.  ``"structure"``: every flag of :data:`LOOP_FLAGS`, :data:`ADRC_FLAGS` and
-#: :data:`PID_FLAGS`; the faster loop (about 10 % fewer ns per step than the family
+#: :data:`PID_FLAGS`; the faster loop (about 6 % fewer ns per step than the family
 #: loop) and the smaller one to compile, but one compilation (then cached on disk) per
 #: structure.  Both levels also fix the plant's and the predictor's state counts
 #: (:func:`dims`).  :func:`tdeadrc.sim.build.specialisation` chooses per run: the
@@ -286,7 +286,7 @@ SPECIALISE = "family"
 SPECIALISE_LEVELS = ("family", "structure")
 
 #: a batch of at least this many steps in all (sets × steps per set) runs the loop
-#: specialised for its whole structure whatever level its runs have: its ~10 % per
+#: specialised for its whole structure whatever level its runs have: its ~6 % per
 #: step pays for a one-time compilation (cached on disk for the next batch) within
 #: a few such batches, and tuning and sweeps run many.
 STRUCTURE_STEPS = 20_000_000
