@@ -442,8 +442,8 @@ def specialisation(scn: Scenario, ctrl: Controller) -> str:
     same family: they then share one loop, compiled once, instead of one each.  The
     numbers are the same bit for bit at either level; only the time differs.
     """
-    others = [c for c in scn.controllers if c.name != ctrl.name and c.is_pid == ctrl.is_pid]
-    return loop.SPECIALISE if others else "structure"
+    shared = any(c.name != ctrl.name and c.is_pid == ctrl.is_pid for c in scn.controllers)
+    return loop.SPECIALISE if shared else "structure"
 
 
 def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:

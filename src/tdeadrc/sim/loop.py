@@ -343,9 +343,13 @@ def _structure(fp: np.ndarray, ip: np.ndarray, level: str) -> tuple[tuple[str, o
 def _controller_flags(fn, settings, fp: np.ndarray, ip: np.ndarray,
                       wanted: tuple[str, ...]) -> list[tuple[str, object]]:
     flags = settings.py_func(fp, ip)[1]
-    prefix = f"_{fn.__name__}_"
     names = unpacked_names(fn, "i")
-    return [(prefix + n, _plain(v)) for n, v in zip(names, flags) if n in wanted]
+    return [(_flag_name(fn, n), _plain(v)) for n, v in zip(names, flags) if n in wanted]
+
+
+def _flag_name(fn, name: str) -> str:
+    """The name a flag of ``fn`` (controller_step, pid_step) has in the spliced loop."""
+    return f"_{fn.__name__}_{name}"
 
 
 def _shapes(n: int, m: int) -> dict[str, tuple[int | None, ...]]:
@@ -465,7 +469,7 @@ def common_loop(kernels: "set[Callable] | list[Callable]") -> "Callable":
 def _family_of(structure: tuple) -> tuple:
     """The ``"family"``-level structure of a structure of either level: its pairs that
     :func:`_structure` also gives at that level, in the same order."""
-    keep = {"adrc"} | {f"_{controller_step.__name__}_{n}" for n in FAMILY_FLAGS}
+    keep = {"adrc"} | {_flag_name(controller_step, n) for n in FAMILY_FLAGS}
     return tuple((n, v) for n, v in structure if n in keep)
 
 
