@@ -32,8 +32,9 @@ The script
    (:func:`tdeadrc.sim.batch.run_prepared` on prepared sets) against C on as many Python
    threads (ctypes releases the GIL), each running its share of the sets in one call.
    The numba batch also computes every index of each run (ITAE, rise, settling,
-   overshoots); their cost per run is printed.  "cores busy" is this process's CPU time
-   over the wall time: below the thread count, something else had the cores.
+   overshoots) and its status; their cost per run is printed, and the time it takes to
+   prepare the sets.  "cores busy" is this process's CPU time over the wall time: below
+   the thread count, something else had the cores.
 
 The default takes about half a minute; ``--quick`` a few seconds.
 
@@ -281,6 +282,7 @@ def main(argv: list[str] | None = None) -> int:
     from tdeadrc.sim.batch import prepare, run_prepared, simulate_batch
     from tdeadrc.scenario.fields import resolve_field
     from tdeadrc.sim.metrics import BASE_METRICS, metric_vector
+    from tdeadrc.sim.status import classify_run
 
     rounds = args.rounds or (3 if args.quick else 20)
     B = args.batch or (100 if args.quick else 1000)
@@ -405,9 +407,17 @@ def main(argv: list[str] | None = None) -> int:
         metric_vector(y_nb, run.ref, run.dt, run.metric_settings, windows, out)
         t_met, _ = _best(lambda: metric_vector(y_nb, run.ref, run.dt, run.metric_settings,
                                                windows, out), 50)
+        t_st, _ = _best(lambda: classify_run(y_nb, N, N, run.dt, run.status_settings), 50)
+        field = [resolve_field(scn, ctrl, "eta")]
+        t_prep, _ = _best(lambda: prepare(scn, ctrl, field, etas.reshape(-1, 1)), 3)
         print(f"  (ideal: {threads} x one single run = {threads / t_nb:.1f} runs/s numba, "
-              f"{threads / best['C O2']:.1f} runs/s C O2; the indices the numba batch also "
-              f"computes cost {t_met * 1e3:.3f} ms/run = {t_met / t_nb * 100:.1f} % of a run)")
+              f"{threads / best['C O2']:.1f} runs/s C O2)")
+        # what the numba batch does that the C batch does not, so that the gap reads
+        print(f"  numba batch work beyond the loop: indices {t_met * 1e3:.3f} ms/run "
+              f"({t_met / t_nb * 100:.1f} % of a run), status {t_st * 1e3:.3f} ms/run "
+              f"({t_st / t_nb * 100:.1f} %), preparing the {B} sets {t_prep * 1e3:.1f} ms "
+              f"on one thread ({t_prep / bbest['numba simulate_batch'] * 100:.1f} % of "
+              f"simulate_batch)")
         res = simulate_batch(scn, {"eta": etas}, controller=CONTROLLER, keep="none",
                              threads=threads)
         if "diverged" in res.status_names():
