@@ -30,21 +30,32 @@ The script
 4. times a batch of runs differing only in ``tde.eta``: numba's
    :func:`tdeadrc.simulate_batch` (``keep="none"``, one thread per core) and its kernel alone
    (:func:`tdeadrc.sim.batch.run_prepared` on prepared sets) against C on as many Python
-   threads (ctypes releases the GIL), each running its share of the sets in one call.
-   The numba batch also computes every index of each run (ITAE, rise, settling,
-   overshoots) and its status; their cost per run is printed, and the time it takes to
+   threads (ctypes releases the GIL).  The numba batch also computes every index of each
+   run (ITAE, rise, settling, overshoots) and its status, so C runs the batch twice over:
+   its loop alone, and its loop with the same indices and status (``c_yardstick/indices.c``,
+   bit-identical to the package's, checked on every set), each with the sets split in
+   fixed halves (as two processes would) and with each thread taking the next set (as the
+   numba batch does); every ratio is taken against the faster of the two schedules.  The
+   cost per run of the package's indices and status is printed, and the time it takes to
    prepare the sets.  "cores busy" is this process's CPU time over the wall time: below
-   the thread count, something else had the cores.
+   the thread count, something else had the cores;
+5. times the same sets again in slices (100 sets by default), the contestants taking turns
+   slice by slice, and prints the median and middle half of the paired ratios and the
+   ratio of the summed times.  On a shared machine the load changes within one 2 s batch;
+   a pair of slices a fraction of a second apart meets the same load, so these figures
+   scatter far less from one process to the next than a best batch of each does.
 
-The default takes about half a minute; ``--quick`` a few seconds.
+The default takes about two minutes; ``--quick`` a few seconds.
 
     python benchmarks/bench_c_yardstick.py [--quick] [--rounds 20] [--batch 1000]
+        [--batch-rounds 3] [--slice 100] [--passes 4]
 """
 
 from __future__ import annotations
 
 import argparse
 import ctypes
+import dataclasses
 import os
 import resource
 import shutil
@@ -53,6 +64,7 @@ import sys
 import tempfile
 import threading
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -60,10 +72,14 @@ import numpy as np
 import tdeadrc
 from tdeadrc.sim import loop
 from tdeadrc.sim.build import CompiledRun, compile_run
+from tdeadrc.sim.metrics import BASE_METRICS, NM
+from tdeadrc.sim.status import NS, S_TRACK
 from tdeadrc.studies.runner import only_controllers
 
 HERE = Path(__file__).resolve().parent
 C_SOURCE = HERE / "c_yardstick" / "loop44.c"
+#: the indices and status of a run (what the numba batch computes after each loop)
+C_INDICES = HERE / "c_yardstick" / "indices.c"
 
 SCENARIO = "paper-4.4"
 CONTROLLER = "TDE-PESO-ADRC"
@@ -93,7 +109,8 @@ def compiler() -> str | None:
 
 
 def build_library(flags: list[str], outdir: str | Path, name: str = "libloop44") -> Path:
-    """Compile ``loop44.c`` with ``flags`` into a shared library in ``outdir``.
+    """Compile ``loop44.c`` and ``indices.c`` with ``flags`` into a shared library in
+    ``outdir``.
 
     Raises
     ------
@@ -104,7 +121,8 @@ def build_library(flags: list[str], outdir: str | Path, name: str = "libloop44")
     if cc is None:
         raise RuntimeError("no C compiler found (set CC or put cc on the PATH)")
     out = Path(outdir) / f"{name}.so"
-    cmd = [cc, *flags, "-shared", "-fPIC", str(C_SOURCE), "-o", str(out), "-lm"]
+    cmd = [cc, *flags, "-shared", "-fPIC", str(C_SOURCE), str(C_INDICES), "-o", str(out),
+           "-lm"]
     proc = subprocess.run(cmd, check=False, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr}")
@@ -130,6 +148,15 @@ class CLoop:
         self.lib.loop44_run.argtypes = _RUN_ARGTYPES
         self.lib.loop44_many.restype = None
         self.lib.loop44_many.argtypes = None          # raw pointers, see many()
+        self.lib.indices44_metrics.restype = None
+        self.lib.indices44_metrics.argtypes = [_dbl, _c64, _dbl, ctypes.c_double, _dbl, _dbl,
+                                               _c64, _dbl]
+        self.lib.indices44_status.restype = ctypes.c_int64
+        self.lib.indices44_status.argtypes = [_dbl, _c64, _c64, ctypes.c_double, _dbl, _i64]
+        self.lib.indices44_layout.restype = ctypes.c_int64
+        if self.lib.indices44_layout() != NM * 100 + NS:
+            raise RuntimeError("indices.c and tdeadrc.sim.metrics / status have different "
+                               "settings layouts")
         nf, ni = ctypes.c_int64(), ctypes.c_int64()
         self.lib.loop44_layout(ctypes.byref(nf), ctypes.byref(ni))
         if (nf.value, ni.value) != (loop.NF, loop.NI):
@@ -164,6 +191,29 @@ class CLoop:
                              f"it covers {SCENARIO} / {CONTROLLER} and its hysteresis method")
         return int(done), y
 
+    def indices(self, y: np.ndarray, ref: np.ndarray, dt: float, settings: np.ndarray,
+                windows: np.ndarray) -> np.ndarray:
+        """The indices of one output ``y`` (as :func:`tdeadrc.sim.metrics.metric_vector`,
+        without the control-effort entries the loop writes)."""
+        windows = np.ascontiguousarray(windows, dtype=np.float64).reshape(-1, 3)
+        out = np.full(len(BASE_METRICS) + windows.shape[0], -1.0)
+        self.lib.indices44_metrics(np.ascontiguousarray(y, dtype=np.float64), y.shape[0],
+                                   np.ascontiguousarray(ref, dtype=np.float64), dt,
+                                   np.ascontiguousarray(settings, dtype=np.float64),
+                                   windows, windows.shape[0], out)
+        return out
+
+    def classify(self, y: np.ndarray, n_done: int, n_total: int, dt: float,
+                 settings: np.ndarray) -> tuple[int, int]:
+        """``(code, k_div)`` of one output, as :func:`tdeadrc.sim.status.classify_run`."""
+        st = np.full(2, -7, dtype=np.int64)
+        rc = self.lib.indices44_status(np.ascontiguousarray(y, dtype=np.float64), n_done,
+                                       n_total, dt,
+                                       np.ascontiguousarray(settings, dtype=np.float64), st)
+        if rc < 0:
+            raise ValueError("indices.c does not transcribe the tracking-error status")
+        return int(st[0]), int(st[1])
+
     def raw_call(self, run: CompiledRun, y: np.ndarray):
         """A zero-argument callable doing one run with pre-converted pointers (for timing).
 
@@ -177,13 +227,25 @@ class CLoop:
             ctypes.cast(self.lib.loop44_run, ctypes.c_void_p).value)
         return lambda: fn(*args)
 
-    def many(self, run: CompiledRun, etas: np.ndarray, threads: int = 1
+    def many(self, run: CompiledRun, etas: np.ndarray, threads: int = 1,
+             schedule: str = "halves", indices: bool = False
              ) -> tuple[np.ndarray, np.ndarray]:
-        """Runs differing only in ``η``, split over ``threads`` Python threads.
+        """Runs differing only in ``η``, on ``threads`` Python threads.
 
+        ``schedule="halves"`` gives each thread a fixed, contiguous share of the sets (what
+        ``threads`` separate processes would do); ``"next"`` lets every thread take the
+        next set as it finishes one (a shared atomic counter), as the numba batch does.
         Returns ``(done, y_last)`` per set (the step count and the last output sample);
         the sets' control-effort indices are left in ``self.eff`` (``(B, loop.NEFF)``).
+        With ``indices`` every run also gets what the numba batch computes after its
+        loop, in C: its indices in ``self.metrics`` (``(B, 6 + W)``, the order of
+        :attr:`tdeadrc.BatchResult.metric_names` without the effort entries) and its
+        ``[status code, step of divergence]`` in ``self.status`` (``(B, 2)``).
         """
+        if schedule not in ("halves", "next"):
+            raise ValueError(f"schedule = {schedule!r}: must be 'halves' or 'next'")
+        if indices and run.status_settings[S_TRACK] != 0.0:
+            raise ValueError("indices.c does not transcribe the tracking-error status")
         etas = np.ascontiguousarray(etas, dtype=np.float64)
         B = etas.shape[0]
         done = np.zeros(B, dtype=np.int64)
@@ -193,12 +255,30 @@ class CLoop:
                 for v in self._arrays(run)]
         bounds = np.linspace(0, B, threads + 1).astype(int)
         scratch = [np.zeros(run.n_steps) for _ in range(threads)]
+        counter = np.zeros(1, dtype=np.int64)
+        windows = np.ascontiguousarray(run.windows, dtype=np.float64).reshape(-1, 3)
+        nw = windows.shape[0]
+        self.metrics = mets = np.full((B, len(BASE_METRICS) + nw), np.nan)
+        self.status = stat = np.zeros((B, 2), dtype=np.int64)
+        ms = np.ascontiguousarray(run.metric_settings, dtype=np.float64)
+        ss = np.ascontiguousarray(run.status_settings, dtype=np.float64)
+        settings = [_ptr(ms), _ptr(windows), ctypes.c_int64(nw), _ptr(ss)]
+
+        def outputs(lo: int, hi: int) -> list:
+            if not indices:
+                return [None, None]
+            return [_ptr(mets[lo:hi]), _ptr(stat[lo:hi])]
 
         def work(t: int) -> None:
+            if schedule == "next":
+                self.lib.loop44_many(ctypes.c_int64(B), _ptr(etas), _ptr(counter), *base,
+                                     _ptr(scratch[t]), _ptr(done), _ptr(y_last), _ptr(eff),
+                                     *settings, *outputs(0, B))
+                return
             lo, hi = bounds[t], bounds[t + 1]
-            self.lib.loop44_many(ctypes.c_int64(hi - lo), _ptr(etas[lo:hi]), *base,
+            self.lib.loop44_many(ctypes.c_int64(hi - lo), _ptr(etas[lo:hi]), None, *base,
                                  _ptr(scratch[t]), _ptr(done[lo:hi]), _ptr(y_last[lo:hi]),
-                                 _ptr(eff[lo:hi]))
+                                 _ptr(eff[lo:hi]), *settings, *outputs(lo, hi))
 
         if threads == 1:
             work(0)
@@ -250,19 +330,58 @@ def _best(fn, repeat: int) -> tuple[float, float]:
     return best
 
 
-def best_interleaved(calls: dict[str, object], rounds: int, inner: int
-                     ) -> dict[str, tuple[float, float]]:
-    """Best ``(wall, cpu)`` time of each callable over ``rounds`` rounds of ``inner`` calls.
+def interleaved(calls: dict[str, object], rounds: int, inner: int
+                ) -> dict[str, list[tuple[float, float]]]:
+    """Best ``(wall, cpu)`` time of each callable in each of ``rounds`` rounds of
+    ``inner`` calls: ``{name: [round 0, round 1, ...]}``.
 
     The contestants take turns round by round, so a burst of load from another process
     on a shared machine hits all of them alike instead of spoiling one contestant's
-    whole series.  ``cpu / wall`` tells how many cores a call really kept busy.
+    whole series; every other round runs them in reverse order, so that none always
+    runs right after the same neighbour.  ``cpu / wall`` tells how many cores a call
+    really kept busy.
     """
-    best = {k: (float("inf"), 0.0) for k in calls}
-    for _ in range(rounds):
-        for k, fn in calls.items():
-            best[k] = min(best[k], _best(fn, inner))
-    return best
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in calls}
+    for r in range(rounds):
+        order = list(calls) if r % 2 == 0 else list(calls)[::-1]
+        for k in order:
+            times[k].append(_best(calls[k], inner))
+    return times
+
+
+def best_interleaved(calls: dict[str, object], rounds: int, inner: int
+                     ) -> dict[str, tuple[float, float]]:
+    """Best ``(wall, cpu)`` time of each callable over :func:`interleaved` rounds."""
+    return {k: min(v) for k, v in interleaved(calls, rounds, inner).items()}
+
+
+def sliced(calls: dict[str, object], B: int, size: int, passes: int
+           ) -> dict[str, list[tuple[float, float]]]:
+    """:func:`interleaved` over slices: ``calls[k](sl)`` runs the sets ``sl`` of a batch of
+    ``B``; ``passes`` passes over the batch in slices of ``size`` sets, each slice a round
+    in which the contestants take turns (alternating order)."""
+    slices = [slice(lo, min(lo + size, B)) for lo in range(0, B, size)]
+    times: dict[str, list[tuple[float, float]]] = {k: [] for k in calls}
+    r = 0
+    for _ in range(passes):
+        for sl in slices:
+            order = list(calls) if r % 2 == 0 else list(calls)[::-1]
+            for k in order:
+                times[k].append(_best(lambda k=k: calls[k](sl), 1))
+            r += 1
+    return times
+
+
+def round_ratios(times: dict[str, list[tuple[float, float]]], num: str,
+                 den: Sequence[str]) -> np.ndarray:
+    """Throughput of ``num`` over the fastest of ``den``, round by round: the time of the
+    fastest ``den`` contestant in round ``r`` over ``num``'s time in that round.
+
+    Pairing within a round compares runs that met the same load; the spread over the
+    rounds is the measurement's own.
+    """
+    return np.array([min(times[d][r][0] for d in den) / times[num][r][0]
+                     for r in range(len(times[num]))])
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -274,6 +393,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--batch", type=int, default=None, help="sets in the batch comparison")
     ap.add_argument("--batch-rounds", type=int, default=None,
                     help="interleaved timing rounds of the batch (1 call each)")
+    ap.add_argument("--slice", type=int, default=None,
+                    help="sets per slice in the paired-slice comparison")
+    ap.add_argument("--passes", type=int, default=None,
+                    help="passes over the batch in the paired-slice comparison")
     ap.add_argument("--threads", type=int, default=None,
                     help="threads for both batches (default: numba's thread count)")
     args = ap.parse_args(argv)
@@ -281,12 +404,14 @@ def main(argv: list[str] | None = None) -> int:
 
     from tdeadrc.sim.batch import prepare, run_prepared, simulate_batch
     from tdeadrc.scenario.fields import resolve_field
-    from tdeadrc.sim.metrics import BASE_METRICS, metric_vector
+    from tdeadrc.sim.metrics import metric_vector
     from tdeadrc.sim.status import classify_run
 
     rounds = args.rounds or (3 if args.quick else 20)
     B = args.batch or (100 if args.quick else 1000)
     brounds = args.batch_rounds or (1 if args.quick else 3)
+    size = args.slice or (25 if args.quick else 100)
+    passes = args.passes or (1 if args.quick else 4)
     threads = args.threads or numba.config.NUMBA_NUM_THREADS
 
     run = load_run()
@@ -388,19 +513,39 @@ def main(argv: list[str] | None = None) -> int:
                 scn, {"eta": etas}, controller=CONTROLLER, keep="none", threads=threads),
             "numba kernel only": lambda: run_prepared(prep, "none", threads),
         }
-        bcalls.update({f"C {name}": (lambda lib=libs[name]: lib.many(run, etas, threads))
-                       for name in ("O2", "O3-native")})
-        bb = best_interleaved(bcalls, brounds, 1)
+        # C in fixed halves (two processes of half the batch each) and taking the next set
+        # (the numba batch's schedule, the fairer of the two to C on a loaded machine),
+        # each with the loop alone and with the loop, the indices and the status of every
+        # run (indices.c: the job the numba batch does); ratios are taken against the
+        # faster schedule of each
+        c_sets = {"C O2 halves": ("halves", False), "C O2 next set": ("next", False),
+                  "C O2 halves +indices": ("halves", True),
+                  "C O2 next +indices": ("next", True)}
+        bcalls.update({k: (lambda sch=sch, ind=ind: libs["O2"].many(run, etas, threads, sch,
+                                                                    ind))
+                       for k, (sch, ind) in c_sets.items()})
+        bt = interleaved(bcalls, brounds, 1)
+        bb = {k: min(v) for k, v in bt.items()}
         bbest = {k: v[0] for k, v in bb.items()}
-        notes = {"numba simulate_batch": "preparation + loops + metrics",
-                 "numba kernel only": "loops + metrics, sets prepared"}
+        notes = {"numba simulate_batch": "preparation + loops + indices + status",
+                 "numba kernel only": "loops + indices + status, sets prepared"}
         for k, (t, cpu) in bb.items():
             print(f"  {k:22s} {t:7.3f} s  {B / t:7.1f} runs/s  cores busy {cpu / t:4.2f}   "
                   + (notes[k] if k in notes else
                      f"C faster by {bbest['numba simulate_batch'] / t:.2f}x (simulate_batch),"
                      f" {bbest['numba kernel only'] / t:.2f}x (kernel)"))
-        print("  throughput numba/C O2: " + ", ".join(
-            f"{k} {bbest['C O2'] / bbest[k]:.2f}" for k in bbest if k.startswith("numba")))
+        against = {"C's loop alone": ("C O2 halves", "C O2 next set"),
+                   "C doing the same job (loop + indices + status)": (
+                       "C O2 halves +indices", "C O2 next +indices")}
+        for what, c_o2 in against.items():
+            c_best = min(bbest[k] for k in c_o2)
+            print(f"  throughput numba/C O2, against {what}:")
+            print("    best round of each: " + ", ".join(
+                f"{k} {c_best / bbest[k]:.3f}" for k in bbest if k.startswith("numba")))
+            for k in ("numba simulate_batch", "numba kernel only"):
+                r = round_ratios(bt, k, c_o2)
+                print(f"    {k}, round by round: median {np.median(r):.3f}, "
+                      f"range {r.min():.3f}-{r.max():.3f} over {r.size} round(s)")
         # what the numba batch does on top of the loop: the indices of every run
         out = np.empty(len(BASE_METRICS) + run.windows.shape[0])
         windows = np.ascontiguousarray(run.windows, dtype=float)
@@ -410,9 +555,30 @@ def main(argv: list[str] | None = None) -> int:
         t_st, _ = _best(lambda: classify_run(y_nb, N, N, run.dt, run.status_settings), 50)
         field = [resolve_field(scn, ctrl, "eta")]
         t_prep, _ = _best(lambda: prepare(scn, ctrl, field, etas.reshape(-1, 1)), 3)
+        # the same sets in slices, taking turns slice by slice (see the module docstring)
+        subs = {}
+        for lo in range(0, B, size):
+            sl = slice(lo, min(lo + size, B))
+            subs[lo] = dataclasses.replace(prep, fp=prep.fp[sl], ip=prep.ip[sl],
+                                           msets=prep.msets[sl], ssets=prep.ssets[sl],
+                                           idx=prep.idx[sl])
+        scalls = {"numba kernel only": lambda sl: run_prepared(subs[sl.start], "none", threads),
+                  "C loop": lambda sl: libs["O2"].many(run, etas[sl], threads, "next"),
+                  "C loop +indices": lambda sl: libs["O2"].many(run, etas[sl], threads, "next",
+                                                                True)}
+        st = sliced(scalls, B, size, passes)
+        print(f"  paired slices: the {B} sets in slices of {size}, {passes} pass(es), "
+              f"{len(st['C loop'])} rounds (C taking the next set)")
+        for c, what in (("C loop", "C O2 loop alone"),
+                        ("C loop +indices", "C O2 doing the same job (+indices, status)")):
+            r = round_ratios(st, "numba kernel only", (c,))
+            total = sum(w for w, _ in st[c]) / sum(w for w, _ in st["numba kernel only"])
+            print(f"    numba kernel only / {what}: median {np.median(r):.3f} (middle half "
+                  f"{np.percentile(r, 25):.3f}-{np.percentile(r, 75):.3f}), "
+                  f"summed times {total:.3f}")
         print(f"  (ideal: {threads} x one single run = {threads / t_nb:.1f} runs/s numba, "
               f"{threads / best['C O2']:.1f} runs/s C O2)")
-        # what the numba batch does that the C batch does not, so that the gap reads
+        # what the numba batch does on top of its loops (as the C batch with +indices does)
         print(f"  numba batch work beyond the loop: indices {t_met * 1e3:.3f} ms/run "
               f"({t_met / t_nb * 100:.1f} % of a run), status {t_st * 1e3:.3f} ms/run "
               f"({t_st / t_nb * 100:.1f} %), preparing the {B} sets {t_prep * 1e3:.1f} ms "
@@ -424,6 +590,17 @@ def main(argv: list[str] | None = None) -> int:
             failures.append("numba batch: a set diverged")
         # the batch runs are the same runs: check a few against single kernel runs
         done_b, y_last = libs["O2"].many(run, etas, threads)
+        done_n, y_last_n = libs["O2"].many(run, etas, threads, "next", indices=True)
+        if not (np.array_equal(done_b, done_n) and np.array_equal(y_last, y_last_n)):
+            failures.append("C batch: the two schedules give different runs")
+        # the C batch's indices and status are the numba batch's, bit for bit
+        nb_met = res.metrics[:, :libs["O2"].metrics.shape[1]]
+        if not (np.array_equal(libs["O2"].metrics, nb_met, equal_nan=True)
+                and np.array_equal(libs["O2"].status[:, 0], res.status)):
+            failures.append("C batch indices or status differ from the numba batch's")
+        else:
+            print("  C batch indices and status: bit-identical to the numba batch's "
+                  f"({B} sets)")
         for i in sorted({0, B // 2, B - 1}):
             fp = run.fp.copy()
             fp[loop.F_ETA] = etas[i]

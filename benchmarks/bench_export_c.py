@@ -49,7 +49,8 @@ def build_export_loop(export_dir: Path, out: Path) -> Path:
     if cc is None:
         raise RuntimeError("no C compiler found (set CC or put cc on the PATH)")
     cmd = [cc, *FLAGS, "-shared", "-fPIC", "-I", str(export_dir), "-I", str(EXPORT_LOOP.parent),
-           str(EXPORT_LOOP), str(export_dir / "ctrl.c"), "-o", str(out), "-lm"]
+           str(EXPORT_LOOP), str(export_dir / "ctrl.c"), str(yard.C_INDICES), "-o", str(out),
+           "-lm"]
     proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stderr}")

@@ -24,13 +24,15 @@
  * (it is the record=False path).
  *
  * Build (as a shared library for ctypes):
- *     cc -O2 -std=c99 -ffp-contract=off -shared -fPIC loop44.c -o libloop44.so -lm
+ *     cc -O2 -std=c99 -ffp-contract=off -shared -fPIC loop44.c indices.c -o libloop44.so -lm
  */
 
 #include <math.h>
 #include <stdint.h>
 #include <stdlib.h>
 #include <string.h>
+
+#include "indices.h"
 
 /* ---- float parameter layout (tdeadrc.loop.F_*) ------------------------------------- */
 enum {
@@ -404,11 +406,23 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
 /*
  * `count` runs that differ only in eta (fp[F_ETA] = etas[i]): the C side of the batch
  * comparison.  y_scratch (ip[I_N] samples) is reused run after run, as the numba batch
- * reuses one buffer per lane; done[i] receives the step count, y_last[i] the last
- * completed output sample and eff[4 i .. 4 i + 4) the effort indices, for checking.  Called from several Python threads at once
- * (ctypes releases the GIL), each with its own scratch.
+ * reuses one buffer per thread; done[i] receives the step count, y_last[i] the last
+ * completed output sample and eff[4 i .. 4 i + 4) the effort indices, for checking.
+ * Called from several Python threads at once (ctypes releases the GIL), each with its
+ * own scratch.
+ *
+ * With next == NULL the call runs sets 0 .. count - 1 (a caller hands each thread a
+ * fixed share, as separate processes would split a batch).  Otherwise the threads share
+ * the counter *next and each takes the next set as it finishes one, which is how the
+ * numba batch schedules its sets: a thread slowed by other load then does fewer sets
+ * instead of leaving the others idle at the end.
+ *
+ * With metrics != NULL each set also gets what the numba batch computes after its loop
+ * (indices.c): its 6 + nw indices in metrics[(6 + nw) i ..] (NaN if the run stopped at
+ * the divergence bound, as the package reports it) and its status in status[2 i ..],
+ * from the package's settings vectors ms and ss and window rows windows (nw x 3).
  */
-void loop44_many(int64_t count, const double *etas,
+void loop44_many(int64_t count, const double *etas, int64_t *next,
                  const double *fp, const int64_t *ip, int64_t S, int64_t n, int64_t m,
                  const int64_t *seg_start, const double *seg_Ad, const double *seg_Bd,
                  const double *seg_Ed, const double *seg_C, const int64_t *seg_nin,
@@ -416,16 +430,31 @@ void loop44_many(int64_t count, const double *etas,
                  const double *P_Phi, const double *P_Gu, const double *P_Gi,
                  const double *P_c, const double *P_g,
                  const double *ref, const double *d_in, const double *d_out,
-                 double *y_scratch, int64_t *done, double *y_last, double *eff)
+                 double *y_scratch, int64_t *done, double *y_last, double *eff,
+                 const double *ms, const double *windows, int64_t nw, const double *ss,
+                 double *metrics, int64_t *status)
 {
     double fpi[NF];
     memcpy(fpi, fp, sizeof fpi);
-    for (int64_t i = 0; i < count; i++) {
+    for (int64_t k = 0; ; k++) {
+        int64_t i = next ? __atomic_fetch_add(next, 1, __ATOMIC_RELAXED) : k;
+        if (i >= count)
+            break;
         fpi[F_ETA] = etas[i];
         int64_t d = loop44_run(fpi, ip, S, n, m, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C,
                                seg_nin, seg_nout, P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in,
                                d_out, y_scratch, eff + 4 * i);
         done[i] = d;
         y_last[i] = d > 0 ? y_scratch[d - 1] : NAN;
+        if (metrics) {
+            double *row = metrics + (6 + nw) * i;
+            if (d == ip[I_N]) {
+                indices44_metrics(y_scratch, d, ref, fpi[F_DT], ms, windows, nw, row);
+            } else {
+                for (int64_t j = 0; j < 6 + nw; j++)
+                    row[j] = NAN;
+            }
+            indices44_status(y_scratch, d, ip[I_N], fpi[F_DT], ss, status + 2 * i);
+        }
     }
 }

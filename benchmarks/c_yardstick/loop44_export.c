@@ -11,7 +11,7 @@
  *
  * Built by benchmarks/bench_export_c.py:
  *     cc -O2 -std=c99 -ffp-contract=off -shared -fPIC -I EXPORT_DIR loop44_export.c \
- *        EXPORT_DIR/ctrl.c -o libloop44x.so -lm
+ *        EXPORT_DIR/ctrl.c indices.c -o libloop44x.so -lm
  *
  * It exports the yardstick's entry points with the same signatures (loop44_run is the
  * loop below; the yardstick's own is renamed), so the benchmark drives both with the same
