@@ -154,7 +154,7 @@ class CLoop:
         self.lib.indices44_status.restype = ctypes.c_int64
         self.lib.indices44_status.argtypes = [_dbl, _c64, _c64, ctypes.c_double, _dbl, _i64]
         self.lib.indices44_layout.restype = ctypes.c_int64
-        if self.lib.indices44_layout() != NM * 100 + NS:
+        if self.lib.indices44_layout() != (len(BASE_METRICS) * 100 + NM) * 100 + NS:
             raise RuntimeError("indices.c and tdeadrc.sim.metrics / status have different "
                                "settings layouts")
         nf, ni = ctypes.c_int64(), ctypes.c_int64()
@@ -343,10 +343,15 @@ def interleaved(calls: dict[str, object], rounds: int, inner: int
     """
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in calls}
     for r in range(rounds):
-        order = list(calls) if r % 2 == 0 else list(calls)[::-1]
-        for k in order:
-            times[k].append(_best(calls[k], inner))
+        _take_turns(calls, r, inner, times)
     return times
+
+
+def _take_turns(calls: dict[str, object], r: int, inner: int,
+                times: dict[str, list[tuple[float, float]]]) -> None:
+    # round r: each contestant once, in reverse order every other round
+    for k in (list(calls) if r % 2 == 0 else list(calls)[::-1]):
+        times[k].append(_best(calls[k], inner))
 
 
 def best_interleaved(calls: dict[str, object], rounds: int, inner: int
@@ -362,13 +367,8 @@ def sliced(calls: dict[str, object], B: int, size: int, passes: int
     in which the contestants take turns (alternating order)."""
     slices = [slice(lo, min(lo + size, B)) for lo in range(0, B, size)]
     times: dict[str, list[tuple[float, float]]] = {k: [] for k in calls}
-    r = 0
-    for _ in range(passes):
-        for sl in slices:
-            order = list(calls) if r % 2 == 0 else list(calls)[::-1]
-            for k in order:
-                times[k].append(_best(lambda k=k: calls[k](sl), 1))
-            r += 1
+    for r, sl in enumerate(slices * passes):
+        _take_turns({k: (lambda fn=fn: fn(sl)) for k, fn in calls.items()}, r, 1, times)
     return times
 
 

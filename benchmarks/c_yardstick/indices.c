@@ -35,7 +35,7 @@ enum { S_SCALE = 0, S_TAIL, S_DECAY, S_GROWTH, S_SWING, S_REST, S_BAND, S_TRACK,
 /* status codes (tdeadrc.sim.status) */
 enum { CONVERGED = 0, OSCILLATING = 1, DIVERGED = 2 };
 
-int64_t indices44_layout(void) { return NM * 100 + NS; }
+int64_t indices44_layout(void) { return (INDICES44_NBASE * 100 + NM) * 100 + NS; }
 
 /* samples k with t0 <= k dt <= t1 (metrics._window) */
 static void window(int64_t n, double dt, double t0, double t1, int64_t *k0, int64_t *k1)
@@ -170,10 +170,10 @@ void indices44_metrics(const double *y, int64_t n, const double *ref, double dt,
         const double *w = windows + 3 * i;
         int kind = (int)w[2];
         if (kind == W_OVERSHOOT) {
-            out[6 + i] = move ? overshoot(y, n, dt, final, w[0], w[1]) : NAN;
+            out[INDICES44_NBASE + i] = move ? overshoot(y, n, dt, final, w[0], w[1]) : NAN;
         } else {
             integrals(y, n, ref, dt, w[0], w[1], itg);
-            out[6 + i] = itg[kind - 1];
+            out[INDICES44_NBASE + i] = itg[kind - 1];
         }
     }
 }

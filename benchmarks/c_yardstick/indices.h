@@ -4,11 +4,15 @@
 
 #include <stdint.h>
 
-/* NM * 100 + NS: the settings layouts this file was written for, checked by the caller */
+/* entries before the windowed ones (tdeadrc.sim.metrics.BASE_METRICS) */
+#define INDICES44_NBASE 6
+
+/* (NBASE * 100 + NM) * 100 + NS: the layouts this file was written for, checked by the
+ * caller */
 int64_t indices44_layout(void);
 
 /* metric_vector: y[0 .. n), ref (at least n samples), the metric settings ms (M_*), nw
- * window rows (t0, t1, kind); writes 6 + nw entries to out */
+ * window rows (t0, t1, kind); writes INDICES44_NBASE + nw entries to out */
 void indices44_metrics(const double *y, int64_t n, const double *ref, double dt,
                        const double *ms, const double *windows, int64_t nw, double *out);
 

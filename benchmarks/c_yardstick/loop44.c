@@ -418,7 +418,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
  * instead of leaving the others idle at the end.
  *
  * With metrics != NULL each set also gets what the numba batch computes after its loop
- * (indices.c): its 6 + nw indices in metrics[(6 + nw) i ..] (NaN if the run stopped at
+ * (indices.c): its INDICES44_NBASE + nw indices in that row of metrics (NaN if the run stopped at
  * the divergence bound, as the package reports it) and its status in status[2 i ..],
  * from the package's settings vectors ms and ss and window rows windows (nw x 3).
  */
@@ -447,11 +447,11 @@ void loop44_many(int64_t count, const double *etas, int64_t *next,
         done[i] = d;
         y_last[i] = d > 0 ? y_scratch[d - 1] : NAN;
         if (metrics) {
-            double *row = metrics + (6 + nw) * i;
+            double *row = metrics + (INDICES44_NBASE + nw) * i;
             if (d == ip[I_N]) {
                 indices44_metrics(y_scratch, d, ref, fpi[F_DT], ms, windows, nw, row);
             } else {
-                for (int64_t j = 0; j < 6 + nw; j++)
+                for (int64_t j = 0; j < INDICES44_NBASE + nw; j++)
                     row[j] = NAN;
             }
             indices44_status(y_scratch, d, ip[I_N], fpi[F_DT], ss, status + 2 * i);
