@@ -2,7 +2,7 @@
 
 _jit is a leaf; output (files, tables, figures) may use it (its figure cache lives beside
 the compiled-code cache and is keyed by the package's source digest) and nothing else;
-blocks < plants < scenario < sim < analysis < studies < paper < cli.  A module may import
+blocks < plants < scenario < sim < analysis < studies < paper < ui < cli.  A module may import
 its own subpackage and the ones below it, never above.
 """
 
@@ -13,7 +13,7 @@ from pathlib import Path
 
 PKG = Path(__file__).resolve().parent.parent / "src" / "tdeadrc"
 ORDER = ["_jit", "output", "blocks", "plants", "scenario", "sim", "analysis", "studies",
-         "paper", "cli"]
+         "paper", "ui", "cli"]
 LEAVES = {"_jit", "output"}
 
 

@@ -26,7 +26,7 @@ from ..sim.build import CompileError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
 EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch", "tdeadrc.cli.fopdt",
-                               "tdeadrc.cli.compare", "tdeadrc.cli.export")
+                               "tdeadrc.cli.compare", "tdeadrc.cli.export", "tdeadrc.cli.ui")
 
 #: exit status of a run stopped by Ctrl-C (SIGINT) or by SIGTERM (128 + signal number)
 EXIT_INTERRUPTED = {signal.SIGINT: 130, signal.SIGTERM: 143}

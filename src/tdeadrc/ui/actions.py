@@ -1,0 +1,333 @@
+"""What the tuner's buttons do, each through the package's public functions.
+
+* design knobs: speed = the controller bandwidth ``nlsef.omega_c``; robustness = the
+  observer-to-controller bandwidth ratio ``eso.omega_o / nlsef.omega_c`` (a slower observer
+  relative to the loop tolerates more unmodelled delay; a faster one rejects disturbances
+  sooner) — both plain fields of the scenario, set as the user would set them;
+* a baseline from the plant's FOPDT fit (:mod:`tdeadrc.studies.tuning_rules`, as
+  ``tdeadrc fit-fopdt``): SIMC PI, AMIGO PI/PID as a ``PID`` controller, a Smith predictor
+  PI on the fitted model, a first-order LADRC with ``b0 = K/T``;
+* a robustness band: :func:`tdeadrc.simulate_batch` over plant variants (delay ± x %,
+  gain ± y %) and the worst case of every metric;
+* the optimiser (:func:`tdeadrc.tune`) from the current point, with progress and stop;
+* ``tuned.toml`` (:func:`tdeadrc.scenario.toml.scenario_toml`, the writer ``tdeadrc tune
+  --out`` uses for its ``tuned.toml``), and C (:func:`tdeadrc.export_c`), both into the
+  output folder only, names checked by :func:`tdeadrc.output.files.out_path`.
+"""
+
+from __future__ import annotations
+
+import html
+import io
+import math
+import time
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Callable
+
+import numpy as np
+
+from ..output.files import out_path, write_text
+from ..scenario.load import load_scenario
+from ..sim.timeresp import simulate
+from .session import Analysis, Design, Evaluation
+
+#: derived gains that follow a bandwidth: shown, not set (setting them would contradict it)
+FOLLOWS_BANDWIDTH = frozenset({"nlsef.h1", "nlsef.kp", "nlsef.kd", "nlsef.kdd", "eso.beta01",
+                               "eso.beta02", "eso.beta03", "eso.beta04"})
+#: baseline rules offered
+BASELINES = ("SIMC PI", "AMIGO PI", "AMIGO PID", "Smith PI", "LADRC")
+#: ratio range of the robustness knob
+RATIO_RANGE = (1.5, 30.0)
+
+
+class ActionError(Exception):
+    """An action that cannot be done for this design (the message says why)."""
+
+
+# ---- design knobs ------------------------------------------------------------------------
+@dataclass
+class DesignKnobs:
+    speed: float | None
+    ratio: float | None
+    speed_range: tuple[float, float] = (1.0, 10.0)
+    ratio_range: tuple[float, float] = RATIO_RANGE
+    why: str | None = None
+
+
+def design_knobs(scn, controller: str) -> DesignKnobs:
+    """Speed ``ωc`` and robustness ``ωo/ωc`` of a bandwidth-parametrised ADRC."""
+    c = scn.controller(controller)
+    if c.is_pid or c.nlsef.omega_c is None or c.eso.omega_o is None:
+        return DesignKnobs(None, None, why="for ADRC set by bandwidths (nlsef.omega_c and "
+                                           "eso.omega_o); use the fields below")
+    wc, wo = c.nlsef.omega_c, c.eso.omega_o
+    return DesignKnobs(wc, wo / wc, (wc / 10, wc * 10), RATIO_RANGE)
+
+
+def apply_design_knob(design: Design, kind: str, value: float) -> dict:
+    """The design's values with the speed (``ωc``, keeping ``ωo/ωc``) or the robustness
+    (``ωo/ωc``, keeping ``ωc``) set."""
+    scn = design.scenario()
+    dk = design_knobs(scn, design.controller)
+    if dk.speed is None:
+        raise ActionError(f"design.{kind}: {dk.why}")
+    wc, ratio = (value, dk.ratio) if kind == "speed" else (dk.speed, value)
+    v = design.with_value("nlsef.omega_c", wc)
+    name = design.controller
+    v[name]["eso.omega_o"] = wc * ratio
+    return v
+
+
+# ---- baselines ---------------------------------------------------------------------------
+def fopdt_of(design: Design):
+    """The FOPDT fit of the scenario's plant (as ``tdeadrc fit-fopdt`` makes it)."""
+    from ..studies.tuning_rules import fit_fopdt, step_of_plant
+
+    scn = design.scenario()
+    try:
+        t, y = step_of_plant(scn)
+        return fit_fopdt(t, y, 1.0, 0.0)
+    except Exception as e:  # noqa: BLE001
+        raise ActionError(f"baseline: the plant's open-loop step has no FOPDT fit "
+                          f"({type(e).__name__}: {' '.join(str(e).split())})") from None
+
+
+def baseline_controller(design: Design, rule: str) -> tuple[dict, str]:
+    """The ``[[controllers]]`` table of a baseline and a description of it."""
+    from ..studies.tuning_rules import amigo_pi, amigo_pid, simc_pi
+
+    m = fopdt_of(design)
+    K, T, th = m.K, m.T, m.theta
+    fit = f"FOPDT fit K = {K:.4g}, T = {T:.4g} s, θ = {th:.4g} s"
+    name = "baseline-" + rule.replace(" ", "-")
+    if rule in ("SIMC PI", "AMIGO PI", "AMIGO PID"):
+        r = {"SIMC PI": simc_pi, "AMIGO PI": amigo_pi, "AMIGO PID": amigo_pid}[rule](K, T, th)
+        return {"name": name, "structure": "PID", "pid": r.pid_config()}, f"{rule} from {fit}"
+    if rule == "Smith PI":
+        tc = max(th, 1e-9)
+        kp = T / (K * tc)
+        return ({"name": name, "structure": "SP-PID", "pid": {"kp": kp, "ki": kp / T},
+                 "smith": {"model": {"num": [K], "den": [T, 1.0]}, "delay": th}},
+                f"Smith predictor PI (λ = θ) on the {fit}")
+    if rule == "LADRC":
+        wc = 1.0 / max(2.0 * th, 1e-9) if th > 0 else 1.0 / T
+        return ({"name": name, "structure": "LADRC",
+                 "eso": {"order": 1, "b0": K / T, "omega_o": 5.0 * wc},
+                 "nlsef": {"omega_c": wc}},
+                f"first-order LADRC, b0 = K/T, ωc = 1/(2θ), ωo = 5ωc, from the {fit}")
+    raise ActionError(f"baseline rule {rule!r}: must be one of {', '.join(BASELINES)}")
+
+
+def baseline(design: Design, rule: str) -> tuple[Evaluation, str]:
+    """Simulate a baseline beside the design, in a scenario of its own (so the design's
+    loop is not changed by it)."""
+    table, how = baseline_controller(design, rule)
+    scn = design.scenario()
+    data = scn.given()
+    data["controllers"] = [table]
+    data.pop("sweep", None)
+    bscn = load_scenario(data)
+    t0 = time.perf_counter()
+    res = simulate(bscn, table["name"])
+    return Evaluation(bscn, table["name"], res, time.perf_counter() - t0), how
+
+
+# ---- robustness band ---------------------------------------------------------------------
+@dataclass
+class Band:
+    t: np.ndarray
+    lo: np.ndarray
+    hi: np.ndarray
+    n: int
+    status: str
+    worst: dict[str, float | None]
+    describe: str
+    elapsed_s: float
+
+
+def _factor_grid(n: int, two: bool) -> tuple[int, int]:
+    if not two:
+        return n, 1
+    a = max(d for d in range(1, int(math.isqrt(n)) + 1) if n % d == 0)
+    return a, n // a
+
+
+def band_params(design: Design, delay_pct: float, gain_pct: float, n: int
+                ) -> tuple[dict[str, list[float]], str]:
+    """Batch parameters of ``n`` plant variants (delay × gain grid) and their description."""
+    for name, v, hi in (("band: delay ± %", delay_pct, 90), ("band: gain ± %", gain_pct, 90)):
+        if v is None or not math.isfinite(v) or not 0 <= v <= hi:
+            raise ActionError(f"{name} = {v!r}: must be between 0 and {hi}")
+    if n is None or n < 2:
+        raise ActionError(f"band: variants = {n!r}: must be 2 or more")
+    scn = design.scenario()
+    p = scn.plant
+    dt = scn.simulation.dt
+    delays = [k for k in ("input_delay", "output_delay") if getattr(p, k) > 0]
+    gains: list[tuple[str, float]] = []
+    if p.num is not None:
+        gains = [(f"plant.num.{i}", c) for i, c in enumerate(p.num)]
+    elif p.B is not None:
+        gains = [(f"plant.B.{i}", c) for i, c in enumerate(p.B)]
+    use_d = bool(delays) and delay_pct > 0
+    use_g = bool(gains) and gain_pct > 0
+    if not use_d and not use_g:
+        raise ActionError("band: nothing to vary (no plant delay, or no num/B coefficients "
+                          "to scale the gain by, or both ranges 0 %)")
+    nd, ng = _factor_grid(n, use_d and use_g) if use_d else (1, n)
+    fd = np.linspace(1 - delay_pct / 100, 1 + delay_pct / 100, nd) if use_d else np.ones(1)
+    fg = np.linspace(1 - gain_pct / 100, 1 + gain_pct / 100, ng) if use_g else np.ones(1)
+    F = [(a, b) for a in fd for b in fg]
+    params: dict[str, list[float]] = {}
+    for k in delays if use_d else []:
+        base = getattr(p, k)
+        # on the simulation grid: a delay is a whole number of steps
+        params[f"plant.{k}"] = [round(base * a / dt) * dt for a, _ in F]
+    for k, c in gains if use_g else []:
+        params[k] = [c * b for _, b in F]
+    what = []
+    if use_d:
+        what.append(f"{'+'.join(delays)} × {fd[0]:.3g}…{fd[-1]:.3g}")
+    if use_g:
+        what.append(f"gain × {fg[0]:.3g}…{fg[-1]:.3g}")
+    return params, ", ".join(what)
+
+
+def band(design: Design, delay_pct: float, gain_pct: float, n: int) -> Band:
+    """:func:`tdeadrc.simulate_batch` over the variants; envelope and worst case."""
+    from ..sim.batch import simulate_batch
+
+    params, what = band_params(design, delay_pct, gain_pct, n)
+    scn = design.scenario()
+    t0 = time.perf_counter()
+    res = simulate_batch(scn, params, controller=design.controller, keep="y",
+                         on_invalid="mark")
+    el = time.perf_counter() - t0
+    names = res.status_names()
+    ok = res.valid & (res.status != 2)  # envelope of the runs that did not diverge
+    ys = res.y[ok] if ok.any() else res.y[res.valid]
+    t = res.t()[: ys.shape[1]]
+    worst = {}
+    for k in res.metric_names:
+        col = res.metric(k)[res.valid]
+        worst[k] = float(np.nanmax(col)) if np.isfinite(col).any() else None
+    counts = {s: names.count(s) for s in set(names)}
+    status = ("diverged" if counts.get("diverged") else "oscillating"
+              if counts.get("oscillating") else "converged")
+    status += " (" + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) + ")"
+    return Band(t, ys.min(axis=0), ys.max(axis=0), len(res), status, worst, what, el)
+
+
+# ---- optimiser ---------------------------------------------------------------------------
+def tune_params(design: Design) -> dict[str, tuple[float, float]]:
+    """Fields the optimiser varies: ``ωc, ωo`` of a bandwidth design, else the fields the
+    user has set on this controller; each within a factor 3 of its current value."""
+    scn = design.scenario()
+    name = design.controller
+    dk = design_knobs(scn, name)
+    c = scn.controller(name)
+    if dk.speed is not None:
+        cur = {"nlsef.omega_c": c.nlsef.omega_c, "eso.omega_o": c.eso.omega_o}
+    else:
+        cur = dict(design.values.get(name, {}))
+    cur = {k: v for k, v in cur.items() if v > 0}
+    if not cur:
+        raise ActionError("optimiser: set (change) the fields to tune first, or use a "
+                          "bandwidth design (nlsef.omega_c, eso.omega_o)")
+    return {k: (v / 3.0, v * 3.0) for k, v in cur.items()}
+
+
+def optimise(design: Design, generations: int, progress: Callable) -> tuple[dict, str]:
+    """:func:`tdeadrc.tune` (ITAE, differential evolution, seed 0) from the current design."""
+    from ..studies.tune import tune
+
+    params = tune_params(design)
+    scn = design.scenario()
+    res = tune(scn, params, controller=design.controller, maxiter=int(generations),
+               popsize=5, seed=0, callback=progress, margins=False)
+    values = {k: dict(v) for k, v in design.values.items()}
+    values.setdefault(design.controller, {}).update(
+        {res.paths[k]: float(v) for k, v in res.best.items()})
+    return values, (f"optimiser ({res.stop}, {res.nfev} runs): ITAE {res.objective:.6g} at "
+                    + ", ".join(f"{res.paths[k]} = {v:.6g}" for k, v in res.best.items()))
+
+
+# ---- files -------------------------------------------------------------------------------
+def save_toml(design: Design, out_dir: Path, name: str) -> Path:
+    """Write the design as TOML into ``out_dir`` (the ``tdeadrc tune --out`` writer)."""
+    from ..scenario.toml import scenario_toml
+
+    path = out_path(out_dir, (name or "tuned").removesuffix(".toml"), ".toml", "file name")
+    scn = design.scenario()
+    head = "# saved by the tdeadrc tuner: " + (", ".join(design.overrides()) or
+                                               "no changes") + "\n"
+    out_dir.mkdir(parents=True, exist_ok=True)
+    return write_text(path, head + scenario_toml(scn))
+
+
+def export_zip(design: Design, out_dir: Path, prefix: str = "ctrl") -> tuple[bytes, list[Path]]:
+    """:func:`tdeadrc.export_c` into ``out_dir/<controller>-c`` and the files as a zip."""
+    from ..sim.export_c import export_c
+
+    folder = out_path(out_dir, f"{design.controller}-c", "", "export folder")
+    try:
+        files = list(export_c(design.scenario(), design.controller, folder, prefix=prefix))
+    except Exception as e:  # noqa: BLE001  (a structure the exporter does not implement)
+        raise ActionError(f"export C: {' '.join(str(e).split())}") from None
+    buf = io.BytesIO()
+    with zipfile.ZipFile(buf, "w", zipfile.ZIP_DEFLATED) as z:
+        for f in files:
+            z.write(f, Path(f).name)
+    return buf.getvalue(), files
+
+
+# ---- margins -----------------------------------------------------------------------------
+_SHOW = (("gain_margin_db", "Gm [dB]"), ("phase_crossover_rad_s", "ω180 [rad/s]"),
+         ("phase_margin_deg", "Pm [deg]"), ("gain_crossover_rad_s", "ωc [rad/s]"),
+         ("delay_margin_s", "DM [s]"), ("closed_loop_stable", "closed loop stable"),
+         ("nyquist_encirclements", "Nyquist encirclements"), ("sample_time_s", "sample time [s]"))
+
+
+def _cell(v: Any) -> str:
+    if v is None:
+        return "—"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return html.escape(str(v))
+
+
+def margins_html(an: Analysis | None) -> str:
+    """What :meth:`ControllerStability.to_dict` reports, as a table and its notes."""
+    if an is None:
+        return ""
+    if an.report is None:
+        return f'<div role="status">margins not available: {html.escape(an.error or "")}</div>'
+    rep = an.report
+    rows = "".join(f"<tr><td>{label}</td><td data-key='{k}'>{_cell(rep.get(k))}</td></tr>"
+                   for k, label in _SHOW if k in rep)
+    # further scalar entries (the model used, the verdict) as the analysis names them
+    for k, v in rep.items():
+        if isinstance(v, str) and k not in ("controller", "structure"):
+            rows += f"<tr><td>{html.escape(k)}</td><td data-key='{k}'>{_cell(v)}</td></tr>"
+    subs = ""
+    for k in ("discrete", "hysteresis_small_signal", "simulated"):
+        if isinstance(rep.get(k), dict):
+            d = rep[k]
+            subs += (f"<div><b>{html.escape(k)}</b>: " + ", ".join(
+                f"{html.escape(a)} {_cell(b)}" for a, b in d.items()) + "</div>")
+    notes = "".join(f"<li>{html.escape(str(n))}</li>" for n in rep.get("notes") or [])
+    for k in ("warnings",):
+        notes += "".join(f"<li>{html.escape(str(n))}</li>" for n in rep.get(k) or [])
+    err = f"<div style='color:#c62828'>{html.escape(an.error)}</div>" if an.error else ""
+    return (f"<div style='font:12px sans-serif'><b>Margins</b> "
+            f"(<code>analysis.stability.analyse</code>, {1e3 * an.elapsed_s:.0f} ms)"
+            f"<table class='metrics' aria-label='margins'>{rows}</table>{subs}"
+            f"<ul>{notes}</ul>{err}</div>")
+
+
+__all__ = ["ActionError", "BASELINES", "Band", "DesignKnobs", "FOLLOWS_BANDWIDTH",
+           "apply_design_knob", "band", "band_params", "baseline", "baseline_controller",
+           "design_knobs", "export_zip", "fopdt_of", "margins_html", "optimise", "save_toml",
+           "tune_params"]

@@ -1,0 +1,542 @@
+"""The tuner page: controls, live plots, metrics, margins and actions, in Panel.
+
+One :class:`Tuner` per browser tab (each tab gets its own; nothing is shared but the
+compiled loops).  Work is done off the server's event loop by one worker thread per tab
+that always takes the *newest* request and drops the ones it overtook, so rapid slider moves
+never queue up stale simulations; the time plots and the table are drawn as soon as the
+simulation is done, the margins (slower) after it, unless a newer change has arrived.
+
+No analysis or simulation is done here: :class:`tdeadrc.ui.session.Design` calls the
+package's public functions, and :mod:`tdeadrc.ui.actions` the baseline rules, the batch,
+the tuner and the exporters.
+"""
+
+from __future__ import annotations
+
+import html
+import math
+import threading
+import time
+import traceback
+from pathlib import Path
+from typing import Any, Callable
+
+import panel as pn
+
+from ..scenario.config import ConfigError
+from . import actions
+from .knobs import Knob, parse_number
+from .knobwidget import KnobWidget
+from .plots import FrequencyPlots, TimePlots
+from .session import Analysis, Design, Evaluation, format_metric, metric_keys
+
+#: errors whose message is meant for the user (shown as they are)
+USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
+
+_CSS = """
+.badge { display: inline-block; padding: 3px 10px; border-radius: 10px; color: white;
+         font: bold 13px sans-serif; }
+.badge-converged { background: #2e7d32; } .badge-oscillating { background: #ef6c00; }
+.badge-diverged { background: #c62828; } .badge-pending { background: #777; }
+table.metrics { border-collapse: collapse; font: 12px sans-serif; }
+table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
+table.metrics th { background: #f3f3f3; } table.metrics td:first-child { text-align: left; }
+tr.shown td { font-weight: bold; background: #eef5fb; }
+.load-error { color: #c62828; font: 14px monospace; white-space: pre-wrap; }
+"""
+
+
+def _message(e: BaseException) -> str:
+    text = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
+    return " ".join(str(text).split())
+
+
+class _Worker:
+    """One thread running the newest submitted job; older pending jobs are dropped."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._job: tuple[int, Callable[[int], None]] | None = None
+        self.seq = 0
+        self._thread = threading.Thread(target=self._run, name="tdeadrc-ui-worker",
+                                        daemon=True)
+        self._thread.start()
+
+    def submit(self, fn: Callable[[int], None]) -> int:
+        with self._cv:
+            self.seq += 1
+            self._job = (self.seq, fn)
+            self._cv.notify()
+            return self.seq
+
+    def stale(self, seq: int) -> bool:
+        """A newer job has been submitted since ``seq``."""
+        return seq != self.seq
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._job is None:
+                    self._cv.wait()
+                seq, fn = self._job
+                self._job = None
+            try:
+                fn(seq)
+            except Exception:  # noqa: BLE001  (the server survives; the page shows it)
+                traceback.print_exc()
+
+
+class Tuner:
+    """The page for one scenario (see the module docstring).
+
+    Parameters
+    ----------
+    source : str, Path, mapping or Scenario
+        What :func:`tdeadrc.load_scenario` accepts.
+    out_dir : path
+        Folder that saves and exports go into (and nowhere else).
+    controller : str, optional
+        Controller shown first.
+    error_line : callable, optional
+        Formats a load error as the CLI prints it (``tdeadrc ui: error: ...``).
+    """
+
+    def __init__(self, source: Any, out_dir: str | Path = ".", controller: str | None = None,
+                 error_line: Callable[[BaseException], str] | None = None) -> None:
+        self.out_dir = Path(out_dir)
+        self.error_line = error_line or (lambda e: f"error: {_message(e)}")
+        self.load_error: str | None = None
+        self.design: Design | None = None
+        try:
+            self.design = Design(source, controller)
+        except USER_ERRORS as e:
+            self.load_error = self.error_line(e)
+        self.current: dict[str, Evaluation] = {}
+        self.previous: Evaluation | None = None
+        self.baseline: Evaluation | None = None
+        self.analysis: Analysis | None = None
+        self.band: actions.Band | None = None
+        self.updates = 0
+        self.last_latency_s: float | None = None
+        self._doc = None
+        self._stop_tune = threading.Event()
+        self._worker = _Worker()
+        self._tune_thread: threading.Thread | None = None
+        self.widgets: dict[str, KnobWidget] = {}
+        self.knob_specs: dict[str, Knob] = {}
+        self._build()
+
+    # ---- layout ------------------------------------------------------------------------
+    def _build(self) -> None:
+        pn.extension(raw_css=[_CSS])
+        d = self.design
+        if d is None or not d.tunable:
+            why = (self.load_error if d is None else
+                   f"scenario {d.base.name!r} is an open-loop hysteresis experiment: it has "
+                   "no controller to tune (try `tdeadrc run` on it)")
+            self.layout = pn.Column(
+                pn.pane.Markdown("## tdeadrc tuner"),
+                pn.pane.HTML(f'<div class="load-error" role="alert">{html.escape(why)}</div>',
+                             name="load error"), sizing_mode="stretch_width")
+            return
+        scn = d.base
+        self.title = pn.pane.HTML(self._title_html(), sizing_mode="stretch_width")
+        self.badge = pn.pane.HTML(self._badge_html("pending", "computing…"))
+        self.info = pn.pane.HTML("", sizing_mode="stretch_width")
+        self.picker = pn.widgets.Select(name="controller", options=d.names,
+                                        value=d.controller, width=300)
+        self.picker.param.watch(self._on_pick, "value")
+        self.knob_box = pn.Column(sizing_mode="stretch_width")
+        self.speed = KnobWidget(path="design.speed", log=True)
+        self.robust = KnobWidget(path="design.robustness", log=True)
+        for w, kind in ((self.speed, "speed"), (self.robust, "robustness")):
+            w.param.watch(lambda ev, kind=kind: self._on_design_knob(kind, ev.new), "edit")
+        self.rule = pn.widgets.Select(name="baseline rule", options=list(actions.BASELINES),
+                                      width=180)
+        self.base_btn = pn.widgets.Button(name="add baseline", button_type="default")
+        self.base_btn.on_click(lambda e: self._submit_action(self._do_baseline))
+        self.band_delay = pn.widgets.FloatInput(name="band: delay ± %", value=20.0, start=0,
+                                                end=90, width=130)
+        self.band_gain = pn.widgets.FloatInput(name="band: gain ± %", value=20.0, start=0,
+                                               end=90, width=130)
+        self.band_n = pn.widgets.IntInput(name="band: variants", value=9, start=2, end=400,
+                                          width=110)
+        self.band_btn = pn.widgets.Button(name="robustness band")
+        self.band_btn.on_click(lambda e: self._submit_action(self._do_band))
+        self.tune_iter = pn.widgets.IntInput(name="optimiser generations", value=10, start=1,
+                                             end=500, width=150)
+        self.tune_btn = pn.widgets.Button(name="run optimiser", button_type="primary")
+        self.tune_btn.on_click(self._on_tune)
+        self.stop_btn = pn.widgets.Button(name="stop optimiser", disabled=True)
+        self.stop_btn.on_click(lambda e: self._stop_tune.set())
+        self.save_name = pn.widgets.TextInput(name="save as (in the output folder)",
+                                              value="tuned", width=200)
+        self.save_btn = pn.widgets.Button(name="save tuned.toml")
+        self.save_btn.on_click(lambda e: self._submit_action(self._do_save))
+        self.export = pn.widgets.FileDownload(callback=self._do_export, filename="ctrl-c.zip",
+                                              label="export C (download)", button_type="default")
+        self.action_msg = pn.pane.HTML("", sizing_mode="stretch_width")
+        self.repro = pn.widgets.TextAreaInput(name="reproduce this design", value="",
+                                              height=110, sizing_mode="stretch_width",
+                                              disabled=False)
+        self.copy_btn = pn.widgets.Button(name="copy CLI line")
+        self.copy_btn.js_on_click(args={"area": self.repro}, code=(
+            "const t = area.value.split('\\n')[0]; "
+            "if (navigator.clipboard) navigator.clipboard.writeText(t).catch(() => {});"))
+        self.table = pn.pane.HTML("", sizing_mode="stretch_width", name="metrics")
+        self.margins = pn.pane.HTML("", sizing_mode="stretch_width", name="margins")
+        self.times = TimePlots(d.names)
+        self.freq = FrequencyPlots()
+        sidebar = pn.Column(
+            self.picker, pn.pane.Markdown("**Design knobs**"), self.speed, self.robust,
+            pn.pane.Markdown("**Fields of the controller**"), self.knob_box,
+            width=340, scroll=True, height=900)
+        actions_row = pn.Column(
+            pn.Row(self.rule, self.base_btn),
+            pn.Row(self.band_delay, self.band_gain, self.band_n, self.band_btn),
+            pn.Row(self.tune_iter, self.tune_btn, self.stop_btn),
+            pn.Row(self.save_name, self.save_btn, self.export),
+            self.action_msg, pn.Row(self.repro, self.copy_btn, sizing_mode="stretch_width"),
+            sizing_mode="stretch_width")
+        main = pn.Column(
+            pn.Row(self.title, self.badge, sizing_mode="stretch_width"), self.info,
+            pn.pane.Bokeh(self.times.y, sizing_mode="stretch_width"),
+            pn.pane.Bokeh(self.times.u, sizing_mode="stretch_width"),
+            pn.pane.Bokeh(self.times.d, sizing_mode="stretch_width"),
+            pn.pane.Markdown("**Metrics** (one row per controller; columns as `tdeadrc run "
+                             "--json`)"), self.table,
+            pn.Row(pn.pane.Bokeh(self.freq.mag, sizing_mode="stretch_width"),
+                   pn.pane.Bokeh(self.freq.phase, sizing_mode="stretch_width"),
+                   sizing_mode="stretch_width"),
+            pn.Row(pn.pane.Bokeh(self.freq.nyq, sizing_mode="stretch_width"), self.margins,
+                   sizing_mode="stretch_width"),
+            actions_row, sizing_mode="stretch_width")
+        self.layout = pn.Row(sidebar, main, sizing_mode="stretch_width")
+        self._set_knobs(scn)
+        self._worker.submit(self._job_initial)
+
+    def _title_html(self) -> str:
+        d = self.design
+        return (f"<h2 style='margin:4px 0'>{html.escape(d.base.name)} — "
+                f"<span id='shown-controller'>{html.escape(d.controller)}</span></h2>"
+                f"<div style='color:#555;font-size:12px'>"
+                f"{html.escape(d.base.description.strip().splitlines()[0] if d.base.description else '')}"
+                "</div>")
+
+    @staticmethod
+    def _badge_html(status: str, text: str) -> str:
+        return (f'<span class="badge badge-{status}" role="status" aria-label="status" '
+                f'data-status="{status}">{html.escape(text)}</span>')
+
+    # ---- threads and the document ------------------------------------------------------
+    def _ui(self, fn: Callable[[], None]) -> None:
+        """Run ``fn`` on the page's event loop (or at once, outside a server)."""
+        doc = self._doc
+        if doc is None:
+            fn()
+            return
+        try:
+            doc.add_next_tick_callback(fn)
+        except Exception:  # noqa: BLE001  (the tab was closed)
+            pass
+
+    def panel(self):
+        """The page as a Panel object (for ``pn.serve`` or a notebook cell)."""
+        self._doc = pn.state.curdoc
+        return self.layout
+
+    # ---- knobs -------------------------------------------------------------------------
+    def _set_knobs(self, scn) -> None:
+        """(Re)build the knob widgets of the shown controller from ``scn``."""
+        ks = self.design.knobs(scn)
+        self.knob_specs = {k.path: k for k in ks}
+        self.widgets = {}
+        for k in ks:
+            w = KnobWidget(path=k.path, shown=repr(k.value), start=k.start, end=k.end,
+                           log=k.log, readonly=k.derived is not None and k.path in
+                           actions.FOLLOWS_BANDWIDTH,
+                           note=(f"= {k.derived}" if k.derived else k.description)[:90],
+                           sizing_mode="stretch_width")
+            w.param.watch(lambda ev, path=k.path: self._on_edit(path, ev.new), "edit")
+            self.widgets[k.path] = w
+        self.knob_box.objects = list(self.widgets.values())
+        self._set_design_knobs(scn)
+
+    def _refresh_knobs(self, scn) -> None:
+        """Show the values in force (derived ones follow the fields they come from)."""
+        for k in self.design.knobs(scn):
+            w = self.widgets.get(k.path)
+            if w is not None:
+                w.shown = repr(k.value)
+                if w.error:
+                    w.error = ""
+        self._set_design_knobs(scn)
+
+    def _set_design_knobs(self, scn) -> None:
+        dk = actions.design_knobs(scn, self.design.controller)
+        for w, val, rng, note in ((self.speed, dk.speed, dk.speed_range,
+                                   "closed-loop bandwidth ωc [rad/s]"),
+                                  (self.robust, dk.ratio, dk.ratio_range,
+                                   "observer-to-controller bandwidth ωo/ωc")):
+            if val is None:
+                w.readonly = True
+                w.shown = ""
+                w.note = dk.why or ""
+            else:
+                w.param.update(start=rng[0], end=rng[1], readonly=False, note=note,
+                               shown=repr(val))
+
+    def _on_edit(self, path: str, edit: str) -> None:
+        text = edit.split("|", 1)[1] if "|" in edit else edit
+        w = self.widgets[path]
+        try:
+            v = parse_number(text)
+        except ValueError as e:
+            w.error = f"{path}: {e}; the design is unchanged"
+            return
+        rule = self.knob_specs[path].check(v)
+        if rule is not None:
+            w.error = f"{path} = {rule}; the design is unchanged"
+            return
+        self._submit_values(self.design.with_value(path, v), w, time.perf_counter())
+
+    def _on_design_knob(self, kind: str, edit: str) -> None:
+        text = edit.split("|", 1)[1] if "|" in edit else edit
+        w = self.speed if kind == "speed" else self.robust
+        try:
+            v = parse_number(text)
+            if v <= 0:
+                raise ValueError(f"{v!r}: must be > 0")
+        except ValueError as e:
+            w.error = f"design.{kind}: {e}; the design is unchanged"
+            return
+        try:
+            values = actions.apply_design_knob(self.design, kind, v)
+        except USER_ERRORS as e:
+            w.error = _message(e)
+            return
+        self._submit_values(values, w, time.perf_counter())
+
+    def _submit_values(self, values, widget, t0: float) -> None:
+        def job(seq: int) -> None:
+            try:
+                scn = self.design.try_values(values)
+            except USER_ERRORS as e:
+                msg = _message(e)
+                self._ui(lambda: setattr(widget, "error", msg + " (the design is unchanged)"))
+                return
+            self._evaluate_shown(seq, scn, t0)
+
+        self._worker.submit(job)
+
+    # ---- jobs (worker thread) ----------------------------------------------------------
+    def _job_initial(self, seq: int) -> None:
+        d = self.design
+        scn = d.scenario()
+        t0 = time.perf_counter()
+        for name in d.names:
+            self.current[name] = d.evaluate(scn, name)
+        self._ui(lambda: self._draw(scn, t0))
+        self._analyse(seq, scn)
+
+    def _evaluate_shown(self, seq: int, scn, t0: float) -> None:
+        d = self.design
+        ev = d.evaluate(scn)
+        if self._worker.stale(seq):
+            return
+        old = self.current.get(d.controller)
+        self.previous = old
+        self.current[d.controller] = ev
+        # another controller's values may have changed its derived defaults: keep the
+        # table true to the scenario as it now is
+        for name in d.names:
+            if name != d.controller and self.current.get(name) is not None and \
+                    self.current[name].scenario is not scn:
+                self.current[name] = Evaluation(scn, name, self.current[name].result,
+                                                self.current[name].elapsed_s)
+        self._ui(lambda: self._draw(scn, t0))
+        self._analyse(seq, scn)
+
+    def _analyse(self, seq: int, scn) -> None:
+        if self._worker.stale(seq):
+            return
+        an = Design.analyse(scn, self.design.controller)
+        if self._worker.stale(seq):
+            return
+        self.analysis = an
+        self._ui(lambda: self._draw_analysis(an))
+
+    # ---- drawing (event loop) ----------------------------------------------------------
+    def _draw(self, scn, t0: float) -> None:
+        d = self.design
+        ev = self.current[d.controller]
+        self.times.show(ev, self.previous, self.baseline, self.current)
+        self._refresh_knobs(scn)
+        self.table.object = self._table_html()
+        r = ev.result
+        self.badge.object = self._badge_html(r.status, ev.status_text)
+        self.repro.value = d.cli_line() + "\n" + d.python_line()
+        self.updates += 1
+        self.last_latency_s = time.perf_counter() - t0
+        self.info.object = (
+            f"<span id='ui-updates' data-updates='{self.updates}'>update {self.updates}</span>"
+            f" · simulated in {1e3 * ev.elapsed_s:.0f} ms"
+            + (" · <b>oscillating or diverging: the numbers describe a response that does "
+               "not settle</b>" if not r.converged else ""))
+
+    def _table_html(self) -> str:
+        d = self.design
+        runs = [self.current[n].result for n in d.names if n in self.current]
+        extra = []
+        if self.baseline is not None:
+            extra.append(("baseline: " + self.baseline.controller, self.baseline.result))
+        keys = metric_keys(runs + [r for _, r in extra])
+        head = "".join(f"<th>{html.escape(k)}</th>" for k in ["controller", "status"] + keys)
+        rows = []
+        items = [(n, self.current[n].result) for n in d.names if n in self.current] + extra
+        if self.band is not None:
+            items.append((f"worst of {self.band.n} variants", None))
+        for name, r in items:
+            if r is None:
+                b = self.band
+                cells = [b.status] + [b.worst.get(k) for k in keys]
+            else:
+                s = r.summary()
+                cells = [Evaluation(r.scenario, r.name, r, 0).status_text] + \
+                    [s["metrics"].get(k) for k in keys]
+            tds = [f"<td>{html.escape(name)}</td>", f"<td>{html.escape(str(cells[0]))}</td>"]
+            for k, v in zip(keys, cells[1:]):
+                full = "" if v is None else repr(float(v))
+                tds.append(f'<td data-key="{k}" data-value="{full}">{format_metric(v)}</td>')
+            cls = ' class="shown"' if name == d.controller else ""
+            rows.append(f'<tr{cls} data-controller="{html.escape(name)}">{"".join(tds)}</tr>')
+        return (f'<table class="metrics" aria-label="metrics"><thead><tr>{head}</tr></thead>'
+                f'<tbody>{"".join(rows)}</tbody></table>')
+
+    def _draw_analysis(self, an: Analysis) -> None:
+        self.freq.show(an)
+        self.margins.object = actions.margins_html(an)
+
+    # ---- picking a controller ----------------------------------------------------------
+    def _on_pick(self, event) -> None:
+        d = self.design
+        d.controller = event.new
+        self.previous = None
+        self.baseline = None
+        self.band = None
+        self.times.show_band(None, None, None)
+        self.title.object = self._title_html()
+        t0 = time.perf_counter()
+
+        def job(seq: int) -> None:
+            scn = d.scenario()
+            self._ui(lambda: self._set_knobs(scn))
+            self._evaluate_shown(seq, scn, t0)
+
+        self._worker.submit(job)
+
+    # ---- actions -----------------------------------------------------------------------
+    def _say(self, text: str, ok: bool = True) -> None:
+        colour = "#2e7d32" if ok else "#c62828"
+        msg = f'<div role="status" id="action-msg" style="color:{colour}">{html.escape(text)}</div>'
+        self._ui(lambda: setattr(self.action_msg, "object", msg))
+
+    def _submit_action(self, fn: Callable[[], str]) -> None:
+        def job(seq: int) -> None:
+            try:
+                self._say(fn())
+            except USER_ERRORS as e:
+                self._say(_message(e), ok=False)
+
+        self._say("working…")
+        self._worker.submit(job)
+
+    def _do_baseline(self) -> str:
+        d = self.design
+        ev, how = actions.baseline(d, self.rule.value)
+        self.baseline = ev
+        cur = self.current[d.controller]
+        self._ui(lambda: (self.times.show(cur, self.previous, ev, self.current),
+                          setattr(self.table, "object", self._table_html())))
+        return how
+
+    def _do_band(self) -> str:
+        d = self.design
+        band = actions.band(d, self.band_delay.value, self.band_gain.value, self.band_n.value)
+        self.band = band
+        self._ui(lambda: (self.times.show_band(band.t, band.lo, band.hi),
+                          setattr(self.table, "object", self._table_html())))
+        return (f"band of {band.n} variants ({band.describe}) in "
+                f"{1e3 * band.elapsed_s:.0f} ms; worst case: {band.status}")
+
+    def _do_save(self) -> str:
+        path = actions.save_toml(self.design, self.out_dir, self.save_name.value)
+        return f"wrote {path}"
+
+    def _do_export(self):
+        try:
+            data, files = actions.export_zip(self.design, self.out_dir)
+        except USER_ERRORS as e:
+            self._say(_message(e), ok=False)
+            return None
+        self._say("exported C: " + ", ".join(str(f) for f in files))
+        return data
+
+    def _on_tune(self, event) -> None:
+        if self._tune_thread is not None and self._tune_thread.is_alive():
+            return
+        self._stop_tune.clear()
+        self.tune_btn.disabled = True
+        self.stop_btn.disabled = False
+        gens = int(self.tune_iter.value)
+
+        def progress(p) -> None:
+            self._say(f"optimiser: generation {p.generation}, {p.nfev} runs, best "
+                      f"{p.best:.6g} ({p.elapsed_s:.1f} s)")
+            if self._stop_tune.is_set():
+                raise StopIteration
+
+        def run() -> None:
+            try:
+                values, text = actions.optimise(self.design, gens, progress)
+                self._say(text)
+                self._submit_values(values, self.speed, time.perf_counter())
+            except USER_ERRORS as e:
+                self._say(_message(e), ok=False)
+            except Exception as e:  # noqa: BLE001
+                self._say(f"optimiser failed: {type(e).__name__}: {_message(e)}", ok=False)
+            finally:
+                self._ui(lambda: (setattr(self.tune_btn, "disabled", False),
+                                  setattr(self.stop_btn, "disabled", True)))
+
+        self._say("optimiser: starting…")
+        self._tune_thread = threading.Thread(target=run, name="tdeadrc-ui-tune", daemon=True)
+        self._tune_thread.start()
+
+
+def tuner(scenario: Any, controller: str | None = None, out_dir: str | Path = "."):
+    """The tuner as a Panel object, e.g. in a Jupyter notebook cell.
+
+    Parameters
+    ----------
+    scenario : str, Path, mapping or Scenario
+        What :func:`tdeadrc.load_scenario` accepts.
+    controller : str, optional
+        Controller shown first.
+    out_dir : path
+        Folder for saves and exports (default: the working directory).
+
+    Raises
+    ------
+    ConfigError
+        The scenario does not load.
+    """
+    from ..scenario.load import load_scenario
+
+    load_scenario(scenario)  # a bad scenario raises here, as the Python API does
+    pn.extension()
+    t = Tuner(scenario, out_dir, controller)
+    return t.panel()
+
+
+__all__ = ["Tuner", "tuner"]

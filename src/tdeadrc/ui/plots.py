@@ -1,0 +1,199 @@
+"""The Bokeh figures of the tuner: time responses, Bode and Nyquist.
+
+Display only: the numbers drawn come from :class:`tdeadrc.ui.session.Evaluation` and
+:class:`tdeadrc.ui.session.Analysis`; the only computation here is thinning long series
+for the screen (:func:`minmax`), which keeps every local extreme a pixel can show.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from bokeh.models import ColumnDataSource, Legend, Range1d, Span
+from bokeh.plotting import figure
+
+#: points per drawn line (each bucket keeps its minimum and maximum)
+BUCKETS = 1200
+#: colours of the scenario's other controllers (Okabe-Ito, distinguishable in colour-blind
+#: vision too)
+OTHERS = ("#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442")
+MAIN = "#0072B2"
+
+
+def minmax(t: np.ndarray, v: np.ndarray, buckets: int = BUCKETS) -> dict[str, np.ndarray]:
+    """``{"t", "v"}`` thinned to about ``2·buckets`` points: per bucket of samples, the
+    samples holding its minimum and its maximum, in time order."""
+    n = len(t)
+    if n <= 2 * buckets:
+        return {"t": np.asarray(t, float), "v": np.asarray(v, float)}
+    size = int(np.ceil(n / buckets))
+    m = (n // size) * size
+    blk = v[:m].reshape(-1, size)
+    base = np.arange(blk.shape[0]) * size
+    idx = np.concatenate([base + blk.argmin(axis=1), base + blk.argmax(axis=1),
+                          np.arange(m, n), [0, n - 1]])
+    idx = np.unique(idx)
+    return {"t": t[idx], "v": v[idx]}
+
+
+def _figure(title: str, ylabel: str, xlabel: str = "t [s]", **kw):
+    f = figure(title=title, height=230, sizing_mode="stretch_width", x_axis_label=xlabel,
+               y_axis_label=ylabel, tools="pan,wheel_zoom,box_zoom,reset,save",
+               toolbar_location="above", **kw)
+    f.title.text_font_size = "12px"
+    f.add_layout(Legend(click_policy="hide", label_text_font_size="11px", spacing=0,
+                        padding=4, margin=4), "right")
+    return f
+
+
+class TimePlots:
+    """Output and reference; command and applied input; disturbance estimate."""
+
+    def __init__(self, other_names: list[str]) -> None:
+        self.y = _figure("output y and reference r", "y")
+        self.u = _figure("controller command u and applied u_sat", "u", x_range=self.y.x_range)
+        self.d = _figure("observer's total-disturbance estimate", "f̂", x_range=self.y.x_range)
+        e = {"t": [], "v": []}
+        self.src = {k: ColumnDataSource(dict(e)) for k in
+                    ("y", "r", "u", "u_sat", "d", "prev_y", "prev_u", "base_y", "base_u")}
+        self.band = ColumnDataSource({"t": [], "lo": [], "hi": []})
+        self.others = {n: ColumnDataSource(dict(e)) for n in other_names}
+        y, u, d = self.y, self.u, self.d
+        y.varea("t", "lo", "hi", source=self.band, fill_color=MAIN, fill_alpha=0.15,
+                legend_label="band over variants")
+        for i, (n, s) in enumerate(self.others.items()):
+            y.line("t", "v", source=s, color=OTHERS[i % len(OTHERS)], line_width=1.2,
+                   legend_label=n)
+        y.line("t", "v", source=self.src["prev_y"], color="#888888", line_dash="dashed",
+               line_width=1.5, legend_label="previous design")
+        y.line("t", "v", source=self.src["base_y"], color="#D55E00", line_dash="dotdash",
+               line_width=1.5, legend_label="baseline")
+        y.line("t", "v", source=self.src["r"], color="black", line_dash="dotted",
+               line_width=1.2, legend_label="r")
+        self.main_y = y.line("t", "v", source=self.src["y"], color=MAIN, line_width=2.2,
+                             legend_label="y (this design)")
+        u.line("t", "v", source=self.src["prev_u"], color="#888888", line_dash="dashed",
+               line_width=1.2, legend_label="previous u_sat")
+        u.line("t", "v", source=self.src["base_u"], color="#D55E00", line_dash="dotdash",
+               line_width=1.2, legend_label="baseline u_sat")
+        u.line("t", "v", source=self.src["u"], color="#E69F00", line_width=1.2,
+               legend_label="u (command)")
+        u.line("t", "v", source=self.src["u_sat"], color=MAIN, line_width=2.0,
+               legend_label="u_sat (applied)")
+        d.line("t", "v", source=self.src["d"], color="#009E73", line_width=1.8,
+               legend_label="disturbance estimate")
+        self.diverged = Span(location=0, dimension="height", line_color="#c62828",
+                             line_width=2, visible=False)
+        y.add_layout(self.diverged)
+
+    @property
+    def figures(self):
+        return [self.y, self.u, self.d]
+
+    def show(self, ev, prev=None, base=None, others=None) -> None:
+        """Draw an evaluation (and the ghosts: previous design, baseline, the others)."""
+        r = ev.result
+        t, s = r.t, r.signals
+        self.src["y"].data = minmax(t, s["y"])
+        self.src["r"].data = minmax(t, s["r"])
+        self.src["u"].data = minmax(t, s["u"])
+        self.src["u_sat"].data = minmax(t, s["u_sat"])
+        self.src["d"].data = minmax(t, ev.disturbance_estimate())
+        for key, e in (("prev", prev), ("base", base)):
+            for ch in ("y", "u"):
+                sig = "y" if ch == "y" else "u_sat"
+                self.src[f"{key}_{ch}"].data = (minmax(e.result.t, e.result.signals[sig])
+                                                if e is not None else {"t": [], "v": []})
+        for n, src in self.others.items():
+            o = (others or {}).get(n)
+            src.data = (minmax(o.result.t, o.result.signals["y"])
+                        if o is not None and n != ev.controller else {"t": [], "v": []})
+        if r.status == "diverged" and r.diverged_at is not None:
+            self.diverged.location = r.diverged_at
+            self.diverged.visible = True
+        else:
+            self.diverged.visible = False
+
+    def show_band(self, t: np.ndarray | None, lo: np.ndarray | None, hi: np.ndarray | None
+                  ) -> None:
+        if t is None:
+            self.band.data = {"t": [], "lo": [], "hi": []}
+            return
+        a, b = minmax(t, lo), minmax(t, hi)
+        # one time base for the area: the union of both thinned grids
+        tt = np.union1d(a["t"], b["t"])
+        self.band.data = {"t": tt, "lo": np.interp(tt, t, lo), "hi": np.interp(tt, t, hi)}
+
+
+class FrequencyPlots:
+    """Bode magnitude and phase, and Nyquist, with the margins marked."""
+
+    def __init__(self) -> None:
+        self.mag = _figure("Bode: loop gain |L(jω)|", "dB", "ω [rad/s]", x_axis_type="log")
+        self.phase = _figure("Bode: loop phase", "deg", "ω [rad/s]", x_axis_type="log",
+                             x_range=self.mag.x_range)
+        self.nyq = _figure("Nyquist: L(jω), −1 and unit circle", "Im", "Re",
+                           x_range=Range1d(-2.5, 1.5), y_range=Range1d(-2.0, 2.0))
+        self.nyq.height = 300
+        self.src = ColumnDataSource({"w": [], "db": [], "deg": [], "re": [], "im": []})
+        self.mag.line("w", "db", source=self.src, color=MAIN, line_width=2, legend_label="|L|")
+        self.mag.add_layout(Span(location=0, dimension="width", line_color="#444",
+                                 line_dash="dotted"))
+        self.phase.line("w", "deg", source=self.src, color=MAIN, line_width=2,
+                        legend_label="∠L")
+        self.phase.add_layout(Span(location=-180, dimension="width", line_color="#444",
+                                   line_dash="dotted"))
+        self.nyq.line("re", "im", source=self.src, color=MAIN, line_width=2,
+                      legend_label="L(jω), ω > 0")
+        th = np.linspace(0, 2 * np.pi, 200)
+        self.nyq.line(np.cos(th), np.sin(th), color="#999", line_dash="dotted",
+                      legend_label="unit circle")
+        self.nyq.scatter([-1.0], [0.0], marker="x", size=12, color="#c62828",
+                         line_width=3, legend_label="−1")
+        self.wc = [Span(location=1.0, dimension="height", line_color="#009E73", line_width=2,
+                        visible=False) for _ in range(2)]
+        self.w180 = [Span(location=1.0, dimension="height", line_color="#D55E00",
+                          line_width=2, line_dash="dashed", visible=False) for _ in range(2)]
+        for f, a, b in ((self.mag, self.wc[0], self.w180[0]),
+                        (self.phase, self.wc[1], self.w180[1])):
+            f.add_layout(a)
+            f.add_layout(b)
+        self.pm_pt = ColumnDataSource({"re": [], "im": []})
+        self.nyq.scatter("re", "im", source=self.pm_pt, size=9, color="#009E73",
+                         legend_label="gain crossover (Pm)")
+        self.gm_pt = ColumnDataSource({"re": [], "im": []})
+        self.nyq.scatter("re", "im", source=self.gm_pt, size=9, color="#D55E00",
+                         marker="square", legend_label="phase crossover (Gm)")
+
+    @property
+    def figures(self):
+        return [self.mag, self.phase, self.nyq]
+
+    def show(self, an) -> None:
+        if an is None or an.omega is None:
+            self.src.data = {"w": [], "db": [], "deg": [], "re": [], "im": []}
+            for s in self.wc + self.w180:
+                s.visible = False
+            self.pm_pt.data = self.gm_pt.data = {"re": [], "im": []}
+            return
+        w, L = an.omega, an.loop
+        with np.errstate(divide="ignore"):
+            db = 20 * np.log10(np.abs(L))
+        deg = np.degrees(np.unwrap(np.angle(L)))
+        self.src.data = {"w": w, "db": db, "deg": deg, "re": L.real, "im": L.imag}
+        rep = an.report or {}
+        for spans, key, pts in ((self.wc, "gain_crossover_rad_s", self.pm_pt),
+                                (self.w180, "phase_crossover_rad_s", self.gm_pt)):
+            wx = rep.get(key)
+            for s in spans:
+                s.visible = wx is not None
+                if wx is not None:
+                    s.location = wx
+            if wx is not None:
+                v = np.interp(np.log(wx), np.log(w), L.real), np.interp(np.log(wx), np.log(w),
+                                                                         L.imag)
+                pts.data = {"re": [v[0]], "im": [v[1]]}
+            else:
+                pts.data = {"re": [], "im": []}
+
+
+__all__ = ["FrequencyPlots", "TimePlots", "minmax"]
