@@ -14,7 +14,7 @@ the tuner and the exporters.
 from __future__ import annotations
 
 import html
-import math
+import io
 import threading
 import time
 import traceback
@@ -117,6 +117,7 @@ class Tuner:
         self.analysis: Analysis | None = None
         self.band: actions.Band | None = None
         self.updates = 0
+        self.analyses = 0
         self.last_latency_s: float | None = None
         self._doc = None
         self._stop_tune = threading.Event()
@@ -364,6 +365,7 @@ class Tuner:
         if self._worker.stale(seq):
             return
         self.analysis = an
+        self.analyses += 1
         self._ui(lambda: self._draw_analysis(an))
 
     # ---- drawing (event loop) ----------------------------------------------------------
@@ -415,7 +417,8 @@ class Tuner:
 
     def _draw_analysis(self, an: Analysis) -> None:
         self.freq.show(an)
-        self.margins.object = actions.margins_html(an)
+        self.margins.object = (f"<span id='ui-analyses' data-analyses='{self.analyses}'>"
+                               "</span>" + actions.margins_html(an))
 
     # ---- picking a controller ----------------------------------------------------------
     def _on_pick(self, event) -> None:
@@ -480,7 +483,7 @@ class Tuner:
             self._say(_message(e), ok=False)
             return None
         self._say("exported C: " + ", ".join(str(f) for f in files))
-        return data
+        return io.BytesIO(data)
 
     def _on_tune(self, event) -> None:
         if self._tune_thread is not None and self._tune_thread.is_alive():

@@ -1,0 +1,381 @@
+"""The tuner page in a real browser: Playwright driving the system's chromium.
+
+One server (in this process, so that the compiled loops can be inspected) and one browser
+serve the whole module; each test opens its own tab, which gets its own tuner.  The page's
+figures are checked against ``tdeadrc run --json`` run from the line the page itself offers
+to copy, and against the compile counters of numba's dispatchers.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import re
+import shlex
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+import zipfile
+from contextlib import redirect_stdout
+from pathlib import Path
+
+import pytest
+
+pn = pytest.importorskip("panel", reason="the tuner needs the extra tdeadrc[ui]")
+sync_api = pytest.importorskip("playwright.sync_api")
+
+CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
+WAIT_MS = 180_000  # a cold compile of a loop on a busy 2-core machine
+
+
+if not Path(CHROMIUM).exists():  # pragma: no cover
+    pytest.fail(f"chromium is not installed ({CHROMIUM}); .ci/run installs it", pytrace=False)
+
+
+@pytest.fixture(scope="module")
+def out_dir():
+    d = Path(tempfile.mkdtemp(prefix="tuner-out-"))
+    yield d
+    shutil.rmtree(d, ignore_errors=True)
+
+
+@pytest.fixture(scope="module")
+def server(out_dir):
+    from tdeadrc.ui.server import serve
+
+    srv, url = serve("plant-pendulum", threaded=True, out_dir=out_dir,
+                     controller="LADRC")
+    deadline = time.time() + 30
+    import urllib.request
+
+    while True:
+        try:
+            urllib.request.urlopen(url, timeout=5).read(100)
+            break
+        except OSError:
+            if time.time() > deadline:
+                raise
+            time.sleep(0.2)
+    yield url
+    srv.stop()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with sync_api.sync_playwright() as p:
+        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
+        yield b
+        b.close()
+
+
+@pytest.fixture
+def page(browser):
+    ctx = browser.new_context(viewport={"width": 1500, "height": 1900}, accept_downloads=True)
+    pg = ctx.new_page()
+    yield pg
+    ctx.close()
+
+
+def updates(pg) -> int:
+    return int(pg.locator("#ui-updates").get_attribute("data-updates"))
+
+
+def open_page(pg, url: str, query: str = "") -> None:
+    pg.goto(url + query)
+    pg.locator("#ui-updates").wait_for(timeout=WAIT_MS)
+
+
+def wait_updates(pg, n: int) -> None:
+    sync_api.expect(pg.locator("#ui-updates")).to_have_attribute(
+        "data-updates", str(n), timeout=WAIT_MS)
+
+
+def settle(pg, quiet_ms: int = 1500) -> int:
+    """Wait until the page has drawn its last update (none for ``quiet_ms``)."""
+    n, since = updates(pg), time.monotonic()
+    while time.monotonic() - since < quiet_ms / 1000:
+        pg.wait_for_timeout(100)
+        m = updates(pg)
+        if m != n:
+            n, since = m, time.monotonic()
+    return n
+
+
+def metric(pg, controller: str, key: str) -> float | None:
+    """The full-precision value behind a table cell (``None``: undefined, shown as —)."""
+    cell = pg.locator(f'tr[data-controller="{controller}"] td[data-key="{key}"]').first
+    v = cell.get_attribute("data-value")
+    return None if v == "" else float(v)
+
+
+def wait_more(pg, n: int) -> None:
+    """Wait until the page has drawn more than ``n`` updates."""
+    deadline = time.monotonic() + WAIT_MS / 1000
+    while updates(pg) <= n:
+        assert time.monotonic() < deadline, f"no update after {n}"
+        pg.wait_for_timeout(50)
+
+
+def run_cli(line: str) -> dict:
+    """``tdeadrc run ... --json`` (the page's first reproduce line), in this process."""
+    from tdeadrc.cli.main import main
+
+    argv = shlex.split(line)
+    assert argv[:2] == ["tdeadrc", "run"], line
+    buf = io.StringIO()
+    with redirect_stdout(buf):
+        assert main(argv[1:]) == 0
+    return json.loads(buf.getvalue())
+
+
+def repro_line(pg) -> str:
+    return pg.get_by_label("reproduce this design").input_value().splitlines()[0]
+
+
+def text_box(pg, path: str):
+    return pg.get_by_role("textbox", name=path, exact=True)
+
+
+def compiled_signatures() -> int:
+    """Compiled versions held by every numba dispatcher of this process."""
+    from numba.core.dispatcher import Dispatcher
+
+    return sum(len(d.overloads) for d in list(Dispatcher._memo.values()))
+
+
+# ---- the main view ------------------------------------------------------------------------
+def test_main_view_lists_every_field_and_metric_keys(server, page):
+    open_page(page, server)
+    from tdeadrc.scenario.load import load_scenario
+    from tdeadrc.ui.knobs import knobs
+
+    scn = load_scenario("plant-pendulum")
+    for k in knobs(scn, "LADRC"):  # every tunable field by its accessible name
+        sync_api.expect(text_box(page, k.path)).to_be_visible()
+        sync_api.expect(page.get_by_role("slider", name=f"{k.path} slider",
+                                         exact=True)).to_be_attached()
+    # the table: one row per controller, headers = the metric keys of run --json
+    summary = run_cli("tdeadrc run plant-pendulum --json")
+    keys = list(summary["runs"][0]["metrics"])
+    heads = page.locator("table.metrics[aria-label=metrics] th").all_inner_texts()
+    assert heads == ["controller", "status"] + keys
+    for run in summary["runs"]:
+        row = page.locator(f'tr[data-controller="{run["controller"]}"]')
+        sync_api.expect(row).to_have_count(1)
+        assert metric(page, run["controller"], "itae") == run["metrics"]["itae"]
+    badge = page.locator(".badge")
+    sync_api.expect(badge).to_have_attribute("data-status", "converged")
+    # margins as the analysis reports them, once computed
+    sync_api.expect(page.locator("table[aria-label=margins]")).to_be_visible(timeout=WAIT_MS)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.wait_for_timeout(500)
+    page.screenshot(path=str(ARTIFACTS / "ui-main-plant-pendulum.png"), full_page=True)
+
+
+def test_typing_a_gain_matches_the_cli_and_does_not_recompile(server, page):
+    open_page(page, server)
+    n = updates(page)
+    before = compiled_signatures()
+    box = text_box(page, "nlsef.omega_c")
+    box.fill("5.5")
+    box.press("Enter")
+    wait_updates(page, n + 1)
+    assert compiled_signatures() == before   # gains are run-time arrays
+    line = repro_line(page)
+    assert "controllers.LADRC.nlsef.omega_c=5.5" in line
+    cli = run_cli(line)
+    itae = [r for r in cli["runs"] if r["controller"] == "LADRC"][0]["metrics"]["itae"]
+    assert math.isclose(metric(page, "LADRC", "itae"), itae, rel_tol=0, abs_tol=1e-9)
+    # derived gains follow the bandwidth they come from: kp = ωc², kd = 2ωc
+    sync_api.expect(text_box(page, "nlsef.kp")).to_have_value(repr(5.5 ** 2))
+    sync_api.expect(text_box(page, "nlsef.kd")).to_have_value(repr(2 * 5.5))
+
+
+def test_dragging_a_slider_changes_the_design(server, page):
+    open_page(page, server)
+    n = updates(page)
+    old = float(text_box(page, "eso.omega_o").input_value())
+    slider = page.get_by_role("slider", name="eso.omega_o slider", exact=True)
+    box = slider.bounding_box()
+    page.mouse.move(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.mouse.down()
+    page.mouse.move(box["x"] + box["width"] * 0.7, box["y"] + box["height"] / 2, steps=8)
+    page.mouse.up()
+    wait_more(page, n)
+    assert settle(page) > n
+    new = float(text_box(page, "eso.omega_o").input_value())
+    assert new > old * 1.5   # log slider a decade either side: 0.7 of the way is ×10^0.4
+    line = repro_line(page)
+    assert f"controllers.LADRC.eso.omega_o={new!r}" in line
+    cli = run_cli(line)
+    itae = [r for r in cli["runs"] if r["controller"] == "LADRC"][0]["metrics"]["itae"]
+    assert math.isclose(metric(page, "LADRC", "itae"), itae, rel_tol=0, abs_tol=1e-9)
+
+
+@pytest.mark.parametrize("text, why", [("abc", "is not a number"),
+                                       ("nan", "not a finite number"),
+                                       ("-3", "must be > 0")])
+def test_bad_input_is_shown_inline_and_keeps_the_design(server, page, text, why):
+    open_page(page, server)
+    n = updates(page)
+    itae = metric(page, "LADRC", "itae")
+    line = repro_line(page)
+    box = text_box(page, "nlsef.omega_c")
+    box.fill(text)
+    box.press("Enter")
+    err = page.get_by_role("alert").filter(has_text="nlsef.omega_c")
+    sync_api.expect(err).to_contain_text(why)
+    sync_api.expect(box).to_have_attribute("aria-invalid", "true")
+    page.wait_for_timeout(300)
+    assert updates(page) == n
+    assert metric(page, "LADRC", "itae") == itae
+    assert repro_line(page) == line
+
+
+def test_a_value_the_scenario_refuses_keeps_the_design(server, page):
+    # eso.b0 has no schema bound, but 0 is refused by the scenario's own validation
+    open_page(page, server)
+    n = updates(page)
+    box = text_box(page, "eso.b0")
+    box.fill("0")
+    box.press("Enter")
+    err = page.get_by_role("alert").filter(has_text="b0")
+    sync_api.expect(err).to_contain_text("non-zero", timeout=30_000)
+    assert updates(page) == n
+
+
+def test_a_diverging_design_shows_the_badge(server, page):
+    open_page(page, server)
+    n = updates(page)
+    box = text_box(page, "eso.b0")
+    box.fill("-20")          # the wrong sign of the input gain: positive feedback
+    box.press("Enter")
+    wait_updates(page, n + 1)
+    badge = page.locator(".badge")
+    sync_api.expect(badge).to_have_attribute("data-status", "diverged")
+    sync_api.expect(badge).to_contain_text(re.compile(r"diverged at t = [0-9.]+ s"))
+    cli = run_cli(repro_line(page))
+    run = [r for r in cli["runs"] if r["controller"] == "LADRC"][0]
+    assert run["status"] == "diverged"
+    assert f"{run['diverged_at']:.4g}" in badge.inner_text()
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "ui-diverged.png"), full_page=True)
+
+
+def test_two_tabs_are_independent(server, browser):
+    ctx = browser.new_context(viewport={"width": 1400, "height": 1600})
+    a, b = ctx.new_page(), ctx.new_page()
+    try:
+        open_page(a, server)
+        open_page(b, server)
+        n = updates(a)
+        box = text_box(a, "nlsef.omega_c")
+        box.fill("3")
+        box.press("Enter")
+        wait_updates(a, n + 1)
+        assert "nlsef.omega_c=3.0" in repro_line(a)
+        assert "nlsef.omega_c" not in repro_line(b)
+    finally:
+        ctx.close()
+
+
+# ---- files ----------------------------------------------------------------------------
+def test_save_then_run_reproduces_the_page(server, page, out_dir):
+    open_page(page, server)
+    n = updates(page)
+    box = text_box(page, "nlsef.omega_c")
+    box.fill("4.5")
+    box.press("Enter")
+    wait_updates(page, n + 1)
+    page.get_by_label("save as (in the output folder)").fill("my-design")
+    page.get_by_role("button", name="save tuned.toml").click()
+    sync_api.expect(page.locator("#action-msg")).to_contain_text("wrote", timeout=30_000)
+    saved = out_dir / "my-design.toml"
+    assert saved.is_file()
+    cli = run_cli(f"tdeadrc run {shlex.quote(str(saved))} --json --controller LADRC")
+    assert cli["runs"][0]["metrics"]["itae"] == metric(page, "LADRC", "itae")
+    # a name that would leave the output folder is refused
+    page.get_by_label("save as (in the output folder)").fill("../escape")
+    page.get_by_role("button", name="save tuned.toml").click()
+    sync_api.expect(page.locator("#action-msg")).to_contain_text("file name", timeout=30_000)
+    assert not (out_dir.parent / "escape.toml").exists()
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
+def test_exported_c_compiles(server, page, tmp_path):
+    open_page(page, server)
+    with page.expect_download(timeout=60_000) as dl:
+        page.get_by_role("button", name="export C (download)").click()
+    z = tmp_path / "c.zip"
+    dl.value.save_as(z)
+    with zipfile.ZipFile(z) as f:
+        f.extractall(tmp_path)
+        names = f.namelist()
+    assert {"ctrl.h", "ctrl.c", "ctrl_replay.c"} <= set(names)
+    r = subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-c", "ctrl.c", "-o", "ctrl.o"],
+                       cwd=tmp_path, capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+
+
+# ---- other scenarios, by address -----------------------------------------------------
+def test_pid_and_smith_scenario_loads(server, page):
+    open_page(page, server, "?scenario=fopdt-benchmark&controller=SP-PI")
+    sync_api.expect(page.locator("#shown-controller")).to_have_text("SP-PI")
+    sync_api.expect(text_box(page, "pid.kp")).to_have_value("5.0")
+    sync_api.expect(text_box(page, "smith.time_factor")).to_be_visible()
+    cli = run_cli("tdeadrc run fopdt-benchmark --json")
+    for run in cli["runs"]:
+        assert metric(page, run["controller"], "itae") == run["metrics"]["itae"]
+
+
+def test_hysteresis_experiment_says_there_is_nothing_to_tune(server, page):
+    page.goto(server + "?scenario=paper-fig1")
+    sync_api.expect(page.get_by_role("alert")).to_contain_text("no controller to tune")
+
+
+@pytest.mark.slow
+def test_paper_44_loads_with_bode_and_nyquist(server, page):
+    open_page(page, server, "?scenario=paper-4.4&controller=TDE-PESO-ADRC")
+    cli = run_cli("tdeadrc run paper-4.4 --json")
+    for run in cli["runs"]:
+        assert metric(page, run["controller"], "itae") == run["metrics"]["itae"]
+    sync_api.expect(page.locator("table[aria-label=margins]")).to_be_visible(timeout=WAIT_MS)
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.wait_for_timeout(500)
+    page.screenshot(path=str(ARTIFACTS / "ui-main-paper-4.4.png"), full_page=True)
+
+
+# ---- the command ------------------------------------------------------------------------
+def test_cli_bad_scenario_is_one_line_on_the_terminal_and_the_page(tmp_path, browser):
+    bad = tmp_path / "bad.toml"
+    bad.write_text('name = "bad"\n[plant]\nnum = [1.0]\nden = [1.0, 1.0]\n'
+                   '[[controllers]]\nstructure = "LADRC"\neso = {b0 = 1.0, omega_o = -3}\n')
+    proc = subprocess.Popen([sys.executable, "-m", "tdeadrc.cli", "ui", str(bad), "--port", "0"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=tmp_path)
+    try:
+        err = proc.stderr.readline().strip()
+        assert err.startswith("tdeadrc ui: error: ") and "omega_o" in err, err
+        out = proc.stdout.readline()
+        m = re.search(r"at (http://127\.0\.0\.1:\d+/)", out)
+        assert m, out
+        url = m.group(1)
+        ctx = browser.new_context()
+        pg = ctx.new_page()
+        for _ in range(100):
+            try:
+                pg.goto(url)
+                break
+            except sync_api.Error:
+                time.sleep(0.2)
+        sync_api.expect(pg.get_by_role("alert")).to_have_text(err, timeout=30_000)
+        ctx.close()
+    finally:
+        proc.terminate()
+        proc.wait(timeout=30)
