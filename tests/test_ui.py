@@ -51,12 +51,14 @@ def server(out_dir):
 
     srv, url = serve("plant-pendulum", threaded=True, out_dir=out_dir,
                      controller="LADRC")
-    deadline = time.time() + 30
-    import urllib.request
+    import socket
+    from urllib.parse import urlparse
 
-    while True:
+    u = urlparse(url)
+    deadline = time.time() + 60
+    while True:  # listening (a GET would start a tuner session of its own)
         try:
-            urllib.request.urlopen(url, timeout=5).read(100)
+            socket.create_connection((u.hostname, u.port), timeout=5).close()
             break
         except OSError:
             if time.time() > deadline:

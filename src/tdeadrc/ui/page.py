@@ -348,13 +348,6 @@ class Tuner:
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
-        # another controller's values may have changed its derived defaults: keep the
-        # table true to the scenario as it now is
-        for name in d.names:
-            if name != d.controller and self.current.get(name) is not None and \
-                    self.current[name].scenario is not scn:
-                self.current[name] = Evaluation(scn, name, self.current[name].result,
-                                                self.current[name].elapsed_s)
         self._ui(lambda: self._draw(scn, t0))
         self._analyse(seq, scn)
 

@@ -1,0 +1,169 @@
+"""Speed of the tuner page, measured in the browser (Playwright on the system chromium).
+
+* change → redraw: a typed value is committed in the page (its ``change`` event) and the
+  clock runs, in the page, until the update counter the page redraws with the plots and the
+  table has moved (stage 1), and until the margins have been redrawn (stage 2, the
+  analysis runs after the simulation); median and 95th percentile over ``--repeat`` changes
+  for paper-4.4 TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC;
+* rapid moves: ``--burst`` slider moves 10 ms apart; how many redraws they cost and whether
+  the last one is what is shown (stale work is dropped, not queued);
+* a robustness band of 50 variants (click to message);
+* opening a page with a warm compile cache (navigation to first table, and to margins).
+
+    python benchmarks/bench_ui.py [--repeat 30] [--burst 20]
+"""
+
+from __future__ import annotations
+
+import argparse
+import shutil
+import statistics
+import time
+
+from playwright.sync_api import sync_playwright
+
+from tdeadrc.ui.server import serve
+
+ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
+        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
+CASES = [("paper-4.4", "TDE-PESO-ADRC", "nlsef.c", 0.7645),
+         ("plant-pendulum", "LADRC", "nlsef.omega_c", 4.0)]
+
+# finds an element by id through the open shadow roots Panel renders into
+FIND = """
+window.__deep = (id) => {
+  const walk = (root) => {
+    const hit = root.getElementById ? root.getElementById(id) : root.querySelector('#' + id);
+    if (hit) return hit;
+    for (const el of root.querySelectorAll('*')) {
+      if (el.shadowRoot) { const f = walk(el.shadowRoot); if (f) return f; }
+    }
+    return null;
+  };
+  return walk(document);
+};
+window.__box = (label) => {
+  const walk = (root) => {
+    for (const el of root.querySelectorAll('input')) if (el.getAttribute('aria-label') === label) return el;
+    for (const el of root.querySelectorAll('*')) {
+      if (el.shadowRoot) { const f = walk(el.shadowRoot); if (f) return f; }
+    }
+    return null;
+  };
+  return walk(document);
+};
+"""
+
+CHANGE = """
+async ([label, value]) => {
+  const count = (id, attr) => { const e = window.__deep(id); return e ? +e.getAttribute(attr) : -1; };
+  const u0 = count('ui-updates', 'data-updates'), a0 = count('ui-analyses', 'data-analyses');
+  const box = window.__box(label);
+  const t0 = performance.now();
+  box.value = String(value);
+  box.dispatchEvent(new Event('change'));
+  let t1 = null, t2 = null;
+  while (t2 === null && performance.now() - t0 < 60000) {
+    await new Promise(requestAnimationFrame);
+    if (t1 === null && count('ui-updates', 'data-updates') > u0) t1 = performance.now();
+    if (count('ui-analyses', 'data-analyses') > a0) t2 = performance.now();
+  }
+  return [t1 - t0, t2 - t0];
+}
+"""
+
+BURST = """
+async ([label, n, pause]) => {
+  const count = () => +window.__deep('ui-updates').getAttribute('data-updates');
+  const u0 = count();
+  const range = window.__box(label + ' slider');
+  let last = null;
+  for (let i = 0; i < n; i++) {
+    range.value = String(300 + 20 * i);
+    range.dispatchEvent(new Event('input'));
+    last = window.__box(label).value;
+    await new Promise(r => setTimeout(r, pause));
+  }
+  const t0 = performance.now();
+  let quiet = performance.now(), seen = count();
+  while (performance.now() - quiet < 2500 && performance.now() - t0 < 60000) {
+    await new Promise(r => setTimeout(r, 50));
+    if (count() !== seen) { seen = count(); quiet = performance.now(); }
+  }
+  return [seen - u0, last];
+}
+"""
+
+
+def pct(xs, q):
+    xs = sorted(xs)
+    return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
+
+
+def open_page(ctx, url: str):
+    pg = ctx.new_page()
+    pg.add_init_script(FIND)
+    t0 = time.perf_counter()
+    pg.goto(url)
+    pg.locator("#ui-updates").wait_for(timeout=300_000)
+    t1 = time.perf_counter()
+    pg.locator("#ui-analyses").wait_for(timeout=300_000)
+    return pg, t1 - t0, time.perf_counter() - t0
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--repeat", type=int, default=30)
+    ap.add_argument("--burst", type=int, default=20)
+    a = ap.parse_args()
+    srv, url = serve("plant-pendulum", threaded=True, out_dir=".")
+    time.sleep(1.0)
+    exe = shutil.which("chromium") or "/usr/bin/chromium"
+    try:
+        with sync_playwright() as p:
+            b = p.chromium.launch(executable_path=exe, args=ARGS, headless=True)
+            ctx = b.new_context(viewport={"width": 1500, "height": 1900})
+            for scen, ctrl, field, v0 in CASES:
+                q = f"{url}?scenario={scen}&controller={ctrl}"
+                pg, _, _ = open_page(ctx, q)          # warms the compile cache
+                pg.close()
+                pg, t_table, t_margins = open_page(ctx, q)
+                print(f"{scen} / {ctrl}: page open (warm cache) {t_table:.2f} s to the "
+                      f"table, {t_margins:.2f} s to the margins")
+                s1, s2 = [], []
+                for i in range(a.repeat):
+                    value = v0 * (0.9 + 0.2 * (i % 7) / 6)
+                    d1, d2 = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
+                    s1.append(d1)
+                    s2.append(d2)
+                print(f"  change -> plots and table: median {statistics.median(s1):.0f} ms, "
+                      f"95th percentile {pct(s1, 0.95):.0f} ms ({a.repeat} changes)")
+                print(f"  change -> margins redrawn: median {statistics.median(s2):.0f} ms, "
+                      f"95th percentile {pct(s2, 0.95):.0f} ms")
+                n, last = pg.evaluate(BURST, [field, a.burst, 10])
+                shown = pg.evaluate("(l) => window.__box(l).value", field)
+                print(f"  {a.burst} slider moves 10 ms apart: {n} redraws; last value "
+                      f"{last} shown: {shown == last}")
+                if scen == "paper-4.4":
+                    pg.get_by_label("band: variants").fill("50")
+                    pg.get_by_label("band: variants").press("Enter")
+                    pg.wait_for_timeout(300)
+                    msg = pg.locator("#action-msg")
+                    times = []
+                    for _ in range(3):
+                        t0 = time.perf_counter()
+                        pg.get_by_role("button", name="robustness band").click()
+                        msg.filter(has_text="working").wait_for(timeout=60_000)
+                        msg.filter(has_text="band of").wait_for(timeout=300_000)
+                        times.append(time.perf_counter() - t0)
+                    print(f"  band of 50 variants, click to message: "
+                          + ", ".join(f"{t:.2f} s" for t in times)
+                          + f" (the first compiles the batch loop if cold); {msg.inner_text()}")
+                pg.close()
+            b.close()
+    finally:
+        srv.stop()
+
+
+if __name__ == "__main__":
+    main()
