@@ -107,7 +107,7 @@ def open_page(ctx, url: str):
     pg.goto(url)
     pg.locator("#ui-updates").wait_for(timeout=300_000)
     t1 = time.perf_counter()
-    pg.locator("#ui-analyses").wait_for(timeout=300_000)
+    pg.locator("#ui-analyses").wait_for(state="attached", timeout=300_000)
     return pg, t1 - t0, time.perf_counter() - t0
 
 

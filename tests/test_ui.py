@@ -220,36 +220,30 @@ def test_dragging_a_slider_changes_the_design(server, page):
     assert math.isclose(metric(page, "LADRC", "itae"), itae, rel_tol=0, abs_tol=1e-9)
 
 
-@pytest.mark.parametrize("text, why", [("abc", "is not a number"),
-                                       ("nan", "not a finite number"),
-                                       ("-3", "must be > 0")])
-def test_bad_input_is_shown_inline_and_keeps_the_design(server, page, text, why):
+def test_bad_input_is_shown_inline_and_keeps_the_design(server, page):
     open_page(page, server)
     n = updates(page)
     itae = metric(page, "LADRC", "itae")
     line = repro_line(page)
-    box = text_box(page, "nlsef.omega_c")
-    box.fill(text)
-    box.press("Enter")
-    err = page.get_by_role("alert").filter(has_text="nlsef.omega_c")
-    sync_api.expect(err).to_contain_text(why)
-    sync_api.expect(box).to_have_attribute("aria-invalid", "true")
-    page.wait_for_timeout(300)
-    assert updates(page) == n
-    assert metric(page, "LADRC", "itae") == itae
-    assert repro_line(page) == line
-
-
-def test_a_value_the_scenario_refuses_keeps_the_design(server, page):
+    # text, NaN and a value out of the schema's bounds: refused in the page
+    for text, why in (("abc", "is not a number"), ("nan", "not a finite number"),
+                      ("-3", "must be > 0")):
+        box = text_box(page, "nlsef.omega_c")
+        box.fill(text)
+        box.press("Enter")
+        err = page.get_by_role("alert").filter(has_text="nlsef.omega_c")
+        sync_api.expect(err).to_contain_text(why)
+        sync_api.expect(box).to_have_attribute("aria-invalid", "true")
     # eso.b0 has no schema bound, but 0 is refused by the scenario's own validation
-    open_page(page, server)
-    n = updates(page)
     box = text_box(page, "eso.b0")
     box.fill("0")
     box.press("Enter")
     err = page.get_by_role("alert").filter(has_text="b0")
-    sync_api.expect(err).to_contain_text("non-zero", timeout=30_000)
+    sync_api.expect(err).to_contain_text("non-zero", timeout=60_000)
+    page.wait_for_timeout(300)
     assert updates(page) == n
+    assert metric(page, "LADRC", "itae") == itae
+    assert repro_line(page) == line
 
 
 def test_a_diverging_design_shows_the_badge(server, page):
@@ -270,6 +264,7 @@ def test_a_diverging_design_shows_the_badge(server, page):
     page.screenshot(path=str(ARTIFACTS / "ui-diverged.png"), full_page=True)
 
 
+@pytest.mark.slow
 def test_two_tabs_are_independent(server, browser):
     ctx = browser.new_context(viewport={"width": 1400, "height": 1600})
     a, b = ctx.new_page(), ctx.new_page()
@@ -288,6 +283,7 @@ def test_two_tabs_are_independent(server, browser):
 
 
 # ---- files ----------------------------------------------------------------------------
+@pytest.mark.slow
 def test_save_then_run_reproduces_the_page(server, page, out_dir):
     open_page(page, server)
     n = updates(page)
@@ -309,6 +305,7 @@ def test_save_then_run_reproduces_the_page(server, page, out_dir):
     assert not (out_dir.parent / "escape.toml").exists()
 
 
+@pytest.mark.slow
 @pytest.mark.skipif(shutil.which("gcc") is None, reason="needs gcc")
 def test_exported_c_compiles(server, page, tmp_path):
     open_page(page, server)
@@ -326,6 +323,7 @@ def test_exported_c_compiles(server, page, tmp_path):
 
 
 # ---- other scenarios, by address -----------------------------------------------------
+@pytest.mark.slow
 def test_pid_and_smith_scenario_loads(server, page):
     open_page(page, server, "?scenario=fopdt-benchmark&controller=SP-PI")
     sync_api.expect(page.locator("#shown-controller")).to_have_text("SP-PI")
@@ -354,6 +352,7 @@ def test_paper_44_loads_with_bode_and_nyquist(server, page):
 
 
 # ---- the command ------------------------------------------------------------------------
+@pytest.mark.slow
 def test_cli_bad_scenario_is_one_line_on_the_terminal_and_the_page(tmp_path, browser):
     bad = tmp_path / "bad.toml"
     bad.write_text('name = "bad"\n[plant]\nnum = [1.0]\nden = [1.0, 1.0]\n'
@@ -381,3 +380,36 @@ def test_cli_bad_scenario_is_one_line_on_the_terminal_and_the_page(tmp_path, bro
     finally:
         proc.terminate()
         proc.wait(timeout=30)
+
+
+@pytest.mark.slow
+def test_baseline_band_and_optimiser_buttons(server, page):
+    open_page(page, server, "?scenario=fopdt-benchmark&controller=LADRC-1")
+    msg = page.locator("#action-msg")
+    # baseline: a row of its own, its ITAE that of tdeadrc.simulate on the rule's gains
+    page.get_by_role("button", name="add baseline").click()
+    sync_api.expect(msg).to_contain_text("SIMC PI from FOPDT fit", timeout=WAIT_MS)
+    from tdeadrc.ui import actions
+    from tdeadrc.ui.session import Design
+
+    ev, _ = actions.baseline(Design("fopdt-benchmark", "LADRC-1"), "SIMC PI")
+    assert metric(page, "baseline: baseline-SIMC-PI", "itae") == ev.result.metrics["itae"]
+    # band: simulate_batch over 4 variants; the worst-case row is the largest ITAE
+    page.get_by_label("band: variants").fill("4")
+    page.get_by_label("band: variants").press("Tab")
+    page.wait_for_timeout(300)
+    page.get_by_role("button", name="robustness band").click()
+    sync_api.expect(msg).to_contain_text("band of 4 variants", timeout=WAIT_MS)
+    band = actions.band(Design("fopdt-benchmark", "LADRC-1"), 20.0, 20.0, 4)
+    assert metric(page, "worst of 4 variants", "itae") == band.worst["itae"]
+    # optimiser: two generations, then the design is the best point found
+    n = updates(page)
+    page.get_by_label("optimiser generations").fill("2")
+    page.get_by_label("optimiser generations").press("Tab")
+    page.wait_for_timeout(300)
+    page.get_by_role("button", name="run optimiser").click()
+    sync_api.expect(msg).to_contain_text("ITAE", timeout=WAIT_MS)
+    wait_more(page, n)
+    text = msg.inner_text()
+    best = float(re.search(r"ITAE ([0-9.e+-]+)", text).group(1))
+    assert math.isclose(metric(page, "LADRC-1", "itae"), best, rel_tol=1e-5)

@@ -23,20 +23,16 @@ from __future__ import annotations
 
 import math
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from ..scenario.config import ConfigError, HysteresisLoop, Scenario
+from ..scenario.config import HysteresisLoop, Scenario
 from ..scenario.load import load_scenario
 from ..sim.timeresp import Result, simulate
 from .knobs import Knob, knobs
-
-#: channels the page plots
-PLOTTED = ("y", "r", "u", "u_sat", "z3", "z2")
-
 
 @dataclass
 class Evaluation:
@@ -234,5 +230,4 @@ def format_metric(v: Any) -> str:
     return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
-__all__ = ["Analysis", "Design", "Evaluation", "PLOTTED", "format_metric", "metric_keys",
-           "ConfigError"]
+__all__ = ["Analysis", "Design", "Evaluation", "format_metric", "metric_keys"]
