@@ -184,9 +184,9 @@ def band_params(design: Design, delay_pct: float, gain_pct: float, n: int
     for k in delays if use_d else []:
         base = getattr(p, k)
         # on the simulation grid: a delay is a whole number of steps
-        params[f"plant.{k}"] = [round(base * a / dt) * dt for a, _ in F]
+        params[f"plant.{k}"] = [float(round(base * a / dt) * dt) for a, _ in F]
     for k, c in gains if use_g else []:
-        params[k] = [c * b for _, b in F]
+        params[k] = [float(c * b) for _, b in F]
     what = []
     if use_d:
         what.append(f"{'+'.join(delays)} × {fd[0]:.3g}…{fd[-1]:.3g}")
