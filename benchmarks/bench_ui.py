@@ -115,6 +115,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=30)
     ap.add_argument("--burst", type=int, default=20)
+    ap.add_argument("--case", choices=[c[0] for c in CASES], action="append",
+                    help="only these scenarios (default: all)")
     a = ap.parse_args()
     srv, url = serve("plant-pendulum", threaded=True, out_dir=".")
     time.sleep(1.0)
@@ -124,6 +126,8 @@ def main() -> None:
             b = p.chromium.launch(executable_path=exe, args=ARGS, headless=True)
             ctx = b.new_context(viewport={"width": 1500, "height": 1900})
             for scen, ctrl, field, v0 in CASES:
+                if a.case and scen not in a.case:
+                    continue
                 q = f"{url}?scenario={scen}&controller={ctrl}"
                 pg, _, _ = open_page(ctx, q)          # warms the compile cache
                 pg.close()

@@ -109,3 +109,13 @@ def test_band_equals_single_runs_of_its_variants():
     assert b.worst["itae"] == max(itaes)
     assert math.isfinite(b.lo.min()) and (b.lo <= b.hi).all()
     assert scn is not None
+
+
+def test_notebook_tuner_is_a_panel_object_and_refuses_a_bad_scenario():
+    pn = pytest.importorskip("panel")
+    import tdeadrc.ui
+
+    view = tdeadrc.ui.tuner("fopdt-benchmark", controller="SP-PI")
+    assert isinstance(view, pn.viewable.Viewable)
+    with pytest.raises(ConfigError, match="no-such-scenario"):
+        tdeadrc.ui.tuner("no-such-scenario")

@@ -4,7 +4,8 @@ One :class:`Tuner` per browser tab (each tab gets its own; nothing is shared but
 compiled loops).  Work is done off the server's event loop by one worker thread per tab
 that always takes the *newest* request and drops the ones it overtook, so rapid slider moves
 never queue up stale simulations; the time plots and the table are drawn as soon as the
-simulation is done, the margins (slower) after it, unless a newer change has arrived.
+simulation is done, the margins (slower) by a second such thread after it, unless a newer
+change has arrived meanwhile.
 
 No analysis or simulation is done here: :class:`tdeadrc.ui.session.Design` calls the
 package's public functions, and :mod:`tdeadrc.ui.actions` the baseline rules, the batch,
@@ -122,6 +123,7 @@ class Tuner:
         self._doc = None
         self._stop_tune = threading.Event()
         self._worker = _Worker()
+        self._analysis_worker = _Worker()
         self._tune_thread: threading.Thread | None = None
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
@@ -352,14 +354,23 @@ class Tuner:
         self._analyse(seq, scn)
 
     def _analyse(self, seq: int, scn) -> None:
+        """Margins of the design drawn by job ``seq``, in the analysis thread (so that a new
+        change is simulated at once, not after the slower analysis)."""
         if self._worker.stale(seq):
             return
-        an = Design.analyse(scn, self.design.controller)
-        if self._worker.stale(seq):
-            return
-        self.analysis = an
-        self.analyses += 1
-        self._ui(lambda: self._draw_analysis(an))
+        name = self.design.controller
+
+        def job(_: int) -> None:
+            if self._worker.stale(seq):
+                return
+            an = Design.analyse(scn, name)
+            if self._worker.stale(seq):
+                return
+            self.analysis = an
+            self.analyses += 1
+            self._ui(lambda: self._draw_analysis(an))
+
+        self._analysis_worker.submit(job)
 
     # ---- drawing (event loop) ----------------------------------------------------------
     def _draw(self, scn, t0: float) -> None:
