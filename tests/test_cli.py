@@ -1,3 +1,6 @@
+"""The command line end to end: list, run (text, JSON with null for undefined values, files),
+user scenario files, the console script, reproduce."""
+
 import json
 import os
 import subprocess

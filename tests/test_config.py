@@ -1,3 +1,7 @@
+"""Scenario validation: bad values named with their key, several problems reported together,
+structure/model consistency, delays on the grid, overrides by name and index, every shipped
+scenario loads."""
+
 import pytest
 
 import tdeadrc

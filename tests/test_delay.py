@@ -1,3 +1,6 @@
+"""Delay lines: delays as whole numbers of steps (float noise tolerated, others refused or
+rounded), ring buffers reading lagged samples with zeros before the start."""
+
 import numpy as np
 import pytest
 

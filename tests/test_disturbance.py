@@ -1,3 +1,6 @@
+"""Disturbance signals against their closed forms (Eq. 26 square wave, windows, seeded noise),
+and the loop's response to input, output and measurement disturbances."""
+
 import numpy as np
 import pytest
 

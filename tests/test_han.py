@@ -1,3 +1,6 @@
+"""Han's fhan and fal against the published forms (Han 2009 and the paper's Eq. 7), their
+linear zones, saturation, symmetry and finiteness at extreme arguments."""
+
 import math
 
 import numpy as np

@@ -1,3 +1,6 @@
+"""Duhem backlash-like hysteresis: the exact update against the closed form of the ODE on
+monotone segments (Eq. 2), rate independence, Euler convergence, the paper's Figure 1 loop."""
+
 import numpy as np
 import pytest
 

@@ -1,3 +1,6 @@
+"""Performance indices against closed forms of first- and second-order responses: ITAE, IAE,
+ISE, rise and settling time, overshoot windows, the improvement index P_i."""
+
 import math
 
 import numpy as np

@@ -1,3 +1,6 @@
+"""LTI plants: exact ZOH responses against scipy.signal.lsim and cont2discrete, input and
+output delays, python-control, state-space and transfer-function constructors agreeing."""
+
 import control
 import numpy as np
 import pytest

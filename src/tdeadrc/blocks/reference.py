@@ -10,6 +10,7 @@ their ``dr`` and ``ddr`` are 0).
 
 Kinds (every profile starts from 0 before its first instant, as the plant starts at rest):
 
+=============  ==========================================================================
 ``step``       ``amplitude`` from ``t_start`` on
 ``steps``      level ``v_i`` from ``t_i`` to ``t_{i+1}`` (a staircase)
 ``ramp``       ``slope · (t − t_start)`` from ``t_start`` until ``t_stop``, then held
@@ -20,6 +21,7 @@ Kinds (every profile starts from 0 before its first instant, as the plant starts
 ``sine``       ``offset + amplitude · sin(2π f (t − t_start) + phase)`` from ``t_start`` on
 ``table``      linear interpolation of ``(t_i, r_i)``, held before the first and after
                the last point (:func:`numpy.interp`); ``dr`` is each segment's slope
+=============  ==========================================================================
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 Writes into the output folder:
 
-* ``results.json``: one record per (experiment, controller, metric) — see the README;
+* ``results.json``: one record per (experiment, controller, metric) — see the documentation, "Outputs of reproduce";
 * ``table1.md`` … ``table6.md`` and ``.csv``: ours, the paper's, the relative difference,
   and the improvement indices P_i with the paper's miscopied entries flagged;
 * ``fig01_hysteresis_loop.png``, ``fig07a.png`` … ``fig15.png`` and an overview chart;

@@ -6,7 +6,7 @@ one or more :class:`Controller` entries.  Every interpretation choice of the pap
 named option here; the paper's *values* (plant, gains, delays) are not defaults, they are
 written out in the shipped ``paper-*`` files.
 
-Defaults are neutral or derived from what a user knows about the plant (see the README,
+Defaults are neutral or derived from what a user knows about the plant (see the user guide,
 "TDE-ADRC on your plant"): the plant has no default realisation and no delay; ``eso.b0``
 is required; the controller and observer bandwidths ``nlsef.omega_c`` and ``eso.omega_o``
 (default ``5 ωc``) set every gain of the linear and of the nonlinear blocks, whose linear
@@ -151,16 +151,27 @@ class Simulation(_Model):
 class Signal(_Model):
     """A time-only signal (see :func:`tdeadrc.blocks.disturbance.signal_samples`)."""
 
-    kind: Literal["step", "square", "sine", "noise"]
-    amplitude: float = 1.0
-    t_start: NonNegativeFloat = 0.0
-    t_end: PositiveFloat | None = None
-    period: PositiveFloat = 1.0
-    frequency: PositiveFloat = 1.0
-    phase: float = 0.0
-    offset: float = 0.0
-    std: NonNegativeFloat = 1.0
-    seed: NonNegativeInt = 0
+    kind: Literal["step", "square", "sine", "noise"] = Field(
+        description=("step, square (±amplitude, period), sine (amplitude, frequency, phase) or "
+                     "seeded Gaussian noise (std, seed)"))
+    amplitude: float = Field(
+        1.0, description="step height, square or sine amplitude [signal unit]")
+    t_start: NonNegativeFloat = Field(
+        0.0, description="start time [s]; 0 before")
+    t_end: PositiveFloat | None = Field(
+        None, description="end time [s]; 0 after; default: the end of the run")
+    period: PositiveFloat = Field(
+        1.0, description="square wave period [s]")
+    frequency: PositiveFloat = Field(
+        1.0, description="sine frequency [Hz]")
+    phase: float = Field(
+        0.0, description="sine phase [rad]")
+    offset: float = Field(
+        0.0, description="constant added while the signal is on [signal unit]")
+    std: NonNegativeFloat = Field(
+        1.0, description="noise standard deviation [signal unit]")
+    seed: NonNegativeInt = Field(
+        0, description="noise seed (the same seed gives the same samples)")
 
     @model_validator(mode="after")
     def _interval(self) -> "Signal":
@@ -207,22 +218,45 @@ class Reference(_Model):
     acceleration feedforward (ADRC family; the PID family uses ``r`` only).
     """
 
-    kind: Literal["step", "steps", "ramp", "trapezoid", "s-curve", "sine", "table"] = "step"
-    amplitude: float = 1.0
-    t_start: NonNegativeFloat = 0.0
-    levels: list[tuple[NonNegativeFloat, float]] | None = None
-    slope: float | None = None
-    t_end: PositiveFloat | None = None
-    target: float | None = None
-    v_max: PositiveFloat | None = None
-    a_max: PositiveFloat | None = None
-    j_max: PositiveFloat | None = None
-    frequency: PositiveFloat | None = None
-    offset: float = 0.0
-    phase: float = 0.0
-    file: str | None = None
-    table: list[tuple[float, float]] | None = None
-    derivatives: Literal["td", "profile"] = "td"
+    kind: Literal["step", "steps", "ramp", "trapezoid", "s-curve", "sine", "table"] = Field(
+        "step", description="profile of r(t), see the table above")
+    amplitude: float = Field(
+        1.0, description="step height or sine amplitude [unit]")
+    t_start: NonNegativeFloat = Field(
+        0.0, description="start of the step, ramp, move or sine [s]")
+    levels: list[tuple[NonNegativeFloat, float]] | None = Field(
+        None,
+        description=("steps: [[t, value], ...] with strictly increasing t [s]; 0 before the first"))
+    slope: float | None = Field(
+        None, description="ramp slope [unit/s]")
+    t_end: PositiveFloat | None = Field(
+        None, description="ramp: time it stops and is held [s]")
+    target: float | None = Field(
+        None, description="ramp, trapezoid, s-curve: final value [unit]")
+    v_max: PositiveFloat | None = Field(
+        None, description="trapezoid, s-curve: largest |dr/dt| [unit/s]")
+    a_max: PositiveFloat | None = Field(
+        None, description="trapezoid, s-curve: largest |d²r/dt²| [unit/s²]")
+    j_max: PositiveFloat | None = Field(
+        None, description="s-curve: largest |d³r/dt³| [unit/s³]")
+    frequency: PositiveFloat | None = Field(
+        None, description="sine frequency [Hz]")
+    offset: float = Field(
+        0.0, description="sine offset [unit]")
+    phase: float = Field(
+        0.0, description="sine phase [rad]")
+    file: str | None = Field(
+        None,
+        description=("table: CSV with columns t, r (optional header), relative to the scenario "
+                     "file"))
+    table: list[tuple[float, float]] | None = Field(
+        None,
+        description=("table: inline [[t, r], ...] rows [s, unit]; linear interpolation, held "
+                     "outside"))
+    derivatives: Literal["td", "profile"] = Field(
+        "td",
+        description=("td: the TD's v1, v2 (or r, 0) feed the controller; profile: r, dr/dt and "
+                     "d²r/dt² feedforward"))
     _rows: Any = PrivateAttr(None)
 
     @model_validator(mode="after")
@@ -423,12 +457,18 @@ class PlantModel(_Model):
     proper); it is 0 when not given.
     """
 
-    A: list[list[float]] | None = None
-    B: list[float] | None = None
-    C: list[float] | None = None
-    num: list[float] | None = None
-    den: list[float] | None = None
-    D: float | None = None
+    A: list[list[float]] | None = Field(
+        None, description="state matrix (n × n) of x' = A x + B u")
+    B: list[float] | None = Field(
+        None, description="input vector (n)")
+    C: list[float] | None = Field(
+        None, description="output vector (n) of y = C x")
+    num: list[float] | None = Field(
+        None, description="transfer function numerator, descending powers of s")
+    den: list[float] | None = Field(
+        None, description="transfer function denominator, descending powers of s")
+    D: float | None = Field(
+        None, description="feedthrough of the state-space form; must be 0 (strictly proper)")
 
     @field_validator("D")
     @classmethod
@@ -515,8 +555,10 @@ class Switch(PlantModel):
     subset of the plant's parameters; the others keep their values in force).
     """
 
-    t: NonNegativeFloat
-    params: dict[str, float] | None = None
+    t: NonNegativeFloat = Field(
+        description=("time the new realisation takes over [s]; the state is kept"))
+    params: dict[str, float] | None = Field(
+        None, description="nonlinear plant: new values of some parameters from t on")
 
     @model_validator(mode="after")
     def _one_form(self) -> "Switch":
@@ -531,11 +573,15 @@ class Switch(PlantModel):
 class DelayChange(_Model):
     """New plant delays from time ``t`` on, absolute [s] or as a multiple of the base delay."""
 
-    t: NonNegativeFloat
-    output_delay: NonNegativeFloat | None = None
-    output_delay_scale: NonNegativeFloat | None = None
-    input_delay: NonNegativeFloat | None = None
-    input_delay_scale: NonNegativeFloat | None = None
+    t: NonNegativeFloat = Field(description="time the new delays take effect [s]")
+    output_delay: NonNegativeFloat | None = Field(
+        None, description="new output delay [s]")
+    output_delay_scale: NonNegativeFloat | None = Field(
+        None, description="new output delay as a multiple of the plant's output_delay")
+    input_delay: NonNegativeFloat | None = Field(
+        None, description="new input delay [s]")
+    input_delay_scale: NonNegativeFloat | None = Field(
+        None, description="new input delay as a multiple of the plant's input_delay")
 
     @model_validator(mode="after")
     def _pairs(self) -> "DelayChange":
@@ -566,16 +612,28 @@ class Plant(PlantModel):
     ``f``/``y`` (set by :meth:`Scenario.with_plant`).
     """
 
-    kind: Literal["lti", "nonlinear"] = "lti"
+    kind: Literal["lti", "nonlinear"] = Field(
+        "lti",
+        description=("lti (A, B, C or num, den) or nonlinear (text expressions or Python "
+                     "functions)"))
     input_delay: NonNegativeFloat = Field(0.0, description="transport delay at the input [s]")
     output_delay: NonNegativeFloat = Field(0.0, description="transport delay at the output [s]")
-    switches: list[Switch] = []
-    delay_schedule: list[DelayChange] = []
-    states: list[str] | None = None
-    x0: list[float] | None = None
-    params: dict[str, float] = {}
-    f: list[str] | None = None
-    y: str | None = None
+    switches: list[Switch] = Field(
+        [], description="realisations (or parameter values) taking over mid-run, state kept")
+    delay_schedule: list[DelayChange] = Field(
+        [], description="piecewise-constant delays from given times")
+    states: list[str] | None = Field(
+        None, description="nonlinear: names of the states")
+    x0: list[float] | None = Field(
+        None, description="initial state; default zeros")
+    params: dict[str, float] = Field(
+        {}, description="nonlinear: named parameters used in f and y")
+    f: list[str] | None = Field(
+        None,
+        description=("nonlinear: one expression of dx/dt per state, in t, the states, u and the "
+                     "parameters"))
+    y: str | None = Field(
+        None, description="nonlinear: the output expression (must not depend on u)")
     substeps: Annotated[int, Field(ge=1, le=1000)] = Field(
         1, description="RK4 steps per simulation step (nonlinear plants)")
     python: Any = Field(None, description="a NonlinearPlant of Python functions")
@@ -649,15 +707,21 @@ class Plant(PlantModel):
 class Hysteresis(_Model):
     """Duhem backlash-like hysteresis at the actuator (Eq. 1)."""
 
-    enabled: bool = False
-    gamma: PositiveFloat = 0.1
-    alpha: float = 1.16
-    beta: float = 0.35
+    enabled: bool = Field(
+        False, description="apply the Duhem hysteresis at the actuator")
+    gamma: PositiveFloat = Field(
+        0.1, description="γ of dw/dt = γ|dv/dt|(αv − w) + β dv/dt")
+    alpha: float = Field(
+        1.16, description="α, slope of the loop's asymptotes (must exceed β)")
+    beta: float = Field(
+        0.35, description="β, slope of w on an input reversal")
     placement: Literal["series", "additive", "state"] = Field(
         "series", description="series: u_p = w(v); additive: u_p = v + w(v); "
                               "state: w enters the equation of plant state `state_index`")
-    state_index: NonNegativeInt = 1
-    method: Literal["exact", "euler"] = "exact"
+    state_index: NonNegativeInt = Field(
+        1, description="placement = state: index of the plant state whose equation w enters")
+    method: Literal["exact", "euler"] = Field(
+        "exact", description="exact update in v, or explicit Euler")
 
     @model_validator(mode="after")
     def _alpha_beta(self) -> "Hysteresis":
@@ -673,16 +737,26 @@ class Eq26(_Model):
     + square_amplitude·sign(sin(2π t / square_period))``.
     """
 
-    enabled: bool = False
-    exp_cos_gain: float = 0.2
-    state_index: NonNegativeInt = 1
-    control_gain: float = 0.1
-    square_amplitude: float = 0.2
-    square_period: PositiveFloat = 16.0
+    enabled: bool = Field(
+        False, description="add the paper's Eq. 26 disturbance at the plant input")
+    exp_cos_gain: float = Field(
+        0.2, description="gain of exp(cos x[state_index])")
+    state_index: NonNegativeInt = Field(
+        1, description="index of the plant state inside exp(cos ·)")
+    control_gain: float = Field(
+        0.1, description="gain on the controller output u")
+    square_amplitude: float = Field(
+        0.2, description="amplitude of the square-wave term")
+    square_period: PositiveFloat = Field(
+        16.0, description="period of the square-wave term [s]")
 
 
 class Disturbances(_Model):
-    eq26: Eq26 = Eq26()
+    """External disturbances: the paper's Eq. 26, and time signals added at the plant input
+    and to the measured output."""
+
+    eq26: Eq26 = Field(
+        Eq26(), description="the paper's external disturbance (Eq. 26)")
     input: list[Signal] = Field([], description="added to the plant input")
     output: list[Signal] = Field([], description="added to the measured output")
 
@@ -695,7 +769,8 @@ class TD(_Model):
     ``10·|A|/h0²`` (linear for errors up to ten reference amplitudes ``A``).
     """
 
-    kind: Literal["han", "none"] = "none"
+    kind: Literal["han", "none"] = Field(
+        "none", description="han: tracking differentiator (Eq. 6); none: v1 = r, v2 = 0")
     r0: PositiveFloat | None = Field(None, description="speed factor (acceleration bound)")
     h0: PositiveFloat | None = Field(None, description="filter factor [s]")
 
@@ -723,7 +798,10 @@ class NLSEF(_Model):
     rate errors), ``δ = |A|/10``.  fhan is a second-order law (order 2 only).
     """
 
-    kind: Literal["fhan", "linear", "fal"] = "fhan"
+    kind: Literal["fhan", "linear", "fal"] = Field(
+        "fhan",
+        description=("fhan (Eq. 8), linear PD (LADRC default) or fal combination (orders 1 and 3 "
+                     "default)"))
     c: PositiveFloat | None = Field(None, description="fhan damping factor")
     h1: PositiveFloat | None = Field(None, description="fhan precision factor [s]")
     r: PositiveFloat | None = Field(None, description="fhan gain (bound on |u0|)")
@@ -801,13 +879,19 @@ class ESO(_Model):
     ``a4 = 0.125``; order 1 uses ``a2`` only.
     """
 
-    kind: Literal["nonlinear", "linear"] = "nonlinear"
-    beta01: PositiveFloat | None = None
-    beta02: PositiveFloat | None = None
-    beta03: PositiveFloat | None = None
+    kind: Literal["nonlinear", "linear"] = Field(
+        "nonlinear", description="nonlinear (fal, Eq. 9) or linear (LADRC default)")
+    beta01: PositiveFloat | None = Field(
+        None, description="gain of the z1 equation; default 3ωo")
+    beta02: PositiveFloat | None = Field(
+        None, description="gain of the z2 equation; default 3ωo² δ^(1−a2)")
+    beta03: PositiveFloat | None = Field(
+        None, description="gain of the z3 equation; default ωo³ δ^(1−a3)")
     beta04: PositiveFloat | None = Field(None, description="third order: gain of z4")
-    a2: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
-    a3: Annotated[float, Field(gt=0.0, le=1.0)] | None = None
+    a2: Annotated[float, Field(gt=0.0, le=1.0)] | None = Field(
+        None, description="fal exponent of the z2 equation; default 0.5")
+    a3: Annotated[float, Field(gt=0.0, le=1.0)] | None = Field(
+        None, description="fal exponent of the z3 equation; default 0.25")
     a4: Annotated[float, Field(gt=0.0, le=1.0)] | None = Field(
         None, description="third order: fal exponent of z4")
     delta: PositiveFloat | None = Field(None, description="fal linear-zone half-width")
@@ -819,7 +903,10 @@ class ESO(_Model):
                                                "reverse-acting plants")
     design_delay: NonNegativeFloat | None = Field(None, description="τd fed to the ESO [s]; "
                                                                     "default: the plant's delay")
-    input: Literal["u_A", "applied"] = "u_A"
+    input: Literal["u_A", "applied"] = Field(
+        "u_A",
+        description=("u_A: the ESO is fed b0·u_A(t − τd) (Eq. 9); applied: the control the plant "
+                     "got"))
     discretization: Literal["euler", "zoh"] = Field(
         "euler", description="explicit Euler at the sample time, or (kind = 'linear') the "
                              "exact ZOH observer in current-estimator form, poles at "
@@ -900,9 +987,12 @@ class Law(_Model):
     For ``"paper"``, ``b0dc`` defaults to 1 and ``g0`` to ``1/(b0·b0dc)``.
     """
 
-    kind: Literal["paper", "textbook"] = "textbook"
-    g0: float | None = None
-    b0dc: float | None = None
+    kind: Literal["paper", "textbook"] = Field(
+        "textbook", description="textbook: u_A = (u0 − z3)/b0; paper: u_A = u0 − g0·b0dc·z3")
+    g0: float | None = Field(
+        None, description="paper law: gain on b0dc·z3; default 1/(b0·b0dc)")
+    b0dc: float | None = Field(
+        None, description="paper law: static gain factor; default 1")
 
     _unused = field_validator("g0", "b0dc")(
         classmethod(_not_for("kind", ("textbook",), "law")))
@@ -911,10 +1001,17 @@ class Law(_Model):
 class ESPO(_Model):
     """Predictor observer of PESO-ADRC (Eqs. 12-13); ``omega_e`` defaults to ``ωo/5``."""
 
-    kind: Literal["model", "model_free"] = "model"
+    kind: Literal["model", "model_free"] = Field(
+        "model",
+        description=("model: nominal-model predictor observer; model_free: double-integrator ESO "
+                     "read through the delay"))
     omega_e: PositiveFloat | None = Field(None, description="predictor bandwidth [rad/s]")
-    input: Literal["u_P", "applied"] = "u_P"
-    discretization: Literal["zoh", "euler"] = "zoh"
+    input: Literal["u_P", "applied"] = Field(
+        "u_P",
+        description=("u_P: fed the PESO output before any TDE term; applied: the control the plant"
+                     " got"))
+    discretization: Literal["zoh", "euler"] = Field(
+        "zoh", description="exact ZOH or explicit Euler of the predictor's model")
     model: PlantModel | None = Field(None, description="nominal model; default: the plant's "
                                                        "initial realisation")
 
@@ -923,14 +1020,23 @@ class TDE(_Model):
     """Time-delay estimation (Eqs. 15-20).
 
     ``L`` defaults to one step ``dt``; ``eta`` to 0 for the paper's law (the ``η ÿ`` term
-    feeds the measured acceleration back through the plant delay; see the README) and to
+    feeds the measured acceleration back through the plant delay; see the user guide, "TDE-ADRC
+    on your plant") and to
     ``1/b0`` for classical time-delay control.
     """
 
-    kind: Literal["paper", "classical"] = "paper"
-    eta: NonNegativeFloat | None = None
+    kind: Literal["paper", "classical"] = Field(
+        "paper",
+        description=("paper: ζ = u_A(t − L) − η ÿ(t − L) added to u_A; classical: u = u(t − L) + η"
+                     " (u0 − ÿ(t − L))"))
+    eta: NonNegativeFloat | None = Field(
+        None,
+        description=("η, gain on the delayed acceleration [control unit · s²/output unit]; default"
+                     " 0 (paper law) or 1/b0 (classical)"))
     L: NonNegativeFloat | None = Field(None, description="estimation delay [s]")
-    ydd: Literal["measured", "eso"] = "measured"
+    ydd: Literal["measured", "eso"] = Field(
+        "measured",
+        description=("measured: backward second difference of y; eso: z3 + b0·u_A(t − τd)"))
 
 
 class Saturation(_Model):
@@ -944,9 +1050,12 @@ class Saturation(_Model):
     command, as the first versions of this package did (it winds up).
     """
 
-    enabled: bool = False
-    u_min: float = -1e6
-    u_max: float = 1e6
+    enabled: bool = Field(
+        False, description="apply the limits")
+    u_min: float = Field(
+        -1e6, description="lower magnitude limit [control unit]")
+    u_max: float = Field(
+        1e6, description="upper magnitude limit [control unit]")
     rate_max: PositiveFloat | None = Field(None, description="largest |du/dt| [unit/s]; "
                                                              "default: no rate limit")
     observers: Literal["applied", "command"] = Field(
@@ -967,14 +1076,18 @@ class PID(_Model):
     gains.  Negative gains (reverse-acting plants) are allowed.
     """
 
-    kp: float = 1.0
+    kp: float = Field(
+        1.0, description="proportional gain")
     ki: float = Field(0.0, description="integral gain [1/s]")
     kd: float = Field(0.0, description="derivative gain [s]")
     tf: NonNegativeFloat = Field(0.0, description="derivative filter time constant [s]; "
                                                   "0: unfiltered backward difference")
     b: float = Field(1.0, description="setpoint weight of the proportional term")
     c: float = Field(1.0, description="setpoint weight of the derivative term")
-    anti_windup: Literal["back_calculation", "clamping", "none"] = "back_calculation"
+    anti_windup: Literal["back_calculation", "clamping", "none"] = Field(
+        "back_calculation",
+        description=("back_calculation (tracking time tt), clamping (conditional integration) or "
+                     "none"))
     tt: PositiveFloat | None = Field(None, description="back-calculation tracking time [s]; "
                                                        "default sqrt(Ti Td), or Ti if kd = 0")
 
@@ -1008,9 +1121,13 @@ class Smith(_Model):
                                                        "plant's initial realisation")
     delay: NonNegativeFloat | None = Field(None, description="model delay [s]; default: the "
                                                              "plant's input + output delay")
-    gain_factor: float = 1.0
-    time_factor: PositiveFloat = 1.0
-    delay_factor: NonNegativeFloat = 1.0
+    gain_factor: float = Field(
+        1.0, description="model gain = gain_factor × the plant's (deliberate mismatch)")
+    time_factor: PositiveFloat = Field(
+        1.0,
+        description=("model G_m(s) = G(time_factor·s): its time constants divided by time_factor"))
+    delay_factor: NonNegativeFloat = Field(
+        1.0, description="model delay = delay_factor × θ")
     filter_tf: PositiveFloat | None = Field(
         None, description="FSP robustness filter time constant T_f [s]; default θm/2")
     filter_lead: NonNegativeFloat = Field(0.0, description="FSP filter lead λ [s]: "
@@ -1036,17 +1153,28 @@ class Controller(_Model):
     :func:`tdeadrc.scenario.derive.resolve_controllers` when the scenario is validated.
     """
 
-    name: str = ""
-    structure: Structure
-    td: TD = TD()
-    nlsef: NLSEF = NLSEF()
-    eso: ESO = ESO()
-    law: Law = Law()
-    espo: ESPO | None = None
-    tde: TDE | None = None
-    saturation: Saturation = Saturation()
-    pid: PID = PID()
-    smith: Smith = Smith()
+    name: str = Field(
+        "", description="unique name (default: the structure); names the run's CSV file")
+    structure: Structure = Field(
+        description=("which controller: ADRC family, LADRC family or PID family"))
+    td: TD = Field(
+        TD(), description="tracking differentiator")
+    nlsef: NLSEF = Field(
+        NLSEF(), description="state error feedback")
+    eso: ESO = Field(
+        ESO(), description="extended state observer")
+    law: Law = Field(
+        Law(), description="control law u_A")
+    espo: ESPO | None = Field(
+        None, description="predictor observer (PESO structures only)")
+    tde: TDE | None = Field(
+        None, description="time-delay estimation (TDE structures only)")
+    saturation: Saturation = Field(
+        Saturation(), description="actuator limits")
+    pid: PID = Field(
+        PID(), description="PID gains (PID, SP-PID, FSP-PID)")
+    smith: Smith = Field(
+        Smith(), description="Smith predictor model (SP-PID, FSP-PID)")
     sample_time: PositiveFloat | None = Field(
         None, description="controller sample time Ts [s], a whole number of simulation "
                           "steps: the controller computes every Ts and holds its output in "
@@ -1152,10 +1280,14 @@ class Metrics(_Model):
 
     horizon: PositiveFloat | None = Field(None, description="ITAE/IAE/ISE upper limit [s]; "
                                                             "default: t_final")
-    band: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.02
-    rise_low: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.1
-    rise_high: Annotated[float, Field(gt=0.0, lt=1.0)] = 0.9
-    settling_from: NonNegativeFloat = 0.0
+    band: Annotated[float, Field(gt=0.0, lt=1.0)] = Field(
+        0.02, description="settling band, a fraction of the reference step")
+    rise_low: Annotated[float, Field(gt=0.0, lt=1.0)] = Field(
+        0.1, description="rise time starts at this fraction of the step")
+    rise_high: Annotated[float, Field(gt=0.0, lt=1.0)] = Field(
+        0.9, description="rise time ends at this fraction of the step")
+    settling_from: NonNegativeFloat = Field(
+        0.0, description="settling time is measured from this time on [s]")
     settling_reference: Literal["reference", "final_value"] = Field(
         "reference", description="settle around the reference amplitude or around the "
                                  "response's last value (useful with a steady offset)")
@@ -1218,7 +1350,7 @@ class Sweep(_Model):
     """Run every controller once per value of one configuration field."""
 
     path: str = Field(description="dotted field path, e.g. plant.output_delay")
-    values: list[float] = Field(min_length=1)
+    values: list[float] = Field(min_length=1, description="values of the swept field")
     per_controller: dict[str, list[float]] = Field(
         default_factory=dict, description="controller name -> its own list of values")
     grid: dict[str, list[float] | str] = Field(
@@ -1264,18 +1396,28 @@ def plant_table(plant) -> dict[str, Any] | None:
 class Scenario(_Model):
     """A complete experiment: one plant and conditions, one or more controllers."""
 
-    name: str
-    description: str = ""
+    name: str = Field(description="scenario name")
+    description: str = Field(
+        "", description="free text, shown by tdeadrc list and in reports")
     experiment: str | None = Field(None, description="paper section this reproduces, e.g. 4.1")
-    simulation: Simulation = Simulation()
-    reference: Reference = Reference()
-    plant: Plant
-    hysteresis: Hysteresis = Hysteresis()
-    disturbance: Disturbances = Disturbances()
-    metrics: Metrics = Metrics()
-    status: Status = Status()
-    controllers: list[Controller] = Field(min_length=1)
-    sweep: Sweep | None = None
+    simulation: Simulation = Field(
+        Simulation(), description="fixed-step grid and run control")
+    reference: Reference = Field(
+        Reference(), description="reference input r(t)")
+    plant: Plant = Field(description="the controlled plant (required)")
+    hysteresis: Hysteresis = Field(
+        Hysteresis(), description="Duhem hysteresis at the actuator")
+    disturbance: Disturbances = Field(
+        Disturbances(), description="external disturbances")
+    metrics: Metrics = Field(
+        Metrics(), description="how the indices are measured")
+    status: Status = Field(
+        Status(), description="thresholds of the run status")
+    controllers: list[Controller] = Field(
+        min_length=1, description="one or more controllers, each run on the same plant and "
+                                  "conditions")
+    sweep: Sweep | None = Field(
+        None, description="a one-field sweep (tdeadrc sweep without --grid)")
 
     @model_validator(mode="after")
     def _consistency(self) -> "Scenario":

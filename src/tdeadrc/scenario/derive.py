@@ -5,7 +5,7 @@ the controller bandwidth ``nlsef.omega_c`` and the observer bandwidth ``eso.omeg
 (default ``5 ωc``), and possibly the design delay.  :func:`resolve_controllers` fills in
 the rest when a :class:`~tdeadrc.scenario.config.Scenario` is validated, so that the
 nonlinear blocks in their linear zones are exactly the linear (bandwidth) design; the
-README's "TDE-ADRC on your plant" is the user's side of the same rules.  A value given
+The user guide's "TDE-ADRC on your plant" is the user's side of the same rules.  A value given
 explicitly always wins; a gain that contradicts a given bandwidth is refused.  Filled
 values are not marked as given (:meth:`~tdeadrc.scenario.config.Scenario.given` leaves
 them out), and each derived one is recorded with its formula and sources
@@ -85,7 +85,7 @@ def _sources(ctrl: Controller, *paths: str) -> tuple[str, ...]:
 
 
 def _b0_hint(scn: "Scenario", ctrl: Controller) -> str:
-    """For an LTI plant: what its Markov parameters suggest for b0 (README recipe)."""
+    """For an LTI plant: what its Markov parameters suggest for b0 (the user guide's recipe)."""
     try:
         p = scn.plant.lti(field="plant")
     except Exception:  # the plant's own error is reported where it is compiled
@@ -97,20 +97,20 @@ def _b0_hint(scn: "Scenario", ctrl: Controller) -> str:
     tol = 1e-12 * scale**3
     if abs(cb) > tol:
         return (f"; the plant has relative degree 1 (C·B = {cb:.6g}): for K/(Ts+1)·e^(-τs) "
-                "use b0 = 2K/(Tτ) and eso.design_delay = τ/2 (README, 'TDE-ADRC on your "
+                "use b0 = 2K/(Tτ) and eso.design_delay = τ/2 (user guide, 'TDE-ADRC on your "
                 "plant')")
     if abs(cab) > tol:
         tde = (f"; TDE structures with the paper's TDE law: 2·C·A·B = {2 * cab:.6g}"
                if ctrl.uses_tde else "")
         return f"; for this plant (relative degree 2) C·A·B = {cab:.6g}{tde}"
     return ("; the plant has relative degree 3 or more: reduce it to a second-order model "
-            "plus delay (README, 'TDE-ADRC on your plant')")
+            "plus delay (user guide, 'TDE-ADRC on your plant')")
 
 
 def resolve_controllers(scn: "Scenario") -> list[str]:
     """Fill every value a controller of ``scn`` leaves out; return the problems found.
 
-    Derived defaults (documented in the README, "TDE-ADRC on your plant"), with ``A`` the
+    Derived defaults (documented in the user guide, "TDE-ADRC on your plant"), with ``A`` the
     reference amplitude and ``s`` the law's scale (1 textbook, ``1/b0`` paper):
 
     ============== =========================================================
