@@ -106,7 +106,5 @@ doctest_global_setup = "import numpy as np\nimport tdeadrc\n"
 doctest_test_doctest_blocks = ""
 
 nitpicky = False
-# the guide's toctree names pages that arrive with other parts of the package (margins,
-# deploy, ui) by glob patterns, which match nothing until they exist
-suppress_warnings = ["toc.empty_glob"]
+suppress_warnings: list[str] = []
 os.environ.setdefault("TDEADRC_FIGURE_CACHE", "1")
