@@ -106,5 +106,7 @@ doctest_global_setup = "import numpy as np\nimport tdeadrc\n"
 doctest_test_doctest_blocks = ""
 
 nitpicky = False
+# option names such as --set must stay as typed (no en dashes)
+smartquotes = False
 suppress_warnings: list[str] = []
 os.environ.setdefault("TDEADRC_FIGURE_CACHE", "1")

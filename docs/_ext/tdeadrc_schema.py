@@ -142,10 +142,14 @@ def _esc(text: str) -> str:
             .replace("_", "\\_").replace("`", "\\`"))
 
 
-def schema_rst(root: type[BaseModel], root_path: str = "") -> list[str]:
-    """The reference of ``root`` and every table below it, as reStructuredText lines."""
+def schema_rst(root: type[BaseModel], prefix: str = "") -> list[str]:
+    """The reference of ``root`` and every table below it, as reStructuredText lines.
+
+    ``prefix`` starts the labels (``schema-PREFIX...``), so two roots sharing a table name
+    get distinct labels.
+    """
     lines: list[str] = []
-    queue: list[tuple[str, type[BaseModel], bool]] = [(root_path, root, False)]
+    queue: list[tuple[str, type[BaseModel], bool]] = [("", root, False)]
     seen: set[tuple[str, type]] = set()
     while queue:
         path, model, is_list = queue.pop(0)
@@ -154,7 +158,8 @@ def schema_rst(root: type[BaseModel], root_path: str = "") -> list[str]:
         seen.add((path, model))
         title = ("the top level" if not path else
                  (f"[[{path}]]" if is_list else f"[{path}]"))
-        lines += [f".. _schema-{path or 'top'}:", "", title, "-" * max(len(title), 3), ""]
+        anchor = "".join(ch if ch.isalnum() or ch in ".-_" else "-" for ch in path) or "top"
+        lines += [f".. _schema-{prefix}{anchor}:", "", title, "-" * max(len(title), 3), ""]
         lines += [f"Model: ``{model.__module__}.{model.__qualname__}``.", ""]
         lines += _docstring(model) + [""]
         lines += [".. list-table::", "   :header-rows: 1", "   :widths: 16 22 16 12 34", "",
@@ -180,16 +185,22 @@ def schema_rst(root: type[BaseModel], root_path: str = "") -> list[str]:
 
 
 class SchemaDirective(SphinxDirective):
-    """``.. tdeadrc-schema::`` (no arguments): the whole scenario schema."""
+    """``.. tdeadrc-schema:: MODEL [PREFIX]``: the schema of a model of
+    :mod:`tdeadrc.scenario.config` (``Scenario``, or ``HysteresisLoop`` for the open-loop
+    hysteresis experiment) and of every table below it."""
 
+    required_arguments = 1
+    optional_arguments = 1
     has_content = False
 
     def run(self) -> list[nodes.Node]:
-        from tdeadrc.scenario.config import Scenario
+        from tdeadrc.scenario import config
 
+        model = getattr(config, self.arguments[0])
+        prefix = self.arguments[1] if len(self.arguments) > 1 else ""
         container = nodes.section()
         container.document = self.state.document
-        text = StringList(schema_rst(Scenario), source="tdeadrc.scenario.config")
+        text = StringList(schema_rst(model, prefix), source="tdeadrc.scenario.config")
         self.state.nested_parse(text, 0, container, match_titles=True)
         return container.children
 

@@ -1559,10 +1559,10 @@ class Scenario(_Model):
 class LoopInput(_Model):
     """Sinusoidal hysteresis input ``v(t) = amplitude · sin(omega t)``."""
 
-    amplitude: PositiveFloat = 3.0
+    amplitude: PositiveFloat = Field(3.0, description="input amplitude [input unit]")
     omega: PositiveFloat = Field(2.5, description="angular frequency [rad/s]")
-    t_final: PositiveFloat = 10.0
-    dt: PositiveFloat = 0.001
+    t_final: PositiveFloat = Field(10.0, description="length of the input [s]")
+    dt: PositiveFloat = Field(0.001, description="sample step [s]")
 
     @model_validator(mode="after")
     def _grid(self) -> "LoopInput":
@@ -1578,12 +1578,13 @@ class LoopInput(_Model):
 class HysteresisLoop(_Model):
     """An open-loop hysteresis experiment (the paper's Figure 1), ``kind = "hysteresis-loop"``."""
 
-    kind: Literal["hysteresis-loop"]
-    name: str
-    description: str = ""
-    experiment: str | None = None
-    hysteresis: Hysteresis = Hysteresis(enabled=True, gamma=1.0)
-    input: LoopInput = LoopInput()
+    kind: Literal["hysteresis-loop"] = Field(description="marks this kind of scenario")
+    name: str = Field(description="scenario name")
+    description: str = Field("", description="free text, shown by tdeadrc list")
+    experiment: str | None = Field(None, description="paper figure this reproduces")
+    hysteresis: Hysteresis = Field(Hysteresis(enabled=True, gamma=1.0),
+                                   description="the Duhem model driven by the input")
+    input: LoopInput = Field(LoopInput(), description="the sinusoidal input v(t)")
 
 
 def validate_scenario(data: dict, source: str = "", warn: bool = True
