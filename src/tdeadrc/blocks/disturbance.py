@@ -26,13 +26,16 @@ def signal_samples(kind: str, t: np.ndarray, amplitude: float = 1.0, t_start: fl
                    seed: int = 0) -> np.ndarray:
     """Sample one time-only signal on the grid ``t`` [s]; zero outside ``[t_start, t_end)``.
 
-    Kinds
+    Notes
     -----
-    ``step``   ``amplitude``
-    ``square`` ``amplitude · sign(sin(2π (t − t_start) / period + phase))`` (Eq. 26's term)
-    ``sine``   ``amplitude · sin(2π frequency (t − t_start) + phase)`` (frequency in Hz)
-    ``noise``  Gaussian, standard deviation ``std``, from ``numpy.random.default_rng(seed)``
-    plus ``offset`` in every case.
+    The kinds, each plus ``offset``:
+
+    ==========  ==========================================================================
+    ``step``    ``amplitude``
+    ``square``  ``amplitude · sign(sin(2π (t − t_start) / period + phase))`` (Eq. 26's term)
+    ``sine``    ``amplitude · sin(2π frequency (t − t_start) + phase)`` (frequency in Hz)
+    ``noise``   Gaussian, standard deviation ``std``, from ``numpy.random.default_rng(seed)``
+    ==========  ==========================================================================
     """
     tau = t - t_start
     if kind == "step":
