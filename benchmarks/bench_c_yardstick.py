@@ -158,7 +158,11 @@ class CLoop:
             raise RuntimeError("indices.c and tdeadrc.sim.metrics / status have different "
                                "settings layouts")
         nf, ni = ctypes.c_int64(), ctypes.c_int64()
-        self.lib.loop44_layout(ctypes.byref(nf), ctypes.byref(ni))
+        self.lib.loop44_layout.restype = ctypes.c_int64
+        neff = self.lib.loop44_layout(ctypes.byref(nf), ctypes.byref(ni))
+        if neff != loop.NEFF:
+            raise RuntimeError(f"loop44.c writes {neff} effort indices; the kernel writes "
+                               f"{loop.NEFF} (tdeadrc.sim.loop.EFFORT_METRICS)")
         if (nf.value, ni.value) != (loop.NF, loop.NI):
             raise RuntimeError(f"loop44.c has NF={nf.value}, NI={ni.value}; the kernel has "
                                f"NF={loop.NF}, NI={loop.NI}: the parameter layouts differ")

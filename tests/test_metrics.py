@@ -60,7 +60,23 @@ def test_window_overshoot_and_negative_values():
     assert overshoot(y, DT, 1.0, 0, 3) == pytest.approx(30.0)
     assert overshoot(y, DT, 1.0, 5, 9) == pytest.approx(0.0)
     assert overshoot(y, DT, 1.0, 10, 12) == pytest.approx(5.0)
-    assert overshoot(0.5 * REF, DT, 1.0, 0, 20) == pytest.approx(-50.0)
+    # a response that stays short of the set point never reached it: no overshoot (nan),
+    # not -50 %
+    assert math.isnan(overshoot(0.5 * REF, DT, 1.0, 0, 20))
+
+
+def test_overshoot_of_a_response_creeping_up_to_its_set_point_is_zero():
+    # first order 1 - exp(-t/tau): its peak is the last sample, short of 1 by exp(-20/tau);
+    # within REACH_TOL (1e-6 of the final value) it reached the set point without
+    # overshooting: 0, not the -exp(-20/tau)*100 % the plain formula gives
+    for tau, want in ((1.0, 0.0), (1.2, 0.0)):        # short by 2e-9, 5.8e-8
+        y = 1 - np.exp(-T / tau)
+        assert 0 < 1 - y.max() <= 1e-6
+        assert overshoot(y, DT, 1.0, 0, 20) == want
+    y = 1 - np.exp(-T / 2.0)                            # short by 4.5e-5: not reached
+    assert 1 - y.max() > 1e-6 and math.isnan(overshoot(y, DT, 1.0, 0, 20))
+    # downward step: the same, mirrored
+    assert overshoot(-(1 - np.exp(-T)), DT, -1.0, 0, 20) == 0.0
 
 
 def test_downward_step():

@@ -131,7 +131,14 @@ static double overshoot(const double *y, int64_t n, double dt, double final, dou
     for (int64_t k = k0; k < k1 + 1; k++)
         if (sgn * y[k] > peak)
             peak = sgn * y[k];
-    return (peak - fabs(final)) / fabs(final) * 100.0;
+    /* metrics.REACH_TOL: a peak this close below final reached it (0); further short
+     * never reached the set point (NaN, "not reached") */
+    double rel = (peak - fabs(final)) / fabs(final);
+    if (rel >= 0.0)
+        return rel * 100.0;
+    if (rel >= -1e-6)
+        return 0.0;
+    return NAN;
 }
 
 static double steady_state_error(const double *y, int64_t n, const double *ref, double dt,

@@ -74,12 +74,16 @@ enum {
 #define LOOP44_UNSUPPORTED (-1)
 #define LOOP44_NOMEM (-2)
 
-/* Sizes of the two layouts, checked by the Python driver against tdeadrc.loop.NF, NI. */
+/* number of control-effort indices (tdeadrc.loop.NEFF), see effort_out */
+#define NEFF 7
+
+/* Sizes of the two layouts, checked by the Python driver against tdeadrc.loop.NF, NI;
+ * returns the number of effort indices, checked against tdeadrc.loop.NEFF. */
 int64_t loop44_layout(int64_t *nf, int64_t *ni)
 {
     *nf = NF;
     *ni = NI;
-    return 1;
+    return NEFF;
 }
 
 /* ---- Han's functions (tdeadrc/han.py) ---------------------------------------------- */
@@ -201,12 +205,15 @@ static inline int64_t max64(int64_t a, int64_t b)
     return a > b ? a : b;
 }
 
-/* The kernel's control-effort indices, accumulated over the limited command va at every
- * step (sim/loop.py, EFFORT_METRICS): peak |va|, total variation, sum of va^2 and the
- * number of steps the limits acted; effort_out scales the last two by dt. */
+/* The kernel's control-effort indices, accumulated at every step (sim/loop.py,
+ * EFFORT_METRICS): over the limited command va (what the plant receives) the peak |va|, the
+ * total variation, the sum of va^2 and the number of steps the limits acted, then the same
+ * first three over the command u before the limits; effort_out scales the sums of squares
+ * and the step count by dt. */
 typedef struct {
     double peak, tv, u2, last;
     int64_t sat;
+    double c_peak, c_tv, c_u2, c_last;
 } effort;
 
 static inline void effort_step(effort *e, int64_t k, double u, double va)
@@ -219,6 +226,12 @@ static inline void effort_step(effort *e, int64_t k, double u, double va)
     e->u2 += va * va;
     if (u != va)
         e->sat += 1;
+    if (fabs(u) > e->c_peak)
+        e->c_peak = fabs(u);
+    if (k > 0)
+        e->c_tv += fabs(u - e->c_last);
+    e->c_last = u;
+    e->c_u2 += u * u;
 }
 
 static inline void effort_out(const effort *e, double dt, double *eff)
@@ -227,6 +240,9 @@ static inline void effort_out(const effort *e, double dt, double *eff)
     eff[1] = e->tv;
     eff[2] = e->u2 * dt;
     eff[3] = (double)e->sat * dt;
+    eff[4] = e->c_peak;
+    eff[5] = e->c_tv;
+    eff[6] = e->c_u2 * dt;
 }
 
 /*
@@ -235,7 +251,8 @@ static inline void effort_out(const effort *e, double dt, double *eff)
  * n, a predictor of m states.  Writes y_out[0..N) and returns N, or the step at which
  * |y| left fp[F_BOUND] / u became non-finite (as the kernel does), or a negative
  * LOOP44_* code.  A completed run also writes the kernel's control-effort indices
- * (peak |u_sat|, total variation, integral of u_sat^2, time in saturation) to eff[0..4),
+ * (peak |u_sat|, total variation, integral of u_sat^2, time in saturation, then the
+ * first three of the command u) to eff[0..NEFF),
  * which the kernel accumulates at every step.
  */
 int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, int64_t m,
@@ -306,7 +323,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
     double z1 = 0.0, z2 = 0.0, z3 = 0.0;
     double v1 = 0.0, v2 = 0.0;
     double w = 0.0, v_prev = 0.0;
-    effort ef = {0.0, 0.0, 0.0, 0.0, 0};
+    effort ef = {0.0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0.0};
     int64_t seg = 0;
     int64_t result = N;
     for (int64_t k = 0; k < N; k++) {
@@ -407,7 +424,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
  * `count` runs that differ only in eta (fp[F_ETA] = etas[i]): the C side of the batch
  * comparison.  y_scratch (ip[I_N] samples) is reused run after run, as the numba batch
  * reuses one buffer per thread; done[i] receives the step count, y_last[i] the last
- * completed output sample and eff[4 i .. 4 i + 4) the effort indices, for checking.
+ * completed output sample and eff[NEFF i .. NEFF i + NEFF) the effort indices, for checking.
  * Called from several Python threads at once (ctypes releases the GIL), each with its
  * own scratch.
  *
@@ -443,7 +460,7 @@ void loop44_many(int64_t count, const double *etas, int64_t *next,
         fpi[F_ETA] = etas[i];
         int64_t d = loop44_run(fpi, ip, S, n, m, seg_start, seg_Ad, seg_Bd, seg_Ed, seg_C,
                                seg_nin, seg_nout, P_Phi, P_Gu, P_Gi, P_c, P_g, ref, d_in,
-                               d_out, y_scratch, eff + 4 * i);
+                               d_out, y_scratch, eff + NEFF * i);
         done[i] = d;
         y_last[i] = d > 0 ? y_scratch[d - 1] : NAN;
         if (metrics) {

@@ -67,7 +67,7 @@ int64_t loop44_run(const double *fp, const int64_t *ip, int64_t S, int64_t n, in
     ctrl_init(&c, &ctrl_default_params);
 
     double w = 0.0, v_prev = 0.0;
-    effort ef = {0.0, 0.0, 0.0, 0.0, 0};
+    effort ef = {0.0, 0.0, 0.0, 0.0, 0, 0.0, 0.0, 0.0, 0.0};
     int64_t seg = 0;
     int64_t result = N;
     for (int64_t k = 0; k < N; k++) {

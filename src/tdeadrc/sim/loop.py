@@ -140,6 +140,11 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     e_u2 = 0.0       # sum va^2 (times dt at the end)
     e_sat = 0        # steps with u != va (the limits acted)
     va_last = 0.0
+    # the same three over the command u before the limits (the *_cmd indices)
+    c_peak = 0.0
+    c_tv = 0.0
+    c_u2 = 0.0
+    u_last = 0.0
     # controller sample and hold: it runs when `hold` reaches 0, as sample `kc`
     ns = max(ip[I_NS], 1)
     hold = 0
@@ -192,6 +197,13 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
         e_u2 += va * va
         if u != va:
             e_sat += 1
+        a_u = abs(u)
+        if a_u > c_peak:
+            c_peak = a_u
+        if k > 0:
+            c_tv += abs(u - u_last)
+        u_last = u
+        c_u2 += u * u
         # 9. actuator
         if hyst != H_OFF:
             w = duhem_step(hmeth, w, v_prev, va, gamma, alpha, beta)
@@ -237,15 +249,22 @@ def _run_loop_template(fp: np.ndarray, ip: np.ndarray,
     eff[1] = e_tv
     eff[2] = e_u2 * dt
     eff[3] = e_sat * dt
+    eff[4] = c_peak
+    eff[5] = c_tv
+    eff[6] = c_u2 * dt
     return N
 
 
 #: control-effort indices :func:`run_loop` writes to ``eff`` (in this order), over the whole
-#: run, of the limited command ``u_sat`` (what the actuator is asked for, after the
-#: saturation and rate limits): ``peak_u = max |u_sat|``; ``tv_u = Σ |Δu_sat|`` (total
-#: variation, per sample); ``int_u2 = Σ u_sat² dt`` [unit²·s, rectangle rule];
-#: ``sat_time`` = time with ``u ≠ u_sat`` (the limits acted) [s]
-EFFORT_METRICS = ("peak_u", "tv_u", "int_u2", "sat_time")
+#: run.  The first four are of the limited command ``u_sat``, the signal the plant's
+#: actuator receives (after the saturation and rate limits), and are *the* effort of a run
+#: everywhere (single runs, batches, tuning, comparisons, reports): ``peak_u = max
+#: |u_sat|``; ``tv_u = Σ |Δu_sat|`` (total variation, per sample); ``int_u2 = Σ u_sat² dt``
+#: [unit²·s, rectangle rule]; ``sat_time`` = time with ``u ≠ u_sat`` (the limits acted)
+#: [s].  ``peak_u_cmd``, ``tv_u_cmd``, ``int_u2_cmd`` are the same sums over the
+#: controller's command ``u`` before the limits (equal to the first three without limits).
+EFFORT_METRICS = ("peak_u", "tv_u", "int_u2", "sat_time", "peak_u_cmd", "tv_u_cmd",
+                  "int_u2_cmd")
 NEFF = len(EFFORT_METRICS)
 
 

@@ -112,12 +112,20 @@ def settling_time(y: np.ndarray, dt: float, final: float, band: float, t0: float
     return (last_out + frac) * dt
 
 
+#: a peak short of the final value by at most this fraction of ``|final|`` (1e-4 %) still
+#: reaches it: an output that creeps up to its set point ends a few parts in 10⁸ short in
+#: double precision, and such a response has no overshoot (0), not a negative one
+REACH_TOL = 1e-6
+
+
 @jit
 def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> float:
     """Peak overshoot ``(max y − final)/|final| · 100`` [%] over ``[t0, t1]``.
 
     Measured in the direction of the step (a downward step overshoots below ``final``).
-    Negative when the response stays short of ``final`` in the window.
+    A peak within :data:`REACH_TOL` (relative) of ``final`` reached it without
+    overshooting: 0.  A peak further short never reached the set point in the window:
+    ``nan`` ("not reached"), never a negative overshoot.
     """
     sgn = 1.0 if final > 0.0 else -1.0
     k0, k1 = _window(y.shape[0], dt, t0, t1)
@@ -125,7 +133,12 @@ def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> f
     for k in range(k0, k1 + 1):
         if sgn * y[k] > peak:
             peak = sgn * y[k]
-    return (peak - abs(final)) / abs(final) * 100.0
+    rel = (peak - abs(final)) / abs(final)
+    if rel >= 0.0:
+        return rel * 100.0
+    if rel >= -REACH_TOL:
+        return 0.0
+    return math.nan
 
 
 @jit

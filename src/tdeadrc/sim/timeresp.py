@@ -72,13 +72,15 @@ class Result:
         ``[t0, t1]``, ITAE with ``t`` from 0), and the control-effort indices over the whole
         run (:data:`tdeadrc.sim.loop.EFFORT_METRICS`): ``peak_u`` (max ``|u_sat|``),
         ``tv_u`` (total variation ``Σ|Δu_sat|``), ``int_u2`` (``∫u_sat² dt``) and
-        ``sat_time`` (time with the limits acting, ``u ≠ u_sat``) [s]; ``sse`` is the
+        ``sat_time`` (time with the limits acting, ``u ≠ u_sat``) [s], and the command's
+        ``peak_u_cmd``, ``tv_u_cmd``, ``int_u2_cmd`` (of ``u`` before the limits); ``sse`` is the
         steady-state error, the mean ``|r − y|`` over ``metrics.steady_state`` (default
         the last 10 % of the run).  Rise time, settling time and overshoot are measured
         around the reference's final value and only for a single move (a step, a
         trapezoid or S-curve move, a ramp to a hold); ``None`` for other references;
         all ``None`` for a run stopped at the divergence bound, and ``None`` for a level
-        never reached or a response that never settles.  They are computed for every run
+        never reached or a response that never settles (an overshoot is never negative:
+        a response short of its set point has none, :func:`tdeadrc.sim.metrics.overshoot`).  They are computed for every run
         that ran to the end, converged or not: read them with :attr:`status`.
     metrics_noise_free : dict or None
         With measurement noise (a ``noise`` signal in ``disturbance.output``): the indices

@@ -1,9 +1,11 @@
 """Side-by-side comparison of every controller of a scenario (``tdeadrc compare``).
 
 For each controller: whether the run stayed bounded, the time-domain indices of
-:mod:`tdeadrc.sim.metrics`, the control effort computed from the recorded command ``u``
-(peak ``|u|`` and total variation ``Σ |u[k+1] − u[k]|``, and the time the actuator limits
-acted), and the gain, phase and delay
+:mod:`tdeadrc.sim.metrics`, the control effort of the signal the plant receives (the
+run's own ``peak_u``, ``tv_u``, ``int_u2`` of ``u_sat``, after the saturation and rate
+limits: :data:`tdeadrc.sim.loop.EFFORT_METRICS`), the time the actuator limits acted, and
+the command-side figures ``peak_u_cmd``, ``tv_u_cmd``, ``int_u2_cmd`` of the controller's
+output before the limits; and the gain, phase and delay
 margins with the Nyquist verdict of the linearised loop
 (:func:`tdeadrc.analysis.stability.analyse`, continuous time, exact delays).  A loop
 without a linear model, or without a gain crossover, gets ``None`` and a note.  With
@@ -18,19 +20,21 @@ import math
 from dataclasses import dataclass, field
 from typing import Any
 
-import numpy as np
-
 from ..scenario.config import Scenario
+from ..sim.metrics import REACH_TOL
 from ..sim.timeresp import Result, simulate
 
 #: columns of the table, in order; lower is better for every one but the margins
 TIME_METRICS = ("itae", "iae", "overshoot", "rise_time", "settling_time", "sse")
 EFFORT = ("peak_u", "tv_u", "sat_time")
+#: effort of the command before the actuator limits: in the JSON rows, not ranked
+COMMAND_EFFORT = ("peak_u_cmd", "tv_u_cmd", "int_u2_cmd")
 #: what winning a column means, for the report
 WHAT = {"itae": "lowest ITAE", "iae": "lowest IAE", "overshoot": "least overshoot",
         "rise_time": "fastest rise", "settling_time": "fastest settling",
-        "sse": "smallest steady-state error", "peak_u": "least peak |u|",
-        "tv_u": "smoothest command (least total variation of u)",
+        "sse": "smallest steady-state error",
+        "peak_u": "least peak |u| at the actuator",
+        "tv_u": "smoothest actuation (least total variation of u_sat)",
         "sat_time": "least time in saturation", "gain_margin_db": "largest gain margin",
         "phase_margin_deg": "largest phase margin", "delay_margin_s": "largest delay margin"}
 UNITS = {"itae": "", "iae": "", "overshoot": "%", "rise_time": "s", "settling_time": "s",
@@ -49,19 +53,13 @@ class Row:
     values: dict[str, float | None]
     verdict: str
     notes: list[str] = field(default_factory=list)
+    #: the reference is one move (rise, settling and overshoot apply)
+    single_move: bool = True
 
     def to_dict(self) -> dict[str, Any]:
         return {"controller": self.controller, "structure": self.structure,
                 "status": self.status, **self.values, "verdict": self.verdict,
                 "notes": list(self.notes)}
-
-
-def control_effort(u: np.ndarray) -> tuple[float, float]:
-    """``(max |u|, Σ |Δu|)`` of a recorded command."""
-    u = np.asarray(u, float)
-    if u.size == 0:
-        return math.nan, math.nan
-    return float(np.max(np.abs(u))), float(np.sum(np.abs(np.diff(u))))
 
 
 def _margins(scn: Scenario, ctrl) -> tuple[dict[str, float | None], str, list[str]]:
@@ -86,41 +84,73 @@ def compare(scn: Scenario) -> tuple[list[Row], dict[str, Result]]:
         results[ctrl.name] = res
         m = res.metrics_noise_free if res.metrics_noise_free is not None else res.metrics
         vals: dict[str, float | None] = {k: m.get(k) for k in TIME_METRICS}
-        peak, tv = control_effort(res.signals["u"])
-        vals["peak_u"] = peak   # of the command up to the end (or the stop) of the run
-        vals["tv_u"] = tv
-        vals["sat_time"] = res.metrics.get("sat_time")
+        # the run's own effort indices (the loop's, over u_sat), one definition with run,
+        # tune and batches; None for a run stopped at the divergence bound
+        for k in EFFORT + COMMAND_EFFORT + ("int_u2",):
+            vals[k] = res.metrics.get(k)
         mv, verdict, notes = _margins(scn, ctrl)
         if res.metrics_noise_free is not None:
             notes = ["time-domain indices of the noise-free output y_true"] + notes
         vals.update(mv)
-        rows.append(Row(ctrl.name, ctrl.structure, res.status, vals, verdict, notes))
+        rows.append(Row(ctrl.name, ctrl.structure, res.status, vals, verdict, notes,
+                        scn.reference.single_move))
     return rows, results
+
+
+#: relative tie band of the rankings: values within this fraction of the best tie
+REL_TIE = 1e-3
+#: absolute noise floor per column below which two values tie whatever their ratio (the
+#: overshoot's is :data:`tdeadrc.sim.metrics.REACH_TOL` in percent: a response creeping up
+#: to its set point is at 0 within it); the other columns tie below 1e-12 of the largest
+#: value in the column
+NOISE = {"overshoot": REACH_TOL * 100.0}
+
+
+def ranking(rows: list[Row], col: str, rel_tie: float = REL_TIE
+            ) -> tuple[list[tuple[float, str]], list[str]]:
+    """The converged runs' values of ``col``, best first, and the names tied for best.
+
+    Lowest wins, largest for the margins (of loops whose verdict is stable only).  Two
+    values tie when they differ by at most ``max(rel_tie·|best|, floor)``, the floor being
+    the column's :data:`NOISE` (1e-12 of the column's largest magnitude by default): a
+    difference below numerical noise is not a win.  ``None``/``nan`` values (not reached,
+    not settled, no margin) are left out.  Used by :func:`winners` (the JSON ``best``) and
+    :func:`report` (the console and report sentences) alike.
+    """
+    vals = [(float(r.values[col]), r.controller) for r in rows if r.status == "converged"
+            and r.values.get(col) is not None and not math.isnan(r.values[col])
+            and (col not in MARGINS or r.verdict == "stable")]
+    if not vals:
+        return [], []
+    larger = col in MARGINS
+    vals.sort(key=lambda p: -p[0] if larger else p[0])
+    best = vals[0][0]
+    finite = [abs(v) for v, _ in vals if math.isfinite(v)]
+    floor = NOISE.get(col, 1e-12 * max(finite, default=0.0))
+    tol = max(rel_tie * abs(best), floor) if math.isfinite(best) else 0.0
+    tied = [n for v, n in vals if v == best or abs(v - best) <= tol]
+    return vals, tied
 
 
 def winners(rows: list[Row]) -> dict[str, str]:
     """Per column, the controller with the best value among the converged runs (lowest for
-    the time indices and the effort, largest for the margins); ties list every name."""
+    the time indices and the effort, largest for the margins); ties (:func:`ranking`) list
+    every name."""
     out = {}
-    ok = [r for r in rows if r.status == "converged"]
     for col in TIME_METRICS + EFFORT + MARGINS:
-        vals = [(r.values.get(col), r.controller) for r in ok if r.values.get(col) is not None
-                and (col not in MARGINS or r.verdict == "stable")]
-        vals = [(v, n) for v, n in vals if math.isfinite(v)]
-        if not vals:
-            continue
-        best = max(v for v, _ in vals) if col in MARGINS else min(v for v, _ in vals)
-        out[col] = ", ".join(n for v, n in vals if v == best)
+        _, tied = ranking(rows, col)
+        if tied:
+            out[col] = ", ".join(tied)
     return out
 
 
-def report(rows: list[Row], rel_tie: float = 1e-3) -> list[str]:
+def report(rows: list[Row], rel_tie: float = REL_TIE) -> list[str]:
     """Which controller wins on what, from this run's values: one sentence per column of
     the table (among the converged runs, margins of stable loops only), with the winner's
-    value and the runner-up's.  Values within ``rel_tie`` (relative) of the best count as
-    a tie and are listed together; a column where every run has the same value says so.
-    Ends with the controller that wins the most columns.  Runs that did not converge are
-    named once, as out of the ranking."""
+    value and the runner-up's.  Values tied by :func:`ranking` (within ``rel_tie``
+    relative, or below the column's noise floor) are listed together; a column where every
+    run ties says so.  Ends with the controller that wins the most columns.  Runs that did
+    not converge are named once, as out of the ranking."""
     lines = []
     if any(r.status != "converged" for r in rows):
         lines.append("not converged (left out of the ranking): " + ", ".join(
@@ -128,17 +158,11 @@ def report(rows: list[Row], rel_tie: float = 1e-3) -> list[str]:
     tally: dict[str, list[str]] = {}
     n_cols = 0
     for col in TIME_METRICS + EFFORT + MARGINS:
-        vals = [(r.values[col], r.controller) for r in rows if r.status == "converged"
-                and r.values.get(col) is not None and not math.isnan(r.values[col])
-                and (col not in MARGINS or r.verdict == "stable")]
+        vals, tied = ranking(rows, col, rel_tie)
         if not vals:
             continue
         n_cols += 1
-        larger = col in MARGINS
-        vals.sort(key=lambda p: -p[0] if larger else p[0])
         best = vals[0][0]
-        tol = rel_tie * abs(best) if math.isfinite(best) else 0.0
-        tied = [n for v, n in vals if v == best or abs(v - best) <= tol]
         rest = [(v, n) for v, n in vals if n not in tied]
         unit = UNITS[col]
         u = f" {unit}" if unit else ""
@@ -165,21 +189,41 @@ def _num(v: float) -> str:
     return f"{v:.4g}"
 
 
+#: what an empty cell of a completed single-move run means, per column
+MISSING = {"overshoot": "not reached", "rise_time": "not reached",
+           "settling_time": "not settled"}
+
+
+def cell(r: Row, col: str) -> str:
+    """A table cell: the value, or why there is none ("not reached" for the overshoot or
+    rise time of a completed single-move run that never got to its set point)."""
+    from ..output.tables import fmt
+
+    v = r.values.get(col)
+    if v is None and col in MISSING and r.single_move and r.values.get("itae") is not None:
+        return MISSING[col]
+    return fmt(v)
+
+
 def table(rows: list[Row]) -> str:
-    """The comparison as a markdown table."""
+    """The comparison as a markdown table.  The effort columns are those of the signal the
+    plant receives (``u_sat``); when the limits acted in some run, the peak of the command
+    before them (``peak_u_cmd``) follows."""
     from ..output.tables import fmt, markdown_table
 
-    header = ["controller", "structure", "run"] + list(TIME_METRICS) + \
-        ["peak |u|", "TV(u)", "t_sat [s]", "Gm [dB]", "Pm [deg]", "DM [s]", "verdict"]
+    limited = any((r.values.get("sat_time") or 0.0) > 0.0 for r in rows)
+    header = ["controller", "structure", "run"] + list(TIME_METRICS) +         ["peak |u_sat|", "TV(u_sat)", "t_sat [s]"] + (["peak |u_cmd|"] if limited else []) + \
+        ["Gm [dB]", "Pm [deg]", "DM [s]", "verdict"]
     body = []
     for r in rows:
         v = r.values
         gm = v["gain_margin_db"]
         body.append([r.controller, r.structure, r.status]
-                    + [fmt(v[k]) for k in TIME_METRICS + EFFORT]
+                    + [cell(r, k) for k in TIME_METRICS + EFFORT]
+                    + ([fmt(v.get("peak_u_cmd"))] if limited else [])
                     + ["inf" if gm is not None and math.isinf(gm) else fmt(gm),
                        fmt(v["phase_margin_deg"]), fmt(v["delay_margin_s"]), r.verdict])
     return markdown_table(header, body)
 
 
-__all__ = ["Row", "compare", "control_effort", "report", "table", "winners"]
+__all__ = ["Row", "cell", "compare", "ranking", "report", "table", "winners"]

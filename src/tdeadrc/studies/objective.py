@@ -10,7 +10,9 @@ Index names
 -----------
 * time-domain indices of the batch (:attr:`tdeadrc.sim.batch.BatchResult.metric_names`):
   ``itae, iae, ise, rise_time, settling_time``, the scenario's overshoot windows and the
-  control effort ``peak_u, tv_u, int_u2, sat_time`` (:data:`tdeadrc.sim.loop.EFFORT_METRICS`);
+  control effort ``peak_u, tv_u, int_u2, sat_time`` of the signal the plant receives
+  (``u_sat``, after the limits) and ``peak_u_cmd, tv_u_cmd, int_u2_cmd`` of the command
+  before them (:data:`tdeadrc.sim.loop.EFFORT_METRICS`);
 * margins of the exact-delay linearisation (:meth:`tdeadrc.analysis.freqresp.LinearLoop.margins`,
   loop broken at the plant input): :data:`MARGIN_METRICS` ``gain_margin_db`` [dB],
   ``phase_margin`` [deg] and ``delay_margin`` [s] (also spelled ``phase_margin_deg``,

@@ -151,13 +151,26 @@ def run_loop_experiment(spec: HysteresisLoop) -> LoopResult:
     return LoopResult(spec, t, v, w)
 
 
+def _cell(res, name: str) -> str:
+    # a completed single-move run without a rise time or overshoot never got to its set
+    # point: say so rather than leave the cell empty
+    v = res.metrics.get(name)
+    if v is None and res.metrics.get("itae") is not None and \
+            res.scenario.reference.single_move:
+        if name == "rise_time" or name.startswith("overshoot"):
+            return "not reached"
+        if name == "settling_time":
+            return "not settled"
+    return fmt(v)
+
+
 def _print_table(cases: list[Case], stream) -> None:
     names = sorted({k for c in cases for k in c.result.metrics})
     order = [n for n in ("itae", "rise_time", "settling_time") if n in names] + \
         [n for n in names if n.startswith("overshoot")]
     header = ["run", "status"] + order
-    rows = [[c.label(), c.result.status_text()] +
-            [fmt(c.result.metrics.get(m)) for m in order] for c in cases]
+    rows = [[c.label(), c.result.status_text()] + [_cell(c.result, m) for m in order]
+            for c in cases]
     print(markdown_table(header, rows), file=stream)
     bad = [c for c in cases if not c.result.converged]
     if bad:
