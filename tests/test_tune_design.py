@@ -131,11 +131,32 @@ def test_tuned_toml_round_trip(tmp_path, capsys):
     text = capsys.readouterr().out
     assert "tuned margins" in text and "on a bound:" in text and "tuned.toml" in text
     data = json.loads((out / "tune.json").read_text())
-    scn = load_scenario(out / "tuned.toml")
+    # tuned.toml is the shipped file's text with the tuned keys changed, nothing else: the
+    # tuning horizon is not written (the header says it), so the objective is reproduced
+    # over that horizon
+    from tdeadrc.scenario.load import _shipped_text
+
+    shipped = _shipped_text("dc-motor").splitlines()
+    tuned = (out / "tuned.toml").read_text().splitlines()
+    assert tuned[0].startswith("# tuned by tdeadrc tune") and tuned[1].startswith("#   over")
+    diff = [(a, b) for a, b in zip(shipped, tuned[2:]) if a != b]
+    assert len(tuned) == len(shipped) + 2 and len(diff) == 2, diff
+    assert diff[0][0] == "nlsef = { omega_c = 12.5 }" and diff[1][0] == "eso = { b0 = 250.0 }"
+    scn = load_scenario(out / "tuned.toml", ["simulation.t_final=1.5", "metrics.horizon=1.5"])
     r = tdeadrc.simulate(scn, "LADRC", record=False)
     assert r.metrics["itae"] + 0.001 * r.metrics["tv_u"] == data["objective"]   # exactly
     for k, v in data["best_paths"].items():
         assert scn.controller("LADRC").model_dump()[k.split(".")[0]][k.split(".")[1]] == v
+    # re-tuning tuned.toml on another parameter, and --set on a source of derived values
+    assert main(["run", str(out / "tuned.toml"), "--set",
+                 "controllers.LADRC.nlsef.omega_c=11.0"]) == 0
+    assert main(["tune", str(out / "tuned.toml"), "--controller", "LADRC", "--param",
+                 "omega_o=40:120", "--maxiter", "1", "--popsize", "3", "--horizon", "1.0",
+                 "--out", str(tmp_path / "t2"), "--quiet"]) == 0
+    again = (tmp_path / "t2" / "tuned.toml").read_text()
+    assert again.count("# tuned by tdeadrc") == 1 and "omega_o = " in again
+    assert load_scenario(tmp_path / "t2" / "tuned.toml").controller("LADRC").nlsef.omega_c \
+        == data["best_paths"]["nlsef.omega_c"]
     assert main(["margins", str(out / "tuned.toml"), "--controller", "LADRC"]) == 0
     assert main(["show", str(out / "tuned.toml")]) == 0
     assert main(["run", str(out / "tuned.toml"), "--out", str(tmp_path / "run")]) == 0

@@ -1100,8 +1100,27 @@ class Controller(_Model):
                              "estimation (only the TDE-* structures use tde)")
         return v
 
+    def unused_tables(self) -> tuple[str, ...]:
+        """Tables of this controller that its structure does not use: ``pid`` and
+        ``smith`` on an ADRC, ``td``, ``nlsef``, ``eso`` and ``law`` on a PID-family
+        structure, ``smith`` on a plain PID (``espo`` and ``tde`` have their own checks)."""
+        if self.is_pid:
+            return ("td", "nlsef", "eso", "law") + (() if self.uses_smith else ("smith",))
+        return ("pid", "smith")
+
+    def _refuse_unused_tables(self) -> None:
+        # a table at its defaults (as a full dump of the model writes it) is harmless; a
+        # value in a table the structure never reads is a mistake the run would hide
+        for t in self.unused_tables():
+            if t in self.model_fields_set and getattr(self, t) != \
+                    type(self).model_fields[t].default:
+                family = "a PID-family structure" if self.is_pid else "an ADRC structure"
+                raise ValueError(f"table {t!r} is not used by structure {self.structure} "
+                                 f"({family}); remove it")
+
     @model_validator(mode="after")
     def _name(self) -> "Controller":
+        self._refuse_unused_tables()
         if not self.name:
             # not through __setattr__: that would validate the model again
             self.__dict__["name"] = self.structure
@@ -1261,6 +1280,10 @@ def plant_table(plant) -> dict[str, Any] | None:
     return new
 
 
+#: id(scenario) -> (weak reference, origin) of the scenarios read from a file or name
+_SOURCES: dict[int, tuple[Any, tuple[str, tuple[str, ...]]]] = {}
+
+
 class Scenario(_Model):
     """A complete experiment: one plant and conditions, one or more controllers."""
 
@@ -1276,6 +1299,21 @@ class Scenario(_Model):
     status: Status = Status()
     controllers: list[Controller] = Field(min_length=1)
     sweep: Sweep | None = None
+
+    @property
+    def source(self) -> tuple[str, tuple[str, ...]] | None:
+        """``(file or shipped name, overrides)`` this scenario was loaded from by
+        :func:`tdeadrc.load_scenario`, or ``None`` (built in Python, or a copy);
+        :func:`tdeadrc.scenario.toml.write_tuned` writes into that text.  Kept beside the
+        model, not in it, so that it takes no part in comparisons and copies."""
+        hit = _SOURCES.get(id(self))
+        return hit[1] if hit is not None and hit[0]() is self else None
+
+    def _set_source(self, origin: tuple[str, tuple[str, ...]]) -> None:
+        import weakref
+
+        key = id(self)
+        _SOURCES[key] = (weakref.ref(self, lambda _r: _SOURCES.pop(key, None)), origin)
 
     @model_validator(mode="after")
     def _consistency(self) -> "Scenario":
@@ -1351,8 +1389,11 @@ class Scenario(_Model):
         for c in self.controllers:
             if c.name == name:
                 return c
-        raise KeyError(f"controller {name!r} not in scenario {self.name!r}; "
-                       f"have {[c.name for c in self.controllers]}")
+        from .errors import suggest
+
+        names = [c.name for c in self.controllers]
+        raise KeyError(f"controller {name!r} not in scenario {self.name!r}"
+                       f"{suggest(name, names)} (have {', '.join(names)})")
 
     def with_plant(self, plant) -> "Scenario":
         """A copy of this scenario controlling ``plant`` (switches and delay schedule kept).
@@ -1373,6 +1414,9 @@ class Scenario(_Model):
         new.update(keep)
         data = self.model_dump()
         data["plant"] = new
+        for c, raw in zip(self.controllers, data["controllers"]):
+            for t in c.unused_tables():
+                raw.pop(t, None)
         return validate_scenario(data, self.name)
 
     def overshoot_windows(self) -> dict[str, tuple[float, float]]:

@@ -72,6 +72,19 @@ def allowed_keys(root: type, loc: tuple) -> list[str]:
     return keys
 
 
+def suggest(word: str, choices) -> str:
+    """``"; did you mean 'TDE-ADRC'?"`` when ``word`` is close to one of ``choices`` (a
+    misspelt controller, scenario or field name), else ``""``; case differences count as
+    close."""
+    import difflib
+
+    choices = [str(c) for c in choices if c is not None]
+    word = str(word)
+    by_case = [c for c in choices if c.lower() == word.lower() and c != word]
+    close = by_case or difflib.get_close_matches(word, choices, n=1, cutoff=0.6)
+    return f"; did you mean {close[0]!r}?" if close else ""
+
+
 def _did_you_mean(root: type | None, raw_loc: tuple) -> str:
     """``"; did you mean 'omega_c'?"`` for an unknown key close to an allowed one, else ``""``."""
     import difflib

@@ -22,6 +22,7 @@ from typing import Any, get_args
 from pydantic import BaseModel
 
 from .config import ConfigError, Controller, Scenario
+from .errors import suggest
 from .load import list_index
 
 #: short names → dotted field paths (the paper's six GA-tuned gains first)
@@ -142,15 +143,18 @@ def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:
         keys, node, rest = [], scn, parts
     else:
         known = sorted(ALIASES) + [f"{b}.…" for b in _CONTROLLER_BLOCKS + _SCENARIO_KEYS]
-        raise ConfigError(f"field {name!r}: unknown field (a field starts with one of: "
+        hint = suggest(head, list(ALIASES) + list(_CONTROLLER_BLOCKS + _SCENARIO_KEYS)) \
+            if len(parts) == 1 else suggest(head, _CONTROLLER_BLOCKS + _SCENARIO_KEYS)
+        raise ConfigError(f"field {name!r}: unknown field{hint} (a field starts with one of: "
                           f"{', '.join(known)})")
     numeric = integer = False
     for depth, key in enumerate(rest):
         where = ".".join(rest[: depth + 1])
         if isinstance(node, BaseModel):
             if key not in type(node).model_fields:
-                raise ConfigError(f"field {name!r}: {where!r} is not a configuration field "
-                                  f"(fields here: {', '.join(type(node).model_fields)})")
+                raise ConfigError(f"field {name!r}: {where!r} is not a configuration field"
+                                  f"{suggest(key, type(node).model_fields)} (fields here: "
+                                  f"{', '.join(type(node).model_fields)})")
             numeric, integer = _annotation_numeric(node, key)
             keys.append(key)
             parent = type(node).__name__
@@ -169,7 +173,8 @@ def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:
             integer = isinstance(node, int) and not isinstance(node, bool)
         elif isinstance(node, dict):
             if key not in node:
-                raise ConfigError(f"field {name!r}: no key {key!r} (have {sorted(node)})")
+                raise ConfigError(f"field {name!r}: no key {key!r}{suggest(key, node)} "
+                                  f"(have {sorted(node)})")
             keys.append(key)
             node = node[key]
             numeric = isinstance(node, (int, float, tuple, list)) and not isinstance(node, bool)

@@ -36,8 +36,11 @@ def read_raw(source: str | Path) -> tuple[dict, str]:
     else:
         path = Path(src)
         if not path.is_file():
-            raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario "
-                              f"(shipped: {', '.join(shipped_names())})")
+            from .errors import suggest
+
+            raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario"
+                              f"{suggest(src, shipped_names())} (shipped: "
+                              f"{', '.join(shipped_names())})")
         label = str(path)
         if not label.isprintable():
             label = repr(label)         # one line, whatever the file is called
@@ -132,11 +135,18 @@ def list_index(items: list, key: str, where: str) -> int:
         i = int(key)
         if -len(items) <= i < len(items):
             return i % len(items)
+    names = []
     for i, item in enumerate(items):
         get = item.get if isinstance(item, dict) else (lambda k, it=item: getattr(it, k, None))
         if key in (get("name"), get("structure")):
             return i
-    raise ConfigError(f"{where}: no element {key!r} in this list ({len(items)} elements)")
+        names += [get("name"), get("structure")]
+    from .errors import suggest
+
+    names = [n for n in dict.fromkeys(names) if isinstance(n, str)]
+    have = f": have {', '.join(names)}" if names else ""
+    raise ConfigError(f"{where}: no element {key!r} in this list ({len(items)} elements"
+                      f"{have}){suggest(key, names)}")
 
 
 def _index(lst: list, key: str, keys: list[str]) -> int:
@@ -195,10 +205,14 @@ def load_scenario(source: str | Path | dict | Scenario | HysteresisLoop,
     for ov in overrides:
         if not isinstance(ov, str):
             raise ConfigError(f"overrides: {ov!r} is not a 'key.path=value' string")
+    origin = None
     if isinstance(source, (Scenario, HysteresisLoop)):
         if not overrides:
             return source
         data, label = source.model_dump(exclude_unset=True), source.name
+        prev = getattr(source, "source", None)
+        if prev is not None:
+            origin = (prev[0], tuple(prev[1]) + tuple(overrides))
     elif isinstance(source, dict):
         plant = plant_table(source.get("plant"))
         data, label = copy.deepcopy({k: v for k, v in source.items()
@@ -210,9 +224,15 @@ def load_scenario(source: str | Path | dict | Scenario | HysteresisLoop,
                           "name, a mapping or a Scenario")
     else:
         data, label = read_raw(source)
+        src = str(source)
+        origin = (src if src in shipped_names() else str(Path(src).resolve()),
+                  tuple(overrides))
     for ov in overrides:
         apply_override(data, ov)
-    return validate_scenario(data, label)
+    scn = validate_scenario(data, label)
+    if origin is not None and isinstance(scn, Scenario):
+        scn._set_source(origin)
+    return scn
 
 
 def describe_shipped() -> list[tuple[str, str]]:

@@ -462,7 +462,8 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         bounds=bounds, best=best, objective=ev.best_f, metrics=ev.best_metrics,
         history=ev.history, nfev=ev.nfev, generations=max(0, ev.generation),
         elapsed_s=time.perf_counter() - ev.t0, stop=stop, config=config, base_scenario=scn,
-        controller=ctrl.name, candidates=ev.counts(), on_bound=list(near), problem=problem)
+        controller=ctrl.name, candidates=ev.counts(), on_bound=list(near), problem=problem,
+        source=scenario)
     if len(problem.variants) > 1:
         config["variant_metrics"] = ev.best_variants
     if best and margins:

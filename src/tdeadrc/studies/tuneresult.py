@@ -77,18 +77,26 @@ class TuneResult:
     on_bound: list[str] = field(default_factory=list)
     tuned_margins: dict[str, float | None] = field(default_factory=dict)
     problem: Any = field(repr=False, default=None)
+    #: the scenario as given to :func:`tune` (before the horizon): ``tuned.toml`` is its
+    #: file with the tuned keys changed
+    source: Any = field(repr=False, default=None)
 
-    def scenario(self) -> Scenario:
-        """The base scenario (horizon applied) with :attr:`best` in place: what
-        ``tuned.toml`` holds; simulating it reproduces :attr:`objective` exactly."""
+    def changes(self) -> dict[str, float]:
+        """The tuned values by scenario path (``controllers.LADRC.nlsef.omega_c``)."""
         from .evaluate import dotted_path
 
         if not self.best:
             raise TuneError("no tuned values: the search found no feasible candidate")
         scn = self.base_scenario
         c = scn.controller(self.controller)
-        return with_values(scn, {dotted_path(scn, resolve_field(scn, c, n).keys): float(v)
-                                 for n, v in self.best.items()})
+        return {dotted_path(scn, resolve_field(scn, c, n).keys): float(v)
+                for n, v in self.best.items()}
+
+    def scenario(self) -> Scenario:
+        """The base scenario (horizon applied) with :attr:`best` in place; simulating it
+        reproduces :attr:`objective` exactly.  ``tuned.toml`` (:meth:`toml`) is the
+        scenario's own file with the same values, without the tuning horizon."""
+        return with_values(self.base_scenario, self.changes())
 
     def simulate(self, record: bool = True):
         """:func:`tdeadrc.simulate` of the tuned controller on :meth:`scenario`."""
@@ -105,13 +113,21 @@ class TuneResult:
         return LinearLoop(scn, scn.controller(self.controller)).margins()
 
     def toml(self) -> str:
-        """:meth:`scenario` as TOML (``tuned.toml``), headed by what was tuned."""
-        from ..scenario.toml import scenario_toml
+        """``tuned.toml``: the scenario's own file (or the shipped one's text) with only the
+        tuned keys changed, comments and layout kept, headed by what was tuned
+        (:func:`tdeadrc.scenario.toml.tuned_text`)."""
+        from ..scenario.toml import TUNED_HEAD, tuned_text
 
-        head = (f"# tuned by tdeadrc tune ({self.method}, seed {self.seed}): "
-                f"{self.config['objective_text']} = {self.objective!r}\n# "
-                + ", ".join(f"{self.paths[k]} = {v!r}" for k, v in self.best.items()) + "\n")
-        return head + scenario_toml(self.scenario())
+        changes = self.changes()
+        head = [f"{TUNED_HEAD} tune ({self.method}, seed {self.seed}): "
+                f"{self.config['objective_text']} = {self.objective!r}"]
+        t_final = self.config.get("t_final")
+        if t_final is not None:
+            head.append(f"#   over t_final = {t_final!r} s (metrics.horizon = "
+                        f"{self.config.get('horizon')!r} s); changed: "
+                        + ", ".join(f"{k} = {v!r}" for k, v in changes.items()))
+        return tuned_text(self.source if self.source is not None else self.base_scenario,
+                          changes, "\n".join(head))
 
     @property
     def interrupted(self) -> bool:
