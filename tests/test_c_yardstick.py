@@ -136,7 +136,7 @@ def _signals(dt, n):
     yield "decaying wide oscillation", 1.0 + 3.0 * np.exp(-0.01 * t) * np.sin(2 * t)
     yield "limit cycle", 1.0 + 0.2 * np.sin(4 * t)
     yield "never reaches", 0.05 * (1.0 - np.exp(-t))
-    yield "creeps up to the set point", 1.0 - 1e-8 * np.exp(-0.01 * t)
+    yield "creeps up to the set point", 1.0 - 0.015 * np.exp(-0.01 * t)
     yield "at rest", np.full(n, 1.0)
     yield "noise", np.random.default_rng(7).normal(1.0, 0.3, n)
 

@@ -66,15 +66,18 @@ def test_window_overshoot_and_negative_values():
 
 
 def test_overshoot_of_a_response_creeping_up_to_its_set_point_is_zero():
-    # first order 1 - exp(-t/tau): its peak is the last sample, short of 1 by exp(-20/tau);
-    # within REACH_TOL (1e-6 of the final value) it reached the set point without
-    # overshooting: 0, not the -exp(-20/tau)*100 % the plain formula gives
-    for tau, want in ((1.0, 0.0), (1.2, 0.0)):        # short by 2e-9, 5.8e-8
+    # first order 1 - exp(-t/tau): its peak is the last sample, short of 1 by
+    # exp(-20/tau).  Within the reach (the settling band, 2 % by default) it reached the set
+    # point without overshooting: 0, not the -exp(-20/tau)*100 % the plain formula gives
+    for tau in (1.0, 2.0, 5.0):                  # short by 2e-9, 4.5e-5, 1.8 %
         y = 1 - np.exp(-T / tau)
-        assert 0 < 1 - y.max() <= 1e-6
-        assert overshoot(y, DT, 1.0, 0, 20) == want
-    y = 1 - np.exp(-T / 2.0)                            # short by 4.5e-5: not reached
-    assert 1 - y.max() > 1e-6 and math.isnan(overshoot(y, DT, 1.0, 0, 20))
+        assert 0 < 1 - y.max() <= 0.02
+        assert overshoot(y, DT, 1.0, 0, 20) == 0.0
+    y = 1 - np.exp(-T / 6.0)                     # short by 3.6 %: not reached
+    assert 1 - y.max() > 0.02 and math.isnan(overshoot(y, DT, 1.0, 0, 20))
+    assert overshoot(y, DT, 1.0, 0, 20, 0.05) == 0.0        # a 5 % band: reached
+    # no reach at all: 5.8e-8 short is short
+    assert math.isnan(overshoot(1 - np.exp(-T / 1.2), DT, 1.0, 0, 20, 0.0))
     # downward step: the same, mirrored
     assert overshoot(-(1 - np.exp(-T)), DT, -1.0, 0, 20) == 0.0
 

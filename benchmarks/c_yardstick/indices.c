@@ -122,7 +122,7 @@ static double settling_time(const double *y, int64_t n, double dt, double final,
 }
 
 static double overshoot(const double *y, int64_t n, double dt, double final, double t0,
-                        double t1)
+                        double t1, double reach)
 {
     double sgn = final > 0.0 ? 1.0 : -1.0;
     int64_t k0, k1;
@@ -131,12 +131,12 @@ static double overshoot(const double *y, int64_t n, double dt, double final, dou
     for (int64_t k = k0; k < k1 + 1; k++)
         if (sgn * y[k] > peak)
             peak = sgn * y[k];
-    /* metrics.REACH_TOL: a peak this close below final reached it (0); further short
-     * never reached the set point (NaN, "not reached") */
+    /* a peak within reach (the settling band) below final reached it without
+     * overshooting (0); further short never reached the set point (NaN, "not reached") */
     double rel = (peak - fabs(final)) / fabs(final);
     if (rel >= 0.0)
         return rel * 100.0;
-    if (rel >= -1e-6)
+    if (rel >= -reach)
         return 0.0;
     return NAN;
 }
@@ -177,7 +177,7 @@ void indices44_metrics(const double *y, int64_t n, const double *ref, double dt,
         const double *w = windows + 3 * i;
         int kind = (int)w[2];
         if (kind == W_OVERSHOOT) {
-            out[INDICES44_NBASE + i] = move ? overshoot(y, n, dt, final, w[0], w[1]) : NAN;
+            out[INDICES44_NBASE + i] = move ? overshoot(y, n, dt, final, w[0], w[1], ms[M_BAND]) : NAN;
         } else {
             integrals(y, n, ref, dt, w[0], w[1], itg);
             out[INDICES44_NBASE + i] = itg[kind - 1];

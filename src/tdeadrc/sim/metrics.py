@@ -112,20 +112,17 @@ def settling_time(y: np.ndarray, dt: float, final: float, band: float, t0: float
     return (last_out + frac) * dt
 
 
-#: a peak short of the final value by at most this fraction of ``|final|`` (1e-4 %) still
-#: reaches it: an output that creeps up to its set point ends a few parts in 10⁸ short in
-#: double precision, and such a response has no overshoot (0), not a negative one
-REACH_TOL = 1e-6
-
-
 @jit
-def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> float:
+def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float,
+              reach: float = 0.02) -> float:
     """Peak overshoot ``(max y − final)/|final| · 100`` [%] over ``[t0, t1]``.
 
     Measured in the direction of the step (a downward step overshoots below ``final``).
-    A peak within :data:`REACH_TOL` (relative) of ``final`` reached it without
-    overshooting: 0.  A peak further short never reached the set point in the window:
-    ``nan`` ("not reached"), never a negative overshoot.
+    A peak below ``final`` by at most ``reach·|final|`` reached the set point without
+    overshooting: 0 (``reach`` is the settling band, ``metrics.band``, 2 % by default, in
+    :func:`metric_vector`: a response that settles in the band from below has no
+    overshoot).  A peak further short never reached the set point in the window: ``nan``
+    ("not reached"), never a negative overshoot.
     """
     sgn = 1.0 if final > 0.0 else -1.0
     k0, k1 = _window(y.shape[0], dt, t0, t1)
@@ -136,7 +133,7 @@ def overshoot(y: np.ndarray, dt: float, final: float, t0: float, t1: float) -> f
     rel = (peak - abs(final)) / abs(final)
     if rel >= 0.0:
         return rel * 100.0
-    if rel >= -REACH_TOL:
+    if rel >= -reach:
         return 0.0
     return math.nan
 
@@ -215,8 +212,8 @@ def metric_vector(y: np.ndarray, ref: np.ndarray, dt: float, settings: np.ndarra
     for i in range(windows.shape[0]):
         kind = int(windows[i, 2])
         if kind == W_OVERSHOOT:
-            out[nb + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1]) if move \
-                else math.nan
+            out[nb + i] = overshoot(y, dt, final, windows[i, 0], windows[i, 1],
+                                    settings[M_BAND]) if move else math.nan
         else:
             # ITAE keeps t measured from 0, as over the whole run
             out[nb + i] = _integrals(y, ref, dt, windows[i, 0], windows[i, 1])[kind - 1]

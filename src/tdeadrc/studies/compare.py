@@ -21,7 +21,6 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from ..scenario.config import Scenario
-from ..sim.metrics import REACH_TOL
 from ..sim.timeresp import Result, simulate
 
 #: columns of the table, in order; lower is better for every one but the margins
@@ -99,11 +98,10 @@ def compare(scn: Scenario) -> tuple[list[Row], dict[str, Result]]:
 
 #: relative tie band of the rankings: values within this fraction of the best tie
 REL_TIE = 1e-3
-#: absolute noise floor per column below which two values tie whatever their ratio (the
-#: overshoot's is :data:`tdeadrc.sim.metrics.REACH_TOL` in percent: a response creeping up
-#: to its set point is at 0 within it); the other columns tie below 1e-12 of the largest
-#: value in the column
-NOISE = {"overshoot": REACH_TOL * 100.0}
+#: absolute noise floor per column below which two values tie whatever their ratio (an
+#: overshoot of 1e-13 % against 0 % is rounding, not a better response); the other columns
+#: tie below 1e-12 of the largest value in the column
+NOISE = {"overshoot": 1e-4}
 
 
 def ranking(rows: list[Row], col: str, rel_tie: float = REL_TIE
