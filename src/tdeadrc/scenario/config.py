@@ -1299,6 +1299,12 @@ class Scenario(_Model):
     status: Status = Status()
     controllers: list[Controller] = Field(min_length=1)
     sweep: Sweep | None = None
+    expected_status: dict[str, Literal["converged", "oscillating", "diverged"]] = Field(
+        default_factory=dict,
+        description="controller name -> the status its run ends in when that is not "
+                    "'converged' (the description must name the controller and say why); "
+                    "every controller not listed is expected to converge.  The shipped "
+                    "scenarios are checked against it")
 
     @property
     def source(self) -> tuple[str, tuple[str, ...]] | None:
@@ -1336,6 +1342,15 @@ class Scenario(_Model):
             if clash:
                 raise ValueError(f"metrics.windows.{name}: its index {sorted(clash)[0]} is "
                                  "also an overshoot window's name")
+        for cname, status in self.expected_status.items():
+            if cname not in names:
+                from .errors import suggest
+
+                raise rule(f"expected_status.{cname}", status, "names no controller of the "
+                           f"scenario{suggest(cname, names)} (have {', '.join(names)})")
+            if status != "converged" and cname not in self.description:
+                raise rule(f"expected_status.{cname}", status, "a controller expected not "
+                           "to converge must be named in the description, with the reason")
         if self.sweep is not None:
             for cname in self.sweep.per_controller:
                 if cname not in names:
