@@ -298,7 +298,9 @@ class BatchResult:
     metric_names : tuple of str
         :data:`tdeadrc.sim.metrics.BASE_METRICS`, the overshoot windows, then the
         control-effort indices :data:`tdeadrc.sim.loop.EFFORT_METRICS` (``peak_u``,
-        ``tv_u``, ``int_u2``, ``sat_time``: over the whole run, of ``u_sat``).
+        ``tv_u``, ``int_u2``, ``sat_time``: over the whole run, of ``u_sat``, what the
+        plant receives; then ``peak_u_cmd``, ``tv_u_cmd``, ``int_u2_cmd`` of the command
+        ``u`` before the limits).
     metrics : ndarray, shape (B, M)
         The indices; ``NaN`` for runs stopped at the divergence bound, invalid sets and a
         level never reached.  Computed for oscillating runs: read them with ``status``.

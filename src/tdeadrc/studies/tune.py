@@ -13,7 +13,8 @@ cluster:
 
 The objective is an expression over indices (:mod:`tdeadrc.studies.objective`): time
 indices, overshoot windows, control effort (``peak_u``, ``tv_u``, ``int_u2``,
-``sat_time``) and the margins of the exact-delay linearisation (``delay_margin``,
+``sat_time`` of the signal the plant receives, ``u_sat``; ``peak_u_cmd``, ``tv_u_cmd``,
+``int_u2_cmd`` of the command before the limits) and the margins of the exact-delay linearisation (``delay_margin``,
 ``phase_margin``, ``gain_margin_db``), e.g. ``"itae + 0.01*tv_u"``.  Constraints
 (``require=["delay_margin >= 0.05", "peak_u <= 2"]``) must hold on every plant variant
 (``variants=``, ``variant_grid=``; the objective is aggregated over them by
