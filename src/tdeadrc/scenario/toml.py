@@ -158,8 +158,9 @@ def scenario_toml(scn) -> str:
 TUNED_HEAD = "# tuned by tdeadrc"
 
 
-def _source_text(source) -> tuple[str, list[str]]:
-    """The TOML text behind ``source`` and the ``--set`` overrides it was loaded with."""
+def _source_text(source) -> tuple[str, list[str], Any]:
+    """The TOML text behind ``source``, the ``--set`` overrides it was loaded with and the
+    folder of its file (``None`` for a shipped or a Python-built scenario)."""
     from pathlib import Path
 
     from .config import ConfigError, Scenario
@@ -172,15 +173,15 @@ def _source_text(source) -> tuple[str, list[str]]:
             # built in Python: its given values are all there is (none derived)
             import tomlkit
 
-            return tomlkit.dumps(_plain(source.given())), []
+            return tomlkit.dumps(_plain(source.given())), [], None
         source, overrides = origin[0], list(origin[1])
     src = str(source)
     if src in shipped_names():       # as read_raw reads it
-        return _shipped_text(src), overrides
+        return _shipped_text(src), overrides, None
     path = Path(src)
     if not path.is_file():
         raise ConfigError(f"scenario {src!r}: no such file, and not a shipped scenario")
-    return path.read_text("utf-8"), overrides
+    return path.read_text("utf-8"), overrides, path.resolve().parent
 
 
 def _plain(v: Any) -> Any:
@@ -219,7 +220,8 @@ def _tk_set(doc, path: str, value: Any) -> None:
         node[last] = value
 
 
-def tuned_text(source, changes: Mapping[str, Any], header: str | None = None) -> str:
+def tuned_text(source, changes: Mapping[str, Any], header: str | None = None,
+               dest_dir=None) -> str:
     """The scenario text of ``source`` with only ``changes`` applied.
 
     Parameters
@@ -234,6 +236,9 @@ def tuned_text(source, changes: Mapping[str, Any], header: str | None = None) ->
     header : str, optional
         Comment lines put at the top (each prefixed ``# `` if it is not); an earlier
         header of a tuned file is replaced.
+    dest_dir : path, optional
+        Folder the text will be written to: a reference CSV given relative to the source
+        file is then written as the absolute path it names, so the new file finds it.
 
     Returns
     -------
@@ -253,7 +258,7 @@ def tuned_text(source, changes: Mapping[str, Any], header: str | None = None) ->
     from .config import validate_scenario
     from .load import parse_value
 
-    text, overrides = _source_text(source)
+    text, overrides, base_dir = _source_text(source)
     lines = text.splitlines(keepends=True)
     while lines and lines[0].startswith(TUNED_HEAD):
         lines.pop(0)
@@ -263,6 +268,14 @@ def tuned_text(source, changes: Mapping[str, Any], header: str | None = None) ->
     for ov in overrides:
         path, _, value = ov.partition("=")
         _tk_set(doc, path.strip(), parse_value(value.strip()))
+    ref = doc.get("reference")
+    if base_dir is not None and dest_dir is not None and isinstance(ref, Mapping) and \
+            isinstance(ref.get("file"), str):
+        from pathlib import Path
+
+        f = Path(str(ref["file"])).expanduser()
+        if not f.is_absolute() and Path(dest_dir).resolve() != base_dir:
+            ref["file"] = str(base_dir / f)
     for path, value in changes.items():
         if isinstance(value, numbers.Real) and not isinstance(value, (bool, int)):
             value = float(value)          # numpy floats from a search, as TOML floats
@@ -273,8 +286,16 @@ def tuned_text(source, changes: Mapping[str, Any], header: str | None = None) ->
                        for ln in header.splitlines())
         out = head + out
     import tomllib
+    from pathlib import Path
 
-    validate_scenario(tomllib.loads(out), "tuned scenario", warn=False)
+    data = tomllib.loads(out)
+    ref = data.get("reference")
+    if base_dir is not None and isinstance(ref, dict) and isinstance(ref.get("file"), str):
+        # as read_raw reads it: a reference CSV is relative to the scenario file
+        f = Path(ref["file"]).expanduser()
+        if not f.is_absolute():
+            ref["file"] = str(base_dir / f)
+    validate_scenario(data, "tuned scenario", warn=False)
     return out
 
 
@@ -286,4 +307,6 @@ def write_tuned(source, changes: Mapping[str, Any], path, header: str | None = N
     """
     from ..output.files import write_text
 
-    return write_text(path, tuned_text(source, changes, header))
+    from pathlib import Path
+
+    return write_text(path, tuned_text(source, changes, header, Path(path).parent))

@@ -112,7 +112,7 @@ class TuneResult:
         scn = self.scenario()
         return LinearLoop(scn, scn.controller(self.controller)).margins()
 
-    def toml(self) -> str:
+    def toml(self, dest_dir=None) -> str:
         """``tuned.toml``: the scenario's own file (or the shipped one's text) with only the
         tuned keys changed, comments and layout kept, headed by what was tuned
         (:func:`tdeadrc.scenario.toml.tuned_text`)."""
@@ -127,7 +127,7 @@ class TuneResult:
                         f"{self.config.get('horizon')!r} s); changed: "
                         + ", ".join(f"{k} = {v!r}" for k, v in changes.items()))
         return tuned_text(self.source if self.source is not None else self.base_scenario,
-                          changes, "\n".join(head))
+                          changes, "\n".join(head), dest_dir)
 
     @property
     def interrupted(self) -> bool:
@@ -208,7 +208,16 @@ class TuneResult:
         out = Path(out_dir)
         paths = [write_json(out / "tune.json", self.to_dict())]
         if self.best:
-            paths.append(write_text(out / "tuned.toml", self.toml()))
+            try:
+                text = self.toml(out)
+            except (ValueError, TypeError) as e:
+                # a scenario TOML cannot hold (a Python plant): the search's results stay
+                import warnings
+
+                warnings.warn(f"tuned.toml not written: {' '.join(str(e).split())}",
+                              stacklevel=2)
+            else:
+                paths.append(write_text(out / "tuned.toml", text))
         fig = self.plot()
         try:
             paths.append(save_figure(fig, out / "convergence.png", dpi=120))
