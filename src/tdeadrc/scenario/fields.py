@@ -151,6 +151,10 @@ def resolve_field(scn: Scenario, controller: Controller, name: str) -> FieldRef:
     for depth, key in enumerate(rest):
         where = ".".join(rest[: depth + 1])
         if isinstance(node, BaseModel):
+            if isinstance(node, Controller) and key in node.unused_tables():
+                raise ConfigError(f"field {name!r} ({path}): not used by controller "
+                                  f"{node.name!r} (structure {node.structure}: table "
+                                  f"{key!r} is not part of it)")
             if key not in type(node).model_fields:
                 raise ConfigError(f"field {name!r}: {where!r} is not a configuration field"
                                   f"{suggest(key, type(node).model_fields)} (fields here: "
