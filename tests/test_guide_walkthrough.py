@@ -21,7 +21,8 @@ HEADING = "## From TOML to a tuned, checked, exported controller"
 def _section() -> str:
     text = PAGE.read_text("utf-8")
     start = text.index(HEADING)
-    end = text.index("\n## ", start + len(HEADING))
+    end = text.find("\n## ", start + len(HEADING))
+    end = len(text) if end < 0 else end
     return text[start:end]
 
 
