@@ -10,9 +10,10 @@
 * a robustness band: :func:`tdeadrc.simulate_batch` over plant variants (delay ± x %,
   gain ± y %) and the worst case of every metric;
 * the optimiser (:func:`tdeadrc.tune`) from the current point, with progress and stop;
-* ``tuned.toml`` (:func:`tdeadrc.scenario.toml.scenario_toml`, the writer ``tdeadrc tune
-  --out`` uses for its ``tuned.toml``), and C (:func:`tdeadrc.export_c`), both into the
-  output folder only, names checked by :func:`tdeadrc.output.files.out_path`.
+* ``tuned.toml`` (:func:`tdeadrc.scenario.toml.write_tuned`, the writer ``tdeadrc tune
+  --out`` uses: the user's file with only the changed keys set), and C
+  (:func:`tdeadrc.export_c`), both into the output folder only, names checked by
+  :func:`tdeadrc.output.files.out_path`.
 """
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from ..output.files import out_path, write_text
+from ..output.files import out_path
 from ..scenario.load import load_scenario
 from ..sim.timeresp import simulate
 from .session import Analysis, Design, Evaluation
@@ -256,15 +257,19 @@ def optimise(design: Design, generations: int, progress: Callable) -> tuple[dict
 
 # ---- files -------------------------------------------------------------------------------
 def save_toml(design: Design, out_dir: Path, name: str) -> Path:
-    """Write the design as TOML into ``out_dir`` (the ``tdeadrc tune --out`` writer)."""
-    from ..scenario.toml import scenario_toml
+    """Write the design into ``out_dir`` as ``tdeadrc tune --out`` writes ``tuned.toml``
+    (:func:`tdeadrc.scenario.toml.write_tuned`: the user's own file, or the shipped one's
+    text, with only the changed keys set)."""
+    from ..scenario.toml import TUNED_HEAD, write_tuned
 
     path = out_path(out_dir, (name or "tuned").removesuffix(".toml"), ".toml", "file name")
-    scn = design.scenario()
-    head = "# saved by the tdeadrc tuner: " + (", ".join(design.overrides()) or
-                                               "no changes") + "\n"
+    changes = {f"controllers.{c}.{p}": float(v) for c in design.names
+               for p, v in design.values.get(c, {}).items()}
+    head = f"{TUNED_HEAD} ui: changed: " + (", ".join(f"{k} = {v!r}" for k, v in
+                                                   changes.items()) or "nothing")
+    design.scenario()  # the values validate (they did when they were set)
     out_dir.mkdir(parents=True, exist_ok=True)
-    return write_text(path, head + scenario_toml(scn))
+    return write_tuned(design.source, changes, path, head)
 
 
 def export_zip(design: Design, out_dir: Path, prefix: str = "ctrl") -> tuple[bytes, list[Path]]:
