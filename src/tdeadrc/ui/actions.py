@@ -32,7 +32,7 @@ import numpy as np
 from ..output.files import out_path
 from ..scenario.load import load_scenario
 from ..sim.timeresp import simulate
-from .session import Analysis, Design, Evaluation
+from .session import COMPUTE_LOCK, Analysis, Design, Evaluation
 
 #: derived gains that follow a bandwidth: shown, not set (setting them would contradict it)
 FOLLOWS_BANDWIDTH = frozenset({"nlsef.h1", "nlsef.kp", "nlsef.kd", "nlsef.kdd", "eso.beta01",
@@ -88,8 +88,9 @@ def fopdt_of(design: Design):
 
     scn = design.scenario()
     try:
-        t, y = step_of_plant(scn)
-        return fit_fopdt(t, y, 1.0, 0.0)
+        with COMPUTE_LOCK:
+            t, y = step_of_plant(scn)
+            return fit_fopdt(t, y, 1.0, 0.0)
     except Exception as e:  # noqa: BLE001
         raise ActionError(f"baseline: the plant's open-loop step has no FOPDT fit "
                           f"({type(e).__name__}: {' '.join(str(e).split())})") from None
@@ -130,8 +131,9 @@ def baseline(design: Design, rule: str) -> tuple[Evaluation, str]:
     data["controllers"] = [table]
     data.pop("sweep", None)
     bscn = load_scenario(data)
-    t0 = time.perf_counter()
-    res = simulate(bscn, table["name"])
+    with COMPUTE_LOCK:
+        t0 = time.perf_counter()
+        res = simulate(bscn, table["name"])
     return Evaluation(bscn, table["name"], res, time.perf_counter() - t0), how
 
 
@@ -202,10 +204,11 @@ def band(design: Design, delay_pct: float, gain_pct: float, n: int) -> Band:
 
     params, what = band_params(design, delay_pct, gain_pct, n)
     scn = design.scenario()
-    t0 = time.perf_counter()
-    res = simulate_batch(scn, params, controller=design.controller, keep="y",
-                         on_invalid="mark")
-    el = time.perf_counter() - t0
+    with COMPUTE_LOCK:
+        t0 = time.perf_counter()
+        res = simulate_batch(scn, params, controller=design.controller, keep="y",
+                             on_invalid="mark")
+        el = time.perf_counter() - t0
     names = res.status_names()
     ok = res.valid & (res.status != 2)  # envelope of the runs that did not diverge
     ys = res.y[ok] if ok.any() else res.y[res.valid]

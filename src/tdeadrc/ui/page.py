@@ -540,7 +540,10 @@ def tuner(scenario: Any, controller: str | None = None, out_dir: str | Path = ".
     """
     from ..scenario.load import load_scenario
 
+    from ..sim.executor import single_blas_thread
+
     load_scenario(scenario)  # a bad scenario raises here, as the Python API does
+    single_blas_thread()
     pn.extension()
     t = Tuner(scenario, out_dir, controller)
     return t.panel()

@@ -76,6 +76,9 @@ def serve(source: Any, *, host: str = "127.0.0.1", port: int = 0, open_browser: 
     -------
     (server, url)
     """
+    from ..sim.executor import single_blas_thread
+
+    single_blas_thread()  # as every CLI command runs
     port = port or free_port(host if host not in ("0.0.0.0", "") else "127.0.0.1")
     shown = "127.0.0.1" if host in ("0.0.0.0", "") else host
     url = f"http://{shown}:{port}/"

@@ -22,6 +22,7 @@ as they are and simulates baselines in a scenario of their own.
 from __future__ import annotations
 
 import math
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,6 +34,11 @@ from ..scenario.config import HysteresisLoop, Scenario
 from ..scenario.load import load_scenario
 from ..sim.timeresp import Result, simulate
 from .knobs import Knob, knobs
+
+#: one computation at a time per process, whichever tab or thread asks: the linear algebra
+#: libraries under the analysis are not safe to enter from two threads at once
+COMPUTE_LOCK = threading.RLock()
+
 
 @dataclass
 class Evaluation:
@@ -166,15 +172,21 @@ class Design:
     def evaluate(self, scn: Scenario, controller: str | None = None) -> Evaluation:
         """Simulate one controller of ``scn`` (recorded)."""
         name = controller or self.controller
-        t0 = time.perf_counter()
-        res = simulate(scn, name, record=True)
-        return Evaluation(scn, name, res, time.perf_counter() - t0)
+        with COMPUTE_LOCK:
+            t0 = time.perf_counter()
+            res = simulate(scn, name, record=True)
+            return Evaluation(scn, name, res, time.perf_counter() - t0)
 
     @staticmethod
     def analyse(scn: Scenario, controller: str, n: int = 600) -> Analysis:
         """:func:`tdeadrc.analysis.stability.analyse` with its defaults, and the loop's
         frequency response on ``n`` points of its default grid.  An analysis that is not
         available (a loop that cannot be linearised) is reported, not raised."""
+        with COMPUTE_LOCK:
+            return Design._analyse(scn, controller, n)
+
+    @staticmethod
+    def _analyse(scn: Scenario, controller: str, n: int) -> Analysis:
         from ..analysis.freqresp import linearize
         from ..analysis.stability import analyse
 
@@ -230,4 +242,4 @@ def format_metric(v: Any) -> str:
     return f"{v:.6g}" if isinstance(v, float) else str(v)
 
 
-__all__ = ["Analysis", "Design", "Evaluation", "format_metric", "metric_keys"]
+__all__ = ["Analysis", "COMPUTE_LOCK", "Design", "Evaluation", "format_metric", "metric_keys"]
