@@ -129,7 +129,8 @@ def baseline(design: Design, rule: str) -> tuple[Evaluation, str]:
     scn = design.scenario()
     data = scn.given()
     data["controllers"] = [table]
-    data.pop("sweep", None)
+    for key in ("sweep", "expected_status"):  # about the scenario's own controllers
+        data.pop(key, None)
     bscn = load_scenario(data)
     with COMPUTE_LOCK:
         t0 = time.perf_counter()

@@ -28,23 +28,11 @@ from ..scenario.config import ConfigError
 from . import actions
 from .knobs import Knob, parse_number
 from .knobwidget import KnobWidget
-from .plots import FrequencyPlots, TimePlots
+from .plots import PAGE_CSS, FrequencyPlots, TimePlots
 from .session import Analysis, Design, Evaluation, format_metric, metric_keys
 
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
-
-_CSS = """
-.badge { display: inline-block; padding: 3px 10px; border-radius: 10px; color: white;
-         font: bold 13px sans-serif; }
-.badge-converged { background: #2e7d32; } .badge-oscillating { background: #ef6c00; }
-.badge-diverged { background: #c62828; } .badge-pending { background: #777; }
-table.metrics { border-collapse: collapse; font: 12px sans-serif; }
-table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
-table.metrics th { background: #f3f3f3; } table.metrics td:first-child { text-align: left; }
-tr.shown td { font-weight: bold; background: #eef5fb; }
-.load-error { color: #c62828; font: 14px monospace; white-space: pre-wrap; }
-"""
 
 
 def _message(e: BaseException) -> str:
@@ -131,7 +119,7 @@ class Tuner:
 
     # ---- layout ------------------------------------------------------------------------
     def _build(self) -> None:
-        pn.extension(raw_css=[_CSS])
+        pn.extension(raw_css=[PAGE_CSS])
         d = self.design
         if d is None or not d.tunable:
             why = (self.load_error if d is None else

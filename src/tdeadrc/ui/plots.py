@@ -18,6 +18,19 @@ BUCKETS = 1200
 OTHERS = ("#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442")
 MAIN = "#0072B2"
 
+#: the page's own styles (badge, tables, load error)
+PAGE_CSS = """
+.badge { display: inline-block; padding: 3px 10px; border-radius: 10px; color: white;
+         font: bold 13px sans-serif; }
+.badge-converged { background: #2e7d32; } .badge-oscillating { background: #ef6c00; }
+.badge-diverged { background: #c62828; } .badge-pending { background: #777; }
+table.metrics { border-collapse: collapse; font: 12px sans-serif; }
+table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
+table.metrics th { background: #f3f3f3; } table.metrics td:first-child { text-align: left; }
+tr.shown td { font-weight: bold; background: #eef5fb; }
+.load-error { color: #c62828; font: 14px monospace; white-space: pre-wrap; }
+"""
+
 
 def minmax(t: np.ndarray, v: np.ndarray, buckets: int = BUCKETS) -> dict[str, np.ndarray]:
     """``{"t", "v"}`` thinned to about ``2·buckets`` points: per bucket of samples, the
