@@ -17,7 +17,10 @@ from tdeadrc.paper.tables import PAPER_MARGINS
 out = Path(sys.argv[1]) if len(sys.argv) > 1 else Path(".")
 scn = tdeadrc.load_scenario("paper-4.1")
 for name, fig in (("TDE-ADRC", "fig16"), ("TDE-PESO-ADRC", "fig17")):
-    a = analyse(scn, name, simulate_sweep=True, paper=PAPER_MARGINS[name])
+    # the paper's reading: the continuous design model (`tdeadrc margins` picks the
+    # sampled-data model for TDE and confirms it by simulation)
+    a = analyse(scn, name, mode="continuous", simulate_sweep=True, confirm=False,
+                paper=PAPER_MARGINS[name])
     m, ps = a.margins, a.paper_style
     print(f"{name}: Gm {m.gain_margin_db:.2f} dB @ {m.phase_crossover_rad_s:.3g} rad/s, "
           f"Pm {m.phase_margin_deg:.1f} deg @ {m.gain_crossover_rad_s:.3g} rad/s, "

@@ -136,13 +136,26 @@ def convergence(result: Result, tail_fraction: float | None = None,
 
 def with_extra_delay(scn: Scenario, extra_s: float, t_final: float | None = None
                      ) -> Scenario:
-    """Copy of ``scn`` with ``plant.output_delay`` lengthened by ``extra_s`` [s].
+    """Copy of ``scn`` with the plant output delay lengthened by ``extra_s`` [s].
 
-    Delays are rounded to whole samples (``simulation.delay_rounding = "round"``).
+    Every later output delay of ``plant.delay_schedule`` is lengthened by the same amount
+    (a change given as a multiple of the base delay becomes the absolute value it had plus
+    ``extra_s``), so the extra delay holds over the whole run.  Delays are rounded to whole
+    samples (``simulation.delay_rounding = "round"``).
     """
     sim = scn.simulation.model_copy(update={"delay_rounding": "round",
                                             **({"t_final": t_final} if t_final else {})})
-    plant = scn.plant.model_copy(update={"output_delay": scn.plant.output_delay + extra_s})
+    base = scn.plant.output_delay
+    sched = []
+    for ch in scn.plant.delay_schedule:
+        if ch.output_delay is not None:
+            ch = ch.model_copy(update={"output_delay": ch.output_delay + extra_s})
+        elif ch.output_delay_scale is not None:
+            ch = ch.model_copy(update={"output_delay": ch.output_delay_scale * base + extra_s,
+                                       "output_delay_scale": None})
+        sched.append(ch)
+    plant = scn.plant.model_copy(update={"output_delay": base + extra_s,
+                                         "delay_schedule": sched})
     return scn.model_copy(update={"plant": plant, "simulation": sim})
 
 
@@ -439,7 +452,35 @@ def linear_zone_report(result: Result, final_window_s: float | None = None) -> L
 # ---- analysis of a scenario ---------------------------------------------------------------
 @dataclass
 class ControllerStability:
-    """Margins, paper-style numbers and (optionally) the simulation check of one loop."""
+    """Margins of one loop on the model that describes it, their simulated confirmation,
+    the paper-style numbers and (optionally) the trend-based delay sweep.
+
+    Attributes
+    ----------
+    controller, structure : str
+    margins : Margins
+        Margins of the chosen model (:attr:`mode`).
+    paper_style : Margins
+    discrete : Margins or None
+        Margins in the *other* time base (continuous when :attr:`mode` is discrete).
+    actuator_gain : float
+    small_signal : Margins or None
+        With the hysteresis' small-signal gain.
+    sweep : DelaySweep or None
+        :func:`simulated_delay_margin` (``simulate_sweep=True``).
+    paper : dict or None
+    mode : str
+        Time base of :attr:`margins`.
+    model_reason : str
+        Why that model (:func:`tdeadrc.analysis.modelchoice.choose_model`).
+    simulated : SimulatedMargins or None
+        Delay and gain margins of the simulated loop (:mod:`tdeadrc.analysis.confirm`).
+    operating_point : OperatingPointCheck or None
+    warnings : list of str
+        What may make a figure here not describe the simulated loop.
+    seconds : float
+        Wall time of the analysis [s].
+    """
 
     controller: str
     structure: str
@@ -450,6 +491,65 @@ class ControllerStability:
     small_signal: Margins | None = None   # with the hysteresis' small-signal gain
     sweep: DelaySweep | None = None
     paper: dict[str, float] | None = None
+    mode: str = "continuous"
+    model_reason: str = ""
+    simulated: Any = None
+    operating_point: Any = None
+    nonlinear: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    seconds: float = 0.0
+    _loop: LinearLoop | None = field(default=None, repr=False)
+
+    @property
+    def crossings(self) -> dict[str, Any]:
+        """Every crossing and its margin (:func:`tdeadrc.analysis.headline.crossings`)."""
+        from .headline import crossings
+
+        return crossings(self.margins)
+
+    @property
+    def verdict(self) -> tuple[str, str]:
+        """``(verdict, source)`` (:func:`tdeadrc.analysis.headline.verdict`)."""
+        from .headline import verdict
+
+        return verdict(self.margins, self.discrete, self.mode, self.simulated)
+
+    @property
+    def headline(self) -> dict[str, Any]:
+        """Delay and gain margin to quote, with their source
+        (:func:`tdeadrc.analysis.headline.headline`)."""
+        from .headline import headline
+
+        return headline(self.margins, self.mode, self.simulated, self.nonlinear)
+
+    @property
+    def loop(self) -> LinearLoop:
+        """The :class:`~tdeadrc.analysis.freqresp.LinearLoop` of :attr:`margins`."""
+        if self._loop is None:
+            raise ValueError("no linear loop kept with this result")
+        return self._loop
+
+    def frequency_response(self, omega: np.ndarray | None = None, n: int = 800
+                           ) -> dict[str, np.ndarray]:
+        """Arrays for Bode and Nyquist plots of the analysed loop (chosen model).
+
+        Parameters
+        ----------
+        omega : ndarray, optional
+            Frequencies [rad/s] (default: ``n`` log-spaced points up to the model's top
+            frequency, ``π/dt`` for the sampled model).
+
+        Returns
+        -------
+        dict
+            ``omega`` [rad/s], ``L`` (complex loop transfer, broken at the plant input),
+            ``magnitude_db``, ``phase_deg`` (unwrapped), ``T`` (closed loop ``r → y``).
+        """
+        ll = self.loop
+        w = ll.default_grid(n) if omega is None else np.asarray(omega, float)
+        L = ll.loop(w)
+        return {"omega": w, "L": L, "magnitude_db": 20.0 * np.log10(np.abs(L)),
+                "phase_deg": np.degrees(np.unwrap(np.angle(L))), "T": ll.closed_loop(w)}
 
     def to_dict(self) -> dict[str, Any]:
         out = {"controller": self.controller, "structure": self.structure,
@@ -459,6 +559,8 @@ class ControllerStability:
         if self.discrete is not None:
             out["discrete"] = {k: self.discrete.to_dict()[k] for k in
                                SUMMARY_KEYS + ("nyquist_encirclements", "closed_loop_stable")}
+            out["other_model"] = {"mode": "continuous" if self.mode == "discrete"
+                                  else "discrete", **out["discrete"]}
         if self.small_signal is not None:
             out["hysteresis_small_signal"] = {k: self.small_signal.to_dict()[k] for k in
                                               SUMMARY_KEYS + ("nyquist_encirclements",
@@ -471,52 +573,111 @@ class ControllerStability:
                                 "predicted_s": s.predicted_s,
                                 "relative_difference": s.relative_difference,
                                 "nominal_converging": s.nominal.converging}
+        v, vsrc = self.verdict
+        out.update({"mode": self.mode, "model_reason": self.model_reason,
+                    "verdict": v, "verdict_source": vsrc, "crossings": self.crossings,
+                    "headline": self.headline, "nonlinear_elements": list(self.nonlinear),
+                    "confirmation": None if self.simulated is None
+                    else self.simulated.to_dict(),
+                    "operating_point": None if self.operating_point is None
+                    else self.operating_point.to_dict(),
+                    "warnings": list(self.warnings), "seconds": round(self.seconds, 3)})
         return out
 
 
-def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "continuous",
+#: ``confirm`` values of :func:`analyse`
+CONFIRM = ("auto", True, False)
+
+
+def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
             actuator_gain: float = 1.0, at: str = "input", discrete_check: bool = True,
             small_signal: bool = True, simulate_sweep: bool = False,
             sweep_kwargs: dict | None = None,
-            paper: dict[str, float] | None = None) -> ControllerStability:
-    """Margins of one configured loop, with the paper-style numbers and optional checks.
+            paper: dict[str, float] | None = None, confirm: bool | str = "auto",
+            confirm_kwargs: dict | None = None) -> ControllerStability:
+    """Margins of one configured loop on the model that describes it, checked by simulation.
+
+    The single entry point of ``tdeadrc margins``, ``compare``, ``tune`` and the API.
 
     Parameters
     ----------
     scn : Scenario
     controller : str or Controller
-    mode : {"continuous", "discrete", "auto"}
-        Time base of the main analysis (:class:`~tdeadrc.analysis.freqresp.LinearLoop`);
-        ``"auto"``: the one matching the simulator
-        (:func:`~tdeadrc.analysis.linmodel.default_mode`).
+    mode : {"auto", "continuous", "discrete"}
+        Time base of the main analysis (:class:`~tdeadrc.analysis.freqresp.LinearLoop`).
+        ``"auto"`` (default): the model matching the simulated controller
+        (:func:`~tdeadrc.analysis.modelchoice.choose_model`: sampled-data where the
+        controller has a sampled element or the two models disagree), its reason in
+        :attr:`ControllerStability.model_reason`.
     actuator_gain : float
-        Actuator gain of the main analysis (1 ignores hysteresis).
+        Actuator gain of the linear model (1 ignores hysteresis).
     at : {"input", "output"}
         Loop break point.
     discrete_check : bool
-        Also analyse in the other time base (reported as ``discrete``).
+        Also analyse in the other time base (reported as ``discrete``); ``mode = "auto"``
+        computes both where the choice needs them.
     small_signal : bool
         With hysteresis enabled, also analyse with its small-signal gain
         (:func:`~tdeadrc.analysis.freqresp.hysteresis_small_signal_gain`).
     simulate_sweep : bool
-        Run :func:`simulated_delay_margin`; the prediction it is compared with is the
-        main delay margin (or, when that loop is unstable, the small-signal one).
+        Run :func:`simulated_delay_margin` (the trend-based sweep of Section 4.7); the
+        prediction it is compared with is the main delay margin (or, when that loop is
+        unstable, the small-signal one).
     paper : dict, optional
         Published margins to show beside ours (keys of ``SUMMARY_KEYS``); only for the
         paper's own scenarios, never attached to a user's loop.
+    confirm : {"auto", True, False}
+        Measure the delay and gain margins of the simulated loop
+        (:func:`tdeadrc.analysis.confirm.simulated_margins`) and check the operating point
+        (:func:`tdeadrc.analysis.confirm.operating_point_check`).  ``"auto"`` (default):
+        where the loop holds a nonlinearity the linear model replaces
+        (:func:`tdeadrc.analysis.confirm.nonlinear_elements`); ``False`` skips it (for
+        interactive use: the headline then says the figure is not confirmed).
+    confirm_kwargs : dict, optional
+        Passed to :func:`tdeadrc.analysis.confirm.simulated_margins`.
     """
+    import time
+
+    from .confirm import nonlinear_elements, operating_point_check, simulated_margins
+    from .linmodel import AUTO
+    from .modelchoice import choose_model, sampled_elements
+
+    t0 = time.perf_counter()
+    if confirm not in CONFIRM:
+        raise ValueError(f"confirm = {confirm!r}: must be 'auto', True or False")
     ctrl = controller if isinstance(controller, Controller) else scn.controller(controller)
-    ll = LinearLoop(scn, ctrl, mode, actuator_gain)
-    m = ll.margins(at)
+    if mode == AUTO:
+        if sampled_elements(scn, ctrl):
+            choice = choose_model(scn, ctrl)
+            ll = LinearLoop(scn, ctrl, choice.mode, actuator_gain)
+            m = ll.margins(at)
+            other = _other(scn, ctrl, "continuous", actuator_gain, at) if discrete_check \
+                else None
+        else:
+            ll_c = LinearLoop(scn, ctrl, "continuous", actuator_gain)
+            m_c = ll_c.margins(at)
+            m_d = _other(scn, ctrl, "discrete", actuator_gain, at)
+            choice = choose_model(scn, ctrl, m_c, m_d)
+            if choice.mode == "continuous" or m_d is None:
+                ll, m, other = ll_c, m_c, m_d
+            else:
+                ll = LinearLoop(scn, ctrl, "discrete", actuator_gain)
+                m, other = m_d, m_c
+        used, reason = choice.mode, choice.reason
+    else:
+        ll = LinearLoop(scn, ctrl, mode, actuator_gain)
+        m = ll.margins(at)
+        used = ll.mode
+        reason = f"{used} model, as asked (mode = {mode!r})"
+        other = None
+        if discrete_check:
+            other = _other(scn, ctrl, "discrete" if used == "continuous" else "continuous",
+                           actuator_gain, at)
     ps = ll.paper_style_margins()
-    other = None
-    if discrete_check:
-        alt = "discrete" if ll.mode == "continuous" else "continuous"
-        other = LinearLoop(scn, ctrl, alt, actuator_gain).margins(at)
     ss = None
     g_ss = hysteresis_small_signal_gain(scn)
     if small_signal and scn.hysteresis.enabled and g_ss != actuator_gain:
-        ss = LinearLoop(scn, ctrl, mode, g_ss).margins(at)
+        ss = LinearLoop(scn, ctrl, used, g_ss).margins(at)
     sweep = None
     if simulate_sweep:
         pred = None
@@ -526,5 +687,42 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "continu
                 pred = ref.delay_margin_s
                 break
         sweep = simulated_delay_margin(scn, ctrl, predicted_s=pred, **(sweep_kwargs or {}))
+    nonlinear = nonlinear_elements(scn, ctrl)
+    warns: list[str] = []
+    sim = op = None
+    if confirm is True or (confirm == "auto" and nonlinear):
+        from .headline import upward_gain_margin_db
+
+        dm = m.delay_margin_s if m.closed_loop_stable else None
+        sim = simulated_margins(scn, ctrl, predicted_dm_s=dm,
+                                predicted_gm_db=upward_gain_margin_db(m)
+                                if m.closed_loop_stable else None, **(confirm_kwargs or {}))
+        if scn.plant.kind == "nonlinear" and sim.nominal_status == "converged":
+            from .confirm import in_scenario
+
+            s_c = in_scenario(scn, ctrl)
+            op = operating_point_check(simulate(s_c, ctrl.name, record=True))
+            if op is not None and op.warning:
+                warns.append(op.warning)
+        if sim.nominal_status != "converged" and m.closed_loop_stable:
+            warns.append(f"the linear model calls the closed loop stable, but the simulated "
+                         f"nominal run is {sim.nominal_status}")
+    elif nonlinear and confirm is False:
+        warns.append("the loop holds " + ", ".join(nonlinear) + "; its linear margins were "
+                     "not confirmed by simulation (confirm=False)")
     return ControllerStability(ctrl.name, ctrl.structure, m, ps, other, actuator_gain, ss,
-                               sweep, paper)
+                               sweep, paper, used, reason, sim, op, nonlinear, warns,
+                               time.perf_counter() - t0, ll)
+
+
+def _other(scn: Scenario, ctrl: Controller, mode: str, gain: float, at: str
+           ) -> Margins | None:
+    """Margins in time base ``mode``, ``None`` where that model has none (a loop that does
+    not cross 0 dB there, a model not defined for it)."""
+    from .linmodel import LinearizationError
+    from .nyquist import MarginError
+
+    try:
+        return LinearLoop(scn, ctrl, mode, gain).margins(at)
+    except (LinearizationError, MarginError, ValueError):
+        return None

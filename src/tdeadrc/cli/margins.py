@@ -10,6 +10,14 @@ and is ``null`` in the JSON.  Phase margins follow python-control's convention
 (:mod:`tdeadrc.analysis.margins`).  ``--out DIR`` writes each controller's Bode and Nyquist
 figure there; ``--paper-style`` also prints the closed-loop numbers of the paper's reading
 (always in the JSON).
+
+The default ``--mode auto`` analyses the model that matches the simulated controller
+(:mod:`tdeadrc.analysis.modelchoice`) and says which and why.  Where the loop holds a
+nonlinearity (nonlinear plant, saturation, hysteresis, fhan/fal), the delay and gain
+margins of the simulated loop are measured too (:mod:`tdeadrc.analysis.confirm`) and
+the *headline* figure is the one the simulation confirms; ``--no-confirm`` skips that
+(quicker, the figures are then marked unconfirmed); ``--simulate`` also confirms a
+linear loop and runs the trend-based delay sweep of Section 4.7.
 """
 
 from __future__ import annotations
@@ -31,9 +39,14 @@ def register(subparsers) -> None:
                    help="analyse only this controller (repeatable; default: all)")
     p.add_argument("--json", action="store_true", help="print the results as JSON")
     p.add_argument("--mode", choices=("auto", "continuous", "discrete"), default="auto",
-                   help="time base of the linear model (default auto: discrete for a "
-                        "controller with sample_time > dt or the ZOH ESO, which the "
-                        "continuous model does not show; otherwise continuous)")
+                   help="time base of the linear model (default auto: the sampled-data "
+                        "model for a controller with a sampled element the continuous "
+                        "model does not show - TDE, sample_time > dt, the ZOH ESO, an "
+                        "unfiltered derivative - or where the two models disagree; "
+                        "otherwise the continuous design model)")
+    p.add_argument("--no-confirm", dest="confirm", action="store_false",
+                   help="do not measure the margins of the simulated loop (by default done "
+                        "where the loop holds a nonlinearity)")
     p.add_argument("--break-at", dest="break_at", choices=("input", "output"),
                    default="input", help="where the loop is broken (default: plant input)")
     p.add_argument("--actuator-gain", dest="actuator_gain", default="1",
@@ -41,8 +54,8 @@ def register(subparsers) -> None:
                    help="actuator gain of the linear model: a number, or 'hysteresis' for "
                         "the hysteresis' small-signal slope (default 1)")
     p.add_argument("--simulate", action="store_true",
-                   help="also find the extra plant delay at which the simulation stops "
-                        "converging (bisection)")
+                   help="also confirm a linear loop's margins by simulation, and run the "
+                        "trend-based delay sweep (bisection over 40 s runs)")
     p.add_argument("--paper-style", dest="paper_style", action="store_true",
                    help="also print the paper-style numbers (read from the closed loop r->y; "
                         "not stability margins)")
@@ -86,19 +99,18 @@ def run(args) -> int:
                              f"{scn.name!r} (have: {', '.join(names)})")
     chosen = args.controller or names
     gain = _gain(args.actuator_gain, scn)
-    from ..analysis.linmodel import default_mode
-
-    modes = {n: (default_mode(scn, scn.controller(n)) if args.mode == "auto" else args.mode)
-             for n in chosen}
+    confirm = True if args.simulate else ("auto" if args.confirm else False)
+    modes = {}
     out = []
     written = []
     for name in chosen:
         try:
-            a = analyse(scn, name, mode=modes[name], actuator_gain=gain, at=args.break_at,
-                        discrete_check=False, small_signal=False,
-                        simulate_sweep=args.simulate)
+            a = analyse(scn, name, mode=args.mode, actuator_gain=gain, at=args.break_at,
+                        discrete_check=args.mode == "auto", small_signal=False,
+                        simulate_sweep=args.simulate, confirm=confirm)
         except (LinearizationError, MarginError) as e:
             raise UsageError(f"controller {name!r}: {e}") from None
+        modes[name] = a.mode
         m = a.margins
         if m.gain_crossovers.size == 0:
             lo, hi = m.omega_range
@@ -128,8 +140,8 @@ def run(args) -> int:
               f" @ {_s(d['gain_crossover_rad_s'], 'rad/s')}, delay margin {dm}; "
               f"Nyquist N = {d['nyquist_encirclements']}, "
               f"P = {d['open_loop_unstable_poles']} -> closed loop {st}")
-        if d.get("verdict_reason"):
-            print(f"    undetermined: {d['verdict_reason']}")
+        for line in describe(d):
+            print(f"    {line}")
         if args.paper_style:
             ps = d["paper_style"]
             print(f"    paper-style (closed loop r->y, not a stability margin): Gm "
@@ -142,6 +154,60 @@ def run(args) -> int:
             print(f"    note: {note}")
     _list_written(written)
     return 0
+
+
+def describe(d: dict) -> list[str]:
+    """The lines under a controller's margins: model and why, headline figures and their
+    source, the simulated check, every crossing when there are several, warnings."""
+    lines = [f"model: {d['mode']} ({d['model_reason']})"]
+    o = d.get("other_model")
+    if o is not None:
+        ost = {True: "stable", False: "unstable", None: "undetermined"}[o["closed_loop_stable"]]
+        lines.append(f"{o['mode']} model: Gm {_s(o['gain_margin_db'], 'dB')}, "
+                     f"Pm {_s(o['phase_margin_deg'], 'deg')}, delay margin "
+                     f"{_s(o['delay_margin_s'], 's')}, closed loop {ost}")
+    if d.get("verdict_reason") and d["closed_loop_stable"] is None:
+        lines.append(f"undetermined on this model: {d['verdict_reason']}")
+    lines.append(f"verdict: {d['verdict']} ({d['verdict_source']})")
+    h = d["headline"]
+    lines.append(f"headline delay margin {_s(h['delay_margin_s'], 's')} [{h['delay_source']}]; "
+                 f"linearisation's: {_s(h['linear_delay_margin_s'], 's')}")
+    lines.append(f"headline gain margin {_s(h['gain_margin_db'], 'dB')} (gain increase) "
+                 f"[{h['gain_source']}]; linearisation's: "
+                 f"{_s(h['linear_gain_margin_db'], 'dB')}")
+    c = d.get("confirmation")
+    if c:
+        dl, g = c["delay"], c["gain"]
+        txt = f"simulation ({c['horizon_s']:g} s runs, nominal {c['nominal_status']}): "
+        if dl["last_converging_s"] is not None:
+            txt += (f"extra delay {_s(dl['last_converging_s'], 's')} converges, "
+                    + (f"{_s(dl['first_failing_s'], 's')} {dl['first_failing_status']}"
+                       if dl["first_failing_s"] is not None else
+                       f"none fails up to {_s(dl['searched_to_s'], 's')}"))
+        if g["available"] and g["last_converging_db"] is not None:
+            k_ok = 10 ** (g["last_converging_db"] / 20)
+            txt += f"; plant gain x{k_ok:.4g} ({_s(g['last_converging_db'], 'dB')}) converges"
+            if g["first_failing_db"] is not None:
+                k_bad = 10 ** (g["first_failing_db"] / 20)
+                txt += (f", x{k_bad:.4g} ({_s(g['first_failing_db'], 'dB')}) "
+                        f"{g['first_failing_status']}")
+        elif not g["available"]:
+            txt += f"; gain not simulated: {g['reason']}"
+        lines.append(txt + f" ({dl['runs'] + g['runs']} runs, {c['seconds']:.2g} s)")
+    cr = d["crossings"]
+    if len(cr["gain_crossovers"]) > 1 or len(cr["phase_crossovers"]) > 1:
+        lines.append("gain crossings: " + "; ".join(
+            f"{x['omega_rad_s']:.4g} rad/s Pm {_s(x['phase_margin_deg'], 'deg')} DM "
+            f"{_s(x['delay_margin_s'], 's')}" + (f" (limits {', '.join(x['limits'])})"
+                                                 if x["limits"] else "")
+            for x in cr["gain_crossovers"]))
+        lines.append("phase crossings: " + "; ".join(
+            f"{x['omega_rad_s']:.4g} rad/s Gm {_s(x['gain_margin_db'], 'dB')}"
+            + (f" (limits {', '.join(x['limits'])})" if x["limits"] else "")
+            for x in cr["phase_crossovers"]))
+    lines += [f"note: {n}" for n in cr["notes"]]
+    lines += [f"warning: {w}" for w in d["warnings"]]
+    return lines
 
 
 def _figure(scn, name: str, args, gain: float, m, mode: str):

@@ -74,7 +74,7 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
         g_ss = hysteresis_small_signal_gain(scn)
         for ctrl in scn.controllers:
             progress(f"4.7: {sname} {ctrl.name}")
-            a = analyse(scn, ctrl, simulate_sweep=True,
+            a = analyse(scn, ctrl, mode="continuous", simulate_sweep=True, confirm=False,
                         paper=PAPER_MARGINS.get(ctrl.structure) if sname == "paper-4.1" else None)
             summary[sname].append((ctrl.name, a))
             m, ps, d = a.margins, a.paper_style, a.discrete
