@@ -3,8 +3,12 @@
 A linear margin rests on a linearisation: of a nonlinear plant at one operating point,
 of saturation assumed inactive, of fhan and fal inside their linear zones.  Where the loop
 holds any of these (:func:`nonlinear_elements`), the margin the simulated loop really has
-is measured here, with the simulator's own run status (:attr:`tdeadrc.sim.timeresp.Result.status`,
-the scenario's ``[status]`` table and horizon):
+is measured here, with the simulator's own run classifier (:func:`tdeadrc.sim.status.classify`
+with the scenario's ``[status]`` thresholds and horizon) judging the *trend* of each run,
+as :func:`tdeadrc.analysis.stability.convergence` does with ``swing = inf, band = 0``: a
+run whose oscillation does not decay has lost stability even when fhan's saturation keeps
+that oscillation small enough for the settling band (a limit cycle, which ``run`` may
+still call converged):
 
 * **delay margin** — the largest extra plant *output* delay, in whole samples, at which
   the run still converges, and the next sample, at which it does not;
@@ -14,8 +18,9 @@ the scenario's ``[status]`` table and horizon):
   not.
 
 Both are found by a forward scan around the linear prediction followed by bracketing
-rounds, each round one :func:`tdeadrc.sim.batch.simulate_batch` call (all its runs go
-through one compiled loop, in parallel); the scan moves upward from zero and keeps the
+rounds; every run goes through the loop compiled for the scenario (the one ``run`` and
+``compare`` use, so a margin search compiles nothing new but the plant-gain variant
+below where the loop is specialised for one controller); the scan moves upward from zero and keeps the
 first failure, so where stability is lost and regained (it can be, with a nonlinear loop)
 the *smallest* destabilising change is the one reported.  The plant-gain factor is one
 runtime parameter of the compiled loop: the Eq. 26 input term ``control_gain·u`` with its
@@ -45,6 +50,8 @@ SIM_DM_REL_TOL = 0.10
 #: a linear gain margin is the headline where it agrees with the simulated one within
 #: this many dB (plus the bracket)
 SIM_GM_DB_TOL = 1.0
+#: shortest run of a margin search [s]
+MIN_HORIZON_S = 10.0
 #: resolution of the simulated gain margin [dB]
 GM_RESOLUTION_DB = 0.05
 #: a Jacobian further than this (relative Frobenius distance) from the operating point's...
@@ -146,40 +153,29 @@ def _num(v):
     return None if v is None or not math.isfinite(v) else float(v)
 
 
-def _statuses(scn: Scenario, ctrl: Controller, field_: str, values: list[float],
-              threads: int | None) -> list[str]:
-    import warnings
+def _status(scn: Scenario, name: str) -> str:
+    """Status of one run by the trend of its oscillation (module docstring)."""
+    from ..sim.timeresp import simulate
+    from .stability import convergence
 
-    from ..sim.batch import simulate_batch
+    return convergence(simulate(scn, name), swing=math.inf, band=0.0).status
+
+
+def _statuses(scenarios, name: str) -> list[str]:
+    """:func:`_status` of each scenario, one run after the other through the compiled loop
+    (the one ``run`` and ``compare`` compile for this scenario: nothing new to compile)."""
+    import warnings
 
     with warnings.catch_warnings():     # rounded delays are expected: whole samples
         warnings.simplefilter("ignore")
-        b = simulate_batch(scn, {field_: values}, controller=ctrl.name, on_invalid="mark",
-                           threads=threads)
-    return b.status_names()
-
-
-def _delay_statuses(scn: Scenario, ctrl: Controller, extras: list[float]) -> list[str]:
-    """Run status at each extra output delay [s], one run after the other through the
-    compiled loop (for plants with a delay schedule, whose every entry moves too)."""
-    import warnings
-
-    from ..sim.timeresp import simulate
-    from .stability import with_extra_delay
-
-    out = []
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        for e in extras:
-            out.append(simulate(with_extra_delay(scn, e), ctrl.name).status)
-    return out
+        return [_status(s, name) for s in scenarios]
 
 
 def in_scenario(scn: Scenario, ctrl: Controller) -> Scenario:
     """``scn`` holding ``ctrl`` under its name, beside the scenario's other controllers.
 
-    The batch then compiles (or reuses) the loop the scenario's own runs use: the
-    specialisation depends on the controllers around (:func:`tdeadrc.sim.build.specialisation`).
+    The runs then use the loop the scenario's own runs use: its specialisation depends on
+    the controllers around (:func:`tdeadrc.sim.build.specialisation`).
     """
     if any(c is ctrl for c in scn.controllers):
         return scn
@@ -232,14 +228,14 @@ def _delay_grid(pred_n: float | None, n_max: int) -> list[int]:
 
 def simulated_margins(scn: Scenario, ctrl: Controller, *, predicted_dm_s: float | None = None,
                       predicted_gm_db: float | None = None, max_extra_delay_s: float | None = None,
-                      max_gain_db: float = 40.0, points: int = 8,
-                      threads: int | None = None) -> SimulatedMargins:
+                      max_gain_db: float = 40.0, points: int = 4,
+                      horizon_s: float | None = None) -> SimulatedMargins:
     """Delay and gain margins of the simulated loop, by scan and bracketing (module docstring).
 
     Parameters
     ----------
     scn : Scenario
-        The scenario as configured (its horizon and ``[status]`` decide each run).
+        The scenario as configured (its ``[status]`` thresholds judge each run).
     ctrl : Controller
     predicted_dm_s, predicted_gm_db : float, optional
         Linear predictions [s], [dB]: they centre the first scan (none: a generic grid).
@@ -249,8 +245,9 @@ def simulated_margins(scn: Scenario, ctrl: Controller, *, predicted_dm_s: float 
         Largest plant-gain factor tried [dB].
     points : int
         Runs per bracketing round.
-    threads : int, optional
-        Threads of each batch (:func:`tdeadrc.sim.batch.simulate_batch`).
+    horizon_s : float, optional
+        Length of each run [s] (default: the scenario's, at least :data:`MIN_HORIZON_S`:
+        whether an oscillation decays is not decided in a couple of seconds).
     """
     import time
 
@@ -259,15 +256,11 @@ def simulated_margins(scn: Scenario, ctrl: Controller, *, predicted_dm_s: float 
     t0 = time.perf_counter()
     scn = in_scenario(scn, ctrl)
     dt = scn.simulation.dt
-    horizon = scn.simulation.t_final
-    base = with_extra_delay(scn, 0.0)
-    d0 = base.plant.output_delay
+    horizon = margin_horizon(scn) if horizon_s is None else float(horizon_s)
     n_max = int(round((max_extra_delay_s if max_extra_delay_s else 0.5 * horizon) / dt))
 
     def check_delay(ns):
-        if scn.plant.delay_schedule:
-            return _delay_statuses(scn, ctrl, [n * dt for n in ns])
-        return _statuses(base, ctrl, "plant.output_delay", [d0 + n * dt for n in ns], threads)
+        return _statuses([with_extra_delay(scn, n * dt, horizon) for n in ns], ctrl.name)
 
     def refine_delay(lo, hi):
         k = min(points, hi - lo - 1)
@@ -280,8 +273,14 @@ def simulated_margins(scn: Scenario, ctrl: Controller, *, predicted_dm_s: float 
     nominal = "converged" if lo is not None else (hs or "unknown")
     delay = SimulatedMargin("delay", None if lo is None else lo * dt,
                             None if hi is None else hi * dt, hs, n_max * dt, dt, runs)
-    gain = _gain_margin(scn, ctrl, predicted_gm_db, max_gain_db, points, threads, nominal)
+    gain = _gain_margin(with_extra_delay(scn, 0.0, horizon), ctrl, predicted_gm_db,
+                        max_gain_db, points, nominal)
     return SimulatedMargins(nominal, delay, gain, horizon, time.perf_counter() - t0)
+
+
+def margin_horizon(scn: Scenario) -> float:
+    """Length of the margin runs [s]: the scenario's, at least :data:`MIN_HORIZON_S`."""
+    return max(scn.simulation.t_final, MIN_HORIZON_S)
 
 
 def gain_scenario(scn: Scenario) -> tuple[Scenario | None, float, str]:
@@ -319,7 +318,9 @@ def with_plant_gain(scn: Scenario, factor: float) -> Scenario:
     return with_values(s, {"disturbance.eq26.control_gain": factor * (1.0 + b) - 1.0})
 
 
-def _gain_margin(scn, ctrl, pred_db, max_db, points, threads, nominal) -> SimulatedMargin:
+def _gain_margin(scn, ctrl, pred_db, max_db, points, nominal) -> SimulatedMargin:
+    from ..scenario.load import with_values
+
     s, b, why = gain_scenario(scn)
     if s is None:
         return SimulatedMargin("gain", None, None, None, 0.0, GM_RESOLUTION_DB, 0, False, why)
@@ -328,21 +329,25 @@ def _gain_margin(scn, ctrl, pred_db, max_db, points, threads, nominal) -> Simula
                                "the nominal run does not converge")
 
     def check(dbs):
-        return _statuses(s, ctrl, "disturbance.eq26.control_gain",
-                         [10.0 ** (g / 20.0) * (1.0 + b) - 1.0 for g in dbs], threads)
+        return _statuses([with_values(s, {"disturbance.eq26.control_gain":
+                                          10.0 ** (g / 20.0) * (1.0 + b) - 1.0})
+                          for g in dbs], ctrl.name)
 
     if pred_db is not None and math.isfinite(pred_db) and pred_db > 0:
-        f = (0.1, 0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0)
+        f = (0.25, 0.5, 0.75, 0.9, 1.0, 1.1, 1.25, 1.5, 2.0, 3.0)
         grid = sorted({round(pred_db * x, 4) for x in f if pred_db * x <= max_db})
     else:
-        grid = [0.5, 1.0, 2.0, 3.0, 4.5, 6.0, 8.0, 10.0, 14.0, 20.0, 30.0, max_db]
+        grid = [1.0, 2.0, 3.0, 4.5, 6.0, 8.0, 10.0, 14.0, 20.0, 30.0, max_db]
     grid = [0.0] + [g for g in grid if 0.0 < g <= max_db]
 
     def refine(lo, hi):
         return [lo + (hi - lo) * (i + 1) / (points + 1) for i in range(points)]
 
-    lo, hi, hs, runs = _bracket(check, grid, refine, lambda a, c: c - a <= GM_RESOLUTION_DB)
-    return SimulatedMargin("gain", lo, hi, hs, grid[-1], GM_RESOLUTION_DB, runs)
+    # the nominal run (factor 1) was judged by the delay scan already
+    lo, hi, hs, runs = _bracket(lambda g: ["converged"] + check(g[1:]) if g and g[0] == 0.0
+                                else check(g), grid, refine,
+                                lambda a, c: c - a <= GM_RESOLUTION_DB)
+    return SimulatedMargin("gain", lo, hi, hs, grid[-1], GM_RESOLUTION_DB, runs - 1)
 
 
 # ---- operating point ------------------------------------------------------------------------
@@ -476,5 +481,6 @@ def operating_point_check(result, max_points: int = 400) -> OperatingPointCheck 
 
 
 __all__ = ["JACOBIAN_FAR", "OperatingPointCheck", "SIM_DM_REL_TOL", "SIM_GM_DB_TOL",
-           "SimulatedMargin", "SimulatedMargins", "gain_scenario", "nonlinear_elements",
+           "MIN_HORIZON_S", "SimulatedMargin", "SimulatedMargins", "gain_scenario",
+           "in_scenario", "margin_horizon", "nonlinear_elements",
            "operating_point_check", "simulated_margins", "with_plant_gain"]

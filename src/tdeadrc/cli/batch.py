@@ -146,7 +146,18 @@ def _cmd_tune(args) -> int:
           + (f"; {c['infeasible']} converged but violating a constraint" if c.get("infeasible")
              else ""))
     if res.config.get("require"):
-        print(f"  constraints met on every variant: {'; '.join(res.config['require'])}")
+        chk = res.config.get("margins_check") or {}
+        confirmed = {r["constraint"]: r for r in chk.get("constraints", [])}
+        parts = []
+        for text in res.config["require"]:
+            r = confirmed.get(text)
+            if r is None:
+                parts.append(f"{text} (met on every variant)")
+            else:
+                parts.append(f"{text} (met on the {chk['model']} model, confirmed by "
+                             "simulation" + ("; " + "; ".join(r["notes"]) if r["notes"]
+                                             else "") + ")")
+        print(f"  constraints met: {'; '.join(parts)}")
     if len(res.problem.variants) > 1:
         print(f"  {len(res.problem.variants)} plant variants (nominal + "
               f"{len(res.problem.variants) - 1}), objective aggregated: {res.config['aggregate']}")
@@ -156,9 +167,15 @@ def _cmd_tune(args) -> int:
     print("  tuned metrics: " + ", ".join(f"{k} {_fmt(m[k])}" for k in shown))
     tm = res.tuned_margins
     if tm:
-        print(f"  tuned margins (exact delays, loop broken at the plant input): Gm "
+        chk = res.config.get("margins_check") or {}
+        h = chk.get("headline", {})
+        print(f"  tuned margins (exact delays, loop broken at the plant input, "
+              f"{chk.get('model', 'linear')} model): Gm "
               f"{_fmt(tm.get('gain_margin_db'), 'dB')}, Pm {_fmt(tm.get('phase_margin'), 'deg')}"
-              f", delay margin {_fmt(tm.get('delay_margin'), 's')}")
+              f", delay margin {_fmt(tm.get('delay_margin'), 's')}"
+              + (f" (delay: {h['delay_source']}; gain: {h['gain_source']})" if h else ""))
+        for w in chk.get("warnings", []):
+            print(f"  warning: {w}")
     elif res.config.get("margins_error"):
         print(f"  tuned margins: not available ({res.config['margins_error']})")
     sides = on_bound(res.best, res.bounds)

@@ -4,8 +4,10 @@ For each controller: whether the run stayed bounded, the time-domain indices of
 :mod:`tdeadrc.sim.metrics`, the control effort computed from the recorded command ``u``
 (peak ``|u|`` and total variation ``Σ |u[k+1] − u[k]|``, and the time the actuator limits
 acted), and the gain, phase and delay
-margins with the Nyquist verdict of the linearised loop
-(:func:`tdeadrc.analysis.stability.analyse`, continuous time, exact delays).  A loop
+margins with the verdict of :func:`tdeadrc.analysis.stability.analyse` (exact delays, on
+the model matching the simulated controller; the delay and gain margins are the headline
+figures: those the nonlinear simulation confirms where the loop holds a nonlinearity, the
+source of each in the row's notes).  A loop
 without a linear model, or without a gain crossover, gets ``None`` and a note.  With
 measurement noise on, the time-domain indices are those of the noise-free output
 (:attr:`tdeadrc.sim.timeresp.Result.metrics_noise_free`).  :func:`report` says, from the
@@ -71,11 +73,19 @@ def _margins(scn: Scenario, ctrl) -> tuple[dict[str, float | None], str, list[st
         st = analyse(scn, ctrl, discrete_check=False, small_signal=False)
     except ValueError as e:   # LinearizationError, MarginError, DelayError ...
         return {k: None for k in MARGINS}, "n/a", [str(e).splitlines()[0]]
-    m = st.margins.to_dict()
-    vals = {k: m.get(k) for k in MARGINS}
-    stable = m.get("closed_loop_stable")
-    verdict = "stable" if stable else ("unstable" if stable is False else "unknown")
-    return vals, verdict, []
+    # the headline figures: on the model matching the simulated controller, and the
+    # simulated loop's own where a nonlinearity makes the linearisation disagree
+    h = st.headline
+    vals = {"gain_margin_db": h["gain_margin_db"], "phase_margin_deg":
+            st.margins.to_dict()["phase_margin_deg"], "delay_margin_s": h["delay_margin_s"]}
+    if vals["gain_margin_db"] is None and h["linear_gain_margin_db"] is None and \
+            st.margins.closed_loop_stable and math.isinf(st.margins.gain_margin_db):
+        vals["gain_margin_db"] = math.inf          # no phase crossover: unbounded
+    verdict, _ = st.verdict
+    notes = [f"margins: {st.mode} model; delay margin from {h['delay_source']}, gain margin "
+             f"(gain increase) from {h['gain_source']}"]
+    notes += st.warnings
+    return vals, verdict, notes
 
 
 def compare(scn: Scenario) -> tuple[list[Row], dict[str, Result]]:

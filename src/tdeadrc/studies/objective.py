@@ -11,8 +11,8 @@ Index names
 * time-domain indices of the batch (:attr:`tdeadrc.sim.batch.BatchResult.metric_names`):
   ``itae, iae, ise, rise_time, settling_time``, the scenario's overshoot windows and the
   control effort ``peak_u, tv_u, int_u2, sat_time`` (:data:`tdeadrc.sim.loop.EFFORT_METRICS`);
-* margins of the exact-delay linearisation (:meth:`tdeadrc.analysis.freqresp.LinearLoop.margins`,
-  loop broken at the plant input): :data:`MARGIN_METRICS` ``gain_margin_db`` [dB],
+* margins of the exact-delay linearisation on the model matching the simulated controller
+  (:func:`margin_values`, loop broken at the plant input): :data:`MARGIN_METRICS` ``gain_margin_db`` [dB],
   ``phase_margin`` [deg] and ``delay_margin`` [s] (also spelled ``phase_margin_deg``,
   ``delay_margin_s``).  A loop whose closed loop is not stable by the Nyquist count (or
   whose verdict is undetermined) has no margins: they are ``NaN`` and every expression using
@@ -171,20 +171,26 @@ def parse_constraints(specs: Sequence[str] | str | None, allowed: Sequence[str]
 
 def margin_values(scn, controller: str) -> dict[str, float]:
     """Margins of ``controller`` in ``scn`` by the exact-delay linearisation (loop broken at
-    the plant input, continuous time), under every name of :data:`MARGIN_NAMES`; ``NaN``
-    for all unless the closed loop is stable by the Nyquist count.
+    the plant input) on the model that matches the simulated controller
+    (:func:`tdeadrc.analysis.stability.analyse`, ``mode = "auto"``: sampled-data where the
+    controller has a sampled element or the two models disagree), under every name of
+    :data:`MARGIN_NAMES`; ``NaN`` for all unless the closed loop is stable by the Nyquist
+    count.  ``gain_margin_db`` is the gain *increase* margin (the smallest positive one).
+    Not confirmed by simulation here (that is done for the returned design).
 
     Raises :class:`~tdeadrc.analysis.linmodel.LinearizationError` or
     :class:`~tdeadrc.analysis.margins.MarginError` when the loop has no linearisation.
     """
-    from ..analysis.freqresp import LinearLoop
+    from ..analysis.headline import upward_gain_margin_db
+    from ..analysis.stability import analyse
 
-    m = LinearLoop(scn, scn.controller(controller)).margins()
+    m = analyse(scn, controller, discrete_check=False, small_signal=False,
+                confirm=False).margins
     if m.closed_loop_stable is not True:
         v = {n: math.nan for n in MARGIN_METRICS}
     else:
         dm = m.delay_margin_s
-        v = {"gain_margin_db": float(m.gain_margin_db),
+        v = {"gain_margin_db": float(upward_gain_margin_db(m)),
              "phase_margin": float(m.phase_margin_deg),
              "delay_margin": math.nan if dm is None else float(dm)}
     v.update({a: v[n] for a, n in MARGIN_ALIASES.items()})

@@ -450,7 +450,7 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         problem.ex = None
     config["margins"] = {"evaluations": problem.margin_evals,
                          "seconds": round(problem.margin_seconds, 3)}
-    failure = None
+    failure: str | None = None
     if err is None and ev.best_x is None and ev.nfev and stop != "interrupted":
         failure = ev.failure(config["objective_text"], constraints)
         stop = f"failed: {failure}"
@@ -465,14 +465,26 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         controller=ctrl.name, candidates=ev.counts(), on_bound=list(near), problem=problem)
     if len(problem.variants) > 1:
         config["variant_metrics"] = ev.best_variants
-    if best and margins:
+    margin_c = [c for c in constraints if c.uses_margins]
+    if best and (margins or margin_c):
+        from .confirmation import confirm_design
+
         try:
-            result.tuned_margins = {k: v for k, v in margin_values(
-                result.scenario(), ctrl.name).items() if k in ("gain_margin_db",
-                                                               "phase_margin",
-                                                               "delay_margin")}
+            result.tuned_margins, check = confirm_design(result.scenario(), ctrl.name,
+                                                         margin_c, ev.best_metrics)
+            config["margins_check"] = check
         except Exception as e:      # reported, not fatal: the design itself is valid
             config["margins_error"] = f"{type(e).__name__}: {e}"
+            check = None
+            if margin_c:            # a margin constraint unchecked: no solution to return
+                failure = (f"the margins of the best candidate could not be computed "
+                           f"({type(e).__name__}: {e}), so {margin_c[0].text!r} is not "
+                           "confirmed")
+        if check and check["contradicted"]:
+            failure = check["message"]
+        if failure is not None and err is None:
+            config["rejected_design"] = {"best": dict(best), "objective": ev.best_f}
+            result.best, result.objective, result.stop = {}, math.inf, f"failed: {failure}"
     if out is not None:
         result.save(out)
     if err is not None:

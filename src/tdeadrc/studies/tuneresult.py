@@ -98,11 +98,12 @@ class TuneResult:
 
     def margins(self):
         """:class:`~tdeadrc.analysis.margins.Margins` of the tuned loop (exact delays, loop
-        broken at the plant input)."""
-        from ..analysis.freqresp import LinearLoop
+        broken at the plant input, on the model that matches the simulated controller:
+        :func:`tdeadrc.analysis.stability.analyse`)."""
+        from ..analysis.stability import analyse
 
-        scn = self.scenario()
-        return LinearLoop(scn, scn.controller(self.controller)).margins()
+        return analyse(self.scenario(), self.controller, discrete_check=False,
+                       small_signal=False, confirm=False).margins
 
     def toml(self) -> str:
         """:meth:`scenario` as TOML (``tuned.toml``), headed by what was tuned."""
