@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 
 import tdeadrc
+from tdeadrc.analysis.modelchoice import sampled_elements
 from tdeadrc.analysis.freqresp import LinearLoop
 from tdeadrc.cli.main import main
 from tdeadrc.studies.compare import compare, control_effort, winners
@@ -28,7 +29,14 @@ def test_compare_fopdt_benchmark_rows_match_simulate_and_margins(tmp_path, capsy
         u = res.signals["u"]
         assert r.values["peak_u"] == np.abs(u).max()
         assert r.values["tv_u"] == pytest.approx(np.abs(np.diff(u)).sum(), rel=1e-15)
-        m = LinearLoop(scn, r.controller).margins()
+        # on the model matching the simulated controller: sampled-data for TDE, and for
+        # LADRC-1, whose continuous design model promises 1.31 s of delay margin where the
+        # sampled loop has 1.01 s
+        mode = "discrete" if sampled_elements(scn, scn.controller(r.controller)) or \
+            r.controller == "LADRC-1" else "continuous"
+        assert any(n.startswith(f"margins: {'sampled-data' if mode == 'discrete' else mode}")
+                   for n in r.notes), r.notes
+        m = LinearLoop(scn, r.controller, mode).margins()
         assert r.values["phase_margin_deg"] == m.phase_margin_deg
     simc = next(r for r in rows if r.controller == "SIMC-PI")
     # the hand-written SIMC PI: ITAE 11.96, overshoot 4.8 %, Pm 61 deg, DM 4.3 s

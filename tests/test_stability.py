@@ -106,7 +106,9 @@ def test_cli_single_controller_with_override(capsys):
     assert cli.main(["margins", "paper-4.1", "--controller", "TDE-ADRC", "--json",
                      "--set", "plant.output_delay=0.15"]) == 0
     c = _no_nan(capsys.readouterr().out)["controllers"][0]
-    base = LinearLoop(tdeadrc.load_scenario("paper-4.1"), "TDE-ADRC").margins()
+    # TDE (L = one sample, measured ÿ by a second difference): the sampled-data model
+    assert c["mode"] == "discrete" and "time-delay estimation" in c["model_reason"]
+    base = LinearLoop(tdeadrc.load_scenario("paper-4.1"), "TDE-ADRC", "discrete").margins()
     assert c["delay_margin_s"] == pytest.approx(base.delay_margin_s - 0.05, abs=1e-9)
 
 

@@ -82,8 +82,8 @@ def _margins(scn: Scenario, ctrl) -> tuple[dict[str, float | None], str, list[st
             st.margins.closed_loop_stable and math.isinf(st.margins.gain_margin_db):
         vals["gain_margin_db"] = math.inf          # no phase crossover: unbounded
     verdict, _ = st.verdict
-    notes = [f"margins: {st.mode} model; delay margin from {h['delay_source']}, gain margin "
-             f"(gain increase) from {h['gain_source']}"]
+    notes = [f"margins: {st.model_reason}; delay margin from {h['delay_source']}, gain "
+             f"margin (gain increase) from {h['gain_source']}"]
     notes += st.warnings
     return vals, verdict, notes
 

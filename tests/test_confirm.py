@@ -1,0 +1,188 @@
+"""Printed margins against the simulator's own runs: the model chosen, the headline figures
+and their simulated brackets, the operating-point warning, tuning constraints.
+
+Every simulated figure is checked here by running the simulator independently: one run
+just inside the reported margin (it must converge), one just outside (it must not), the
+status judged by the scenario's classifier on the trend of the run
+(:func:`tdeadrc.analysis.stability.convergence` with ``swing = inf, band = 0``).  The
+plant-gain factor is checked against a plant whose own expression or numerator carries
+the factor, not against the mechanism the package uses.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+import tdeadrc
+from tdeadrc import cli
+from tdeadrc.analysis.confirm import margin_horizon, with_plant_gain
+from tdeadrc.analysis.freqresp import LinearLoop
+from tdeadrc.analysis.stability import analyse, convergence, with_extra_delay
+from tdeadrc.scenario.load import with_values
+
+
+def _status(scn, name, extra_s=0.0, horizon=None):
+    s = with_extra_delay(scn, extra_s, horizon or margin_horizon(scn))
+    return convergence(tdeadrc.simulate(s, name), swing=math.inf, band=0.0).status
+
+
+def _check_delay_bracket(scn, name, c):
+    d = c["delay"]
+    assert c["nominal_status"] == "converged"
+    lo, hi = d["last_converging_s"], d["first_failing_s"]
+    assert hi - lo == pytest.approx(scn.simulation.dt)
+    assert _status(scn, name, lo, c["horizon_s"]) == "converged"
+    assert _status(scn, name, hi, c["horizon_s"]) == d["first_failing_status"] != "converged"
+
+
+def _cli_json(capsys, *argv):
+    assert cli.main(["margins", *argv, "--json"]) == 0
+    return json.loads(capsys.readouterr().out)["controllers"]
+
+
+@pytest.fixture(scope="module")
+def pendulum():
+    return tdeadrc.load_scenario("plant-pendulum")
+
+
+@pytest.fixture(scope="module")
+def motor():
+    return tdeadrc.load_scenario("plant-dc-motor")
+
+
+# ---- the shipped pendulum: TDE gets the sampled model, and it is decided ----------------
+def test_pendulum_tde_margins_are_the_sampled_loops(capsys, pendulum):
+    c, = _cli_json(capsys, "plant-pendulum", "--controller", "TDE-ADRC")
+    # the continuous model of TDE (eta s^2 never rolls off) cannot even be decided
+    assert c["mode"] == "discrete" and "time-delay estimation" in c["model_reason"]
+    assert c["other_model"]["closed_loop_stable"] is None
+    assert c["verdict"] == "stable" and c["closed_loop_stable"] is True
+    h, conf = c["headline"], c["confirmation"]
+    _check_delay_bracket(pendulum, "TDE-ADRC", conf)
+    # the headline is the linear figure only because the simulation agrees with it
+    lo, hi = conf["delay"]["last_converging_s"], conf["delay"]["first_failing_s"]
+    assert h["delay_source"].startswith("linear (discrete model), confirmed")
+    assert lo - 0.1 * lo - 0.001 <= h["delay_margin_s"] <= hi + 0.1 * lo
+    assert 0.03 < h["delay_margin_s"] < 0.04     # not the continuous 0.0016 s
+    # gain: the simulated bracket, checked on a pendulum whose torque is scaled in f
+    g = conf["gain"]
+    k_ok, k_bad = 10 ** (g["last_converging_db"] / 20), 10 ** (g["first_failing_db"] / 20)
+    f = list(pendulum.plant.f)
+    for k, want in ((k_ok, True), (k_bad, False)):
+        scaled = with_values(pendulum, {"plant.f": [f[0], f[1].replace("u/", f"{k!r}*u/")]})
+        st = _status(scaled, "TDE-ADRC", 0.0, conf["horizon_s"])
+        assert (st == "converged") is want, (k, st)
+    out = capsys.readouterr()
+    assert cli.main(["margins", "plant-pendulum", "--controller", "TDE-ADRC"]) == 0
+    text = capsys.readouterr().out
+    assert "undetermined" not in text.split("continuous model:")[0]
+    assert f"headline delay margin {h['delay_margin_s']:.4g} s" in text
+    assert f"extra delay {lo:.4g} s converges, {hi:.4g} s" in text
+    del out
+
+
+# ---- the friction motor: the linearisation at rest is optimistic, and says so -----------
+def test_friction_motor_headline_is_the_simulated_margin(motor):
+    a = analyse(motor, "TDE-ADRC")
+    d = a.to_dict()
+    h, conf = d["headline"], d["confirmation"]
+    _check_delay_bracket(motor, "TDE-ADRC", conf)
+    assert h["delay_source"].startswith("simulation")
+    assert h["delay_margin_s"] == conf["delay"]["last_converging_s"]
+    # the linearisation's figure is kept beside it, labelled, and is far more optimistic
+    assert h["linear_delay_margin_s"] > 3 * h["delay_margin_s"]
+    # tanh friction linearised at rest: slope Tc/w_s = 5 N m s against bv = 0.1 on the move
+    op = d["operating_point"]
+    J, bv, Tc, w_s = 0.01, 0.1, 0.05, 0.01
+    assert op["entry"] == "A[1,1]"
+    assert op["at_operating_point"] == pytest.approx(-(bv + Tc / w_s) / J)
+    assert op["along_run"] == pytest.approx(-bv / J, rel=0.05)
+    assert any("Jacobian at the operating point" in w for w in d["warnings"])
+
+
+def test_friction_motor_gain_factor_matches_a_plant_with_scaled_torque(motor):
+    """The plant-gain factor the package applies (one runtime number in the loop) and a
+    plant whose torque constant is scaled give the same runs."""
+    k = 1.7
+    a = tdeadrc.simulate(with_plant_gain(motor, k), "LADRC")
+    kt = motor.plant.params["kt"]
+    b = tdeadrc.simulate(with_values(motor, {"plant.params.kt": kt * k}), "LADRC")
+    np.testing.assert_allclose(a.y, b.y, rtol=1e-9, atol=1e-12)
+    assert a.status == b.status
+
+
+# ---- a sampled LADRC: the sampled model, its figure right to a sample --------------------
+def test_sampled_ladrc_delay_margin_brackets_the_simulation():
+    scn = with_values(tdeadrc.load_scenario("dc-motor"),
+                      {"controllers.LADRC.sample_time": 0.004})
+    a = analyse(scn, "LADRC", confirm=True)
+    assert a.mode == "discrete" and "sample time Ts = 0.004" in a.model_reason
+    assert a.nonlinear == []
+    dm = a.margins.delay_margin_s
+    assert a.discrete is not None and a.discrete.dt is None   # the continuous one beside
+    c = a.simulated.to_dict()
+    _check_delay_bracket(scn, "LADRC", c)
+    # linear plant, linear controller: the sampled model is exact up to whole samples
+    lo, hi = c["delay"]["last_converging_s"], c["delay"]["first_failing_s"]
+    assert lo - scn.simulation.dt <= dm <= hi + scn.simulation.dt
+    assert a.headline["delay_source"].startswith("linear (discrete model), confirmed")
+
+
+# ---- a saturated loop: the linear model assumes the limits inactive ----------------------
+def test_saturated_loop_margins_are_the_simulated_ones():
+    scn = with_values(tdeadrc.load_scenario("dc-motor"),
+                      {"controllers.LADRC.saturation.enabled": True,
+                       "controllers.LADRC.saturation.u_max": 0.05,
+                       "controllers.LADRC.saturation.u_min": -0.05})
+    a = analyse(scn, "LADRC")
+    assert "actuator saturation" in a.nonlinear and a.simulated is not None
+    c = a.simulated.to_dict()
+    _check_delay_bracket(scn, "LADRC", c)
+    h = a.headline
+    lo = c["delay"]["last_converging_s"]
+    lin = h["linear_delay_margin_s"]
+    if abs(lin - lo) > 0.1 * lo + scn.simulation.dt:
+        assert h["delay_margin_s"] == lo and h["delay_source"].startswith("simulation")
+    # the gain factor against a plant with its numerator scaled
+    g = c["gain"]
+    num = scn.plant.num
+    for db, want in ((g["last_converging_db"], True), (g["first_failing_db"], False)):
+        k = 10 ** (db / 20)
+        scaled = with_values(scn, {"plant.num": [v * k for v in num]})
+        assert (_status(scaled, "LADRC", 0.0, c["horizon_s"]) == "converged") is want
+
+
+# ---- crossings -----------------------------------------------------------------------------
+def test_every_crossing_is_reported_and_a_negative_phase_margin_explained():
+    scn = with_values(tdeadrc.load_scenario("dc-motor"),
+                      {"simulation.dt": 0.002, "controllers.TDE-ADRC.eso.b0": 808.0,
+                       "controllers.TDE-ADRC.nlsef.omega_c": 25.0})
+    a = analyse(scn, "TDE-ADRC", confirm=False)
+    m = LinearLoop(scn, "TDE-ADRC", "discrete").margins()
+    cr = a.crossings
+    assert [x["omega_rad_s"] for x in cr["gain_crossovers"]] == pytest.approx(
+        m.gain_crossovers.tolist())
+    assert [x["phase_margin_deg"] for x in cr["gain_crossovers"]] == pytest.approx(
+        m.phase_margins_deg.tolist())
+    assert m.closed_loop_stable and (m.phase_margins_deg < 0).any()
+    neg = [x for x in cr["gain_crossovers"] if x["phase_margin_deg"] < 0]
+    assert neg and all(any(f"{x['omega_rad_s']:.4g} rad/s" in n for n in cr["notes"])
+                       for x in neg)
+    lim = [x for x in cr["gain_crossovers"] if "delay" in x["limits"]]
+    assert len(lim) == 1 and lim[0]["delay_margin_s"] == pytest.approx(m.delay_margin_s)
+
+
+def test_frequency_response_arrays_are_the_loops(pendulum):
+    a = analyse(pendulum, "LADRC", confirm=False)
+    fr = a.frequency_response(n=200)
+    ll = LinearLoop(pendulum, "LADRC", a.mode)
+    np.testing.assert_array_equal(fr["L"], ll.loop(fr["omega"]))
+    assert fr["magnitude_db"].shape == fr["phase_deg"].shape == (200,)
+    d = a.to_dict()
+    json.dumps(d, allow_nan=False)
+    assert d["confirmation"] is None and any("not confirmed" in w for w in d["warnings"])
+    assert "not confirmed by simulation" in d["headline"]["delay_source"]
