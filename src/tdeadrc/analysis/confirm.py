@@ -37,7 +37,7 @@ friction at rest the slope is ``Tc/w_s``, far steeper than anywhere the moving s
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -156,7 +156,7 @@ def _num(v):
 def _status(scn: Scenario, name: str) -> str:
     """Status of one run by the trend of its oscillation (module docstring)."""
     from ..sim.timeresp import simulate
-    from .stability import convergence
+    from .delaysweep import convergence
 
     return convergence(simulate(scn, name), swing=math.inf, band=0.0).status
 
@@ -251,7 +251,7 @@ def simulated_margins(scn: Scenario, ctrl: Controller, *, predicted_dm_s: float 
     """
     import time
 
-    from .stability import with_extra_delay
+    from .delaysweep import with_extra_delay
 
     t0 = time.perf_counter()
     scn = in_scenario(scn, ctrl)
