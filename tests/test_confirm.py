@@ -186,3 +186,58 @@ def test_frequency_response_arrays_are_the_loops(pendulum):
     json.dumps(d, allow_nan=False)
     assert d["confirmation"] is None and any("not confirmed" in w for w in d["warnings"])
     assert "not confirmed by simulation" in d["headline"]["delay_source"]
+
+
+# ---- tuning constraints on margins -------------------------------------------------------
+def _quiet_tune(*a, **kw):
+    import warnings
+
+    from tdeadrc.studies.tune import tune
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return tune(*a, progress=False, **kw)
+
+
+def test_tuned_gain_margin_constraint_is_confirmed_by_the_simulation():
+    scn = with_values(tdeadrc.load_scenario("dc-motor"), {"simulation.dt": 0.002})
+    res = _quiet_tune(scn, {"eso.b0": (400.0, 900.0)}, controller="TDE-ADRC",
+                      require="gain_margin_db >= 6", seed=2, maxiter=2, popsize=3)
+    chk = res.config["margins_check"]
+    assert chk["model"] == "discrete" and not chk["contradicted"]
+    assert chk["constraints"][0]["simulated"] is True
+    # independent check: the tuned plant with its numerator scaled by the simulated
+    # factors converges just below and not just above; the lower end is >= 6 dB
+    g = chk["simulated"]["gain"]
+    tuned = res.scenario()
+    assert g["first_failing_db"] > 6.0
+    num = tuned.plant.num
+    h = chk["simulated"]["horizon_s"]
+    for db, want in ((g["last_converging_db"], True), (g["first_failing_db"], False)):
+        k = 10 ** (db / 20)
+        s = with_values(tuned, {"plant.num": [v * k for v in num]})
+        assert (_status(s, "TDE-ADRC", 0.0, h) == "converged") is want
+
+
+@pytest.mark.slow   # two tunes on the friction motor (their loops compiled for tuning)
+def test_a_constraint_the_simulation_contradicts_returns_no_design(motor, tmp_path, capsys):
+    """The friction motor's linearisation at rest promises ~0.25 s of delay margin; the
+    simulated loop loses stability near 0.065 s: no design meeting 0.15 s is returned."""
+    from tdeadrc.studies.tally import TuneError
+
+    with pytest.raises(TuneError, match="simulation contradicts"):
+        _quiet_tune(motor, {"tde.eta": (0.018, 0.022)}, controller="TDE-ADRC",
+                    require="delay_margin >= 0.15", seed=1, maxiter=1, popsize=2,
+                    out=tmp_path)
+    data = json.loads((tmp_path / "tune.json").read_text())
+    assert data["best"] == {} and not (tmp_path / "tuned.toml").exists()
+    rej = data["config"]["rejected_design"]["best"]["tde.eta"]
+    # independent check of the contradiction on the rejected design
+    s = with_values(motor, {"controllers.TDE-ADRC.tde.eta": rej})
+    assert _status(s, "TDE-ADRC", 0.15) != "converged"
+    assert LinearLoop(s, "TDE-ADRC", "discrete").margins().delay_margin_s >= 0.15
+    rc = cli.main(["tune", "plant-dc-motor", "--controller", "TDE-ADRC", "--param",
+                   "tde.eta=0.018:0.022", "--require", "delay_margin >= 0.15", "--maxiter",
+                   "1", "--popsize", "2", "--quiet", "--out", str(tmp_path / "cli")])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert rc != 0 and len([ln for ln in err if "error" in ln]) == 1
