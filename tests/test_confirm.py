@@ -71,9 +71,12 @@ def test_pendulum_tde_margins_are_the_sampled_loops(capsys, pendulum):
     # gain: the simulated bracket, checked on a pendulum whose torque is scaled in f
     g = conf["gain"]
     k_ok, k_bad = 10 ** (g["last_converging_db"] / 20), 10 ** (g["first_failing_db"] / 20)
-    f = list(pendulum.plant.f)
+    p = dict(pendulum.plant.params)
     for k, want in ((k_ok, True), (k_bad, False)):
-        scaled = with_values(pendulum, {"plant.f": [f[0], f[1].replace("u/", f"{k!r}*u/")]})
+        # torque gain 1/(m l^2) times k with every other term kept: m/k and b/k
+        # (b/(m l^2) and g/l unchanged), the pendulum's own parameters
+        scaled = with_values(pendulum, {"plant.params": {**p, "m": p["m"] / k,
+                                                         "b": p["b"] / k}})
         st = _status(scaled, "TDE-ADRC", 0.0, conf["horizon_s"])
         assert (st == "converged") is want, (k, st)
     out = capsys.readouterr()
@@ -83,6 +86,21 @@ def test_pendulum_tde_margins_are_the_sampled_loops(capsys, pendulum):
     assert f"headline delay margin {h['delay_margin_s']:.4g} s" in text
     assert f"extra delay {lo:.4g} s converges, {hi:.4g} s" in text
     del out
+
+
+def test_compare_pendulum_shows_the_simulated_loops_margins(pendulum):
+    from tdeadrc.studies.compare import compare
+
+    rows, _ = compare(pendulum)
+    r = next(r for r in rows if r.controller == "TDE-ADRC")
+    assert r.verdict == "stable"                       # was "unknown" on the continuous model
+    dm, dt = r.values["delay_margin_s"], pendulum.simulation.dt
+    assert any("sampled-data" in n for n in r.notes)
+    # the printed figure against the simulator: whole samples just inside and outside it
+    assert _status(pendulum, "TDE-ADRC", math.floor(dm / dt) * dt) == "converged"
+    assert _status(pendulum, "TDE-ADRC", math.ceil(dm / dt) * dt) != "converged"
+    for r in rows:
+        assert r.verdict in ("stable", "unstable") and r.values["delay_margin_s"] is not None
 
 
 # ---- the friction motor: the linearisation at rest is optimistic, and says so -----------
