@@ -52,7 +52,7 @@ class ControllerStability:
     controller, structure : str
     margins : Margins
         Margins of the chosen model (:attr:`mode`).
-    paper_style : Margins
+    paper_style : Margins or None
     discrete : Margins or None
         Margins in the *other* time base (continuous when :attr:`mode` is discrete).
     actuator_gain : float
@@ -77,7 +77,7 @@ class ControllerStability:
     controller: str
     structure: str
     margins: Margins
-    paper_style: Margins
+    paper_style: Margins | None
     discrete: Margins | None
     actuator_gain: float
     small_signal: Margins | None = None   # with the hysteresis' small-signal gain
@@ -146,7 +146,8 @@ class ControllerStability:
     def to_dict(self) -> dict[str, Any]:
         out = {"controller": self.controller, "structure": self.structure,
                "actuator_gain": self.actuator_gain, **self.margins.to_dict(),
-               "paper_style": {k: self.paper_style.to_dict()[k] for k in SUMMARY_KEYS},
+               "paper_style": None if self.paper_style is None else
+               {k: self.paper_style.to_dict()[k] for k in SUMMARY_KEYS},
                "paper": self.paper}
         if self.discrete is not None:
             out["discrete"] = {k: self.discrete.to_dict()[k] for k in
@@ -185,7 +186,8 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
             small_signal: bool = True, simulate_sweep: bool = False,
             sweep_kwargs: dict | None = None,
             paper: dict[str, float] | None = None, confirm: bool | str = "auto",
-            confirm_kwargs: dict | None = None) -> ControllerStability:
+            confirm_kwargs: dict | None = None, paper_style: bool = True
+            ) -> ControllerStability:
     """Margins of one configured loop on the model that describes it, checked by simulation.
 
     The single entry point of ``tdeadrc margins``, ``compare``, ``tune`` and the API.
@@ -224,8 +226,12 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
         where the loop holds a nonlinearity the linear model replaces
         (:func:`tdeadrc.analysis.confirm.nonlinear_elements`); ``False`` skips it (for
         interactive use: the headline then says the figure is not confirmed).
+        Where neither linear model decides the verdict, ``"auto"`` runs it too.
     confirm_kwargs : dict, optional
         Passed to :func:`tdeadrc.analysis.confirm.simulated_margins`.
+    paper_style : bool
+        Compute the paper-style numbers (``False``: :attr:`ControllerStability.paper_style`
+        is ``None``; tuning skips them).
     """
     import time
 
@@ -263,7 +269,7 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
         if discrete_check:
             other = _other(scn, ctrl, "discrete" if used == "continuous" else "continuous",
                            actuator_gain, at)
-    ps = ll.paper_style_margins()
+    ps = ll.paper_style_margins() if paper_style else None
     ss = None
     g_ss = hysteresis_small_signal_gain(scn)
     if small_signal and scn.hysteresis.enabled and g_ss != actuator_gain:
@@ -280,7 +286,9 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
     nonlinear = nonlinear_elements(scn, ctrl)
     warns: list[str] = []
     sim = op = None
-    if confirm is True or (confirm == "auto" and nonlinear):
+    undecided = m.closed_loop_stable is None and (other is None
+                                                  or other.closed_loop_stable is None)
+    if confirm is True or (confirm == "auto" and (nonlinear or undecided)):
         from .headline import upward_gain_margin_db
 
         dm = m.delay_margin_s if m.closed_loop_stable else None

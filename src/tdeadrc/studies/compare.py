@@ -70,7 +70,7 @@ def _margins(scn: Scenario, ctrl) -> tuple[dict[str, float | None], str, list[st
     from ..analysis.stability import analyse
 
     try:
-        st = analyse(scn, ctrl, discrete_check=False, small_signal=False)
+        st = analyse(scn, ctrl, discrete_check=False, small_signal=False, paper_style=False)
     except ValueError as e:   # LinearizationError, MarginError, DelayError ...
         return {k: None for k in MARGINS}, "n/a", [str(e).splitlines()[0]]
     # the headline figures: on the model matching the simulated controller, and the

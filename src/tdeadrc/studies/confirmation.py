@@ -64,7 +64,8 @@ def confirm_design(scn, controller: str, margin_c: Sequence[Constraint],
     from ..analysis.headline import upward_gain_margin_db
     from ..analysis.stability import analyse
 
-    a = analyse(scn, controller, discrete_check=False, small_signal=False, confirm=True)
+    a = analyse(scn, controller, discrete_check=False, small_signal=False, confirm=True,
+                paper_style=False)
     m, h, sim = a.margins, a.headline, a.simulated
     stable = m.closed_loop_stable is True
     linear = {"gain_margin_db": upward_gain_margin_db(m) if stable else math.nan,

@@ -185,7 +185,7 @@ def margin_values(scn, controller: str) -> dict[str, float]:
     from ..analysis.stability import analyse
 
     m = analyse(scn, controller, discrete_check=False, small_signal=False,
-                confirm=False).margins
+                confirm=False, paper_style=False).margins
     if m.closed_loop_stable is not True:
         v = {n: math.nan for n in MARGIN_METRICS}
     else:

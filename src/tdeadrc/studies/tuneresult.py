@@ -103,7 +103,7 @@ class TuneResult:
         from ..analysis.stability import analyse
 
         return analyse(self.scenario(), self.controller, discrete_check=False,
-                       small_signal=False, confirm=False).margins
+                       small_signal=False, confirm=False, paper_style=False).margins
 
     def toml(self) -> str:
         """:meth:`scenario` as TOML (``tuned.toml``), headed by what was tuned."""
