@@ -259,3 +259,15 @@ def test_a_constraint_the_simulation_contradicts_returns_no_design(motor, tmp_pa
                    "1", "--popsize", "2", "--quiet", "--out", str(tmp_path / "cli")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc != 0 and len([ln for ln in err if "error" in ln]) == 1
+
+
+def test_no_undetermined_verdict_where_the_other_model_decides(pendulum):
+    a = analyse(pendulum, "TDE-ADRC", mode="continuous", confirm=False)
+    assert a.mode == "continuous" and a.margins.closed_loop_stable is None
+    v, src = a.verdict
+    assert v == "stable" and src.startswith("Nyquist count, discrete model")
+    assert a.discrete.closed_loop_stable is True
+    d = a.to_dict()
+    for k in ("mode", "model_reason", "verdict", "verdict_source", "crossings", "headline",
+              "confirmation", "operating_point", "warnings", "seconds"):
+        assert k in d
