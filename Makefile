@@ -12,6 +12,7 @@ OUT    ?= results
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	$(BIN)/python -m tdeadrc.paper.warmup
 	touch $(STAMP)
 
 reproduce: $(STAMP)

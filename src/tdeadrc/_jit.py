@@ -116,6 +116,21 @@ jit_loop = numba.njit(cache=True, nogil=True, error_model="numpy")
 jit_nocache_loop = numba.njit(cache=False, nogil=True, error_model="numpy")
 
 
+
+
+def cfunc(sig):
+    """Decorator compiling a C-callable function of signature ``sig`` (cached on disk, the
+    settings of :data:`jit`): a nonlinear plant's output and step, which the closed loop
+    receives as arguments (:mod:`tdeadrc.plants.callback`).  Compiled when decorated."""
+    return numba.cfunc(sig, nopython=True, cache=True, error_model="numpy")
+
+
+def cfunc_nocache(sig):
+    """:func:`cfunc` without the disk cache (a user's Python plant functions, see
+    :data:`jit_nocache`)."""
+    return numba.cfunc(sig, nopython=True, cache=False, error_model="numpy")
+
+
 def generated_dir() -> Path:
     """Folder of generated modules, next to the compiled-code cache."""
     base = Path(numba.config.CACHE_DIR) if numba.config.CACHE_DIR else Path(
@@ -194,7 +209,11 @@ def compile_once(fn, args: tuple) -> bool:
 
     Two processes starting the same new loop at once would otherwise both spend its
     compilation (seconds).  Returns whether ``fn`` has a compiled version now.
+    ``fn`` may also be a compiled function bound to its first arguments (an object with
+    ``dispatcher`` and ``bound_args``, :class:`tdeadrc.sim.loop.PlantLoop`).
     """
+    if hasattr(fn, "bound_args"):
+        fn, args = fn.dispatcher, (*fn.bound_args, *args)
     if fn.overloads:
         return True
     if type(fn._cache).__name__ == "NullCache":    # not cached: nothing to share
@@ -211,5 +230,5 @@ _LOAD_LOCK = threading.RLock()
 _LOADED: dict[str, ModuleType] = {}   # fully executed generated modules
 
 
-__all__ = ["compile_lock", "compile_once", "find_generated", "generated_dir", "jit",
+__all__ = ["cfunc", "cfunc_nocache", "compile_lock", "compile_once", "find_generated", "generated_dir", "jit",
            "jit_loop", "jit_nocache", "jit_nocache_loop", "load_generated", "package_digest"]

@@ -17,9 +17,10 @@ The plant input is held constant over each simulation step (zero-order hold) and
 state is advanced by ``substeps`` classical Runge-Kutta (RK4) steps of ``dt/substeps``.
 The step is written once, by the generator :func:`integrator_source` (unrolled per state,
 since the order is known), and placed in a generated module next to the plant's compiled
-``f`` and ``h`` (:meth:`NonlinearPlant.module`);
-the closed loop (:func:`tdeadrc.sim.loop.loop_for`) and :func:`simulate_open_loop` both use
-it.  A non-finite state after a step is reported to the caller, which ends the run there.
+``f`` and ``h`` (:meth:`NonlinearPlant.module`), twice: over arrays for
+:func:`simulate_open_loop`, and over pointers as two C-callable functions that the closed
+loop (:func:`tdeadrc.sim.loop.loop_for`, compiled once per controller structure and state
+count for every nonlinear plant) receives as arguments (:mod:`tdeadrc.plants.callback`).  A non-finite state after a step is reported to the caller, which ends the run there.
 
 Parameters live in a table ``P`` of shape ``(S, 1 + n_params)``, one row per plant segment
 (parameter switches): column 0 is the RK4 substep count, the rest the parameter vector
@@ -30,7 +31,8 @@ Caching
 The generated module of an expression plant is named by the digest of its text, so numba
 finds its compiled code again in another process.  A plant given as Python functions is
 compiled in each process (numba cannot key a user's function by its source and globals, so
-a disk copy could outlive an edit of them).
+a disk copy could outlive an edit of them); the closed loop it is passed to is cached all
+the same, since it holds none of the plant's code.
 """
 
 from __future__ import annotations
@@ -58,12 +60,15 @@ def integrator_source(n: int, n_params: int, scalar: bool) -> str:
     """Output and RK4 step of an ``n``-state plant, unrolled per state (generated text).
 
     ``plant_output`` and ``plant_advance`` have the signatures of
-    :func:`tdeadrc.plants.lti.lti_output` and :func:`tdeadrc.plants.lti.lti_advance`, whose
-    places they take in the closed loop (the loop splices their bodies in).  The step is
-    written out per state because ``n`` is known when the plant's module is generated: the
-    four stages live in scalar locals (registers) rather than in rows of a work array, and
-    the parameters are read once per step.  The arithmetic per state is the textbook RK4
-    in a fixed order, the same for every plant.
+    :func:`tdeadrc.plants.lti.lti_output` and :func:`tdeadrc.plants.lti.lti_advance`
+    (the open-loop response uses them); ``c_output`` and ``c_advance`` are the same two
+    functions over pointers (:mod:`tdeadrc.plants.callback`), compiled as C-callable
+    functions that the closed loop receives as arguments, so that the loop is compiled
+    once for every plant of this order.  The step is written out per state because ``n``
+    is known when the plant's module is generated: the four stages live in scalar locals
+    (registers) rather than in rows of a work array, and the parameters are read once per
+    step.  The arithmetic per state is the textbook RK4 in a fixed order, the same for
+    every plant and in both pairs.
 
     Parameters
     ----------
@@ -79,18 +84,30 @@ def integrator_source(n: int, n_params: int, scalar: bool) -> str:
     Returns
     -------
     str
-        Module text defining ``plant_output``, ``plant_advance`` and ``open_loop``; it
-        needs ``math``, ``np``, ``_decorator``, ``plant_fs`` and ``plant_hs`` (scalar) or
-        ``plant_h`` (not scalar).
+        Module text defining ``plant_output``, ``plant_advance``, ``c_output``,
+        ``c_advance`` and ``open_loop``; it needs ``math``, ``np``, ``_decorator``,
+        ``_cfunc``, ``_carray``, ``OUTPUT_SIG``, ``ADVANCE_SIG``, ``plant_fs`` and
+        ``plant_hs`` (scalar) or ``plant_h`` (not scalar).
     """
+    return (_step_source(n, n_params, scalar, pointers=False) + "\n\n"
+            + _step_source(n, n_params, scalar, pointers=True) + _OPEN_LOOP_SOURCE)
+
+
+def _step_source(n: int, n_params: int, scalar: bool, pointers: bool) -> str:
+    # pointers: the parameter row, Ed's row, x, out and work arrive as float64 pointers
     r = range(n)
+    P = "prow[{j}]" if pointers else "P[seg, {j}]"
+    E = "ed[{i}]" if pointers else "Ed[seg, {i}]"
 
     def seq(fmt: str) -> str:
         return ", ".join(fmt.format(i=i) for i in r)
 
     if scalar:
-        hoist = [f"    p{j} = P[seg, {j + 1}]" for j in range(n_params)]
+        hoist = [f"    p{j} = {P.format(j=j + 1)}" for j in range(n_params)]
         pargs = "".join(f", p{j}" for j in range(n_params))
+    elif pointers:
+        hoist = [f"    p = _carray(prow, {n_params + 1})[1:]", f"    work = _carray(workp, (5, {n}))"]
+        pargs = ", p, work"
     else:
         hoist = ["    p = P[seg, 1:]"]
         pargs = ", p, work"
@@ -112,14 +129,25 @@ def integrator_source(n: int, n_params: int, scalar: bool) -> str:
               for i in r],
         ]
 
+    if pointers:
+        out_def = ["@_cfunc(OUTPUT_SIG)", "def c_output(prow, x, t, u):"]
+        adv_def = ["@_cfunc(ADVANCE_SIG)",
+                   "def c_advance(prow, ed, x, u, w_state, out, t, dt, workp):"]
+        out_body = (hoist + [f"    return plant_hs(t, {seq('x[{i}]')}, u{pargs})"] if scalar
+                    else [f"    return plant_h(t, _carray(x, {n}), u, "
+                          f"_carray(prow, {n_params + 1})[1:])"])
+    else:
+        out_def = ["def plant_output(C, P, seg, x, t, u):"]
+        adv_def = ["def plant_advance(Ad, Bd, Ed, P, seg, x, u, w_state, out, t, dt, work):"]
+        out_body = (hoist + [f"    return plant_hs(t, {seq('x[{i}]')}, u{pargs})"] if scalar
+                    else ["    return plant_h(t, x, u, P[seg, 1:])"])
     lines = [
-        "def plant_output(C, P, seg, x, t, u):",
+        *out_def,
         '    """Undelayed output h(t, x, u, p) of segment ``seg``."""',
-        *(hoist + [f"    return plant_hs(t, {seq('x[{i}]')}, u{pargs})"] if scalar else
-          ["    return plant_h(t, x, u, P[seg, 1:])"]),
+        *out_body,
         "",
         "",
-        "def plant_advance(Ad, Bd, Ed, P, seg, x, u, w_state, out, t, dt, work):",
+        *adv_def,
         '    """RK4 over one step of length dt with u held; ``out`` receives x(t + dt).',
         "",
         "    ``Ed[seg]`` is the column through which ``w_state`` enters (hysteresis placed on",
@@ -129,18 +157,18 @@ def integrator_source(n: int, n_params: int, scalar: bool) -> str:
         "    finite.",
         '    """',
         *hoist,
-        "    nsub = int(P[seg, 0])",
+        f"    nsub = int({P.format(j=0)})",
         "    hs = dt / nsub",
         *[f"    o{i} = x[{i}]" for i in r],
         "    if w_state == 0.0:",
         *substeps(False),
         "    else:",
-        *[f"        e{i} = Ed[seg, {i}] * w_state" for i in r],
+        *[f"        e{i} = {E.format(i=i)} * w_state" for i in r],
         *substeps(True),
         *[f"    out[{i}] = o{i}" for i in r],
         f"    return {' and '.join(f'math.isfinite(o{i})' for i in r)}",
     ]
-    return "\n".join(lines) + "\n" + _OPEN_LOOP_SOURCE
+    return "\n".join(lines) + "\n"
 
 
 #: open-loop response through the closed loop's own plant step (``_advance``)
@@ -529,9 +557,12 @@ class NonlinearPlant:
                     f"@_decorator\ndef plant_h(t, x, u, p):\n"
                     f"    return float(_user_h(t, x, u, p))\n" + _python_scalar_wrappers(self.order))
         dmod, dattr = decorator.split(":")
+        cattr = {"jit": "cfunc", "jit_nocache": "cfunc_nocache"}[dattr]
         text = ('"""Generated by tdeadrc.plants.nonlinear; do not edit (see that module)."""\n'
-                "import math\n\nimport numpy as np\n\n"
-                f"from {dmod} import {dattr} as _decorator\n\n"
+                "import math\n\nimport numpy as np\nfrom numba import carray as _carray\n\n"
+                f"from {dmod} import {dattr} as _decorator\n"
+                f"from {dmod} import {cattr} as _cfunc\n"
+                "from tdeadrc.plants.callback import ADVANCE_SIG, OUTPUT_SIG\n\n"
                 f"DECORATOR = {decorator!r}\nN_STATES = {self.order}\n"
                 f"N_PARAMS = {len(self.params)}\n\n" + body.strip("\n") + "\n\n"
                 + integrator_source(self.order, len(self.params),

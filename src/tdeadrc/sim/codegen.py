@@ -514,7 +514,8 @@ def splice_blocks(tree: ast.FunctionDef, used: dict[str, object],
 
 def splice(template: Callable, callees: dict[str, Callable], name: str,
            decorator: str, constants: Mapping[str, object] | None = None,
-           shapes: Mapping[str, tuple[int | None, ...]] | None = None) -> Callable:
+           shapes: Mapping[str, tuple[int | None, ...]] | None = None,
+           leading: tuple[str, ...] = ()) -> Callable:
     """Compile ``template`` with every call statement of ``callees`` spliced in.
 
     Parameters
@@ -533,6 +534,10 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
         (:func:`specialise`): the same statements of the same blocks, fewer of them.
     shapes : mapping, optional
         Array name → its lengths, fixed at compile time (:func:`fix_shapes`).
+    leading : tuple of str, optional
+        Parameters put before ``template``'s own: free names of the callees that the
+        generated function receives as arguments (a plant's compiled functions, see
+        :mod:`tdeadrc.plants.callback`).
 
     Returns
     -------
@@ -542,7 +547,7 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
         and ``callees``, the package's source for the blocks, ``constants``, ``shapes``), so that a
         later process imports it without splicing again.
     """
-    key = _splice_key(template, callees, name, decorator, constants, shapes)
+    key = _splice_key(template, callees, name, decorator, constants, shapes, leading)
     done = find_generated(name, key)
     if done is not None:
         return getattr(done, name)
@@ -560,6 +565,7 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
     spliced = splice_blocks(spliced, used)
     if shapes:
         spliced = fix_shapes(spliced, shapes)
+    spliced.args.args[:0] = [ast.arg(arg=a) for a in leading]
     names = {n.id for n in ast.walk(spliced) if isinstance(n, ast.Name)}
     used = {k: v for k, v in used.items() if k in names}
     for b in list(used):
@@ -579,11 +585,12 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
 
 def _splice_key(template: Callable, callees: dict[str, Callable], name: str,
                 decorator: str, constants: Mapping[str, object] | None,
-                shapes: Mapping[str, tuple[int | None, ...]] | None = None) -> str:
+                shapes: Mapping[str, tuple[int | None, ...]] | None = None,
+                leading: tuple[str, ...] = ()) -> str:
     """Digest of everything :func:`splice` makes its text from."""
     h = hashlib.sha256(package_digest().encode())
     for part in (name, decorator, repr(sorted((constants or {}).items())),
-                 repr(sorted((shapes or {}).items()))):
+                 repr(sorted((shapes or {}).items())), repr(tuple(leading))):
         h.update(part.encode() + b"\0")
     for k, f in [("", template)] + sorted(callees.items()):
         py = getattr(f, "py_func", f)

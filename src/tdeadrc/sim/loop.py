@@ -31,6 +31,7 @@ import numpy as np
 from ..blocks.delay import new_ring, ring_read, ring_write
 from ..blocks.disturbance import state_disturbance
 from ..blocks.hysteresis import duhem_step
+from ..plants.callback import FUNCTION_PARAMS, nonlinear_advance, nonlinear_output
 from ..plants.lti import lti_advance, lti_output
 from .codegen import splice, unpacked_names
 from .controller import (ADRC, controller_rings, controller_settings, controller_step,
@@ -395,7 +396,9 @@ def loop_for(plant_module=None, structure: tuple | None = None,
     function
         Same signature and step order as :data:`run_loop`; written under the compiled-code
         cache, named by the digest of its text, so that another process loads it from the
-        cache instead of compiling it.
+        cache instead of compiling it.  For a nonlinear plant a :class:`PlantLoop`: the
+        loop of the structure and state counts, shared by every nonlinear plant, bound to
+        this plant's compiled functions.
     """
     if structure is None:
         dims = None
@@ -404,18 +407,43 @@ def loop_for(plant_module=None, structure: tuple | None = None,
     if hit is None:
         if plant_module is None:
             plant = {"plant_output": lti_output, "plant_advance": lti_advance}
-            decorator = "tdeadrc._jit:jit_loop"
-        else:
-            plant = {"plant_output": plant_module.plant_output,
-                     "plant_advance": plant_module.plant_advance}
-            decorator = plant_module.DECORATOR + "_loop"   # jit_loop or jit_nocache_loop
+        else:   # the plant's compiled functions are arguments (tdeadrc.plants.callback)
+            plant = {"plant_output": nonlinear_output, "plant_advance": nonlinear_advance}
         hit = splice(_run_loop_template, {"controller_step": controller_step,
                                           "pid_step": pid_step, **plant},
-                     "run_loop", decorator, dict(structure) if structure else None,
-                     _shapes(*dims) if dims else None)
+                     "run_loop", "tdeadrc._jit:jit_loop",
+                     dict(structure) if structure else None,
+                     _shapes(*dims) if dims else None,
+                     () if plant_module is None else FUNCTION_PARAMS)
+        if plant_module is not None:
+            hit = PlantLoop(hit, (plant_module.c_output, plant_module.c_advance))
         _LOOPS[key] = hit
         _ORIGIN[hit] = (plant_module, structure, dims)
     return hit
+
+
+class PlantLoop:
+    """The closed loop of a nonlinear plant: the loop compiled for a structure and a state
+    count, which every nonlinear plant shares, bound to one plant's compiled output and
+    step (:mod:`tdeadrc.plants.callback`).
+
+    Called with the arguments of :data:`run_loop`.  A new plant therefore compiles its two
+    small functions, not a loop; its parameters, delays and segments are data.
+    """
+
+    __slots__ = ("dispatcher", "bound_args")
+
+    def __init__(self, dispatcher: "Callable", plant_fns: tuple) -> None:
+        self.dispatcher = dispatcher      # the compiled loop (numba dispatcher)
+        self.bound_args = plant_fns       # its first arguments (FUNCTION_PARAMS)
+
+    def __call__(self, *args):
+        return self.dispatcher(*self.bound_args, *args)
+
+    @property
+    def overloads(self):
+        """The compiled loop's compiled versions (see :func:`tdeadrc._jit.compile_once`)."""
+        return self.dispatcher.overloads
 
 
 def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray,

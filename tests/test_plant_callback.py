@@ -1,0 +1,84 @@
+"""A nonlinear plant's compiled step is an argument of a loop compiled once per structure
+(tdeadrc.plants.callback): a new expression compiles no loop, and no number (parameters,
+gains, delays, a batch over parameters) compiles anything at all."""
+
+from __future__ import annotations
+
+import numpy as np
+
+import tdeadrc
+from tdeadrc.scenario.config import validate_scenario
+from tdeadrc.sim import loop
+from tdeadrc.sim.build import compile_run
+
+
+def _pendulum(extra: str = "", alone: bool = True, **plant) -> tdeadrc.Scenario:
+    d = tdeadrc.load_scenario("plant-pendulum", ["simulation.t_final=0.3"]).model_dump()
+    d["plant"]["f"][1] += extra
+    d["plant"].update(plant)
+    if alone:
+        d["controllers"] = [c for c in d["controllers"] if c["name"] == "TDE-ADRC"]
+    return validate_scenario(d)
+
+
+def _compilations(dispatcher) -> int:
+    # versions compiled in this process (a version loaded from the disk cache is a hit)
+    return sum(dispatcher.stats.cache_misses.values())
+
+
+def test_new_expression_reuses_the_compiled_loop():
+    first = compile_run(s := _pendulum(), s.controller("TDE-ADRC"))
+    tdeadrc.simulate(s, "TDE-ADRC", record=False)
+    loop_fn = first.kernel.dispatcher
+    before = (_compilations(loop_fn), len(loop_fn.overloads))
+    # new text, same order: a new plant module with its own compiled functions
+    edited = _pendulum(" + 1e-300*sin(omega)")
+    run = compile_run(edited, edited.controller("TDE-ADRC"))
+    assert isinstance(run.kernel, loop.PlantLoop)
+    assert run.kernel.dispatcher is loop_fn
+    assert run.kernel.bound_args != first.kernel.bound_args
+    res = tdeadrc.simulate(edited, "TDE-ADRC", record=False)
+    assert res.status != "diverged" and np.all(np.isfinite(res.y))
+    assert (_compilations(loop_fn), len(loop_fn.overloads)) == before
+
+
+def test_numbers_never_compile():
+    base = _pendulum()
+    kernel = compile_run(base, base.controller("TDE-ADRC")).kernel
+    tdeadrc.simulate(base, "TDE-ADRC", record=False)
+    loop_fn = kernel.dispatcher
+    before = (_compilations(loop_fn), len(loop_fn.overloads))
+    others = [
+        _pendulum(params={"g": 9.7, "l": 0.45, "m": 0.25, "b": 0.07}),
+        _pendulum(input_delay=0.035, output_delay=0.004),
+        _pendulum(x0=[0.1, -0.2], substeps=3),
+        tdeadrc.load_scenario("plant-pendulum", ["simulation.t_final=0.3"]).model_copy(),
+    ]
+    for scn in others:
+        name = "TDE-ADRC"
+        run = compile_run(scn, scn.controller(name))
+        if len(scn.controllers) == 1:   # same structure and order: the very same loop
+            assert run.kernel is kernel
+        assert run.kernel.dispatcher is loop_fn or run.level == "family"
+        tdeadrc.simulate(scn, name, record=False)
+    # a gain and a parameter varied over a batch
+    batch = tdeadrc.simulate_batch(base, {"plant.params.m": [0.18, 0.2, 0.22],
+                                          "tde.eta": [0.04, 0.05, 0.06]},
+                                   controller="TDE-ADRC")
+    assert batch.valid.all() and batch.steps.tolist() == [batch.steps[0]] * 3
+    assert (_compilations(loop_fn), len(loop_fn.overloads)) == before
+
+
+def test_plant_loop_same_floats_as_the_open_loop_step():
+    # the closed loop calls the plant through pointers, the open-loop response through
+    # the plant module's array functions: fed the closed loop's recorded plant input,
+    # the open-loop response repeats its output bit for bit
+    scn = _pendulum(input_delay=0.0)
+    res = tdeadrc.simulate(scn, "TDE-ADRC")
+    nl = scn.plant.nonlinear()
+    from tdeadrc.plants.nonlinear import simulate_open_loop
+
+    up = np.asarray(res.signals["u_p"], dtype=float)
+    y_ol = simulate_open_loop(nl, up, scn.simulation.dt)
+    y_cl = np.asarray(res.signals["y"], dtype=float)
+    assert np.array_equal(y_ol, y_cl)
