@@ -10,6 +10,7 @@ import sys
 import textwrap
 import time
 
+import pytest
 
 from tdeadrc import _jit
 
@@ -87,3 +88,26 @@ def test_compile_once_leaves_uncached_and_compiled_functions_alone():
     assert metric_vector.overloads
     # already compiled: it returns before looking at the arguments
     assert _jit.compile_once(metric_vector, (object(),)) is True
+
+
+@pytest.mark.slow
+def test_warm_up_leaves_the_first_run_nothing_to_compile(tmp_path):
+    # the setup command's warm-up (tdeadrc.paper.warmup) in one process; a later process
+    # running the same scenario loads every loop from the cache and compiles none
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
+    subprocess.run([sys.executable, "-c", "from tdeadrc.paper.warmup import warm_up\n"
+                    "warm_up(['fopdt'])"], env=env, check=True, timeout=900)
+    probe = subprocess.run(
+        [sys.executable, "-c", textwrap.dedent('''
+            import json, tdeadrc
+            scn = tdeadrc.load_scenario("fopdt")
+            kernels = set()
+            from tdeadrc.sim.build import compile_run
+            for c in scn.controllers:
+                tdeadrc.simulate(scn, c.name, record=False)
+                kernels.add(compile_run(scn, c).kernel)
+            print(json.dumps([[sum(k.stats.cache_misses.values()),
+                               sum(k.stats.cache_hits.values())] for k in kernels]))
+        ''')], env=env, check=True, timeout=900, capture_output=True, text=True)
+    counts = json.loads(probe.stdout.strip().splitlines()[-1])
+    assert counts and all(miss == 0 and hit >= 1 for miss, hit in counts)

@@ -1,12 +1,12 @@
 """Compile ahead of use: the closed loops and the functions around them that ``reproduce``
-(and, with ``--all``, every shipped scenario) needs, into the compiled-code cache.
+(or any shipped scenarios, :func:`warm_up`) needs, into the compiled-code cache.
 
 The setup command (``make``) runs it once after installing, so that the first
 ``tdeadrc reproduce`` on a new machine loads its compiled code instead of compiling it
 (the cache is keyed by the package's source, see :mod:`tdeadrc._jit`: an edit of the
 package starts a cold cache again, and the first run pays the compilation as before)::
 
-    python -m tdeadrc.paper.warmup [--all] [--quiet]
+    python -m tdeadrc.paper.warmup
 
 Each scenario is simulated once per controller (the numbers are thrown away), which
 compiles its loop, the indices and the status classification; a loop already in the
@@ -15,8 +15,6 @@ cache is loaded, so a second warm-up takes seconds.
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from typing import Callable
 
@@ -24,7 +22,7 @@ import numpy as np
 
 from ..blocks.hysteresis import duhem_response
 from ..scenario.config import Scenario
-from ..scenario.load import load_scenario, shipped_names
+from ..scenario.load import load_scenario
 from ..sim.timeresp import simulate
 
 #: the scenarios whose runs ``reproduce`` makes
@@ -55,19 +53,14 @@ def warm_up(names: tuple[str, ...] | list[str] = REPRODUCE_SCENARIOS,
     return runs
 
 
-def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m tdeadrc.paper.warmup",
-                                 description=__doc__.splitlines()[0])
-    ap.add_argument("--all", action="store_true", help="every shipped scenario")
-    ap.add_argument("--quiet", action="store_true")
-    args = ap.parse_args(argv)
-    names = shipped_names() if args.all else list(REPRODUCE_SCENARIOS)
-    if not args.quiet:
-        print(f"tdeadrc: compiling the closed loops of {len(names)} scenarios into the cache "
-              "(once per install)", flush=True)
-    warm_up(names, None if args.quiet else (lambda line: print("  " + line, flush=True)))
+def main() -> int:
+    """Warm up the runs of ``reproduce``, one progress line per scenario."""
+    names = list(REPRODUCE_SCENARIOS)
+    print(f"tdeadrc: compiling the closed loops of reproduce into the cache (once per "
+          f"install; {len(names)} scenarios)", flush=True)
+    warm_up(names, lambda line: print("  " + line, flush=True))
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    raise SystemExit(main())
