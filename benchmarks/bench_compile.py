@@ -3,7 +3,8 @@ empty cache, and the steady state those must not slow down.
 
 Usage::
 
-    python benchmarks/bench_compile.py [--parts edit,params,reproduce,steady] [--rounds N]
+    python benchmarks/bench_compile.py [--parts edit,params,reproduce,warmup,steady]
+        [--rounds N] [--repeat N]
 
 * *edit*: a nonlinear plant (the shipped pendulum) whose expression text is new (a
   negligible term with a random constant), simulated in a fresh process: the wall time
@@ -18,6 +19,8 @@ Usage::
   gains and delays in a new process, and the number of closed loops that process
   compiled (numba's cache misses; loaded loops are hits): must be 0.
 * *reproduce*: ``tdeadrc reproduce`` wall and CPU time with an empty cache, then warm.
+* *warmup*: a new install: the setup command's warm-up (``python -m
+  tdeadrc.paper.warmup``) into an empty cache, then the first ``reproduce``.
 * *steady*: ns per step of the compiled loop alone (best of ``--repeat``), for Section
   4.4's TDE-PESO-ADRC (LTI, the C yardstick's case) and the pendulum's TDE-ADRC (RK4),
   beside the other controllers and alone.
@@ -148,6 +151,26 @@ def bench_reproduce(rounds: int) -> None:
           flush=True)
 
 
+def bench_warmup(rounds: int) -> None:
+    # what a new install does: the setup command's warm-up, then the first reproduce
+    rows = []
+    for r in range(rounds):
+        with tempfile.TemporaryDirectory() as tmp:
+            cache = os.path.join(tmp, "cache")
+            env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+            t0, c0 = time.perf_counter(), _cpu()
+            subprocess.run([sys.executable, "-m", "tdeadrc.paper.warmup"], env=env, check=True,
+                           stdout=subprocess.DEVNULL)
+            warm = (time.perf_counter() - t0, _cpu() - c0)
+            first = _reproduce(os.path.join(tmp, "a"), cache)
+        rows.append((warm, first))
+        print(f"  round {r + 1}: warm-up {warm[0]:5.1f} s wall ({warm[1]:5.1f} s CPU), then "
+              f"the first reproduce {first[0]:5.1f} s wall ({first[1]:5.1f} s CPU)", flush=True)
+    med = [statistics.median(x[i][j] for x in rows) for i in (0, 1) for j in (0, 1)]
+    print(f"setup warm-up (medians of {rounds}): {med[0]:.1f} s wall ({med[1]:.1f} s CPU); "
+          f"first reproduce after it {med[2]:.1f} s wall ({med[3]:.1f} s CPU)", flush=True)
+
+
 def bench_steady(repeat: int) -> None:
     import numpy as np
 
@@ -190,7 +213,7 @@ def bench_steady(repeat: int) -> None:
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--parts", default="edit,params,reproduce,steady")
+    ap.add_argument("--parts", default="edit,params,reproduce,warmup,steady")
     ap.add_argument("--rounds", type=int, default=3)
     ap.add_argument("--repeat", type=int, default=20)
     args = ap.parse_args()
@@ -199,6 +222,8 @@ def main() -> None:
         bench_edit(args.rounds, "params" in parts)
     if "reproduce" in parts:
         bench_reproduce(args.rounds)
+    if "warmup" in parts:
+        bench_warmup(args.rounds)
     if "steady" in parts:
         bench_steady(args.repeat)
 
