@@ -21,7 +21,9 @@ Usage::
 * *reproduce*: ``tdeadrc reproduce`` wall and CPU time with an empty cache, then warm.
 * *warmup*: a new install: the setup command's warm-up (``python -m
   tdeadrc.paper.warmup``) into an empty cache, then the first ``reproduce``.
-* *steady*: ns per step of the compiled loop alone (best of ``--repeat``), for Section
+* *steady*: ns per step of the compiled loop alone (best of ``--repeat``; wall time and
+  the CPU time of the calling thread, which time spent descheduled by other work does not
+  inflate), for Section
   4.4's TDE-PESO-ADRC (LTI, the C yardstick's case) and the pendulum's TDE-ADRC (RK4),
   beside the other controllers and alone.
 
@@ -185,12 +187,13 @@ def bench_steady(repeat: int) -> None:
         y = np.zeros(run.n_steps)
         rec = np.zeros((0, loop.NREC))
         run.kernel(*args, y, rec, np.zeros(loop.NEFF))
-        best = float("inf")
+        best = cpu = float("inf")
         for _ in range(repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             run.kernel(*args, y, rec, np.zeros(loop.NEFF))
+            cpu = min(cpu, time.thread_time() - c0)
             best = min(best, time.perf_counter() - t0)
-        return best / run.n_steps * 1e9, run.level
+        return best / run.n_steps * 1e9, cpu / run.n_steps * 1e9, run.level
 
     cases = []
     s44 = tdeadrc.load_scenario("paper-4.4")
@@ -206,9 +209,9 @@ def bench_steady(repeat: int) -> None:
     cases += [("pendulum TDE-ADRC 40 s (RK4)", full, "TDE-ADRC"),
               ("pendulum TDE-ADRC 40 s (RK4)", validate_scenario(d), "TDE-ADRC")]
     for what, scn, name in cases:
-        ns, level = ns_per_step(scn, name)
-        print(f"{what:30s} {level:9s} loop: {ns:6.1f} ns/step (best of {repeat})",
-              flush=True)
+        ns, cpu, level = ns_per_step(scn, name)
+        print(f"{what:30s} {level:9s} loop: {ns:6.1f} ns/step wall, {cpu:6.1f} ns/step CPU "
+              f"of its thread (best of {repeat})", flush=True)
 
 
 def main() -> None:
