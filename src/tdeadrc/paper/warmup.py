@@ -9,8 +9,8 @@ package starts a cold cache again, and the first run pays the compilation as bef
     python -m tdeadrc.paper.warmup
 
 Each scenario is simulated once per controller (the numbers are thrown away), which
-compiles its loop, the indices and the status classification; a loop already in the
-cache is loaded, so a second warm-up takes seconds.
+compiles its loop, the indices and the status classification (also the analyses' own
+entry to it); a loop already in the cache is loaded, so a second warm-up takes seconds.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from typing import Callable
 
 import numpy as np
 
+from ..analysis.stability import convergence
 from ..blocks.hysteresis import duhem_response
 from ..scenario.config import Scenario
 from ..scenario.load import load_scenario
@@ -45,8 +46,9 @@ def warm_up(names: tuple[str, ...] | list[str] = REPRODUCE_SCENARIOS,
                 progress(f"compiling: {i + 1}/{len(names)} {name}")
             continue
         for ctrl in scn.controllers:
-            simulate(scn, ctrl.name, record=False)
+            res = simulate(scn, ctrl.name, record=False)
             runs += 1
+        convergence(res)      # the status check of the analyses (compiled on its own)
         if progress is not None:
             progress(f"compiling: {i + 1}/{len(names)} {name} "
                      f"({time.perf_counter() - t0:.0f} s)")
