@@ -82,3 +82,24 @@ def test_plant_loop_same_floats_as_the_open_loop_step():
     y_ol = simulate_open_loop(nl, up, scn.simulation.dt)
     y_cl = np.asarray(res.signals["y"], dtype=float)
     assert np.array_equal(y_ol, y_cl)
+
+
+def test_a_large_batch_splices_the_plant_and_gives_the_same_floats(monkeypatch):
+    # past loop.STRUCTURE_STEPS steps a batch takes the loop with the plant's step spliced
+    # in (no indirect calls); its numbers are those of the shared loop bit for bit
+    from tdeadrc.scenario.fields import resolve_field
+    from tdeadrc.sim.batch import prepare, run_prepared
+
+    scn = _pendulum()
+    ctrl = scn.controller("TDE-ADRC")
+    values = np.array([[0.18], [0.2], [0.22]])
+    refs = [resolve_field(scn, ctrl, "plant.params.m")]
+    small, _, _ = prepare(scn, ctrl, refs, values, "raise")
+    monkeypatch.setattr(loop, "STRUCTURE_STEPS", 3 * small.n_steps)
+    big, _, _ = prepare(scn, ctrl, refs, values, "raise")
+    assert isinstance(small.kernel, loop.PlantLoop)
+    assert not isinstance(big.kernel, loop.PlantLoop)
+    done_s, met_s, st_s, y_s, _ = run_prepared(small, "y")
+    done_b, met_b, st_b, y_b, _ = run_prepared(big, "y")
+    assert np.array_equal(y_s, y_b) and np.array_equal(met_s, met_b, equal_nan=True)
+    assert np.array_equal(done_s, done_b) and np.array_equal(st_s, st_b)

@@ -434,5 +434,6 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         # a large batch of one structure: the loop specialised for all of it
         full = {loop.structure(prep.fp[i], prep.ip[i], "structure") for i in range(nv)}
         if len(full) == 1:
-            prep.kernel = loop.restructured(prep.kernel, prep.fp[0], prep.ip[0], "structure")
+            prep.kernel = loop.restructured(prep.kernel, prep.fp[0], prep.ip[0], "structure",
+                                            spliced_plant=True)
     return prep, valid, errors

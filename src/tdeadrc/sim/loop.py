@@ -287,9 +287,10 @@ SPECIALISE = "family"
 SPECIALISE_LEVELS = ("family", "structure")
 
 #: a batch of at least this many steps in all (sets × steps per set) runs the loop
-#: specialised for its whole structure whatever level its runs have: its ~6 % per
-#: step pays for a one-time compilation (cached on disk for the next batch) within
-#: a few such batches, and tuning and sweeps run many.
+#: specialised for its whole structure whatever level its runs have, with a nonlinear
+#: plant's step spliced in (``spliced_plant``): its ~6 % per step (~7 % more for a
+#: nonlinear plant) pays for a one-time compilation (cached on disk for the next batch)
+#: within a few such batches, and tuning and sweeps run many.
 STRUCTURE_STEPS = 20_000_000
 
 
@@ -370,7 +371,7 @@ def dims(x0: np.ndarray, P_Phi: np.ndarray) -> tuple[int, int]:
 
 
 def loop_for(plant_module=None, structure: tuple | None = None,
-             dims: tuple[int, int] | None = None) -> "Callable":
+             dims: tuple[int, int] | None = None, spliced_plant: bool = False) -> "Callable":
     """The closed loop specialised for a plant and, optionally, a structure and the sizes
     of the plant and predictor states.
 
@@ -390,6 +391,11 @@ def loop_for(plant_module=None, structure: tuple | None = None,
         have constant trip counts and are unrolled (:func:`tdeadrc.sim.codegen.fix_shapes`);
         the loop refuses arrays of other lengths (``ValueError``).  Only with a
         ``structure``.  None: lengths read at run time.
+    spliced_plant : bool
+        A nonlinear plant's step spliced into the loop instead of called through its
+        compiled functions: about 7 % fewer ns per step, for one compilation of a loop
+        per plant (cached); what a large batch takes (:data:`STRUCTURE_STEPS`).  The
+        same floats either way.
 
     Returns
     -------
@@ -402,20 +408,27 @@ def loop_for(plant_module=None, structure: tuple | None = None,
     """
     if structure is None:
         dims = None
-    key = (None if plant_module is None else plant_module.__name__, structure, dims)
+    spliced_plant = bool(spliced_plant and plant_module is not None)
+    key = (None if plant_module is None else plant_module.__name__, structure, dims,
+           spliced_plant)
     hit = _LOOPS.get(key)
     if hit is None:
+        decorator = "tdeadrc._jit:jit_loop"
         if plant_module is None:
             plant = {"plant_output": lti_output, "plant_advance": lti_advance}
+        elif spliced_plant:
+            plant = {"plant_output": plant_module.plant_output,
+                     "plant_advance": plant_module.plant_advance}
+            decorator = plant_module.DECORATOR + "_loop"   # jit_loop or jit_nocache_loop
         else:   # the plant's compiled functions are arguments (tdeadrc.plants.callback)
             plant = {"plant_output": nonlinear_output, "plant_advance": nonlinear_advance}
+        pointers = plant_module is not None and not spliced_plant
         hit = splice(_run_loop_template, {"controller_step": controller_step,
                                           "pid_step": pid_step, **plant},
-                     "run_loop", "tdeadrc._jit:jit_loop",
-                     dict(structure) if structure else None,
+                     "run_loop", decorator, dict(structure) if structure else None,
                      _shapes(*dims) if dims else None,
-                     () if plant_module is None else FUNCTION_PARAMS)
-        if plant_module is not None:
+                     FUNCTION_PARAMS if pointers else ())
+        if pointers:
             hit = PlantLoop(hit, (plant_module.c_output, plant_module.c_advance))
         _LOOPS[key] = hit
         _ORIGIN[hit] = (plant_module, structure, dims)
@@ -447,14 +460,15 @@ class PlantLoop:
 
 
 def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray,
-                 level: str | None = None) -> "Callable":
+                 level: str | None = None, spliced_plant: bool = False) -> "Callable":
     """The loop of :func:`loop_for` for the same plant (and state counts) as ``kernel``,
     specialised for the structure of the settings ``(fp, ip)`` at ``level`` (see
-    :func:`structure`; ``kernel`` itself when that is its structure)."""
+    :func:`structure`; ``kernel`` itself when that is its structure), with a nonlinear
+    plant's step spliced in when ``spliced_plant``."""
     if kernel not in _ORIGIN:
         return kernel
     plant, _, counts = _ORIGIN[kernel]
-    return loop_for(plant, structure(fp, ip, level), counts)
+    return loop_for(plant, structure(fp, ip, level), counts, spliced_plant)
 
 
 def general_loop(kernel: "Callable") -> "Callable":
