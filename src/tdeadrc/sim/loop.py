@@ -31,6 +31,7 @@ import numpy as np
 from ..blocks.delay import new_ring, ring_read, ring_write
 from ..blocks.disturbance import state_disturbance
 from ..blocks.hysteresis import duhem_step
+from ..plants.callback import FUNCTION_PARAMS, nonlinear_advance, nonlinear_output
 from ..plants.lti import lti_advance, lti_output
 from .codegen import splice, unpacked_names
 from .controller import (ADRC, controller_rings, controller_settings, controller_step,
@@ -305,9 +306,10 @@ SPECIALISE = "family"
 SPECIALISE_LEVELS = ("family", "structure")
 
 #: a batch of at least this many steps in all (sets × steps per set) runs the loop
-#: specialised for its whole structure whatever level its runs have: its ~6 % per
-#: step pays for a one-time compilation (cached on disk for the next batch) within
-#: a few such batches, and tuning and sweeps run many.
+#: specialised for its whole structure whatever level its runs have, with a nonlinear
+#: plant's step spliced in (``spliced_plant``): its ~6 % per step (~7 % more for a
+#: nonlinear plant) pays for a one-time compilation (cached on disk for the next batch)
+#: within a few such batches, and tuning and sweeps run many.
 STRUCTURE_STEPS = 20_000_000
 
 
@@ -388,7 +390,7 @@ def dims(x0: np.ndarray, P_Phi: np.ndarray) -> tuple[int, int]:
 
 
 def loop_for(plant_module=None, structure: tuple | None = None,
-             dims: tuple[int, int] | None = None) -> "Callable":
+             dims: tuple[int, int] | None = None, spliced_plant: bool = False) -> "Callable":
     """The closed loop specialised for a plant and, optionally, a structure and the sizes
     of the plant and predictor states.
 
@@ -408,44 +410,84 @@ def loop_for(plant_module=None, structure: tuple | None = None,
         have constant trip counts and are unrolled (:func:`tdeadrc.sim.codegen.fix_shapes`);
         the loop refuses arrays of other lengths (``ValueError``).  Only with a
         ``structure``.  None: lengths read at run time.
+    spliced_plant : bool
+        A nonlinear plant's step spliced into the loop instead of called through its
+        compiled functions: about 7 % fewer ns per step, for one compilation of a loop
+        per plant (cached); what a large batch takes (:data:`STRUCTURE_STEPS`).  The
+        same floats either way.
 
     Returns
     -------
     function
         Same signature and step order as :data:`run_loop`; written under the compiled-code
         cache, named by the digest of its text, so that another process loads it from the
-        cache instead of compiling it.
+        cache instead of compiling it.  For a nonlinear plant a :class:`PlantLoop`: the
+        loop of the structure and state counts, shared by every nonlinear plant, bound to
+        this plant's compiled functions.
     """
     if structure is None:
         dims = None
-    key = (None if plant_module is None else plant_module.__name__, structure, dims)
+    spliced_plant = bool(spliced_plant and plant_module is not None)
+    key = (None if plant_module is None else plant_module.__name__, structure, dims,
+           spliced_plant)
     hit = _LOOPS.get(key)
     if hit is None:
+        decorator = "tdeadrc._jit:jit_loop"
         if plant_module is None:
             plant = {"plant_output": lti_output, "plant_advance": lti_advance}
-            decorator = "tdeadrc._jit:jit_loop"
-        else:
+        elif spliced_plant:
             plant = {"plant_output": plant_module.plant_output,
                      "plant_advance": plant_module.plant_advance}
             decorator = plant_module.DECORATOR + "_loop"   # jit_loop or jit_nocache_loop
+        else:   # the plant's compiled functions are arguments (tdeadrc.plants.callback)
+            plant = {"plant_output": nonlinear_output, "plant_advance": nonlinear_advance}
+        pointers = plant_module is not None and not spliced_plant
         hit = splice(_run_loop_template, {"controller_step": controller_step,
                                           "pid_step": pid_step, **plant},
                      "run_loop", decorator, dict(structure) if structure else None,
-                     _shapes(*dims) if dims else None)
+                     _shapes(*dims) if dims else None,
+                     FUNCTION_PARAMS if pointers else ())
+        if pointers:
+            hit = PlantLoop(hit, (plant_module.c_output, plant_module.c_advance))
         _LOOPS[key] = hit
         _ORIGIN[hit] = (plant_module, structure, dims)
     return hit
 
 
+class PlantLoop:
+    """The closed loop of a nonlinear plant: the loop compiled for a structure and a state
+    count, which every nonlinear plant shares, bound to one plant's compiled output and
+    step (:mod:`tdeadrc.plants.callback`).
+
+    Called with the arguments of :data:`run_loop`.  A new plant therefore compiles its two
+    small functions, not a loop; its parameters, delays and segments are data.
+    """
+
+    __slots__ = ("dispatcher", "bound_args")
+
+    def __init__(self, dispatcher: "Callable", plant_fns: tuple) -> None:
+        self.dispatcher = dispatcher      # the compiled loop (numba dispatcher)
+        self.bound_args = plant_fns       # its first arguments (FUNCTION_PARAMS)
+
+    def __call__(self, *args):
+        return self.dispatcher(*self.bound_args, *args)
+
+    @property
+    def overloads(self):
+        """The compiled loop's compiled versions (see :func:`tdeadrc._jit.compile_once`)."""
+        return self.dispatcher.overloads
+
+
 def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray,
-                 level: str | None = None) -> "Callable":
+                 level: str | None = None, spliced_plant: bool = False) -> "Callable":
     """The loop of :func:`loop_for` for the same plant (and state counts) as ``kernel``,
     specialised for the structure of the settings ``(fp, ip)`` at ``level`` (see
-    :func:`structure`; ``kernel`` itself when that is its structure)."""
+    :func:`structure`; ``kernel`` itself when that is its structure), with a nonlinear
+    plant's step spliced in when ``spliced_plant``."""
     if kernel not in _ORIGIN:
         return kernel
     plant, _, counts = _ORIGIN[kernel]
-    return loop_for(plant, structure(fp, ip, level), counts)
+    return loop_for(plant, structure(fp, ip, level), counts, spliced_plant)
 
 
 def general_loop(kernel: "Callable") -> "Callable":
