@@ -321,7 +321,8 @@ def margins_html(an: Analysis | None) -> str:
         if isinstance(v, str) and k not in ("controller", "structure"):
             rows += f"<tr><td>{html.escape(k)}</td><td data-key='{k}'>{_cell(v)}</td></tr>"
     subs = ""
-    for k in ("discrete", "hysteresis_small_signal", "simulated"):
+    for k in ("other_model", "hysteresis_small_signal", "simulated", "confirmation",
+              "operating_point"):
         if isinstance(rep.get(k), dict):
             d = rep[k]
             subs += (f"<div><b>{html.escape(k)}</b>: " + ", ".join(

@@ -197,7 +197,10 @@ class Design:
             return Analysis(None, f"{type(e).__name__}: {e}",
                             elapsed_s=time.perf_counter() - t0)
         try:
-            ll = linearize(scn, controller)
+            # the time base the analysis chose for the loop that runs
+            mode = report.get("mode") if report.get("mode") in ("continuous", "discrete") \
+                else "continuous"
+            ll = linearize(scn, controller, mode)
             w = ll.default_grid(n)
             L = ll.loop(w)
             mode = ll.mode
