@@ -6,28 +6,46 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
+# test processes (pytest-xdist): `auto` is one per CPU; JOBS=0 runs in this process
+JOBS   ?= auto
+PYTEST := $(BIN)/python -m pytest -n $(JOBS) --durations=20
 
-.PHONY: reproduce test test-fast test-slow bench clean
+.PHONY: reproduce test test-fast test-slow coverage dist-check bench clean
 
 $(STAMP): pyproject.toml
+	@echo "==> creating the virtual environment $(VENV) with $(PYTHON)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	@echo "==> installing tdeadrc (editable) with numpy, scipy, numba, matplotlib, python-control,"
+	@echo "    pydantic, sympy and the test tools (pytest, xdist, coverage, hypothesis, dask, pymoo,"
+	@echo "    pandas, build); the first install takes a few minutes, pip lists each package"
+	$(BIN)/python -m pip install --disable-pip-version-check --progress-bar off -e '.[test]'
+	@echo "==> installed: $$($(BIN)/python -c 'import tdeadrc; print("tdeadrc", tdeadrc.__version__)')"
 	touch $(STAMP)
 
 reproduce: $(STAMP)
 	$(BIN)/tdeadrc reproduce --out $(OUT)
 
-test: test-fast test-slow
+# the whole suite, fast tests and the slow end-to-end checks together, on every CPU
+test: $(STAMP)
+	$(PYTEST)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -m slow
+	$(PYTEST) -m slow
+
+# line coverage of the package over the whole suite (report on the terminal and in htmlcov/)
+coverage: $(STAMP)
+	$(PYTEST) --cov=tdeadrc --cov-report=term --cov-report=html
+
+# sdist and wheel built, installed into a clean environment and smoke-tested
+dist-check: $(STAMP)
+	tests/dist_smoke.sh $(BIN)/python
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_loop.py
 	$(BIN)/python benchmarks/bench_reproduce.py
 
 clean:
-	rm -rf $(VENV) $(OUT) build src/*.egg-info
+	rm -rf $(VENV) $(OUT) build dist htmlcov .coverage src/*.egg-info
