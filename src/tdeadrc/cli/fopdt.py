@@ -14,10 +14,12 @@ import csv
 import json
 import math
 from pathlib import Path
-
-import numpy as np
+from typing import TYPE_CHECKING
 
 from .main import UsageError
+
+if TYPE_CHECKING:
+    import numpy as np
 
 
 def register(subparsers) -> None:
@@ -43,6 +45,8 @@ def register(subparsers) -> None:
 
 def read_step_csv(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
     """``(t, y, u or None)`` from a CSV with a header row; one-line errors name the file."""
+    import numpy as np
+
     p = Path(path)
     try:
         with p.open(newline="", encoding="utf-8") as f:
@@ -72,6 +76,8 @@ def read_step_csv(path: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]
 
 def run(args) -> int:
     """Handle ``tdeadrc fit-fopdt``."""
+    import numpy as np
+
     from ..studies.tuning_rules import fit_fopdt, rules, step_of_plant
 
     if (args.scenario is None) == (args.csv is None):

@@ -19,10 +19,9 @@ import threading
 import warnings
 from pathlib import Path
 
-from ..blocks.delay import DelayError
+# Only light modules here: the parser (``--help``, ``--version``, a usage error) must not
+# load numpy, numba, pydantic and the rest; each command imports what it needs when it runs.
 from ..output.files import OutDirError, UnsafeNameError, check_out_dir
-from ..scenario.config import ConfigError
-from ..sim.build import CompileError
 
 #: modules that add sub-commands (each defines ``register(subparsers)``)
 EXTENSIONS: tuple[str, ...] = ("tdeadrc.cli.margins", "tdeadrc.cli.batch", "tdeadrc.cli.fopdt",
@@ -275,9 +274,31 @@ def _deadline(where: str):
     return stop
 
 
-#: errors whose message is written for the user: printed as they are, exit status 2
-INPUT_ERRORS = (ConfigError, CompileError, DelayError, UsageError, KeyError, UnsafeNameError,
-                OutDirError)
+#: errors whose message is written for the user (printed as they are, exit status 2):
+#: the light ones, and ``(module, class)`` of those defined beside numerical code
+INPUT_ERRORS: tuple[type[BaseException], ...] = (UsageError, KeyError, UnsafeNameError,
+                                                 OutDirError)
+DEFERRED_INPUT_ERRORS: tuple[tuple[str, str], ...] = (
+    ("tdeadrc.scenario.errors", "ConfigError"),
+    ("tdeadrc.sim.limits", "CompileError"),
+    ("tdeadrc.blocks.delay", "DelayError"),
+)
+
+
+def input_errors() -> tuple[type[BaseException], ...]:
+    """:data:`INPUT_ERRORS` with those of :data:`DEFERRED_INPUT_ERRORS` whose module has
+    been imported.
+
+    An exception of a class whose module was never imported cannot have been raised, so
+    the classes are looked up in ``sys.modules`` instead of imported: the error path
+    imports nothing (an import could itself fail while an error is being reported).
+    """
+    found = []
+    for module, name in DEFERRED_INPUT_ERRORS:
+        mod = sys.modules.get(module)
+        if mod is not None:
+            found.append(getattr(mod, name))
+    return INPUT_ERRORS + tuple(found)
 
 
 def _interrupted(e: BaseException, caught: list) -> bool:
@@ -334,7 +355,7 @@ def main(argv: list[str] | None = None) -> int:
             how = "" if sig == signal.SIGINT else f" ({signal.Signals(sig).name})"
             print(f"{where}: interrupted{how}", file=sys.stderr)
             return EXIT_INTERRUPTED.get(sig, 130)
-        except INPUT_ERRORS as e:
+        except input_errors() as e:
             if debug:
                 raise
             msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
