@@ -6,9 +6,11 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
-# test processes (pytest-xdist): `auto` is one per CPU; JOBS=0 runs in this process
+# test processes (pytest-xdist): `auto` is one per CPU; JOBS=0 runs in this process.  The
+# tests of one module go to one process (loadscope), so a module's fixtures (a Dask
+# cluster, C builds, compiled loops) are set up once, not once per process.
 JOBS   ?= auto
-PYTEST := $(BIN)/python -m pytest -n $(JOBS) --durations=20
+PYTEST := $(BIN)/python -m pytest -n $(JOBS) --dist loadscope --durations=20
 
 .PHONY: reproduce test test-fast test-slow coverage dist-check bench clean
 

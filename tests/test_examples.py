@@ -7,7 +7,8 @@ from pathlib import Path
 import pytest
 
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
-CORE = ["table1.py", "fig07a.py", "fig01_hysteresis_loop.py", "custom_plant_ladrc.py"]
+# custom_plant_ladrc.py runs in test_user_plants.py, which checks what it prints as well
+CORE = ["table1.py", "fig07a.py", "fig01_hysteresis_loop.py"]
 
 
 @pytest.mark.parametrize("script", CORE)

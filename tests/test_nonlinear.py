@@ -3,8 +3,6 @@
 from __future__ import annotations
 
 import math
-import subprocess
-import sys
 
 import numpy as np
 import pytest
@@ -243,15 +241,18 @@ def test_lti_keys_refuse_nonlinear_fields():
                            "controllers": [{"structure": "ADRC-DI"}]})
 
 
-def test_cli_bad_plant_exit_2(tmp_path):
+def test_cli_bad_plant_exit_2(tmp_path, capsys):
     path = tmp_path / "bad.toml"
     path.write_text('name = "bad"\n[plant]\nkind = "nonlinear"\nstates = ["x"]\n'
                     'f = ["-x + sin(u"]\ny = "x"\n[[controllers]]\nstructure = "LADRC"\n',
                     encoding="utf-8")
-    p = subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "run", str(path)],
-                       capture_output=True, text=True)
-    assert p.returncode == 2
-    assert "plant.f[0]" in p.stderr and "Traceback" not in p.stderr
+    from tdeadrc.cli.main import main
+
+    # in this process: the error is found before any compiling (the console script's
+    # start-up is checked in test_cli_errors)
+    assert main(["run", str(path)]) == 2
+    err = capsys.readouterr().err
+    assert "plant.f[0]" in err and "Traceback" not in err
 
 
 def test_operating_point_linearisation_and_margins_match_python_control():
