@@ -102,6 +102,10 @@ def test_reproduce_end_to_end(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "reproduce", "--out", str(out)],
                           capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+    # progress on stderr: a line per experiment and controller (`make reproduce` shows it)
+    assert "Figure 1: hysteresis loop" in proc.stderr
+    for exp in ("4.1", "4.2", "4.3", "4.4", "4.6"):
+        assert f"paper-{exp}: TDE-ADRC" in proc.stderr, exp
     records = json.loads((out / "results.json").read_text())
     for r in records:
         if r["experiment"] in ("4.1", "4.2", "4.3", "4.4", "4.6"):
@@ -137,6 +141,7 @@ def test_reproduce_end_to_end(tmp_path):
     proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "reproduce", "--quiet",
                            "--jobs", "1", "--out", str(serial)], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
+    assert "paper-4.1: " not in proc.stderr  # --quiet
     assert (serial / "results.json").read_bytes() == (out / "results.json").read_bytes()
 
 
