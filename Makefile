@@ -12,7 +12,7 @@ OUT    ?= results
 JOBS   ?= auto
 PYTEST := $(BIN)/python -m pytest -n $(JOBS) --dist loadscope --durations=20
 
-.PHONY: reproduce test test-fast test-slow coverage dist-check bench clean
+.PHONY: reproduce test test-fast test-slow coverage dist-check bench docs clean
 
 $(STAMP): pyproject.toml
 	@echo "==> creating the virtual environment $(VENV) with $(PYTHON)"
@@ -44,6 +44,19 @@ coverage: $(STAMP)
 # sdist and wheel built, installed into a clean environment and smoke-tested
 dist-check: $(STAMP)
 	tests/dist_smoke.sh $(BIN)/python
+
+DOCS_STAMP := $(VENV)/.docs-stamp
+
+$(DOCS_STAMP): $(STAMP)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test,docs]'
+	touch $(DOCS_STAMP)
+
+# the site (docs/_build/html), warnings as errors; the gallery examples and the paper's
+# experiments run while it builds; then the doctest of the pages' code blocks
+docs: $(DOCS_STAMP)
+	$(BIN)/python -m sphinx -W --keep-going -q -b html docs docs/_build/html
+	$(BIN)/python -m sphinx -W --keep-going -q -b doctest -D plot_gallery=0 \
+	    -D tdeadrc_reproduce_run=0 docs docs/_build/doctest
 
 bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_loop.py
