@@ -6,25 +6,46 @@ VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
 OUT    ?= results
+# test processes (pytest-xdist): `auto` is one per CPU; JOBS=0 runs in this process.  The
+# tests of one module go to one process (loadscope), so a module's fixtures (a Dask
+# cluster, C builds, compiled loops) are set up once, not once per process.
+JOBS   ?= auto
+PYTEST := $(BIN)/python -m pytest -n $(JOBS) --dist loadscope --durations=20
 
-.PHONY: reproduce test test-fast test-slow bench docs clean
+.PHONY: reproduce test test-fast test-slow coverage dist-check bench docs clean
 
 $(STAMP): pyproject.toml
+	@echo "==> creating the virtual environment $(VENV) with $(PYTHON)"
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[test]'
+	@echo "==> installing tdeadrc (editable) with numpy, scipy, numba, matplotlib, python-control,"
+	@echo "    pydantic, sympy and the test tools (pytest, xdist, coverage, hypothesis, dask, pymoo,"
+	@echo "    pandas, build, panel, playwright); the first install takes a few minutes, pip lists each package"
+	$(BIN)/python -m pip install --disable-pip-version-check --progress-bar off -e '.[test]'
+	@echo "==> installed: $$($(BIN)/python -c 'import tdeadrc; print("tdeadrc", tdeadrc.__version__)')"
+	@echo "==> compiling the shipped scenarios' closed loops into the cache (one line each)"
 	$(BIN)/python -m tdeadrc.paper.warmup
 	touch $(STAMP)
 
 reproduce: $(STAMP)
 	$(BIN)/tdeadrc reproduce --out $(OUT)
 
-test: test-fast test-slow
+# the whole suite, fast tests and the slow end-to-end checks together, on every CPU
+test: $(STAMP)
+	$(PYTEST)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m "not slow"
+	$(PYTEST) -m "not slow"
 
 test-slow: $(STAMP)
-	$(BIN)/python -m pytest -q -m slow
+	$(PYTEST) -m slow
+
+# line coverage of the package over the whole suite (report on the terminal and in htmlcov/)
+coverage: $(STAMP)
+	$(PYTEST) --cov=tdeadrc --cov-report=term --cov-report=html
+
+# sdist and wheel built, installed into a clean environment and smoke-tested
+dist-check: $(STAMP)
+	tests/dist_smoke.sh $(BIN)/python
 
 DOCS_STAMP := $(VENV)/.docs-stamp
 
@@ -44,4 +65,4 @@ bench: $(STAMP)
 	$(BIN)/python benchmarks/bench_reproduce.py
 
 clean:
-	rm -rf $(VENV) $(OUT) build src/*.egg-info
+	rm -rf $(VENV) $(OUT) build dist htmlcov .coverage src/*.egg-info
