@@ -302,7 +302,9 @@ def test_exported_controller_in_a_c_plant_loop_reproduces_the_closed_loop(tmp_pa
     run = bench.yard.load_run(short)
     export_c(tdeadrc.load_scenario("paper-4.4", overrides=short), "TDE-PESO-ADRC", tmp_path)
     lib = bench.yard.CLoop(bench.build_export_loop(tmp_path, tmp_path / "libloop44x.so"))
-    eff, eff_nb = np.full(4, np.nan), np.zeros(4)
+    from tdeadrc.sim.loop import NEFF
+
+    eff, eff_nb = np.full(NEFF, np.nan), np.zeros(NEFF)
     done, y = lib.run(run, eff=eff)
     done_nb, y_nb = bench.yard.numba_run(run, eff=eff_nb)
     assert done == done_nb == run.n_steps
