@@ -17,6 +17,7 @@ __version__ = "0.1.0"
 #: public name -> module that defines it
 _API = {
     "ConfigError": "tdeadrc.scenario.config",
+    "InputError": "tdeadrc.errors",
     "Controller": "tdeadrc.scenario.config",
     "Scenario": "tdeadrc.scenario.config",
     "LTIPlant": "tdeadrc.plants.lti",
@@ -57,6 +58,7 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazily
+    from .errors import InputError
     from .plants.lti import LTIPlant
     from .plants.nonlinear import NonlinearPlant, simulate_open_loop
     from .scenario.config import ConfigError, Controller, Scenario

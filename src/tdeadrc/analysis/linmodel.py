@@ -20,6 +20,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from ..errors import InputError
+
 from ..blocks.delay import delay_samples
 from ..blocks.eso import zoh_gains, zoh_matrices
 from ..blocks.espo import continuous as espo_continuous
@@ -39,7 +41,7 @@ _SINGULAR = 1e-11
 _BLAS_BLOCK = 4096
 
 
-class LinearizationError(ValueError):
+class LinearizationError(InputError):
     """The configured loop has no linear model here (the message names the field)."""
 
 

@@ -15,7 +15,9 @@ from typing import Any, Callable
 
 import numpy as np
 
-class MarginError(ValueError):
+from ..errors import InputError
+
+class MarginError(InputError):
     """The loop or the requested frequency range cannot be analysed as given."""
 
 

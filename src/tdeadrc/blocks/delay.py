@@ -14,12 +14,13 @@ import warnings
 import numpy as np
 
 from .._jit import jit
+from ..errors import InputError
 
 #: relative tolerance (in samples) below which ``tau/dt`` counts as an integer
 SAMPLE_TOLERANCE = 1e-6
 
 
-class DelayError(ValueError):
+class DelayError(InputError):
     """A delay is negative or not representable on the simulation grid."""
 
 

@@ -20,6 +20,7 @@ import warnings
 from pathlib import Path
 
 from ..blocks.delay import DelayError
+from ..errors import InputError
 from ..output.files import OutDirError, UnsafeNameError, check_out_dir
 from ..scenario.config import ConfigError
 from ..sim.build import CompileError
@@ -276,8 +277,8 @@ def _deadline(where: str):
 
 
 #: errors whose message is written for the user: printed as they are, exit status 2
-INPUT_ERRORS = (ConfigError, CompileError, DelayError, UsageError, KeyError, UnsafeNameError,
-                OutDirError)
+INPUT_ERRORS = (InputError, ConfigError, CompileError, DelayError, UsageError, KeyError,
+                UnsafeNameError, OutDirError)
 
 
 def _interrupted(e: BaseException, caught: list) -> bool:

@@ -18,6 +18,8 @@ import tempfile
 from pathlib import Path
 from typing import Any, Callable
 
+from ..errors import InputError
+
 #: longest user text (a controller name) that may become a file name, in characters
 MAX_NAME = 100
 #: longest file name (before its suffix) made by joining user texts, e.g. a run label;
@@ -26,11 +28,11 @@ MAX_NAME = 100
 MAX_LABEL = 200
 
 
-class UnsafeNameError(ValueError):
+class UnsafeNameError(InputError):
     """User text that cannot be used as a file name inside the output folder."""
 
 
-class OutDirError(ValueError):
+class OutDirError(InputError):
     """An output folder that cannot be created or written; the message is the rule broken."""
 
 

@@ -104,6 +104,8 @@ import sympy as sp
 from sympy.printing.precedence import PRECEDENCE, precedence
 from sympy.printing.pycode import PythonCodePrinter
 
+from ..errors import InputError
+
 __all__ = ["ExpressionError", "Jacobians", "PlantExpressions", "parse_expression",
            "FUNCTIONS", "CONSTANTS", "RESERVED_NAMES", "MAX_LENGTH", "MAX_DEPTH"]
 
@@ -119,7 +121,7 @@ _SHOWN = 80               # expression characters quoted in an error message
 # Errors
 # --------------------------------------------------------------------------------------
 
-class ExpressionError(ValueError):
+class ExpressionError(InputError):
     """An expression or a plant declaration was refused.
 
     The message is one line: ``key = "expression": reason at column N (hint)``, with the

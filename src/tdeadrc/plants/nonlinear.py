@@ -43,6 +43,7 @@ from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 import numpy as np
 
 from .._jit import load_generated
+from ..errors import InputError
 from ..blocks.delay import delay_samples
 from .lti import LTIPlant
 
@@ -50,7 +51,7 @@ __all__ = ["NonlinearPlant", "PlantError", "cached_expression_plant",
            "simulate_open_loop"]
 
 
-class PlantError(ValueError):
+class PlantError(InputError):
     """A nonlinear plant cannot be built or analysed as given (one-line message)."""
 
 

@@ -11,10 +11,11 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ValidationError
 
+from ..errors import InputError
 from .rules import brief, key_part, shown
 
 
-class ConfigError(ValueError):
+class ConfigError(InputError):
     """A scenario failed validation; the message has one line per problem."""
 
 

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from ..blocks.delay import DelayError
+from ..errors import InputError
 from ..scenario.config import ConfigError, Controller, Scenario
 from . import layout
 
@@ -23,7 +24,7 @@ if TYPE_CHECKING:
     from .build import CompiledRun
 
 
-class CompileError(ValueError):
+class CompileError(InputError):
     """The configuration is valid on its own but cannot be simulated as given."""
 
 class MemoryLimitError(CompileError):

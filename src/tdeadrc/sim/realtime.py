@@ -9,26 +9,154 @@ driving the object with the same ``(r, y)`` sequence as a simulation gives the s
 >>> import tdeadrc
 >>> ctrl = tdeadrc.realtime(tdeadrc.load_scenario("paper-4.1"), "TDE-ADRC")
 >>> u = ctrl.step(1.0, 0.0)      # reference and measurement of this sample -> actuator value
+
+Bad samples.  A sensor that drops out (NaN), spikes (inf, 1e308) or a reference computed
+from a broken source must not reach the observers: an ESO that has integrated one NaN
+stays NaN until it is reset.  Every sample therefore passes a guard first
+(:func:`guarded_step`): an input that is not finite or beyond ``input_limit`` in magnitude
+rejects the whole sample before anything is updated, the actuator gets a fallback (the
+last output, ``"hold"``; or ``u_safe``, ``"safe"``; or :class:`BadSampleError` is raised,
+``"raise"``), the status word :attr:`RealTimeController.status` says which input was bad
+and :attr:`RealTimeController.fault_count` counts the rejected samples.  A rejected sample
+is one that never happened (the sample count does not advance), so the next good sample
+continues where the last good one left off.  The exported C controller applies the same
+guard with the same status bits (:mod:`tdeadrc.sim.export_c`).
 """
 
 from __future__ import annotations
 
 import math
+import operator
 from typing import Any, Mapping
 
 import numpy as np
 
 from .._jit import jit
+from ..errors import InputError
 from ..scenario.config import ConfigError, Controller, Scenario
 from .build import compile_run
 from .controller import (ADRC, STATE_NAMES, controller_rings, controller_settings,
                          controller_step,
                          pid_settings, pid_step)
-from .layout import F_TS, F_Z01, F_Z02, F_Z03, I_PID
+from .layout import F_TS, F_UMAX, F_UMIN, F_Z01, F_Z02, F_Z03, I_PID, I_SAT
 
 # what one call reports besides the actuator value (layout of the `out` vector)
 OUT_NAMES = ("u", "u_sat", "u_A", "y_hat", "delta_hat", "zeta_hat")
 _NS = len(STATE_NAMES)
+
+# ---- the bad-input guard -------------------------------------------------------------------
+
+#: status-word bits (the exported C header defines the same values)
+BAD_Y = 1           #: the measurement was not finite or beyond input_limit
+BAD_R = 2           #: the reference (or dr, ddr) was not finite or beyond input_limit
+BAD_U_APPLIED = 4   #: u_applied was not finite or beyond input_limit
+STATE_LOST = 8      #: a sample produced a non-finite value; latched until reset()
+STATUS_BITS = {"BAD_Y": BAD_Y, "BAD_R": BAD_R, "BAD_U_APPLIED": BAD_U_APPLIED,
+               "STATE_LOST": STATE_LOST}
+#: on_bad_input -> code (the C export's ``on_bad_input`` field takes the same codes)
+POLICIES = {"hold": 0, "safe": 1, "raise": 2}
+#: default bound on |r|, |y|, |u_applied| [their units]: far beyond any sensor's range,
+#: far below where the observers' products of gains and errors overflow, even in float
+INPUT_LIMIT = 1e9
+#: bound on a state entry given to set_state: a product of two such values stays finite
+STATE_LIMIT = 1e150
+#: largest sample count (the compiled step takes it as a 64-bit integer)
+K_MAX = 2**62
+
+# layout of the guard vector handed to the compiled step
+G_POLICY, G_LIMIT, G_SAFE, G_HOLD, G_STATUS, G_COUNT, G_LOST = range(7)
+
+
+class BadSampleError(InputError):
+    """A sample refused by a real-time controller's guard under ``on_bad_input = "raise"``."""
+
+
+def guard_settings(scenario: Scenario, ctrl: Controller, on_bad_input: str = "hold",
+                   u_safe: float | None = None, input_limit: float = INPUT_LIMIT
+                   ) -> tuple[int, float, float]:
+    """Check a guard configuration; returns ``(policy code, u_safe, input_limit)``.
+
+    ``u_safe`` [u] defaults to 0 moved into the actuator limits (when they are enabled); a
+    given value must be finite and inside them.  ``input_limit`` must be positive and
+    finite.  The real-time object and the C exporter both call this, so they agree.
+    """
+    if on_bad_input not in POLICIES:
+        raise ConfigError(f"on_bad_input = {on_bad_input!r}: must be one of "
+                          f"{', '.join(map(repr, POLICIES))}")
+    try:
+        lim = float(input_limit)
+    except (TypeError, ValueError):
+        raise ConfigError(f"input_limit = {input_limit!r}: must be a number") from None
+    if not (math.isfinite(lim) and lim > 0.0):
+        raise ConfigError(f"input_limit = {input_limit!r}: must be finite and > 0")
+    sat = ctrl.saturation
+    lo, hi = (float(sat.u_min), float(sat.u_max)) if sat.enabled else (-math.inf, math.inf)
+    if u_safe is None:
+        safe = min(max(0.0, lo), hi)
+    else:
+        try:
+            safe = float(u_safe)
+        except (TypeError, ValueError):
+            raise ConfigError(f"u_safe = {u_safe!r}: must be a number") from None
+        if not math.isfinite(safe):
+            raise ConfigError(f"u_safe = {u_safe!r}: must be finite")
+        if not lo <= safe <= hi:
+            raise ConfigError(f"u_safe = {u_safe!r}: outside the actuator limits "
+                              f"[{lo!r}, {hi!r}] (saturation.u_min, saturation.u_max)")
+    return POLICIES[on_bad_input], safe, lim
+
+
+@jit
+def _state_finite(state: np.ndarray, n: int) -> bool:
+    for i in range(n):
+        if not math.isfinite(state[i]):
+            return False
+    return True
+
+
+@jit
+def guarded_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
+                 rings: np.ndarray, offs: np.ndarray, k: int, r: float, dr: float,
+                 ddr: float, y: float, external: bool, u_applied: float, origin: float,
+                 out: np.ndarray, guard: np.ndarray):
+    """:func:`rt_step` behind the bad-input guard; returns ``(value, accepted)``.
+
+    ``r``, ``y`` (and ``u_applied`` when ``external``) are the raw inputs; ``origin`` is
+    subtracted from ``r`` and ``y`` after the check.  A sample is rejected, before
+    anything is updated, when ``|r|``, ``|y|`` or ``|u_applied|`` is not ``<=
+    guard[G_LIMIT]`` (NaN and inf fail that test) or ``dr``, ``ddr`` are not finite; and
+    from the first sample whose command or state came out non-finite until a reset
+    (:data:`STATE_LOST`).  A rejected sample returns ``guard[G_HOLD]`` (policy hold: the
+    last value returned, initially ``u_safe``) or ``guard[G_SAFE]``, sets
+    ``guard[G_STATUS]`` to the status bits and counts in ``guard[G_COUNT]``; an accepted
+    one clears the status.  ``accepted`` tells the caller whether to advance ``k``.
+    """
+    lim = guard[G_LIMIT]
+    st = 0
+    if not abs(y) <= lim:
+        st |= BAD_Y
+    if not (abs(r) <= lim and math.isfinite(dr) and math.isfinite(ddr)):
+        st |= BAD_R
+    if external and not abs(u_applied) <= lim:
+        st |= BAD_U_APPLIED
+    if guard[G_LOST] != 0.0:
+        st |= STATE_LOST
+    if st == 0:
+        va = rt_step(fp, ip, pred, state, rings, offs, k, r - origin, dr, ddr, y - origin,
+                     external, u_applied, out)
+        value = out[0] if external else va
+        if (math.isfinite(out[0]) and math.isfinite(va)
+                and _state_finite(state, state.shape[0])):
+            guard[G_HOLD] = value
+            guard[G_STATUS] = 0.0
+            return value, True
+        guard[G_LOST] = 1.0
+        st |= STATE_LOST
+    guard[G_STATUS] = float(st)
+    guard[G_COUNT] += 1.0
+    if guard[G_POLICY] == 0.0:
+        return guard[G_HOLD], False
+    return guard[G_SAFE], False
 
 
 @jit
@@ -112,12 +240,23 @@ def rt_step(fp: np.ndarray, ip: np.ndarray, pred: np.ndarray, state: np.ndarray,
 
 @jit
 def rt_run(fp, ip, pred, state, rings, offs, k0: int, r: np.ndarray, dr: np.ndarray,
-           ddr: np.ndarray, y: np.ndarray, u_out: np.ndarray, out: np.ndarray) -> None:
-    """:func:`rt_step` over whole traces ``r``, ``dr``, ``ddr``, ``y`` from sample ``k0``;
-    ``u_out`` gets the actuator values."""
+           ddr: np.ndarray, y: np.ndarray, origin: float, u_out: np.ndarray,
+           status: np.ndarray, out: np.ndarray, guard: np.ndarray):
+    """:func:`guarded_step` over whole traces ``r``, ``dr``, ``ddr``, ``y`` from sample
+    ``k0``; ``u_out`` gets the actuator values and ``status`` the status words.  Under
+    policy raise it stops at the first rejected sample.  Returns ``(samples stepped,
+    samples accepted)``."""
+    k = k0
     for j in range(r.shape[0]):
-        u_out[j] = rt_step(fp, ip, pred, state, rings, offs, k0 + j, r[j], dr[j], ddr[j],
-                           y[j], False, 0.0, out)
+        v, ok = guarded_step(fp, ip, pred, state, rings, offs, k, r[j], dr[j], ddr[j], y[j],
+                             False, 0.0, origin, out, guard)
+        u_out[j] = v
+        status[j] = int(guard[G_STATUS])
+        if ok:
+            k += 1
+        elif guard[G_POLICY] == 2.0:
+            return j + 1, k - k0
+    return r.shape[0], k - k0
 
 
 def _pack_predictor(p) -> np.ndarray:
@@ -146,16 +285,33 @@ class RealTimeController:
         for PESO structures, the nominal plant of the predictor.
     controller : str or Controller
         A controller of ``scenario`` (by name) or a controller object.
+    on_bad_input : {"hold", "safe", "raise"}
+        What a sample with a bad input (see :func:`guarded_step`) gives: the last value
+        returned (``"hold"``, the default), ``u_safe`` (``"safe"``), or
+        :class:`BadSampleError` (``"raise"``).  In every case the sample is rejected
+        before any state changes and counted in :attr:`fault_count`.
+    u_safe : float, optional
+        The fallback value [u]: the output under ``"safe"``, and under ``"hold"`` before
+        the first good sample.  Default 0, moved into the actuator limits; a given value
+        must lie inside them.
+    input_limit : float
+        Largest ``|r|``, ``|y|``, ``|u_applied|`` accepted [their units], default
+        :data:`INPUT_LIMIT`.
 
     Notes
     -----
     The sample time is the controller's ``sample_time`` ``Ts`` (default the scenario's
     ``simulation.dt``), :attr:`dt`: call :meth:`step` every ``Ts`` seconds.  The state at
     construction is the one a simulation starts from (zero, but the ESO's ``eso.z0`` and
-    ``eso.init``); :meth:`reset` returns to it.
+    ``eso.init``); :meth:`reset` returns to it.  On good samples the guard changes nothing:
+    the outputs are the simulation's bit for bit.  The output is always finite, and inside
+    the actuator limits when they are enabled (except with ``u_applied``, where the
+    command itself is returned).
     """
 
-    def __init__(self, scenario: Scenario, controller: str | Controller) -> None:
+    def __init__(self, scenario: Scenario, controller: str | Controller,
+                 on_bad_input: str = "hold", u_safe: float | None = None,
+                 input_limit: float = INPUT_LIMIT) -> None:
         if not isinstance(scenario, Scenario):
             raise ConfigError(f"scenario = {type(scenario).__name__}: expected a Scenario "
                               "(see tdeadrc.load_scenario)")
@@ -163,19 +319,80 @@ class RealTimeController:
             scenario.controller(controller)
         self.scenario = scenario
         self.controller = ctrl
+        self._policy = on_bad_input
+        self._u_safe_arg = u_safe
+        self._limit_arg = input_limit
+        self._guard = np.zeros(7)
+        self._set_guard(ctrl)
         self._compile(ctrl)
         self.reset()
 
     # ---- construction ---------------------------------------------------------------------
+    def _set_guard(self, ctrl: Controller) -> None:
+        code, safe, lim = guard_settings(self.scenario, ctrl, self._policy,
+                                         self._u_safe_arg, self._limit_arg)
+        self._guard[G_POLICY] = code
+        self._guard[G_SAFE] = safe
+        self._guard[G_LIMIT] = lim
+
     def _compile(self, ctrl: Controller) -> None:
         run = compile_run(self.scenario, ctrl)
         self.fp = run.fp.copy()
         self.ip = run.ip.copy()
-        self.dt = float(run.fp[F_TS])     # the controller's own sample time Ts
+        self._dt = float(run.fp[F_TS])     # the controller's own sample time Ts
         self.pred = _pack_predictor(run.predictor)
         sizes = _ring_sizes(self.ip)
         self.offs = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
         self._out = np.zeros(len(OUT_NAMES))
+
+    @property
+    def dt(self) -> float:
+        """The controller's sample time ``Ts`` [s].  Read-only: every discretisation and
+        delay was compiled for it; for another ``sample_time`` build a new object."""
+        return self._dt
+
+    @dt.setter
+    def dt(self, value: Any) -> None:
+        raise AttributeError(f"dt = {value!r}: read-only (the controller was discretised for "
+                             f"Ts = {self._dt!r} s; set controllers.<name>.sample_time and "
+                             "build a new controller)")
+
+    @property
+    def on_bad_input(self) -> str:
+        """The guard's policy: ``"hold"``, ``"safe"`` or ``"raise"`` (read-only)."""
+        return self._policy
+
+    @property
+    def u_safe(self) -> float:
+        """The fallback output [u] (read-only)."""
+        return float(self._guard[G_SAFE])
+
+    @property
+    def input_limit(self) -> float:
+        """Largest accepted ``|r|``, ``|y|``, ``|u_applied|`` (read-only)."""
+        return float(self._guard[G_LIMIT])
+
+    @property
+    def status(self) -> int:
+        """Status word of the last sample: 0 when it was accepted, else the OR of
+        :data:`BAD_Y`, :data:`BAD_R`, :data:`BAD_U_APPLIED`, :data:`STATE_LOST`."""
+        return int(self._guard[G_STATUS])
+
+    @property
+    def fault(self) -> bool:
+        """Whether the last sample was rejected (its output was the fallback)."""
+        return self._guard[G_STATUS] != 0.0
+
+    @property
+    def fault_count(self) -> int:
+        """Samples rejected since the last :meth:`reset`."""
+        return int(self._guard[G_COUNT])
+
+    @property
+    def status_names(self) -> list[str]:
+        """The bits of :attr:`status` by name, e.g. ``["BAD_Y"]``."""
+        st = self.status
+        return [n for n, b in STATUS_BITS.items() if st & b]
 
     def reset(self, y0: float = 0.0) -> None:
         """Zero every state, restart the sample count and take ``y0`` as the output origin.
@@ -186,14 +403,27 @@ class RealTimeController:
         exactly zero, and neither the ESO nor the TDE sees a jump at the first sample.
         ``reset(0.0)`` is the state a simulation starts from (the ESO at ``eso.z0``, zeros
         by default; with ``eso.init = "output"`` ``z1`` takes the first measurement).
+        The guard starts afresh: status 0, no fault counted, the held value ``u_safe``.
+        ``y0`` must be finite and within :attr:`input_limit`.
         """
+        try:
+            origin = float(y0)
+        except (TypeError, ValueError):
+            raise ConfigError(f"reset: y0 = {y0!r}: must be a number") from None
+        if not abs(origin) <= self._guard[G_LIMIT]:
+            raise ConfigError(f"reset: y0 = {y0!r}: must be finite with |y0| <= "
+                              f"input_limit = {self.input_limit!r}")
         m = self.pred.shape[1]
         self.state = np.zeros(_NS + 2 * m)
         if self.ip[I_PID] == ADRC:
             self.state[:3] = self.fp[[F_Z01, F_Z02, F_Z03]]
         self.rings = np.zeros(int(self.offs[-1]))
         self.k = 0
-        self.origin = float(y0)
+        self.origin = origin
+        self._guard[G_HOLD] = self._guard[G_SAFE]
+        self._guard[G_STATUS] = 0.0
+        self._guard[G_COUNT] = 0.0
+        self._guard[G_LOST] = 0.0
 
     # ---- stepping -------------------------------------------------------------------------
     def step(self, r: float, y: float, u_applied: float | None = None, dr: float = 0.0,
@@ -219,16 +449,43 @@ class RealTimeController:
             with ``u_applied`` the command itself).  :attr:`last` has every signal.
         """
         ext = u_applied is not None
-        va = rt_step(self.fp, self.ip, self.pred, self.state, self.rings, self.offs, self.k,
-                     float(r) - self.origin, float(dr), float(ddr), float(y) - self.origin, ext,
-                     float(u_applied) if ext else 0.0, self._out)
-        self.k += 1
-        return float(self._out[0]) if ext else float(va)
+        vals = []
+        for name, v in (("r", r), ("y", y), ("dr", dr), ("ddr", ddr),
+                        ("u_applied", u_applied if ext else 0.0)):
+            try:
+                vals.append(float(v))
+            except (TypeError, ValueError):
+                raise ConfigError(f"step: {name} = {v!r}: must be a number") from None
+        value, ok = guarded_step(self.fp, self.ip, self.pred, self.state, self.rings,
+                                 self.offs, self.k, vals[0], vals[2], vals[3], vals[1], ext,
+                                 vals[4], self.origin, self._out, self._guard)
+        if ok:
+            self.k += 1
+        elif self._policy == "raise":
+            raise BadSampleError(self._fault_text(vals, ext))
+        return float(value)
+
+    def _fault_text(self, vals: list[float], ext: bool) -> str:
+        if self.status & STATE_LOST:
+            return ("step: the controller's state is no longer finite (a command or an "
+                    "estimate overflowed); call reset()")
+        lim = self.input_limit
+        bad = []
+        for name, v in zip(("r", "y", "dr", "ddr", "u_applied"), vals):
+            if name in ("dr", "ddr"):
+                if not math.isfinite(v):
+                    bad.append(f"{name} = {v!r}: must be finite")
+            elif (name != "u_applied" or ext) and not abs(v) <= lim:
+                bad.append(f"{name} = {v!r}: must be finite with |{name}| <= "
+                           f"input_limit = {lim!r}")
+        return "step: sample refused: " + "; ".join(bad)
 
     def run(self, r: Any, y: Any, dr: Any = None, ddr: Any = None) -> np.ndarray:
         """Step through whole traces ``r`` and ``y`` (same length) and, with
         ``reference.derivatives = "profile"``, the reference's ``dr``, ``ddr`` (default 0);
-        returns the actuator values."""
+        returns the actuator values.  The guard acts per sample as in :meth:`step`; under
+        ``"raise"`` a trace with a bad sample is refused before any sample is stepped.
+        :attr:`statuses` has the status word of every sample of the last call."""
         r = np.ascontiguousarray(r, dtype=float)
         y = np.ascontiguousarray(y, dtype=float)
         if r.ndim != 1 or r.shape != y.shape:
@@ -241,13 +498,27 @@ class RealTimeController:
                 raise ConfigError(f"run: {name} must have the shape of r ({r.shape}); got "
                                   f"{v.shape}")
             ders.append(v)
-        if self.origin != 0.0:
-            r = r - self.origin
-            y = y - self.origin
+        if self._policy == "raise":
+            lim = self.input_limit
+            for name, v, bound in (("r", r, True), ("y", y, True), ("dr", ders[0], False),
+                                   ("ddr", ders[1], False)):
+                bad = ~(np.abs(v) <= lim) if bound else ~np.isfinite(v)
+                if bad.any():
+                    j = int(np.flatnonzero(bad)[0])
+                    raise BadSampleError(
+                        f"run: {name}[{j}] = {v[j]!r}: must be finite"
+                        + (f" with |{name}| <= input_limit = {lim!r}" if bound else "")
+                        + f" ({int(bad.sum())} such samples); nothing was stepped")
         u = np.empty_like(r)
-        rt_run(self.fp, self.ip, self.pred, self.state, self.rings, self.offs, self.k, r,
-               ders[0], ders[1], y, u, self._out)
-        self.k += r.shape[0]
+        self.statuses = np.zeros(r.shape[0], dtype=np.int64)
+        n, accepted = rt_run(self.fp, self.ip, self.pred, self.state, self.rings, self.offs,
+                             self.k, r, ders[0], ders[1], y, self.origin, u, self.statuses,
+                             self._out, self._guard)
+        self.k += accepted
+        if n < r.shape[0]:       # raise: the state was lost at sample n - 1
+            raise BadSampleError(f"run: sample {n - 1}: the controller's state is no longer "
+                                 "finite (a command or an estimate overflowed); call "
+                                 f"reset() ({n - 1} samples were stepped)")
         return u
 
     @property
@@ -270,23 +541,40 @@ class RealTimeController:
     def set_state(self, **values: Any) -> None:
         """Set named state entries (see :attr:`state_dict`), e.g. ``set_state(z3=0.2)``."""
         m = self.pred.shape[1]
+        new_state = self.state.copy()
+        new_k = self.k
         for name, v in values.items():
             if name in STATE_NAMES:
-                x = float(v)
-                if not math.isfinite(x):
-                    raise ConfigError(f"state.{name} = {v!r}: must be a finite number")
-                self.state[STATE_NAMES.index(name)] = x
+                try:
+                    x = float(v)
+                except (TypeError, ValueError):
+                    raise ConfigError(f"state.{name} = {v!r}: must be a number") from None
+                if not abs(x) <= STATE_LIMIT:
+                    raise ConfigError(f"state.{name} = {v!r}: must be finite with "
+                                      f"|{name}| <= {STATE_LIMIT:g}")
+                new_state[STATE_NAMES.index(name)] = x
             elif name == "xi":
-                a = np.asarray(v, dtype=float)
-                if a.shape != (m,) or not np.all(np.isfinite(a)):
-                    raise ConfigError(f"state.xi: expected {m} finite values, got {a.shape}")
-                self.state[_NS:_NS + m] = a
+                try:
+                    a = np.asarray(v, dtype=float)
+                except (TypeError, ValueError):
+                    raise ConfigError(f"state.xi = {v!r}: must be {m} numbers") from None
+                if a.shape != (m,) or not np.all(np.abs(a) <= STATE_LIMIT):
+                    raise ConfigError(f"state.xi: expected {m} finite values with |x| <= "
+                                      f"{STATE_LIMIT:g}, got shape {a.shape}")
+                new_state[_NS:_NS + m] = a
             elif name == "k":
-                if int(v) < 0:
-                    raise ConfigError(f"state.k = {v!r}: must be >= 0")
-                self.k = int(v)
+                try:
+                    kk = operator.index(v)
+                except TypeError:
+                    raise ConfigError(f"state.k = {v!r}: must be a whole number") from None
+                if not 0 <= kk < K_MAX:
+                    raise ConfigError(f"state.k = {v!r}: must be >= 0 and < 2**62")
+                new_k = int(kk)
             else:
                 raise ConfigError(f"state.{name}: unknown (have {list(STATE_NAMES)}, xi, k)")
+        # all or nothing: a refused entry leaves the state as it was
+        self.state[:] = new_state
+        self.k = new_k
 
     def set_params(self, assignments: Mapping[str, Any]) -> None:
         """Change settings between samples, keeping the state (no jump in the estimates).
@@ -304,9 +592,10 @@ class RealTimeController:
         scn = with_values(self.scenario, {f"controllers.{idx}.{k}": v
                                           for k, v in assignments.items()})
         before = (self.fp, self.ip, self.pred, self.offs, self.dt, self.scenario,
-                  self.controller)
+                  self.controller, self._guard.copy())
         self.scenario, self.controller = scn, scn.controllers[idx]
         try:
+            self._set_guard(self.controller)
             self._compile(self.controller)
             if not (np.array_equal(before[3], self.offs) and before[2].shape == self.pred.shape
                     and before[4] == self.dt):
@@ -314,8 +603,9 @@ class RealTimeController:
                                   "or the predictor, which changes the controller's state; "
                                   "build a new controller instead")
         except Exception:
-            (self.fp, self.ip, self.pred, self.offs, self.dt, self.scenario,
-             self.controller) = before
+            (self.fp, self.ip, self.pred, self.offs, self._dt, self.scenario,
+             self.controller) = before[:7]
+            self._guard[:] = before[7]
             raise
 
     def arrays(self) -> dict[str, Any]:
@@ -324,9 +614,15 @@ class RealTimeController:
                 "rings": self.rings, "offs": self.offs, "k": self.k}
 
 
-def realtime(scenario: Scenario, controller: str | Controller) -> RealTimeController:
-    """A :class:`RealTimeController` for ``controller`` of ``scenario``."""
-    return RealTimeController(scenario, controller)
+def realtime(scenario: Scenario, controller: str | Controller, on_bad_input: str = "hold",
+             u_safe: float | None = None, input_limit: float = INPUT_LIMIT
+             ) -> RealTimeController:
+    """A :class:`RealTimeController` for ``controller`` of ``scenario`` (the guard's
+    settings as there)."""
+    return RealTimeController(scenario, controller, on_bad_input=on_bad_input,
+                              u_safe=u_safe, input_limit=input_limit)
 
 
-__all__ = ["OUT_NAMES", "RealTimeController", "realtime", "rt_run", "rt_step"]
+__all__ = ["BAD_R", "BAD_U_APPLIED", "BAD_Y", "BadSampleError", "INPUT_LIMIT", "OUT_NAMES",
+           "POLICIES", "RealTimeController", "STATE_LOST", "STATUS_BITS", "guard_settings",
+           "guarded_step", "realtime", "rt_run", "rt_step"]
