@@ -29,6 +29,7 @@ from tdeadrc.cli import main as cli_main
 from tdeadrc.scenario.config import Controller
 from tdeadrc.scenario.load import read_raw
 from tdeadrc.sim.export_c import ExportError, export_c, render
+from tdeadrc.sim.realtime import BAD_R, BAD_Y, STATE_LOST
 
 CC = shutil.which(os.environ.get("CC", "cc"))
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler: neither $CC nor cc found "
@@ -150,14 +151,22 @@ def compile_export(out: Path, prefix: str = "ctrl", single: bool = False,
     return out / exe
 
 
-def replay(exe: Path, trace: Path, applied: bool = False) -> tuple[np.ndarray, np.ndarray]:
+def replay_all(exe: Path, trace: Path, applied: bool = False
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The harness's ``u``, ``u_sat`` and status word per sample."""
     args = [str(exe)] + (["--applied"] if applied else []) + [str(trace)]
     proc = subprocess.run(args, capture_output=True, text=True, check=False)
     assert proc.returncode == 0, proc.stderr
     lines = proc.stdout.splitlines()
-    assert lines[0] == "u,u_sat"
+    assert lines[0] == "u,u_sat,status"
     vals = np.array([[float(x) for x in ln.split(",")] for ln in lines[1:]])
-    return vals[:, 0], vals[:, 1]
+    return vals[:, 0], vals[:, 1], vals[:, 2].astype(np.int64)
+
+
+def replay(exe: Path, trace: Path, applied: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    u, u_sat, status = replay_all(exe, trace, applied)
+    assert not status.any(), "a clean trace set the guard's status"
+    return u, u_sat
 
 
 class Built:
@@ -563,3 +572,119 @@ def test_cli_export_bad_input_is_one_line_and_status_2(tmp_path, capsys, argv, m
     err = capsys.readouterr().err
     assert message in err
     assert err.count("\n") <= 3 and "Traceback" not in err
+
+
+# ---- the bad-input guard, in Python and in C ----------------------------------------------
+
+def corrupt(r: np.ndarray, y: np.ndarray, big: float = 1e308) -> tuple[np.ndarray, np.ndarray]:
+    """A sensor's bad day, at the same fractions of any run: a NaN burst of 20 samples,
+    an inf and a -inf spike, a huge finite value, a NaN reference and a sensor stuck at
+    one value for an eighth of the run."""
+    r, y = r.copy(), y.copy()
+    n = y.shape[0]
+    at = [int(f * n) for f in (0.12, 0.28, 0.44, 0.52, 0.6, 0.72)]
+    y[at[0]:at[0] + 20] = np.nan
+    y[at[1]] = np.inf
+    y[at[1] + 1] = -np.inf
+    y[at[2]] = big
+    r[at[3]] = np.nan
+    y[at[4]:at[5]] = y[at[4]]
+    return r, y
+
+
+def write_rows(path: Path, t, r, y) -> None:
+    with open(path, "w") as f:
+        f.write("t,r,y\n")
+        for row in zip(t, r, y):
+            f.write(",".join(repr(float(v)) for v in row) + "\n")
+
+
+def python_replay(scn, name, r, y, **guard):
+    ctrl = tdeadrc.realtime(scn, name, **guard)
+    out = np.array([ctrl.step(a, b) for a, b in zip(r, y)])
+    return ctrl, out
+
+
+GUARD_CASES = ["TDE-PESO-ADRC", "sat-rate-aw", "ladrc-sat-rate-aw", "pid-backcalc-sat",
+               "FSP-PID"]
+
+
+@needs_cc
+@pytest.mark.parametrize("case", GUARD_CASES)
+def test_guard_hold_in_c_is_bit_identical_to_python_and_skips_bad_samples(built, case,
+                                                                          tmp_path):
+    b = built(case)
+    s = b.res.signals
+    r, y = corrupt(s["r"], s["y"])
+    trace = tmp_path / "bad.csv"
+    write_rows(trace, b.res.t, r, y)
+    _, u_c, st_c = replay_all(b.exe(False), trace)
+    ctrl = tdeadrc.realtime(b.scn, case)
+    u_py, st_py = [], []
+    for a, v in zip(r, y):
+        u_py.append(ctrl.step(a, v))
+        st_py.append(ctrl.status)
+    u_py, st_py = np.array(u_py), np.array(st_py)
+    assert np.array_equal(u_c, u_py)
+    assert np.array_equal(st_c, st_py)
+    bad = ~(np.isfinite(r) & np.isfinite(y) & (np.abs(y) <= 1e9))
+    assert np.array_equal(st_py != 0, bad)
+    assert np.all(st_py[np.isnan(y)] == BAD_Y) and np.all(st_py[np.isnan(r)] == BAD_R)
+    assert ctrl.fault_count == bad.sum() == 24
+    assert np.all(np.isfinite(u_py))
+    sat = b.scn.controllers[0].saturation
+    if sat.enabled:
+        assert np.all((u_py >= sat.u_min) & (u_py <= sat.u_max))
+    # hold: a rejected sample repeats the value before it
+    j = np.flatnonzero(bad)
+    assert np.array_equal(u_py[j], u_py[j - 1])
+    # a rejected sample is one that never happened: the good samples give what the
+    # controller gives on the trace with the bad samples taken out (before the stuck
+    # sensor, which is finite and so accepted, they are the simulation's own commands)
+    clean = tdeadrc.realtime(b.scn, case).run(r[~bad], y[~bad])
+    assert np.array_equal(u_py[~bad], clean)
+    first = int(np.flatnonzero(bad)[0])
+    assert np.array_equal(u_py[:first], s["u_sat"][:first])
+
+
+@needs_cc
+def test_guard_safe_policy_and_a_lost_state_agree_between_c_and_python(tmp_path):
+    # safe: the fallback is u_safe; and with the limit raised to 1e300, a 1e300 sample
+    # passes the guard and overflows the observers: STATE_LOST latches until reset
+    b = Built("sat-rate-aw", tmp_path / "b")
+    s = b.res.signals
+    for name, guard, big in (("safe", {"on_bad_input": "safe", "u_safe": 0.25}, 1e308),
+                             ("lost", {"input_limit": 1e300}, 1e300)):
+        out = tmp_path / name
+        export_c(b.scn, "sat-rate-aw", out, **guard)
+        exe = compile_export(out)
+        r, y = corrupt(s["r"], s["y"], big=big)
+        trace = out / "bad.csv"
+        write_rows(trace, b.res.t, r, y)
+        _, u_c, st_c = replay_all(exe, trace)
+        ctrl = tdeadrc.realtime(b.scn, "sat-rate-aw", **guard)
+        u_py, st_py = [], []
+        for a, v in zip(r, y):
+            u_py.append(ctrl.step(a, v))
+            st_py.append(ctrl.status)
+        assert np.array_equal(u_c, np.array(u_py)) and np.array_equal(st_c, np.array(st_py))
+        assert np.all(np.isfinite(u_c))
+        if name == "safe":
+            assert np.all(u_c[np.isnan(y)] == 0.25)
+        else:
+            j = int(np.flatnonzero(y == big)[0])
+            assert np.all(st_c[j:] & STATE_LOST) and not (st_c[:j] & STATE_LOST).any()
+            assert np.all(u_c[j:] == u_c[j - 1])            # held from then on
+            ctrl.reset()
+            assert ctrl.step(1.0, 0.0) == s["u_sat"][0] and ctrl.status == 0
+
+
+def test_guard_settings_are_checked_before_export(tmp_path):
+    scn = scenario("sat-rate-aw")
+    for kw, msg in (({"on_bad_input": "ignore"}, "on_bad_input = 'ignore'"),
+                    ({"u_safe": 5.0}, r"u_safe = 5.0: outside the actuator limits"),
+                    ({"u_safe": float("nan")}, "u_safe = nan"),
+                    ({"input_limit": 0.0}, "input_limit = 0.0")):
+        with pytest.raises(tdeadrc.InputError, match=msg):
+            export_c(scn, "sat-rate-aw", tmp_path, **kw)
+    assert not list(tmp_path.iterdir())

@@ -9,6 +9,7 @@ import pytest
 import tdeadrc
 from tdeadrc.scenario.config import ConfigError
 from tdeadrc.sim.build import compile_run
+from tdeadrc.sim.realtime import BAD_Y, STATE_LOST, BadSampleError
 
 
 def python_closed_loop(scn, name):
@@ -205,3 +206,95 @@ def test_pid_family_statespace_export(name):
     out = control.forced_response(sys, T=res.t, U=np.vstack([res.signals["r"], res.y]))
     np.testing.assert_allclose(np.asarray(out.outputs).ravel(), res.signals["u"], rtol=0,
                                atol=1e-10 * np.max(np.abs(res.signals["u"])))
+
+
+# ---- the bad-input guard -------------------------------------------------------------------
+
+def _bad_trace(ref):
+    r, y = ref.signals["r"].copy(), ref.y.copy()
+    y[50:60] = np.nan          # a NaN burst
+    y[120] = np.inf            # an inf spike
+    y[200] = 1e308             # finite, far out of range
+    r[250] = -np.inf
+    return r, y
+
+
+def test_guard_rejects_bad_samples_before_the_observers_and_recovers():
+    # the case: one NaN used to make every later output NaN
+    scn = tdeadrc.load_scenario("dc-motor")
+    ctrl = tdeadrc.realtime(scn, "LADRC")
+    ctrl.reset(0)
+    ctrl.step(1, 0.0)
+    before = ctrl.state_dict
+    held = ctrl.step(1, np.nan)
+    assert ctrl.fault and ctrl.status == BAD_Y and ctrl.status_names == ["BAD_Y"]
+    after = ctrl.state_dict
+    assert all(np.array_equal(before[k], after[k]) for k in before)     # untouched
+    assert held == ctrl.step(1, np.inf) == ctrl.step(1, 1e308)
+    # recovery: the next good sample is the one that followed the last good one
+    fresh = tdeadrc.realtime(scn, "LADRC")
+    fresh.step(1, 0.0)
+    assert ctrl.step(1, 0.0) == fresh.step(1, 0.0) and not ctrl.fault
+    assert ctrl.fault_count == 3 and np.isfinite(ctrl.step(1, 0.0))
+
+
+def test_guard_trace_run_equals_steps_and_the_simulation_before_the_first_fault():
+    scn = _user_scenario()
+    ref = tdeadrc.simulate(scn, "LADRC-sat")
+    r, y = _bad_trace(ref)
+    a = tdeadrc.realtime(scn, "LADRC-sat")
+    u_run = a.run(r, y)
+    b = tdeadrc.realtime(scn, "LADRC-sat")
+    u_step = np.array([b.step(x, v) for x, v in zip(r, y)])
+    assert np.array_equal(u_run, u_step) and a.fault_count == b.fault_count == 13
+    assert np.array_equal(u_run[:50], ref.signals["u_sat"][:50])
+    assert np.all(np.isfinite(u_run)) and np.all(np.abs(u_run) <= 10.0)
+    assert np.array_equal(a.statuses != 0, ~(np.abs(r) <= 1e9) | ~(np.abs(y) <= 1e9))
+    assert a.k == b.k == r.shape[0] - 13
+
+
+def test_guard_policies_safe_and_raise():
+    scn = _user_scenario()
+    ctrl = tdeadrc.realtime(scn, "LADRC-sat", on_bad_input="safe", u_safe=-2.0)
+    ctrl.step(1.0, 0.0)
+    assert ctrl.step(1.0, np.nan) == -2.0 and ctrl.u_safe == -2.0
+    strict = tdeadrc.realtime(scn, "LADRC-sat", on_bad_input="raise")
+    strict.step(1.0, 0.0)
+    with pytest.raises(BadSampleError, match=r"y = nan: must be finite"):
+        strict.step(1.0, np.nan)
+    with pytest.raises(tdeadrc.InputError, match=r"u_applied = inf"):
+        strict.step(1.0, 0.0, u_applied=np.inf)
+    assert strict.k == 1 and strict.fault_count == 2
+    with pytest.raises(BadSampleError, match=r"run: y\[3\] = nan.*nothing was stepped"):
+        strict.run([1.0] * 5, [0.0, 0.0, 0.0, np.nan, 0.0])
+    assert strict.k == 1
+    # a state that overflows (a limit raised so far that 1e300 passes): STATE_LOST
+    # latches, the output stays finite and held until reset
+    loose = tdeadrc.realtime(scn, "LADRC-sat", input_limit=1e300)
+    u0 = loose.step(1.0, 0.0)
+    assert loose.step(1.0, 1e300) == u0 and loose.status & STATE_LOST
+    assert loose.step(1.0, 0.0) == u0 and loose.status == STATE_LOST
+    loose.reset()
+    assert loose.step(1.0, 0.0) == u0 and loose.status == 0
+    for kw, msg in (({"on_bad_input": "ignore"}, "on_bad_input"),
+                    ({"u_safe": 11.0}, "outside the actuator limits"),
+                    ({"input_limit": -1.0}, "input_limit")):
+        with pytest.raises(ConfigError, match=msg):
+            tdeadrc.realtime(scn, "LADRC-sat", **kw)
+
+
+def test_state_sample_count_reset_and_dt_are_validated():
+    ctrl = tdeadrc.realtime(tdeadrc.load_scenario("dc-motor"), "LADRC")
+    for kw, msg in (({"k": 10**30}, r"state.k = 10+: must be >= 0 and < 2\*\*62"),
+                    ({"k": 1.5}, "whole number"), ({"z1": 1e308}, "state.z1 = 1e\\+308"),
+                    ({"z2": np.nan}, "state.z2 = nan"), ({"xi": [np.inf]}, "state.xi")):
+        with pytest.raises(ConfigError, match=msg):
+            ctrl.set_state(z3=0.25, **kw)
+        assert ctrl.state_dict["z3"] == 0.0            # all or nothing
+    for y0 in (np.nan, np.inf, 1e308):
+        with pytest.raises(ConfigError, match="reset: y0"):
+            ctrl.reset(y0=y0)
+    with pytest.raises(AttributeError, match="read-only"):
+        ctrl.dt = -1
+    assert ctrl.dt > 0
+    assert np.isfinite(ctrl.step(1.0, 0.0))

@@ -58,6 +58,7 @@ from .build import CompileError, compile_run
 from . import controller as ctrl_mod
 from ..blocks import pid as pid_mod
 from .controller import controller_rings
+from .realtime import INPUT_LIMIT, guard_settings
 from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_TS,
                      F_ETA, F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN,
                      I_AW, I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO,
@@ -143,7 +144,8 @@ def register_family(family: CFamily) -> None:
 # ---- public entry point -----------------------------------------------------------------
 
 def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: str = "ctrl",
-             single: bool = False) -> CExport:
+             single: bool = False, on_bad_input: str = "hold", u_safe: float | None = None,
+             input_limit: float = INPUT_LIMIT) -> CExport:
     """Write ``controller`` of ``scenario`` as C99: ``<prefix>.h``, ``<prefix>.c``, ``<prefix>_replay.c``.
 
     Parameters
@@ -160,6 +162,13 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
         C identifier prefixing every exported name and the file names.
     single : bool
         Emit single precision (``float``) for microcontrollers instead of ``double``.
+        Over a replayed trace its commands drift from the double ones as the
+        controller's integral action accumulates float rounding: about 1e-3 of max |u|
+        after the full 40 s (40,000 samples) of the Section 4.4 run (``FLOAT_DRIFT_40S``).
+    on_bad_input, u_safe, input_limit
+        The bad-input guard, as in :class:`~tdeadrc.sim.realtime.RealTimeController`
+        (checked by the same :func:`~tdeadrc.sim.realtime.guard_settings`); they become
+        the defaults of the ``on_bad_input``, ``u_safe`` and ``input_limit`` parameters.
 
     Returns
     -------
@@ -181,8 +190,9 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
     if family is None:
         raise ExportError(f"controller {ctrl.name!r}: structure = {ctrl.structure!r} has no C "
                           f"export (supported: {', '.join(sorted(FAMILIES))})")
+    code, safe, limit = guard_settings(scenario, ctrl, on_bad_input, u_safe, input_limit)
     flags, values = family.context(scenario, ctrl, single)
-    values = {**values, "prefix": prefix, "PREFIX": prefix.upper(),
+    values = {**values, **_guard_values(code, safe, limit, single), "prefix": prefix, "PREFIX": prefix.upper(),
               "structure": _comment_text(ctrl.structure),
               "controller": _comment_text(ctrl.name), "scenario": _comment_text(scenario.name),
               "precision": "single" if single else "double",
@@ -191,12 +201,40 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
     values = {k: _SUBST.sub(lambda m: values.get(m.group(1), m.group(0)), v)
               for k, v in values.items()}
     flags = {**flags, "single": single}
+    for key, name in (("guard_defs", "guard_defs.h.in"), ("guard_api", "guard_api.h.in"),
+                      ("guard_c", "guard.c.in")):
+        values[key] = render(_template(name), flags, values, name).rstrip("\n")
     out = Path(out_dir)
     texts = {f"{prefix}.h": _template(family.header), f"{prefix}.c": _template(family.source),
              f"{prefix}_replay.c": _template("replay.c.in")}
     rendered = {name: render(text, flags, values, name) for name, text in texts.items()}
     paths = [write_text(out / name, text) for name, text in rendered.items()]
     return CExport(*paths)
+
+
+def _guard_values(code: int, safe: float, limit: float, single: bool) -> dict[str, str]:
+    """The guard's parameter fields, defaults, state fields and reset lines (every family
+    has the same; the code is ``guard.c.in``)."""
+    policy = ("@{PREFIX}_HOLD", "@{PREFIX}_SAFE", "@{PREFIX}_RAISE")[code]
+    return {
+        "guard_fields": (
+            "    /* bad-input policy: @{PREFIX}_HOLD, @{PREFIX}_SAFE or @{PREFIX}_RAISE (see "
+            "\"Bad input\") */\n    int on_bad_input;\n"
+            "    /* fallback output [u]: under SAFE and RAISE, and under HOLD before the "
+            "first good sample */\n    @{prefix}_real u_safe;\n"
+            "    /* largest |r|, |y| [y] and |u_applied| [u] accepted */\n"
+            "    @{prefix}_real input_limit;"),
+        "guard_defaults": (f"    .on_bad_input = {policy},\n"
+                           f"    .u_safe = {c_literal(safe, single, 'u_safe')},\n"
+                           f"    .input_limit = {c_literal(limit, single, 'input_limit')},"),
+        "guard_state": (
+            "    /* the bad-input guard: status word of the last sample, samples rejected "
+            "since\n     * the reset, state lost (latched until reset), the value held "
+            "[u] */\n    uint32_t status;\n    uint32_t faults;\n    int lost;\n"
+            "    @{prefix}_real u_hold;"),
+        "guard_reset": ("    s->status = 0u;\n    s->faults = 0u;\n    s->lost = 0;\n"
+                        "    s->u_hold = s->p.u_safe;"),
+    }
 
 
 def _check_prefix(prefix: str) -> None:
@@ -210,9 +248,14 @@ def _check_prefix(prefix: str) -> None:
 
 
 def _comment_text(s: str) -> str:
-    """``s`` made safe inside a C comment or string (printable ASCII, no ``*/``)."""
+    """``s`` made safe inside a C comment or string, whatever the compiler's warnings:
+    printable ASCII; no ``*/`` (ends the comment) or ``/*`` (``-Wcomment``); no
+    backslash (a line splice) and no ``??`` (C99 trigraphs, ``??/`` is a backslash)."""
     s = "".join(ch if 32 <= ord(ch) < 127 else "?" for ch in s)
-    return s.replace("*/", "* /").replace('"', "'").replace("\\", "/")
+    s = s.replace('"', "'").replace("\\", "/")
+    while "/*" in s or "*/" in s or "??" in s:
+        s = s.replace("/*", "/ *").replace("*/", "* /").replace("??", "? ?")
+    return s
 
 
 def _template(name: str) -> str:
