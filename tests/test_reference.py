@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import math
 
+import re
+
 import numpy as np
 import pytest
 
@@ -267,8 +269,56 @@ def test_bad_reference_one_line_errors(ref, words):
 def test_bad_csv_content(tmp_path):
     p = tmp_path / "bad.csv"
     p.write_text("t,r\n0,0\n1,abc\n")
-    with pytest.raises(ConfigError, match=r"line 3 .* not two numbers"):
+    with pytest.raises(ConfigError, match=r"line 3, column 2: not a number") as e:
         tdeadrc.load_scenario(_ladrc(kind="table", file=str(p)))
+    assert "abc" not in str(e.value)          # the content is not echoed
+
+
+def _table(tmp_path, data: bytes):
+    p = tmp_path / "t.csv"
+    p.write_bytes(data)
+    return tdeadrc.load_scenario(_ladrc(kind="table", file=str(p))).reference.rows
+
+
+def test_csv_byte_order_mark_and_the_header_rule(tmp_path):
+    # a BOM before a header-less table: the first row is data, not a header
+    assert _table(tmp_path, "\ufeff0,0\n1,2\n".encode()) == [(0.0, 0.0), (1.0, 2.0)]
+    assert _table(tmp_path, "\ufefft,r\n0,0\n1,2\n".encode()) == [(0.0, 0.0), (1.0, 2.0)]
+    # a typo in the first row of a header-less table is an error, not a dropped row
+    with pytest.raises(ConfigError, match=r"line 1, column 2: not a number"):
+        _table(tmp_path, b"0,0x\n1,2\n")
+    with pytest.raises(ConfigError, match=r"line 2: 3 columns"):
+        _table(tmp_path, b"t,r\n0,0,5\n")
+
+
+def test_csv_size_limits_are_checked_before_reading(tmp_path):
+    from tdeadrc.scenario.config import CSV_MAX_BYTES, CSV_MAX_LINE
+
+    with pytest.raises(ConfigError, match="not a regular file"):
+        tdeadrc.load_scenario(_ladrc(kind="table", file="/dev/zero"))
+    with pytest.raises(ConfigError, match=rf"line 1: longer than {CSV_MAX_LINE}"):
+        _table(tmp_path, b"1" * (CSV_MAX_LINE + 1))
+    assert _table(tmp_path, b"0," + b"1" * (CSV_MAX_LINE - 2) + b"\n") is not None
+    big = tmp_path / "big.csv"
+    with open(big, "wb") as f:
+        f.truncate(CSV_MAX_BYTES + 1)                       # sparse: no disk used
+    with pytest.raises(ConfigError, match=rf"{CSV_MAX_BYTES + 1} bytes, more than"):
+        tdeadrc.load_scenario(_ladrc(kind="table", file=str(big)))
+    with pytest.raises(ConfigError, match=r"line 2: a NUL byte"):
+        _table(tmp_path, b"0,0\n1,\x002\n")
+    with pytest.raises(ConfigError, match=r"line 2: not UTF-8"):
+        _table(tmp_path, b"0,0\n1,\xff\n")
+
+
+def test_csv_error_names_the_file_and_line_not_its_content(tmp_path):
+    # a table path outside the scenario's folder: whatever it holds stays private
+    p = tmp_path / "elsewhere.csv"
+    p.write_text("root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1:daemon\n")
+    with pytest.raises(ConfigError) as e:
+        tdeadrc.load_scenario(_ladrc(kind="table", file=str(p)))
+    msg = str(e.value)
+    assert "elsewhere.csv" in msg and "line 2, column 1: not a number" in msg
+    assert "daemon" not in msg and "root" not in msg
 
 
 def test_exports_refuse_profile_derivatives(tmp_path):
@@ -331,3 +381,20 @@ def test_paper_law_feedforward_in_the_laws_scale():
     paper = tdeadrc.simulate(tdeadrc.load_scenario(d))
     assert np.allclose(paper.signals["u"], text.signals["u"], rtol=0, atol=1e-9)
     assert paper.metrics["itae"] == pytest.approx(text.metrics["itae"], rel=1e-9)
+
+
+@pytest.mark.parametrize("sets,field", [
+    (["reference.j_max=1e-300"], "j_max = 1e-300"),
+    (["reference.j_max=1e-200"], "j_max = 1e-200"),
+])
+def test_move_limits_whose_timing_overflows_are_one_line_errors(sets, field, capsys):
+    # was: "internal error: OverflowError: (34, 'Numerical result out of range')", exit 1
+    from tdeadrc.cli.main import main
+
+    argv = ["run", "motor-position", "--controller", "LADRC"]
+    for s in sets:
+        argv += ["--set", s]
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "internal error" not in err
+    assert re.search(rf"reference: {field}: the move's segment times overflow", err), err

@@ -256,6 +256,8 @@ class Reference(_Model):
                                  "never reaches it (zero or of the other sign)")
         if k in ("trapezoid", "s-curve") and self.target == 0.0:
             raise ValueError("target = 0: a move needs a non-zero target")
+        if k in ("trapezoid", "s-curve"):
+            self._check_move_timing()
         if k == "table":
             if (self.file is None) == (self.table is None):
                 raise ValueError("kind = 'table' needs either file (a CSV path) or table "
@@ -268,6 +270,29 @@ class Reference(_Model):
                 raise ValueError("table: every r is 0; the reference must leave 0")
             self._rows = [(float(t), float(v)) for t, v in rows]
         return self
+
+    def _check_move_timing(self) -> None:
+        """A move whose limits are so far apart that its segment times overflow or vanish
+        (``j_max = 1e-300``) is refused naming the limit, not left to an OverflowError."""
+        from ..blocks.reference import motion_segments
+
+        jerk = self.j_max if self.kind == "s-curve" else None
+        names = ["target", "v_max", "a_max"] + (["j_max"] if jerk is not None else [])
+        given = ", ".join(f"{n} = {getattr(self, n)!r}" for n in names)
+        try:
+            segs = motion_segments(self.target, self.v_max, self.a_max, jerk)
+            ok = all(math.isfinite(d) and math.isfinite(c) for d, c in segs)
+            total = sum(d for d, _ in segs)
+        except (OverflowError, ZeroDivisionError, ValueError):
+            ok, total = False, math.nan
+        if not ok or not math.isfinite(total):
+            # the limit furthest from the others is the one to change
+            culprit = "j_max" if jerk is not None and not (1e-100 < jerk < 1e100) else \
+                next((n for n in names if not 1e-100 < abs(getattr(self, n)) < 1e100),
+                     names[-1])
+            raise ValueError(f"{culprit} = {getattr(self, culprit)!r}: the move's segment "
+                             f"times overflow a float ({given}); keep the limits within "
+                             "a few hundred orders of magnitude of each other")
 
     @property
     def rows(self) -> list[tuple[float, float]] | None:
@@ -387,32 +412,90 @@ def _increasing(key: str, times: list[float]) -> None:
                              f"{times[i]} after t = {times[i - 1]}")
 
 
+#: a reference table file larger than this is refused before it is read [B]
+CSV_MAX_BYTES = 64 * 2**20
+#: longest line of a reference table [characters]
+CSV_MAX_LINE = 4096
+
+
+def _number(cell: str) -> float | None:
+    try:
+        return float(cell)
+    except ValueError:
+        return None
+
+
 def _csv_rows(path: str) -> list[tuple[float, float]]:
-    """``(t, r)`` rows of a two-column CSV (an optional header line of non-numbers)."""
+    """``(t, r)`` rows of a two-column CSV, with an optional header line.
+
+    A UTF-8 byte-order mark is skipped.  The first line is a header only if none of its
+    cells reads as a number (``t,r``); a first line with a number in it is data, so a
+    typo there is an error, not a dropped row.  The file's size (:data:`CSV_MAX_BYTES`)
+    is checked before it is read and each line's length (:data:`CSV_MAX_LINE`) as it is
+    read, so ``/dev/zero`` or a file without newlines is refused at once.  Errors name
+    the file, the line and the column, never the file's content (the path may be
+    anything the user can name).
+    """
     import csv
+    import io
+    import os
+    import stat
+
+    def bad(msg: str) -> ValueError:
+        return ValueError(f"file = {path!r}: {msg}")
 
     try:
-        with open(path, newline="", encoding="utf-8") as f:
-            lines = [row for row in csv.reader(f) if row and any(c.strip() for c in row)]
+        # stat first: opening a FIFO would block, reading a device would never end
+        if not stat.S_ISREG(os.stat(path).st_mode):
+            raise bad("not a regular file")
+        with open(path, "rb") as f:
+            st = os.fstat(f.fileno())
+            if st.st_size > CSV_MAX_BYTES:
+                raise bad(f"{st.st_size} bytes, more than the {CSV_MAX_BYTES} a reference "
+                          "table may have")
+            lines = []
+            while True:
+                raw = f.readline(CSV_MAX_LINE + 2)
+                if not raw:
+                    break
+                if len(raw.rstrip(b"\r\n")) > CSV_MAX_LINE:
+                    raise bad(f"line {len(lines) + 1}: longer than {CSV_MAX_LINE} "
+                              "characters")
+                lines.append(raw)
+                if sum(map(len, lines)) > CSV_MAX_BYTES:    # grew while being read
+                    raise bad(f"more than {CSV_MAX_BYTES} bytes")
     except OSError as e:
-        raise ValueError(f"file = {path!r}: cannot be read ({e.strerror or e})") from None
-    except UnicodeDecodeError:
-        raise ValueError(f"file = {path!r}: not UTF-8 text") from None
-    rows = []
-    for i, row in enumerate(lines):
-        try:
-            vals = [float(c) for c in row]
-        except ValueError:
-            if i == 0:
-                continue   # a header
-            raise ValueError(f"file = {path!r}: line {i + 1} {row!r} is not two numbers"
-                             ) from None
-        if len(vals) != 2 or not all(math.isfinite(v) for v in vals):
-            raise ValueError(f"file = {path!r}: line {i + 1} {row!r} must be two finite "
-                             "numbers t, r")
+        raise bad(f"cannot be read ({e.strerror or e})") from None
+    data = b"".join(lines)
+    nul, newline = b"\0", b"\n"
+    if nul in data:
+        line = data[:data.index(nul)].count(newline) + 1
+        raise bad(f"line {line}: a NUL byte (not a text file)")
+    try:
+        text = data.decode("utf-8-sig")
+    except UnicodeDecodeError as e:
+        line = data[:e.start].count(newline) + 1
+        raise bad(f"line {line}: not UTF-8 text") from None
+    rows: list[tuple[float, float]] = []
+    first = True
+    for i, row in enumerate(csv.reader(io.StringIO(text, newline="")), 1):
+        if not row or not any(c.strip() for c in row):
+            continue
+        vals = [_number(c) for c in row]
+        if first and all(v is None for v in vals):
+            first = False
+            continue   # a header: no cell is a number
+        first = False
+        for j, v in enumerate(vals):
+            if v is None:
+                raise bad(f"line {i}, column {j + 1}: not a number")
+            if not math.isfinite(v):
+                raise bad(f"line {i}, column {j + 1}: not a finite number")
+        if len(row) != 2:
+            raise bad(f"line {i}: {len(row)} columns; expected two numbers t, r")
         rows.append((vals[0], vals[1]))
     if not rows:
-        raise ValueError(f"file = {path!r}: no (t, r) rows")
+        raise bad("no (t, r) rows")
     return rows
 
 
