@@ -4,6 +4,7 @@ are checked against what ``tracemalloc`` measures."""
 
 from __future__ import annotations
 
+import re
 import tracemalloc
 
 import numpy as np
@@ -170,3 +171,60 @@ def test_batch_above_the_budget_is_refused(monkeypatch):
     res = tdeadrc.simulate_batch(scn, {"c": np.linspace(0.5, 1.0, 64)}, controller="TDE-ADRC",
                                  keep="y")               # 2.6 MB
     assert res.y.shape == (64, 5001)
+
+
+# ---- grids and populations: one estimate, checked before they are built -------------------
+
+_BIG = 10**9
+_SIZE_CASES = [
+    (["sweep", "paper-4.1", "--grid", f"nlsef.omega_c=5:20:{_BIG}"],
+     rf"grid nlsef.omega_c='5:20:{_BIG}' \(1,000,000,000 points\) would need about 512 GB"),
+    (["sweep", "paper-4.1", "--grid", "nlsef.omega_c=5:20:1000", "--grid",
+      "eso.omega_o=10:50:1000", "--grid", "nlsef.c=0.5:1.5:1000"],
+     r"sweep grid of .*nlsef.omega_c: 1000 x eso.omega_o: 1000 x nlsef.c: 1000.*512 GB"),
+    (["tune", "paper-4.1", "--controller", "TDE-ADRC", "--param", "tde.eta=0.001:0.01",
+      "--popsize", str(_BIG)], r"popsize = 1000000000 \(de: "),
+    (["tune", "paper-4.1", "--controller", "TDE-ADRC", "--param", "tde.eta=0.001:0.01",
+      "--popsize", str(_BIG), "--method", "ga"], r"popsize = 1000000000 \(ga: "),
+    (["tune", "paper-4.1", "--controller", "TDE-ADRC", "--param", "tde.eta=0.001:0.01",
+      "--popsize", str(_BIG), "--pareto", "itae,-delay_margin"], r"pop_size = 1000000000"),
+    (["tune", "paper-4.1", "--controller", "TDE-ADRC", "--param", "tde.eta=0.001:0.01",
+      "--variant-grid", "plant.output_delay=0.01:0.02:40000", "--variant-grid",
+      "plant.input_delay=0.01:0.02:40000"],
+     r"--variant-grid plant.output_delay: 40000 x plant.input_delay: 40000"),
+]
+
+
+@pytest.mark.parametrize("argv,message", _SIZE_CASES)
+def test_study_sizes_are_refused_before_allocating(argv, message, tmp_path, capsys,
+                                                  monkeypatch):
+    # 8G budget: every case asks for far more (without the check each one died of a
+    # MemoryError after allocating gigabytes); the refusal is one line naming the option
+    # and the size, and no output folder was written
+    monkeypatch.setenv("TDEADRC_MEMORY_LIMIT", "8G")
+    code = main(argv + ["--out", str(tmp_path / "out")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2, err
+    assert len(err.splitlines()) == 1 and "Traceback" not in err
+    assert re.search(message, err), err
+    assert "more than the 8 GB allowed" in err
+    assert not (tmp_path / "out").exists() or not any((tmp_path / "out").iterdir())
+
+
+def test_study_size_check_in_the_python_api(monkeypatch):
+    from tdeadrc.studies.evaluate import parse_variants
+    from tdeadrc.studies.sweep import grid_values
+
+    monkeypatch.setenv("TDEADRC_MEMORY_LIMIT", "1M")
+    scn = tdeadrc.load_scenario("paper-4.1")
+    with pytest.raises(MemoryLimitError, match=r"grid x='0:1:10000'"):
+        grid_values("0:1:10000", "x")
+    with pytest.raises(MemoryLimitError, match=r"sweep grid of TDE-ADRC \(tde.eta: 100 x "
+                                               r"tde.L: 100\)"):
+        tdeadrc.sweep(scn, {"tde.eta": "0.001:0.01:100", "tde.L": "0.001:0.002:100"},
+                      controllers=["TDE-ADRC"])
+    with pytest.raises(tdeadrc.InputError, match="--variant-grid"):
+        parse_variants([], ["plant.output_delay=0.01:0.02:100",
+                            "plant.input_delay=0.01:0.02:100"])
+    # at the boundary: 512 B a point, 1 MB allowed
+    assert len(grid_values("0:1:1900", "x")[0]) == 1900

@@ -115,6 +115,28 @@ def check_memory(nbytes: float, what: str, advice: str) -> None:
                                f"{advice}")
 
 
+#: memory one point of a grid, or one candidate of a population, holds until its result
+#: is in the table [B]: the parsed value (a Python float in a list) and its row of the grid
+#: table, the batch's per-set parameter row, metrics, status and the tidy record built
+#: from them (some 40 numbers and their names' references)
+POINT_BYTES = 512
+
+
+def check_points(points: int, what: str, advice: str, per_point: int = POINT_BYTES) -> None:
+    """Refuse a grid, a set of variants or a population of ``points`` before it is built.
+
+    One estimate for every study: ``points × per_point`` bytes against the same budget as
+    a run (:func:`check_memory`); ``what`` names the option and its value, e.g.
+    ``"--grid nlsef.omega_c=5:20:1000000000"`` or ``"popsize = 10**9 × 2 parameters"``.
+
+    Raises
+    ------
+    MemoryLimitError
+        Naming ``what``, the points, the memory they would need and the budget.
+    """
+    check_memory(float(points) * per_point, f"{what} ({points:,} points)", advice)
+
+
 def n_steps(scn: Scenario) -> int:
     """Samples of one run, ``round(t_final/dt) + 1``."""
     return int(round(scn.simulation.t_final / scn.simulation.dt)) + 1

@@ -82,6 +82,11 @@ def parse_variants(variants: Sequence[str | dict] | None = (),
         out.append(d)
     axes = [parse_grid(g) for g in grid or ()]
     if axes:
+        from ..sim.limits import check_points
+
+        check_points(math.prod(len(vals) for _, vals, _ in axes),
+                     "--variant-grid " + " x ".join(f"{n}: {len(v)}" for n, v, _ in axes),
+                     "use fewer variant points")
         for combo in itertools.product(*(vals for _, vals, _ in axes)):
             out.append({name: float(x) for (name, _, _), x in zip(axes, combo)})
     return out

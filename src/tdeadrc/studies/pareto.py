@@ -198,8 +198,13 @@ def pareto(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Seque
     if pop_size < 4 or generations < 1:
         raise ConfigError(f"pareto: pop_size = {pop_size} (>= 4) and generations = "
                           f"{generations} (>= 1) needed")
-    pb = Problem(scn, ctrl.name, names, parse_variants(variants, variant_grid), aggregate,
-                 None)
+    plants = parse_variants(variants, variant_grid)
+    from ..sim.limits import check_points
+
+    check_points(pop_size * max(1, len(plants)),
+                 f"pop_size = {pop_size} ({max(1, len(plants))} plant variants)",
+                 "use a smaller --popsize")
+    pb = Problem(scn, ctrl.name, names, plants, aggregate, None)
     allowed = pb.metric_names()
     objs = parse_pareto(objectives, allowed)
     constraints = parse_constraints(require, allowed)

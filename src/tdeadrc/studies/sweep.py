@@ -32,6 +32,7 @@ from ..scenario.config import ConfigError, Scenario
 from ..scenario.fields import resolve_field
 from ..sim.batch import BatchResult, simulate_batch
 from ..sim.executor import get_executor
+from ..sim.limits import check_points
 from ..sim.status import CONVERGED, DIVERGED, OSCILLATING
 
 #: the studies shipped as scenarios, run by :func:`report_part`
@@ -76,6 +77,7 @@ def grid_values(spec: str | Sequence[float], name: str = "grid") -> tuple[list[f
                 raise ConfigError(f"grid {name}={spec!r}: n = {parts[2].strip()} must be a "
                                   "whole number of points >= 1")
             n = int(n_f)
+            check_points(n, f"grid {name}={spec!r}", "use fewer points")
             if n == 1 and a != b:
                 raise ConfigError(f"grid {name}={spec!r}: one point needs a = b")
             if log:
@@ -444,6 +446,11 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
     ctrls = list(controllers) if controllers else [c.name for c in scenario.controllers]
     for c in ctrls:
         scenario.controller(c)
+    for c in ctrls:
+        sizes = [len(a.values_for(c)) for a in axes]
+        check_points(math.prod(sizes), f"sweep grid of {c} ("
+                     + " x ".join(f"{a.name}: {s}" for a, s in zip(axes, sizes)) + ")",
+                     "use fewer points per grid axis")
     from ..sim.batch import prepare
 
     # every field and every value, controller by controller, before the first run

@@ -381,8 +381,17 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     lo = np.array([t[1] for t in table])
     hi = np.array([t[2] for t in table])
     _check_bound_values(scn, ctrl.name, names, refs, lo, hi)
-    problem = Problem(scn, ctrl.name, names, parse_variants(variants, variant_grid),
-                      aggregate, None)
+    plants = parse_variants(variants, variant_grid)
+    if popsize is not None:
+        from ..sim.limits import check_points
+
+        # the candidates of one generation, each run on every variant, are held at once
+        # (SciPy's DE population is popsize times the number of parameters)
+        pop = popsize * len(names) if method == "de" else popsize
+        check_points(pop * max(1, len(plants)),
+                     f"popsize = {popsize} ({method}: {pop} candidates x "
+                     f"{max(1, len(plants))} plant variants)", "use a smaller --popsize")
+    problem = Problem(scn, ctrl.name, names, plants, aggregate, None)
     metric_names = problem.metric_names()
     if isinstance(objective, Mapping):
         terms = parse_objective(objective, metric_names)
