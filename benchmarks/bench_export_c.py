@@ -3,7 +3,7 @@
 Case: TDE-PESO-ADRC in the conditions of Section 4.4 (scenario ``paper-4.4``), 40 s at
 dt = 1 ms (40,001 steps).  The script
 
-1. exports the controller with :func:`tdeadrc.sim.export_c.export_c` (double precision, and
+1. exports the controller with :func:`tdeadrc.deploy.export_c.export_c` (double precision, and
    single precision for the accuracy line) into a temporary directory;
 2. builds ``c_yardstick/loop44_export.c`` (the yardstick's plant with the exported
    controller linked in as its own object file, ``-O2 -std=c99 -ffp-contract=off``) and
@@ -37,7 +37,7 @@ import bench_c_yardstick as yard  # noqa: E402  (the yardstick's builders and ti
 
 import tdeadrc  # noqa: E402
 from tdeadrc.sim import loop  # noqa: E402
-from tdeadrc.sim.export_c import export_c  # noqa: E402
+from tdeadrc.deploy.export_c import export_c  # noqa: E402
 
 EXPORT_LOOP = HERE / "c_yardstick" / "loop44_export.c"
 FLAGS = ["-O2", "-std=c99", "-ffp-contract=off"]

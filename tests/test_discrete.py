@@ -307,7 +307,7 @@ CC = shutil.which(os.environ.get("CC", "cc"))
 
 @pytest.mark.skipif(CC is None, reason="no C compiler")
 def test_c_export_runs_at_the_sample_time(tmp_path):
-    from tdeadrc.sim.export_c import export_c
+    from tdeadrc.deploy.export_c import export_c
 
     ns = 5
     scn = _scn([{**STRUCTURES["ADRC-DI"], "sample_time": ns * DT}], t_final=2.0)
@@ -328,7 +328,7 @@ def test_c_export_runs_at_the_sample_time(tmp_path):
 
 
 def test_c_export_refuses_the_zoh_eso_by_name(tmp_path):
-    from tdeadrc.sim.export_c import ExportError, export_c
+    from tdeadrc.deploy.export_c import ExportError, export_c
 
     scn = _scn([_ladrc(disc="zoh")])
     with pytest.raises(ExportError, match=r"eso\.discretization = 'zoh'"):

@@ -28,8 +28,8 @@ from conftest import with_paper_gains
 from tdeadrc.cli import main as cli_main
 from tdeadrc.scenario.config import Controller
 from tdeadrc.scenario.load import read_raw
-from tdeadrc.sim.export_c import ExportError, export_c, render
-from tdeadrc.sim.realtime import BAD_R, BAD_Y, STATE_LOST
+from tdeadrc.deploy.export_c import ExportError, export_c, render
+from tdeadrc.deploy.realtime import BAD_R, BAD_Y, STATE_LOST
 
 CC = shutil.which(os.environ.get("CC", "cc"))
 needs_cc = pytest.mark.skipif(CC is None, reason="no C compiler: neither $CC nor cc found "
@@ -651,6 +651,7 @@ def test_guard_hold_in_c_is_bit_identical_to_python_and_skips_bad_samples(built,
 def test_guard_safe_policy_and_a_lost_state_agree_between_c_and_python(tmp_path):
     # safe: the fallback is u_safe; and with the limit raised to 1e300, a 1e300 sample
     # passes the guard and overflows the observers: STATE_LOST latches until reset
+    (tmp_path / "b").mkdir()
     b = Built("sat-rate-aw", tmp_path / "b")
     s = b.res.signals
     for name, guard, big in (("safe", {"on_bad_input": "safe", "u_safe": 0.25}, 1e308),

@@ -1,9 +1,12 @@
 """The package layout's import rule: dependencies point one way.
 
-_jit is a leaf; output (files, tables, figures) may use it (its figure cache lives beside
-the compiled-code cache and is keyed by the package's source digest) and nothing else;
-blocks < plants < scenario < sim < analysis < studies < paper < cli.  A module may import
-its own subpackage and the ones below it, never above.
+_jit and errors (the one base class of input errors) are leaves every subpackage may
+import; output (files, tables, figures) may use them (its figure cache lives beside the
+compiled-code cache and is keyed by the package's source digest) and nothing else;
+blocks < plants < scenario < sim < deploy < analysis < studies < paper < cli.  A module may
+import its own subpackage and the ones below it, never above.  Besides ``__init__.py``,
+the only top-level modules are the leaves and ``export.py``, the public name of
+``deploy.export``.
 """
 
 from __future__ import annotations
@@ -12,14 +15,16 @@ import ast
 from pathlib import Path
 
 PKG = Path(__file__).resolve().parent.parent / "src" / "tdeadrc"
-ORDER = ["_jit", "output", "blocks", "plants", "scenario", "sim", "analysis", "studies",
-         "paper", "cli"]
-LEAVES = {"_jit", "output"}
+ORDER = ["_jit", "errors", "output", "blocks", "plants", "scenario", "sim", "deploy",
+         "analysis", "studies", "paper", "cli"]
+LEAVES = {"_jit", "errors"}
+#: top-level modules that only give a subpackage's module its public name
+ALIASES = {"export.py"}
 
 
 def _allowed(sub: str) -> set[str]:
     if sub == "output":
-        return {"_jit", "output"}
+        return LEAVES | {"output"}
     if sub in LEAVES:
         return {sub}
     return set(ORDER[:ORDER.index(sub) + 1])
@@ -58,7 +63,8 @@ def test_every_module_is_in_a_known_subpackage():
     for path in _modules():
         rel = path.relative_to(PKG)
         if len(rel.parts) == 1:
-            assert rel.name in ("__init__.py", "_jit.py"), f"{rel}: put it in a subpackage"
+            assert rel.name in ("__init__.py", "_jit.py", "errors.py") or rel.name in ALIASES, \
+                f"{rel}: put it in a subpackage"
         else:
             assert rel.parts[0] in ORDER, rel
 
@@ -67,7 +73,7 @@ def test_imports_point_down():
     bad = []
     for path in _modules():
         rel = path.relative_to(PKG)
-        if rel.name == "__init__.py" and len(rel.parts) == 1:
+        if len(rel.parts) == 1 and (rel.name == "__init__.py" or rel.name in ALIASES):
             continue  # the public API gathers from everywhere
         sub = rel.parts[0] if len(rel.parts) > 1 else rel.stem
         for line, target in _imports(path):

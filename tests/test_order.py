@@ -15,7 +15,7 @@ from scipy.linalg import expm
 import tdeadrc
 from tdeadrc.analysis.freqresp import LinearLoop
 from tdeadrc.scenario.config import ConfigError, validate_scenario
-from tdeadrc.sim.export_c import ExportError, export_c
+from tdeadrc.deploy.export_c import ExportError, export_c
 
 THIRD = [1.0, 3.0, 3.0, 1.0]          # (s + 1)^3
 

@@ -9,7 +9,7 @@ import pytest
 import tdeadrc
 from tdeadrc.scenario.config import ConfigError
 from tdeadrc.sim.build import compile_run
-from tdeadrc.sim.realtime import BAD_Y, STATE_LOST, BadSampleError
+from tdeadrc.deploy.realtime import BAD_Y, STATE_LOST, BadSampleError
 
 
 def python_closed_loop(scn, name):

@@ -322,8 +322,8 @@ def test_csv_error_names_the_file_and_line_not_its_content(tmp_path):
 
 
 def test_exports_refuse_profile_derivatives(tmp_path):
-    from tdeadrc.sim.export import to_statespace
-    from tdeadrc.sim.export_c import ExportError, export_c
+    from tdeadrc.deploy.export import to_statespace
+    from tdeadrc.deploy.export_c import ExportError, export_c
 
     d = _ladrc(kind="ramp", slope=0.5, t_end=2.0, derivatives="profile")
     scn = tdeadrc.load_scenario(d)

@@ -30,14 +30,14 @@ _API = {
     "simulate_all": "tdeadrc.sim.timeresp",
     "BatchResult": "tdeadrc.sim.batch",
     "simulate_batch": "tdeadrc.sim.batch",
-    "RealTimeController": "tdeadrc.sim.realtime",
-    "realtime": "tdeadrc.sim.realtime",
-    "export_c": "tdeadrc.sim.export_c",
+    "RealTimeController": "tdeadrc.deploy.realtime",
+    "realtime": "tdeadrc.deploy.realtime",
+    "export_c": "tdeadrc.deploy.export_c",
     "sweep": "tdeadrc.studies.sweep",
     "tune": "tdeadrc.studies.tune",
 }
 #: public submodules reachable as attributes
-_MODULES = {"export": "tdeadrc.sim.export"}
+_MODULES = {"export": "tdeadrc.export"}
 
 __all__ = sorted(_API) + sorted(_MODULES) + ["__version__"]
 
@@ -63,10 +63,10 @@ if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazi
     from .plants.nonlinear import NonlinearPlant, simulate_open_loop
     from .scenario.config import ConfigError, Controller, Scenario
     from .scenario.load import load_scenario, shipped_names
-    from .sim import export
+    from . import export
     from .sim.batch import BatchResult, simulate_batch
-    from .sim.export_c import export_c
-    from .sim.realtime import RealTimeController, realtime
+    from .deploy.export_c import export_c
+    from .deploy.realtime import RealTimeController, realtime
     from .sim.timeresp import Result, simulate, simulate_all
     from .studies.sweep import sweep
     from .studies.tune import tune

@@ -1,4 +1,4 @@
-"""``tdeadrc export``: a scenario's controller as C99 source (:func:`tdeadrc.sim.export_c.export_c`).
+"""``tdeadrc export``: a scenario's controller as C99 source (:func:`tdeadrc.deploy.export_c.export_c`).
 
 ``tdeadrc export SCENARIO --controller NAME --out DIR [--prefix ctrl] [--float] [--set ...]``
 writes ``DIR/<prefix>.h``, ``DIR/<prefix>.c`` and ``DIR/<prefix>_replay.c`` and prints their
@@ -31,7 +31,7 @@ def run(args) -> int:
     """Handle ``tdeadrc export``."""
     from ..scenario.config import Scenario
     from ..scenario.load import load_scenario
-    from ..sim.export_c import export_c
+    from ..deploy.export_c import export_c
 
     scn = load_scenario(args.scenario, args.overrides)
     if not isinstance(scn, Scenario):

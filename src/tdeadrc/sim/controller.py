@@ -1,7 +1,7 @@
 """One sample of the ADRC controller: steps 2–8 of SPEC §11, as the closed loop runs them.
 
 :func:`controller_step` is the controller's part of :func:`tdeadrc.sim.loop.run_loop`, and
-the same compiled function is what :class:`tdeadrc.sim.realtime.RealTimeController` calls
+the same compiled function is what :class:`tdeadrc.deploy.realtime.RealTimeController` calls
 once per sample outside the simulator, so a deployed controller computes exactly what the
 simulation did.  Per sample ``k`` (``t = k dt``), given the reference ``r`` and the
 measured output ``y``.  The controller runs at its own sample time ``Ts``

@@ -54,16 +54,16 @@ from ..blocks import td as td_mod
 from ..blocks import tde as tde_mod
 from ..output.files import write_text
 from ..scenario.config import Controller, Scenario
-from .build import CompileError, compile_run
-from . import controller as ctrl_mod
+from ..sim.build import CompileError, compile_run
+from ..sim import controller as ctrl_mod
 from ..blocks import pid as pid_mod
-from .controller import controller_rings
+from ..sim.controller import controller_rings
 from .realtime import INPUT_LIMIT, guard_settings
-from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_TS,
+from ..sim.layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_TS,
                      F_ETA, F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN,
                      I_AW, I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO,
                      I_SAT, I_TD, I_TDE, I_YDD)
-from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
+from ..sim.layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
                      I_PID, I_REFD, I_SN)
 
 
@@ -107,7 +107,7 @@ class CFamily:
     structures : tuple of str
         Controller structures it exports.
     header, source : str
-        Template file names in ``tdeadrc/sim/c_templates/``.
+        Template file names in ``tdeadrc/deploy/c_templates/``.
     context : callable
         ``context(scenario, controller, single) -> (flags, values)``: the template's
         ``//@if`` flags and ``@{name}`` substitutions (raises :class:`ExportError` for an
@@ -166,8 +166,8 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
         controller's integral action accumulates float rounding: about 1e-3 of max |u|
         after the full 40 s (40,000 samples) of the Section 4.4 run (``FLOAT_DRIFT_40S``).
     on_bad_input, u_safe, input_limit
-        The bad-input guard, as in :class:`~tdeadrc.sim.realtime.RealTimeController`
-        (checked by the same :func:`~tdeadrc.sim.realtime.guard_settings`); they become
+        The bad-input guard, as in :class:`~tdeadrc.deploy.realtime.RealTimeController`
+        (checked by the same :func:`~tdeadrc.deploy.realtime.guard_settings`); they become
         the defaults of the ``on_bad_input``, ``u_safe`` and ``input_limit`` parameters.
 
     Returns
@@ -259,7 +259,7 @@ def _comment_text(s: str) -> str:
 
 
 def _template(name: str) -> str:
-    return resources.files("tdeadrc.sim").joinpath("c_templates", name).read_text("utf-8")
+    return resources.files("tdeadrc.deploy").joinpath("c_templates", name).read_text("utf-8")
 
 
 # ---- template rendering -----------------------------------------------------------------

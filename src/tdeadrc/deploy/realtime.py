@@ -20,7 +20,7 @@ last output, ``"hold"``; or ``u_safe``, ``"safe"``; or :class:`BadSampleError` i
 and :attr:`RealTimeController.fault_count` counts the rejected samples.  A rejected sample
 is one that never happened (the sample count does not advance), so the next good sample
 continues where the last good one left off.  The exported C controller applies the same
-guard with the same status bits (:mod:`tdeadrc.sim.export_c`).
+guard with the same status bits (:mod:`tdeadrc.deploy.export_c`).
 """
 
 from __future__ import annotations
@@ -34,11 +34,11 @@ import numpy as np
 from .._jit import jit
 from ..errors import InputError
 from ..scenario.config import ConfigError, Controller, Scenario
-from .build import compile_run
-from .controller import (ADRC, STATE_NAMES, controller_rings, controller_settings,
+from ..sim.build import compile_run
+from ..sim.controller import (ADRC, STATE_NAMES, controller_rings, controller_settings,
                          controller_step,
                          pid_settings, pid_step)
-from .layout import F_TS, F_UMAX, F_UMIN, F_Z01, F_Z02, F_Z03, I_PID, I_SAT
+from ..sim.layout import F_TS, F_UMAX, F_UMIN, F_Z01, F_Z02, F_Z03, I_PID, I_SAT
 
 # what one call reports besides the actuator value (layout of the `out` vector)
 OUT_NAMES = ("u", "u_sat", "u_A", "y_hat", "delta_hat", "zeta_hat")

@@ -7,7 +7,7 @@ limits (LADRC, TDE-LADRC, PESO structures set up that way, and PID, SP-PID, FSP-
 without limits).
 
 The matrices are read off the controller sample itself
-(:func:`tdeadrc.sim.controller.controller_step`, through :func:`tdeadrc.sim.realtime.rt_step`):
+(:func:`tdeadrc.sim.controller.controller_step`, through :func:`tdeadrc.deploy.realtime.rt_step`):
 the sample is affine in its state and inputs, so stepping it once from each unit state and
 unit input, far from the start of the run, gives the columns of ``[A B; C D]``.  The state
 is the controller's own: ESO and predictor states and every ring-buffer entry in lag
@@ -22,9 +22,9 @@ import numpy as np
 from ..blocks import nlsef as nlsef_mod
 from ..blocks import td as td_mod
 from ..scenario.config import ConfigError, Controller, Scenario
-from .controller import STATE_NAMES
-from .controller import ADRC
-from .layout import F_A2, F_A3, I_NLSEF, I_PID, I_REFD, I_SAT, I_TD
+from ..sim.controller import STATE_NAMES
+from ..sim.controller import ADRC
+from ..sim.layout import F_A2, F_A3, I_NLSEF, I_PID, I_REFD, I_SAT, I_TD
 from .realtime import RealTimeController, rt_step
 
 _NS = len(STATE_NAMES)
