@@ -689,3 +689,30 @@ def test_guard_settings_are_checked_before_export(tmp_path):
         with pytest.raises(tdeadrc.InputError, match=msg):
             export_c(scn, "sat-rate-aw", tmp_path, **kw)
     assert not list(tmp_path.iterdir())
+
+
+#: Single precision over the paper's full 40 s Section 4.4 run (40,001 samples): the drift
+#: measured when this was written, per controller, as documented in the generated header
+#: and the deployment guide.  The test allows 1.5x the measured figure (other libms round
+#: differently) and checks that the drift does grow with the run's length.
+FLOAT_DRIFT_FULL_RUN = {"ADRC-DI": 6.4e-4, "TDE-ADRC": 6.8e-4, "PESO-ADRC": 3.3e-3,
+                        "TDE-PESO-ADRC": 1.43e-3}
+
+
+@needs_cc
+@pytest.mark.slow
+@pytest.mark.parametrize("name", list(FLOAT_DRIFT_FULL_RUN))
+def test_float_export_drift_over_the_full_section_4_4_run(name, tmp_path):
+    scn = tdeadrc.load_scenario("paper-4.4")
+    res = tdeadrc.simulate(scn, name)
+    assert res.t.shape[0] == 40001
+    trace = tmp_path / "trace.csv"
+    write_trace(trace, res)
+    export_c(scn, name, tmp_path, single=True)
+    u, _ = replay(compile_export(tmp_path, single=True), trace)
+    s = res.signals["u"]
+    err = np.abs(u - s) / np.max(np.abs(s))
+    full, first = err.max(), err[:3000].max()
+    assert full <= 1.5 * FLOAT_DRIFT_FULL_RUN[name], f"{name}: {full:.3g}"
+    assert first <= 1e-4, f"{name}: {first:.3g} after 3,000 samples"
+    assert full > 5 * first          # it accumulates: the figure is the full run's

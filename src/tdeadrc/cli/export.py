@@ -1,6 +1,7 @@
 """``tdeadrc export``: a scenario's controller as C99 source (:func:`tdeadrc.deploy.export_c.export_c`).
 
-``tdeadrc export SCENARIO --controller NAME --out DIR [--prefix ctrl] [--float] [--set ...]``
+``tdeadrc export SCENARIO --controller NAME --out DIR [--prefix ctrl] [--float] [--set ...]
+[--on-bad-input hold|safe|raise] [--u-safe U] [--input-limit X]``
 writes ``DIR/<prefix>.h``, ``DIR/<prefix>.c`` and ``DIR/<prefix>_replay.c`` and prints their
 paths and how to build the replay harness.  A bad prefix, an unknown controller, or a
 structure or option the exporter does not implement is one line on stderr and exit status 2.
@@ -24,6 +25,14 @@ def register(subparsers) -> None:
                    help="C identifier prefixing every name and file (default: ctrl)")
     p.add_argument("--float", dest="single", action="store_true",
                    help="single precision (float) for microcontrollers (default: double)")
+    p.add_argument("--on-bad-input", choices=("hold", "safe", "raise"), default="hold",
+                   help="what a sample with a non-finite or out-of-range input returns: "
+                        "the last output (hold, default) or --u-safe (safe; raise too, "
+                        "since C has no exceptions: read <prefix>_status)")
+    p.add_argument("--u-safe", type=float, default=None, metavar="U",
+                   help="fallback output [u] (default 0, moved into the actuator limits)")
+    p.add_argument("--input-limit", type=float, default=1e9, metavar="X",
+                   help="largest |r|, |y|, |u_applied| accepted (default 1e9)")
     p.set_defaults(func=run)
 
 
@@ -47,7 +56,9 @@ def run(args) -> int:
     elif name not in names:
         raise UsageError(f"--controller {name!r}: no such controller in scenario "
                          f"{scn.name!r} (have: {', '.join(names)})")
-    files = export_c(scn, name, args.out, prefix=args.prefix, single=args.single)
+    files = export_c(scn, name, args.out, prefix=args.prefix, single=args.single,
+                     on_bad_input=args.on_bad_input, u_safe=args.u_safe,
+                     input_limit=args.input_limit)
     for path in files:
         print(path)
     p = args.prefix

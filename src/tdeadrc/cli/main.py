@@ -141,7 +141,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 #: commands that write into ``--out`` (checked before any computing)
-WRITES_OUT = ("run", "reproduce", "tune", "sweep", "margins")
+WRITES_OUT = ("run", "reproduce", "tune", "sweep", "margins", "compare", "export")
 
 
 def _check_out(args) -> None:

@@ -58,7 +58,7 @@ from ..sim.build import CompileError, compile_run
 from ..sim import controller as ctrl_mod
 from ..blocks import pid as pid_mod
 from ..sim.controller import controller_rings
-from .realtime import INPUT_LIMIT, guard_settings
+from .sample import INPUT_LIMIT, guard_settings
 from ..sim.layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_TS,
                      F_ETA, F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN,
                      I_AW, I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO,
@@ -163,8 +163,9 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
     single : bool
         Emit single precision (``float``) for microcontrollers instead of ``double``.
         Over a replayed trace its commands drift from the double ones as the
-        controller's integral action accumulates float rounding: about 1e-3 of max |u|
-        after the full 40 s (40,000 samples) of the Section 4.4 run (``FLOAT_DRIFT_40S``).
+        controller's integral action accumulates float rounding: of the order of 5e-5 of
+        max |u| after 3,000 samples, 6e-4 to 3.3e-3 after the full 40 s (40,000 samples)
+        of the Section 4.4 run (1.43e-3 for its TDE-PESO-ADRC, 3.3e-3 for PESO-ADRC).
     on_bad_input, u_safe, input_limit
         The bad-input guard, as in :class:`~tdeadrc.deploy.realtime.RealTimeController`
         (checked by the same :func:`~tdeadrc.deploy.realtime.guard_settings`); they become
