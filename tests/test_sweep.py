@@ -169,3 +169,44 @@ def test_study_scenarios_run_through_tdeadrc_run(capsys):
 
     data = _json.loads(capsys.readouterr().out)
     assert len(data["runs"]) == 2 * 12
+
+
+def test_interrupted_sweep_writes_the_runs_it_finished(tmp_path, monkeypatch, capsys):
+    # an interrupt in the third chunk of the first controller: the two finished chunks are
+    # written (atomically, marked interrupted), no figure, exit status 130
+    import json
+
+    from tdeadrc.cli.main import main
+    from tdeadrc.studies import sweep as sweep_mod
+
+    real = sweep_mod.simulate_batch
+    calls = []
+
+    def flaky(*a, **kw):
+        calls.append(1)
+        if len(calls) == 3:
+            raise KeyboardInterrupt
+        return real(*a, **kw)
+
+    monkeypatch.setattr(sweep_mod, "CHUNK", 3)
+    monkeypatch.setattr(sweep_mod, "simulate_batch", flaky)
+    out = tmp_path / "out"
+    code = main(["sweep", "paper-4.1", "--controller", "TDE-ADRC", "--grid",
+                 "tde.eta=0.001:0.01:8", "--set", "simulation.t_final=2", "--out", str(out),
+                 "--quiet"])
+    assert code == 130
+    assert "interrupted" in capsys.readouterr().out
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["interrupted"] is True and meta["runs_finished"] == {"TDE-ADRC": 6}
+    rows = (out / "sweep.csv").read_text().splitlines()
+    assert len(rows) == 1 + 6
+    assert not list(out.glob("*.png"))
+    # the finished runs are the ones an uninterrupted sweep gives for those points
+    monkeypatch.setattr(sweep_mod, "simulate_batch", real)
+    full = tdeadrc.sweep(tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=2"]),
+                         ["tde.eta=0.001:0.01:8"], controllers=["TDE-ADRC"])
+    assert not full.interrupted and len(full.batches["TDE-ADRC"]) == 8
+    b = full.batches["TDE-ADRC"]
+    itae = b.metrics[:6, list(b.metric_names).index("itae")]
+    got = [float(r["itae"]) for r in csv.DictReader((out / "sweep.csv").open())]
+    np.testing.assert_array_equal(got, itae)

@@ -278,10 +278,12 @@ def _cmd_sweep(args) -> int:
     counts = {k: sum(b.counts()[k] for b in res.batches.values())
               for k in ("converged", "oscillating", "diverged")}
     print(f"sweep {scn.name}: {n} runs ({', '.join(f'{v} {k}' for k, v in counts.items())}) "
-          f"over {' x '.join(f'{a.name}[{len(a.values)}]' for a in res.axes)}")
+          f"over {' x '.join(f'{a.name}[{len(a.values)}]' for a in res.axes)}"
+          + (" (interrupted: the runs finished are written, marked interrupted)"
+             if res.interrupted else ""))
     for f in files:
         print(f"  wrote {f}")
-    return 0
+    return 130 if res.interrupted else 0
 
 
 def register(sub) -> None:

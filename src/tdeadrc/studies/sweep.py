@@ -39,6 +39,9 @@ from ..sim.status import CONVERGED, DIVERGED, OSCILLATING
 STUDIES = ("study-tde-sensitivity", "study-delay-robustness")
 
 
+#: grid points per batch call of a sweep: what an interrupt can lose at most
+CHUNK = 4096
+
 # ---- grids -------------------------------------------------------------------------------
 
 def grid_values(spec: str | Sequence[float], name: str = "grid") -> tuple[list[float], bool]:
@@ -188,6 +191,9 @@ class SweepResult:
     axes: list[Axis]
     controllers: list[str]
     batches: dict[str, BatchResult]
+    #: stopped by an interrupt (Ctrl-C, SIGTERM): ``batches`` holds the runs finished by
+    #: then, whole chunks of :data:`CHUNK` grid points in grid order
+    interrupted: bool = False
 
     @property
     def metric_names(self) -> tuple[str, ...]:
@@ -469,32 +475,56 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
                 raise ConfigError(f"sweep {c}: grid {a.name}: {str(e).split('): ', 1)[-1]}"
                                   ) from None
     batches = {}
+    interrupted = False
     with get_executor(executor) as ex:
         for c in ctrls:
             table = np.array(list(itertools.product(*[a.values_for(c) for a in axes])),
                              dtype=float).reshape(-1, len(axes))
             if progress:
                 progress(f"sweep {scenario.name}: {c}, {table.shape[0]} runs")
-            batches[c] = simulate_batch(scenario, fields=names, values=table, controller=c,
-                                        executor=ex)
-    return SweepResult(scenario.name, axes, ctrls, batches)
+            # in chunks, so that an interrupt loses at most the chunk in progress
+            parts = []
+            try:
+                for s in range(0, table.shape[0], CHUNK):
+                    parts.append(simulate_batch(scenario, fields=names,
+                                                values=table[s:s + CHUNK], controller=c,
+                                                executor=ex))
+            except KeyboardInterrupt:
+                interrupted = True
+            if parts:
+                batches[c] = parts[0] if len(parts) == 1 else BatchResult.concat(parts)
+            if interrupted:
+                break
+    return SweepResult(scenario.name, axes, [c for c in ctrls if c in batches], batches,
+                       interrupted)
 
 
 def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] = ("itae",),
                   x: str | None = None, y: str | None = None) -> list[Path]:
-    """``sweep.csv`` (+ ``sweep.parquet``), ``sweep.json`` and one figure per metric."""
+    """``sweep.csv`` (+ ``sweep.parquet``), ``sweep.json`` and one figure per metric.
+
+    An interrupted sweep writes the runs it finished, each file atomically, and says so in
+    ``sweep.json`` (``"interrupted": true`` and the runs finished); no figures, whose grid
+    would be partial.
+    """
     import matplotlib.pyplot as plt
 
     out = Path(out_dir)
-    files = [res.to_csv(out / "sweep.csv")]
-    pq = res.to_parquet(out / "sweep.parquet")
-    if pq is not None:
-        files.append(pq)
+    files = []
+    if res.batches:
+        files.append(res.to_csv(out / "sweep.csv"))
+        pq = res.to_parquet(out / "sweep.parquet")
+        if pq is not None:
+            files.append(pq)
     files.append(write_json(out / "sweep.json", {
         "scenario": res.scenario, "controllers": res.controllers,
         "axes": [{"name": a.name, "path": a.path, "values": a.values, "log": a.log,
                   "per_controller": a.per_controller} for a in res.axes],
-        "columns": res.columns()}))
+        "columns": res.columns() if res.batches else [],
+        "interrupted": res.interrupted,
+        "runs_finished": {c: len(b) for c, b in res.batches.items()}}))
+    if res.interrupted:
+        return files
     # metric names include the scenario's own overshoot windows: user text
     pngs = [out_path(out, m, ".png", "metric") for m in metrics]
     for m, png in zip(metrics, pngs):
