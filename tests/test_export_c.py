@@ -716,3 +716,39 @@ def test_float_export_drift_over_the_full_section_4_4_run(name, tmp_path):
     assert full <= 1.5 * FLOAT_DRIFT_FULL_RUN[name], f"{name}: {full:.3g}"
     assert first <= 1e-4, f"{name}: {first:.3g} after 3,000 samples"
     assert full > 5 * first          # it accumulates: the figure is the full run's
+
+
+@needs_cc
+@pytest.mark.parametrize("name", ["a /* b", "x */ y", "tri??/graph", "back\\slash", "/*/"])
+def test_names_that_would_break_a_comment_still_compile_pedantic(name, tmp_path):
+    # was: "/*" copied into a comment, and -Werror (-Wcomment) failed on all three files
+    # scenario names may hold any text (controller names may not hold / or \\)
+    data = dict(BASE, name=name)
+    data["controllers"] = [with_paper_gains({"structure": "TDE-ADRC", "name": "c*"})]
+    export_c(tdeadrc.load_scenario(data), "c*", tmp_path)
+    for src in ("ctrl.c", "ctrl_replay.c"):
+        proc = subprocess.run([CC, *CFLAGS, "-pedantic", "-fsyntax-only", src], cwd=tmp_path,
+                              capture_output=True, text=True, check=False)
+        assert proc.returncode == 0, proc.stderr
+    assert "/*" not in (tmp_path / "ctrl.h").read_text().split("*/", 1)[0][2:]
+
+
+@needs_cc
+def test_replay_line_and_column_limits_are_exact(built, tmp_path):
+    exe = built("ADRC-DI").exe(False)
+
+    def run(data: bytes):
+        path = tmp_path / "t.csv"
+        path.write_bytes(data)
+        return subprocess.run([str(exe), str(path)], capture_output=True, check=False)
+
+    pad = b" " * (65535 - len(b"0,1,0"))
+    assert run(b"0,1,0" + pad + b"\n").returncode == 0                 # 65,535: accepted
+    p = run(b"0,1,0" + pad + b" \n")
+    assert p.returncode == 2 and b"line 1: longer than 65535 characters" in p.stderr
+    p = run(b"0,1,0\n0.001,1\x00,0\n")
+    assert p.returncode == 2 and b"line 2: NUL byte at column 8" in p.stderr
+    p = run(b",".join([b"c"] * 65) + b"\n")
+    assert p.returncode == 2 and b"line 1: more than 64 columns" in p.stderr
+    p = run(b",".join([b"0"] * 65) + b"\n")
+    assert p.returncode == 2 and b"line 1: more than 64 columns" in p.stderr

@@ -293,7 +293,7 @@ class RealTimeController:
                 if bad.any():
                     j = int(np.flatnonzero(bad)[0])
                     raise BadSampleError(
-                        f"run: {name}[{j}] = {v[j]!r}: must be finite"
+                        f"run: {name}[{j}] = {float(v[j])!r}: must be finite"
                         + (f" with |{name}| <= input_limit = {lim!r}" if bound else "")
                         + f" ({int(bad.sum())} such samples); nothing was stepped")
         u = np.empty_like(r)
