@@ -649,13 +649,13 @@ def test_guard_hold_in_c_is_bit_identical_to_python_and_skips_bad_samples(built,
 
 @needs_cc
 def test_guard_safe_policy_and_a_lost_state_agree_between_c_and_python(tmp_path):
-    # safe: the fallback is u_safe; and with the limit raised to 1e300, a 1e300 sample
+    # safe: the fallback is u_safe; and with the limit raised to 1.7e308, such a sample
     # passes the guard and overflows the observers: STATE_LOST latches until reset
     (tmp_path / "b").mkdir()
     b = Built("sat-rate-aw", tmp_path / "b")
     s = b.res.signals
     for name, guard, big in (("safe", {"on_bad_input": "safe", "u_safe": 0.25}, 1e308),
-                             ("lost", {"input_limit": 1e300}, 1e300)):
+                             ("lost", {"input_limit": 1.7e308}, 1.7e308)):
         out = tmp_path / name
         export_c(b.scn, "sat-rate-aw", out, **guard)
         exe = compile_export(out)

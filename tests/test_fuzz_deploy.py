@@ -71,7 +71,11 @@ _SAMPLE = st.one_of(
 @pytest.fixture(scope="module")
 def rt_controllers():
     scn = tdeadrc.load_scenario(_SCN)
-    return {name: tdeadrc.realtime(scn, name) for name in ("TDE-LADRC", "PID")}
+    ctrls = {name: tdeadrc.realtime(scn, name) for name in ("TDE-LADRC", "PID")}
+    for c in ctrls.values():        # compile both paths before the timed examples
+        c.step(0.0, 0.0)
+        c.run([0.0], [0.0])
+    return ctrls
 
 
 @fuzz(40)

@@ -268,11 +268,12 @@ def test_guard_policies_safe_and_raise():
     with pytest.raises(BadSampleError, match=r"run: y\[3\] = nan.*nothing was stepped"):
         strict.run([1.0] * 5, [0.0, 0.0, 0.0, np.nan, 0.0])
     assert strict.k == 1
-    # a state that overflows (a limit raised so far that 1e300 passes): STATE_LOST
-    # latches, the output stays finite and held until reset
-    loose = tdeadrc.realtime(scn, "LADRC-sat", input_limit=1e300)
+    # a state that overflows (a limit raised so far that 1.7e308 passes: the ESO's gain
+    # times that error is inf): STATE_LOST latches, the output stays finite and held
+    # until reset
+    loose = tdeadrc.realtime(scn, "LADRC-sat", input_limit=1.7e308)
     u0 = loose.step(1.0, 0.0)
-    assert loose.step(1.0, 1e300) == u0 and loose.status & STATE_LOST
+    assert loose.step(1.0, 1.7e308) == u0 and loose.status & STATE_LOST
     assert loose.step(1.0, 0.0) == u0 and loose.status == STATE_LOST
     loose.reset()
     assert loose.step(1.0, 0.0) == u0 and loose.status == 0

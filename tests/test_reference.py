@@ -298,7 +298,7 @@ def test_csv_size_limits_are_checked_before_reading(tmp_path):
         tdeadrc.load_scenario(_ladrc(kind="table", file="/dev/zero"))
     with pytest.raises(ConfigError, match=rf"line 1: longer than {CSV_MAX_LINE}"):
         _table(tmp_path, b"1" * (CSV_MAX_LINE + 1))
-    assert _table(tmp_path, b"0," + b"1" * (CSV_MAX_LINE - 2) + b"\n") is not None
+    assert _table(tmp_path, b"0,1." + b"0" * (CSV_MAX_LINE - 4) + b"\n") == [(0.0, 1.0)]
     big = tmp_path / "big.csv"
     with open(big, "wb") as f:
         f.truncate(CSV_MAX_BYTES + 1)                       # sparse: no disk used
@@ -313,12 +313,12 @@ def test_csv_size_limits_are_checked_before_reading(tmp_path):
 def test_csv_error_names_the_file_and_line_not_its_content(tmp_path):
     # a table path outside the scenario's folder: whatever it holds stays private
     p = tmp_path / "elsewhere.csv"
-    p.write_text("root:x:0:0:root:/root:/bin/bash\ndaemon:x:1:1:daemon\n")
+    p.write_text("zzsecret:x:0:0:zzsecret:/home:/bin/sh\nqqhidden:x:1:1:qqhidden\n")
     with pytest.raises(ConfigError) as e:
         tdeadrc.load_scenario(_ladrc(kind="table", file=str(p)))
     msg = str(e.value)
     assert "elsewhere.csv" in msg and "line 2, column 1: not a number" in msg
-    assert "daemon" not in msg and "root" not in msg
+    assert "zzsecret" not in msg and "qqhidden" not in msg
 
 
 def test_exports_refuse_profile_derivatives(tmp_path):
