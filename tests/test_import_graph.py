@@ -90,15 +90,16 @@ def test_public_names_load_on_first_use():
         tdeadrc.no_such_name  # noqa: B018
 
 
-def test_deferred_input_errors_name_the_real_classes():
-    # the CLI finds these classes in sys.modules rather than importing them; a class that
-    # moved to another module would silently turn bad input into an "internal error"
+def test_every_input_error_is_caught_by_the_cli_as_bad_input():
+    # the CLI catches tdeadrc.InputError (a leaf module) instead of importing the classes
+    # defined beside numerical code; each of them must derive from it, or bad input would
+    # turn into an "internal error"
     from tdeadrc.blocks.delay import DelayError
-    from tdeadrc.cli import main as _  # noqa: F401
+    from tdeadrc.cli import main as m
     from tdeadrc.scenario.config import ConfigError
     from tdeadrc.sim.build import CompileError
 
-    m = sys.modules["tdeadrc.cli.main"]
-    errors = m.input_errors()
-    for cls in (ConfigError, CompileError, DelayError, m.UsageError, KeyError):
-        assert cls in errors
+    for cls in (ConfigError, CompileError, DelayError):
+        assert issubclass(cls, m.INPUT_ERRORS), cls
+    for cls in (m.UsageError, KeyError):
+        assert cls in m.INPUT_ERRORS

@@ -17,6 +17,7 @@ __version__ = "0.1.0"
 #: public name -> module that defines it
 _API = {
     "ConfigError": "tdeadrc.scenario.config",
+    "InputError": "tdeadrc.errors",
     "Controller": "tdeadrc.scenario.config",
     "Scenario": "tdeadrc.scenario.config",
     "LTIPlant": "tdeadrc.plants.lti",
@@ -29,14 +30,14 @@ _API = {
     "simulate_all": "tdeadrc.sim.timeresp",
     "BatchResult": "tdeadrc.sim.batch",
     "simulate_batch": "tdeadrc.sim.batch",
-    "RealTimeController": "tdeadrc.sim.realtime",
-    "realtime": "tdeadrc.sim.realtime",
-    "export_c": "tdeadrc.sim.export_c",
+    "RealTimeController": "tdeadrc.deploy.realtime",
+    "realtime": "tdeadrc.deploy.realtime",
+    "export_c": "tdeadrc.deploy.export_c",
     "sweep": "tdeadrc.studies.sweep",
     "tune": "tdeadrc.studies.tune",
 }
 #: public submodules reachable as attributes
-_MODULES = {"export": "tdeadrc.sim.export"}
+_MODULES = {"export": "tdeadrc.export"}
 
 __all__ = sorted(_API) + sorted(_MODULES) + ["__version__"]
 
@@ -57,14 +58,15 @@ def __dir__() -> list[str]:
 
 
 if TYPE_CHECKING:  # for type checkers and IDEs; at run time the names load lazily
+    from .errors import InputError
     from .plants.lti import LTIPlant
     from .plants.nonlinear import NonlinearPlant, simulate_open_loop
     from .scenario.config import ConfigError, Controller, Scenario
     from .scenario.load import load_scenario, shipped_names
-    from .sim import export
+    from . import export
     from .sim.batch import BatchResult, simulate_batch
-    from .sim.export_c import export_c
-    from .sim.realtime import RealTimeController, realtime
+    from .deploy.export_c import export_c
+    from .deploy.realtime import RealTimeController, realtime
     from .sim.timeresp import Result, simulate, simulate_all
     from .studies.sweep import sweep
     from .studies.tune import tune

@@ -24,7 +24,7 @@ rewrites work on one syntax tree and rely on the same invariants (a name assigne
 parameters renamed at the call); split apart, each would repeat the others' checks.
 
 There is still one implementation of every block: the loop and
-:class:`tdeadrc.sim.realtime.RealTimeController` compile the same source text of
+:class:`tdeadrc.deploy.realtime.RealTimeController` compile the same source text of
 :func:`tdeadrc.sim.controller.controller_step`.
 """
 

@@ -278,7 +278,7 @@ def save_toml(design: Design, out_dir: Path, name: str) -> Path:
 
 def export_zip(design: Design, out_dir: Path, prefix: str = "ctrl") -> tuple[bytes, list[Path]]:
     """:func:`tdeadrc.export_c` into ``out_dir/<controller>-c`` and the files as a zip."""
-    from ..sim.export_c import export_c
+    from ..deploy.export_c import export_c
 
     folder = out_path(out_dir, f"{design.controller}-c", "", "export folder")
     try:

@@ -54,15 +54,16 @@ from ..blocks import td as td_mod
 from ..blocks import tde as tde_mod
 from ..output.files import write_text
 from ..scenario.config import Controller, Scenario
-from .build import CompileError, compile_run
-from . import controller as ctrl_mod
+from ..sim.build import CompileError, compile_run
+from ..sim import controller as ctrl_mod
 from ..blocks import pid as pid_mod
-from .controller import controller_rings
-from .layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_TS,
+from ..sim.controller import controller_rings
+from .sample import INPUT_LIMIT, guard_settings
+from ..sim.layout import (F_A2, F_A3, F_B0, F_B01, F_B02, F_B03, F_B0DC, F_C, F_DELTA, F_TS,
                      F_ETA, F_G0, F_H0, F_H1, F_KD, F_KP, F_R, F_R0, F_RATE, F_UMAX, F_UMIN,
                      I_AW, I_ESO_IN, I_ESPO_IN, I_LAW, I_ND, I_NL, I_NLSEF, I_NP, I_PESO,
                      I_SAT, I_TD, I_TDE, I_YDD)
-from .layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
+from ..sim.layout import (F_PAW, F_PB, F_PC, F_PKD, F_PKI, F_PKP, F_PTF, F_SLR, F_STF, I_PAW,
                      I_PID, I_REFD, I_SN)
 
 
@@ -106,7 +107,7 @@ class CFamily:
     structures : tuple of str
         Controller structures it exports.
     header, source : str
-        Template file names in ``tdeadrc/sim/c_templates/``.
+        Template file names in ``tdeadrc/deploy/c_templates/``.
     context : callable
         ``context(scenario, controller, single) -> (flags, values)``: the template's
         ``//@if`` flags and ``@{name}`` substitutions (raises :class:`ExportError` for an
@@ -143,7 +144,8 @@ def register_family(family: CFamily) -> None:
 # ---- public entry point -----------------------------------------------------------------
 
 def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: str = "ctrl",
-             single: bool = False) -> CExport:
+             single: bool = False, on_bad_input: str = "hold", u_safe: float | None = None,
+             input_limit: float = INPUT_LIMIT) -> CExport:
     """Write ``controller`` of ``scenario`` as C99: ``<prefix>.h``, ``<prefix>.c``, ``<prefix>_replay.c``.
 
     Parameters
@@ -160,6 +162,14 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
         C identifier prefixing every exported name and the file names.
     single : bool
         Emit single precision (``float``) for microcontrollers instead of ``double``.
+        Over a replayed trace its commands drift from the double ones as the
+        controller's integral action accumulates float rounding: of the order of 5e-5 of
+        max |u| after 3,000 samples, 6e-4 to 3.3e-3 after the full 40 s (40,000 samples)
+        of the Section 4.4 run (1.43e-3 for its TDE-PESO-ADRC, 3.3e-3 for PESO-ADRC).
+    on_bad_input, u_safe, input_limit
+        The bad-input guard, as in :class:`~tdeadrc.deploy.realtime.RealTimeController`
+        (checked by the same :func:`~tdeadrc.deploy.realtime.guard_settings`); they become
+        the defaults of the ``on_bad_input``, ``u_safe`` and ``input_limit`` parameters.
 
     Returns
     -------
@@ -181,8 +191,9 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
     if family is None:
         raise ExportError(f"controller {ctrl.name!r}: structure = {ctrl.structure!r} has no C "
                           f"export (supported: {', '.join(sorted(FAMILIES))})")
+    code, safe, limit = guard_settings(scenario, ctrl, on_bad_input, u_safe, input_limit)
     flags, values = family.context(scenario, ctrl, single)
-    values = {**values, "prefix": prefix, "PREFIX": prefix.upper(),
+    values = {**values, **_guard_values(code, safe, limit, single), "prefix": prefix, "PREFIX": prefix.upper(),
               "structure": _comment_text(ctrl.structure),
               "controller": _comment_text(ctrl.name), "scenario": _comment_text(scenario.name),
               "precision": "single" if single else "double",
@@ -191,12 +202,40 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
     values = {k: _SUBST.sub(lambda m: values.get(m.group(1), m.group(0)), v)
               for k, v in values.items()}
     flags = {**flags, "single": single}
+    for key, name in (("guard_defs", "guard_defs.h.in"), ("guard_api", "guard_api.h.in"),
+                      ("guard_c", "guard.c.in")):
+        values[key] = render(_template(name), flags, values, name).rstrip("\n")
     out = Path(out_dir)
     texts = {f"{prefix}.h": _template(family.header), f"{prefix}.c": _template(family.source),
              f"{prefix}_replay.c": _template("replay.c.in")}
     rendered = {name: render(text, flags, values, name) for name, text in texts.items()}
     paths = [write_text(out / name, text) for name, text in rendered.items()]
     return CExport(*paths)
+
+
+def _guard_values(code: int, safe: float, limit: float, single: bool) -> dict[str, str]:
+    """The guard's parameter fields, defaults, state fields and reset lines (every family
+    has the same; the code is ``guard.c.in``)."""
+    policy = ("@{PREFIX}_HOLD", "@{PREFIX}_SAFE", "@{PREFIX}_RAISE")[code]
+    return {
+        "guard_fields": (
+            "    /* bad-input policy: @{PREFIX}_HOLD, @{PREFIX}_SAFE or @{PREFIX}_RAISE (see "
+            "\"Bad input\") */\n    int on_bad_input;\n"
+            "    /* fallback output [u]: under SAFE and RAISE, and under HOLD before the "
+            "first good sample */\n    @{prefix}_real u_safe;\n"
+            "    /* largest |r|, |y| [y] and |u_applied| [u] accepted */\n"
+            "    @{prefix}_real input_limit;"),
+        "guard_defaults": (f"    .on_bad_input = {policy},\n"
+                           f"    .u_safe = {c_literal(safe, single, 'u_safe')},\n"
+                           f"    .input_limit = {c_literal(limit, single, 'input_limit')},"),
+        "guard_state": (
+            "    /* the bad-input guard: status word of the last sample, samples rejected "
+            "since\n     * the reset, state lost (latched until reset), the value held "
+            "[u] */\n    uint32_t status;\n    uint32_t faults;\n    int lost;\n"
+            "    @{prefix}_real u_hold;"),
+        "guard_reset": ("    s->status = 0u;\n    s->faults = 0u;\n    s->lost = 0;\n"
+                        "    s->u_hold = s->p.u_safe;"),
+    }
 
 
 def _check_prefix(prefix: str) -> None:
@@ -210,13 +249,18 @@ def _check_prefix(prefix: str) -> None:
 
 
 def _comment_text(s: str) -> str:
-    """``s`` made safe inside a C comment or string (printable ASCII, no ``*/``)."""
+    """``s`` made safe inside a C comment or string, whatever the compiler's warnings:
+    printable ASCII; no ``*/`` (ends the comment) or ``/*`` (``-Wcomment``); no
+    backslash (a line splice) and no ``??`` (C99 trigraphs, ``??/`` is a backslash)."""
     s = "".join(ch if 32 <= ord(ch) < 127 else "?" for ch in s)
-    return s.replace("*/", "* /").replace('"', "'").replace("\\", "/")
+    s = s.replace('"', "'").replace("\\", "/")
+    while "/*" in s or "*/" in s or "??" in s:
+        s = s.replace("/*", "/ *").replace("*/", "* /").replace("??", "? ?")
+    return s
 
 
 def _template(name: str) -> str:
-    return resources.files("tdeadrc.sim").joinpath("c_templates", name).read_text("utf-8")
+    return resources.files("tdeadrc.deploy").joinpath("c_templates", name).read_text("utf-8")
 
 
 # ---- template rendering -----------------------------------------------------------------
