@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import functools
+from pathlib import Path
 
 import pytest
 
@@ -59,3 +60,19 @@ def with_paper_gains(ctrl: dict) -> dict:
     if "PESO" in out["structure"]:
         out["espo"] = {"omega_e": 3.0, **(out.get("espo") or {})}
     return out
+
+
+def csv_table_scenario(folder: Path) -> Path:
+    """A first-order LADRC scenario whose reference is the table ``sub/profile.csv``,
+    given relative to the scenario file: ``folder/scn.toml`` (returned) and the CSV
+    (r = 0, 2, -1 at t = 0, 1, 2.5 s)."""
+    (folder / "sub").mkdir()
+    (folder / "sub" / "profile.csv").write_text("t,r\n0.0,0.0\n1.0,2.0\n2.5,-1.0\n")
+    path = folder / "scn.toml"
+    path.write_text(
+        'name = "csv"\n[simulation]\ndt = 0.01\nt_final = 4.0\n'
+        '[reference]\nkind = "table"\nfile = "sub/profile.csv"\n'
+        '[plant]\nnum = [1.0]\nden = [1.0, 1.0]\n'
+        '[[controllers]]\nname = "L"\nstructure = "LADRC"\n'
+        'nlsef = { omega_c = 2.0 }\neso = { b0 = 1.0 }\n')
+    return path

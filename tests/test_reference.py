@@ -11,6 +11,7 @@ import numpy as np
 import pytest
 
 import tdeadrc
+from conftest import csv_table_scenario
 from tdeadrc.blocks.reference import motion_profile, ramp_profile, sine_profile
 from tdeadrc.scenario.config import ConfigError
 from tdeadrc.sim.build import compile_run, time_grid
@@ -106,15 +107,7 @@ def _ladrc(**ref) -> dict:
 
 
 def test_table_from_csv_relative_to_the_scenario_file(tmp_path):
-    (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "profile.csv").write_text("t,r\n0.0,0.0\n1.0,2.0\n2.5,-1.0\n")
-    (tmp_path / "scn.toml").write_text(
-        'name = "csv"\n[simulation]\ndt = 0.01\nt_final = 4.0\n'
-        '[reference]\nkind = "table"\nfile = "sub/profile.csv"\n'
-        '[plant]\nnum = [1.0]\nden = [1.0, 1.0]\n'
-        '[[controllers]]\nname = "L"\nstructure = "LADRC"\n'
-        'nlsef = { omega_c = 2.0 }\neso = { b0 = 1.0 }\n')
-    scn = tdeadrc.load_scenario(tmp_path / "scn.toml")
+    scn = tdeadrc.load_scenario(csv_table_scenario(tmp_path))
     t = time_grid(scn)
     run = compile_run(scn, scn.controllers[0])
     assert np.array_equal(run.ref, np.interp(t, [0.0, 1.0, 2.5], [0.0, 2.0, -1.0]))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 import tdeadrc
+from conftest import csv_table_scenario
 from tdeadrc.cli.main import main
 from tdeadrc.scenario.load import shipped_names
 from tdeadrc.scenario.toml import dumps, scenario_toml
@@ -170,15 +171,7 @@ def test_unused_tables_and_misspelt_names_are_refused_on_one_line(tmp_path, caps
 def test_tuned_file_elsewhere_still_finds_a_relative_reference_csv(tmp_path):
     from tdeadrc.scenario.toml import write_tuned
 
-    (tmp_path / "sub").mkdir()
-    (tmp_path / "sub" / "profile.csv").write_text("t,r\n0.0,0.0\n1.0,2.0\n2.5,-1.0\n")
-    (tmp_path / "scn.toml").write_text(
-        'name = "csv"\n[simulation]\ndt = 0.01\nt_final = 4.0\n'
-        '[reference]\nkind = "table"\nfile = "sub/profile.csv"\n'
-        '[plant]\nnum = [1.0]\nden = [1.0, 1.0]\n'
-        '[[controllers]]\nname = "L"\nstructure = "LADRC"\n'
-        'nlsef = { omega_c = 2.0 }\neso = { b0 = 1.0 }\n')
-    scn = tdeadrc.load_scenario(tmp_path / "scn.toml")
+    scn = tdeadrc.load_scenario(csv_table_scenario(tmp_path))
     # next to the source: the relative path stays as the user wrote it
     same = write_tuned(scn, {"controllers.L.eso.b0": 1.5}, tmp_path / "t.toml")
     assert 'file = "sub/profile.csv"' in same.read_text()
