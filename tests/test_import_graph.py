@@ -94,11 +94,12 @@ def test_every_input_error_is_caught_by_the_cli_as_bad_input():
     # the CLI catches tdeadrc.InputError (a leaf module) instead of importing the classes
     # defined beside numerical code; each of them must derive from it, or bad input would
     # turn into an "internal error"
+    import tdeadrc.cli.main  # noqa: F401
     from tdeadrc.blocks.delay import DelayError
-    from tdeadrc.cli import main as m
     from tdeadrc.scenario.config import ConfigError
     from tdeadrc.sim.build import CompileError
 
+    m = sys.modules["tdeadrc.cli.main"]   # the package's ``main`` attribute is the function
     for cls in (ConfigError, CompileError, DelayError):
         assert issubclass(cls, m.INPUT_ERRORS), cls
     for cls in (m.UsageError, KeyError):
