@@ -125,14 +125,23 @@ def wait_more(pg, n: int) -> None:
 
 
 def run_cli(line: str) -> dict:
-    """``tdeadrc run ... --json`` (the page's first reproduce line), in this process."""
+    """``tdeadrc run ... --json`` (the page's first reproduce line), in this process.
+
+    It runs while the page's own computations are held off (the page's compute lock), as a
+    CLI run in a process of its own would: the numerical libraries under the analysis are
+    not safe from two threads of one process at once."""
     from tdeadrc.cli.main import main
+    from tdeadrc.ui.session import COMPUTE_LOCK
 
     argv = shlex.split(line)
     assert argv[:2] == ["tdeadrc", "run"], line
     buf = io.StringIO()
-    with redirect_stdout(buf):
-        assert main(argv[1:]) == 0
+    assert COMPUTE_LOCK.acquire(timeout=WAIT_MS / 1000), "the page's computation never ended"
+    try:
+        with redirect_stdout(buf):
+            assert main(argv[1:]) == 0
+    finally:
+        COMPUTE_LOCK.release()
     return json.loads(buf.getvalue())
 
 
