@@ -32,7 +32,7 @@ def register(subparsers) -> None:
     p.add_argument("--u-safe", type=float, default=None, metavar="U",
                    help="fallback output [u] (default 0, moved into the actuator limits)")
     p.add_argument("--input-limit", type=float, default=1e9, metavar="X",
-                   help="largest |r|, |y|, |u_applied| accepted (default 1e9)")
+                   help="largest magnitude of r, y and u_applied accepted (default 1e9)")
     p.set_defaults(func=run)
 
 

@@ -164,7 +164,7 @@ def export_c(scenario: Scenario, controller: str | Controller, out_dir, prefix: 
         Emit single precision (``float``) for microcontrollers instead of ``double``.
         Over a replayed trace its commands drift from the double ones as the
         controller's integral action accumulates float rounding: of the order of 5e-5 of
-        max |u| after 3,000 samples, 6e-4 to 3.3e-3 after the full 40 s (40,000 samples)
+        max ``|u|`` after 3,000 samples, 6e-4 to 3.3e-3 after the full 40 s (40,000 samples)
         of the Section 4.4 run (1.43e-3 for its TDE-PESO-ADRC, 3.3e-3 for PESO-ADRC).
     on_bad_input, u_safe, input_limit
         The bad-input guard, as in :class:`~tdeadrc.deploy.realtime.RealTimeController`

@@ -35,7 +35,7 @@ STATUS_BITS = {"BAD_Y": BAD_Y, "BAD_R": BAD_R, "BAD_U_APPLIED": BAD_U_APPLIED,
                "STATE_LOST": STATE_LOST}
 #: on_bad_input -> code (the C export's ``on_bad_input`` field takes the same codes)
 POLICIES = {"hold": 0, "safe": 1, "raise": 2}
-#: default bound on |r|, |y|, |u_applied| [their units]: far beyond any sensor's range,
+#: default bound on ``|r|``, ``|y|``, ``|u_applied|`` [their units]: far beyond any sensor's range,
 #: far below where the observers' products of gains and errors overflow, even in float
 INPUT_LIMIT = 1e9
 #: bound on a state entry given to set_state: a product of two such values stays finite
