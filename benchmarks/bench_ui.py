@@ -2,8 +2,9 @@
 
 * change → redraw: a typed value is committed in the page (its ``change`` event) and the
   clock runs, in the page, until the update counter the page redraws with the plots and the
-  table has moved (stage 1), and until the margins have been redrawn (stage 2, the
-  analysis runs after the simulation); median and 95th percentile over ``--repeat`` changes
+  table has moved (stage 1), until the chosen model's margins are drawn (stage 2, the
+  first step of ``analysis_stages``, after the simulation) and until the complete
+  analysis (paper-style numbers, simulated confirmation) is drawn (stage 3); median and 95th percentile over ``--repeat`` changes
   for paper-4.4 TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC;
 * rapid moves: ``--burst`` slider moves 10 ms apart; how many redraws they cost and whether
   the last one is what is shown (stale work is dropped, not queued);
@@ -20,6 +21,7 @@ import shutil
 import statistics
 import time
 
+import panel as pn
 from playwright.sync_api import sync_playwright
 
 from tdeadrc.ui.server import serve
@@ -31,6 +33,19 @@ CASES = [("paper-4.4", "TDE-PESO-ADRC", "nlsef.c", 0.7645),
 
 # finds an element by id through the open shadow roots Panel renders into
 FIND = """
+// when the page's websocket last received a message and how many bytes (the server's
+// answer reaches the browser here; what follows is the browser's own work)
+window.__msgs = [];
+const __WS = window.WebSocket;
+window.WebSocket = class extends __WS {
+  constructor(...args) {
+    super(...args);
+    this.addEventListener('message', (e) => {
+      const n = typeof e.data === 'string' ? e.data.length : (e.data.byteLength || e.data.size || 0);
+      window.__msgs.push([performance.now(), n]);
+    });
+  }
+};
 window.__deep = (id) => {
   const walk = (root) => {
     const hit = root.getElementById ? root.getElementById(id) : root.querySelector('#' + id);
@@ -58,17 +73,26 @@ CHANGE = """
 async ([label, value]) => {
   const count = (id, attr) => { const e = window.__deep(id); return e ? +e.getAttribute(attr) : -1; };
   const u0 = count('ui-updates', 'data-updates'), a0 = count('ui-analyses', 'data-analyses');
+  const p0 = count('ui-analyses', 'data-partial');
   const box = window.__box(label);
+  window.__msgs = [];
   const t0 = performance.now();
   box.value = String(value);
   box.dispatchEvent(new Event('change'));
-  let t1 = null, t2 = null;
-  while (t2 === null && performance.now() - t0 < 60000) {
+  let t1 = null, t2 = null, t3 = null;
+  while (t3 === null && performance.now() - t0 < 60000) {
     await new Promise(requestAnimationFrame);
-    if (t1 === null && count('ui-updates', 'data-updates') > u0) t1 = performance.now();
-    if (count('ui-analyses', 'data-analyses') > a0) t2 = performance.now();
+    const now = performance.now();
+    if (t1 === null && count('ui-updates', 'data-updates') > u0) {
+      t1 = now;
+      // the last message before the plots showed: the plots' update
+      const before = window.__msgs.filter(m => m[0] <= now);
+      window.__plotmsg = before.length ? [before[before.length - 1][0] - t0, before.reduce((a, m) => a + m[1], 0)] : [NaN, 0];
+    }
+    if (t2 === null && count('ui-analyses', 'data-partial') > p0) t2 = now;
+    if (count('ui-analyses', 'data-analyses') > a0) { t3 = now; if (t2 === null) t2 = now; }
   }
-  return [t1 - t0, t2 - t0];
+  return [t1 - t0, t2 - t0, t3 - t0, window.__plotmsg[0], window.__plotmsg[1]];
 }
 """
 
@@ -108,7 +132,13 @@ def open_page(ctx, url: str):
     pg.locator("#ui-updates").wait_for(timeout=300_000)
     t1 = time.perf_counter()
     pg.locator("#ui-analyses").wait_for(state="attached", timeout=300_000)
-    return pg, t1 - t0, time.perf_counter() - t0
+    t2 = time.perf_counter()
+    nav = pg.evaluate("""() => { const n = performance.getEntriesByType('navigation')[0];
+        return [n.responseStart, n.responseEnd, n.domContentLoadedEventEnd, n.loadEventEnd]; }""")
+    pg.open_breakdown = (f"first byte of the page (the server built the document) "
+                         f"{nav[0] / 1e3:.2f} s, page received {nav[1] / 1e3:.2f} s, "
+                         f"scripts parsed {nav[2] / 1e3:.2f} s, load event {nav[3] / 1e3:.2f} s")
+    return pg, t1 - t0, t2 - t0
 
 
 def main() -> None:
@@ -134,16 +164,44 @@ def main() -> None:
                 pg, t_table, t_margins = open_page(ctx, q)
                 print(f"{scen} / {ctrl}: page open (warm cache) {t_table:.2f} s to the "
                       f"table, {t_margins:.2f} s to the margins")
-                s1, s2 = [], []
+                print(f"  page open breakdown: {pg.open_breakdown}")
+                s1, s2, s3 = [], [], []
+                server: dict[str, list[float]] = {}
+                tuner = pn.state.cache["tuners"][-1]   # the server runs in this process
                 for i in range(a.repeat):
                     value = v0 * (0.9 + 0.2 * (i % 7) / 6)
-                    d1, d2 = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
+                    c0 = time.process_time()
+                    d1, d2, d3, dm, nbytes = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
+                    for k, v in (("browser: change -> last message before plots", dm),
+                                 ("browser: that message -> plots shown", d1 - dm)):
+                        server.setdefault(k, []).append(v)
+                    server.setdefault("kB received up to the plots", []).append(nbytes / 1e3)
                     s1.append(d1)
                     s2.append(d2)
-                print(f"  change -> plots and table: median {statistics.median(s1):.0f} ms, "
-                      f"95th percentile {pct(s1, 0.95):.0f} ms ({a.repeat} changes)")
-                print(f"  change -> margins redrawn: median {statistics.median(s2):.0f} ms, "
-                      f"95th percentile {pct(s2, 0.95):.0f} ms")
+                    s3.append(d3)
+                    for k, v in (("server CPU, whole change", time.process_time() - c0),
+                                 ("simulate", tuner.current[ctrl].elapsed_s),
+                                 ("edit received -> plots changed", tuner.last_latency_s),
+                                 ("plots: change document", tuner.ui_times["plots"][0]),
+                                 ("plots: serialise", tuner.ui_times["plots"][1]),
+                                 ("analysis step 1 (margins)", tuner.analysis_s.get(
+                                     "margins", float("nan"))),
+                                 ("analysis step 2 (complete)", tuner.analysis_s["analysis"]),
+                                 ("margins: change + serialise", sum(tuner.ui_times.get(
+                                     "margins", (float("nan"), 0)))),
+                                 ("complete: change + serialise",
+                                  sum(tuner.ui_times["analysis"]))):
+                        server.setdefault(k, []).append(1e3 * v)
+                for what, xs in (("plots and table", s1),
+                                 ("margins of the chosen model", s2),
+                                 ("complete analysis (confirmed)", s3)):
+                    print(f"  change -> {what}: median {statistics.median(xs):.0f} ms, "
+                          f"95th percentile {pct(xs, 0.95):.0f} ms"
+                          + (f" ({a.repeat} changes)" if xs is s1 else ""))
+                print("  breakdown (medians; in-process timers on the server, page timers in "
+                      "the browser): " + "; ".join(
+                    f"{k} {statistics.median(v):.1f}" + ("" if k.startswith("kB") else " ms")
+                    for k, v in server.items()))
                 n, last = pg.evaluate(BURST, [field, a.burst, 10])
                 shown = pg.evaluate("(l) => window.__box(l).value", field)
                 print(f"  {a.burst} slider moves 10 ms apart: {n} redraws; last value "

@@ -1,7 +1,8 @@
 """Section 4.7 done right: margins, their check by simulation, paper-style numbers, figures.
 
 * :func:`analyse` — margins of the linearised loop (:class:`tdeadrc.analysis.freqresp.LinearLoop`)
-  next to the "paper-style" numbers and the paper's own.
+  next to the "paper-style" numbers and the paper's own; :func:`analysis_stages` gives the
+  same analysis in two steps (the chosen model's margins first) for interactive use.
 * :func:`convergence` (:mod:`tdeadrc.analysis.delaysweep`, as the next) — does a simulated run settle?  The run status of
   :mod:`tdeadrc.sim.status` with its thresholds exposed: the rate of change of the output,
   ``|dy/dt|``, is measured over the last part of a long run, in two equal windows; its
@@ -25,7 +26,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -72,6 +73,9 @@ class ControllerStability:
         What may make a figure here not describe the simulated loop.
     seconds : float
         Wall time of the analysis [s].
+    pending : list of str
+        What a first step of :func:`analysis_stages` leaves to the next (empty in the
+        complete analysis, which :func:`analyse` returns).
     """
 
     controller: str
@@ -91,6 +95,7 @@ class ControllerStability:
     warnings: list[str] = field(default_factory=list)
     seconds: float = 0.0
     _loop: LinearLoop | None = field(default=None, repr=False)
+    pending: list[str] = field(default_factory=list)
 
     @property
     def crossings(self) -> dict[str, Any]:
@@ -175,6 +180,8 @@ class ControllerStability:
                     "operating_point": None if self.operating_point is None
                     else self.operating_point.to_dict(),
                     "warnings": list(self.warnings), "seconds": round(self.seconds, 3)})
+        if self.pending:  # a first step of analysis_stages (never in analyse's result)
+            out["pending"] = list(self.pending)
         return out
 
 
@@ -233,6 +240,78 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
         Compute the paper-style numbers (``False``: :attr:`ControllerStability.paper_style`
         is ``None``; tuning skips them).
     """
+    for result in analysis_stages(
+            scn, controller, mode=mode, actuator_gain=actuator_gain, at=at,
+            discrete_check=discrete_check, small_signal=small_signal,
+            simulate_sweep=simulate_sweep, sweep_kwargs=sweep_kwargs, paper=paper,
+            confirm=confirm, confirm_kwargs=confirm_kwargs, paper_style=paper_style):
+        pass
+    return result
+
+
+#: placeholder of the other time base's margins before :func:`analysis_stages` computes them
+_LATER = object()
+
+
+def analysis_stages(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
+            actuator_gain: float = 1.0, at: str = "input", discrete_check: bool = True,
+            small_signal: bool = True, simulate_sweep: bool = False,
+            sweep_kwargs: dict | None = None,
+            paper: dict[str, float] | None = None, confirm: bool | str = "auto",
+            confirm_kwargs: dict | None = None, paper_style: bool = True
+            ) -> Iterator[ControllerStability]:
+    """:func:`analyse` in two steps: the margins of the chosen model first, then the rest.
+
+    Yields a first :class:`ControllerStability` as soon as the model is chosen and its
+    margins are known (the ones the complete analysis reports, bit for bit), with
+    :attr:`ControllerStability.pending` naming what is still to come (the other time base
+    where the choice did not need it, the paper-style and small-signal numbers, the
+    simulated confirmation) and none of it filled in; then the complete analysis, which
+    is what :func:`analyse` returns (its ``pending`` empty).  Same parameters as
+    :func:`analyse`.  An interactive caller shows the first and replaces it by the second;
+    a caller that stops after the first skips the rest.
+
+    Parameters
+    ----------
+    scn : Scenario
+    controller : str or Controller
+    mode : {"auto", "continuous", "discrete"}
+        Time base of the main analysis (:class:`~tdeadrc.analysis.freqresp.LinearLoop`).
+        ``"auto"`` (default): the model matching the simulated controller
+        (:func:`~tdeadrc.analysis.modelchoice.choose_model`: sampled-data where the
+        controller has a sampled element or the two models disagree), its reason in
+        :attr:`ControllerStability.model_reason`.
+    actuator_gain : float
+        Actuator gain of the linear model (1 ignores hysteresis).
+    at : {"input", "output"}
+        Loop break point.
+    discrete_check : bool
+        Also analyse in the other time base (reported as ``discrete``); ``mode = "auto"``
+        computes both where the choice needs them.
+    small_signal : bool
+        With hysteresis enabled, also analyse with its small-signal gain
+        (:func:`~tdeadrc.analysis.freqresp.hysteresis_small_signal_gain`).
+    simulate_sweep : bool
+        Run :func:`simulated_delay_margin` (the trend-based sweep of Section 4.7); the
+        prediction it is compared with is the main delay margin (or, when that loop is
+        unstable, the small-signal one).
+    paper : dict, optional
+        Published margins to show beside ours (keys of ``SUMMARY_KEYS``); only for the
+        paper's own scenarios, never attached to a user's loop.
+    confirm : {"auto", True, False}
+        Measure the delay and gain margins of the simulated loop
+        (:func:`tdeadrc.analysis.confirm.simulated_margins`) and check the operating point
+        (:func:`tdeadrc.analysis.confirm.operating_point_check`).  ``"auto"`` (default):
+        where the loop holds a nonlinearity the linear model replaces
+        (:func:`tdeadrc.analysis.confirm.nonlinear_elements`); ``False`` skips it (for
+        interactive use: the headline then says the figure is not confirmed).
+        Where neither linear model decides the verdict, ``"auto"`` runs it too.
+    confirm_kwargs : dict, optional
+        Passed to :func:`tdeadrc.analysis.confirm.simulated_margins`.
+    paper_style : bool
+        Compute the paper-style numbers (``False``: :attr:`ControllerStability.paper_style`
+        is ``None``; tuning skips them).
+    """
     import time
 
     from .confirm import nonlinear_elements, operating_point_check, simulated_margins
@@ -247,8 +326,8 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
             choice = choose_model(scn, ctrl)
             ll = LinearLoop(scn, ctrl, choice.mode, actuator_gain)
             m = ll.margins(at)
-            other = _other(scn, ctrl, "continuous", actuator_gain, at) if discrete_check \
-                else None
+            # the choice did not need the other time base: computed after the first yield
+            other, other_mode = (_LATER if discrete_check else None), "continuous"
         else:
             ll_c = LinearLoop(scn, ctrl, "continuous", actuator_gain)
             m_c = ll_c.margins(at)
@@ -265,14 +344,29 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
         m = ll.margins(at)
         used = ll.mode
         reason = f"{used} model, as asked (mode = {mode!r})"
-        other = None
-        if discrete_check:
-            other = _other(scn, ctrl, "discrete" if used == "continuous" else "continuous",
-                           actuator_gain, at)
+        other = _LATER if discrete_check else None
+        other_mode = "discrete" if used == "continuous" else "continuous"
+    nonlinear = nonlinear_elements(scn, ctrl)
+    g_ss = hysteresis_small_signal_gain(scn)
+    with_ss = small_signal and scn.hysteresis.enabled and g_ss != actuator_gain
+    # whether the confirmation runs may hang on the other model, not computed yet
+    maybe_undecided = m.closed_loop_stable is None and (
+        other is None or other is _LATER or other.closed_loop_stable is None)
+    will_confirm = confirm is True or (confirm == "auto" and (bool(nonlinear)
+                                                              or maybe_undecided))
+    pending = [what for what, due in (
+        ("other-model margins", other is _LATER), ("paper-style margins", paper_style),
+        ("small-signal margins", with_ss), ("simulated delay sweep", simulate_sweep),
+        ("simulated confirmation", will_confirm)) if due]
+    yield ControllerStability(ctrl.name, ctrl.structure, m, None,
+                              None if other is _LATER else other, actuator_gain, None, None,
+                              paper, used, reason, None, None, nonlinear, [],
+                              time.perf_counter() - t0, ll, pending)
+    if other is _LATER:
+        other = _other(scn, ctrl, other_mode, actuator_gain, at)
     ps = ll.paper_style_margins() if paper_style else None
     ss = None
-    g_ss = hysteresis_small_signal_gain(scn)
-    if small_signal and scn.hysteresis.enabled and g_ss != actuator_gain:
+    if with_ss:
         ss = LinearLoop(scn, ctrl, used, g_ss).margins(at)
     sweep = None
     if simulate_sweep:
@@ -283,7 +377,6 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
                 pred = ref.delay_margin_s
                 break
         sweep = simulated_delay_margin(scn, ctrl, predicted_s=pred, **(sweep_kwargs or {}))
-    nonlinear = nonlinear_elements(scn, ctrl)
     warns: list[str] = []
     sim = op = None
     undecided = m.closed_loop_stable is None and (other is None
@@ -308,9 +401,9 @@ def analyse(scn: Scenario, controller: str | Controller, *, mode: str = "auto",
     elif nonlinear and confirm is False:
         warns.append("the loop holds " + ", ".join(nonlinear) + "; its linear margins were "
                      "not confirmed by simulation (confirm=False)")
-    return ControllerStability(ctrl.name, ctrl.structure, m, ps, other, actuator_gain, ss,
-                               sweep, paper, used, reason, sim, op, nonlinear, warns,
-                               time.perf_counter() - t0, ll)
+    yield ControllerStability(ctrl.name, ctrl.structure, m, ps, other, actuator_gain, ss,
+                              sweep, paper, used, reason, sim, op, nonlinear, warns,
+                              time.perf_counter() - t0, ll)
 
 
 def _other(scn: Scenario, ctrl: Controller, mode: str, gain: float, at: str

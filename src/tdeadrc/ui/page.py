@@ -107,7 +107,14 @@ class Tuner:
         self.band: actions.Band | None = None
         self.updates = 0
         self.analyses = 0
+        self.analyses_partial = 0
+        self._freq_shown = None
         self.last_latency_s: float | None = None
+        #: per kind of update ("plots", "margins"): (changing the document, serialising the
+        #: changes) [s], the last one drawn
+        self.ui_times: dict[str, tuple[float, float]] = {}
+        #: wall time of each analysis step, the last one computed [s]
+        self.analysis_s: dict[str, float] = {}
         self._doc = None
         self._stop_tune = threading.Event()
         self._worker = _Worker()
@@ -220,14 +227,35 @@ class Tuner:
                 f'data-status="{status}">{html.escape(text)}</span>')
 
     # ---- threads and the document ------------------------------------------------------
-    def _ui(self, fn: Callable[[], None]) -> None:
-        """Run ``fn`` on the page's event loop (or at once, outside a server)."""
+    def _ui(self, fn: Callable[[], None], then: Callable[[], None] | None = None,
+            label: str = "") -> None:
+        """Run ``fn`` on the page's event loop (or at once, outside a server), then ``then``.
+
+        Every change ``fn`` makes to the document goes to the browser as one message (the
+        document is held while ``fn`` runs), so the page lays itself out once per update,
+        not once per changed property.  ``then`` runs once that message is serialised: the
+        margins' analysis is started there, so that it does not compete with drawing the
+        time plots for the processor (and the interpreter lock).
+        """
         doc = self._doc
         if doc is None:
             fn()
+            if then is not None:
+                then()
             return
+
+        def run() -> None:
+            t0 = time.perf_counter()
+            with pn.io.hold(doc):
+                fn()
+                t1 = time.perf_counter()
+            if label:  # where an update's time goes on the server (benchmarks/bench_ui.py)
+                self.ui_times[label] = (t1 - t0, time.perf_counter() - t1)
+            if then is not None:
+                then()
+
         try:
-            doc.add_next_tick_callback(fn)
+            doc.add_next_tick_callback(run)
         except Exception:  # noqa: BLE001  (the tab was closed)
             pass
 
@@ -327,8 +355,7 @@ class Tuner:
         t0 = time.perf_counter()
         for name in d.names:
             self.current[name] = d.evaluate(scn, name)
-        self._ui(lambda: self._draw(scn, t0))
-        self._analyse(seq, scn)
+        self._ui(lambda: self._draw(scn, t0), lambda: self._analyse(seq, scn), "plots")
 
     def _evaluate_shown(self, seq: int, scn, t0: float) -> None:
         d = self.design
@@ -338,8 +365,7 @@ class Tuner:
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
-        self._ui(lambda: self._draw(scn, t0))
-        self._analyse(seq, scn)
+        self._ui(lambda: self._draw(scn, t0), lambda: self._analyse(seq, scn), "plots")
 
     def _analyse(self, seq: int, scn) -> None:
         """Margins of the design drawn by job ``seq``, in the analysis thread (so that a new
@@ -349,14 +375,18 @@ class Tuner:
         name = self.design.controller
 
         def job(_: int) -> None:
-            if self._worker.stale(seq):
-                return
-            an = Design.analyse(scn, name)
-            if self._worker.stale(seq):
-                return
-            self.analysis = an
-            self.analyses += 1
-            self._ui(lambda: self._draw_analysis(an))
+            # the chosen model's margins first, then the complete analysis; a newer change
+            # stops it between the steps
+            for an in Design.analyse_stages(scn, name):
+                if self._worker.stale(seq):
+                    return
+                self.analysis = an
+                self.analysis_s["margins" if an.pending else "analysis"] = an.elapsed_s
+                drawn = threading.Event()
+                self._ui(lambda an=an: self._draw_analysis(an), drawn.set,
+                         "margins" if an.pending else "analysis")
+                if an.pending:  # the next step waits until this one is on its way
+                    drawn.wait(timeout=2.0)
 
         self._analysis_worker.submit(job)
 
@@ -408,9 +438,22 @@ class Tuner:
                 f'<tbody>{"".join(rows)}</tbody></table>')
 
     def _draw_analysis(self, an: Analysis) -> None:
-        self.freq.show(an)
-        self.margins.object = (f"<span id='ui-analyses' data-analyses='{self.analyses}'>"
-                               "</span>" + actions.margins_html(an))
+        if an.omega is None or an.omega is not self._freq_shown:
+            # the complete analysis keeps the first step's frequency response: drawn once
+            self.freq.show(an)
+            self._freq_shown = an.omega
+        if an.pending:
+            self.analyses_partial += 1
+        else:
+            self.analyses += 1
+        # the counters: margins drawn (first step) and the complete analysis drawn
+        pending = (f"<div role='status' class='pending' id='analysis-pending'>pending: "
+                   f"{html.escape(', '.join(an.pending))} (computing…); the figures above "
+                   "are the linear model's</div>" if an.pending else "")
+        self.margins.object = (
+            f"<span id='ui-analyses' data-analyses='{self.analyses}' data-partial="
+            f"'{self.analyses_partial}' data-complete='{int(not an.pending)}'></span>"
+            + pending + actions.margins_html(an))
 
     # ---- picking a controller ----------------------------------------------------------
     def _on_pick(self, event) -> None:

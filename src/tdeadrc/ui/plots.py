@@ -11,8 +11,9 @@ import numpy as np
 from bokeh.models import ColumnDataSource, Legend, Range1d, Span
 from bokeh.plotting import figure
 
-#: points per drawn line (each bucket keeps its minimum and maximum)
-BUCKETS = 1200
+#: buckets per drawn line, about one per pixel column of a plot (each keeps its minimum
+#: and its maximum, so no peak a pixel can show is lost)
+BUCKETS = 1000
 #: colours of the scenario's other controllers (Okabe-Ito, distinguishable in colour-blind
 #: vision too)
 OTHERS = ("#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442")
@@ -24,6 +25,7 @@ PAGE_CSS = """
          font: bold 13px sans-serif; }
 .badge-converged { background: #2e7d32; } .badge-oscillating { background: #ef6c00; }
 .badge-diverged { background: #c62828; } .badge-pending { background: #777; }
+.pending { color: #666; font: italic 12px sans-serif; }
 table.metrics { border-collapse: collapse; font: 12px sans-serif; }
 table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
 table.metrics th { background: #f3f3f3; } table.metrics td:first-child { text-align: left; }
@@ -34,18 +36,26 @@ tr.shown td { font-weight: bold; background: #eef5fb; }
 
 def minmax(t: np.ndarray, v: np.ndarray, buckets: int = BUCKETS) -> dict[str, np.ndarray]:
     """``{"t", "v"}`` thinned to about ``2·buckets`` points: per bucket of samples, the
-    samples holding its minimum and its maximum, in time order."""
+    samples holding its minimum and its maximum, in time order, and the first and last
+    sample.
+
+    For the screen only, in single precision (half the bytes to send; 40 s are resolved to
+    a few microseconds): metrics, saved files and exports always use the full-resolution
+    :class:`~tdeadrc.sim.timeresp.Result`.
+    """
     n = len(t)
     if n <= 2 * buckets:
-        return {"t": np.asarray(t, float), "v": np.asarray(v, float)}
+        return {"t": np.asarray(t, np.float32), "v": np.asarray(v, np.float32)}
     size = int(np.ceil(n / buckets))
     m = (n // size) * size
     blk = v[:m].reshape(-1, size)
     base = np.arange(blk.shape[0]) * size
-    idx = np.concatenate([base + blk.argmin(axis=1), base + blk.argmax(axis=1),
-                          np.arange(m, n), [0, n - 1]])
-    idx = np.unique(idx)
-    return {"t": t[idx], "v": v[idx]}
+    lo, hi = blk.argmin(axis=1), blk.argmax(axis=1)
+    # each bucket's two samples in time order, buckets in order: sorted without a sort
+    pair = np.stack([np.minimum(lo, hi), np.maximum(lo, hi)], axis=1) + base[:, None]
+    idx = np.concatenate([[0], pair.ravel(), np.arange(m, n), [n - 1]])
+    idx = idx[np.concatenate([[True], np.diff(idx) > 0])]   # a flat bucket: one sample
+    return {"t": t[idx].astype(np.float32), "v": v[idx].astype(np.float32)}
 
 
 def _figure(title: str, ylabel: str, xlabel: str = "t [s]", **kw):
@@ -70,6 +80,8 @@ class TimePlots:
                     ("y", "r", "u", "u_sat", "d", "prev_y", "prev_u", "base_y", "base_u")}
         self.band = ColumnDataSource({"t": [], "lo": [], "hi": []})
         self.others = {n: ColumnDataSource(dict(e)) for n in other_names}
+        #: the full-resolution curve each source shows: id(source) -> (t, v), None: empty
+        self._held: dict[int, tuple | None] = {}
         y, u, d = self.y, self.u, self.d
         y.varea("t", "lo", "hi", source=self.band, fill_color=MAIN, fill_alpha=0.15,
                 legend_label="band over variants")
@@ -102,24 +114,37 @@ class TimePlots:
     def figures(self):
         return [self.y, self.u, self.d]
 
+    def _set(self, src: ColumnDataSource, ev, channel: str) -> None:
+        """Put one channel of an evaluation (``None``: nothing) into ``src``, unless it holds
+        that curve already, sample for sample: an unchanged curve is not sent to the
+        browser again (the reference, the other controllers and the baseline while a gain
+        of the shown controller moves)."""
+        if ev is None:
+            t = v = None
+        else:
+            t = ev.result.t
+            v = ev.disturbance_estimate() if channel == "d" else ev.result.signals[channel]
+        held = self._held.get(id(src), False)
+        if held is not False:
+            if t is None and held is None:
+                return
+            if (t is not None and held is not None and np.array_equal(t, held[0])
+                    and np.array_equal(v, held[1])):
+                return
+        src.data = {"t": [], "v": []} if t is None else minmax(t, v)
+        self._held[id(src)] = None if t is None else (t, v)
+
     def show(self, ev, prev=None, base=None, others=None) -> None:
         """Draw an evaluation (and the ghosts: previous design, baseline, the others)."""
         r = ev.result
-        t, s = r.t, r.signals
-        self.src["y"].data = minmax(t, s["y"])
-        self.src["r"].data = minmax(t, s["r"])
-        self.src["u"].data = minmax(t, s["u"])
-        self.src["u_sat"].data = minmax(t, s["u_sat"])
-        self.src["d"].data = minmax(t, ev.disturbance_estimate())
+        for ch in ("y", "r", "u", "u_sat", "d"):
+            self._set(self.src[ch], ev, ch)
         for key, e in (("prev", prev), ("base", base)):
-            for ch in ("y", "u"):
-                sig = "y" if ch == "y" else "u_sat"
-                self.src[f"{key}_{ch}"].data = (minmax(e.result.t, e.result.signals[sig])
-                                                if e is not None else {"t": [], "v": []})
+            self._set(self.src[f"{key}_y"], e, "y")
+            self._set(self.src[f"{key}_u"], e, "u_sat")
         for n, src in self.others.items():
             o = (others or {}).get(n)
-            src.data = (minmax(o.result.t, o.result.signals["y"])
-                        if o is not None and n != ev.controller else {"t": [], "v": []})
+            self._set(src, o if n != ev.controller else None, "y")
         if r.status == "diverged" and r.diverged_at is not None:
             self.diverged.location = r.diverged_at
             self.diverged.visible = True

@@ -10,8 +10,9 @@ from the package's public functions, called as the CLI calls them:
   so ``tdeadrc run SOURCE --set ...`` gives the same numbers bit for bit;
 * a response is :func:`tdeadrc.simulate`; a robustness band is
   :func:`tdeadrc.simulate_batch`; the margins are
-  :func:`tdeadrc.analysis.stability.analyse` (its ``to_dict()`` shown as it is) and the
-  frequency response :func:`tdeadrc.analysis.freqresp.linearize`.
+  :func:`tdeadrc.analysis.stability.analyse` (its ``to_dict()`` shown as it is), in the two
+  steps of :func:`tdeadrc.analysis.stability.analysis_stages`, and the frequency response
+  of the loop it chose.
 
 Changing a gain never recompiles the loop: the gains are run-time arrays of the compiled
 loop, which is chosen by the controller's structure and the scenario's other controllers
@@ -26,7 +27,7 @@ import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Iterator
 
 import numpy as np
 
@@ -88,6 +89,9 @@ class Analysis:
     loop: np.ndarray | None = None
     mode: str = ""
     elapsed_s: float = 0.0
+    #: what the analysis has still to compute (a first step of
+    #: :func:`tdeadrc.analysis.stability.analysis_stages`); empty when complete
+    pending: tuple[str, ...] = ()
 
 
 class Design:
@@ -182,32 +186,50 @@ class Design:
         """:func:`tdeadrc.analysis.stability.analyse` with its defaults, and the loop's
         frequency response on ``n`` points of its default grid.  An analysis that is not
         available (a loop that cannot be linearised) is reported, not raised."""
-        with COMPUTE_LOCK:
-            return Design._analyse(scn, controller, n)
+        for an in Design.analyse_stages(scn, controller, n):
+            pass
+        return an
 
     @staticmethod
-    def _analyse(scn: Scenario, controller: str, n: int) -> Analysis:
-        from ..analysis.freqresp import linearize
-        from ..analysis.stability import analyse
+    def analyse_stages(scn: Scenario, controller: str, n: int = 600) -> Iterator[Analysis]:
+        """:meth:`analyse` in the steps of :func:`tdeadrc.analysis.stability.analysis_stages`:
+        first the chosen model's margins and the frequency response (``pending`` names
+        what is still to come), then the complete analysis, which is
+        ``analyse(scn, controller).to_dict()`` as ``tdeadrc margins`` computes it.
+
+        Each step holds :data:`COMPUTE_LOCK` while it computes, not while the caller draws
+        it; a caller that stops iterating skips the rest.
+        """
+        from ..analysis.stability import analysis_stages
 
         t0 = time.perf_counter()
-        try:
-            report = analyse(scn, controller).to_dict()
-        except Exception as e:  # noqa: BLE001  (shown on the page as the reason)
-            return Analysis(None, f"{type(e).__name__}: {e}",
-                            elapsed_s=time.perf_counter() - t0)
-        try:
-            # the time base the analysis chose for the loop that runs
-            mode = report.get("mode") if report.get("mode") in ("continuous", "discrete") \
-                else "continuous"
-            ll = linearize(scn, controller, mode)
-            w = ll.default_grid(n)
-            L = ll.loop(w)
-            mode = ll.mode
-        except Exception as e:  # noqa: BLE001
-            return Analysis(report, f"frequency response: {type(e).__name__}: {e}",
-                            elapsed_s=time.perf_counter() - t0)
-        return Analysis(report, None, w, L, mode, time.perf_counter() - t0)
+        steps = analysis_stages(scn, controller)
+        w = L = None
+        mode = ""
+        while True:
+            with COMPUTE_LOCK:
+                try:
+                    cs = next(steps, None)
+                except Exception as e:  # noqa: BLE001  (shown on the page as the reason)
+                    yield Analysis(None, f"{type(e).__name__}: {e}",
+                                   elapsed_s=time.perf_counter() - t0)
+                    return
+                if cs is None:
+                    return
+                report = cs.to_dict()
+                error = None
+                if w is None:
+                    try:
+                        # the loop the analysis chose, on the time base of the loop that runs
+                        ll = cs.loop
+                        w = ll.default_grid(n)
+                        L = ll.loop(w)
+                        mode = ll.mode
+                    except Exception as e:  # noqa: BLE001
+                        error = f"frequency response: {type(e).__name__}: {e}"
+                an = Analysis(report, error, w, L, mode, time.perf_counter() - t0,
+                              tuple(cs.pending))
+            yield an
 
     # ---- reproducing -------------------------------------------------------------------
     def cli_line(self, controller: str | None = None) -> str:
