@@ -165,6 +165,9 @@ def main() -> None:
                 print(f"{scen} / {ctrl}: page open (warm cache) {t_table:.2f} s to the "
                       f"table, {t_margins:.2f} s to the margins")
                 print(f"  page open breakdown: {pg.open_breakdown}")
+                made = pn.state.cache["tuners"][-1]
+                print("  on the server, from the page's making: " + ", ".join(
+                    f"{k} {v:.2f} s" for k, v in made.opened_s.items()))
                 s1, s2, s3 = [], [], []
                 server: dict[str, list[float]] = {}
                 tuner = pn.state.cache["tuners"][-1]   # the server runs in this process

@@ -1,11 +1,12 @@
 """The tuner page: controls, live plots, metrics, margins and actions, in Panel.
 
-One :class:`Tuner` per browser tab (each tab gets its own; nothing is shared but the
-compiled loops).  Work is done off the server's event loop by one worker thread per tab
-that always takes the *newest* request and drops the ones it overtook, so rapid slider moves
-never queue up stale simulations; the time plots and the table are drawn as soon as the
-simulation is done, the margins (slower) by a second such thread after it, unless a newer
-change has arrived meanwhile.
+One :class:`Tuner` per browser tab (nothing is shared but the compiled loops).  Work is
+done off the event loop by :class:`~tdeadrc.ui.worker.NewestWorker` threads, so rapid
+slider moves never queue up stale simulations: the time plots and the table are drawn as
+soon as the simulation is done, then the margins in two steps (the chosen model's, then
+the complete analysis), unless a newer change has arrived meanwhile.  Each update reaches
+the browser as one message.  This module is just over 600 lines: the page's layout and its
+event handlers share all their state, and splitting them would pass that state around.
 
 No analysis or simulation is done here: :class:`tdeadrc.ui.session.Design` calls the
 package's public functions, and :mod:`tdeadrc.ui.actions` the baseline rules, the batch,
@@ -18,7 +19,6 @@ import html
 import io
 import threading
 import time
-import traceback
 from pathlib import Path
 from typing import Any, Callable
 
@@ -30,6 +30,11 @@ from .knobs import Knob, parse_number
 from .knobwidget import KnobWidget
 from .plots import PAGE_CSS, FrequencyPlots, TimePlots
 from .session import Analysis, Design, Evaluation, format_metric, metric_keys
+from .worker import NewestWorker as _Worker
+
+#: the sections below the table are sent this long after the first results [ms], so that
+#: the browser paints the main view before it builds them
+REST_DELAY_MS = 300
 
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
@@ -38,41 +43,6 @@ USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
 def _message(e: BaseException) -> str:
     text = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
     return " ".join(str(text).split())
-
-
-class _Worker:
-    """One thread running the newest submitted job; older pending jobs are dropped."""
-
-    def __init__(self) -> None:
-        self._cv = threading.Condition()
-        self._job: tuple[int, Callable[[int], None]] | None = None
-        self.seq = 0
-        self._thread = threading.Thread(target=self._run, name="tdeadrc-ui-worker",
-                                        daemon=True)
-        self._thread.start()
-
-    def submit(self, fn: Callable[[int], None]) -> int:
-        with self._cv:
-            self.seq += 1
-            self._job = (self.seq, fn)
-            self._cv.notify()
-            return self.seq
-
-    def stale(self, seq: int) -> bool:
-        """A newer job has been submitted since ``seq``."""
-        return seq != self.seq
-
-    def _run(self) -> None:
-        while True:
-            with self._cv:
-                while self._job is None:
-                    self._cv.wait()
-                seq, fn = self._job
-                self._job = None
-            try:
-                fn(seq)
-            except Exception:  # noqa: BLE001  (the server survives; the page shows it)
-                traceback.print_exc()
 
 
 class Tuner:
@@ -117,6 +87,9 @@ class Tuner:
         self.analysis_s: dict[str, float] = {}
         self._doc = None
         self._stop_tune = threading.Event()
+        #: when the page's steps happened, from its making [s] (benchmarks/bench_ui.py)
+        self._t_made = time.perf_counter()
+        self.opened_s: dict[str, float] = {}
         self._worker = _Worker()
         self._analysis_worker = _Worker()
         self._tune_thread: threading.Thread | None = None
@@ -184,34 +157,64 @@ class Tuner:
         self.table = pn.pane.HTML("", sizing_mode="stretch_width", name="metrics")
         self.margins = pn.pane.HTML("", sizing_mode="stretch_width", name="margins")
         self.times = TimePlots(d.names)
-        self.freq = FrequencyPlots()
+        #: the frequency plots, made with the sections below the table (:meth:`_show_rest`)
+        self.freq: FrequencyPlots | None = None
         sidebar = pn.Column(
             self.picker, pn.pane.Markdown("**Design knobs**"), self.speed, self.robust,
             pn.pane.Markdown("**Fields of the controller**"), self.knob_box,
             width=340, scroll=True, height=900)
-        actions_row = pn.Column(
+        self._actions_row = pn.Column(
             pn.Row(self.rule, self.base_btn),
             pn.Row(self.band_delay, self.band_gain, self.band_n, self.band_btn),
             pn.Row(self.tune_iter, self.tune_btn, self.stop_btn),
             pn.Row(self.save_name, self.save_btn, self.export),
             self.action_msg, pn.Row(self.repro, self.copy_btn, sizing_mode="stretch_width"),
             sizing_mode="stretch_width")
-        main = pn.Column(
+        # what the page first shows: the controls, the time plots and the table; the
+        # frequency plots, the margins and the actions follow the first results
+        self.main = pn.Column(
             pn.Row(self.title, self.badge, sizing_mode="stretch_width"), self.info,
             pn.pane.Bokeh(self.times.y, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.u, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.d, sizing_mode="stretch_width"),
             pn.pane.Markdown("**Metrics** (one row per controller; columns as `tdeadrc run "
-                             "--json`)"), self.table,
-            pn.Row(pn.pane.Bokeh(self.freq.mag, sizing_mode="stretch_width"),
-                   pn.pane.Bokeh(self.freq.phase, sizing_mode="stretch_width"),
-                   sizing_mode="stretch_width"),
-            pn.Row(pn.pane.Bokeh(self.freq.nyq, sizing_mode="stretch_width"), self.margins,
-                   sizing_mode="stretch_width"),
-            actions_row, sizing_mode="stretch_width")
-        self.layout = pn.Row(sidebar, main, sizing_mode="stretch_width")
+                             "--json`)"), self.table, sizing_mode="stretch_width")
+        self.layout = pn.Row(sidebar, self.main, sizing_mode="stretch_width")
         self._set_knobs(scn)
-        self._worker.submit(self._job_initial)
+        self.opened_s["page made"] = time.perf_counter() - self._t_made
+        self._started = False
+
+    def _start(self) -> None:
+        """Compute the first results (once the page is shown, in a server)."""
+        if not self._started:
+            self._started = True
+            self.opened_s["shown (first results asked)"] = time.perf_counter() - self._t_made
+            self._worker.submit(self._job_initial)
+
+    def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS) -> None:
+        """Run ``fn`` on the event loop ``ms`` after now (at once outside a server)."""
+        if self._doc is None:
+            return fn()
+        try:
+            self._doc.add_timeout_callback(fn, ms)
+        except Exception:  # noqa: BLE001  (the tab was closed)
+            pass
+
+    def _show_rest(self) -> None:
+        """Add the frequency plots, the margins and the actions below the table (once)."""
+        if self.freq is not None:
+            return
+        self.freq = FrequencyPlots()
+        rows = [pn.Row(pn.pane.Bokeh(self.freq.mag, sizing_mode="stretch_width"),
+                       pn.pane.Bokeh(self.freq.phase, sizing_mode="stretch_width"),
+                       sizing_mode="stretch_width"),
+                pn.Row(pn.pane.Bokeh(self.freq.nyq, sizing_mode="stretch_width"),
+                       self.margins, sizing_mode="stretch_width"),
+                self._actions_row]
+        if self._doc is None:
+            return self.main.extend(rows)
+        with pn.io.hold(self._doc):
+            self.main.extend(rows)
 
     def _title_html(self) -> str:
         d = self.design
@@ -251,6 +254,8 @@ class Tuner:
                 t1 = time.perf_counter()
             if label:  # where an update's time goes on the server (benchmarks/bench_ui.py)
                 self.ui_times[label] = (t1 - t0, time.perf_counter() - t1)
+                self.opened_s.setdefault(f"first {label} sent", time.perf_counter()
+                                         - self._t_made)
             if then is not None:
                 then()
 
@@ -260,8 +265,19 @@ class Tuner:
             pass
 
     def panel(self):
-        """The page as a Panel object (for ``pn.serve`` or a notebook cell)."""
+        """The page as a Panel object (for ``pn.serve`` or a notebook cell).
+
+        In a server the first results are computed once the browser has shown the page
+        (``pn.state.onload``): the document sent first holds the controls, the empty time
+        plots and the table only, and the rest follows the first results.
+        """
         self._doc = pn.state.curdoc
+        if hasattr(self, "_started"):
+            ctx = getattr(self._doc, "session_context", None)
+            if ctx is not None and getattr(ctx, "server_context", None) is not None:
+                pn.state.onload(self._start)
+            else:
+                self._start()
         return self.layout
 
     # ---- knobs -------------------------------------------------------------------------
@@ -355,7 +371,9 @@ class Tuner:
         t0 = time.perf_counter()
         for name in d.names:
             self.current[name] = d.evaluate(scn, name)
-        self._ui(lambda: self._draw(scn, t0), lambda: self._analyse(seq, scn), "plots")
+        self.opened_s["first results computed"] = time.perf_counter() - self._t_made
+        self._ui(lambda: self._draw(scn, t0), lambda: self._later(
+            lambda: (self._show_rest(), self._analyse(seq, scn))), "plots")
 
     def _evaluate_shown(self, seq: int, scn, t0: float) -> None:
         d = self.design
@@ -438,6 +456,7 @@ class Tuner:
                 f'<tbody>{"".join(rows)}</tbody></table>')
 
     def _draw_analysis(self, an: Analysis) -> None:
+        self._show_rest()
         if an.omega is None or an.omega is not self._freq_shown:
             # the complete analysis keeps the first step's frequency response: drawn once
             self.freq.show(an)

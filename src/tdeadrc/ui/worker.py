@@ -1,0 +1,51 @@
+"""A thread that runs the newest job submitted to it and drops the ones it overtook.
+
+The tuner gives each tab two of them (simulation, analysis), so that rapid slider moves
+never queue up stale work: a job submitted while another runs replaces any job still
+waiting, and a running job can ask :meth:`NewestWorker.stale` whether it has been
+overtaken and stop early.
+"""
+
+from __future__ import annotations
+
+import threading
+import traceback
+from typing import Callable
+
+
+class NewestWorker:
+    """One thread running the newest submitted job; older pending jobs are dropped."""
+
+    def __init__(self) -> None:
+        self._cv = threading.Condition()
+        self._job: tuple[int, Callable[[int], None]] | None = None
+        self.seq = 0
+        self._thread = threading.Thread(target=self._run, name="tdeadrc-ui-worker",
+                                        daemon=True)
+        self._thread.start()
+
+    def submit(self, fn: Callable[[int], None]) -> int:
+        with self._cv:
+            self.seq += 1
+            self._job = (self.seq, fn)
+            self._cv.notify()
+            return self.seq
+
+    def stale(self, seq: int) -> bool:
+        """A newer job has been submitted since ``seq``."""
+        return seq != self.seq
+
+    def _run(self) -> None:
+        while True:
+            with self._cv:
+                while self._job is None:
+                    self._cv.wait()
+                seq, fn = self._job
+                self._job = None
+            try:
+                fn(seq)
+            except Exception:  # noqa: BLE001  (the server survives; the page shows it)
+                traceback.print_exc()
+
+
+__all__ = ["NewestWorker"]
