@@ -17,6 +17,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import shutil
 import statistics
 import time
@@ -148,6 +149,7 @@ def main() -> None:
     ap.add_argument("--case", choices=[c[0] for c in CASES], action="append",
                     help="only these scenarios (default: all)")
     a = ap.parse_args()
+    print("load average (1, 5, 15 min) at the start: %.1f %.1f %.1f" % os.getloadavg())
     srv, url = serve("plant-pendulum", threaded=True, out_dir=".")
     time.sleep(1.0)
     exe = shutil.which("chromium") or "/usr/bin/chromium"
@@ -175,24 +177,26 @@ def main() -> None:
                     value = v0 * (0.9 + 0.2 * (i % 7) / 6)
                     c0 = time.process_time()
                     d1, d2, d3, dm, nbytes = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
-                    for k, v in (("browser: change -> last message before plots", dm),
-                                 ("browser: that message -> plots shown", d1 - dm)):
+                    for k, v in (("browser wall: change -> last message before plots", dm),
+                                 ("browser wall: that message -> plots shown", d1 - dm)):
                         server.setdefault(k, []).append(v)
                     server.setdefault("kB received up to the plots", []).append(nbytes / 1e3)
                     s1.append(d1)
                     s2.append(d2)
                     s3.append(d3)
-                    for k, v in (("server CPU, whole change", time.process_time() - c0),
-                                 ("simulate", tuner.current[ctrl].elapsed_s),
-                                 ("edit received -> plots changed", tuner.last_latency_s),
-                                 ("plots: change document", tuner.ui_times["plots"][0]),
-                                 ("plots: serialise", tuner.ui_times["plots"][1]),
-                                 ("analysis step 1 (margins)", tuner.analysis_s.get(
+                    ev = tuner.current[ctrl]
+                    for k, v in (("server process CPU, whole change", time.process_time() - c0),
+                                 ("CPU simulate", ev.cpu_s),
+                                 ("wall simulate", ev.elapsed_s),
+                                 ("wall edit received -> plots changed", tuner.last_latency_s),
+                                 ("CPU plots: change document", tuner.ui_times["plots"][0]),
+                                 ("CPU plots: serialise", tuner.ui_times["plots"][1]),
+                                 ("CPU analysis step 1 (margins)", tuner.analysis_s.get(
                                      "margins", float("nan"))),
-                                 ("analysis step 2 (complete)", tuner.analysis_s["analysis"]),
-                                 ("margins: change + serialise", sum(tuner.ui_times.get(
+                                 ("CPU analysis step 2 (rest)", tuner.analysis_s["analysis"]),
+                                 ("CPU margins: change + serialise", sum(tuner.ui_times.get(
                                      "margins", (float("nan"), 0)))),
-                                 ("complete: change + serialise",
+                                 ("CPU complete: change + serialise",
                                   sum(tuner.ui_times["analysis"]))):
                         server.setdefault(k, []).append(1e3 * v)
                 for what, xs in (("plots and table", s1),
@@ -201,8 +205,8 @@ def main() -> None:
                     print(f"  change -> {what}: median {statistics.median(xs):.0f} ms, "
                           f"95th percentile {pct(xs, 0.95):.0f} ms"
                           + (f" ({a.repeat} changes)" if xs is s1 else ""))
-                print("  breakdown (medians; in-process timers on the server, page timers in "
-                      "the browser): " + "; ".join(
+                print("  breakdown (medians; CPU: processor time of the thread on the server; "
+                      "wall: clocks, waits included): " + "; ".join(
                     f"{k} {statistics.median(v):.1f}" + ("" if k.startswith("kB") else " ms")
                     for k, v in server.items()))
                 n, last = pg.evaluate(BURST, [field, a.burst, 10])
@@ -226,6 +230,7 @@ def main() -> None:
                           + f" (the first compiles the batch loop if cold); {msg.inner_text()}")
                 pg.close()
             b.close()
+        print("load average (1, 5, 15 min) at the end: %.1f %.1f %.1f" % os.getloadavg())
     finally:
         srv.stop()
 

@@ -80,10 +80,10 @@ class Tuner:
         self.analyses_partial = 0
         self._freq_shown = None
         self.last_latency_s: float | None = None
-        #: per kind of update ("plots", "margins"): (changing the document, serialising the
-        #: changes) [s], the last one drawn
+        #: per kind of update ("plots", "margins"): processor time changing the document
+        #: and serialising the changes [s], the last one drawn
         self.ui_times: dict[str, tuple[float, float]] = {}
-        #: wall time of each analysis step, the last one computed [s]
+        #: processor time of each analysis step, the last one computed [s]
         self.analysis_s: dict[str, float] = {}
         self._doc = None
         self._stop_tune = threading.Event()
@@ -248,12 +248,12 @@ class Tuner:
             return
 
         def run() -> None:
-            t0 = time.perf_counter()
+            t0 = time.thread_time()
             with pn.io.hold(doc):
                 fn()
-                t1 = time.perf_counter()
+                t1 = time.thread_time()
             if label:  # where an update's time goes on the server (benchmarks/bench_ui.py)
-                self.ui_times[label] = (t1 - t0, time.perf_counter() - t1)
+                self.ui_times[label] = (t1 - t0, time.thread_time() - t1)
                 self.opened_s.setdefault(f"first {label} sent", time.perf_counter()
                                          - self._t_made)
             if then is not None:
@@ -399,7 +399,7 @@ class Tuner:
                 if self._worker.stale(seq):
                     return
                 self.analysis = an
-                self.analysis_s["margins" if an.pending else "analysis"] = an.elapsed_s
+                self.analysis_s["margins" if an.pending else "analysis"] = an.cpu_s
                 drawn = threading.Event()
                 self._ui(lambda an=an: self._draw_analysis(an), drawn.set,
                          "margins" if an.pending else "analysis")

@@ -60,6 +60,8 @@ class Evaluation:
     controller: str
     result: Result
     elapsed_s: float
+    #: processor time of this thread for it [s] (``elapsed_s`` includes waiting for it)
+    cpu_s: float = 0.0
 
     @property
     def status_text(self) -> str:
@@ -92,6 +94,8 @@ class Analysis:
     #: what the analysis has still to compute (a first step of
     #: :func:`tdeadrc.analysis.stability.analysis_stages`); empty when complete
     pending: tuple[str, ...] = ()
+    #: processor time of the computing thread for this step [s]
+    cpu_s: float = 0.0
 
 
 class Design:
@@ -177,9 +181,10 @@ class Design:
         """Simulate one controller of ``scn`` (recorded)."""
         name = controller or self.controller
         with COMPUTE_LOCK:
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.thread_time()
             res = simulate(scn, name, record=True)
-            return Evaluation(scn, name, res, time.perf_counter() - t0)
+            return Evaluation(scn, name, res, time.perf_counter() - t0,
+                              time.thread_time() - c0)
 
     @staticmethod
     def analyse(scn: Scenario, controller: str, n: int = 600) -> Analysis:
@@ -208,6 +213,7 @@ class Design:
         mode = ""
         while True:
             with COMPUTE_LOCK:
+                c0 = time.thread_time()
                 try:
                     cs = next(steps, None)
                 except Exception as e:  # noqa: BLE001  (shown on the page as the reason)
@@ -228,7 +234,7 @@ class Design:
                     except Exception as e:  # noqa: BLE001
                         error = f"frequency response: {type(e).__name__}: {e}"
                 an = Analysis(report, error, w, L, mode, time.perf_counter() - t0,
-                              tuple(cs.pending))
+                              tuple(cs.pending), time.thread_time() - c0)
             yield an
 
     # ---- reproducing -------------------------------------------------------------------
