@@ -5,8 +5,9 @@ done off the event loop by :class:`~tdeadrc.ui.worker.NewestWorker` threads, so 
 slider moves never queue up stale simulations: the time plots and the table are drawn as
 soon as the simulation is done, then the margins in two steps (the chosen model's, then
 the complete analysis), unless a newer change has arrived meanwhile.  Each update reaches
-the browser as one message.  This module is just over 600 lines: the page's layout and its
-event handlers share all their state, and splitting them would pass that state around.
+the browser as one message.  The module is long because the page's layout, its event
+handlers and its drawing share one tab's state; the parts without that state live in
+``session``, ``plots``, ``knobwidget``, ``worker`` and ``actions``.
 
 No analysis or simulation is done here: :class:`tdeadrc.ui.session.Design` calls the
 package's public functions, and :mod:`tdeadrc.ui.actions` the baseline rules, the batch,
@@ -19,6 +20,7 @@ import html
 import io
 import threading
 import time
+import traceback
 from pathlib import Path
 from typing import Any, Callable
 
@@ -193,12 +195,10 @@ class Tuner:
 
     def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS) -> None:
         """Run ``fn`` on the event loop ``ms`` after now (at once outside a server)."""
-        if self._doc is None:
-            return fn()
         try:
-            self._doc.add_timeout_callback(fn, ms)
-        except Exception:  # noqa: BLE001  (the tab was closed)
-            pass
+            self._doc.add_timeout_callback(fn, ms) if self._doc is not None else fn()
+        except Exception:  # noqa: BLE001  (the tab was closed; the notebook shows it)
+            traceback.print_exc()
 
     def _show_rest(self) -> None:
         """Add the frequency plots, the margins and the actions below the table (once)."""
