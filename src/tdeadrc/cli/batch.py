@@ -146,18 +146,8 @@ def _cmd_tune(args) -> int:
           + (f"; {c['infeasible']} converged but violating a constraint" if c.get("infeasible")
              else ""))
     if res.config.get("require"):
-        chk = res.config.get("margins_check") or {}
-        confirmed = {r["constraint"]: r for r in chk.get("constraints", [])}
-        parts = []
-        for text in res.config["require"]:
-            r = confirmed.get(text)
-            if r is None:
-                parts.append(f"{text} (met on every variant)")
-            else:
-                parts.append(f"{text} (met on the {chk['model']} model, confirmed by "
-                             "simulation" + ("; " + "; ".join(r["notes"]) if r["notes"]
-                                             else "") + ")")
-        print(f"  constraints met: {'; '.join(parts)}")
+        print("  constraints met: " + "; ".join(f"{text} ({how})"
+                                                for text, how in res.constraint_status()))
     if len(res.problem.variants) > 1:
         print(f"  {len(res.problem.variants)} plant variants (nominal + "
               f"{len(res.problem.variants) - 1}), objective aggregated: {res.config['aggregate']}")

@@ -130,6 +130,35 @@ class TuneResult:
         return tuned_text(self.source if self.source is not None else self.base_scenario,
                           changes, "\n".join(head), dest_dir)
 
+    def constraint_status(self) -> list[tuple[str, str]]:
+        """Each constraint of the search and how the result meets it, in the words
+        ``tdeadrc tune`` prints after ``constraints met:``.
+
+        A margin constraint was checked on the linear model during the search and
+        confirmed by simulation on the returned design
+        (:func:`tdeadrc.studies.confirmation.confirm_design`): ``"met on the <model>
+        model, confirmed by simulation[; notes]"``; any other constraint holds on every
+        plant variant of the search: ``"met on every variant"``.  A design the simulation
+        contradicts is never a result (:func:`tune` raises :class:`TuneError`), so every
+        constraint listed here is met.
+
+        Returns
+        -------
+        list of (str, str)
+            ``(constraint text, how it is met)``, in the order given.
+        """
+        chk = self.config.get("margins_check") or {}
+        confirmed = {r["constraint"]: r for r in chk.get("constraints", [])}
+        out = []
+        for text in self.config.get("require") or []:
+            r = confirmed.get(text)
+            if r is None:
+                out.append((text, "met on every variant"))
+            else:
+                out.append((text, f"met on the {chk['model']} model, confirmed by simulation"
+                            + ("; " + "; ".join(r["notes"]) if r["notes"] else "")))
+        return out
+
     @property
     def interrupted(self) -> bool:
         return self.stop == "interrupted"

@@ -158,28 +158,80 @@ def _factor_grid(n: int, two: bool) -> tuple[int, int]:
     return a, n // a
 
 
-def band_params(design: Design, delay_pct: float, gain_pct: float, n: int
-                ) -> tuple[dict[str, list[float]], str]:
-    """Batch parameters of ``n`` plant variants (delay × gain grid) and their description."""
+#: where a band's variants come from
+BAND_RANGES = "delay and gain ranges"
+
+
+def variant_grid(design: Design) -> tuple[str, list[float]] | None:
+    """The scenario's own grid of plant variants: its ``[sweep]`` field and values (the
+    controller's own list where ``per_controller`` gives one), when that field is a plant,
+    disturbance or other scenario-level field rather than a controller gain."""
+    from ..scenario.fields import resolve_field
+
+    scn = design.scenario()
+    sw = scn.sweep
+    if sw is None:
+        return None
+    ref = resolve_field(scn, scn.controller(design.controller), sw.path)
+    if ref.scenario_block is None:
+        return None
+    return ref.path, [float(v) for v in sw.per_controller.get(design.controller, sw.values)]
+
+
+def band_sources(design: Design) -> list[str]:
+    """The choices of where the band's variants come from (the ranges; the scenario's
+    variant grid where it has one)."""
+    g = variant_grid(design)
+    return [BAND_RANGES] + ([f"scenario grid: {g[0]} ({len(g[1])} values)"] if g else [])
+
+
+def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
+                  source: str = BAND_RANGES) -> tuple[Any, dict[str, list[float]], str]:
+    """The scenario, batch parameters and description of the band's plant variants.
+
+    From the ranges, ``n`` variants on a delay × gain grid: the plant's delays times
+    ``1 ± delay_pct/100`` (rounded to whole samples) and its gain times
+    ``1 ± gain_pct/100``.  The gain of an LTI plant is its numerator (or ``B``); that of a
+    nonlinear plant is the plant-gain factor ``k`` the margin analysis uses
+    (:func:`tdeadrc.analysis.confirm.with_plant_gain`: the plant receives ``k`` times the
+    applied control, one run-time number, so nothing recompiles per variant).  From the
+    scenario's variant grid (:func:`variant_grid`): its field and values.
+    """
+    scn = design.scenario()
+    if source != BAND_RANGES:
+        g = variant_grid(design)
+        if g is None or source not in band_sources(design):
+            raise ActionError(f"band: variants from {source!r}: must be one of "
+                              f"{', '.join(band_sources(design))}")
+        return scn, {g[0]: g[1]}, f"{g[0]} = {', '.join(f'{v:g}' for v in g[1])}"
     for name, v, hi in (("band: delay ± %", delay_pct, 90), ("band: gain ± %", gain_pct, 90)):
         if v is None or not math.isfinite(v) or not 0 <= v <= hi:
             raise ActionError(f"{name} = {v!r}: must be between 0 and {hi}")
     if n is None or n < 2:
         raise ActionError(f"band: variants = {n!r}: must be 2 or more")
-    scn = design.scenario()
     p = scn.plant
     dt = scn.simulation.dt
     delays = [k for k in ("input_delay", "output_delay") if getattr(p, k) > 0]
     gains: list[tuple[str, float]] = []
+    factor_b: float | None = None   # the plant-gain factor's offset b (k ↔ k(1+b) − 1)
+    no_gain = "no num/B coefficients"
     if p.num is not None:
         gains = [(f"plant.num.{i}", c) for i, c in enumerate(p.num)]
     elif p.B is not None:
         gains = [(f"plant.B.{i}", c) for i, c in enumerate(p.B)]
+    else:
+        from ..analysis.confirm import gain_scenario
+
+        gscn, b, why = gain_scenario(scn)
+        if gscn is not None:
+            factor_b = b
+        else:
+            no_gain = why
     use_d = bool(delays) and delay_pct > 0
-    use_g = bool(gains) and gain_pct > 0
+    use_g = (bool(gains) or factor_b is not None) and gain_pct > 0
     if not use_d and not use_g:
-        raise ActionError("band: nothing to vary (no plant delay, or no num/B coefficients "
-                          "to scale the gain by, or both ranges 0 %)")
+        raise ActionError("band: nothing to vary (no plant delay, or the gain cannot be "
+                          f"scaled: {no_gain}, or both ranges 0 %)")
     nd, ng = _factor_grid(n, use_d and use_g) if use_d else (1, n)
     fd = np.linspace(1 - delay_pct / 100, 1 + delay_pct / 100, nd) if use_d else np.ones(1)
     fg = np.linspace(1 - gain_pct / 100, 1 + gain_pct / 100, ng) if use_g else np.ones(1)
@@ -189,22 +241,37 @@ def band_params(design: Design, delay_pct: float, gain_pct: float, n: int
         base = getattr(p, k)
         # on the simulation grid: a delay is a whole number of steps
         params[f"plant.{k}"] = [float(round(base * a / dt) * dt) for a, _ in F]
+    if use_g and factor_b is not None:
+        scn = gscn
+        params["disturbance.eq26.control_gain"] = [float(k * (1.0 + factor_b) - 1.0)
+                                                   for _, k in F]
     for k, c in gains if use_g else []:
         params[k] = [float(c * b) for _, b in F]
     what = []
     if use_d:
         what.append(f"{'+'.join(delays)} × {fd[0]:.3g}…{fd[-1]:.3g}")
     if use_g:
-        what.append(f"gain × {fg[0]:.3g}…{fg[-1]:.3g}")
-    return params, ", ".join(what)
+        what.append(f"{'plant-gain factor' if factor_b is not None else 'gain'} × "
+                    f"{fg[0]:.3g}…{fg[-1]:.3g}")
+    elif gain_pct > 0:
+        what.append(f"gain not varied: {no_gain}")
+    return scn, params, ", ".join(what)
 
 
-def band(design: Design, delay_pct: float, gain_pct: float, n: int) -> Band:
+def band_params(design: Design, delay_pct: float, gain_pct: float, n: int,
+                source: str = BAND_RANGES) -> tuple[dict[str, list[float]], str]:
+    """Batch parameters of the band's variants and their description
+    (:func:`band_variants` without the scenario)."""
+    _, params, what = band_variants(design, delay_pct, gain_pct, n, source)
+    return params, what
+
+
+def band(design: Design, delay_pct: float, gain_pct: float, n: int,
+         source: str = BAND_RANGES) -> Band:
     """:func:`tdeadrc.simulate_batch` over the variants; envelope and worst case."""
     from ..sim.batch import simulate_batch
 
-    params, what = band_params(design, delay_pct, gain_pct, n)
-    scn = design.scenario()
+    scn, params, what = band_variants(design, delay_pct, gain_pct, n, source)
     with COMPUTE_LOCK:
         t0 = time.perf_counter()
         res = simulate_batch(scn, params, controller=design.controller, keep="y",
@@ -244,19 +311,159 @@ def tune_params(design: Design) -> dict[str, tuple[float, float]]:
     return {k: (v / 3.0, v * 3.0) for k, v in cur.items()}
 
 
-def optimise(design: Design, generations: int, progress: Callable) -> tuple[dict, str]:
-    """:func:`tdeadrc.tune` (ITAE, differential evolution, seed 0) from the current design."""
-    from ..studies.tune import tune
+#: search settings of the page's optimiser (a short search: the user runs it again)
+TUNE_DEFAULTS = {"generations": 10, "popsize": 5, "seed": 0}
+
+
+def constraint_names(design: Design) -> tuple[str, ...]:
+    """The index names a constraint may use, as :func:`tdeadrc.tune` allows them."""
+    from ..studies.evaluate import Problem
+
+    return Problem(design.scenario(), design.controller, [], [], "worst", None).metric_names()
+
+
+def parse_require(design: Design, text: str) -> list[str]:
+    """The constraints typed on the page, one per line (blank lines ignored), each checked
+    as ``tdeadrc tune --require`` checks it.
+
+    Raises
+    ------
+    ConfigError
+        The first constraint that does not parse, with the CLI's message
+        (``--require 'x >= 1': unknown index 'x' ...``).
+    """
+    from ..studies.objective import parse_constraints
+
+    lines = [ln.strip() for ln in (text or "").splitlines() if ln.strip()]
+    parse_constraints(lines, constraint_names(design))
+    return lines
+
+
+def _setting(name: str, v: Any, low: int) -> int:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or v != int(v) or v < low:
+        raise ActionError(f"optimiser {name} = {v!r}: must be a whole number >= {low}")
+    return int(v)
+
+
+def tune_cli_line(design: Design, require: list[str], generations: int, popsize: int,
+                  seed: int) -> str:
+    """The ``tdeadrc tune`` command that runs the same search as the page."""
+    import shlex
 
     params = tune_params(design)
+    parts = ["tdeadrc", "tune", shlex.quote(design.label), "--controller",
+             shlex.quote(design.controller)]
+    for ov in design.overrides():
+        parts += ["--set", shlex.quote(ov)]
+    for k, (lo, hi) in params.items():
+        parts += ["--param", shlex.quote(f"{k}={lo!r}:{hi!r}")]
+    parts += ["--popsize", str(popsize), "--maxiter", str(generations), "--seed", str(seed)]
+    for r in require:
+        parts += ["--require", shlex.quote(r)]
+    return " ".join(parts)
+
+
+@dataclass
+class TuneOutcome:
+    """What the page's optimiser found.
+
+    Attributes
+    ----------
+    values : dict or None
+        The design's values with the best point set; ``None`` when the search returned no
+        design (rejected: see :attr:`rejected`).
+    constraints : list of (str, str)
+        Each constraint and how it is met (:meth:`TuneResult.constraint_status`, the words
+        ``tdeadrc tune`` prints), or ``(text, "rejected")`` for a rejected search.
+    summary : str
+        One line: stop reason, runs, the objective and the best point.
+    rejected : str or None
+        Why no design is returned (the :class:`~tdeadrc.studies.tally.TuneError` message,
+        which ``tdeadrc tune`` prints as its error).
+    cli : str
+        The ``tdeadrc tune`` line of the same search.
+    warnings : list of str
+        Warnings of the search (a best point on a bound).
+    """
+
+    values: dict | None
+    constraints: list[tuple[str, str]]
+    summary: str
+    rejected: str | None
+    cli: str
+    warnings: list[str]
+
+    @property
+    def met_line(self) -> str:
+        """``constraints met: ...`` as ``tdeadrc tune`` prints it ('' without constraints
+        or when the design was rejected)."""
+        if self.rejected is not None or not self.constraints:
+            return ""
+        return "constraints met: " + "; ".join(f"{t} ({how})" for t, how in self.constraints)
+
+
+def optimise(design: Design, generations: int, progress: Callable,
+             require: list[str] | None = None, popsize: int = TUNE_DEFAULTS["popsize"],
+             seed: int = TUNE_DEFAULTS["seed"]) -> TuneOutcome:
+    """:func:`tdeadrc.tune` (ITAE, differential evolution) from the current design, with
+    the constraints ``require`` (``tdeadrc tune --require``): a margin constraint is held
+    on the linear model during the search and confirmed by simulation on the design it
+    returns; a design the simulation contradicts, or a search where no candidate meets the
+    constraints, returns no design (:attr:`TuneOutcome.rejected`)."""
+    import warnings
+
+    from ..studies.tally import BoundWarning, TuneError
+    from ..studies.tune import tune
+
+    generations = _setting("generations", generations, 1)
+    popsize = _setting("population", popsize, 1)
+    seed = _setting("seed", seed, 0)
+    require = list(require or [])
+    params = tune_params(design)
+    cli = tune_cli_line(design, require, generations, popsize, seed)
     scn = design.scenario()
-    res = tune(scn, params, controller=design.controller, maxiter=int(generations),
-               popsize=5, seed=0, callback=progress, margins=False)
+    with COMPUTE_LOCK, warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", BoundWarning)
+        try:
+            res = tune(scn, params, controller=design.controller, maxiter=generations,
+                       popsize=popsize, seed=seed, callback=progress, margins=False,
+                       require=require or None)
+        except TuneError as e:
+            why = " ".join(str(e).split())
+            return TuneOutcome(None, [(r, "rejected") for r in require],
+                               f"optimiser: rejected design: {why}", why, cli, [])
+    notes = [" ".join(str(w.message).split()) for w in caught
+             if issubclass(w.category, BoundWarning)]
     values = {k: dict(v) for k, v in design.values.items()}
     values.setdefault(design.controller, {}).update(
         {res.paths[k]: float(v) for k, v in res.best.items()})
-    return values, (f"optimiser ({res.stop}, {res.nfev} runs): ITAE {res.objective:.6g} at "
-                    + ", ".join(f"{res.paths[k]} = {v:.6g}" for k, v in res.best.items()))
+    summary = (f"optimiser ({res.stop}, {res.nfev} runs): ITAE {res.objective:.6g} at "
+               + ", ".join(f"{res.paths[k]} = {v:.6g}" for k, v in res.best.items()))
+    return TuneOutcome(values, res.constraint_status(), summary, None, cli, notes)
+
+
+def outcome_html(o: TuneOutcome | None) -> str:
+    """The optimiser's outcome: the constraints' status table, the reproducing line."""
+    if o is None:
+        return ""
+    rows = "".join(f"<tr><td><code>{html.escape(t)}</code></td><td data-constraint="
+                   f"'{html.escape(t, quote=True)}'>{html.escape(how)}</td></tr>"
+                   for t, how in o.constraints)
+    table = (f"<table class='metrics' aria-label='constraint status'><thead><tr>"
+             f"<th>constraint</th><th>status</th></tr></thead><tbody>{rows}</tbody></table>"
+             if rows else "")
+    if o.rejected is not None:
+        head = (f"<div id='tune-rejected' role='alert' style='color:#c62828'><b>rejected "
+                f"design</b>: {html.escape(o.rejected)} (the design on the page is "
+                "unchanged)</div>")
+    else:
+        head = (f"<div id='tune-met' style='color:#2e7d32'>"
+                f"{html.escape(o.met_line or 'no constraints')}</div>")
+    warn = "".join(f"<div style='color:#ef6c00'>warning: {html.escape(w)}</div>"
+                   for w in o.warnings)
+    return (f"<div style='font:12px sans-serif' aria-label='optimiser result'>{head}{table}"
+            f"{warn}<div>same search: <code id='tune-cli'>{html.escape(o.cli)}</code></div>"
+            "</div>")
 
 
 # ---- files -------------------------------------------------------------------------------
@@ -337,7 +544,9 @@ def margins_html(an: Analysis | None) -> str:
             f"<ul>{notes}</ul>{err}</div>")
 
 
-__all__ = ["ActionError", "BASELINES", "Band", "DesignKnobs", "FOLLOWS_BANDWIDTH",
-           "apply_design_knob", "band", "band_params", "baseline", "baseline_controller",
-           "design_knobs", "export_zip", "fopdt_of", "margins_html", "optimise", "save_toml",
-           "tune_params"]
+__all__ = ["ActionError", "BAND_RANGES", "BASELINES", "Band", "DesignKnobs",
+           "FOLLOWS_BANDWIDTH", "TUNE_DEFAULTS", "TuneOutcome", "apply_design_knob", "band",
+           "band_params", "band_sources", "band_variants", "baseline", "baseline_controller",
+           "constraint_names", "design_knobs", "export_zip", "fopdt_of", "margins_html",
+           "optimise", "outcome_html", "parse_require", "save_toml", "tune_cli_line",
+           "tune_params", "variant_grid"]

@@ -28,6 +28,7 @@ from ..scenario.config import ConfigError
 from . import actions
 from .knobs import Knob, parse_number
 from .knobwidget import KnobWidget
+from .optimiser import OptimiserControls
 from .plots import PAGE_CSS, FrequencyPlots, TimePlots
 from .session import Analysis, Design, Evaluation, format_metric, metric_keys
 
@@ -109,10 +110,8 @@ class Tuner:
         self.analyses = 0
         self.last_latency_s: float | None = None
         self._doc = None
-        self._stop_tune = threading.Event()
         self._worker = _Worker()
         self._analysis_worker = _Worker()
-        self._tune_thread: threading.Thread | None = None
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
         self._build()
@@ -154,12 +153,9 @@ class Tuner:
                                           width=110)
         self.band_btn = pn.widgets.Button(name="robustness band")
         self.band_btn.on_click(lambda e: self._submit_action(self._do_band))
-        self.tune_iter = pn.widgets.IntInput(name="optimiser generations", value=10, start=1,
-                                             end=500, width=150)
-        self.tune_btn = pn.widgets.Button(name="run optimiser", button_type="primary")
-        self.tune_btn.on_click(self._on_tune)
-        self.stop_btn = pn.widgets.Button(name="stop optimiser", disabled=True)
-        self.stop_btn.on_click(lambda e: self._stop_tune.set())
+        self.band_from = pn.widgets.Select(name="band: variants from",
+                                           options=actions.band_sources(d), width=260)
+        self.optimiser = OptimiserControls(self)
         self.save_name = pn.widgets.TextInput(name="save as (in the output folder)",
                                               value="tuned", width=200)
         self.save_btn = pn.widgets.Button(name="save tuned.toml")
@@ -184,8 +180,9 @@ class Tuner:
             width=340, scroll=True, height=900)
         actions_row = pn.Column(
             pn.Row(self.rule, self.base_btn),
-            pn.Row(self.band_delay, self.band_gain, self.band_n, self.band_btn),
-            pn.Row(self.tune_iter, self.tune_btn, self.stop_btn),
+            pn.Row(self.band_from, self.band_delay, self.band_gain, self.band_n,
+                   self.band_btn),
+            self.optimiser.layout,
             pn.Row(self.save_name, self.save_btn, self.export),
             self.action_msg, pn.Row(self.repro, self.copy_btn, sizing_mode="stretch_width"),
             sizing_mode="stretch_width")
@@ -457,7 +454,8 @@ class Tuner:
 
     def _do_band(self) -> str:
         d = self.design
-        band = actions.band(d, self.band_delay.value, self.band_gain.value, self.band_n.value)
+        band = actions.band(d, self.band_delay.value, self.band_gain.value, self.band_n.value,
+                            self.band_from.value)
         self.band = band
         self._ui(lambda: (self.times.show_band(band.t, band.lo, band.hi),
                           setattr(self.table, "object", self._table_html())))
@@ -476,37 +474,6 @@ class Tuner:
             return None
         self._say("exported C: " + ", ".join(str(f) for f in files))
         return io.BytesIO(data)
-
-    def _on_tune(self, event) -> None:
-        if self._tune_thread is not None and self._tune_thread.is_alive():
-            return
-        self._stop_tune.clear()
-        self.tune_btn.disabled = True
-        self.stop_btn.disabled = False
-        gens = int(self.tune_iter.value)
-
-        def progress(p) -> None:
-            self._say(f"optimiser: generation {p.generation}, {p.nfev} runs, best "
-                      f"{p.best:.6g} ({p.elapsed_s:.1f} s)")
-            if self._stop_tune.is_set():
-                raise StopIteration
-
-        def run() -> None:
-            try:
-                values, text = actions.optimise(self.design, gens, progress)
-                self._say(text)
-                self._submit_values(values, self.speed, time.perf_counter())
-            except USER_ERRORS as e:
-                self._say(_message(e), ok=False)
-            except Exception as e:  # noqa: BLE001
-                self._say(f"optimiser failed: {type(e).__name__}: {_message(e)}", ok=False)
-            finally:
-                self._ui(lambda: (setattr(self.tune_btn, "disabled", False),
-                                  setattr(self.stop_btn, "disabled", True)))
-
-        self._say("optimiser: starting…")
-        self._tune_thread = threading.Thread(target=run, name="tdeadrc-ui-tune", daemon=True)
-        self._tune_thread.start()
 
 
 def tuner(scenario: Any, controller: str | None = None, out_dir: str | Path = "."):

@@ -48,6 +48,18 @@ def minmax(t: np.ndarray, v: np.ndarray, buckets: int = BUCKETS) -> dict[str, np
     return {"t": t[idx], "v": v[idx]}
 
 
+def hide_empty_legend_items(figures) -> None:
+    """Show a legend entry only while one of its lines has data (a ghost curve, the band
+    or a crossover marker that has nothing to draw yet stays out of the legend)."""
+    for f in figures:
+        for legend in f.legend:
+            for item in legend.items:
+                has = any(len(next(iter(r.data_source.data.values()), ())) > 0
+                          for r in item.renderers)
+                if item.visible != has:
+                    item.visible = has
+
+
 def _figure(title: str, ylabel: str, xlabel: str = "t [s]", **kw):
     f = figure(title=title, height=230, sizing_mode="stretch_width", x_axis_label=xlabel,
                y_axis_label=ylabel, tools="pan,wheel_zoom,box_zoom,reset,save",
@@ -97,6 +109,7 @@ class TimePlots:
         self.diverged = Span(location=0, dimension="height", line_color="#c62828",
                              line_width=2, visible=False)
         y.add_layout(self.diverged)
+        hide_empty_legend_items(self.figures)
 
     @property
     def figures(self):
@@ -125,16 +138,19 @@ class TimePlots:
             self.diverged.visible = True
         else:
             self.diverged.visible = False
+        hide_empty_legend_items(self.figures)
 
     def show_band(self, t: np.ndarray | None, lo: np.ndarray | None, hi: np.ndarray | None
                   ) -> None:
         if t is None:
             self.band.data = {"t": [], "lo": [], "hi": []}
+            hide_empty_legend_items([self.y])
             return
         a, b = minmax(t, lo), minmax(t, hi)
         # one time base for the area: the union of both thinned grids
         tt = np.union1d(a["t"], b["t"])
         self.band.data = {"t": tt, "lo": np.interp(tt, t, lo), "hi": np.interp(tt, t, hi)}
+        hide_empty_legend_items([self.y])
 
 
 class FrequencyPlots:
@@ -176,6 +192,7 @@ class FrequencyPlots:
         self.gm_pt = ColumnDataSource({"re": [], "im": []})
         self.nyq.scatter("re", "im", source=self.gm_pt, size=9, color="#D55E00",
                          marker="square", legend_label="phase crossover (Gm)")
+        hide_empty_legend_items(self.figures)
 
     @property
     def figures(self):
@@ -187,6 +204,7 @@ class FrequencyPlots:
             for s in self.wc + self.w180:
                 s.visible = False
             self.pm_pt.data = self.gm_pt.data = {"re": [], "im": []}
+            hide_empty_legend_items(self.figures)
             return
         w, L = an.omega, an.loop
         with np.errstate(divide="ignore"):
@@ -207,6 +225,7 @@ class FrequencyPlots:
                 pts.data = {"re": [v[0]], "im": [v[1]]}
             else:
                 pts.data = {"re": [], "im": []}
+        hide_empty_legend_items(self.figures)
 
 
-__all__ = ["FrequencyPlots", "TimePlots", "minmax"]
+__all__ = ["FrequencyPlots", "TimePlots", "hide_empty_legend_items", "minmax"]
