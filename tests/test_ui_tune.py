@@ -205,12 +205,20 @@ def test_a_bad_constraint_is_refused_inline_with_the_cli_message(server, page, t
 def test_a_rejected_design_is_not_applied(server, page, tmp_path):
     open_page(page, server)
     settle(page)
+    n = counter(page, "ui-updates")
+    box = text_box(page, "nlsef.omega_c")
+    box.fill("10")
+    box.press("Enter")
+    wait_counter(page, "ui-updates", n)
+    settle(page)
     itae = metric(page, "LADRC", "itae")
     repro = page.get_by_label("reproduce this design").input_value()
-    req = ["gain_margin_db >= 40"]          # no ADRC on this delayed plant gets there
-    argv = tune_argv(page, "LADRC", req, 2, 4, 3, tmp_path)
+    # the best candidate of this search has 6 dB on the linear model, but its simulated
+    # loop stops converging at a plant gain below 6 dB: the design is no solution
+    req = ["gain_margin_db >= 6"]
+    argv = tune_argv(page, "LADRC", req, 2, 5, 0, tmp_path)
     n = counter(page, "ui-updates")
-    run_optimiser(page, "\n".join(req), 2, 4, 3)
+    run_optimiser(page, "\n".join(req), 2, 5, 0)
     rejected = page.locator("#tune-rejected")
     sync_api.expect(rejected).to_be_visible()
     code, _, stderr = cli(argv)
@@ -219,6 +227,7 @@ def test_a_rejected_design_is_not_applied(server, page, tmp_path):
     assert why != stderr.strip()
     assert f"rejected design: {why} (the design on the page is unchanged)" in \
         rejected.inner_text()
+    assert "the simulation contradicts it" in why
     sync_api.expect(page.locator("[data-constraint]")).to_have_text("rejected")
     page.wait_for_timeout(1000)
     assert counter(page, "ui-updates") == n
@@ -235,17 +244,17 @@ def test_from_open_page_to_a_tuned_margin_checked_saved_and_exported_design(
     without the CLI (the CLI is only the reference)."""
     open_page(page, server)
     settle(page)
-    # 1. a knob: a slower loop than the recipe's
+    # 1. a knob: a faster loop than the recipe's
     n = counter(page, "ui-updates")
     box = text_box(page, "nlsef.omega_c")
-    box.fill("10")
+    box.fill("15")
     box.press("Enter")
     wait_counter(page, "ui-updates", n)
     settle(page)
-    assert "controllers.LADRC.nlsef.omega_c=10.0" in \
+    assert "controllers.LADRC.nlsef.omega_c=15.0" in \
         page.get_by_label("reproduce this design").input_value()
     # 2. a short seeded optimisation with a margin constraint
-    req = ["gain_margin_db >= 6", "overshoot <= 0.25"]
+    req = ["gain_margin_db >= 6", "overshoot <= 20"]
     argv = tune_argv(page, "LADRC", req, 2, 5, 0, tmp_path / "tune")
     n, a = counter(page, "ui-updates"), counter(page, "ui-analyses")
     run_optimiser(page, "\n".join(req), 2, 5, 0)
@@ -260,7 +269,7 @@ def test_from_open_page_to_a_tuned_margin_checked_saved_and_exported_design(
         "constraints met:")]
     assert line == [met.inner_text().strip()]
     assert "gain_margin_db >= 6 (met on the" in line[0] and "confirmed by simulation" in line[0]
-    assert "overshoot <= 0.25 (met on every variant)" in line[0]
+    assert "overshoot <= 20 (met on every variant)" in line[0]
     rows = page.locator("table[aria-label='constraint status'] tr td:first-child")
     assert rows.all_inner_texts() == req
     # the tuned point is applied to the page: its knobs and ITAE are the CLI's
