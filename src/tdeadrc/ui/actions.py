@@ -8,8 +8,11 @@
   ``tdeadrc fit-fopdt``): SIMC PI, AMIGO PI/PID as a ``PID`` controller, a Smith predictor
   PI on the fitted model, a first-order LADRC with ``b0 = K/T``;
 * a robustness band: :func:`tdeadrc.simulate_batch` over plant variants (delay ± x %,
-  gain ± y %) and the worst case of every metric;
-* the optimiser (:func:`tdeadrc.tune`) from the current point, with progress and stop;
+  gain ± y %: an LTI plant's numerator, a nonlinear plant's plant-gain factor of the margin
+  analysis; or the scenario's own variant grid) and the worst case of every metric;
+* the optimiser (:func:`tdeadrc.tune`) from the current point, with the constraints of
+  ``tdeadrc tune --require`` (parsed, and reported met or rejected, as the CLI does), with
+  progress and stop;
 * ``tuned.toml`` (:func:`tdeadrc.scenario.toml.write_tuned`, the writer ``tdeadrc tune
   --out`` uses: the user's file with only the changed keys set), and C
   (:func:`tdeadrc.export_c`), both into the output folder only, names checked by
