@@ -422,7 +422,9 @@ class Tuner:
 
         def job(seq: int) -> None:
             scn = d.scenario()
-            self._ui(lambda: self._set_knobs(scn))
+            sources = actions.band_sources(d)  # the variant grid may be per controller
+            self._ui(lambda: (self._set_knobs(scn),
+                              setattr(self.band_from, "options", sources)))
             self._evaluate_shown(seq, scn, t0)
 
         self._worker.submit(job)
