@@ -16,7 +16,7 @@ import pytest
 
 import tdeadrc
 from tdeadrc.scenario.config import ConfigError
-from tdeadrc.ui import actions
+from tdeadrc.ui import actions, tuning
 from tdeadrc.ui.session import Design
 
 SHIPPED = Path(tdeadrc.__file__).parent / "scenario" / "shipped"
@@ -27,7 +27,7 @@ SHIPPED = Path(tdeadrc.__file__).parent / "scenario" / "shipped"
 def test_a_refused_constraint_has_the_cli_message(bad, tmp_path):
     d = Design("dc-motor", "LADRC")
     with pytest.raises(ConfigError) as e:
-        actions.parse_require(d, f"gain_margin_db >= 6\n\n{bad}\n")
+        tuning.parse_require(d, f"gain_margin_db >= 6\n\n{bad}\n")
     from tdeadrc.cli.main import main
 
     err = io.StringIO()
@@ -41,9 +41,9 @@ def test_a_refused_constraint_has_the_cli_message(bad, tmp_path):
 
 def test_constraints_are_one_per_line_with_the_margin_aliases():
     d = Design("dc-motor", "LADRC")
-    assert actions.parse_require(d, "  delay_margin_s >= 0.01\n\nphase_margin_deg > 30\n") \
+    assert tuning.parse_require(d, "  delay_margin_s >= 0.01\n\nphase_margin_deg > 30\n") \
         == ["delay_margin_s >= 0.01", "phase_margin_deg > 30"]
-    assert actions.parse_require(d, "") == []
+    assert tuning.parse_require(d, "") == []
 
 
 @pytest.mark.parametrize("field, value", [("generations", 0), ("population", 2.5),
@@ -53,13 +53,13 @@ def test_optimiser_settings_are_checked_before_any_run(field, value):
     kw = {"generations": 1, "popsize": 2, "seed": 0}
     kw[{"population": "popsize"}.get(field, field)] = value
     with pytest.raises(actions.ActionError, match=f"optimiser {field} = "):
-        actions.optimise(d, kw["generations"], lambda p: None, [], kw["popsize"], kw["seed"])
+        tuning.optimise(d, kw["generations"], lambda p: None, [], kw["popsize"], kw["seed"])
 
 
 def test_tune_line_is_the_search_of_the_page():
     d = Design("dc-motor", "LADRC")
     d.try_values(d.with_value("nlsef.omega_c", 15.0))
-    line = actions.tune_cli_line(d, ["gain_margin_db >= 6"], 2, 5, 0)
+    line = tuning.tune_cli_line(d, ["gain_margin_db >= 6"], 2, 5, 0)
     # ωc = 15 and ωo = 5 ωc, each within a factor 3 (the recipe's derived observer)
     assert line == ("tdeadrc tune dc-motor --controller LADRC --set "
                     "controllers.LADRC.nlsef.omega_c=15.0 --param nlsef.omega_c=5.0:45.0 "

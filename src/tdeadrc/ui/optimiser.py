@@ -2,8 +2,8 @@
 
 The constraints are the ``tdeadrc tune --require`` expressions, one per line, checked as
 they are typed with the CLI's own parser and message
-(:func:`tdeadrc.ui.actions.parse_require`); the search is :func:`tdeadrc.tune`, run by
-:func:`tdeadrc.ui.actions.optimise` in a thread of its own, with a progress line per
+(:func:`tdeadrc.ui.tuning.parse_require`); the search is :func:`tdeadrc.tune`, run by
+:func:`tdeadrc.ui.tuning.optimise` in a thread of its own, with a progress line per
 generation and a stop button.  A design the search returns is applied to the page (and
 becomes the previous-design ghost's successor, as any change does); a rejected search
 (no candidate meets the constraints, or the simulation contradicts a margin the linear
@@ -19,7 +19,7 @@ from typing import TYPE_CHECKING
 
 import panel as pn
 
-from . import actions
+from . import tuning
 
 if TYPE_CHECKING:  # the page that holds these controls
     from .page import Tuner
@@ -42,10 +42,10 @@ class OptimiserControls:
 
     def __init__(self, tuner: "Tuner") -> None:
         self.tuner = tuner
-        self.outcome: actions.TuneOutcome | None = None
+        self.outcome: tuning.TuneOutcome | None = None
         self._stop = threading.Event()
         self._thread: threading.Thread | None = None
-        d = actions.TUNE_DEFAULTS
+        d = tuning.TUNE_DEFAULTS
         self.require = pn.widgets.TextAreaInput(
             name=CONSTRAINTS, value="", height=70, width=330,
             placeholder="one per line, as tdeadrc tune --require, e.g.\n"
@@ -73,7 +73,7 @@ class OptimiserControls:
         from .page import USER_ERRORS, _message
 
         try:
-            req = actions.parse_require(self.tuner.design, self.require.value)
+            req = tuning.parse_require(self.tuner.design, self.require.value)
         except USER_ERRORS as e:
             self.require_error.object = (
                 f'<div role="alert" id="require-error" style="color:#c62828;'
@@ -106,10 +106,10 @@ class OptimiserControls:
 
         def run() -> None:
             try:
-                o = actions.optimise(t.design, settings[0], progress, req, settings[1],
+                o = tuning.optimise(t.design, settings[0], progress, req, settings[1],
                                      settings[2])
                 self.outcome = o
-                t._ui(lambda: setattr(self.result, "object", actions.outcome_html(o)))
+                t._ui(lambda: setattr(self.result, "object", tuning.outcome_html(o)))
                 t._say(o.summary, ok=o.rejected is None)
                 if o.values is not None:
                     t._submit_values(o.values, t.speed, time.perf_counter())

@@ -153,7 +153,7 @@ class Tuner:
                                           width=110)
         self.band_btn = pn.widgets.Button(name="robustness band")
         self.band_btn.on_click(lambda e: self._submit_action(self._do_band))
-        self.band_from = pn.widgets.Select(name="band: variants from",
+        self.band_from = pn.widgets.Select(name="band source",
                                            options=actions.band_sources(d), width=260)
         self.optimiser = OptimiserControls(self)
         self.save_name = pn.widgets.TextInput(name="save as (in the output folder)",
