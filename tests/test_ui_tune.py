@@ -231,6 +231,8 @@ def test_a_rejected_design_is_not_applied(server, page, tmp_path):
     sync_api.expect(page.locator("[data-constraint]")).to_have_text("rejected")
     page.wait_for_timeout(1000)
     assert counter(page, "ui-updates") == n
+    ARTIFACTS.mkdir(exist_ok=True)
+    page.screenshot(path=str(ARTIFACTS / "ui-rejected-dc-motor.png"), full_page=True)
     assert metric(page, "LADRC", "itae") == itae
     assert page.get_by_label("reproduce this design").input_value() == repro
 
