@@ -5,9 +5,10 @@
 * the constraints: the ``tdeadrc tune --require`` expressions, parsed by the same parser
   with the same message (:func:`parse_require`);
 * the search: :func:`tdeadrc.tune` (ITAE, differential evolution, a seed), the outcome
-  reported as ``tdeadrc tune`` reports it (:meth:`tdeadrc.studies.tuneresult.TuneResult.
-  constraint_status`), or rejected with the CLI's reason (:func:`optimise`), and the
-  ``tdeadrc tune`` line of the same search (:func:`tune_cli_line`).
+  reported as ``tdeadrc tune`` reports it
+  (:meth:`~tdeadrc.studies.tuneresult.TuneResult.constraint_status`), or rejected with
+  the CLI's reason (:func:`optimise`), and the ``tdeadrc tune`` line of the same search
+  (:func:`tune_cli_line`).
 
 No web code here: :mod:`tdeadrc.ui.optimiser` holds the page's controls.
 """
