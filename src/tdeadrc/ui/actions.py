@@ -8,8 +8,9 @@
   ``tdeadrc fit-fopdt``): SIMC PI, AMIGO PI/PID as a ``PID`` controller, a Smith predictor
   PI on the fitted model, a first-order LADRC with ``b0 = K/T``;
 * a robustness band: :func:`tdeadrc.simulate_batch` over plant variants (delay ± x %,
-  gain ± y %) and the worst case of every metric;
-* the optimiser (:func:`tdeadrc.tune`) from the current point, with progress and stop;
+  gain ± y %: an LTI plant's numerator, a nonlinear plant's plant-gain factor of the margin
+  analysis; or the scenario's own variant grid) and the worst case of every metric;
+* the optimiser: :mod:`tdeadrc.ui.tuning`;
 * ``tuned.toml`` (:func:`tdeadrc.scenario.toml.write_tuned`, the writer ``tdeadrc tune
   --out`` uses: the user's file with only the changed keys set), and C
   (:func:`tdeadrc.export_c`), both into the output folder only, names checked by
@@ -25,7 +26,7 @@ import time
 import zipfile
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any
 
 import numpy as np
 
@@ -158,28 +159,80 @@ def _factor_grid(n: int, two: bool) -> tuple[int, int]:
     return a, n // a
 
 
-def band_params(design: Design, delay_pct: float, gain_pct: float, n: int
-                ) -> tuple[dict[str, list[float]], str]:
-    """Batch parameters of ``n`` plant variants (delay × gain grid) and their description."""
+#: where a band's variants come from
+BAND_RANGES = "delay and gain ranges"
+
+
+def variant_grid(design: Design) -> tuple[str, list[float]] | None:
+    """The scenario's own grid of plant variants: its ``[sweep]`` field and values (the
+    controller's own list where ``per_controller`` gives one), when that field is a plant,
+    disturbance or other scenario-level field rather than a controller gain."""
+    from ..scenario.fields import resolve_field
+
+    scn = design.scenario()
+    sw = scn.sweep
+    if sw is None:
+        return None
+    ref = resolve_field(scn, scn.controller(design.controller), sw.path)
+    if ref.scenario_block is None:
+        return None
+    return ref.path, [float(v) for v in sw.per_controller.get(design.controller, sw.values)]
+
+
+def band_sources(design: Design) -> list[str]:
+    """The choices of where the band's variants come from (the ranges; the scenario's
+    variant grid where it has one)."""
+    g = variant_grid(design)
+    return [BAND_RANGES] + ([f"scenario grid: {g[0]} ({len(g[1])} values)"] if g else [])
+
+
+def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
+                  source: str = BAND_RANGES) -> tuple[Any, dict[str, list[float]], str]:
+    """The scenario, batch parameters and description of the band's plant variants.
+
+    From the ranges, ``n`` variants on a delay × gain grid: the plant's delays times
+    ``1 ± delay_pct/100`` (rounded to whole samples) and its gain times
+    ``1 ± gain_pct/100``.  The gain of an LTI plant is its numerator (or ``B``); that of a
+    nonlinear plant is the plant-gain factor ``k`` the margin analysis uses
+    (:func:`tdeadrc.analysis.confirm.with_plant_gain`: the plant receives ``k`` times the
+    applied control, one run-time number, so nothing recompiles per variant).  From the
+    scenario's variant grid (:func:`variant_grid`): its field and values.
+    """
+    scn = design.scenario()
+    if source != BAND_RANGES:
+        g = variant_grid(design)
+        if g is None or source not in band_sources(design):
+            raise ActionError(f"band: variants from {source!r}: must be one of "
+                              f"{', '.join(band_sources(design))}")
+        return scn, {g[0]: g[1]}, f"{g[0]} = {', '.join(f'{v:g}' for v in g[1])}"
     for name, v, hi in (("band: delay ± %", delay_pct, 90), ("band: gain ± %", gain_pct, 90)):
         if v is None or not math.isfinite(v) or not 0 <= v <= hi:
             raise ActionError(f"{name} = {v!r}: must be between 0 and {hi}")
     if n is None or n < 2:
         raise ActionError(f"band: variants = {n!r}: must be 2 or more")
-    scn = design.scenario()
     p = scn.plant
     dt = scn.simulation.dt
     delays = [k for k in ("input_delay", "output_delay") if getattr(p, k) > 0]
     gains: list[tuple[str, float]] = []
+    factor_b: float | None = None   # the plant-gain factor's offset b (k ↔ k(1+b) − 1)
+    no_gain = "no num/B coefficients"
     if p.num is not None:
         gains = [(f"plant.num.{i}", c) for i, c in enumerate(p.num)]
     elif p.B is not None:
         gains = [(f"plant.B.{i}", c) for i, c in enumerate(p.B)]
+    else:
+        from ..analysis.confirm import gain_scenario
+
+        gscn, b, why = gain_scenario(scn)
+        if gscn is not None:
+            factor_b = b
+        else:
+            no_gain = why
     use_d = bool(delays) and delay_pct > 0
-    use_g = bool(gains) and gain_pct > 0
+    use_g = (bool(gains) or factor_b is not None) and gain_pct > 0
     if not use_d and not use_g:
-        raise ActionError("band: nothing to vary (no plant delay, or no num/B coefficients "
-                          "to scale the gain by, or both ranges 0 %)")
+        raise ActionError("band: nothing to vary (no plant delay, or the gain cannot be "
+                          f"scaled: {no_gain}, or both ranges 0 %)")
     nd, ng = _factor_grid(n, use_d and use_g) if use_d else (1, n)
     fd = np.linspace(1 - delay_pct / 100, 1 + delay_pct / 100, nd) if use_d else np.ones(1)
     fg = np.linspace(1 - gain_pct / 100, 1 + gain_pct / 100, ng) if use_g else np.ones(1)
@@ -189,22 +242,37 @@ def band_params(design: Design, delay_pct: float, gain_pct: float, n: int
         base = getattr(p, k)
         # on the simulation grid: a delay is a whole number of steps
         params[f"plant.{k}"] = [float(round(base * a / dt) * dt) for a, _ in F]
+    if use_g and factor_b is not None:
+        scn = gscn
+        params["disturbance.eq26.control_gain"] = [float(k * (1.0 + factor_b) - 1.0)
+                                                   for _, k in F]
     for k, c in gains if use_g else []:
         params[k] = [float(c * b) for _, b in F]
     what = []
     if use_d:
         what.append(f"{'+'.join(delays)} × {fd[0]:.3g}…{fd[-1]:.3g}")
     if use_g:
-        what.append(f"gain × {fg[0]:.3g}…{fg[-1]:.3g}")
-    return params, ", ".join(what)
+        what.append(f"{'plant-gain factor' if factor_b is not None else 'gain'} × "
+                    f"{fg[0]:.3g}…{fg[-1]:.3g}")
+    elif gain_pct > 0:
+        what.append(f"gain not varied: {no_gain}")
+    return scn, params, ", ".join(what)
 
 
-def band(design: Design, delay_pct: float, gain_pct: float, n: int) -> Band:
+def band_params(design: Design, delay_pct: float, gain_pct: float, n: int,
+                source: str = BAND_RANGES) -> tuple[dict[str, list[float]], str]:
+    """Batch parameters of the band's variants and their description
+    (:func:`band_variants` without the scenario)."""
+    _, params, what = band_variants(design, delay_pct, gain_pct, n, source)
+    return params, what
+
+
+def band(design: Design, delay_pct: float, gain_pct: float, n: int,
+         source: str = BAND_RANGES) -> Band:
     """:func:`tdeadrc.simulate_batch` over the variants; envelope and worst case."""
     from ..sim.batch import simulate_batch
 
-    params, what = band_params(design, delay_pct, gain_pct, n)
-    scn = design.scenario()
+    scn, params, what = band_variants(design, delay_pct, gain_pct, n, source)
     with COMPUTE_LOCK:
         t0 = time.perf_counter()
         res = simulate_batch(scn, params, controller=design.controller, keep="y",
@@ -223,40 +291,6 @@ def band(design: Design, delay_pct: float, gain_pct: float, n: int) -> Band:
               if counts.get("oscillating") else "converged")
     status += " (" + ", ".join(f"{v} {k}" for k, v in sorted(counts.items())) + ")"
     return Band(t, ys.min(axis=0), ys.max(axis=0), len(res), status, worst, what, el)
-
-
-# ---- optimiser ---------------------------------------------------------------------------
-def tune_params(design: Design) -> dict[str, tuple[float, float]]:
-    """Fields the optimiser varies: ``ωc, ωo`` of a bandwidth design, else the fields the
-    user has set on this controller; each within a factor 3 of its current value."""
-    scn = design.scenario()
-    name = design.controller
-    dk = design_knobs(scn, name)
-    c = scn.controller(name)
-    if dk.speed is not None:
-        cur = {"nlsef.omega_c": c.nlsef.omega_c, "eso.omega_o": c.eso.omega_o}
-    else:
-        cur = dict(design.values.get(name, {}))
-    cur = {k: v for k, v in cur.items() if v > 0}
-    if not cur:
-        raise ActionError("optimiser: set (change) the fields to tune first, or use a "
-                          "bandwidth design (nlsef.omega_c, eso.omega_o)")
-    return {k: (v / 3.0, v * 3.0) for k, v in cur.items()}
-
-
-def optimise(design: Design, generations: int, progress: Callable) -> tuple[dict, str]:
-    """:func:`tdeadrc.tune` (ITAE, differential evolution, seed 0) from the current design."""
-    from ..studies.tune import tune
-
-    params = tune_params(design)
-    scn = design.scenario()
-    res = tune(scn, params, controller=design.controller, maxiter=int(generations),
-               popsize=5, seed=0, callback=progress, margins=False)
-    values = {k: dict(v) for k, v in design.values.items()}
-    values.setdefault(design.controller, {}).update(
-        {res.paths[k]: float(v) for k, v in res.best.items()})
-    return values, (f"optimiser ({res.stop}, {res.nfev} runs): ITAE {res.objective:.6g} at "
-                    + ", ".join(f"{res.paths[k]} = {v:.6g}" for k, v in res.best.items()))
 
 
 # ---- files -------------------------------------------------------------------------------
@@ -337,7 +371,7 @@ def margins_html(an: Analysis | None) -> str:
             f"<ul>{notes}</ul>{err}</div>")
 
 
-__all__ = ["ActionError", "BASELINES", "Band", "DesignKnobs", "FOLLOWS_BANDWIDTH",
-           "apply_design_knob", "band", "band_params", "baseline", "baseline_controller",
-           "design_knobs", "export_zip", "fopdt_of", "margins_html", "optimise", "save_toml",
-           "tune_params"]
+__all__ = ["ActionError", "BAND_RANGES", "BASELINES", "Band", "DesignKnobs",
+           "FOLLOWS_BANDWIDTH", "apply_design_knob", "band", "band_params", "band_sources",
+           "band_variants", "baseline", "baseline_controller", "design_knobs", "export_zip",
+           "fopdt_of", "margins_html", "save_toml", "variant_grid"]
