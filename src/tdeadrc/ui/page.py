@@ -36,8 +36,10 @@ from .session import Analysis, Design, Evaluation, format_metric, metric_keys
 from .worker import NewestWorker as _Worker
 
 #: the sections below the table are sent this long after the first results [ms], so that
-#: the browser paints the main view before it builds them
-REST_DELAY_MS = 300
+#: the browser paints the main view before it builds them (on a busy machine it takes the
+#: browser over a second to apply the first results; sent sooner, the frequency plots and
+#: the buttons queued behind them and the main view showed seconds later)
+REST_DELAY_MS = 1000
 
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
