@@ -212,16 +212,21 @@ class Design:
         w = L = None
         mode = ""
         while True:
+            # never yield while holding the lock: a caller that stops iterating would
+            # leave it held until the generator is collected, perhaps in another thread
             with COMPUTE_LOCK:
                 c0 = time.thread_time()
                 try:
                     cs = next(steps, None)
+                    failed = None
                 except Exception as e:  # noqa: BLE001  (shown on the page as the reason)
-                    yield Analysis(None, f"{type(e).__name__}: {e}",
-                                   elapsed_s=time.perf_counter() - t0)
-                    return
-                if cs is None:
-                    return
+                    failed = f"{type(e).__name__}: {e}"
+            if failed is not None:
+                yield Analysis(None, failed, elapsed_s=time.perf_counter() - t0)
+                return
+            if cs is None:
+                return
+            with COMPUTE_LOCK:
                 report = cs.to_dict()
                 error = None
                 if w is None:
