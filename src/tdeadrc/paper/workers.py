@@ -1,9 +1,9 @@
 """The worker processes of ``tdeadrc reproduce``: report parts run beside the experiments.
 
 :func:`start_parts` starts the last report parts in worker processes (forked on Linux)
-while the calling process runs the paper's experiments; each worker first compiles the
-closed loops the experiments will need last (:func:`_warm_up`), so that a new machine
-compiles them side by side.  The workers leave Ctrl-C to their parent, die with it, and
+while the calling process runs the paper's experiments; a worker first compiles what the
+experiments need besides the loop the calling process starts with, and their other loops
+(:func:`_warm_up`), so that a new machine compiles them side by side, each once.  The workers leave Ctrl-C to their parent, die with it, and
 :func:`stop_workers` ends them at once after an error or an interrupt, removing the
 temporary files they were writing.  :class:`Progress` is the progress line every part
 prints.
@@ -79,19 +79,38 @@ def _init(parent: int, out: Path) -> None:
 
 
 def _warm_up(experiments: tuple[str, ...]) -> None:
-    """In a worker, first: compile the closed loops of the ``paper-<experiment>`` runs, in
-    the reverse of the order the experiments need them, while this process's parent
-    compiles them in that order.  With :func:`tdeadrc._jit.compile_once` a loop is compiled by one process
-    and loaded from the cache by the other, so the first run on a new machine compiles
-    its loops side by side instead of twice each.  Best effort: an error here shows again,
-    reported, where the experiments run.
+    """In a worker, first: compile what the ``paper-<experiment>`` runs need besides their
+    loops, then their closed loops, while this process's parent compiles its first loop.
+
+    The functions every run calls after its loop (indices, status) and the analyses'
+    status check are compiled here first, each on the argument types the runs give it, so
+    that the parent, busy with the loop meanwhile, later loads them from the cache instead
+    of compiling them a second time.  The loops follow, in the reverse of the order the
+    experiments need them, through :func:`tdeadrc._jit.compile_once`: a loop is compiled by
+    one process and loaded from the cache by the other (the paper's ADRC structures share
+    one loop, :func:`tdeadrc.sim.build.loop_predictor_states`; this process then waits for
+    the parent's copy).  Best effort: an error here shows again, reported, where the
+    experiments run.
     """
     import numpy as np
 
     from .._jit import compile_once
     from ..sim import loop
+    from ..sim import status as st
     from ..sim.build import compile_run
+    from ..sim.timeresp import metrics_from_output
 
+    try:
+        scn = load_scenario(f"paper-{experiments[0]}")
+        run = compile_run(scn, scn.controllers[0])
+        y = np.zeros(run.n_steps)
+        metrics_from_output(run, y)
+        st.classify_run(y, run.n_steps, run.n_steps, run.dt, run.status_settings)
+        d = scn.status   # as tdeadrc.analysis.delaysweep.convergence calls it
+        st.classify(y, y.shape[0], run.n_steps, run.dt, 1.0, d.tail_fraction, d.decay_rate,
+                    d.growth_rate, d.swing, d.band, d.rest_level)
+    except Exception:   # noqa: BLE001 (see the docstring)
+        pass
     seen = set()
     try:
         for exp in reversed(experiments):

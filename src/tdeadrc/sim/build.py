@@ -67,6 +67,8 @@ class CompiledRun:
     kernel: Callable = loop.run_loop  # the closed loop specialised for this plant
     noise: np.ndarray | None = None   # (N,) the measurement-noise part of d_out, if any
     level: str = loop.SPECIALISE      # how far `kernel` is specialised (specialisation)
+    loop_states: int = 0              # predictor states the loop is compiled for, when
+    #                                   more than `predictor` has (loop_predictor_states)
 
     @property
     def n_steps(self) -> int:
@@ -80,9 +82,18 @@ class CompiledRun:
     def kernel_args(self) -> tuple:
         """Positional arguments of :func:`tdeadrc.sim.loop.run_loop` before the outputs."""
         p, q = self.plant, self.predictor
+        if self.loop_states > q.Phi.shape[0]:   # a controller without one: inert zeros
+            q = _inert_predictor(self.loop_states)
         return (self.fp, self.ip, p.start, p.Ad, p.Bd, p.Ed, p.C, p.n_in, p.n_out,
                 q.Phi, q.Gu, q.Gi, q.c, q.g, self.ref, self.d_in, self.d_out, self.seg_P,
                 self.x0)
+
+
+def _inert_predictor(m: int) -> PredictorMatrices:
+    """Zero predictor matrices of ``m`` states: what a run without a predictor passes to a
+    loop compiled for ``m`` (it reads none of them)."""
+    z = np.zeros(m)
+    return PredictorMatrices(np.zeros((m, m)), z, z.copy(), z.copy(), z.copy(), z.copy())
 
 
 def eso_delta(eso) -> float:
@@ -446,6 +457,49 @@ def specialisation(scn: Scenario, ctrl: Controller) -> str:
     return loop.SPECIALISE if shared else "structure"
 
 
+def predictor_states(scn: Scenario, ctrl: Controller) -> int | None:
+    """Number of states of ``ctrl``'s predictor (ESPO) or Smith internal model, what
+    :func:`predictor` and :func:`smith_matrices` build (``None``: it has neither).
+
+    A model-based ESPO augments its nominal model (the plant's realisation unless
+    ``espo.model`` is given) by one disturbance state; the model-free one is the third-order
+    observer of ``b0/s²``; the Smith model has its model's states.
+    """
+    if ctrl.uses_predictor:
+        e = ctrl.espo
+        if e.kind == "model_free":
+            return 3
+        return 1 + (e.model.lti(field="espo.model").order if e.model is not None
+                    else plant_order(scn))
+    if ctrl.uses_smith:
+        m = ctrl.smith.model
+        return m.lti(field="smith.model").order if m is not None else plant_order(scn)
+    return None
+
+
+def loop_predictor_states(scn: Scenario, ctrl: Controller, level: str) -> int | None:
+    """Predictor states of the loop that runs ``ctrl`` on ``scn`` at ``level``, when ``ctrl``
+    has no predictor or Smith model of its own (``None`` otherwise: its own count).
+
+    The loop of a ``"family"`` level (:func:`specialisation`) is shared by the controllers
+    of one family in the scenario, but it is also specialised for the predictor's state
+    count (:func:`tdeadrc.sim.loop.dims`).  A controller without a predictor reads its
+    predictor arrays nowhere (every use sits under the run-time flag that says it has
+    one), so it runs the loop of its family's first controller that has one, given inert
+    zeros of that size (:meth:`CompiledRun.kernel_args`): in the paper's scenarios the
+    four ADRC structures then share one compiled loop instead of two, for the same numbers
+    bit for bit.  ``"structure"``: its own 1-state placeholder, as before.
+    """
+    if predictor_states(scn, ctrl) is not None or level != loop.SPECIALISE:
+        return None
+    for c in scn.controllers:
+        if c.is_pid == ctrl.is_pid and c.name != ctrl.name:
+            m = predictor_states(scn, c)
+            if m is not None:
+                return m
+    return None
+
+
 def compile_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
     """Pack ``(scn, ctrl)`` for the compiled loop; raises :class:`CompileError` or
     :class:`~tdeadrc.blocks.delay.DelayError` before any simulation if it cannot be run.
@@ -612,7 +666,9 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
     # the loop compiled for this plant, this structure (flags fixed, dead branches out)
     # and these state counts (constant trip counts)
     level = specialisation(scn, ctrl)
-    kernel = loop.loop_for(module, loop.structure(fp, ip, level), loop.dims(x0, pred.Phi))
+    shared_m = loop_predictor_states(scn, ctrl, level)
+    counts = loop.dims(x0, pred.Phi) if shared_m is None else (int(x0.shape[0]), shared_m)
+    kernel = loop.loop_for(module, loop.structure(fp, ip, level), counts)
     run = CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=d_in, d_out=d_out, dt=dt,
@@ -624,5 +680,6 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
                                                    st.band, st.rest_level,
                                                    track=tracks_error(scn)),
         seg_P=seg_P, x0=x0, kernel=kernel, noise=noise, level=level,
+        loop_states=shared_m or 0,
     )
     return run, quiet
