@@ -15,6 +15,10 @@ Usage::
   package has run before), then that same plant again (``again``: a warm cache).  For
   TDE-ADRC beside the scenario's two other ADRC controllers (their shared family loop)
   and alone (its structure's loop).
+  Beside the CPU time, the wall time is split into the time the process's main thread
+  waited for a CPU while runnable (other work on the machine) and the time it was
+  blocked (files, locks, sleeping; Linux's schedstat), which tells contention from a
+  serial wait.
 * *params*: after the ``edit`` plant, the same expressions with other parameter values,
   gains and delays in a new process, and the number of closed loops that process
   compiled (numba's cache misses; loaded loops are hits): must be 0.
@@ -64,11 +68,29 @@ if params:      # other numbers only: parameters, a gain, the delays
         if c.get("tde"):
             c["tde"]["eta"] *= 1.1
 scn = validate_scenario(d)
+
+
+def sched():
+    # this thread's time on a CPU and time spent runnable but waiting for one [s]
+    # (Linux schedstat; None elsewhere)
+    try:
+        with open("/proc/thread-self/schedstat") as f:
+            on, wait = f.read().split()[:2]
+        return int(on) * 1e-9, int(wait) * 1e-9
+    except (OSError, ValueError):
+        return None
+
+
+s1 = sched()
 t1 = time.perf_counter()
 c1 = time.process_time()
 res = tdeadrc.simulate(scn, "TDE-ADRC", record=False)
 t2 = time.perf_counter()
 c2 = time.process_time()
+s2 = sched()
+runq = None if s1 is None else s2[1] - s1[1]
+# the rest of the wall time: neither on a CPU nor waiting for one (files, locks, sleep)
+blocked = None if s1 is None else (t2 - t1) - (s2[0] - s1[0]) - runq
 from tdeadrc.sim import loop
 import numba
 misses = hits = 0
@@ -79,7 +101,7 @@ for name, mod in list(sys.modules.items()):
             misses += sum(fn.stats.cache_misses.values())
             hits += sum(fn.stats.cache_hits.values())
 print(json.dumps({"simulate": t2 - t1, "cpu": c2 - c1, "process": t2 - t0, "loop_misses": misses,
-                  "loop_hits": hits}))
+                  "loop_hits": hits, "runq": runq, "blocked": blocked}))
 """
 
 
@@ -108,19 +130,29 @@ def bench_edit(rounds: int, with_params: bool) -> None:
                     res = _child(tag, alone, cache, params)
                     rows.setdefault(label, []).append(res)
                     print(f"  round {r + 1} {label:6s}: first simulate {res['simulate']:6.2f} s "
-                          f"({res['cpu']:5.2f} s CPU), "
+                          f"({res['cpu']:5.2f} s CPU{_waits(res)}), "
                           f"process {res['process']:6.2f} s, loops compiled "
                           f"{res['loop_misses']}, loaded {res['loop_hits']}", flush=True)
         print(f"TDE-ADRC on a new pendulum expression, {what} (medians of {rounds}):")
         for label, rs in rows.items():
             print(f"  {label:6s}: first simulate {_med(rs, 'simulate'):6.2f} s "
-                  f"({_med(rs, 'cpu'):5.2f} s CPU), process "
+                  f"({_med(rs, 'cpu'):5.2f} s CPU{_waits(rs)}), process "
                   f"{_med(rs, 'process'):6.2f} s, loops compiled "
                   f"{max(x['loop_misses'] for x in rs)} (most in a round)", flush=True)
 
 
 def _med(rows: list[dict], key: str) -> float:
     return statistics.median(x[key] for x in rows)
+
+
+def _waits(res: dict | list[dict]) -> str:
+    """Where the wall time beyond the CPU time went: waiting for a CPU (other work on the
+    machine) or blocked (files, locks); medians for a list of rounds."""
+    rows = res if isinstance(res, list) else [res]
+    if any(x.get("runq") is None for x in rows):
+        return ""
+    return (f"; waiting for a CPU {_med(rows, 'runq'):5.2f} s, "
+            f"blocked {_med(rows, 'blocked'):5.2f} s")
 
 
 def _cpu() -> float:

@@ -268,15 +268,59 @@ def test_shape_of_a_reassigned_array_cannot_be_fixed():
 
 
 def test_loop_for_the_state_counts_refuses_other_counts():
+    from tdeadrc.studies.runner import only_controllers
+
     scn = tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=0.5"])
     peso = compile_run(scn, scn.controller("TDE-PESO-ADRC"))
-    plain = compile_run(scn, scn.controller("TDE-ADRC"))
+    alone = only_controllers(scn, ["TDE-ADRC"])
+    plain = compile_run(alone, alone.controller("TDE-ADRC"))
     assert loop.dims(peso.x0, peso.predictor.Phi) == (2, 3)
     assert loop.dims(plain.x0, plain.predictor.Phi) == (2, 1)   # the inert placeholder
+    assert plain.loop_states == 0 and plain.kernel_args()[9].shape == (1, 1)
     assert peso.kernel is not plain.kernel
     y = np.zeros(plain.n_steps)
     with pytest.raises(ValueError, match="array lengths differ"):
         peso.kernel(*plain.kernel_args(), y, np.zeros((0, loop.NREC)), np.zeros(loop.NEFF))
+
+
+def test_the_paper_runs_share_one_loop():
+    """Every ADRC run of reproduce's scenarios runs one compiled loop: a controller
+    without a predictor is given inert zeros of its family's predictor size."""
+    from tdeadrc.paper.warmup import REPRODUCE_SCENARIOS
+
+    kernels, own = set(), set()
+    for name in REPRODUCE_SCENARIOS[1:] + ("study-tde-sensitivity", "study-delay-robustness"):
+        scn = tdeadrc.load_scenario(name)
+        for c in scn.controllers:
+            run = compile_run(scn, c)
+            kernels.add(run.kernel)
+            own.add(loop.dims(run.x0, run.predictor.Phi))
+            args = run.kernel_args()
+            assert args[9].shape == (3, 3)     # the loop's predictor size, for every run
+            if not c.uses_predictor:
+                assert run.loop_states == 3 and run.predictor.Phi.shape == (1, 1)
+                assert all(not a.any() for a in args[9:14])
+    assert len(kernels) == 1 and own == {(2, 1), (2, 3)}
+
+
+def test_a_run_given_inert_predictor_zeros_is_bit_identical():
+    """A controller without a predictor (or Smith model) beside one that has one runs its
+    family's loop with zero predictor arrays of that size: the same numbers, bit for bit,
+    as the loop of its structure alone with its own 1-state placeholder."""
+    from tdeadrc.studies.runner import only_controllers
+
+    controller = "ADRC-DI"
+    scn = tdeadrc.load_scenario("paper-4.4", ["simulation.t_final=25.0"])
+    alone_scn = only_controllers(scn, [controller])
+    shared, alone = (compile_run(s, s.controller(controller)) for s in (scn, alone_scn))
+    assert (shared.loop_states, alone.loop_states) == (3, 0)
+    assert shared.kernel is not alone.kernel
+    a = tdeadrc.simulate(scn, controller)
+    b = tdeadrc.simulate(alone_scn, controller)
+    assert a.status == b.status
+    for k in a.signals:
+        assert np.array_equal(a.signals[k], b.signals[k]), k
+    assert a.metrics == b.metrics
 
 
 def test_common_loop_reads_at_run_time_only_what_differs():
