@@ -297,7 +297,9 @@ FAMILY_FLAGS = ("order", "zoh", "init_out", "profile")
 #: :data:`PID_FLAGS`; the faster loop (about 6 % fewer ns per step than the family
 #: loop) and the smaller one to compile, but one compilation (then cached on disk) per
 #: structure.  Both levels also fix the plant's and the predictor's state counts
-#: (:func:`dims`).  :func:`tdeadrc.sim.build.specialisation` chooses per run: the
+#: (:func:`dims`); at the family level a run without a predictor takes its family's
+#: count (:func:`tdeadrc.sim.build.loop_predictor_states`), so one loop serves them all.
+#: :func:`tdeadrc.sim.build.specialisation` chooses per run: the
 #: structure's own loop for the only controller of its family in a scenario, the shared
 #: family loop when there are several.  Large batches take the structure's loop anyway
 #: (see :data:`STRUCTURE_STEPS`).  :data:`SPECIALISE` is the level :func:`structure`
