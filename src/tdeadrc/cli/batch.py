@@ -272,7 +272,7 @@ def _cmd_pareto(args, scn, cname, params) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from ..studies.sweep import parse_grid, sweep, write_outputs
+    from ..studies.sweep import first_stop, parse_grid, sweep, write_outputs
 
     check_dask_address(args.dask)
     scn = _scenario(args)
@@ -290,7 +290,8 @@ def _cmd_sweep(args) -> int:
     finally:
         if ex is not None:
             ex.close()
-    files = write_outputs(res, Path(args.out), metrics, args.x, args.y)
+    stop = None if res.interrupted else first_stop(scn, res)
+    files = write_outputs(res, Path(args.out), metrics, args.x, args.y, stop)
     n = sum(len(b) for b in res.batches.values())
     counts = {k: sum(b.counts()[k] for b in res.batches.values())
               for k in ("converged", "oscillating", "diverged")}
@@ -298,6 +299,10 @@ def _cmd_sweep(args) -> int:
           f"over {' x '.join(f'{a.name}[{len(a.values)}]' for a in res.axes)}"
           + (" (interrupted: the runs finished are written, marked interrupted)"
              if res.interrupted else ""))
+    if stop is not None and stop["cause"] is not None:
+        at = ", ".join(f"{k} = {v:g}" for k, v in stop["point"].items())
+        print(f"  first run stopped early ({stop['controller']}, {at}): "
+              f"{stop['cause']['message']}")
     for f in files:
         print(f"  wrote {f}")
     return 130 if res.interrupted else 0

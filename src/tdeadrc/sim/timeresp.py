@@ -20,6 +20,7 @@ from ..output.files import atomic_write
 from ..scenario.config import ConfigError, Controller, HysteresisLoop, Scenario
 from . import loop
 from .build import CompiledRun, compile_run, time_grid
+from .diagnosis import Cause, diagnose
 from .limits import check_memory, n_steps, run_bytes
 from .metrics import BASE_METRICS, metric_vector
 from .status import CONVERGED, DIVERGED, S_TRACK, STATUS_NAMES, classify_run
@@ -86,6 +87,11 @@ class Result:
         With measurement noise (a ``noise`` signal in ``disturbance.output``): the indices
         of :attr:`metrics` that depend on the output (not the effort ones), computed on
         ``y_true`` instead of the measured ``y``; ``None`` without noise.
+    cause : tdeadrc.sim.diagnosis.Cause or None
+        For a run the loop stopped because a value became non-finite: which one, when and
+        from what (:func:`tdeadrc.sim.diagnosis.diagnose`), e.g. a plant expression that
+        is undefined there; ``None`` otherwise (also for a run that left the divergence
+        bound with finite values, a plain divergence).
     """
 
     scenario: Scenario
@@ -96,6 +102,7 @@ class Result:
     diverged_at: float | None
     metrics: dict[str, float | None] = field(default_factory=dict)
     metrics_noise_free: dict[str, float | None] | None = None
+    cause: Cause | None = None
 
     @property
     def name(self) -> str:
@@ -116,16 +123,21 @@ class Result:
                              "'oscillating' or 'diverged') and Result.converged")
 
     def status_text(self) -> str:
-        """The status for tables: ``"diverged at t = 2.345 s"`` when diverged."""
+        """The status for tables: ``"diverged at t = 2.345 s"`` when diverged, followed by
+        the cause in a few words when a value became non-finite (``": plant.f[1] not
+        finite"``; the whole sentence is :attr:`cause`'s ``text()``)."""
         if self.diverged_at is not None:
-            return f"{self.status} at t = {self.diverged_at:.3f} s"
+            text = f"{self.status} at t = {self.diverged_at:.3f} s"
+            return text if self.cause is None else f"{text}: {self.cause.short()}"
         return self.status
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: controller, status and metrics."""
         out = {"controller": self.name, "structure": self.controller.structure,
                "status": self.status, "converged": self.converged,
-               "diverged_at": self.diverged_at, "metrics": dict(self.metrics)}
+               "diverged_at": self.diverged_at,
+               "diverged_cause": None if self.cause is None else self.cause.to_dict(),
+               "metrics": dict(self.metrics)}
         if self.metrics_noise_free is not None:
             out["metrics_noise_free"] = dict(self.metrics_noise_free)
         return out
@@ -385,8 +397,10 @@ def simulate(scenario: Scenario | dict, controller: str | Controller | None = No
     else:
         names = BASE_METRICS + run.window_names + loop.EFFORT_METRICS
         metrics = {n: None for n in names}
+    # a run the loop stopped: which value became non-finite, worked out after the fact
+    cause = diagnose(scenario, run, done) if done < N else None
     return Result(scenario, ctrl, t, signals, STATUS_NAMES[code],
-                  k_div * run.dt if code == DIVERGED else None, metrics, clean)
+                  k_div * run.dt if code == DIVERGED else None, metrics, clean, cause)
 
 
 def simulate_all(scenario: Scenario | dict, record: bool = True) -> dict[str, Result]:

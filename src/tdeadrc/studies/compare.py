@@ -56,11 +56,15 @@ class Row:
     notes: list[str] = field(default_factory=list)
     #: the reference is one move (rise, settling and overshoot apply)
     single_move: bool = True
+    #: the status as tables show it (``Result.status_text``: when diverged, and why)
+    status_text: str = ""
+    #: a non-finite value that stopped the run (``Cause.to_dict``), else None
+    cause: dict[str, Any] | None = None
 
     def to_dict(self) -> dict[str, Any]:
         return {"controller": self.controller, "structure": self.structure,
-                "status": self.status, **self.values, "verdict": self.verdict,
-                "notes": list(self.notes)}
+                "status": self.status, "diverged_cause": self.cause, **self.values,
+                "verdict": self.verdict, "notes": list(self.notes)}
 
 
 def _margins(scn: Scenario, ctrl) -> tuple[dict[str, float | None], str, list[str]]:
@@ -101,8 +105,11 @@ def compare(scn: Scenario) -> tuple[list[Row], dict[str, Result]]:
         if res.metrics_noise_free is not None:
             notes = ["time-domain indices of the noise-free output y_true"] + notes
         vals.update(mv)
+        if res.cause is not None:
+            notes = [f"diverged: {res.cause.text()}"] + notes
         rows.append(Row(ctrl.name, ctrl.structure, res.status, vals, verdict, notes,
-                        scn.reference.single_move))
+                        scn.reference.single_move, res.status_text(),
+                        None if res.cause is None else res.cause.to_dict()))
     return rows, results
 
 
@@ -226,7 +233,7 @@ def table(rows: list[Row]) -> str:
     for r in rows:
         v = r.values
         gm = v["gain_margin_db"]
-        body.append([r.controller, r.structure, r.status]
+        body.append([r.controller, r.structure, r.status_text or r.status]
                     + [cell(r, k) for k in TIME_METRICS + EFFORT]
                     + ([fmt(v.get("peak_u_cmd"))] if limited else [])
                     + ["inf" if gm is not None and math.isinf(gm) else fmt(gm),

@@ -172,6 +172,9 @@ def _print_table(cases: list[Case], stream) -> None:
     rows = [[c.label(), c.result.status_text()] + [_cell(c.result, m) for m in order]
             for c in cases]
     print(markdown_table(header, rows), file=stream)
+    for c in cases:
+        if c.result.cause is not None:
+            print(f"{c.label()}: {c.result.cause.text()}", file=stream)
     bad = [c for c in cases if not c.result.converged]
     if bad:
         print(f"{len(bad)} of {len(cases)} runs did not converge: their numbers describe an "

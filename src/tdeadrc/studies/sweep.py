@@ -499,13 +499,45 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
                        interrupted)
 
 
+def first_stop(scenario: Scenario, res: SweepResult) -> dict[str, Any] | None:
+    """Why the first run the loop stopped early stopped (controller by controller, grid
+    order): that one point is simulated again on its own, and its
+    :attr:`tdeadrc.sim.timeresp.Result.cause` given as ``{"controller", "point", "t",
+    "cause"}`` (``cause`` ``None`` for a finite output beyond the divergence bound); ``None``
+    when no run stopped early.  One run more, however many stopped: the batch keeps no
+    trajectories to look into.
+    """
+    from ..scenario.load import with_values
+    from ..sim.timeresp import simulate
+    from .evaluate import dotted_path
+
+    for c in res.controllers:
+        b = res.batches[c]
+        if b.n_steps is None:
+            continue
+        stopped = np.flatnonzero((b.steps >= 0) & (b.steps < b.n_steps))
+        if not stopped.size:
+            continue
+        i = int(stopped[0])
+        ctrl = scenario.controller(c)
+        point = {a.name: float(b.values[i, j]) for j, a in enumerate(res.axes)}
+        paths = {dotted_path(scenario, resolve_field(scenario, ctrl, a.name).keys): v
+                 for a, v in zip(res.axes, point.values())}
+        r = simulate(with_values(scenario, paths), c, record=False)
+        return {"controller": c, "point": point, "t": r.diverged_at,
+                "cause": None if r.cause is None else r.cause.to_dict()}
+    return None
+
+
 def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] = ("itae",),
-                  x: str | None = None, y: str | None = None) -> list[Path]:
+                  x: str | None = None, y: str | None = None,
+                  stop: dict[str, Any] | None = None) -> list[Path]:
     """``sweep.csv`` (+ ``sweep.parquet``), ``sweep.json`` and one figure per metric.
 
     An interrupted sweep writes the runs it finished, each file atomically, and says so in
     ``sweep.json`` (``"interrupted": true`` and the runs finished); no figures, whose grid
-    would be partial.
+    would be partial.  ``stop`` (:func:`first_stop`) goes into ``sweep.json`` as
+    ``first_stopped``.
     """
     import matplotlib.pyplot as plt
 
@@ -522,7 +554,8 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
                   "per_controller": a.per_controller} for a in res.axes],
         "columns": res.columns() if res.batches else [],
         "interrupted": res.interrupted,
-        "runs_finished": {c: len(b) for c, b in res.batches.items()}}))
+        "runs_finished": {c: len(b) for c, b in res.batches.items()},
+        "first_stopped": stop}))
     if res.interrupted:
         return files
     # metric names include the scenario's own overshoot windows: user text
@@ -539,4 +572,4 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
 # ---- report section ----------------------------------------------------------------------
 
 __all__ = ["Axis", "STUDIES", "SweepResult", "axes_from_scenario", "grid_values",
-           "parse_grid", "sweep", "write_outputs"]
+           "first_stop", "parse_grid", "sweep", "write_outputs"]

@@ -62,10 +62,12 @@ class Evaluation:
 
     @property
     def status_text(self) -> str:
-        """``converged`` / ``oscillating`` / ``diverged at t = … s``."""
+        """``converged`` / ``oscillating`` / ``diverged at t = … s``, with the value that
+        became non-finite when one did (``Result.cause``)."""
         r = self.result
         if r.status == "diverged" and r.diverged_at is not None:
-            return f"diverged at t = {r.diverged_at:.4g} s"
+            text = f"diverged at t = {r.diverged_at:.4g} s"
+            return text if r.cause is None else f"{text}: {r.cause.short()}"
         return r.status
 
     def disturbance_estimate(self) -> np.ndarray:
