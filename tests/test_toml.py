@@ -67,6 +67,15 @@ def test_show_round_trips_every_shipped_scenario(name, capsys):
     assert out == scenario_toml(scn)
 
 
+def test_show_leaves_out_an_empty_expected_status(capsys):
+    assert main(["show", "plant-pendulum"]) == 0
+    assert "expected_status" not in capsys.readouterr().out
+    # a scenario that has one still shows it
+    assert main(["show", "fopdt-benchmark"]) == 0
+    shown = tomllib.loads(capsys.readouterr().out)["expected_status"]
+    assert shown and shown == tdeadrc.load_scenario("fopdt-benchmark").expected_status
+
+
 def test_show_fills_in_and_marks_derived_values(capsys):
     assert main(["show", "dc-motor", "--set", "controllers.LADRC.nlsef.omega_c=10"]) == 0
     out = capsys.readouterr().out

@@ -139,6 +139,8 @@ def scenario_toml(scn) -> str:
     comments: dict[tuple, str] = {}
     commented: set[tuple] = set()
     data = scn.model_dump(exclude_none=True)
+    if data.get("expected_status") == {}:
+        del data["expected_status"]       # the default, and an empty table says nothing
     for i, c in enumerate(getattr(scn, "controllers", [])):
         for t in c.unused_tables():
             data["controllers"][i].pop(t, None)
