@@ -343,16 +343,23 @@ def test_windowed_metric_indices_batch_equals_single_run():
         assert ref.metrics["itae_after_load"] > 0.0
 
 
-def test_an_error_in_any_batch_thread_reaches_the_caller(monkeypatch):
-    """Whichever thread fails (here only the first), the batch raises its error."""
+@pytest.mark.parametrize("bad_set", [0, 3])
+def test_an_error_in_any_batch_thread_reaches_the_caller(monkeypatch, bad_set):
+    """Whichever thread fails, the batch raises its error.
+
+    The failure is tied to a set, not to a thread: which thread takes which set is up to
+    the scheduler (under load one thread can take every set before the other starts), but
+    every set is run by one of the batch's threads."""
     import threading
 
     from tdeadrc.sim import batch
 
     real = batch._run_set
+    where: list[str] = []
 
     def failing(*args):
-        if threading.current_thread().name == "tdeadrc-batch-0":
+        if args[3] == bad_set:
+            where.append(threading.current_thread().name)
             raise RuntimeError("set failed")
         return real(*args)
 
@@ -362,3 +369,4 @@ def test_an_error_in_any_batch_thread_reaches_the_caller(monkeypatch):
     with pytest.raises(RuntimeError, match="set failed"):
         tdeadrc.simulate_batch(scn, {"c": [0.5, 0.6, 0.7, 0.8]}, controller="ADRC-DI",
                                threads=2)
+    assert len(where) == 1 and where[0].startswith("tdeadrc-batch-")
