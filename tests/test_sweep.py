@@ -210,3 +210,65 @@ def test_interrupted_sweep_writes_the_runs_it_finished(tmp_path, monkeypatch, ca
     itae = b.metrics[:6, list(b.metric_names).index("itae")]
     got = [float(r["itae"]) for r in csv.DictReader((out / "sweep.csv").open())]
     np.testing.assert_array_equal(got, itae)
+
+
+@pytest.mark.slow
+def test_a_real_sigint_to_a_running_sweep_keeps_the_finished_chunks(tmp_path):
+    """``tdeadrc sweep`` in a process of its own, sent SIGINT once its first chunk has
+    been reported: exit 130, and the out folder holds the finished chunks, marked
+    interrupted, the same numbers as those points simulated afresh."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+    from pathlib import Path
+
+    from tdeadrc.studies.sweep import CHUNK
+
+    src = str(Path(__file__).resolve().parent.parent / "src")
+    out, log = tmp_path / "out", tmp_path / "stderr.txt"
+    n = 12 * CHUNK                    # about a second a chunk: well over 10 s in all
+    grid = f"tde.eta=0.001:0.01:{n}"
+    cmd = [sys.executable, "-c", "import sys; from tdeadrc.cli.main import main; "
+           "sys.exit(main(sys.argv[1:]))", "sweep", "paper-4.1", "--controller", "TDE-ADRC",
+           "--set", "simulation.t_final=2", "--grid", grid, "--out", str(out)]
+    # stderr to a file (read while it grows), not a pipe that could fill up
+    with open(log, "w") as f:
+        p = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=f, text=True,
+                             env={**os.environ, "PYTHONPATH": src})
+    try:
+        t_end = time.monotonic() + 300
+        while f"{CHUNK} of {n} runs done" not in log.read_text():
+            assert p.poll() is None, f"the sweep ended early: {log.read_text()[-2000:]}"
+            assert time.monotonic() < t_end, "no chunk was reported"
+            time.sleep(0.05)
+        p.send_signal(signal.SIGINT)
+        stdout, _ = p.communicate(timeout=60)
+    finally:
+        if p.poll() is None:
+            p.kill()
+            p.wait()
+    err = log.read_text()
+    assert p.returncode == 130, (stdout, err[-2000:])
+    assert "Traceback" not in err
+    assert "interrupted: the runs finished are written" in stdout
+    meta = json.loads((out / "sweep.json").read_text())
+    assert meta["interrupted"] is True
+    done = meta["runs_finished"]["TDE-ADRC"]
+    assert done % CHUNK == 0 and CHUNK <= done < n, done
+    assert sorted(q.name for q in out.iterdir()) in (["sweep.csv", "sweep.json"],
+                                                      ["sweep.csv", "sweep.json",
+                                                       "sweep.parquet"])
+    rows = list(csv.DictReader((out / "sweep.csv").open()))
+    assert len(rows) == done
+    eta, _ = grid_values(grid.split("=", 1)[1], "tde.eta")
+    assert [float(r["tde.eta"]) for r in rows] == eta[:done]
+    assert {r["status"] for r in rows} <= {"converged", "oscillating", "diverged"}
+    # spot checks: the written rows are the runs of those points, bit for bit
+    scn = tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=2"])
+    pick = [0, CHUNK - 1, done - 1]
+    again = tdeadrc.simulate_batch(scn, {"tde.eta": [eta[i] for i in pick]},
+                                   controller="TDE-ADRC")
+    itae = again.metrics[:, list(again.metric_names).index("itae")]
+    assert [float(rows[i]["itae"]) for i in pick] == list(itae)

@@ -489,6 +489,10 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
                     parts.append(simulate_batch(scenario, fields=names,
                                                 values=table[s:s + CHUNK], controller=c,
                                                 executor=ex))
+                    if progress and table.shape[0] > CHUNK:
+                        progress(f"sweep {scenario.name}: {c}, "
+                                 f"{min(s + CHUNK, table.shape[0])} of {table.shape[0]} "
+                                 "runs done")
             except KeyboardInterrupt:
                 interrupted = True
             if parts:
