@@ -23,12 +23,17 @@ How (:func:`diagnose`):
      divergence bound (a plain divergence, no cause);
    * the measurement and the recorded row were written: the controller's command was not
      finite (cause ``controller``);
-   * only the measurement was written: the plant's step failed.  Its RK4 stages are
-     evaluated one by one with the plant's compiled ``f``, in the order the step takes
-     them (the stage arithmetic written out once more here, for the explanation only; the
-     run's numbers come from the compiled step); the first non-finite derivative is
-     blamed (``plant.f[i]``).  All stages finite means the state overflowed the double
-     range: a plain divergence.
+   * only the measurement was written: the plant's step failed.  Its input is the
+     recorded ``u_p`` of ``n_in`` steps earlier; without an input delay it is made in the
+     failing step itself, and is found by repeating the run with one more plant segment
+     from step ``k`` on that delays the input by one step (:func:`_input_of_step`); when
+     the step fails with that input too, the previous input stands in for it, and the
+     cause's note says so.  A non-finite input blames the controller.  Otherwise the RK4 stages are evaluated one
+     by one with the plant's compiled ``f``, in the order the step takes them (the stage
+     arithmetic written out once more here, for the explanation only; the run's numbers
+     come from the compiled step); the first non-finite derivative is blamed
+     (``plant.f[i]``).  All stages finite means the state overflowed the double range: a
+     plain divergence.
 
    For an expression plant the innermost sub-expression that is not a finite real number
    there is named too (:func:`nonfinite_term`, by sympy on the exact values).
@@ -46,7 +51,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from .layout import H_STATE, I_HYST, I_N, NREC, R_UP, R_W, R_Y, R_U
+from .layout import H_STATE, I_HYST, NREC, R_U, R_UP, R_W, R_Y
 
 if TYPE_CHECKING:
     from ..scenario.config import Scenario
