@@ -149,6 +149,7 @@ def test_non_finite_state_ends_the_run_as_diverged():
     r = tdeadrc.simulate(scn)
     assert r.status == "diverged"
     assert 0.45 < r.diverged_at <= 0.51
+    assert r.cause is None          # an overflow of a diverging state, not the plant's fault
     for v in r.signals.values():
         assert np.all(np.isfinite(v))
 

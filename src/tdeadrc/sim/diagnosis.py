@@ -33,7 +33,9 @@ How (:func:`diagnose`):
      arithmetic written out once more here, for the explanation only; the run's numbers
      come from the compiled step); the first non-finite derivative is blamed
      (``plant.f[i]``).  All stages finite means the state overflowed the double range: a
-     plain divergence.
+     plain divergence, and so is a non-finite value of an expression that is defined there
+     (exactly, by sympy: ``x**2`` of a state of 1e200), or of a Python function at a state
+     or input beyond :data:`OVERFLOW_LEVEL`.
 
    For an expression plant the innermost sub-expression that is not a finite real number
    there is named too (:func:`nonfinite_term`, by sympy on the exact values).
@@ -154,20 +156,27 @@ def _num(v: float) -> str:
         else repr(float(v))
 
 
-def nonfinite_term(expr, values: dict) -> str | None:
+def nonfinite_term(expr, values: dict, overflow: bool = True) -> str | None:
     """The innermost sub-expression of ``expr`` that is not a finite real number at
     ``values`` (sympy symbols to floats), every argument of it being one; ``None`` when
-    there is none (a value that only overflows in double precision is one: its magnitude
-    exceeds the largest double)."""
+    there is none.  Evaluated exactly (sympy), so with ``overflow`` a value beyond the
+    largest double counts as not finite too; without, only what is undefined there
+    (complex, infinite, no value) does: ``sqrt(-1)`` and ``log(0)``, not ``x**2`` of a
+    state of 1e200."""
     import sympy as sp
 
     def bad(node) -> bool:
+        # exactly, never through a double (which would overflow to inf on the way)
         try:
-            c = complex(node.evalf(17, subs=values))
+            v = node.evalf(17, subs=values)
+            if not v.is_number or v.has(sp.zoo, sp.nan, sp.oo) or v.is_finite is False:
+                return True
+            re, im = v.as_real_imag()
+            if im != 0:
+                return True
+            return bool(overflow and abs(re) > sys.float_info.max)
         except (TypeError, ValueError, ArithmeticError):
             return True
-        return not (c.imag == 0 and math.isfinite(c.real)
-                    and abs(c.real) <= sys.float_info.max)
 
     def walk(node):
         if isinstance(node, sp.Piecewise):
@@ -345,7 +354,12 @@ def _output_cause(scn: "Scenario", run: "CompiledRun", k: int, rec: np.ndarray
     if expr is not None:
         seg = _segment(run.plant.start, j)
         term = nonfinite_term(expr.h_expr, _values(expr, j * run.dt, rp.xs[j],
-                                                   rp.u_before(j), run.seg_P[seg, 1:]))
+                                                   rp.u_before(j), run.seg_P[seg, 1:]),
+                              overflow=False)
+        if term is None:
+            return None                       # defined there: it overflowed
+    elif _overflowing(rp.xs[j], rp.u_before(j)):
+        return None
     note = "" if expr is not None else "returned by the plant's Python function h"
     return Cause(PLANT, "plant.y", j * run.dt, v, scn.plant.y, term, rp.state(rp.xs[j]),
                  note=note)
@@ -366,11 +380,15 @@ def _step_cause(scn: "Scenario", run: "CompiledRun", k: int, rec: np.ndarray, se
     term, notes = None, []
     if expr is not None:
         values = _values(expr, t_s, x_s, u, run.seg_P[seg, 1:])
-        term = nonfinite_term(expr.f_exprs[i], values)
+        term = nonfinite_term(expr.f_exprs[i], values, overflow=False)
+        if term is None:
+            return None                       # defined there: it overflowed
         # at the step's own state, a term without u is undefined whatever the input was
         approx = approx and not (stage == "a" and term is not None
                                  and not _uses_input(expr, expr.f_exprs[i], values))
     else:
+        if _overflowing(x_s, u):
+            return None
         notes.append(f"returned by the plant's Python function f (d{rp.plant.states[i]}/dt)")
     if approx:
         notes.append("the input of that step is not known (the plant's step fails with the "
@@ -379,6 +397,24 @@ def _step_cause(scn: "Scenario", run: "CompiledRun", k: int, rec: np.ndarray, se
     return Cause(PLANT, f"plant.f[{i}]", t_s, value,
                  None if expr is None else scn.plant.f[i], term, rp.state(x_s), u, stage,
                  note)
+
+
+def _uses_input(expr, e, values: dict) -> bool:
+    """Whether the undefined sub-expression of ``e`` at ``values`` involves ``u``."""
+    import sympy as sp
+
+    term = nonfinite_term(e, values, overflow=False)
+    return term is None or any(
+        node.has(expr.u) for node in sp.preorder_traversal(e) if str(node) == term)
+
+
+#: beyond this magnitude of a state or input a Python function's non-finite value is taken
+#: for an overflow of a diverging state, not blamed on the function (its square overflows)
+OVERFLOW_LEVEL = 1e150
+
+
+def _overflowing(x: np.ndarray, u: float) -> bool:
+    return bool(np.max(np.abs(x), initial=0.0) > OVERFLOW_LEVEL or abs(u) > OVERFLOW_LEVEL)
 
 
 def _values(expr, t: float, x: np.ndarray, u: float, p: np.ndarray) -> dict:
