@@ -74,6 +74,7 @@ from tdeadrc.sim import loop
 from tdeadrc.sim.build import CompiledRun, compile_run
 from tdeadrc.sim.metrics import BASE_METRICS, NM
 from tdeadrc.sim.status import NS, S_TRACK
+from tdeadrc.sim.timeresp import check_outputs
 from tdeadrc.studies.runner import only_controllers
 
 HERE = Path(__file__).resolve().parent
@@ -189,6 +190,8 @@ class CLoop:
             raise ValueError(f"y has {y.shape[0]} samples; the run needs {run.n_steps}")
         if eff is None:
             eff = np.zeros(loop.NEFF)
+        # the C loop writes NEFF effort indices through a pointer, unchecked
+        check_outputs(run.n_steps, y, np.zeros((0, loop.NREC)), eff)
         done = self.lib.loop44_run(*self._arrays(run), y, eff)
         if done < 0:
             raise ValueError(f"loop44.c does not transcribe this configuration (code {done}); "
@@ -303,6 +306,7 @@ def numba_run(run: CompiledRun, y: np.ndarray | None = None,
         y = np.zeros(run.n_steps)
     rec = np.zeros((0, loop.NREC))
     eff = np.zeros(loop.NEFF) if eff is None else eff
+    check_outputs(run.n_steps, y, rec, eff)     # the loop writes without bounds checks
     return int(run.kernel(*run.kernel_args(), y, rec, eff)), y
 
 

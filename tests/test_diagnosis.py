@@ -180,3 +180,33 @@ def test_sweep_reports_the_first_stopped_run(bad_file, tmp_path, capsys):
     assert "sqrt(-1-theta^2)" in text
     stop = json.loads((out / "sweep.json").read_text())["first_stopped"]
     assert stop["cause"]["where"] == "plant.f[1]" and stop["t"] == 0.0
+
+
+# ---- the loop's output arrays are checked before it writes into them -------------------------
+
+def test_undersized_output_arrays_are_refused_before_the_loop_runs():
+    """The merge's heap corruption: a 4-slot effort array given to a loop that writes
+    NEFF = 7 indices.  numba checks no bounds, so the write went past the buffer and glibc
+    noticed later, elsewhere ("free(): invalid next size"); now it is refused first."""
+    from tdeadrc.sim import loop
+    from tdeadrc.sim.build import compile_run
+    from tdeadrc.sim.timeresp import check_outputs, execute
+
+    assert loop.NEFF == len(loop.EFFORT_METRICS) == 7
+    scn = load_scenario("paper-4.1", ["simulation.t_final=0.5"])
+    run = compile_run(scn, scn.controller("TDE-ADRC"))
+    eff = np.full(4, -1.0)
+    with pytest.raises(ValueError, match=r"effort: float64 array of shape \(7,\)"):
+        execute(run, False, eff)
+    assert np.all(eff == -1.0)                        # nothing was written
+    N = run.n_steps
+    ok = (np.zeros(N), np.zeros((0, loop.NREC)), np.zeros(loop.NEFF))
+    check_outputs(N, *ok)
+    for i, bad in ((0, np.zeros(N - 1)), (1, np.zeros((N, loop.NREC - 1))),
+                   (2, np.zeros(loop.NEFF, dtype=np.float32))):
+        args = list(ok)
+        args[i] = bad
+        with pytest.raises(ValueError):
+            check_outputs(N, *args)
+    done, _, _ = execute(run, False, np.zeros(loop.NEFF))
+    assert done == N

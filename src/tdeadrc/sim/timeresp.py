@@ -262,16 +262,45 @@ def metrics_from_output(run: CompiledRun, y: np.ndarray) -> dict[str, float | No
     return {n: (None if not math.isfinite(v) else float(v)) for n, v in zip(names, out)}
 
 
+def check_outputs(n_steps: int, y: np.ndarray, rec: np.ndarray, eff: np.ndarray) -> None:
+    """Refuse output arrays the compiled loop would write past the end of.
+
+    The loop (:func:`tdeadrc.sim.loop.run_loop`) writes ``y[k]`` for ``k < N``, every
+    column of ``rec`` when it has ``N`` rows, and ``NEFF`` effort indices, without bounds
+    checks (numba has none by default): an array too small there is heap corruption,
+    noticed later and elsewhere (``free(): invalid next size``), not an error here.
+
+    Raises
+    ------
+    ValueError
+        Naming the array, its shape and the shape the loop needs.
+    """
+    need = {"y": ((n_steps,), y.ndim == 1 and y.shape[0] >= n_steps),
+            "rec": (("0 or N", loop.NREC), rec.ndim == 2 and rec.shape[1] == loop.NREC),
+            "effort": ((loop.NEFF,), eff.ndim == 1 and eff.shape[0] >= loop.NEFF)}
+    for name, arr in (("y", y), ("rec", rec), ("effort", eff)):
+        shape, ok = need[name]
+        if not ok or arr.dtype != np.float64:
+            raise ValueError(f"{name}: float64 array of shape {shape} needed for the loop "
+                             f"(N = {n_steps}), got {arr.dtype} {arr.shape}")
+
+
 def execute(run: CompiledRun, record: bool = True, effort: np.ndarray | None = None
             ) -> tuple[int, np.ndarray, np.ndarray]:
     """Run the compiled loop once; returns ``(steps completed, y, recorded channels)``.
 
     ``effort``, shape ``(NEFF,)``, receives the effort indices of a completed run.
+
+    Raises
+    ------
+    ValueError
+        ``effort`` smaller than the loop writes (:func:`check_outputs`).
     """
     N = run.n_steps
     y = np.zeros(N)
     rec = np.zeros((N if record else 0, loop.NREC))
     eff = np.full(loop.NEFF, np.nan) if effort is None else effort
+    check_outputs(N, y, rec, eff)
     args = (*run.kernel_args(), y, rec, eff)
     compile_once(run.kernel, args)     # one compilation per machine, not per process
     done = run.kernel(*args)
