@@ -296,3 +296,41 @@ def test_shipped_nonlinear_plants_converge(name):
         y = res.signals["y"]
         tail = y[int(0.9 * y.shape[0]):]
         assert np.max(np.abs(tail - r0)) <= 0.01 * abs(r0), (name, c.name, y[-1])
+
+
+def test_plant_store_is_safe_from_two_threads():
+    """Two threads building expression plants at once (a tuner's computation beside a
+    notebook's run): looking through the store of parsed plants while the other thread
+    inserts raised "dictionary changed size during iteration" before it was locked."""
+    import sys
+    import threading
+
+    from tdeadrc.plants import nonlinear as nl
+
+    def plant(expr, a):
+        return nl.cached_expression_plant(("x",), (expr,), "x", None, (("a", float(a)),),
+                                          0.0, 0.0, 1)
+
+    for j in range(120):            # other plants in the store, looked through first
+        plant(f"-a*x*{j + 3} + u", 1.0)
+    errors = []
+
+    def work(tid):
+        try:
+            for i in range(1, 120):  # the same expressions with new values: a miss each time
+                p = plant(f"-a*x*{tid + 1} + u", tid * 1000 + i)
+                assert p.params == {"a": float(tid * 1000 + i)}
+        except Exception as e:  # noqa: BLE001
+            errors.append(repr(e))
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-6)     # switch threads as often as possible
+    try:
+        ts = [threading.Thread(target=work, args=(t,)) for t in range(2)]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join()
+    finally:
+        sys.setswitchinterval(old)
+    assert errors == []

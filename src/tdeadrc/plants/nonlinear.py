@@ -40,6 +40,7 @@ from __future__ import annotations
 import inspect
 import itertools
 import math
+import threading
 from typing import TYPE_CHECKING, Callable, Mapping, Sequence
 
 import numpy as np
@@ -692,6 +693,10 @@ class NonlinearPlant:
 
 
 _PLANT_CACHE: dict[tuple, NonlinearPlant] = {}
+# the store is shared by every thread of the process (a tuner's computation beside a
+# notebook's run, a Dask worker's threads): looking through it while another thread
+# inserts raised "dictionary changed size during iteration"
+_PLANT_CACHE_LOCK = threading.RLock()
 
 
 def cached_expression_plant(states, f, y, x0, params, input_delay, output_delay, substeps):
@@ -700,9 +705,16 @@ def cached_expression_plant(states, f, y, x0, params, input_delay, output_delay,
     Parsing with sympy costs milliseconds; a batch re-validates the same plant for every
     parameter set, so plants are kept by their definition (values included: they are part
     of the object), and one with other values reuses the parsed form.  The store is
-    bounded: a long sweep of ``plant.params.*`` clears it now and then.
+    bounded: a long sweep of ``plant.params.*`` clears it now and then.  Safe to call from
+    several threads at once (one lookup or insertion at a time).
     """
     key = (states, f, y, x0, params, input_delay, output_delay, substeps)
+    with _PLANT_CACHE_LOCK:
+        return _cached_plant(key, states, f, y, x0, params, input_delay, output_delay,
+                             substeps)
+
+
+def _cached_plant(key, states, f, y, x0, params, input_delay, output_delay, substeps):
     hit = _PLANT_CACHE.get(key)
     if hit is None:
         shape = (states, f, y, tuple(n for n, _ in params))

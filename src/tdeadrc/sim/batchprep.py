@@ -235,7 +235,9 @@ def _base_run(scn: Scenario, ctrl: Controller) -> CompiledRun:
         return hit[2]
     run = compile_run(scn, ctrl)
     if len(_BASE_CACHE) >= _BASE_CACHE_SIZE:
-        _BASE_CACHE.pop(next(iter(_BASE_CACHE)))
+        # the oldest entry; list() is one step, and another thread may have taken it
+        for old in list(_BASE_CACHE)[:1]:
+            _BASE_CACHE.pop(old, None)
     _BASE_CACHE[key] = (scn, dump, run)
     return run
 
