@@ -262,7 +262,8 @@ def _cmd_pareto(args, scn, cname, params) -> int:
 
 
 def _cmd_sweep(args) -> int:
-    from ..studies.sweep import first_stop, parse_grid, sweep, write_outputs
+    from ..studies.stopped import first_stop
+    from ..studies.sweep import parse_grid, sweep, write_outputs
 
     check_dask_address(args.dask)
     scn = _scenario(args)

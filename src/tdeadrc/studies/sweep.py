@@ -503,36 +503,6 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
                        interrupted)
 
 
-def first_stop(scenario: Scenario, res: SweepResult) -> dict[str, Any] | None:
-    """Why the first run the loop stopped early stopped (controller by controller, grid
-    order): that one point is simulated again on its own, and its
-    :attr:`tdeadrc.sim.timeresp.Result.cause` given as ``{"controller", "point", "t",
-    "cause"}`` (``cause`` ``None`` for a finite output beyond the divergence bound); ``None``
-    when no run stopped early.  One run more, however many stopped: the batch keeps no
-    trajectories to look into.
-    """
-    from ..scenario.load import with_values
-    from ..sim.timeresp import simulate
-    from .evaluate import dotted_path
-
-    for c in res.controllers:
-        b = res.batches[c]
-        if b.n_steps is None:
-            continue
-        stopped = np.flatnonzero((b.steps >= 0) & (b.steps < b.n_steps))
-        if not stopped.size:
-            continue
-        i = int(stopped[0])
-        ctrl = scenario.controller(c)
-        point = {a.name: float(b.values[i, j]) for j, a in enumerate(res.axes)}
-        paths = {dotted_path(scenario, resolve_field(scenario, ctrl, a.name).keys): v
-                 for a, v in zip(res.axes, point.values())}
-        r = simulate(with_values(scenario, paths), c, record=False)
-        return {"controller": c, "point": point, "t": r.diverged_at,
-                "cause": None if r.cause is None else r.cause.to_dict()}
-    return None
-
-
 def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] = ("itae",),
                   x: str | None = None, y: str | None = None,
                   stop: dict[str, Any] | None = None) -> list[Path]:
@@ -540,8 +510,8 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
 
     An interrupted sweep writes the runs it finished, each file atomically, and says so in
     ``sweep.json`` (``"interrupted": true`` and the runs finished); no figures, whose grid
-    would be partial.  ``stop`` (:func:`first_stop`) goes into ``sweep.json`` as
-    ``first_stopped``.
+    would be partial.  ``stop`` (:func:`tdeadrc.studies.stopped.first_stop`) goes into
+    ``sweep.json`` as ``first_stopped``.
     """
     import matplotlib.pyplot as plt
 
@@ -576,4 +546,4 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
 # ---- report section ----------------------------------------------------------------------
 
 __all__ = ["Axis", "STUDIES", "SweepResult", "axes_from_scenario", "grid_values",
-           "first_stop", "parse_grid", "sweep", "write_outputs"]
+           "parse_grid", "sweep", "write_outputs"]
