@@ -167,8 +167,9 @@ def test_finite_divergence_is_not_blamed(overrides):
 def test_lti_divergence_is_not_blamed_on_the_plant():
     res = tdeadrc.simulate(load_scenario("paper-4.1", ["controllers.TDE-ADRC.tde.eta=50"]),
                            "TDE-ADRC", record=False)
-    assert res.status == "diverged"
-    assert res.cause is None or res.cause.source == "controller"
+    # an LTI plant's output leaves the bound with finite values: a plain divergence
+    assert res.status == "diverged" and res.diverged_at > 0
+    assert res.cause is None and res.status_text() == f"diverged at t = {res.diverged_at:.3f} s"
 
 
 def test_sweep_reports_the_first_stopped_run(bad_file, tmp_path, capsys):
