@@ -489,6 +489,10 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
                     parts.append(simulate_batch(scenario, fields=names,
                                                 values=table[s:s + CHUNK], controller=c,
                                                 executor=ex))
+                    if progress and table.shape[0] > CHUNK:
+                        progress(f"sweep {scenario.name}: {c}, "
+                                 f"{min(s + CHUNK, table.shape[0])} of {table.shape[0]} "
+                                 "runs done")
             except KeyboardInterrupt:
                 interrupted = True
             if parts:
@@ -500,12 +504,14 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
 
 
 def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] = ("itae",),
-                  x: str | None = None, y: str | None = None) -> list[Path]:
+                  x: str | None = None, y: str | None = None,
+                  stop: dict[str, Any] | None = None) -> list[Path]:
     """``sweep.csv`` (+ ``sweep.parquet``), ``sweep.json`` and one figure per metric.
 
     An interrupted sweep writes the runs it finished, each file atomically, and says so in
     ``sweep.json`` (``"interrupted": true`` and the runs finished); no figures, whose grid
-    would be partial.
+    would be partial.  ``stop`` (:func:`tdeadrc.studies.stopped.first_stop`) goes into
+    ``sweep.json`` as ``first_stopped``.
     """
     import matplotlib.pyplot as plt
 
@@ -522,7 +528,8 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
                   "per_controller": a.per_controller} for a in res.axes],
         "columns": res.columns() if res.batches else [],
         "interrupted": res.interrupted,
-        "runs_finished": {c: len(b) for c, b in res.batches.items()}}))
+        "runs_finished": {c: len(b) for c, b in res.batches.items()},
+        "first_stopped": stop}))
     if res.interrupted:
         return files
     # metric names include the scenario's own overshoot windows: user text
