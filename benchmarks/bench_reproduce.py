@@ -3,7 +3,11 @@
 The first run uses a fresh numba cache folder, as on a new clone; the second reuses it.
 Prints wall and CPU time (user + system of the child, all its threads) of each.
 
-    python benchmarks/bench_reproduce.py
+The figure cache lives next to the compiled-code cache (:mod:`tdeadrc.output.figcache`),
+so the first run also draws every figure that the second copies.  ``--draw-figures``
+turns the figure cache off in both runs: the difference is then compilation alone.
+
+    python benchmarks/bench_reproduce.py [--draw-figures]
 """
 
 from __future__ import annotations
@@ -21,9 +25,12 @@ def _cpu() -> float:
     return r.ru_utime + r.ru_stime
 
 
-def run(out: str, cache: str) -> tuple[float, float]:
-    """Wall time and CPU time (user + system) of one ``reproduce`` in a child process."""
+def run(out: str, cache: str, draw: bool = False) -> tuple[float, float]:
+    """Wall time and CPU time (user + system) of one ``reproduce`` in a child process
+    (``draw``: with the figure cache off)."""
     env = dict(os.environ, NUMBA_CACHE_DIR=cache)
+    if draw:
+        env["TDEADRC_FIGURE_CACHE"] = "0"
     t0, c0 = time.perf_counter(), _cpu()
     subprocess.run([sys.executable, "-m", "tdeadrc.cli", "reproduce", "--quiet", "--out", out],
                    env=env, check=True, stdout=subprocess.DEVNULL)
@@ -31,13 +38,16 @@ def run(out: str, cache: str) -> tuple[float, float]:
 
 
 def main() -> None:
+    draw = "--draw-figures" in sys.argv[1:]
     with tempfile.TemporaryDirectory() as tmp:
         cache = os.path.join(tmp, "numba-cache")
-        first = run(os.path.join(tmp, "first"), cache)
-        second = run(os.path.join(tmp, "second"), cache)
+        first = run(os.path.join(tmp, "first"), cache, draw)
+        second = run(os.path.join(tmp, "second"), cache, draw)
     # CPU time as well: on a machine shared with other work the wall time says little
     print(f"tdeadrc reproduce: first run {first[0]:.1f} s wall, {first[1]:.1f} s CPU "
-          f"(compilation included); second run {second[0]:.1f} s wall, {second[1]:.1f} s CPU")
+          f"(compilation included); second run {second[0]:.1f} s wall, {second[1]:.1f} s CPU; "
+          f"ratio {first[0] / second[0]:.2f} wall, {first[1] / second[1]:.2f} CPU"
+          + (" (figures drawn in both)" if draw else ""))
 
 
 if __name__ == "__main__":
