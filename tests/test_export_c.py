@@ -203,7 +203,11 @@ class Built:
 
 @pytest.fixture(scope="module")
 def built(tmp_path_factory):
-    """Every case, simulated and compiled up front (the compilations run in parallel)."""
+    """Every case, simulated and compiled up front (the compilations run in parallel).
+
+    Twenty closed loops of their own (one per case's structure) and forty C builds, over a
+    minute on a 2-core machine: the tests that use it are marked ``slow`` (``make test``
+    and CI run them; ``make test-fast`` leaves them out)."""
     if CC is None:
         pytest.skip("no C compiler: neither $CC nor cc found on the PATH")
     cache = {case: Built(case, tmp_path_factory.mktemp(case)) for case in CASES}
@@ -215,6 +219,7 @@ def built(tmp_path_factory):
 
 # ---- the proof ---------------------------------------------------------------------------
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("case", list(CASES))
 def test_double_export_reproduces_the_simulation_bit_for_bit(built, case):
@@ -231,6 +236,7 @@ def test_double_export_reproduces_the_simulation_bit_for_bit(built, case):
         assert np.count_nonzero(s["u"] != s["u_sat"]) > 10
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("case", list(CASES))
 def test_float_export_stays_within_tolerance(built, case):
@@ -245,6 +251,7 @@ def test_float_export_stays_within_tolerance(built, case):
     assert not np.array_equal(u, s["u"])
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("case", APPLIED_CASES)
 def test_step_applied_fed_the_limited_value_reproduces_the_internal_limiter(built, case,
@@ -257,6 +264,7 @@ def test_step_applied_fed_the_limited_value_reproduces_the_internal_limiter(buil
     assert np.array_equal(u, b.res.signals["u"])
 
 
+@pytest.mark.slow
 @needs_cc
 def test_step_applied_with_another_limit_changes_what_the_observers_see(built, tmp_path):
     # the applied value really reaches the observers: a tighter outside limit than the
@@ -273,6 +281,7 @@ def test_step_applied_with_another_limit_changes_what_the_observers_see(built, t
     assert not np.allclose(u, res.signals["u"])
 
 
+@pytest.mark.slow
 @needs_cc
 def test_replay_reads_a_result_csv_by_column_names(built, tmp_path):
     # Result.to_csv has t, y, u, ..., u_sat, r, e: the harness picks t, r, y by name
@@ -283,6 +292,7 @@ def test_replay_reads_a_result_csv_by_column_names(built, tmp_path):
     assert np.array_equal(u, b.res.signals["u"])
 
 
+@pytest.mark.slow
 @needs_cc
 def test_replay_refuses_a_short_line(built, tmp_path):
     b = built("ADRC-DI")
@@ -373,6 +383,7 @@ int main(int argc, char **argv)
 """
 
 
+@pytest.mark.slow
 @needs_cc
 def test_reset_makes_the_output_origin_and_set_params_keeps_the_state(built, tmp_path):
     b = built("TDE-PESO-ADRC")
@@ -611,6 +622,7 @@ GUARD_CASES = ["TDE-PESO-ADRC", "sat-rate-aw", "ladrc-sat-rate-aw", "pid-backcal
                "FSP-PID"]
 
 
+@pytest.mark.slow
 @needs_cc
 @pytest.mark.parametrize("case", GUARD_CASES)
 def test_guard_hold_in_c_is_bit_identical_to_python_and_skips_bad_samples(built, case,
@@ -735,6 +747,7 @@ def test_names_that_would_break_a_comment_still_compile_pedantic(name, tmp_path)
     assert "/*" not in (tmp_path / "ctrl.h").read_text().split("*/", 1)[0][2:]
 
 
+@pytest.mark.slow
 @needs_cc
 def test_replay_line_and_column_limits_are_exact(built, tmp_path):
     exe = built("ADRC-DI").exe(False)

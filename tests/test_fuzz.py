@@ -275,6 +275,8 @@ def assignments(draw):
 
 # ---- the tests -----------------------------------------------------------------------------
 
+# slow: mutations that change a controller's structure compile loops of their own
+@pytest.mark.slow
 @fuzz(60)
 @given(case=mutated_documents(), extra=st.sampled_from([[], [], [], ["--json"], ["--out"]]))
 def test_generated_scenario_files(case, extra):

@@ -183,6 +183,8 @@ def test_python_function_numba_cannot_compile_is_one_paragraph():
     assert "numba cannot compile f" in msg and "\n" not in msg and len(msg) < 800
 
 
+# slow: seven functions of its own compiled, uncached by design (a Python plant)
+@pytest.mark.slow
 def test_from_control():
     control = pytest.importorskip("control")
 

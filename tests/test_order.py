@@ -137,6 +137,8 @@ def test_first_order_nonlinear_adrc_di_converges():
     assert np.max(np.abs(res.y[k15:] - 1.0)) > 1e-3   # the load did push it
 
 
+# slow: a loop of its own per case, two for TDE-ADRC (the fal and the linear forms)
+@pytest.mark.slow
 @pytest.mark.parametrize("n", [1, 2, 3])
 @pytest.mark.parametrize("structure", ["ADRC-DI", "TDE-ADRC"])
 def test_fal_exponents_one_give_the_linear_observer_and_feedback(n, structure):

@@ -67,6 +67,8 @@ def test_a_name_assigned_twice_cannot_be_fixed():
         _specialised({"nothere": 1})
 
 
+# slow: three or four loops of its own per case (general, structure, free state counts)
+@pytest.mark.slow
 @pytest.mark.parametrize("scenario, controller", [
     ("paper-4.4", "TDE-PESO-ADRC"),
     ("paper-4.4", "ADRC-DI"),

@@ -11,10 +11,17 @@ package starts a cold cache again, and the first run pays the compilation as bef
 Each scenario is simulated once per controller (the numbers are thrown away), which
 compiles its loop, the indices and the status classification (also the analyses' own
 entry to it); a loop already in the cache is loaded, so a second warm-up takes seconds.
+The setup command warms every shipped scenario, not only those of ``reproduce``, and the
+real-time controller's compiled sample functions (:func:`warm_up_realtime`), which
+:class:`~tdeadrc.deploy.realtime.RealTimeController`, ``tdeadrc export`` and its replay
+check run for any scenario: three long compilations (about two minutes of CPU time
+together, measured on a 2-core machine) that their first use would otherwise pay.
 """
 
 from __future__ import annotations
 
+import subprocess
+import sys
 import time
 from typing import Callable
 
@@ -23,7 +30,7 @@ import numpy as np
 from ..analysis.stability import convergence
 from ..blocks.hysteresis import duhem_response
 from ..scenario.config import Scenario
-from ..scenario.load import load_scenario
+from ..scenario.load import load_scenario, shipped_names
 from ..sim.timeresp import simulate
 
 #: the scenarios whose runs ``reproduce`` makes
@@ -55,13 +62,52 @@ def warm_up(names: tuple[str, ...] | list[str] = REPRODUCE_SCENARIOS,
     return runs
 
 
-def main() -> int:
-    """Warm up the runs of ``reproduce``, one progress line per scenario."""
-    names = list(REPRODUCE_SCENARIOS)
-    print(f"tdeadrc: compiling the closed loops of reproduce into the cache (once per "
-          f"install; {len(names)} scenarios)", flush=True)
-    warm_up(names, lambda line: print("  " + line, flush=True))
-    return 0
+def warm_up_realtime(parts: tuple[str, ...] = ("step", "run", "statespace"),
+                     progress: Callable[[str], None] | None = None) -> None:
+    """Compile the real-time controller's functions: one guarded sample (``"step"``,
+    :meth:`~tdeadrc.deploy.realtime.RealTimeController.step`), a run over arrays
+    (``"run"``, :meth:`~tdeadrc.deploy.realtime.RealTimeController.run`) and the bare
+    sample that the state-space export probes (``"statespace"``,
+    :func:`~tdeadrc.deploy.export.to_statespace`).  They take the same argument types for
+    every scenario and controller, so one compilation each serves all."""
+    from ..deploy.export import to_statespace
+    from ..deploy.realtime import RealTimeController
+
+    t0 = time.perf_counter()
+    scn = load_scenario("fopdt")
+    rt = RealTimeController(scn, "LADRC")
+    if "step" in parts:
+        rt.step(1.0, 0.0)
+    if "run" in parts:
+        rt.run(np.ones(2), np.zeros(2))
+    if "statespace" in parts:
+        to_statespace(scn, "LADRC")
+    if progress is not None:
+        progress(f"compiling: the real-time controller's {', '.join(parts)} "
+                 f"({time.perf_counter() - t0:.0f} s)")
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Warm up every shipped scenario's runs (those of ``reproduce`` first) and the
+    real-time controller, one progress line per scenario.  The real-time controller's
+    step and run compile in a second process meanwhile: each is a long compilation of its
+    own, and a second core halves the wait."""
+    argv = sys.argv[1:] if argv is None else argv
+    show = lambda line: print("  " + line, flush=True)  # noqa: E731
+    if argv == ["--realtime-part"]:          # the second process of a warm-up
+        warm_up_realtime(("step", "run"), show)
+        return 0
+    names = list(REPRODUCE_SCENARIOS) + [n for n in shipped_names()
+                                         if n not in REPRODUCE_SCENARIOS]
+    print(f"tdeadrc: compiling the closed loops of the {len(names)} shipped scenarios and the "
+          f"real-time controller into the cache (once per install)", flush=True)
+    other = subprocess.Popen([sys.executable, "-m", "tdeadrc.paper.warmup", "--realtime-part"])
+    try:
+        warm_up(names, show)
+        warm_up_realtime(("statespace",), show)
+    finally:
+        rc = other.wait()
+    return rc
 
 
 if __name__ == "__main__":
