@@ -87,24 +87,30 @@ def warm_up_realtime(parts: tuple[str, ...] = ("step", "run", "statespace"),
                  f"({time.perf_counter() - t0:.0f} s)")
 
 
-def main(argv: list[str] | None = None) -> int:
+def _show(line: str) -> None:
+    print("  " + line, flush=True)
+
+
+def warm_up_second() -> None:
+    """What the second process of :func:`main` runs: the real-time controller's step and
+    run."""
+    warm_up_realtime(("step", "run"), _show)
+
+
+def main() -> int:
     """Warm up every shipped scenario's runs (those of ``reproduce`` first) and the
     real-time controller, one progress line per scenario.  The real-time controller's
-    step and run compile in a second process meanwhile: each is a long compilation of its
-    own, and a second core halves the wait."""
-    argv = sys.argv[1:] if argv is None else argv
-    show = lambda line: print("  " + line, flush=True)  # noqa: E731
-    if argv == ["--realtime-part"]:          # the second process of a warm-up
-        warm_up_realtime(("step", "run"), show)
-        return 0
+    step and run compile in a second process meanwhile (:func:`warm_up_second`): each is a
+    long compilation of its own, and a second core shortens the wait."""
     names = list(REPRODUCE_SCENARIOS) + [n for n in shipped_names()
                                          if n not in REPRODUCE_SCENARIOS]
     print(f"tdeadrc: compiling the closed loops of the {len(names)} shipped scenarios and the "
           f"real-time controller into the cache (once per install)", flush=True)
-    other = subprocess.Popen([sys.executable, "-m", "tdeadrc.paper.warmup", "--realtime-part"])
+    other = subprocess.Popen([sys.executable, "-c", "from tdeadrc.paper.warmup import "
+                              "warm_up_second; warm_up_second()"])
     try:
-        warm_up(names, show)
-        warm_up_realtime(("statespace",), show)
+        warm_up(names, _show)
+        warm_up_realtime(("statespace",), _show)
     finally:
         rc = other.wait()
     return rc
