@@ -146,18 +146,8 @@ def _cmd_tune(args) -> int:
           + (f"; {c['infeasible']} converged but violating a constraint" if c.get("infeasible")
              else ""))
     if res.config.get("require"):
-        chk = res.config.get("margins_check") or {}
-        confirmed = {r["constraint"]: r for r in chk.get("constraints", [])}
-        parts = []
-        for text in res.config["require"]:
-            r = confirmed.get(text)
-            if r is None:
-                parts.append(f"{text} (met on every variant)")
-            else:
-                parts.append(f"{text} (met on the {chk['model']} model, confirmed by "
-                             "simulation" + ("; " + "; ".join(r["notes"]) if r["notes"]
-                                             else "") + ")")
-        print(f"  constraints met: {'; '.join(parts)}")
+        print("  constraints met: " + "; ".join(f"{text} ({how})"
+                                                for text, how in res.constraint_status()))
     if len(res.problem.variants) > 1:
         print(f"  {len(res.problem.variants)} plant variants (nominal + "
               f"{len(res.problem.variants) - 1}), objective aggregated: {res.config['aggregate']}")
@@ -272,6 +262,7 @@ def _cmd_pareto(args, scn, cname, params) -> int:
 
 
 def _cmd_sweep(args) -> int:
+    from ..studies.stopped import first_stop
     from ..studies.sweep import parse_grid, sweep, write_outputs
 
     check_dask_address(args.dask)
@@ -290,7 +281,8 @@ def _cmd_sweep(args) -> int:
     finally:
         if ex is not None:
             ex.close()
-    files = write_outputs(res, Path(args.out), metrics, args.x, args.y)
+    stop = None if res.interrupted else first_stop(scn, res)
+    files = write_outputs(res, Path(args.out), metrics, args.x, args.y, stop)
     n = sum(len(b) for b in res.batches.values())
     counts = {k: sum(b.counts()[k] for b in res.batches.values())
               for k in ("converged", "oscillating", "diverged")}
@@ -298,6 +290,10 @@ def _cmd_sweep(args) -> int:
           f"over {' x '.join(f'{a.name}[{len(a.values)}]' for a in res.axes)}"
           + (" (interrupted: the runs finished are written, marked interrupted)"
              if res.interrupted else ""))
+    if stop is not None and stop["cause"] is not None:
+        at = ", ".join(f"{k} = {v:g}" for k, v in stop["point"].items())
+        print(f"  first run stopped early ({stop['controller']}, {at}): "
+              f"{stop['cause']['message']}")
     for f in files:
         print(f"  wrote {f}")
     return 130 if res.interrupted else 0

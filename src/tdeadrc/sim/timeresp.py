@@ -20,6 +20,7 @@ from ..output.files import atomic_write
 from ..scenario.config import ConfigError, Controller, HysteresisLoop, Scenario
 from . import loop
 from .build import CompiledRun, compile_run, time_grid
+from .diagnosis import Cause, diagnose
 from .limits import check_memory, n_steps, run_bytes
 from .metrics import BASE_METRICS, metric_vector
 from .status import CONVERGED, DIVERGED, S_TRACK, STATUS_NAMES, classify_run
@@ -86,6 +87,11 @@ class Result:
         With measurement noise (a ``noise`` signal in ``disturbance.output``): the indices
         of :attr:`metrics` that depend on the output (not the effort ones), computed on
         ``y_true`` instead of the measured ``y``; ``None`` without noise.
+    cause : tdeadrc.sim.diagnosis.Cause or None
+        For a run the loop stopped because a value became non-finite: which one, when and
+        from what (:func:`tdeadrc.sim.diagnosis.diagnose`), e.g. a plant expression that
+        is undefined there; ``None`` otherwise (also for a run that left the divergence
+        bound with finite values, a plain divergence).
     """
 
     scenario: Scenario
@@ -96,6 +102,7 @@ class Result:
     diverged_at: float | None
     metrics: dict[str, float | None] = field(default_factory=dict)
     metrics_noise_free: dict[str, float | None] | None = None
+    cause: Cause | None = None
 
     @property
     def name(self) -> str:
@@ -116,16 +123,21 @@ class Result:
                              "'oscillating' or 'diverged') and Result.converged")
 
     def status_text(self) -> str:
-        """The status for tables: ``"diverged at t = 2.345 s"`` when diverged."""
+        """The status for tables: ``"diverged at t = 2.345 s"`` when diverged, followed by
+        the cause in a few words when a value became non-finite (``": plant.f[1] not
+        finite"``; the whole sentence is :attr:`cause`'s ``text()``)."""
         if self.diverged_at is not None:
-            return f"{self.status} at t = {self.diverged_at:.3f} s"
+            text = f"{self.status} at t = {self.diverged_at:.3f} s"
+            return text if self.cause is None else f"{text}: {self.cause.short()}"
         return self.status
 
     def summary(self) -> dict[str, Any]:
         """JSON-ready summary: controller, status and metrics."""
         out = {"controller": self.name, "structure": self.controller.structure,
                "status": self.status, "converged": self.converged,
-               "diverged_at": self.diverged_at, "metrics": dict(self.metrics)}
+               "diverged_at": self.diverged_at,
+               "diverged_cause": None if self.cause is None else self.cause.to_dict(),
+               "metrics": dict(self.metrics)}
         if self.metrics_noise_free is not None:
             out["metrics_noise_free"] = dict(self.metrics_noise_free)
         return out
@@ -250,16 +262,45 @@ def metrics_from_output(run: CompiledRun, y: np.ndarray) -> dict[str, float | No
     return {n: (None if not math.isfinite(v) else float(v)) for n, v in zip(names, out)}
 
 
+def check_outputs(n_steps: int, y: np.ndarray, rec: np.ndarray, eff: np.ndarray) -> None:
+    """Refuse output arrays the compiled loop would write past the end of.
+
+    The loop (:func:`tdeadrc.sim.loop.run_loop`) writes ``y[k]`` for ``k < N``, every
+    column of ``rec`` when it has ``N`` rows, and ``NEFF`` effort indices, without bounds
+    checks (numba has none by default): an array too small there is heap corruption,
+    noticed later and elsewhere (``free(): invalid next size``), not an error here.
+
+    Raises
+    ------
+    ValueError
+        Naming the array, its shape and the shape the loop needs.
+    """
+    need = {"y": ((n_steps,), y.ndim == 1 and y.shape[0] >= n_steps),
+            "rec": (("0 or N", loop.NREC), rec.ndim == 2 and rec.shape[1] == loop.NREC),
+            "effort": ((loop.NEFF,), eff.ndim == 1 and eff.shape[0] >= loop.NEFF)}
+    for name, arr in (("y", y), ("rec", rec), ("effort", eff)):
+        shape, ok = need[name]
+        if not ok or arr.dtype != np.float64:
+            raise ValueError(f"{name}: float64 array of shape {shape} needed for the loop "
+                             f"(N = {n_steps}), got {arr.dtype} {arr.shape}")
+
+
 def execute(run: CompiledRun, record: bool = True, effort: np.ndarray | None = None
             ) -> tuple[int, np.ndarray, np.ndarray]:
     """Run the compiled loop once; returns ``(steps completed, y, recorded channels)``.
 
     ``effort``, shape ``(NEFF,)``, receives the effort indices of a completed run.
+
+    Raises
+    ------
+    ValueError
+        ``effort`` smaller than the loop writes (:func:`check_outputs`).
     """
     N = run.n_steps
     y = np.zeros(N)
     rec = np.zeros((N if record else 0, loop.NREC))
     eff = np.full(loop.NEFF, np.nan) if effort is None else effort
+    check_outputs(N, y, rec, eff)
     args = (*run.kernel_args(), y, rec, eff)
     compile_once(run.kernel, args)     # one compilation per machine, not per process
     done = run.kernel(*args)
@@ -385,8 +426,10 @@ def simulate(scenario: Scenario | dict, controller: str | Controller | None = No
     else:
         names = BASE_METRICS + run.window_names + loop.EFFORT_METRICS
         metrics = {n: None for n in names}
+    # a run the loop stopped: which value became non-finite, worked out after the fact
+    cause = diagnose(scenario, run, done) if done < N else None
     return Result(scenario, ctrl, t, signals, STATUS_NAMES[code],
-                  k_div * run.dt if code == DIVERGED else None, metrics, clean)
+                  k_div * run.dt if code == DIVERGED else None, metrics, clean, cause)
 
 
 def simulate_all(scenario: Scenario | dict, record: bool = True) -> dict[str, Result]:
