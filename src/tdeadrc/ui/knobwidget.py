@@ -28,6 +28,11 @@ class KnobWidget(JSComponent):
     log = param.Boolean(False)
     readonly = param.Boolean(False)
 
+    # Panel waits 50 ms after a browser edit before handing it to the server's watchers, to
+    # merge rapid changes; the page's newest-job worker already drops overtaken work, so
+    # that wait would only add to every change's latency
+    _debounce = 0
+
     _esm = """
     export function render({ model, el }) {
       const box = document.createElement('div');
