@@ -507,7 +507,10 @@ class Tuner:
                 self._say(_message(e), ok=False)
 
         self._say("working…")
-        self._worker.submit(job)
+        # a design change made before the action started replaces it: say so
+        self._worker.submit(job, dropped=lambda: self._say(
+            "not run: the design changed before it started; press the button again",
+            ok=False))
 
     def _do_baseline(self) -> str:
         d = self.design

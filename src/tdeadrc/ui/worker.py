@@ -3,7 +3,9 @@
 The tuner gives each tab two of them (simulation, analysis), so that rapid slider moves
 never queue up stale work: a job submitted while another runs replaces any job still
 waiting, and a running job can ask :meth:`NewestWorker.stale` whether it has been
-overtaken and stop early.
+overtaken and stop early.  A job that must not vanish unseen (a button's action, whose
+message says "working…") is given a ``dropped`` callback, called when a newer job
+replaces it before it started.
 """
 
 from __future__ import annotations
@@ -18,18 +20,24 @@ class NewestWorker:
 
     def __init__(self) -> None:
         self._cv = threading.Condition()
-        self._job: tuple[int, Callable[[int], None]] | None = None
+        self._job: tuple[int, Callable[[int], None], Callable[[], None] | None] | None = None
         self.seq = 0
         self._thread = threading.Thread(target=self._run, name="tdeadrc-ui-worker",
                                         daemon=True)
         self._thread.start()
 
-    def submit(self, fn: Callable[[int], None]) -> int:
+    def submit(self, fn: Callable[[int], None],
+               dropped: Callable[[], None] | None = None) -> int:
+        """Run ``fn(seq)`` next, replacing the job still waiting (whose ``dropped`` callback,
+        if it had one, is then called in this thread); returns ``seq``."""
         with self._cv:
             self.seq += 1
-            self._job = (self.seq, fn)
+            overtaken, self._job = self._job, (self.seq, fn, dropped)
             self._cv.notify()
-            return self.seq
+            seq = self.seq
+        if overtaken is not None and overtaken[2] is not None:
+            overtaken[2]()
+        return seq
 
     def stale(self, seq: int) -> bool:
         """A newer job has been submitted since ``seq``."""
@@ -40,7 +48,7 @@ class NewestWorker:
             with self._cv:
                 while self._job is None:
                     self._cv.wait()
-                seq, fn = self._job
+                seq, fn, _ = self._job
                 self._job = None
             try:
                 fn(seq)
