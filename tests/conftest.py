@@ -76,17 +76,3 @@ def csv_table_scenario(folder: Path) -> Path:
         '[[controllers]]\nname = "L"\nstructure = "LADRC"\n'
         'nlsef = { omega_c = 2.0 }\neso = { b0 = 1.0 }\n')
     return path
-
-
-#: the modules that take longest (a module runs on one worker, ``--dist loadscope``), given
-#: to the workers first: sent last, as their names would place them, they leave one worker
-#: running alone at the end of ``make test``
-LONGEST_MODULES = ("test_export_c.py", "test_ui.py", "test_specialise.py", "test_ui_tune.py",
-                   "test_cli.py", "test_compile_once.py", "test_order.py", "test_ui_design.py",
-                   "test_diagnosis.py", "test_nonlinear.py")
-
-
-def pytest_collection_modifyitems(session, config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_MODULES)}
-    # a stable sort: the tests of a module keep their order
-    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
