@@ -51,7 +51,8 @@ smoke() {  # $1: label of what is installed
         where=$("$ENV/bin/python" -c "import tdeadrc, pathlib; print(pathlib.Path(tdeadrc.__file__).parent)")
         case "$where" in "$ROOT"/*) echo "imported from the source tree: $where"; exit 1;; esac
         "$ENV/bin/tdeadrc" --version
-        "$ENV/bin/tdeadrc" list | grep -q '^paper-4.2 '
+        "$ENV/bin/tdeadrc" list > list.txt
+        grep -q '^paper-4.2 ' list.txt
         "$ENV/bin/tdeadrc" show paper-4.2 > /dev/null
         "$ENV/bin/tdeadrc" run fopdt --json > "run-$1.json"
         "$ENV/bin/python" - "run-$1.json" <<'PYEOF'

@@ -206,3 +206,17 @@ def test_command_line_keeps_blas_to_one_thread():
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          env=env, check=True).stdout.strip().splitlines()[-1]
     assert out == "[1]"
+
+
+def test_a_reader_that_closes_the_output_early_ends_the_command_quietly():
+    # `tdeadrc list | head -0`: the pipe's read end is closed before anything is written,
+    # so the first write fails; the command stops with 128 + SIGPIPE and prints nothing
+    r, w = os.pipe()
+    os.close(r)
+    try:
+        proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli", "list"], stdout=w,
+                              stderr=subprocess.PIPE, text=True, timeout=120)
+    finally:
+        os.close(w)
+    assert proc.returncode == 141, proc.stderr
+    assert proc.stderr == ""

@@ -278,6 +278,9 @@ def _deadline(where: str):
 #: errors whose message is written for the user (printed as they are, exit status 2):
 #: every input error of the package derives from :class:`tdeadrc.errors.InputError`, a leaf
 #: module, so catching it imports nothing numerical
+#: exit status when the output's reader has gone (128 + SIGPIPE, as the shell reports it)
+EXIT_BROKEN_PIPE = 141
+
 INPUT_ERRORS: tuple[type[BaseException], ...] = (InputError, UsageError, KeyError,
                                                  UnsafeNameError, OutDirError)
 
@@ -302,8 +305,9 @@ def main(argv: list[str] | None = None) -> int:
     """Entry point of the ``tdeadrc`` console script.
 
     Exit status: 0 success; 2 bad input (one line on stderr naming the key, the value and
-    the rule); 130 interrupted by Ctrl-C, 143 by SIGTERM; 1 an internal error (one line;
-    ``TDEADRC_DEBUG=1`` shows the traceback instead).
+    the rule); 130 interrupted by Ctrl-C, 143 by SIGTERM; 141 the reader of the output
+    closed it early (nothing printed); 1 an internal error (one line; ``TDEADRC_DEBUG=1``
+    shows the traceback instead).
     """
     parser = build_parser()
     try:
@@ -342,6 +346,11 @@ def main(argv: list[str] | None = None) -> int:
             msg = e.args[0] if isinstance(e, KeyError) and e.args else str(e)
             print(f"{where}: error: {_one_line(msg)}", file=sys.stderr)
             return 2
+        except BrokenPipeError:
+            # the reader of the output went away (``tdeadrc list | head -1``): stop quietly,
+            # as a command ended by SIGPIPE does; what is still buffered goes nowhere
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+            return EXIT_BROKEN_PIPE
         except (ValueError, TypeError, OSError) as e:
             # what bad input typically raises deeper down (a file that cannot be read, a
             # value numpy refuses): one line, as input errors
