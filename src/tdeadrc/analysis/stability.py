@@ -273,44 +273,8 @@ def analysis_stages(scn: Scenario, controller: str | Controller, *, mode: str = 
 
     Parameters
     ----------
-    scn : Scenario
-    controller : str or Controller
-    mode : {"auto", "continuous", "discrete"}
-        Time base of the main analysis (:class:`~tdeadrc.analysis.freqresp.LinearLoop`).
-        ``"auto"`` (default): the model matching the simulated controller
-        (:func:`~tdeadrc.analysis.modelchoice.choose_model`: sampled-data where the
-        controller has a sampled element or the two models disagree), its reason in
-        :attr:`ControllerStability.model_reason`.
-    actuator_gain : float
-        Actuator gain of the linear model (1 ignores hysteresis).
-    at : {"input", "output"}
-        Loop break point.
-    discrete_check : bool
-        Also analyse in the other time base (reported as ``discrete``); ``mode = "auto"``
-        computes both where the choice needs them.
-    small_signal : bool
-        With hysteresis enabled, also analyse with its small-signal gain
-        (:func:`~tdeadrc.analysis.freqresp.hysteresis_small_signal_gain`).
-    simulate_sweep : bool
-        Run :func:`simulated_delay_margin` (the trend-based sweep of Section 4.7); the
-        prediction it is compared with is the main delay margin (or, when that loop is
-        unstable, the small-signal one).
-    paper : dict, optional
-        Published margins to show beside ours (keys of ``SUMMARY_KEYS``); only for the
-        paper's own scenarios, never attached to a user's loop.
-    confirm : {"auto", True, False}
-        Measure the delay and gain margins of the simulated loop
-        (:func:`tdeadrc.analysis.confirm.simulated_margins`) and check the operating point
-        (:func:`tdeadrc.analysis.confirm.operating_point_check`).  ``"auto"`` (default):
-        where the loop holds a nonlinearity the linear model replaces
-        (:func:`tdeadrc.analysis.confirm.nonlinear_elements`); ``False`` skips it (for
-        interactive use: the headline then says the figure is not confirmed).
-        Where neither linear model decides the verdict, ``"auto"`` runs it too.
-    confirm_kwargs : dict, optional
-        Passed to :func:`tdeadrc.analysis.confirm.simulated_margins`.
-    paper_style : bool
-        Compute the paper-style numbers (``False``: :attr:`ControllerStability.paper_style`
-        is ``None``; tuning skips them).
+    scn, controller
+        As for :func:`analyse`, and so are the keyword arguments.
     """
     import time
 
