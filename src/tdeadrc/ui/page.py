@@ -65,6 +65,10 @@ class Tuner:
         Formats a load error as the CLI prints it (``tdeadrc ui: error: ...``).
     """
 
+    # the server's event loop and its thread (None outside a server): see _ui
+    _loop = None
+    _loop_thread = None
+
     def __init__(self, source: Any, out_dir: str | Path = ".", controller: str | None = None,
                  error_line: Callable[[BaseException], str] | None = None) -> None:
         self.out_dir = Path(out_dir)
@@ -258,10 +262,19 @@ class Tuner:
             if then is not None:
                 then()
 
-        try:
-            doc.add_next_tick_callback(run)
-        except Exception:  # noqa: BLE001  (the tab was closed)
-            pass
+        def schedule() -> None:
+            try:
+                doc.add_next_tick_callback(run)
+            except Exception:  # noqa: BLE001  (the tab was closed)
+                pass
+
+        loop = self._loop
+        if loop is None or threading.current_thread() is self._loop_thread:
+            return schedule()
+        # from a worker thread, the callback is registered by the event loop itself, between
+        # two of its callbacks: registered while the loop holds the document for an update,
+        # the "callback added" event would be collected by that hold and the callback lost
+        loop.add_callback(schedule)
 
     def panel(self):
         """The page as a Panel object (for ``pn.serve`` or a notebook cell).
@@ -271,6 +284,11 @@ class Tuner:
         plots and the table only, and the rest follows the first results.
         """
         self._doc = pn.state.curdoc
+        self._loop = self._loop_thread = None
+        if self._doc is not None and getattr(self._doc, "session_context", None) is not None:
+            from tornado.ioloop import IOLoop
+
+            self._loop, self._loop_thread = IOLoop.current(), threading.current_thread()
         if hasattr(self, "_started"):
             ctx = getattr(self._doc, "session_context", None)
             if ctx is not None and getattr(ctx, "server_context", None) is not None:
