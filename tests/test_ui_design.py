@@ -73,9 +73,94 @@ def test_design_knobs_keep_the_bandwidth_ratio():
     v = actions.apply_design_knob(d, "speed", 8.0)
     assert v["LADRC"] == {"nlsef.omega_c": 8.0, "eso.omega_o": 60.0}
     v = actions.apply_design_knob(d, "robustness", 5.0)
-    assert v["LADRC"] == {"nlsef.omega_c": 4.0, "eso.omega_o": 20.0}
-    assert actions.design_knobs(tdeadrc.load_scenario("paper-4.4"), "TDE-PESO-ADRC").speed \
-        is None
+    assert v["LADRC"] == {"eso.omega_o": 20.0}      # ωc stays as it is
+
+
+def test_fhan_design_knobs_scale_the_linear_zone_poles():
+    # the paper's fhan law and nonlinear ESO, given by gains (h1, c, r, β01..β03) and no
+    # bandwidths: speed × k must move every linear-zone pole of the feedback and of the
+    # observer k times further out, robustness × q the observer's only; written out here
+    # from Han's linear zones: fhan kp = 1/h1², kd = 2c/h1; fal l_i = β0i δ^(a_i − 1)
+    import numpy as np
+
+    d = Design("paper-4.4", "TDE-PESO-ADRC")
+    c0 = d.scenario().controller("TDE-PESO-ADRC")
+    assert c0.nlsef.kind == "fhan" and c0.nlsef.omega_c is None and c0.eso.omega_o is None
+    dk = actions.design_knobs(d.scenario(), d.controller)
+    b0 = c0.eso.b0          # the paper law's scale s = 1/b0: ωc = √b0/h1
+    assert dk.speed == pytest.approx(math.sqrt(b0) / c0.nlsef.h1, rel=1e-12)
+    assert dk.ratio == pytest.approx(c0.eso.beta01 / 3 / dk.speed, rel=1e-12)
+
+    def poles(c):
+        nl, e = c.nlsef, c.eso
+        fb = np.roots([1.0, 2 * nl.c / nl.h1, 1 / nl.h1 ** 2])
+        ob = np.roots([1.0, e.beta01, e.beta02 * e.delta ** (e.a2 - 1),
+                       e.beta03 * e.delta ** (e.a3 - 1)])
+        return np.sort_complex(fb), np.sort_complex(ob)
+
+    fb0, ob0 = poles(c0)
+    c1 = d.try_values(actions.apply_design_knob(d, "speed", 2.5 * dk.speed)).controller(
+        "TDE-PESO-ADRC")
+    fb1, ob1 = poles(c1)
+    np.testing.assert_allclose(fb1, 2.5 * fb0, rtol=1e-9)
+    np.testing.assert_allclose(ob1, 2.5 * ob0, rtol=1e-9)
+    assert c1.nlsef.c == c0.nlsef.c                          # damping kept
+    assert c1.nlsef.r * c1.nlsef.h1 ** 2 == pytest.approx(c0.nlsef.r * c0.nlsef.h1 ** 2)
+    assert c1.td == c0.td                                     # the reference shaping kept
+    dk1 = actions.design_knobs(d.scenario(), d.controller)
+    assert dk1.speed == pytest.approx(2.5 * dk.speed) and dk1.ratio == pytest.approx(dk.ratio)
+    c2 = d.try_values(actions.apply_design_knob(d, "robustness", 5.0)).controller(
+        "TDE-PESO-ADRC")
+    fb2, ob2 = poles(c2)
+    np.testing.assert_allclose(fb2, fb1, rtol=1e-12)
+    np.testing.assert_allclose(ob2, 5.0 / dk.ratio * ob1, rtol=1e-9)
+    assert actions.design_knobs(d.scenario(), d.controller).ratio == pytest.approx(5.0)
+
+
+def test_fhan_speed_reads_back_the_bandwidth_it_was_derived_from():
+    # a fhan controller set by ωc and the same controller given the h1, c, r that ωc derived
+    # read the same speed and ratio, and a speed move gives the same gains both ways
+    by_bw = {"name": "A", "structure": "ADRC-DI", "nlsef": {"kind": "fhan", "omega_c": 3.0},
+             "eso": {"b0": 2.0, "omega_o": 12.0}, "law": {"kind": "paper"}}
+    base = tdeadrc.load_scenario("fopdt-benchmark").model_dump(mode="json", exclude_none=True)
+    scn_a = tdeadrc.load_scenario({**base, "controllers": [by_bw]})
+    ca = scn_a.controller("A")
+    by_gains = {**by_bw, "nlsef": {"kind": "fhan", "h1": ca.nlsef.h1, "c": ca.nlsef.c,
+                                   "r": ca.nlsef.r},
+                "eso": {"b0": 2.0, **{b: getattr(ca.eso, b) for b in
+                                      ("beta01", "beta02", "beta03")}}}
+    scn_b = tdeadrc.load_scenario({**base, "controllers": [by_gains]})
+    ka, kb = actions.design_knobs(scn_a, "A"), actions.design_knobs(scn_b, "A")
+    assert (ka.speed, ka.ratio) == (3.0, 4.0)
+    assert kb.speed == pytest.approx(3.0, rel=1e-12) and kb.ratio == pytest.approx(4.0)
+    va = Design(scn_a, "A")
+    vb = Design(scn_b, "A")
+    ga = va.try_values(actions.apply_design_knob(va, "speed", 6.0)).controller("A")
+    gb = vb.try_values(actions.apply_design_knob(vb, "speed", 6.0)).controller("A")
+    for block, f in (("nlsef", "h1"), ("nlsef", "c"), ("nlsef", "r"), ("eso", "beta01"),
+                     ("eso", "beta02"), ("eso", "beta03")):
+        assert getattr(getattr(gb, block), f) == pytest.approx(
+            getattr(getattr(ga, block), f), rel=1e-12), f
+
+
+def test_a_pid_says_in_one_line_why_it_has_no_design_knobs():
+    import warnings
+
+    pytest.importorskip("panel")
+    from tdeadrc.ui.page import Tuner
+
+    with warnings.catch_warnings():   # the page uses no deprecated Panel API
+        warnings.simplefilter("error", DeprecationWarning)
+        warnings.simplefilter("error", PendingDeprecationWarning)
+        pid = Tuner("fopdt-benchmark", controller="SP-PI")
+        fhan = Tuner("paper-4.4", controller="TDE-PESO-ADRC")
+    assert actions.design_knobs(pid.design.scenario(), "SP-PI").why
+    assert pid.design_why.visible and "PID" in pid.design_why.object
+    assert not pid.speed.visible and not pid.robust.visible
+    assert not fhan.design_why.visible and fhan.speed.visible and fhan.robust.visible
+    assert float(fhan.speed.shown) == pytest.approx(
+        actions.design_knobs(fhan.design.scenario(), "TDE-PESO-ADRC").speed)
+    assert "nlsef.h1" in fhan.speed.note and "eso.beta01" in fhan.robust.note
 
 
 def test_simc_baseline_is_the_closed_form_of_the_fit():

@@ -1,9 +1,12 @@
 """What the tuner's buttons do, each through the package's public functions.
 
-* design knobs: speed = the controller bandwidth ``nlsef.omega_c``; robustness = the
-  observer-to-controller bandwidth ratio ``eso.omega_o / nlsef.omega_c`` (a slower observer
-  relative to the loop tolerates more unmodelled delay; a faster one rejects disturbances
-  sooner) — both plain fields of the scenario, set as the user would set them;
+* design knobs: speed = the controller bandwidth ωc (``nlsef.omega_c``); robustness = the
+  observer-to-controller bandwidth ratio ωo/ωc (``eso.omega_o / nlsef.omega_c``; a slower
+  observer relative to the loop tolerates more unmodelled delay, a faster one rejects
+  disturbances sooner) — plain fields of the scenario, set as the user would set them;
+  gains given without bandwidths (the paper's fhan ``h1, c, r`` and ``β01..β03``) are read
+  as the bandwidths that would derive them and scaled as those would move them
+  (:func:`design_knobs`);
 * a baseline from the plant's FOPDT fit (:mod:`tdeadrc.studies.tuning_rules`, as
   ``tdeadrc fit-fopdt``): SIMC PI, AMIGO PI/PID as a ``PID`` controller, a Smith predictor
   PI on the fitted model, a first-order LADRC with ``b0 = K/T``;
@@ -51,34 +54,118 @@ class ActionError(Exception):
 # ---- design knobs ------------------------------------------------------------------------
 @dataclass
 class DesignKnobs:
+    """The two design knobs of one controller and the fields they move.
+
+    Attributes
+    ----------
+    speed : float or None
+        ωc [rad/s]: ``nlsef.omega_c``, or for gains given without it the bandwidth they
+        correspond to (:func:`design_knobs`); ``None``: no knobs (``why`` says why).
+    ratio : float or None
+        ωo/ωc, observer to controller bandwidth.
+    speed_range, ratio_range : (float, float)
+        Slider ranges.
+    why : str or None
+        One line saying why there are no knobs.
+    feedback, observer : tuple of (path, power)
+        The fields moved by the controller's and the observer's time scale: a bandwidth
+        scaled by ``k`` multiplies each field by ``k**power``.
+    speed_sets, robustness_sets : str
+        The fields each knob sets, in words (shown under it).
+    """
+
     speed: float | None
     ratio: float | None
     speed_range: tuple[float, float] = (1.0, 10.0)
     ratio_range: tuple[float, float] = RATIO_RANGE
     why: str | None = None
+    feedback: tuple[tuple[str, int], ...] = ()
+    observer: tuple[tuple[str, int], ...] = ()
+    speed_sets: str = ""
+    robustness_sets: str = ""
+
+
+def _law_scale(c) -> float:
+    """The control law's scale ``s`` (1 textbook, ``1/b0`` paper; see NLSEF)."""
+    return 1.0 / c.eso.b0 if c.law.kind == "paper" else 1.0
 
 
 def design_knobs(scn, controller: str) -> DesignKnobs:
-    """Speed ``ωc`` and robustness ``ωo/ωc`` of a bandwidth-parametrised ADRC."""
+    """Speed ωc and robustness ωo/ωc of an ADRC, however its gains are given.
+
+    Set by bandwidths, the knobs are ``nlsef.omega_c`` and ``eso.omega_o``.  Gains given
+    without them are read as the bandwidths that would derive them, and a knob move scales
+    them as a bandwidth move would (the package's bandwidth tuning, see
+    :class:`~tdeadrc.scenario.config.NLSEF` and :class:`~tdeadrc.scenario.config.ESO`):
+
+    * fhan: ``ωc = 1/(h1 √s)`` (``s = 1`` textbook law, ``1/b0`` paper law); ωc times
+      ``k`` sets ``h1/k`` and, when ``r`` is given, ``r k²`` (its linear zone
+      ``r h1²`` kept); ``c`` (the damping) is kept;
+    * linear or fal law with ``kp, kd (, kdd)`` of order ``n``: ``ωc = (kp/s)^(1/n)``;
+      ωc times ``k`` multiplies the gain on ``e_i`` by ``k^(n+1-i)``;
+    * ESO with ``β01..β0(n+1)``: ``ωo = β01/(n+1)``; ωo times ``k`` multiplies ``β0i`` by
+      ``k^i``.
+
+    Inside the linear zones (fhan's, fal's) these scalings multiply every closed-loop and
+    observer pole by ``k``: the loop runs ``k`` times faster with the same shape.  The
+    tracking differentiator is left as set (it shapes the reference, not the loop).
+    """
     c = scn.controller(controller)
-    if c.is_pid or c.nlsef.omega_c is None or c.eso.omega_o is None:
-        return DesignKnobs(None, None, why="for ADRC set by bandwidths (nlsef.omega_c and "
-                                           "eso.omega_o); use the fields below")
-    wc, wo = c.nlsef.omega_c, c.eso.omega_o
-    return DesignKnobs(wc, wo / wc, (wc / 10, wc * 10), RATIO_RANGE)
+    if c.is_pid:
+        return DesignKnobs(None, None, why="a PID has no bandwidths to set: tune its gains "
+                                           "below, or add a SIMC/AMIGO baseline")
+    nl, eso, n = c.nlsef, c.eso, c.eso.order
+    s = _law_scale(c)
+    derived = c.derived()
+    if nl.omega_c is not None:
+        wc, feedback, fb_how = nl.omega_c, (("nlsef.omega_c", 1),), "nlsef.omega_c"
+    elif s <= 0.0:
+        return DesignKnobs(None, None, why="the paper law with b0 < 0 has no bandwidth "
+                                           "reading of its gains: tune the fields below")
+    elif nl.kind == "fhan":
+        wc = 1.0 / (nl.h1 * math.sqrt(s))
+        feedback = (("nlsef.h1", -1),) + (() if "nlsef.r" in derived else (("nlsef.r", 2),))
+        fb_how = "nlsef.h1" + ("" if "nlsef.r" in derived else " and nlsef.r")
+    else:
+        gains = (("nlsef.kp", n), ("nlsef.kd", n - 1), ("nlsef.kdd", n - 2))[:n]
+        wc = (nl.kp / s) ** (1.0 / n) if nl.kp > 0 else math.nan
+        feedback = tuple((p, e) for p, e in gains if e > 0)
+        fb_how = ", ".join(p for p, _ in feedback)
+    if eso.omega_o is not None:
+        wo, observer, ob_how = eso.omega_o, (("eso.omega_o", 1),), "eso.omega_o"
+    else:
+        wo = eso.beta01 / (n + 1)
+        observer = tuple((f"eso.beta0{i}", i) for i in range(1, n + 2))
+        ob_how = f"eso.beta01..beta0{n + 1}"
+    if not (math.isfinite(wc) and wc > 0 and math.isfinite(wo) and wo > 0):
+        return DesignKnobs(None, None, why=f"the gains give no positive bandwidth (ωc = "
+                                           f"{wc:.4g}, ωo = {wo:.4g}): tune the fields below")
+    return DesignKnobs(wc, wo / wc, (wc / 10, wc * 10), RATIO_RANGE, None, feedback,
+                       observer, f"{fb_how}, {ob_how}", ob_how)
 
 
 def apply_design_knob(design: Design, kind: str, value: float) -> dict:
-    """The design's values with the speed (``ωc``, keeping ``ωo/ωc``) or the robustness
-    (``ωo/ωc``, keeping ``ωc``) set."""
+    """The design's values with the speed (ωc, keeping ωo/ωc) or the robustness (ωo/ωc,
+    keeping ωc) set, through the fields :func:`design_knobs` names."""
     scn = design.scenario()
     dk = design_knobs(scn, design.controller)
     if dk.speed is None:
         raise ActionError(f"design.{kind}: {dk.why}")
+    ctrl = scn.controller(design.controller)
     wc, ratio = (value, dk.ratio) if kind == "speed" else (dk.speed, value)
-    v = design.with_value("nlsef.omega_c", wc)
-    name = design.controller
-    v[name]["eso.omega_o"] = wc * ratio
+    k_fb, k_ob = wc / dk.speed, wc * ratio / (dk.speed * dk.ratio)
+    v = {k: dict(x) for k, x in design.values.items()}
+    mine = v.setdefault(design.controller, {})
+    moves = [(dk.observer, k_ob, wc * ratio)]
+    if kind == "speed":
+        moves.append((dk.feedback, k_fb, wc))
+    for fields, k, target in moves:
+        for path, power in fields:
+            if power == 1 and path in ("nlsef.omega_c", "eso.omega_o"):
+                mine[path] = float(target)     # the bandwidth itself, not a rounded product
+            else:
+                block, name = path.split(".")
+                mine[path] = float(getattr(getattr(ctrl, block), name) * k ** power)
     return v
 
 

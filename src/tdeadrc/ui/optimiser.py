@@ -47,19 +47,19 @@ class OptimiserControls:
         self._thread: threading.Thread | None = None
         d = tuning.TUNE_DEFAULTS
         self.require = pn.widgets.TextAreaInput(
-            name=CONSTRAINTS, value="", height=70, width=330,
+            label=CONSTRAINTS, value="", height=70, width=330,
             placeholder="one per line, as tdeadrc tune --require, e.g.\n"
                         "gain_margin_db >= 6\ndelay_margin >= 0.01")
         self.require.param.watch(lambda ev: self.check(), "value")
         self.require_error = pn.pane.HTML("", width=330)
-        self.generations = pn.widgets.IntInput(name=GENERATIONS, value=d["generations"],
+        self.generations = pn.widgets.IntInput(label=GENERATIONS, value=d["generations"],
                                                start=1, end=500, width=150)
-        self.popsize = pn.widgets.IntInput(name=POPULATION, value=d["popsize"], start=1,
+        self.popsize = pn.widgets.IntInput(label=POPULATION, value=d["popsize"], start=1,
                                            end=100, width=140)
-        self.seed = pn.widgets.IntInput(name=SEED, value=d["seed"], start=0, width=110)
-        self.run_btn = pn.widgets.Button(name="run optimiser", button_type="primary")
+        self.seed = pn.widgets.IntInput(label=SEED, value=d["seed"], start=0, width=110)
+        self.run_btn = pn.widgets.Button(label="run optimiser", color="primary")
         self.run_btn.on_click(lambda e: self.start())
-        self.stop_btn = pn.widgets.Button(name="stop optimiser", disabled=True)
+        self.stop_btn = pn.widgets.Button(label="stop optimiser", disabled=True)
         self.stop_btn.on_click(lambda e: self._stop.set())
         self.result = pn.pane.HTML("", sizing_mode="stretch_width", name="optimiser result")
         self.layout = pn.Column(

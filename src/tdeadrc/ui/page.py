@@ -121,40 +121,41 @@ class Tuner:
         self.title = pn.pane.HTML(self._title_html(), sizing_mode="stretch_width")
         self.badge = pn.pane.HTML(self._badge_html("pending", "computing…"))
         self.info = pn.pane.HTML("", sizing_mode="stretch_width")
-        self.picker = pn.widgets.Select(name="controller", options=d.names,
+        self.picker = pn.widgets.Select(label="controller", options=d.names,
                                         value=d.controller, width=300)
         self.picker.param.watch(self._on_pick, "value")
         self.knob_box = pn.Column(sizing_mode="stretch_width")
         self.speed = KnobWidget(path="design.speed", log=True)
         self.robust = KnobWidget(path="design.robustness", log=True)
+        self.design_why = pn.pane.HTML("", sizing_mode="stretch_width", visible=False)
         for w, kind in ((self.speed, "speed"), (self.robust, "robustness")):
             w.param.watch(lambda ev, kind=kind: self._on_design_knob(kind, ev.new), "edit")
-        self.rule = pn.widgets.Select(name="baseline rule", options=list(actions.BASELINES),
+        self.rule = pn.widgets.Select(label="baseline rule", options=list(actions.BASELINES),
                                       width=180)
-        self.base_btn = pn.widgets.Button(name="add baseline", button_type="default")
+        self.base_btn = pn.widgets.Button(label="add baseline", color="default")
         self.base_btn.on_click(lambda e: self._submit_action(self._do_baseline))
-        self.band_delay = pn.widgets.FloatInput(name="band: delay ± %", value=20.0, start=0,
+        self.band_delay = pn.widgets.FloatInput(label="band: delay ± %", value=20.0, start=0,
                                                 end=90, width=130)
-        self.band_gain = pn.widgets.FloatInput(name="band: gain ± %", value=20.0, start=0,
+        self.band_gain = pn.widgets.FloatInput(label="band: gain ± %", value=20.0, start=0,
                                                end=90, width=130)
-        self.band_n = pn.widgets.IntInput(name="band: variants", value=9, start=2, end=400,
+        self.band_n = pn.widgets.IntInput(label="band: variants", value=9, start=2, end=400,
                                           width=110)
-        self.band_btn = pn.widgets.Button(name="robustness band")
+        self.band_btn = pn.widgets.Button(label="robustness band")
         self.band_btn.on_click(lambda e: self._submit_action(self._do_band))
-        self.band_from = pn.widgets.Select(name="band source",
+        self.band_from = pn.widgets.Select(label="band source",
                                            options=actions.band_sources(d), width=260)
         self.optimiser = OptimiserControls(self)
-        self.save_name = pn.widgets.TextInput(name="save as (in the output folder)",
+        self.save_name = pn.widgets.TextInput(label="save as (in the output folder)",
                                               value="tuned", width=200)
-        self.save_btn = pn.widgets.Button(name="save tuned.toml")
+        self.save_btn = pn.widgets.Button(label="save tuned.toml")
         self.save_btn.on_click(lambda e: self._submit_action(self._do_save))
         self.export = pn.widgets.FileDownload(callback=self._do_export, filename="ctrl-c.zip",
-                                              label="export C (download)", button_type="default")
+                                              label="export C (download)", color="default")
         self.action_msg = pn.pane.HTML("", sizing_mode="stretch_width")
-        self.repro = pn.widgets.TextAreaInput(name="reproduce this design", value="",
+        self.repro = pn.widgets.TextAreaInput(label="reproduce this design", value="",
                                               height=110, sizing_mode="stretch_width",
                                               disabled=False)
-        self.copy_btn = pn.widgets.Button(name="copy CLI line")
+        self.copy_btn = pn.widgets.Button(label="copy CLI line")
         self.copy_btn.js_on_click(args={"area": self.repro}, code=(
             "const t = area.value.split('\\n')[0]; "
             "if (navigator.clipboard) navigator.clipboard.writeText(t).catch(() => {});"))
@@ -165,6 +166,7 @@ class Tuner:
         self.freq: FrequencyPlots | None = None
         sidebar = pn.Column(
             self.picker, pn.pane.Markdown("**Design knobs**"), self.speed, self.robust,
+            self.design_why,
             pn.pane.Markdown("**Fields of the controller**"), self.knob_box,
             width=340, scroll=True, height=900)
         self._actions_row = pn.Column(
@@ -326,15 +328,17 @@ class Tuner:
 
     def _set_design_knobs(self, scn) -> None:
         dk = actions.design_knobs(scn, self.design.controller)
+        # no knobs: one line saying why, in their place
+        self.design_why.object = "" if dk.why is None else (
+            f'<div class="design-why" role="note">{html.escape(dk.why)}</div>')
+        self.design_why.visible = dk.why is not None
         for w, val, rng, note in ((self.speed, dk.speed, dk.speed_range,
-                                   "closed-loop bandwidth ωc [rad/s]"),
+                                   f"closed-loop bandwidth ωc [rad/s]; sets {dk.speed_sets}"),
                                   (self.robust, dk.ratio, dk.ratio_range,
-                                   "observer-to-controller bandwidth ωo/ωc")):
-            if val is None:
-                w.readonly = True
-                w.shown = ""
-                w.note = dk.why or ""
-            else:
+                                   "observer-to-controller bandwidth ωo/ωc; sets "
+                                   f"{dk.robustness_sets}")):
+            w.visible = val is not None
+            if val is not None:
                 w.param.update(start=rng[0], end=rng[1], readonly=False, note=note,
                                shown=repr(val))
 
