@@ -204,3 +204,34 @@ def test_notebook_tuner_is_a_panel_object_and_refuses_a_bad_scenario():
     assert isinstance(view, pn.viewable.Viewable)
     with pytest.raises(ConfigError, match="no-such-scenario"):
         tdeadrc.ui.tuner("no-such-scenario")
+
+
+@pytest.mark.slow   # compiles the dc-motor loop of its own
+def test_margins_section_says_what_tdeadrc_margins_prints(capsys):
+    # the page's analysis section, from the report the page gets, against the lines the
+    # command line prints for the same loop (its simulated confirmation included): the
+    # same sentences, no Python dict on the page
+    import html as html_mod
+    import re
+
+    from tdeadrc.analysis.stability import analyse
+    from tdeadrc.cli.main import main
+    from tdeadrc.ui.session import Analysis
+
+    assert main(["margins", "dc-motor", "--controller", "LADRC", "--simulate"]) == 0
+    printed = [ln.strip() for ln in capsys.readouterr().out.splitlines()[2:]]
+    rep = analyse(tdeadrc.load_scenario("dc-motor"), "LADRC", confirm=True,
+                  simulate_sweep=True).to_dict()
+    page = actions.margins_html(Analysis(rep, None))
+    items = [html_mod.unescape(t) for t in re.findall(r"<li[^>]*>(.*?)</li>", page)]
+    conf = [html_mod.unescape(t) for t in
+            re.findall(r'<li class="confirmation">(.*?)</li>', page)]
+    assert len(conf) == 1 and conf[0].startswith("simulation (10 s runs, nominal converged)")
+    dl = rep["confirmation"]["delay"]
+    assert f"extra delay {dl['last_converging_s']:.4g} s converges" in conf[0]
+    # the run count and seconds differ between the two computations: compared without
+    def untimed(s):
+        return re.sub(r" \(\d+ runs, [\d.e+-]+ s\)$", "", s)
+
+    assert sorted(map(untimed, items)) == sorted(map(untimed, printed))
+    assert not any(re.search(r"[{}]|': ", t) for t in items), items

@@ -148,8 +148,7 @@ def run(args) -> int:
                   f"{_s(ps['gain_margin_db'], 'dB')}, Pm {_s(ps['phase_margin_deg'], 'deg')}, "
                   f"DM {_s(ps['delay_margin_s'], 's')}")
         if "simulated" in d:
-            print(f"    simulation stops converging at extra delay "
-                  f"{_s(d['simulated']['extra_delay_at_loss_s'], 's')}")
+            print(f"    {sweep_line(d['simulated'])}")
         for note in d["notes"]:
             print(f"    note: {note}")
     _list_written(written)
@@ -177,23 +176,7 @@ def describe(d: dict) -> list[str]:
                  f"{_s(h['linear_gain_margin_db'], 'dB')}")
     c = d.get("confirmation")
     if c:
-        dl, g = c["delay"], c["gain"]
-        txt = f"simulation ({c['horizon_s']:g} s runs, nominal {c['nominal_status']}): "
-        if dl["last_converging_s"] is not None:
-            txt += (f"extra delay {_s(dl['last_converging_s'], 's')} converges, "
-                    + (f"{_s(dl['first_failing_s'], 's')} {dl['first_failing_status']}"
-                       if dl["first_failing_s"] is not None else
-                       f"none fails up to {_s(dl['searched_to_s'], 's')}"))
-        if g["available"] and g["last_converging_db"] is not None:
-            k_ok = 10 ** (g["last_converging_db"] / 20)
-            txt += f"; plant gain x{k_ok:.4g} ({_s(g['last_converging_db'], 'dB')}) converges"
-            if g["first_failing_db"] is not None:
-                k_bad = 10 ** (g["first_failing_db"] / 20)
-                txt += (f", x{k_bad:.4g} ({_s(g['first_failing_db'], 'dB')}) "
-                        f"{g['first_failing_status']}")
-        elif not g["available"]:
-            txt += f"; gain not simulated: {g['reason']}"
-        lines.append(txt + f" ({dl['runs'] + g['runs']} runs, {c['seconds']:.2g} s)")
+        lines.append(confirmation_line(c))
     cr = d["crossings"]
     if len(cr["gain_crossovers"]) > 1 or len(cr["phase_crossovers"]) > 1:
         lines.append("gain crossings: " + "; ".join(
@@ -208,6 +191,35 @@ def describe(d: dict) -> list[str]:
     lines += [f"note: {n}" for n in cr["notes"]]
     lines += [f"warning: {w}" for w in d["warnings"]]
     return lines
+
+
+def confirmation_line(c: dict) -> str:
+    """The simulated confirmation of the margins (``to_dict()["confirmation"]``) in one
+    line: the runs' horizon, the nominal run's status, the last extra delay and plant gain
+    that still converge and the first that do not, and the work it took."""
+    dl, g = c["delay"], c["gain"]
+    txt = f"simulation ({c['horizon_s']:g} s runs, nominal {c['nominal_status']}): "
+    if dl["last_converging_s"] is not None:
+        txt += (f"extra delay {_s(dl['last_converging_s'], 's')} converges, "
+                + (f"{_s(dl['first_failing_s'], 's')} {dl['first_failing_status']}"
+                   if dl["first_failing_s"] is not None else
+                   f"none fails up to {_s(dl['searched_to_s'], 's')}"))
+    if g["available"] and g["last_converging_db"] is not None:
+        k_ok = 10 ** (g["last_converging_db"] / 20)
+        txt += f"; plant gain x{k_ok:.4g} ({_s(g['last_converging_db'], 'dB')}) converges"
+        if g["first_failing_db"] is not None:
+            k_bad = 10 ** (g["first_failing_db"] / 20)
+            txt += (f", x{k_bad:.4g} ({_s(g['first_failing_db'], 'dB')}) "
+                    f"{g['first_failing_status']}")
+    elif not g["available"]:
+        txt += f"; gain not simulated: {g['reason']}"
+    return txt + f" ({dl['runs'] + g['runs']} runs, {c['seconds']:.2g} s)"
+
+
+def sweep_line(sim: dict) -> str:
+    """The simulated delay sweep (``to_dict()["simulated"]``, ``--simulate``) in one line."""
+    return (f"simulation stops converging at extra delay "
+            f"{_s(sim['extra_delay_at_loss_s'], 's')}")
 
 
 def _figure(scn, name: str, args, gain: float, m, mode: str):

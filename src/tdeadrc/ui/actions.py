@@ -428,8 +428,22 @@ def _cell(v: Any) -> str:
     return html.escape(str(v))
 
 
+def _readable(v: Any) -> str:
+    """A nested entry of the report as words: ``key value, ...`` (``None`` as —)."""
+    if isinstance(v, dict):
+        return ", ".join(f"{k.replace('_', ' ')} {_readable(x)}" for k, x in v.items()
+                         if x is not None)
+    if isinstance(v, (list, tuple)):
+        return "; ".join(_readable(x) for x in v) or "none"
+    return _cell(v)
+
+
 def margins_html(an: Analysis | None) -> str:
-    """What :meth:`ControllerStability.to_dict` reports, as a table and its notes."""
+    """What :meth:`ControllerStability.to_dict` reports: its figures as a table, then the
+    lines ``tdeadrc margins`` prints under them (:func:`tdeadrc.cli.margins.describe`:
+    model, verdict, headline figures and the simulated confirmation), then its notes."""
+    from ..cli.margins import confirmation_line, describe, sweep_line
+
     if an is None:
         return ""
     if an.report is None:
@@ -437,25 +451,20 @@ def margins_html(an: Analysis | None) -> str:
     rep = an.report
     rows = "".join(f"<tr><td>{label}</td><td data-key='{k}'>{_cell(rep.get(k))}</td></tr>"
                    for k, label in _SHOW if k in rep)
-    # further scalar entries (the model used, the verdict) as the analysis names them
-    for k, v in rep.items():
-        if isinstance(v, str) and k not in ("controller", "structure"):
-            rows += f"<tr><td>{html.escape(k)}</td><td data-key='{k}'>{_cell(v)}</td></tr>"
-    subs = ""
-    for k in ("other_model", "hysteresis_small_signal", "simulated", "confirmation",
-              "operating_point"):
+    conf = confirmation_line(rep["confirmation"]) if rep.get("confirmation") else None
+    lines = [(ln, ' class="confirmation"' if ln == conf else "") for ln in describe(rep)]
+    if isinstance(rep.get("simulated"), dict):
+        lines.append((sweep_line(rep["simulated"]), ""))
+    for k in ("hysteresis_small_signal", "operating_point"):
         if isinstance(rep.get(k), dict):
-            d = rep[k]
-            subs += (f"<div><b>{html.escape(k)}</b>: " + ", ".join(
-                f"{html.escape(a)} {_cell(b)}" for a, b in d.items()) + "</div>")
-    notes = "".join(f"<li>{html.escape(str(n))}</li>" for n in rep.get("notes") or [])
-    for k in ("warnings",):
-        notes += "".join(f"<li>{html.escape(str(n))}</li>" for n in rep.get(k) or [])
+            lines.append((f"{k.replace('_', ' ')}: {_readable(rep[k])}", ""))
+    lines += [(f"note: {n}", "") for n in rep.get("notes") or []]
+    items = "".join(f"<li{cls}>{html.escape(str(ln))}</li>" for ln, cls in lines)
     err = f"<div style='color:#c62828'>{html.escape(an.error)}</div>" if an.error else ""
     return (f"<div style='font:12px sans-serif'><b>Margins</b> "
             f"(<code>analysis.stability.analyse</code>, {1e3 * an.elapsed_s:.0f} ms)"
-            f"<table class='metrics' aria-label='margins'>{rows}</table>{subs}"
-            f"<ul>{notes}</ul>{err}</div>")
+            f"<table class='metrics' aria-label='margins'>{rows}</table>"
+            f"<ul aria-label='analysis'>{items}</ul>{err}</div>")
 
 
 __all__ = ["ActionError", "BAND_RANGES", "BASELINES", "Band", "DesignKnobs",
