@@ -8,7 +8,6 @@ to copy, and against the compile counters of numba's dispatchers.
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import re
@@ -16,72 +15,23 @@ import shlex
 import shutil
 import subprocess
 import sys
-import tempfile
 import time
 import zipfile
-from contextlib import redirect_stdout
-from pathlib import Path
 
 import pytest
 
-pn = pytest.importorskip("panel", reason="the tuner needs the extra tdeadrc[ui]")
-sync_api = pytest.importorskip("playwright.sync_api")
+from ui_browser import ARTIFACTS, metric, sync_api, text_box
+from ui_browser import cli as cli_in_process
+from ui_browser import browser, out_dir, page  # noqa: F401  (fixtures)
+from ui_browser import open_page as _open_page
+from ui_browser import serve_tuner
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
 WAIT_MS = 180_000  # a cold compile of a loop on a busy 2-core machine
 
 
-if not Path(CHROMIUM).exists():  # pragma: no cover
-    pytest.fail(f"chromium is not installed ({CHROMIUM}); .ci/run installs it", pytrace=False)
-
-
 @pytest.fixture(scope="module")
-def out_dir():
-    d = Path(tempfile.mkdtemp(prefix="tuner-out-"))
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
-
-
-@pytest.fixture(scope="module")
-def server(out_dir):
-    from tdeadrc.ui.server import serve
-
-    srv, url = serve("plant-pendulum", threaded=True, out_dir=out_dir,
-                     controller="LADRC")
-    import socket
-    from urllib.parse import urlparse
-
-    u = urlparse(url)
-    deadline = time.time() + 60
-    while True:  # listening (a GET would start a tuner session of its own)
-        try:
-            socket.create_connection((u.hostname, u.port), timeout=5).close()
-            break
-        except OSError:
-            if time.time() > deadline:
-                raise
-            time.sleep(0.2)
-    yield url
-    srv.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def page(browser):
-    ctx = browser.new_context(viewport={"width": 1500, "height": 1900}, accept_downloads=True)
-    pg = ctx.new_page()
-    yield pg
-    ctx.close()
+def server(out_dir):  # noqa: F811  (the fixture imported above)
+    yield from serve_tuner("plant-pendulum", out_dir, controller="LADRC")
 
 
 def updates(pg) -> int:
@@ -89,8 +39,7 @@ def updates(pg) -> int:
 
 
 def open_page(pg, url: str, query: str = "") -> None:
-    pg.goto(url + query)
-    pg.locator("#ui-updates").wait_for(timeout=WAIT_MS)
+    _open_page(pg, url, query, WAIT_MS)
 
 
 def wait_updates(pg, n: int) -> None:
@@ -109,13 +58,6 @@ def settle(pg, quiet_ms: int = 1500) -> int:
     return n
 
 
-def metric(pg, controller: str, key: str) -> float | None:
-    """The full-precision value behind a table cell (``None``: undefined, shown as —)."""
-    cell = pg.locator(f'tr[data-controller="{controller}"] td[data-key="{key}"]').first
-    v = cell.get_attribute("data-value")
-    return None if v == "" else float(v)
-
-
 def wait_more(pg, n: int) -> None:
     """Wait until the page has drawn more than ``n`` updates."""
     deadline = time.monotonic() + WAIT_MS / 1000
@@ -125,32 +67,17 @@ def wait_more(pg, n: int) -> None:
 
 
 def run_cli(line: str) -> dict:
-    """``tdeadrc run ... --json`` (the page's first reproduce line), in this process.
-
-    It runs while the page's own computations are held off (the page's compute lock), as a
-    CLI run in a process of its own would: the numerical libraries under the analysis are
-    not safe from two threads of one process at once."""
-    from tdeadrc.cli.main import main
-    from tdeadrc.ui.session import COMPUTE_LOCK
-
+    """``tdeadrc run ... --json`` (the page's first reproduce line), in this process, while
+    the page's computations are held off (:func:`ui_browser.cli`)."""
     argv = shlex.split(line)
     assert argv[:2] == ["tdeadrc", "run"], line
-    buf = io.StringIO()
-    assert COMPUTE_LOCK.acquire(timeout=WAIT_MS / 1000), "the page's computation never ended"
-    try:
-        with redirect_stdout(buf):
-            assert main(argv[1:]) == 0
-    finally:
-        COMPUTE_LOCK.release()
-    return json.loads(buf.getvalue())
+    code, out, _ = cli_in_process(argv[1:], WAIT_MS)
+    assert code == 0
+    return json.loads(out)
 
 
 def repro_line(pg) -> str:
     return pg.get_by_label("reproduce this design").input_value().splitlines()[0]
-
-
-def text_box(pg, path: str):
-    return pg.get_by_role("textbox", name=path, exact=True)
 
 
 def compiled_signatures() -> int:

@@ -122,7 +122,8 @@ def test_fhan_speed_reads_back_the_bandwidth_it_was_derived_from():
     # read the same speed and ratio, and a speed move gives the same gains both ways
     by_bw = {"name": "A", "structure": "ADRC-DI", "nlsef": {"kind": "fhan", "omega_c": 3.0},
              "eso": {"b0": 2.0, "omega_o": 12.0}, "law": {"kind": "paper"}}
-    base = tdeadrc.load_scenario("fopdt-benchmark").model_dump(mode="json", exclude_none=True)
+    base = {"name": "fhan", "simulation": {"dt": 0.001, "t_final": 1.0},
+            "plant": {"num": [2.0], "den": [1.0, 1.0, 0.0]}}
     scn_a = tdeadrc.load_scenario({**base, "controllers": [by_bw]})
     ca = scn_a.controller("A")
     by_gains = {**by_bw, "nlsef": {"kind": "fhan", "h1": ca.nlsef.h1, "c": ca.nlsef.c,

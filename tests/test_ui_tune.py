@@ -9,80 +9,33 @@ plant-gain factor is written into its own equations (not the package's gain mech
 
 from __future__ import annotations
 
-import io
 import json
 import math
 import re
 import shlex
 import shutil
 import subprocess
-import tempfile
 import time
 import tomllib
 import zipfile
-from contextlib import redirect_stderr, redirect_stdout
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-pn = pytest.importorskip("panel", reason="the tuner needs the extra tdeadrc[ui]")
-sync_api = pytest.importorskip("playwright.sync_api")
+from ui_browser import ARTIFACTS, metric, sync_api, text_box
+from ui_browser import browser, out_dir, page  # noqa: F401  (fixtures)
+from ui_browser import cli as _cli
+from ui_browser import open_page as _open_page
+from ui_browser import serve_tuner
 
-CHROMIUM = shutil.which("chromium") or "/usr/bin/chromium"
-ARGS = ["--headless", "--no-sandbox", "--disable-gpu", "--disable-quic", "--no-first-run",
-        "--disable-background-networking", "--disable-component-update", "--disable-sync"]
-ARTIFACTS = Path(__file__).resolve().parent / "artifacts"
 WAIT_MS = 240_000  # a cold compile and a confirmed margin search on a busy 2-core machine
-
-if not Path(CHROMIUM).exists():  # pragma: no cover
-    pytest.fail(f"chromium is not installed ({CHROMIUM}); .ci/run installs it", pytrace=False)
 
 
 # ---- fixtures and helpers -----------------------------------------------------------------
 @pytest.fixture(scope="module")
-def out_dir():
-    d = Path(tempfile.mkdtemp(prefix="tuner-tune-out-"))
-    yield d
-    shutil.rmtree(d, ignore_errors=True)
-
-
-@pytest.fixture(scope="module")
-def server(out_dir):
-    import socket
-    from urllib.parse import urlparse
-
-    from tdeadrc.ui.server import serve
-
-    srv, url = serve("dc-motor", threaded=True, out_dir=out_dir, controller="LADRC")
-    u = urlparse(url)
-    deadline = time.time() + 60
-    while True:  # listening (a GET would start a tuner session of its own)
-        try:
-            socket.create_connection((u.hostname, u.port), timeout=5).close()
-            break
-        except OSError:
-            if time.time() > deadline:
-                raise
-            time.sleep(0.2)
-    yield url
-    srv.stop()
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with sync_api.sync_playwright() as p:
-        b = p.chromium.launch(executable_path=CHROMIUM, args=ARGS, headless=True)
-        yield b
-        b.close()
-
-
-@pytest.fixture
-def page(browser):
-    ctx = browser.new_context(viewport={"width": 1500, "height": 1900}, accept_downloads=True)
-    pg = ctx.new_page()
-    yield pg
-    ctx.close()
+def server(out_dir):  # noqa: F811  (the fixture imported above)
+    yield from serve_tuner("dc-motor", out_dir, controller="LADRC")
 
 
 def counter(pg, ident: str) -> int:
@@ -93,8 +46,7 @@ def counter(pg, ident: str) -> int:
 
 
 def open_page(pg, url: str, query: str = "") -> None:
-    pg.goto(url + query)
-    pg.locator("#ui-updates").wait_for(timeout=WAIT_MS)
+    _open_page(pg, url, query, WAIT_MS)
 
 
 def wait_counter(pg, ident: str, above: int) -> None:
@@ -116,16 +68,6 @@ def settle(pg, quiet_ms: int = 1500) -> None:
             s, since = state(), time.monotonic()
 
 
-def metric(pg, controller: str, key: str) -> float | None:
-    cell = pg.locator(f'tr[data-controller="{controller}"] td[data-key="{key}"]').first
-    v = cell.get_attribute("data-value")
-    return None if v == "" else float(v)
-
-
-def text_box(pg, path: str):
-    return pg.get_by_role("textbox", name=path, exact=True)
-
-
 def set_field(pg, label: str, value) -> None:
     box = pg.get_by_label(label, exact=True)
     box.fill(str(value))
@@ -134,20 +76,8 @@ def set_field(pg, label: str, value) -> None:
 
 
 def cli(argv: list[str]) -> tuple[int, str, str]:
-    """``tdeadrc ARGV`` in this process, while the page's computations are held off (as a
-    CLI process of its own would run: the libraries under the analysis are not safe from
-    two threads of one process at once)."""
-    from tdeadrc.cli.main import main
-    from tdeadrc.ui.session import COMPUTE_LOCK
-
-    out, err = io.StringIO(), io.StringIO()
-    assert COMPUTE_LOCK.acquire(timeout=WAIT_MS / 1000), "the page's computation never ended"
-    try:
-        with redirect_stdout(out), redirect_stderr(err):
-            code = main(argv)
-    finally:
-        COMPUTE_LOCK.release()
-    return code, out.getvalue(), err.getvalue()
+    """``tdeadrc ARGV`` in this process beside the page (:func:`ui_browser.cli`)."""
+    return _cli(argv, WAIT_MS)
 
 
 def tune_argv(pg, controller: str, require: list[str], gens: int, pop: int, seed: int,
