@@ -88,6 +88,7 @@ def compiled_signatures() -> int:
 
 
 # ---- the main view ------------------------------------------------------------------------
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_main_view_lists_every_field_and_metric_keys(server, page):
     open_page(page, server)
     from tdeadrc.scenario.load import load_scenario
@@ -116,6 +117,7 @@ def test_main_view_lists_every_field_and_metric_keys(server, page):
     page.screenshot(path=str(ARTIFACTS / "ui-main-plant-pendulum.png"), full_page=True)
 
 
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_typing_a_gain_matches_the_cli_and_does_not_recompile(server, page):
     open_page(page, server)
     n = updates(page)
@@ -135,6 +137,7 @@ def test_typing_a_gain_matches_the_cli_and_does_not_recompile(server, page):
     sync_api.expect(text_box(page, "nlsef.kd")).to_have_value(repr(2 * 5.5))
 
 
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_dragging_a_slider_changes_the_design(server, page):
     open_page(page, server)
     n = updates(page)
@@ -156,6 +159,7 @@ def test_dragging_a_slider_changes_the_design(server, page):
     assert math.isclose(metric(page, "LADRC", "itae"), itae, rel_tol=0, abs_tol=1e-9)
 
 
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_bad_input_is_shown_inline_and_keeps_the_design(server, page):
     open_page(page, server)
     n = updates(page)
@@ -182,6 +186,7 @@ def test_bad_input_is_shown_inline_and_keeps_the_design(server, page):
     assert repro_line(page) == line
 
 
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_a_diverging_design_shows_the_badge(server, page):
     open_page(page, server)
     n = updates(page)

@@ -164,6 +164,7 @@ def test_a_pid_says_in_one_line_why_it_has_no_design_knobs():
     assert "nlsef.h1" in fhan.speed.note and "eso.beta01" in fhan.robust.note
 
 
+@pytest.mark.slow  # compiles loops of its own
 def test_simc_baseline_is_the_closed_form_of_the_fit():
     # 1/(10 s + 1) e^{-2 s}: SIMC with τc = θ gives kp = T/(K (τc + θ)) = 2.5, ki = kp/T
     d = Design("fopdt")
@@ -178,6 +179,7 @@ def test_simc_baseline_is_the_closed_form_of_the_fit():
     assert ev.result.status == "converged"
 
 
+@pytest.mark.slow  # compiles loops of its own
 def test_band_equals_single_runs_of_its_variants():
     d = Design("fopdt-benchmark", "LADRC-1")
     params, what = actions.band_params(d, 20.0, 10.0, 4)

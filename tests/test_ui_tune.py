@@ -108,6 +108,7 @@ def run_optimiser(pg, require: str, gens: int, pop: int, seed: int) -> None:
 
 
 # ---- constraints ------------------------------------------------------------------------
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_a_bad_constraint_is_refused_inline_with_the_cli_message(server, page, tmp_path):
     open_page(page, server)
     box = page.get_by_label("optimiser constraints", exact=True)

@@ -100,6 +100,7 @@ def test_a_nonlinear_band_scales_the_plant_gain_factor():
     assert "plant-gain factor × 0.7…1.3" in what
 
 
+@pytest.mark.slow  # compiles loops of its own
 def test_ghost_entries_enter_the_legend_with_their_data():
     pytest.importorskip("bokeh")
     from tdeadrc.ui.plots import TimePlots
