@@ -287,9 +287,30 @@ def test_paper_44_loads_with_bode_and_nyquist(server, page):
     for run in cli["runs"]:
         assert metric(page, run["controller"], "itae") == run["metrics"]["itae"]
     sync_api.expect(page.locator("table[aria-label=margins]")).to_be_visible(timeout=WAIT_MS)
+    # the analysis in the words of tdeadrc margins, its simulated confirmation a line too
+    analysis = page.locator("ul[aria-label=analysis]")
+    sync_api.expect(analysis.locator("li").filter(has_text="verdict: ")).to_have_count(1)
+    sync_api.expect(analysis.locator("li.confirmation")).to_contain_text(
+        re.compile(r"^simulation \(\d+ s runs, nominal \w+\): "), timeout=WAIT_MS)
+    assert not re.search(r"[{}]", analysis.inner_text())
     ARTIFACTS.mkdir(exist_ok=True)
     page.wait_for_timeout(500)
     page.screenshot(path=str(ARTIFACTS / "ui-main-paper-4.4.png"), full_page=True)
+    # the paper's fhan controller is given by gains: its design knobs are the bandwidths
+    # those gains follow from, and doubling the speed halves h1 (actions.design_knobs)
+    from tdeadrc.scenario.load import load_scenario
+    from tdeadrc.ui.actions import design_knobs
+
+    scn = load_scenario("paper-4.4")
+    dk = design_knobs(scn, "TDE-PESO-ADRC")
+    h1 = scn.controller("TDE-PESO-ADRC").nlsef.h1
+    sync_api.expect(text_box(page, "design.speed")).to_have_value(repr(dk.speed))
+    sync_api.expect(text_box(page, "design.robustness")).to_have_value(repr(dk.ratio))
+    box = text_box(page, "design.speed")
+    box.fill(repr(2 * dk.speed))
+    box.press("Tab")
+    sync_api.expect(text_box(page, "nlsef.h1")).to_have_value(repr(h1 / 2), timeout=WAIT_MS)
+    sync_api.expect(text_box(page, "design.robustness")).to_have_value(repr(dk.ratio))
 
 
 # ---- the command ------------------------------------------------------------------------
