@@ -238,3 +238,24 @@ def test_margins_section_says_what_tdeadrc_margins_prints(capsys):
 
     assert sorted(map(untimed, items)) == sorted(map(untimed, printed))
     assert not any(re.search(r"[{}]|': ", t) for t in items), items
+
+
+@pytest.mark.slow   # compiles the dc-motor loop of its own
+def test_band_holds_the_controller_as_designed():
+    # dc-motor's LADRC takes its ESO design delay from the plant's delay: in the band the
+    # plant's delay varies and the controller must not follow it; each variant against
+    # tdeadrc.simulate of the plant variant with the nominal design delay given
+    d = Design("dc-motor", "LADRC")
+    nominal = d.scenario().controller("LADRC").eso.design_delay
+    assert "eso.design_delay" in d.scenario().controller("LADRC").derived()
+    params, _ = actions.band_params(d, 50.0, 0.0, 3)
+    assert params["eso.design_delay"] == [nominal] * 3
+    b = actions.band(d, 50.0, 0.0, 3)
+    itaes = []
+    for v in params["plant.input_delay"]:
+        scn = tdeadrc.load_scenario("dc-motor", [f"plant.input_delay={v!r}",
+                                                 f"controllers.LADRC.eso.design_delay="
+                                                 f"{nominal!r}"])
+        itaes.append(tdeadrc.simulate(scn, "LADRC").metrics["itae"])
+    assert len(set(params["plant.input_delay"])) == 3
+    assert b.worst["itae"] == max(itaes)

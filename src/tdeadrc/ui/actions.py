@@ -279,7 +279,9 @@ def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
 
     From the ranges, ``n`` variants on a delay × gain grid: the plant's delays times
     ``1 ± delay_pct/100`` (rounded to whole samples) and its gain times
-    ``1 ± gain_pct/100``.  The gain of an LTI plant is its numerator (or ``B``); that of a
+    ``1 ± gain_pct/100``; the controller is held as designed (a value it derives from a
+    varied plant field, such as the default ``eso.design_delay``, keeps its nominal value).
+    The gain of an LTI plant is its numerator (or ``B``); that of a
     nonlinear plant is the plant-gain factor ``k`` the margin analysis uses
     (:func:`tdeadrc.analysis.confirm.with_plant_gain`: the plant receives ``k`` times the
     applied control, one run-time number, so nothing recompiles per variant).  From the
@@ -335,6 +337,16 @@ def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
                                                    for _, k in F]
     for k, c in gains if use_g else []:
         params[k] = [float(c * b) for _, b in F]
+    # the controller stays as designed while the plant varies: a value it derives from a
+    # varied plant field (eso.design_delay follows the plant's delay by default) is held
+    # at its nominal value, as the margin confirmation holds it
+    ctrl = scn.controller(design.controller)
+    varied = {k for k in params if k.startswith("plant.")}
+    for path, (_, sources) in ctrl.derived().items():
+        if varied.intersection(sources):
+            block, _, name = path.rpartition(".")
+            value = getattr(getattr(ctrl, block) if block else ctrl, name)
+            params[path] = [float(value)] * len(F)
     what = []
     if use_d:
         what.append(f"{'+'.join(delays)} × {fd[0]:.3g}…{fd[-1]:.3g}")
