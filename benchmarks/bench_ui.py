@@ -8,10 +8,11 @@
   for paper-4.4 TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC;
 * rapid moves: ``--burst`` slider moves 10 ms apart; how many redraws they cost and whether
   the last one is what is shown (stale work is dropped, not queued);
-* a robustness band of 50 variants (click to message);
+* a robustness band of 50 variants: click to message, timed in the page, beside the batch's
+  own time and the same click driven by Playwright from here;
 * opening a page with a warm compile cache (navigation to first table, and to margins).
 
-    python benchmarks/bench_ui.py [--repeat 30] [--burst 20]
+    python benchmarks/bench_ui.py [--repeat 30] [--burst 20] [--band-repeat 5]
 """
 
 from __future__ import annotations
@@ -119,6 +120,30 @@ async ([label, n, pause]) => {
 }
 """
 
+# a click on the band button, timed in the page: from the click to the band's message shown
+# (a Playwright click and wait from this process add their own round trips to the browser)
+BAND = """
+async () => {
+  const find = (root) => {
+    for (const el of root.querySelectorAll('button')) if (el.textContent.trim() === 'robustness band') return el;
+    for (const el of root.querySelectorAll('*')) if (el.shadowRoot) { const f = find(el.shadowRoot); if (f) return f; }
+    return null;
+  };
+  const btn = find(document);
+  const t0 = performance.now();
+  btn.click();
+  let tw = null, td = null;
+  while (td === null && performance.now() - t0 < 300000) {
+    await new Promise(requestAnimationFrame);
+    const m = window.__deep('action-msg');
+    const txt = m ? m.textContent : '';
+    if (tw === null && txt.startsWith('working')) tw = performance.now() - t0;
+    if (tw !== null && txt.startsWith('band of')) td = performance.now() - t0;
+  }
+  return [tw, td];
+}
+"""
+
 
 def pct(xs, q):
     xs = sorted(xs)
@@ -146,6 +171,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--repeat", type=int, default=30)
     ap.add_argument("--burst", type=int, default=20)
+    ap.add_argument("--band-repeat", type=int, default=5,
+                    help="band clicks timed in the page (paper-4.4)")
     ap.add_argument("--case", choices=[c[0] for c in CASES], action="append",
                     help="only these scenarios (default: all)")
     a = ap.parse_args()
@@ -218,16 +245,27 @@ def main() -> None:
                     pg.get_by_label("band: variants").press("Enter")
                     pg.wait_for_timeout(300)
                     msg = pg.locator("#action-msg")
-                    times = []
-                    for _ in range(3):
+                    times, batch, outside, driven = [], [], [], []
+                    for _ in range(a.band_repeat):
+                        _, td = pg.evaluate(BAND)
+                        times.append(td / 1e3)
+                        batch.append(tuner.band.elapsed_s)
+                        outside.append(td / 1e3 - tuner.band.elapsed_s)
+                    for _ in range(3):   # as a test drives it: Playwright's click and waits
                         t0 = time.perf_counter()
                         pg.get_by_role("button", name="robustness band").click()
                         msg.filter(has_text="working").wait_for(timeout=60_000)
                         msg.filter(has_text="band of").wait_for(timeout=300_000)
-                        times.append(time.perf_counter() - t0)
-                    print(f"  band of 50 variants, click to message: "
+                        driven.append(time.perf_counter() - t0)
+                    print(f"  band of 50 variants, click to message in the page: "
                           + ", ".join(f"{t:.2f} s" for t in times)
-                          + f" (the first compiles the batch loop if cold); {msg.inner_text()}")
+                          + f" (the first compiles the batch loop if cold); batch "
+                          + ", ".join(f"{1e3 * t:.0f}" for t in batch) + " ms; the rest "
+                          + "(click to server, variants, envelope, drawing) "
+                          + ", ".join(f"{1e3 * t:.0f}" for t in outside) + " ms")
+                    print("  the same driven from here (Playwright click, then waits for "
+                          "'working' and for the message; their round trips included): "
+                          + ", ".join(f"{t:.2f} s" for t in driven) + f"; {msg.inner_text()}")
                 pg.close()
             b.close()
         print("load average (1, 5, 15 min) at the end: %.1f %.1f %.1f" % os.getloadavg())
