@@ -26,6 +26,8 @@ import json
 import math
 import sys
 
+from ..output.margintext import describe, sweep_line
+from ..output.margintext import value_text as _s
 from .main import UsageError, _add_scenario_args
 
 
@@ -155,73 +157,6 @@ def run(args) -> int:
     return 0
 
 
-def describe(d: dict) -> list[str]:
-    """The lines under a controller's margins: model and why, headline figures and their
-    source, the simulated check, every crossing when there are several, warnings."""
-    lines = [f"model: {d['mode']} ({d['model_reason']})"]
-    o = d.get("other_model")
-    if o is not None:
-        ost = {True: "stable", False: "unstable", None: "undetermined"}[o["closed_loop_stable"]]
-        lines.append(f"{o['mode']} model: Gm {_s(o['gain_margin_db'], 'dB')}, "
-                     f"Pm {_s(o['phase_margin_deg'], 'deg')}, delay margin "
-                     f"{_s(o['delay_margin_s'], 's')}, closed loop {ost}")
-    if d.get("verdict_reason") and d["closed_loop_stable"] is None:
-        lines.append(f"undetermined on this model: {d['verdict_reason']}")
-    lines.append(f"verdict: {d['verdict']} ({d['verdict_source']})")
-    h = d["headline"]
-    lines.append(f"headline delay margin {_s(h['delay_margin_s'], 's')} [{h['delay_source']}]; "
-                 f"linearisation's: {_s(h['linear_delay_margin_s'], 's')}")
-    lines.append(f"headline gain margin {_s(h['gain_margin_db'], 'dB')} (gain increase) "
-                 f"[{h['gain_source']}]; linearisation's: "
-                 f"{_s(h['linear_gain_margin_db'], 'dB')}")
-    c = d.get("confirmation")
-    if c:
-        lines.append(confirmation_line(c))
-    cr = d["crossings"]
-    if len(cr["gain_crossovers"]) > 1 or len(cr["phase_crossovers"]) > 1:
-        lines.append("gain crossings: " + "; ".join(
-            f"{x['omega_rad_s']:.4g} rad/s Pm {_s(x['phase_margin_deg'], 'deg')} DM "
-            f"{_s(x['delay_margin_s'], 's')}" + (f" (limits {', '.join(x['limits'])})"
-                                                 if x["limits"] else "")
-            for x in cr["gain_crossovers"]))
-        lines.append("phase crossings: " + "; ".join(
-            f"{x['omega_rad_s']:.4g} rad/s Gm {_s(x['gain_margin_db'], 'dB')}"
-            + (f" (limits {', '.join(x['limits'])})" if x["limits"] else "")
-            for x in cr["phase_crossovers"]))
-    lines += [f"note: {n}" for n in cr["notes"]]
-    lines += [f"warning: {w}" for w in d["warnings"]]
-    return lines
-
-
-def confirmation_line(c: dict) -> str:
-    """The simulated confirmation of the margins (``to_dict()["confirmation"]``) in one
-    line: the runs' horizon, the nominal run's status, the last extra delay and plant gain
-    that still converge and the first that do not, and the work it took."""
-    dl, g = c["delay"], c["gain"]
-    txt = f"simulation ({c['horizon_s']:g} s runs, nominal {c['nominal_status']}): "
-    if dl["last_converging_s"] is not None:
-        txt += (f"extra delay {_s(dl['last_converging_s'], 's')} converges, "
-                + (f"{_s(dl['first_failing_s'], 's')} {dl['first_failing_status']}"
-                   if dl["first_failing_s"] is not None else
-                   f"none fails up to {_s(dl['searched_to_s'], 's')}"))
-    if g["available"] and g["last_converging_db"] is not None:
-        k_ok = 10 ** (g["last_converging_db"] / 20)
-        txt += f"; plant gain x{k_ok:.4g} ({_s(g['last_converging_db'], 'dB')}) converges"
-        if g["first_failing_db"] is not None:
-            k_bad = 10 ** (g["first_failing_db"] / 20)
-            txt += (f", x{k_bad:.4g} ({_s(g['first_failing_db'], 'dB')}) "
-                    f"{g['first_failing_status']}")
-    elif not g["available"]:
-        txt += f"; gain not simulated: {g['reason']}"
-    return txt + f" ({dl['runs'] + g['runs']} runs, {c['seconds']:.2g} s)"
-
-
-def sweep_line(sim: dict) -> str:
-    """The simulated delay sweep (``to_dict()["simulated"]``, ``--simulate``) in one line."""
-    return (f"simulation stops converging at extra delay "
-            f"{_s(sim['extra_delay_at_loss_s'], 's')}")
-
-
 def _figure(scn, name: str, args, gain: float, m, mode: str):
     """Write the Bode/Nyquist figure of controller ``name`` into ``args.out``; its path."""
     from ..analysis.freqresp import LinearLoop
@@ -241,7 +176,3 @@ def _list_written(paths) -> None:
     # on stderr, so that --json's output stays one JSON document
     for p in paths:
         print(f"wrote {p}", file=sys.stderr)
-
-
-def _s(v, unit: str) -> str:
-    return "none" if v is None else f"{v:.4g} {unit}"

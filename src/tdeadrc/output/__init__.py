@@ -1,4 +1,5 @@
 """Writing results: atomic files (``files``), Markdown tables and report parts
-(``tables``) and figures of time responses (``figures``).  A leaf: imports nothing else of
+(``tables``), figures of time responses (``figures``) and the margins report in words
+(``margintext``).  A leaf: imports nothing else of
 tdeadrc, and every other subpackage may use it.
 """

@@ -452,9 +452,9 @@ def _readable(v: Any) -> str:
 
 def margins_html(an: Analysis | None) -> str:
     """What :meth:`ControllerStability.to_dict` reports: its figures as a table, then the
-    lines ``tdeadrc margins`` prints under them (:func:`tdeadrc.cli.margins.describe`:
+    lines ``tdeadrc margins`` prints under them (:func:`tdeadrc.output.margintext.describe`:
     model, verdict, headline figures and the simulated confirmation), then its notes."""
-    from ..cli.margins import confirmation_line, describe, sweep_line
+    from ..output.margintext import confirmation_line, describe, sweep_line
 
     if an is None:
         return ""
