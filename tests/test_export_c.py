@@ -132,6 +132,34 @@ def scenario(case: str):
     return tdeadrc.load_scenario(data)
 
 
+def _family(cases: dict[str, dict]):
+    """All of ``cases`` as the controllers of one scenario, each with its own name."""
+    if cases is PID_CASES:
+        return tdeadrc.load_scenario({**PID_BASE, "controllers": [
+            dict(spec, name=case) for case, spec in cases.items()]})
+    data = dict(BASE)
+    data["controllers"] = [with_paper_gains(dict(spec, name=case))
+                           for case, spec in cases.items()]
+    return tdeadrc.load_scenario(data)
+
+
+#: every ADRC case in one scenario, and every PID case in another: their runs share their
+#: family's compiled loop (the ADRC one is the paper's, compiled by the install's
+#: warm-up) instead of compiling one loop per structure, which took over a minute here.
+#: Either loop gives the numbers of the structure's own loop bit for bit
+#: (tests/test_specialise.py), so the proof below is not weakened by it.
+_FAMILIES: dict[str, object] = {}
+
+
+def family_scenario(case: str):
+    """The scenario of :data:`_FAMILIES` that holds ``case``'s controller."""
+    key = "pid" if case in PID_CASES else "adrc"
+    if key not in _FAMILIES:
+        _FAMILIES[key] = _family(PID_CASES if key == "pid" else
+                                 {c: v for c, v in CASES.items() if c not in PID_CASES})
+    return _FAMILIES[key]
+
+
 def write_trace(path: Path, res, applied: bool = False) -> None:
     cols = [res.t, res.signals["r"], res.signals["y"]] + ([res.signals["u_sat"]] if applied
                                                           else [])
@@ -174,7 +202,7 @@ class Built:
 
     def __init__(self, case: str, root: Path):
         self.case = case
-        self.scn = scenario(case)
+        self.scn = family_scenario(case)
         self.res = tdeadrc.simulate(self.scn, case)
         assert self.res.metrics["itae"] is not None, f"{case}: the reference run stopped"
         self.trace = root / "trace.csv"
@@ -205,9 +233,9 @@ class Built:
 def built(tmp_path_factory):
     """Every case, simulated and compiled up front (the compilations run in parallel).
 
-    Twenty closed loops of their own (one per case's structure) and forty C builds, over a
-    minute on a 2-core machine: the tests that use it are marked ``slow`` (``make test``
-    and CI run them; ``make test-fast`` leaves them out)."""
+    Twenty short runs on two shared loops (:func:`family_scenario`) and forty C builds:
+    the tests that use it are marked ``slow`` (``make test`` and CI run them; ``make
+    test-fast`` leaves them out)."""
     if CC is None:
         pytest.skip("no C compiler: neither $CC nor cc found on the PATH")
     cache = {case: Built(case, tmp_path_factory.mktemp(case)) for case in CASES}
@@ -231,7 +259,7 @@ def test_double_export_reproduces_the_simulation_bit_for_bit(built, case):
     assert bad.size == 0, (f"{bad.size} samples differ, first at t = {b.res.t[bad[0]]}: "
                            f"{u[bad[0]]!r} vs {s['u'][bad[0]]!r}")
     assert np.array_equal(u_sat, s["u_sat"])
-    if b.scn.controllers[0].saturation.enabled:
+    if b.scn.controller(b.case).saturation.enabled:
         # the limits were active, so the limiter's path was exercised
         assert np.count_nonzero(s["u"] != s["u_sat"]) > 10
 
@@ -646,7 +674,7 @@ def test_guard_hold_in_c_is_bit_identical_to_python_and_skips_bad_samples(built,
     assert np.all(st_py[np.isnan(y)] == BAD_Y) and np.all(st_py[np.isnan(r)] == BAD_R)
     assert ctrl.fault_count == bad.sum() == 24
     assert np.all(np.isfinite(u_py))
-    sat = b.scn.controllers[0].saturation
+    sat = b.scn.controller(b.case).saturation
     if sat.enabled:
         assert np.all((u_py >= sat.u_min) & (u_py <= sat.u_max))
     # hold: a rejected sample repeats the value before it
