@@ -1,6 +1,7 @@
 """The command line end to end: list, run (text, JSON with null for undefined values, files),
 user scenario files, the console script, reproduce."""
 
+import hashlib
 import json
 import os
 import subprocess
@@ -139,13 +140,13 @@ def test_reproduce_end_to_end(tmp_path):
     assert "4.6 TDE-ADRC at τs = 0.19 s (oscillating)" in report
     assert "printed 55.93 ≠ 23.81" in (out / "table1.md").read_text()
     assert not list(out.glob(".*.tmp"))
-    # the report parts run in worker processes by default; in-process gives the same numbers
-    serial = tmp_path / "serial"
-    proc = subprocess.run([sys.executable, "-m", "tdeadrc.cli.main", "reproduce", "--quiet",
-                           "--jobs", "1", "--out", str(serial)], capture_output=True, text=True)
-    assert proc.returncode == 0, proc.stderr
-    assert "paper-4.1: " not in proc.stderr  # --quiet
-    assert (serial / "results.json").read_bytes() == (out / "results.json").read_bytes()
+    # the report parts run in worker processes by default: the file is the one recorded
+    # for this platform, which tests/test_golden.py also checks an in-process, serial
+    # (--jobs 1) run against
+    from test_golden import _golden
+
+    digest = hashlib.sha256((out / "results.json").read_bytes()).hexdigest()
+    assert digest == _golden()["results_json"]
 
 
 def test_version(capsys):

@@ -88,9 +88,12 @@ def test_every_run_bit_identical():
 
 @pytest.mark.slow
 def test_reproduce_results_json_bit_identical(tmp_path):
+    # in this process and serially (``--jobs 1``); tests/test_cli.py checks the default
+    # run, with its report parts in worker processes, against the same digest, so the two
+    # ways give the same file
     from tdeadrc.cli.main import main
 
-    assert main(["reproduce", "--out", str(tmp_path), "--quiet"]) == 0
+    assert main(["reproduce", "--out", str(tmp_path), "--quiet", "--jobs", "1"]) == 0
     digest = hashlib.sha256((tmp_path / "results.json").read_bytes()).hexdigest()
     assert digest == _golden()["results_json"]
 

@@ -137,7 +137,8 @@ def test_first_order_nonlinear_adrc_di_converges():
     assert np.max(np.abs(res.y[k15:] - 1.0)) > 1e-3   # the load did push it
 
 
-# slow: a loop of its own per case, two for TDE-ADRC (the fal and the linear forms)
+# slow: a loop of its own per case (both forms are controllers of one scenario, so they
+# share their family's loop, and the fal/linear choice is made as the loop runs)
 @pytest.mark.slow
 @pytest.mark.parametrize("n", [1, 2, 3])
 @pytest.mark.parametrize("structure", ["ADRC-DI", "TDE-ADRC"])
@@ -148,15 +149,17 @@ def test_fal_exponents_one_give_the_linear_observer_and_feedback(n, structure):
     den = {1: [1.0, 1.0], 2: [1.0, 2.0, 1.0], 3: THIRD}[n]
     betas = {f"beta0{i}": math.comb(n + 1, i) * wo**i for i in range(1, n + 2)}
     ones = {a: 1.0 for a in ("a2", "a3", "a4")[:n]}
-    base = {"name": "c", "structure": structure}
-    lin = _scn({**base, "eso": {"order": n, "kind": "linear", "b0": 1.0, **betas},
-                "nlsef": {"kind": "linear", "omega_c": wc}}, den=den, t_final=5.0)
-    nl = _scn({**base, "eso": {"order": n, "kind": "nonlinear", "b0": 1.0, "delta": 0.01,
-                               **betas, **ones},
-               "nlsef": {"kind": "fal", "omega_c": wc,
-                         **{f"alpha{i}": 1.0 for i in range(1, n + 1)}}},
-              den=den, t_final=5.0)
-    a, b = tdeadrc.simulate(lin, "c"), tdeadrc.simulate(nl, "c")
+    lin = {"name": "lin", "structure": structure,
+           "eso": {"order": n, "kind": "linear", "b0": 1.0, **betas},
+           "nlsef": {"kind": "linear", "omega_c": wc}}
+    nl = {"name": "nl", "structure": structure,
+          "eso": {"order": n, "kind": "nonlinear", "b0": 1.0, "delta": 0.01, **betas, **ones},
+          "nlsef": {"kind": "fal", "omega_c": wc, **{f"alpha{i}": 1.0 for i in range(1, n + 1)}}}
+    scn = validate_scenario({"name": "o3", "simulation": {"dt": 0.01, "t_final": 5.0},
+                             "plant": {"num": [1.0], "den": den}, "controllers": [lin, nl]})
+    c = scn.controller("nl")
+    assert c.eso.kind == "nonlinear" and c.nlsef.kind == "fal"
+    a, b = tdeadrc.simulate(scn, "lin"), tdeadrc.simulate(scn, "nl")
     for ch in ("y", "u", "z1", "z2", "z3"):
         np.testing.assert_array_equal(a.signals[ch], b.signals[ch])
 
