@@ -76,3 +76,28 @@ def csv_table_scenario(folder: Path) -> Path:
         '[[controllers]]\nname = "L"\nstructure = "LADRC"\n'
         'nlsef = { omega_c = 2.0 }\neso = { b0 = 1.0 }\n')
     return path
+
+
+# ---- the fast suite's budget -------------------------------------------------------------
+#: a test not marked ``slow`` should take at most this long (setup, call and teardown) on
+#: the 2-core machine; the ones that take longer are named at the end of the run (a report,
+#: not a failure: a timing depends on the machine's load, and speed targets are measured in
+#: benchmarks/, not asserted in tests)
+FAST_TEST_S = 5.0
+_DURATIONS: dict[str, list] = {}
+
+
+def pytest_runtest_logreport(report):
+    entry = _DURATIONS.setdefault(report.nodeid, [0.0, "slow" in report.keywords])
+    entry[0] += report.duration
+
+
+def pytest_terminal_summary(terminalreporter):
+    over = sorted(((d, nid) for nid, (d, slow) in _DURATIONS.items()
+                   if not slow and d > FAST_TEST_S), reverse=True)
+    tr = terminalreporter
+    tr.section(f"tests not marked slow that took over {FAST_TEST_S:g} s", sep="-")
+    if not over:
+        tr.write_line("none")
+    for d, nid in over:
+        tr.write_line(f"{d:6.2f}s {nid}")
