@@ -39,9 +39,11 @@ test-fast: $(STAMP)
 test-slow: $(STAMP)
 	$(PYTEST) -m slow
 
-# line coverage of the package over the whole suite (report on the terminal and in htmlcov/)
+# line coverage of the package over the whole suite (report on the terminal and in htmlcov/);
+# with the figure cache off, so that the figures' drawing code runs whatever an earlier run
+# left in the cache and the figure is the same from one run to the next
 coverage: $(STAMP)
-	$(PYTEST) --cov=tdeadrc --cov-report=term --cov-report=html
+	TDEADRC_FIGURE_CACHE=0 $(PYTEST) --cov=tdeadrc --cov-report=term --cov-report=html
 
 # sdist and wheel built, installed into a clean environment and smoke-tested
 dist-check: $(STAMP)
