@@ -11,7 +11,7 @@ from tdeadrc.scenario.fields import ALIASES, resolve_field
 from tdeadrc.scenario.load import load_scenario, shipped_names, with_values
 from tdeadrc.sim import loop
 from tdeadrc.sim.batch import FAST_FIELDS, kernel_inputs, simulate_batch
-from tdeadrc.sim.batchprep import _fast_block
+from tdeadrc.sim.batchprep import _fast_block, _plant_field
 from tdeadrc.sim.build import compile_run
 
 
@@ -370,3 +370,106 @@ def test_an_error_in_any_batch_thread_reaches_the_caller(monkeypatch, bad_set):
         tdeadrc.simulate_batch(scn, {"c": [0.5, 0.6, 0.7, 0.8]}, controller="ADRC-DI",
                                threads=2)
     assert len(where) == 1 and where[0].startswith("tdeadrc-batch-")
+
+
+# ---- the plant path: delays and gain coefficients of the plant (a robustness band) -------
+
+def _assert_paths_agree(scn, ctrl, params):
+    """Plant path == slow path (kernel inputs, results), and each set == its single run."""
+    fast = kernel_inputs(scn, ctrl, params, fast=True)
+    slow = kernel_inputs(scn, ctrl, params, fast=False)
+    for a, b in zip(fast, slow):
+        for x, y in zip(a, b):
+            assert x.dtype == y.dtype and np.array_equal(x, y), params
+    res = simulate_batch(scn, params, controller=ctrl, keep="y")
+    rs = simulate_batch(scn, params, controller=ctrl, keep="y", fast=False)
+    assert np.array_equal(res.metrics, rs.metrics, equal_nan=True)
+    assert np.array_equal(res.y, rs.y, equal_nan=True)
+    n = len(next(iter(params.values())))
+    for i in range(n):
+        _assert_same(res, i, _single(scn, ctrl, {k: v[i] for k, v in params.items()}))
+    return res
+
+
+def _count_validations(monkeypatch):
+    from tdeadrc.sim import batchprep
+
+    calls = []
+    real = batchprep.validate_scenario
+
+    def counted(*a, **k):
+        calls.append(1)
+        return real(*a, **k)
+
+    monkeypatch.setattr(batchprep, "validate_scenario", counted)
+    return calls
+
+
+@pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "FSP-PID"])
+def test_plant_path_equals_slow_path_state_space(ctrl, monkeypatch):
+    # the model-based ESPO and the Smith predictor's internal model are built from the
+    # plant: they follow its gain in both paths alike
+    scn = _fast_scenario()
+    params = {"plant.output_delay": [0.1, 0.08, 0.12, 0.1],
+              "plant.B.1": [2.0, 1.6, 2.4, 2.4], "plant.C.0": [1.0, 1.0, 0.9, 1.1],
+              "plant.input_delay": [0.0, 0.01, 0.0, 0.02]}
+    c = scn.controller(ctrl)
+    for name in params:
+        assert _plant_field(resolve_field(scn, c, name), c, set(params)), name
+    calls = _count_validations(monkeypatch)
+    kernel_inputs(scn, ctrl, params)
+    assert not calls            # nothing of the scenario but the plant is validated again
+    res = _assert_paths_agree(scn, ctrl, params)
+    assert res.valid.all() and len({tuple(r) for r in res.metrics}) == 4
+
+
+def test_plant_path_transfer_function_and_held_design_delay():
+    # dc-motor: the default eso.design_delay follows the plant's delay.  Set by the batch
+    # (held at its nominal value, as the tuner's band holds it), the delay takes the plant
+    # path; not set, it takes the slow path and the design delay follows each set
+    scn = load_scenario("dc-motor")
+    c = scn.controller("TDE-ADRC")
+    nominal = c.eso.design_delay
+    assert "eso.design_delay" in c.derived()
+    held = {"plant.input_delay": [0.02, 0.016, 0.024], "plant.num.0": [10.0, 8.0, 12.0],
+            "eso.design_delay": [nominal] * 3}
+    ref = resolve_field(scn, c, "plant.input_delay")
+    assert _plant_field(ref, c, set(held))
+    assert not _plant_field(ref, c, {"plant.input_delay", "plant.num.0"})
+    assert _plant_field(resolve_field(scn, c, "plant.num.0"), c, {"plant.num.0"})
+    _assert_paths_agree(scn, "TDE-ADRC", held)
+    follows = {"plant.input_delay": [0.016, 0.024], "plant.num.0": [8.0, 12.0]}
+    res = _assert_paths_agree(scn, "TDE-ADRC", follows)
+    # the slow path re-derived the design delay: not the held run's numbers
+    hold2 = simulate_batch(scn, {**follows, "eso.design_delay": [nominal] * 2},
+                           controller="TDE-ADRC")
+    assert not np.array_equal(res.metrics, hold2.metrics, equal_nan=True)
+
+
+def test_plant_path_nonlinear_plant_delay():
+    scn = load_scenario("plant-pendulum")
+    params = {"plant.input_delay": [0.016, 0.02, 0.024],
+              "disturbance.eq26.control_gain": [0.0, -0.1, 0.1]}
+    c = scn.controller("LADRC")
+    assert _plant_field(resolve_field(scn, c, "plant.input_delay"), c, set(params))
+    _assert_paths_agree(scn, "LADRC", params)
+
+
+@pytest.mark.parametrize("field,value,says", [
+    ("plant.output_delay", -0.1, "plant.output_delay = -0.1"),
+    ("plant.output_delay", 100.0, "a delay of 100.0 s is longer than the run"),
+    ("plant.B.1", float("inf"), "plant.B[1] = inf"),
+    ("plant.input_delay", 0.0123, "plant.input_delay = 0.0123 s is not a whole number"),
+])
+def test_plant_path_refuses_bad_values_before_running(field, value, says):
+    # refused while preparing (kernel_inputs runs nothing), naming the set, field and value,
+    # in both paths alike
+    scn = _fast_scenario()
+    params = {field: [0.0 if "input" in field else 2.0 if "B" in field else 0.1, value]}
+    for fast in (True, False):
+        with pytest.raises(ConfigError, match=f"parameter set 1 \\({field}=") as e:
+            kernel_inputs(scn, "TDE-PESO-ADRC", params, fast=fast)
+        assert says in str(e.value)
+    marked = simulate_batch(scn, params, controller="TDE-PESO-ADRC", on_invalid="mark")
+    assert marked.valid.tolist() == [True, False]
+    assert says in marked.errors[1]

@@ -28,8 +28,16 @@ Preparation (Python side, :mod:`tdeadrc.sim.batchprep`)
 limits, hysteresis parameters, the state-dependent disturbance gains, the divergence
 bound) are patched into a copy of the base run's vectors after validating only the block
 that owns them.  A set that also changes slow fields is compiled once per distinct
-combination of its slow values, and its fast fields are patched on top.  Tests check that
-both paths give identical kernel inputs and results.
+combination of its slow values, and its fast fields are patched on top.
+
+*Plant path*: the plant's delays and the entries of its gain vectors ``num``, ``B``, ``C``
+(:data:`~tdeadrc.sim.batchprep.PLANT_FIELDS`, what a robustness band varies) are set on
+the plant alone, validated as that block, and the scenario is compiled with that plant by
+the single run's own compiler; the reference and disturbance samples are shared with the
+base.  A value the controller derives from such a field (the default ``eso.design_delay``)
+sends it to the slow path, unless the batch sets that value itself.  Tests check that
+the paths give identical kernel inputs and results, and each set what its single run
+gives.
 
 Kernel inputs
 -------------

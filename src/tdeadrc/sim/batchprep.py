@@ -4,8 +4,15 @@
 (pydantic) and compiled by :func:`tdeadrc.sim.build.compile_run`, exactly as a single run.
 *Fast path*: fields that only move entries of the packed vectors ``fp``/``ip``
 (:data:`FAST_FIELDS`) are patched into a copy of the base run's vectors after validating
-only the block that owns them.  Every other kernel array is deduplicated into stacks with an
-index matrix (see :mod:`tdeadrc.sim.batch`).
+only the block that owns them.  *Plant path*: the plant's delays and gain coefficients
+(:data:`PLANT_FIELDS`, what a robustness band varies) are set on the plant alone, which is
+validated as a block; the scenario is copied with that plant (nothing else of it can change)
+and compiled by the same :func:`~tdeadrc.sim.build.compile_run` a single run uses (its
+cross-section rules, delay and memory checks included), so the plant's matrices and delay
+lines are exactly a single run's, and the arrays a plant cannot change (reference,
+disturbance samples, metric windows) are taken from the base instead of being compared
+again.  Every other kernel array is deduplicated into stacks with an index matrix (see
+:mod:`tdeadrc.sim.batch`).
 """
 
 from __future__ import annotations
@@ -186,6 +193,57 @@ def _fast_block(ref: FieldRef, ctrl: Controller) -> tuple[str, ...] | None:
     return key
 
 
+#: plant fields set on the plant alone (the plant path); ``num``, ``B`` and ``C`` stand for
+#: their entries (``plant.num.0``).  A field takes it unless the controller derives a value
+#: from it that the batch does not set itself (the default ``eso.design_delay`` follows
+#: the plant's delays: varied without it, the slow path derives it again for every set)
+PLANT_FIELDS: tuple[str, ...] = ("plant.input_delay", "plant.output_delay", "plant.num",
+                                 "plant.B", "plant.C")
+
+
+def _plant_field(ref: FieldRef, ctrl: Controller, paths: set[str]) -> bool:
+    """``ref`` takes the plant path in a batch that sets the fields ``paths``."""
+    keys = ref.keys
+    if len(keys) < 2 or keys[0] != "plant" or f"plant.{keys[1]}" not in PLANT_FIELDS:
+        return False
+    if keys[1] in ("input_delay", "output_delay"):
+        shape_ok = len(keys) == 2
+    else:           # one entry of a vector
+        shape_ok = len(keys) == 3 and isinstance(keys[2], int)
+    return shape_ok and _held(ref.path, ctrl, paths)
+
+
+def _held(path: str, ctrl: Controller, paths: set[str]) -> bool:
+    """Every value ``ctrl`` derives from ``path`` is set by the batch itself."""
+    return all(d in paths for d, (_, src) in ctrl.derived().items() if path in src)
+
+
+def _ref_path(ref: FieldRef) -> str:
+    """The controller-relative (``eso.design_delay``) or scenario path of ``ref``."""
+    if ref.controller_block is not None:
+        return ".".join(ref.controller_block)
+    return ref.path
+
+
+def _plant_run(s_i: Scenario, c_i: Controller, raw_plant: dict, refs: Sequence[FieldRef],
+               cols: Sequence[int], row: np.ndarray) -> tuple[Scenario, CompiledRun]:
+    """The variant of ``s_i`` whose plant has the plant-path fields of ``row`` set, compiled."""
+    data = {"plant": raw_plant}
+    for j in cols:
+        data = set_raw(data, refs[j].keys, _coerce(refs[j], row[j]))
+    try:
+        plant = type(s_i.plant).model_validate(data["plant"])
+    except ValidationError as e:
+        raise ConfigError(_block_errors(e, ("plant",))) from None
+    paths = {refs[j].path for j in cols}
+    if not all(_held(p, c_i, set()) for p in paths):
+        # the set's controller derives a value from the plant (cannot happen when the
+        # columns were chosen by _plant_field; guarded so that it never runs wrongly)
+        raise AssertionError("plant path with a derived controller value")
+    s_v = s_i.model_copy(update={"plant": plant})
+    return s_v, compile_run(s_v, c_i)
+
+
 def _block_errors(err: ValidationError, key: tuple[str, ...]) -> str:
     prefix = ".".join(key)
     lines = []
@@ -265,9 +323,15 @@ class _Dedup:
         self.variants: list[list[np.ndarray]] = [[] for _ in range(_NA)]
         self._keys: list[dict] = [{} for _ in range(_NA)]
 
-    def add(self, arrays: Sequence[np.ndarray]) -> np.ndarray:
+    def add(self, arrays: Sequence[np.ndarray], known: dict[int, int] | None = None
+            ) -> np.ndarray:
+        """Indices of ``arrays`` in the stacks; ``known``: slot → index of an array known
+        to be equal to one already added (not compared again)."""
         out = np.empty(_NA, dtype=np.int64)
         for a, arr in enumerate(arrays):
+            if known and a in known:
+                out[a] = known[a]
+                continue
             arr = np.ascontiguousarray(arr)
             key = (arr.shape, arr.dtype.str, hash(arr.tobytes()))
             hit = self._keys[a].get(key)
@@ -277,6 +341,10 @@ class _Dedup:
                 self._keys[a][key] = hit
             out[a] = hit
         return out
+
+
+#: kernel arrays a plant-path variant shares with its base (the plant cannot change them)
+_PLANT_FREE = tuple(ARRAY_ARGS.index(k) for k in ("ref", "d_in", "d_out", "windows"))
 
 
 def _describe(refs: Sequence[FieldRef], row: Sequence[Any]) -> str:
@@ -323,7 +391,10 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     B = values.shape[0]
     ci = next(i for i, c in enumerate(scn.controllers) if c is ctrl)
     fast_keys = [(_fast_block(r, ctrl) if fast else None) for r in refs]
-    slow_cols = [j for j, k in enumerate(fast_keys) if k is None]
+    paths = {_ref_path(r) for r in refs}
+    plant_cols = [j for j, k in enumerate(fast_keys)
+                  if fast and k is None and _plant_field(refs[j], ctrl, paths)]
+    slow_cols = [j for j, k in enumerate(fast_keys) if k is None and j not in plant_cols]
     fast_cols = [j for j, k in enumerate(fast_keys) if k is not None]
     raw = scn.given() if slow_cols else None
     # blocks touched by the fast columns, each with the columns that set its fields
@@ -339,6 +410,34 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
     window_names: tuple[str, ...] | None = None
     n_steps: set[int] = set()
     kernels: set = set()
+
+    plant_cache: dict[tuple, tuple[Any, ...] | str] = {}
+    raw_plants: dict[tuple, dict] = {}
+
+    def _plant_variant(base: tuple, skey: tuple, row: np.ndarray) -> tuple[Any, ...] | str:
+        # the base with the plant-path fields of `row` set: recompiled with that plant,
+        # the arrays a plant cannot change shared with the base
+        pkey = skey + tuple(float(row[j]) for j in plant_cols)
+        hit = plant_cache.get(pkey)
+        if hit is not None:
+            return hit
+        s_b, c_b, _, b_idx, ctx_b, _, _ = base
+        raw_plant = raw_plants.get(skey)
+        if raw_plant is None:
+            raw_plant = raw_plants[skey] = s_b.plant.model_dump(exclude_unset=True)
+        try:
+            s_v, run = _plant_run(s_b, c_b, raw_plant, refs, plant_cols, row)
+            out: tuple[Any, ...] | str = (
+                s_v, c_b, run, dedup.add(_arrays_of(run), {a: int(b_idx[a])
+                                                            for a in _PLANT_FREE}),
+                ctx_b, np.array(run.metric_settings, dtype=float),
+                np.array(run.status_settings, dtype=float))
+        except MemoryLimitError:
+            raise
+        except (ConfigError, CompileError, DelayError, ValueError, ArithmeticError) as e:
+            out = str(e)
+        plant_cache[pkey] = out
+        return out
 
     def fail(i: int, msg: str) -> None:
         text = f"parameter set {i + offset} ({_describe(refs, values[i])}): {msg}"
@@ -378,6 +477,11 @@ def prepare(scn: Scenario, ctrl: Controller, refs: Sequence[FieldRef], values: n
         if isinstance(base, str):
             fail(i, base)
             continue
+        if plant_cols:
+            base = _plant_variant(base, skey, row)
+            if isinstance(base, str):
+                fail(i, base)
+                continue
         s_i, c_i, run, arr_idx, ctx, ms_row, ss_row = base
         fp = run.fp.copy()
         ip = run.ip.copy()
