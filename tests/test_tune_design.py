@@ -103,18 +103,28 @@ def test_no_feasible_candidate_raises(motor, tmp_path):
 
 
 def test_variants_aggregate_worst_and_mean(motor):
+    # the controller is the nominal design on every variant: its design delay, derived
+    # from the plant's delay, keeps the nominal value (a variant's single run with the
+    # design delay held is the reference), it does not follow each variant's delay
     v = ["plant.input_delay=0.025", "plant.input_delay=0.015"]
     worst = _quiet(tune, motor, P, variants=v, aggregate="worst", **SMALL)
     mean = _quiet(tune, motor, P, variants=v, aggregate="mean", **SMALL)
+    nominal = motor.controller("LADRC").eso.design_delay
     for res, agg in ((worst, max), (mean, lambda xs: sum(xs) / len(xs))):
+        assert res.config["held_nominal"] == {"eso.design_delay": nominal}
         tuned = res.scenario()
-        vals = []
+        vals, follow = [], []
         for d in (None, 0.025, 0.015):
-            s = tuned if d is None else with_values(tuned, {"plant.input_delay": d})
+            s = tuned if d is None else with_values(
+                tuned, {"plant.input_delay": d, "controllers.LADRC.eso.design_delay": nominal})
             r = tdeadrc.simulate(s, "LADRC", record=False)
             assert r.converged
             vals.append(r.metrics["itae"])
+            f = tuned if d is None else with_values(tuned, {"plant.input_delay": d})
+            follow.append(tdeadrc.simulate(f, "LADRC", record=False).metrics["itae"])
         assert res.objective == pytest.approx(agg(vals), rel=1e-12)
+        # the check can tell: a controller told each variant's delay scores otherwise
+        assert agg(follow) != pytest.approx(agg(vals), rel=1e-9)
     with pytest.raises(ConfigError, match="tuned field"):
         tune(motor, P, variants=["eso.b0=300"], **SMALL)
     with pytest.raises(ConfigError, match="aggregate"):

@@ -151,6 +151,9 @@ def _cmd_tune(args) -> int:
     if len(res.problem.variants) > 1:
         print(f"  {len(res.problem.variants)} plant variants (nominal + "
               f"{len(res.problem.variants) - 1}), objective aggregated: {res.config['aggregate']}")
+        if res.config.get("held_nominal"):
+            print("  controller held as designed on the variants: " + ", ".join(
+                f"{k} = {v:g}" for k, v in res.config["held_nominal"].items()))
     m = res.metrics
     shown = [k for k in ("itae", "iae", "overshoot", "settling_time", "peak_u", "tv_u",
                          "sat_time") if k in m]
@@ -290,6 +293,8 @@ def _cmd_sweep(args) -> int:
           f"over {' x '.join(f'{a.name}[{len(a.values)}]' for a in res.axes)}"
           + (" (interrupted: the runs finished are written, marked interrupted)"
              if res.interrupted else ""))
+    if res.follows:
+        print(res.follows_text())
     if stop is not None and stop["cause"] is not None:
         at = ", ".join(f"{k} = {v:g}" for k, v in stop["point"].items())
         print(f"  first run stopped early ({stop['controller']}, {at}): "
@@ -326,7 +331,9 @@ def register(sub) -> None:
                         "'delay_margin >= 0.05', 'phase_margin >= 45', 'peak_u <= 2'; repeat")
     p.add_argument("--variant", action="append", default=[], metavar="PATH=VALUE[,...]",
                    help="a plant variant evaluated with the nominal one, e.g. "
-                        "plant.output_delay=0.12; repeat")
+                        "plant.output_delay=0.12; repeat.  The controller stays the "
+                        "nominal design: what it derives from a varied plant field (the "
+                        "default eso.design_delay) keeps its nominal value")
     p.add_argument("--variant-grid", action="append", default=[], metavar="PATH=SPEC",
                    help="grid of variants, e.g. plant.input_delay=0.015:0.025:3 or "
                         "plant.input_delay=0.015,0.025 (product over repeats)")

@@ -3,7 +3,11 @@
 
 A population ``X`` (candidates × tuned fields) is simulated as one batch per plant
 *variant* (:func:`tdeadrc.sim.batch.run_batch`): the nominal scenario first, then each
-variant (the scenario with some fields set, :func:`parse_variants`).  A candidate *counts*
+variant (the scenario with some fields set, :func:`parse_variants`).  The controller is the
+nominal design on every variant: a value it derives from a varied plant field (the default
+``eso.design_delay`` follows the plant's delays) keeps its nominal value
+(:func:`tdeadrc.studies.nominal.held_values`; ``Problem.held`` lists them), as in the
+tuner's band and the margin confirmation.  A candidate *counts*
 when every one of its runs is valid and converged (:mod:`tdeadrc.sim.status`) and its
 objective is defined on every variant; the objective is then aggregated over the variants
 (``"worst"``: the largest, ``"mean"``).  Constraints must hold on every variant.
@@ -26,6 +30,7 @@ from ..scenario.config import ConfigError, Scenario
 from ..scenario.fields import resolve_field
 from ..scenario.load import parse_value, with_values
 from ..sim.batch import BatchResult, run_batch
+from .nominal import held_values
 from .objective import MARGIN_NAMES, Constraint, Expression, margin_values
 
 AGGREGATES = ("worst", "mean")
@@ -121,12 +126,23 @@ class Problem:
         self.scenarios: list[Scenario] = [scn]
         tuned = {dotted_path(scn, resolve_field(scn, scn.controller(controller), n).keys)
                  for n in names}
+        nominal = scn.controller(controller)
+        #: per variant, the values the controller derives from the varied plant fields,
+        #: held at their nominal values (the controller as designed, :mod:`.nominal`)
+        self.held: list[dict[str, float]] = [{}]
         for v in self.variants[1:]:
             a = {absolute_path(scn, controller, k): val for k, val in v.items()}
             clash = sorted(set(a) & tuned)
             if clash:
                 raise ConfigError(f"--variant {variant_label(v)}: sets the tuned field "
                                   f"{', '.join(clash)}")
+            held = {}
+            for path, value in held_values(nominal, a).items():
+                full = dotted_path(scn, resolve_field(scn, nominal, path).keys)
+                if full not in a and full not in tuned:   # set by the user or the tuner
+                    a[full] = value
+                    held[path] = value
+            self.held.append(held)
             try:
                 self.scenarios.append(with_values(scn, a))
             except ConfigError as e:

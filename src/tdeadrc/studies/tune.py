@@ -290,7 +290,11 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
     variants : sequence, optional
         Plant variants: ``"PATH=VALUE[,PATH=VALUE]"`` strings or mappings
         (:func:`tdeadrc.studies.evaluate.parse_variants`); the nominal scenario is always
-        evaluated too.
+        evaluated too.  The controller is the nominal design on every variant: a value it
+        derives from a varied plant field (the default ``eso.design_delay``, the plant's
+        total delay) keeps its nominal value (``config["held_nominal"]``), so a variant
+        tests the design against a plant it was not designed for
+        (:mod:`tdeadrc.studies.nominal`).
     variant_grid : sequence of str, optional
         Grid axes ``"PATH=a:b:n"`` / ``"PATH=v1,v2"`` whose product is added to the variants.
     aggregate : {"worst", "mean"}
@@ -416,6 +420,8 @@ def tune(scenario: Scenario, params: Mapping[str, tuple[float, float]] | Sequenc
         "objective": objective, "objective_text": objective,
         "require": [c.text for c in constraints], "aggregate": aggregate,
         "variants": [dict(v) for v in problem.variants[1:]],
+        # what the controller derives from a varied plant field, held at its nominal value
+        "held_nominal": {k: v for h in problem.held[1:] for k, v in h.items()},
         "horizon": scn.horizon(), "t_final": scn.simulation.t_final, "penalty": penalty,
         "params": {n: {"path": r.path, "low": float(a), "high": float(b)}
                    for n, r, a, b in zip(names, refs, lo, hi)},

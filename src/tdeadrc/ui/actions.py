@@ -280,20 +280,26 @@ def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
     From the ranges, ``n`` variants on a delay × gain grid: the plant's delays times
     ``1 ± delay_pct/100`` (rounded to whole samples) and its gain times
     ``1 ± gain_pct/100``; the controller is held as designed (a value it derives from a
-    varied plant field, such as the default ``eso.design_delay``, keeps its nominal value).
+    varied plant field, such as the default ``eso.design_delay``, keeps its nominal value:
+    :func:`tdeadrc.studies.nominal.held_values`, for the scenario's grid too).
     The gain of an LTI plant is its numerator (or ``B``); that of a
     nonlinear plant is the plant-gain factor ``k`` the margin analysis uses
     (:func:`tdeadrc.analysis.confirm.with_plant_gain`: the plant receives ``k`` times the
     applied control, one run-time number, so nothing recompiles per variant).  From the
     scenario's variant grid (:func:`variant_grid`): its field and values.
     """
+    from ..studies.nominal import held_values
+
     scn = design.scenario()
     if source != BAND_RANGES:
         g = variant_grid(design)
         if g is None or source not in band_sources(design):
             raise ActionError(f"band: variants from {source!r}: must be one of "
                               f"{', '.join(band_sources(design))}")
-        return scn, {g[0]: g[1]}, f"{g[0]} = {', '.join(f'{v:g}' for v in g[1])}"
+        params = {g[0]: g[1]}
+        params.update({path: [value] * len(g[1]) for path, value in
+                       held_values(scn.controller(design.controller), params).items()})
+        return scn, params, f"{g[0]} = {', '.join(f'{v:g}' for v in g[1])}"
     for name, v, hi in (("band: delay ± %", delay_pct, 90), ("band: gain ± %", gain_pct, 90)):
         if v is None or not math.isfinite(v) or not 0 <= v <= hi:
             raise ActionError(f"{name} = {v!r}: must be between 0 and {hi}")
@@ -339,14 +345,9 @@ def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
         params[k] = [float(c * b) for _, b in F]
     # the controller stays as designed while the plant varies: a value it derives from a
     # varied plant field (eso.design_delay follows the plant's delay by default) is held
-    # at its nominal value, as the margin confirmation holds it
-    ctrl = scn.controller(design.controller)
-    varied = {k for k in params if k.startswith("plant.")}
-    for path, (_, sources) in ctrl.derived().items():
-        if varied.intersection(sources):
-            block, _, name = path.rpartition(".")
-            value = getattr(getattr(ctrl, block) if block else ctrl, name)
-            params[path] = [float(value)] * len(F)
+    # at its nominal value, as the margin confirmation and tune's variants hold it
+    for path, value in held_values(scn.controller(design.controller), params).items():
+        params[path] = [value] * len(F)
     what = []
     if use_d:
         what.append(f"{'+'.join(delays)} × {fd[0]:.3g}…{fd[-1]:.3g}")
