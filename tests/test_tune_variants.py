@@ -75,3 +75,25 @@ def test_sweep_of_the_plant_delay_follows_and_says_so(motor, tmp_path):
     write_outputs(res, tmp_path, metrics=())
     data = json.loads((tmp_path / "sweep.json").read_text())
     assert data["derived_follow"] == res.follows
+
+
+def test_band_from_the_scenario_grid_holds_the_design_delay(motor):
+    # the tuner's band over the scenario's own [sweep] grid of the plant's delay is a
+    # robustness band too: each variant against tdeadrc.simulate with the design delay held
+    import tdeadrc
+    from tdeadrc.scenario.load import with_values
+    from tdeadrc.ui import actions
+    from tdeadrc.ui.session import Design
+
+    raw = {**motor.given(), "sweep": {"path": "plant.input_delay", "values": list(DELAYS)}}
+    d = Design(raw, CTRL)
+    nominal = motor.controller(CTRL).eso.design_delay
+    source = actions.band_sources(d)[1]
+    _, params, _ = actions.band_variants(d, 0.0, 0.0, 2, source)
+    assert params == {"plant.input_delay": list(DELAYS),
+                      "eso.design_delay": [nominal] * len(DELAYS)}
+    b = actions.band(d, 0.0, 0.0, 2, source)
+    itaes = [tdeadrc.simulate(with_values(motor, {
+        "plant.input_delay": v, f"controllers.{CTRL}.eso.design_delay": nominal}),
+        CTRL, record=False).metrics["itae"] for v in DELAYS]
+    assert b.worst["itae"] == max(itaes)
