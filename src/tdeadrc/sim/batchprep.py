@@ -214,8 +214,10 @@ def _plant_field(ref: FieldRef, ctrl: Controller, paths: set[str]) -> bool:
 
 
 def _held(path: str, ctrl: Controller, paths: set[str]) -> bool:
-    """Every value ``ctrl`` derives from ``path`` is set by the batch itself."""
-    return all(d in paths for d, (_, src) in ctrl.derived().items() if path in src)
+    """Every value ``ctrl`` derives from ``path`` (or from the vector holding it: a source
+    ``plant.num`` for ``plant.num.0``) is set by the batch itself."""
+    return all(d in paths for d, (_, src) in ctrl.derived().items()
+               if any(path == s or path.startswith(s + ".") for s in src))
 
 
 def _ref_path(ref: FieldRef) -> str:
@@ -316,6 +318,16 @@ class Prepared:
     kernel: Any = loop.run_loop          # the closed loop of the batch's plant
 
 
+def _same_bytes(x: np.ndarray, y: np.ndarray) -> bool:
+    """``x`` and ``y`` (C-contiguous) hold the same bytes: bit for bit, so ``-0.0`` and
+    ``0.0`` stay apart (what a single run would be handed), without copying either."""
+    if x.shape != y.shape or x.dtype != y.dtype:
+        return False
+    if x.size == 0:
+        return True
+    return memoryview(x).cast("B") == memoryview(y).cast("B")
+
+
 class _Dedup:
     """Distinct arrays per kernel argument, compared byte for byte."""
 
@@ -335,7 +347,7 @@ class _Dedup:
             arr = np.ascontiguousarray(arr)
             key = (arr.shape, arr.dtype.str, hash(arr.tobytes()))
             hit = self._keys[a].get(key)
-            if hit is None or not np.array_equal(self.variants[a][hit], arr, equal_nan=True):
+            if hit is None or not _same_bytes(self.variants[a][hit], arr):
                 hit = len(self.variants[a])
                 self.variants[a].append(arr)
                 self._keys[a][key] = hit
