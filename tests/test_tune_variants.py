@@ -12,7 +12,7 @@ import pytest
 
 from tdeadrc.scenario.load import load_scenario
 from tdeadrc.studies.evaluate import Problem
-from tdeadrc.studies.nominal import following_values, held_values
+from tdeadrc.studies.nominal import following_values, follows_text, held_values
 
 CTRL = "LADRC"
 DELAYS = (0.03, 0.012)
@@ -62,7 +62,7 @@ def test_sweep_of_the_plant_delay_follows_and_says_so(motor, tmp_path):
 
     res = sweep(motor, {"plant.input_delay": list(DELAYS)}, controllers=[CTRL])
     assert res.follows == {CTRL: {"eso.design_delay": "plant.input_delay + plant.output_delay"}}
-    assert "derived again at every grid point" in res.follows_text()
+    assert "derived again at every grid point" in follows_text(res.follows)
     b = res.batches[CTRL]
     for i, d in enumerate(DELAYS):
         one = tdeadrc.simulate(with_values(motor, {"plant.input_delay": d}), CTRL, record=False)

@@ -294,7 +294,9 @@ def _cmd_sweep(args) -> int:
           + (" (interrupted: the runs finished are written, marked interrupted)"
              if res.interrupted else ""))
     if res.follows:
-        print(res.follows_text())
+        from ..studies.nominal import follows_text
+
+        print(follows_text(res.follows))
     if stop is not None and stop["cause"] is not None:
         at = ", ".join(f"{k} = {v:g}" for k, v in stop["point"].items())
         print(f"  first run stopped early ({stop['controller']}, {at}): "

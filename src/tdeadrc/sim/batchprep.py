@@ -13,6 +13,11 @@ lines are exactly a single run's, and the arrays a plant cannot change (referenc
 disturbance samples, metric windows) are taken from the base instead of being compared
 again.  Every other kernel array is deduplicated into stacks with an index matrix (see
 :mod:`tdeadrc.sim.batch`).
+
+The module is long because the three paths meet in one loop over the sets: a set may
+take all three at once (slow fields compiled once per combination, the plant set on that
+base, fast fields patched on top), sharing the base cache and the deduplication; split,
+that order would be spread over modules that must agree on it.
 """
 
 from __future__ import annotations

@@ -46,6 +46,20 @@ def following_values(ctrl: Controller, varied: Iterable[str]) -> dict[str, str]:
             if any(_touches(v, s) for v in varied for s in sources)}
 
 
+def swept_follows(ctrl: Controller, swept: Iterable[str]) -> dict[str, str]:
+    """What a sweep derives again at every point: :func:`following_values` of the swept
+    paths, less the values the sweep sets itself."""
+    swept = list(swept)
+    return {k: f for k, f in following_values(ctrl, swept).items() if k not in swept}
+
+
+def follows_text(follows: dict[str, dict[str, str]]) -> str:
+    """One line per controller of :func:`swept_follows` results ("" if none)."""
+    return "\n".join(f"  {c}: " + ", ".join(f"{k} = {f}" for k, f in fl.items())
+                     + " is derived again at every grid point (set it to hold it)"
+                     for c, fl in follows.items() if fl)
+
+
 def held_values(ctrl: Controller, varied: Iterable[str]) -> dict[str, float]:
     """The nominal values of what ``ctrl`` derives from the varied plant fields.
 
@@ -73,4 +87,4 @@ def held_values(ctrl: Controller, varied: Iterable[str]) -> dict[str, float]:
     return out
 
 
-__all__ = ["following_values", "held_values"]
+__all__ = ["following_values", "follows_text", "held_values", "swept_follows"]

@@ -34,7 +34,7 @@ from ..sim.batch import BatchResult, simulate_batch
 from ..sim.executor import get_executor
 from ..sim.limits import check_points
 from ..sim.status import CONVERGED, DIVERGED, OSCILLATING
-from .nominal import following_values
+from .nominal import swept_follows
 
 #: the studies shipped as scenarios, run by :func:`report_part`
 STUDIES = ("study-tde-sensitivity", "study-delay-robustness")
@@ -195,19 +195,7 @@ class SweepResult:
     #: stopped by an interrupt (Ctrl-C, SIGTERM): ``batches`` holds the runs finished by
     #: then, whole chunks of :data:`CHUNK` grid points in grid order
     interrupted: bool = False
-    #: controller → ``{value: formula}`` of what it derives from a swept field and derives
-    #: again at every grid point (a sweep of the plant's delay moves the default
-    #: ``eso.design_delay`` with it: each point is a design for that plant, unlike the
-    #: robustness variants of tune and the tuner's band, which hold it; see
-    #: :mod:`tdeadrc.studies.nominal`)
-    follows: dict[str, dict[str, str]] = field(default_factory=dict)
-
-    def follows_text(self) -> str:
-        """One line per controller naming what follows the swept fields ("" if nothing)."""
-        return "\n".join(
-            f"  {c}: " + ", ".join(f"{k} = {f}" for k, f in fl.items())
-            + " is derived again at every grid point (set it to hold it)"
-            for c, fl in self.follows.items() if fl)
+    follows: dict[str, dict[str, str]] = field(default_factory=dict)  # nominal.swept_follows
 
     @property
     def metric_names(self) -> tuple[str, ...]:
@@ -431,13 +419,6 @@ def _edges(v: np.ndarray, log: bool) -> np.ndarray:
     return np.exp(e) if log else e
 
 
-def _follows(scenario: Scenario, controller: str, axes: Sequence[Axis]) -> dict[str, str]:
-    """What ``controller`` derives from a swept field and the grid does not set itself."""
-    paths = [a.path for a in axes]
-    return {k: f for k, f in following_values(scenario.controller(controller), paths).items()
-            if k not in paths}
-
-
 def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = None, *,
           controllers: Sequence[str] | None = None, executor: Any = None,
           progress: Callable[[str], None] | None = None) -> SweepResult:
@@ -495,6 +476,7 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
             except ConfigError as e:
                 raise ConfigError(f"sweep {c}: grid {a.name}: {str(e).split('): ', 1)[-1]}"
                                   ) from None
+    follows = {c: swept_follows(scenario.controller(c), [a.path for a in axes]) for c in ctrls}
     batches = {}
     interrupted = False
     with get_executor(executor) as ex:
@@ -502,10 +484,7 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
             table = np.array(list(itertools.product(*[a.values_for(c) for a in axes])),
                              dtype=float).reshape(-1, len(axes))
             if progress:
-                fl = _follows(scenario, c, axes)
-                progress(f"sweep {scenario.name}: {c}, {table.shape[0]} runs"
-                         + (f" ({', '.join(fl)} derived again at every point)" if fl
-                            else ""))
+                progress(f"sweep {scenario.name}: {c}, {table.shape[0]} runs")
             # in chunks, so that an interrupt loses at most the chunk in progress
             parts = []
             try:
@@ -523,7 +502,6 @@ def sweep(scenario: Scenario, grid: Mapping[str, Any] | Sequence[str] | None = N
                 batches[c] = parts[0] if len(parts) == 1 else BatchResult.concat(parts)
             if interrupted:
                 break
-    follows = {c: _follows(scenario, c, axes) for c in ctrls}
     return SweepResult(scenario.name, axes, [c for c in ctrls if c in batches], batches,
                        interrupted, {c: f for c, f in follows.items() if f})
 
@@ -554,9 +532,7 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
         "columns": res.columns() if res.batches else [],
         "interrupted": res.interrupted,
         "runs_finished": {c: len(b) for c, b in res.batches.items()},
-        "first_stopped": stop,
-        # values the controllers derive from a swept field, derived again at every point
-        "derived_follow": res.follows}))
+        "first_stopped": stop, "derived_follow": res.follows}))
     if res.interrupted:
         return files
     # metric names include the scenario's own overshoot windows: user text
@@ -569,8 +545,6 @@ def write_outputs(res: SweepResult, out_dir: str | Path, metrics: Sequence[str] 
             plt.close(fig)
     return files
 
-
-# ---- report section ----------------------------------------------------------------------
 
 __all__ = ["Axis", "STUDIES", "SweepResult", "axes_from_scenario", "grid_values",
            "parse_grid", "sweep", "write_outputs"]
