@@ -374,7 +374,12 @@ def test_a_controller_alone_in_its_family_gets_its_structures_loop():
     alone = compile_run(alone_scn, ctrl)
     assert (shared.level, alone.level) == ("family", "structure")
     assert alone.kernel is loop.restructured(shared.kernel, shared.fp, shared.ip, "structure")
-    assert shared.kernel is loop.restructured(alone.kernel, alone.fp, alone.ip, "family")
+    assert shared.kernel is loop.restructured(alone.kernel, alone.fp, alone.ip, "family",
+                                              shared=shared.shared)
+    # the paper's four controllers agree on every block kind and limit: the family loop
+    # fixes them too, and what it leaves to run time is whether TDE and the predictor act
+    assert shared.shared == loop.SHARED_FLAGS
+    assert loop.restructured(shared.kernel, shared.fp, shared.ip, "family") is shared.kernel
     a = tdeadrc.simulate(scn, "TDE-PESO-ADRC")
     b = tdeadrc.simulate(alone_scn, "TDE-PESO-ADRC")
     assert a.status == b.status == "converged"
