@@ -28,6 +28,27 @@ from typing import Any, Callable
 from .workers import _init, _sigint_ignored, stop_workers
 
 
+def _prepare() -> None:
+    """In the drawing process, while the experiments start: load pyplot and the font
+    that the first figure would otherwise wait for."""
+    import matplotlib.pyplot  # noqa: F401
+    from matplotlib import font_manager
+
+    font_manager.findfont(font_manager.FontProperties())
+
+
+def _will_draw() -> bool:
+    """Whether figures will be drawn rather than copied: the figure cache is off or holds
+    nothing yet (a new machine, or a new version of the package)."""
+    from ..output.figcache import cache_dir
+
+    folder = cache_dir()
+    try:
+        return folder is None or not any(f.suffix == ".png" for f in folder.iterdir())
+    except OSError:
+        return True
+
+
 def _draw(fn: Callable[..., Path], args: tuple, kwargs: dict) -> Path:
     """In the drawing process: draw one figure (keeping it in the figure cache)."""
     return fn(*args, **kwargs)
@@ -60,7 +81,7 @@ class Drawer:
                     mp_context=multiprocessing.get_context(
                         "fork" if sys.platform.startswith("linux") else "spawn"))
                 # started now, while this process has done nothing yet (see start_parts)
-                self._pending.append(self.pool.submit(os.getpid))
+                self._pending.append(self.pool.submit(_prepare if _will_draw() else os.getpid))
 
     def draw(self, fn: Callable[..., Path], *args, **kwargs) -> Path:
         """Write the figure ``fn(*args, **kwargs)`` (a function of
