@@ -374,7 +374,8 @@ def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, An
                 figures.responses, {n: results[n] for n in names}, names, out / f"{stem}.png",
                 f"Fig. {stem[3:].lstrip('0')} (Section {exp}): {names[0]} vs {names[1]}", zoom))
         figures_written.append(drawer.draw(
-            figures.responses, {n: results[n] for n in CONTROLLERS}, CONTROLLERS, out / f"{CONTROL_FIGURES[exp]}.png",
+            figures.responses, {n: results[n] for n in CONTROLLERS}, CONTROLLERS,
+            out / f"{CONTROL_FIGURES[exp]}.png",
             f"Fig. {CONTROL_FIGURES[exp][3:]} (Section {exp}): controller output",
             (19.5, 23.0) if exp in ("4.3", "4.4") else None, channel="u",
             ylabel="controller output u"))

@@ -83,9 +83,9 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
     loops, then their closed loops, while this process's parent compiles its first loop.
 
     The functions every run calls after its loop (indices, status), the analyses'
-    status check and Figure 1's hysteresis model are compiled here first, each on the argument types the runs give it, so
-    that the parent, busy with the loop meanwhile, later loads them from the cache instead
-    of compiling them a second time.  The loops follow, in the reverse of the order the
+    status check and Figure 1's hysteresis model are compiled here first, each on the
+    argument types the runs give it, so that the parent, busy with the loop meanwhile,
+    later loads them from the cache instead of compiling them a second time.  The loops follow, in the reverse of the order the
     experiments need them, through :func:`tdeadrc._jit.compile_once`: a loop is compiled by
     one process and loaded from the cache by the other (the paper's ADRC structures share
     one loop, :func:`tdeadrc.sim.build.loop_predictor_states`; this process then waits for
