@@ -19,6 +19,11 @@ One step ``k`` (``t = k dt``), in this order (SPEC §11):
 
 The loop allocates its state and ring buffers once, before the first step; the steps
 themselves allocate nothing.
+
+The module is long because the loop's template (one function of some 230 lines, the
+order above) and the code that specialises it (:func:`structure`, :func:`loop_for` and
+the loops derived from one another) share the names of the template's flags and the table
+of the loops made so far; split apart, each half would reach into the other's internals.
 """
 
 from __future__ import annotations
