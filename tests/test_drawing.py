@@ -140,6 +140,7 @@ except OSError as e:
 """
 
 
+@pytest.mark.slow
 def test_reproduce_stops_soon_after_a_failed_drawing(tmp_path):
     """A figure that fails in the drawing process stops the run at the next figure (not at
     its end), with every process ended and no temporary file left."""

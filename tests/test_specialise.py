@@ -442,6 +442,7 @@ def test_a_batch_takes_the_level_of_its_scenarios_runs():
             assert np.array_equal(y[i], tdeadrc.simulate(one_scn, "TDE-ADRC", False).y)
 
 
+@pytest.mark.slow
 def test_the_family_loop_fixes_only_the_flags_its_controllers_share():
     """The shared loop of a scenario's ADRC controllers fixes the block kinds they agree
     on (loop.SHARED_FLAGS) and reads the others at run time: the paper's scenarios, with
