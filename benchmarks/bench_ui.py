@@ -90,10 +90,19 @@ async ([label, value]) => {
       const before = window.__msgs.filter(m => m[0] <= now);
       window.__plotmsg = before.length ? [before[before.length - 1][0] - t0, before.reduce((a, m) => a + m[1], 0)] : [NaN, 0];
     }
-    if (t2 === null && count('ui-analyses', 'data-partial') > p0) t2 = now;
-    if (count('ui-analyses', 'data-analyses') > a0) { t3 = now; if (t2 === null) t2 = now; }
+    const margins = () => {
+      // the last message before the margins showed: the margins' update
+      const before = window.__msgs.filter(m => m[0] <= now);
+      window.__marginmsg = before.length ? before[before.length - 1][0] - t0 : NaN;
+    };
+    if (t2 === null && count('ui-analyses', 'data-partial') > p0) { t2 = now; margins(); }
+    if (count('ui-analyses', 'data-analyses') > a0) {
+      t3 = now;
+      if (t2 === null) { t2 = now; margins(); }
+    }
   }
-  return [t1 - t0, t2 - t0, t3 - t0, window.__plotmsg[0], window.__plotmsg[1]];
+  return [t1 - t0, t2 - t0, t3 - t0, window.__plotmsg[0], window.__plotmsg[1],
+          window.__marginmsg];
 }
 """
 
@@ -176,9 +185,11 @@ def main() -> None:
                 for i in range(a.repeat):
                     value = v0 * (0.9 + 0.2 * (i % 7) / 6)
                     c0 = time.process_time()
-                    d1, d2, d3, dm, nbytes = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
+                    d1, d2, d3, dm, nbytes, dg = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
                     for k, v in (("browser wall: change -> last message before plots", dm),
-                                 ("browser wall: that message -> plots shown", d1 - dm)):
+                                 ("browser wall: that message -> plots shown", d1 - dm),
+                                 ("browser wall: change -> last message before margins", dg),
+                                 ("browser wall: that message -> margins shown", d2 - dg)):
                         server.setdefault(k, []).append(v)
                     server.setdefault("kB received up to the plots", []).append(nbytes / 1e3)
                     s1.append(d1)

@@ -46,3 +46,68 @@ def test_a_job_that_started_is_not_reported_dropped():
     release.set()
     assert done.wait(10)
     assert dropped == []
+
+
+def _first_step(scn, name):
+    """The first step of the page's analysis: the report without its wall times, and the
+    loop's frequency response."""
+    from tdeadrc.ui.session import Design
+
+    an = next(Design.analyse_stages(scn, name))
+    rep = {k: v for k, v in an.report.items() if k != "seconds"}
+    return rep, an.loop
+
+
+def test_a_simulation_beside_an_analysis_leaves_both_bit_identical():
+    # the page simulates a change while the analysis thread computes the margins of the
+    # same change (the simulation takes no compute lock); both must give, bit for bit,
+    # what they give alone.  The thread switch interval is made short so that the two
+    # threads interleave inside the numerical libraries many times per call.
+    import sys
+
+    import numpy as np
+
+    from tdeadrc import load_scenario, simulate
+
+    scn = load_scenario("plant-pendulum")
+    name = "LADRC"
+    ref_sim = simulate(scn, name, record=True).signals
+    ref_rep, ref_loop = _first_step(scn, name)
+    rounds = 4
+    sims, steps, errors = [], [], []
+    analysing = threading.Event()
+    analysing.set()
+
+    def run(fn, out):
+        # the analyses run `rounds` times; the simulations as long as they do (at least
+        # `rounds` times), so that every analysis has simulations beside it
+        try:
+            while len(out) < rounds or (out is sims and analysing.is_set()
+                                         and len(out) < 500):
+                out.append(fn())
+        except Exception as e:  # noqa: BLE001  (reported by the assertion below)
+            errors.append(e)
+        finally:
+            if out is steps:
+                analysing.clear()
+
+    old = sys.getswitchinterval()
+    sys.setswitchinterval(1e-5)
+    try:
+        ts = [threading.Thread(target=run, args=(lambda: simulate(scn, name, record=True)
+                                                  .signals, sims)),
+              threading.Thread(target=run, args=(lambda: _first_step(scn, name), steps))]
+        for t in ts:
+            t.start()
+        for t in ts:
+            t.join(120)
+    finally:
+        sys.setswitchinterval(old)
+    assert not errors, errors
+    assert len(steps) == rounds and len(sims) > rounds
+    for sig in sims:
+        assert sorted(sig) == sorted(ref_sim)
+        assert all(np.array_equal(sig[k], ref_sim[k], equal_nan=True) for k in ref_sim)
+    for rep, loop in steps:
+        assert rep == ref_rep
+        assert np.array_equal(loop, ref_loop)

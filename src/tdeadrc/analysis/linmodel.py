@@ -16,6 +16,7 @@ in both time bases, are transcribed here side by side, next to the sampled plant
 from __future__ import annotations
 
 import math
+import threading
 from dataclasses import dataclass
 
 import numpy as np
@@ -158,7 +159,7 @@ class LinearModel:
                 f"controller {ctrl.name!r}: tde.kind = 'classical' has no linear model here "
                 "(its recursion u(t) = u(t - L) + ... puts poles on the imaginary axis); use "
                 "tde.kind = 'paper'")
-        self._plant = base_plant(scenario)
+        self._plant = _linear_plant(scenario)
         self._rounding = scenario.simulation.delay_rounding
         self._pid = self._build_pid() if ctrl.is_pid else None
         self._blocks = None if ctrl.is_pid else self._build_blocks()
@@ -346,15 +347,19 @@ class LinearModel:
         else:
             A, B, C, p = self._Ad, self._Bd, self._Cd, np.exp(1j * w * self.dt)
         n = A.shape[0]
-        Mp = p[:, None, None] * np.eye(n) - A[None, :, :]
-        x = np.linalg.solve(Mp, np.broadcast_to(B.astype(complex), (w.size, n))[..., None])
+        k = self._constants()
+        Mp = p[:, None, None] * k["eye_n"] - A[None, :, :]
+        x = np.linalg.solve(Mp, np.broadcast_to(k["B"], (w.size, n))[..., None])
         # C x row by row, in blocks of a few thousand numbers: OpenBLAS splits a longer
         # matrix-vector product over threads, whose hand-over cost ~300x the product on
         # a busy machine (3.5 ms instead of 0.01 ms for 4000 frequencies); each row is
         # the same dot product either way
-        xs, Cc = x[..., 0], C.astype(complex)
+        xs, Cc = x[..., 0], k["C"]
         step = max(1, _BLAS_BLOCK // n)
-        P = np.concatenate([xs[i:i + step] @ Cc for i in range(0, max(xs.shape[0], 1), step)])
+        if xs.shape[0] <= step:
+            P = xs @ Cc
+        else:
+            P = np.concatenate([xs[i:i + step] @ Cc for i in range(0, xs.shape[0], step)])
         if with_delay:
             P = P * self._delay(w, self._tau_plant)
         return P
@@ -499,8 +504,15 @@ class LinearModel:
             M[:, iu, idx["D"]] = -1.0
         return M, by, br
 
-    def _system(self, omega: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """``M(ω)``, ``b_y(ω)``, ``b_r(ω)`` of ``M w = b_y y + b_r r`` (see module docstring)."""
+    def _system(self, omega: np.ndarray, reference: bool = True
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``M(ω)``, ``b_y(ω)``, ``b_r(ω)`` of ``M w = b_y y + b_r r`` (see module docstring).
+
+        ``reference = False`` leaves ``b_r`` zero (ADRC family): the loop transfer and the
+        determinant do not need the tracking differentiator, whose response is a good part
+        of the cost of a call on a few frequencies (the margins' root searches make dozens
+        of those).  ``M`` and ``b_y`` are the same either way.
+        """
         if self._pid is not None:
             return self._pid_system(omega)
         b = self._blocks
@@ -508,6 +520,7 @@ class LinearModel:
         N = w.size
         m = b.Phi.shape[0]
         ne = b.A_o.shape[0]          # 3, or 2 for first-order ADRC
+        k = self._constants()
         nw = ne + 2 + m
         iz, ix, ia, iu = slice(0, ne), slice(ne, ne + m), ne + m, ne + 1 + m
         q, p, s2 = self._vars(w)
@@ -522,12 +535,12 @@ class LinearModel:
         # Ts so that its rows grow like q: ((zI − F) z − z L y_m − G b0 Dd u_E)/Ts = 0
         iuE = iu if b.eso_applied else ia
         if b.zoh_F is None:
-            M[:, iz, iz] = q[:, None, None] * np.eye(ne) - b.A_o
-            ly = np.broadcast_to(b.l, (N, ne)).astype(complex)
+            M[:, iz, iz] = q[:, None, None] * k["eye_e"] - b.A_o
+            ly = np.broadcast_to(k["l"], (N, ne))
             M[:, ne - 2, iuE] -= b.b0 * Dd
         else:
             h = self.dt
-            M[:, iz, iz] = (p[:, None, None] * np.eye(ne) - b.zoh_F) / h
+            M[:, iz, iz] = (p[:, None, None] * k["eye_e"] - b.zoh_F) / h
             ly = p[:, None] * b.zoh_L[None, :] / h
             M[:, iz, iuE] -= (b.b0 / h) * Dd[:, None] * b.zoh_G[None, :]
         if b.peso:
@@ -536,19 +549,20 @@ class LinearModel:
             by[:, iz] += ly
         # ESPO: (pI − Φ + Gi c Dp) ξ − Gu u_X = Gi y,  u_X = u_A − g·ξ or u
         if b.peso:
-            M[:, ix, ix] = (p[:, None, None] * np.eye(m) - b.Phi
-                            + Dp[:, None, None] * np.outer(b.Gi, b.c))
+            M[:, ix, ix] = (p[:, None, None] * k["eye_p"] - b.Phi
+                            + Dp[:, None, None] * k["Gi_c"])
             if b.espo_applied:
                 M[:, ix, iu] -= b.Gu
             else:
                 M[:, ix, ia] -= b.Gu
-                M[:, ix, ix] += np.outer(b.Gu, b.g)
+                M[:, ix, ix] += k["Gu_g"]
             by[:, ix] += b.Gi
         # control law: u_A + K z = sc (kp v1 + kd v2)
         M[:, ia, ia] = 1.0
         M[:, ia, iz] = b.K
-        T, Td = self.reference_filter(w)
-        br[:, ia] = b.sc * (b.kp * T + b.kd * Td)
+        if reference:
+            T, Td = self.reference_filter(w)
+            br[:, ia] = b.sc * (b.kp * T + b.kd * Td)
         # controller output: u = u_A − g·ξ [+ DL u_A − η DL ÿ]
         M[:, iu, iu] = 1.0
         M[:, iu, ia] -= 1.0
@@ -562,6 +576,24 @@ class LinearModel:
             else:
                 by[:, iu] -= b.eta * DL * s2
         return M, by, br
+
+    def _constants(self) -> dict[str, np.ndarray]:
+        """The frequency-independent arrays of :meth:`_system` and :meth:`plant_response`,
+        made once per model (the values that each call used to rebuild, unchanged)."""
+        k = self.__dict__.get("_const")
+        if k is None:
+            if self.mode == "continuous":
+                A, B, C = self._plant.A, self._plant.B, self._plant.C
+            else:
+                A, B, C = self._Ad, self._Bd, self._Cd
+            k = {"eye_n": np.eye(A.shape[0]), "B": B.astype(complex), "C": C.astype(complex)}
+            b = self._blocks
+            if b is not None:
+                k.update(eye_e=np.eye(b.A_o.shape[0]), eye_p=np.eye(b.Phi.shape[0]),
+                         l=b.l.astype(complex), Gi_c=np.outer(b.Gi, b.c),
+                         Gu_g=np.outer(b.Gu, b.g))
+            self._const = k
+        return k
 
     def _solve(self, M: np.ndarray, rhs: np.ndarray) -> np.ndarray:
         """``M x = rhs`` at every frequency (``rhs`` of shape ``(N, n, k)``)."""
@@ -586,12 +618,12 @@ class LinearModel:
         LAPACK's ``getrs`` substitutes each right-hand side on its own, so this is, bit for
         bit, the ``C_y`` of :meth:`controller_response`, without the work for ``C_r``.
         """
-        M, by, _ = self._system(omega)
+        M, by, _ = self._system(omega, reference=False)
         return -self._solve(M, by[..., None])[:, M.shape[1] - 1, 0]
 
     def controller_determinant(self, omega: np.ndarray) -> np.ndarray:
         """``det M(ω)`` normalised to tend to 1: ``/(jω + 1)^n`` or ``/(z/dt)^{n_q} z^{n_p}``."""
-        M, _, _ = self._system(omega)
+        M, _, _ = self._system(omega, reference=False)
         d = np.linalg.det(M)
         w = np.atleast_1d(np.asarray(omega, float))
         nq, m = self._state_orders()
@@ -613,6 +645,34 @@ def _frequency_last(N: int, nw: int) -> tuple[np.ndarray, np.ndarray, np.ndarray
     by = np.zeros((nw, N), complex).T
     br = np.zeros((nw, N), complex).T
     return M, by, br
+
+
+#: recent linearised plants: ``[(plant config, reference level, LTIPlant)]``, newest last
+_PLANTS: list[tuple] = []
+_PLANTS_LOCK = threading.Lock()
+
+
+def _linear_plant(scn: Scenario):
+    """:func:`tdeadrc.sim.build.base_plant`, remembered for a nonlinear plant.
+
+    Linearising an expression plant generates and compiles its Jacobian functions (about
+    4 ms); one analysis builds up to four models of the same plant (both time bases, the
+    small-signal gain) and a tuner change leaves the plant as it is.  The linearisation
+    depends on the plant's configuration and the reference level only (the operating
+    point), which form the key; the plant returned is frozen.
+    """
+    if scn.plant.kind != "nonlinear":
+        return base_plant(scn)
+    level = scn.reference_level()
+    with _PLANTS_LOCK:
+        for cfg, lev, plant in _PLANTS:
+            if lev == level and cfg == scn.plant:
+                return plant
+    plant = base_plant(scn)
+    with _PLANTS_LOCK:
+        _PLANTS.append((scn.plant.model_copy(deep=True), level, plant))
+        del _PLANTS[:-4]
+    return plant
 
 
 def _continuous_predictor(scn: Scenario, ctrl: Controller, plant) -> tuple:

@@ -394,26 +394,46 @@ class Tuner:
 
     def _evaluate_shown(self, seq: int, scn, t0: float) -> None:
         d = self.design
+        # the margins do not depend on the simulated response: the analysis thread starts
+        # on them now, beside the simulation (compiled, without the interpreter lock), and
+        # draws them once the plots of this change are on their way
+        plotted = threading.Event()
+        self._analyse(seq, scn, plotted)
         ev = d.evaluate(scn)
         if self._worker.stale(seq):
             return
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
-        self._ui(lambda: self._draw(scn, t0), lambda: self._analyse(seq, scn), "plots")
+        self._ui(lambda: self._draw(scn, t0), plotted.set, "plots")
 
-    def _analyse(self, seq: int, scn) -> None:
-        """Margins of the design drawn by job ``seq``, in the analysis thread (so that a new
-        change is simulated at once, not after the slower analysis)."""
+    def _analyse(self, seq: int, scn, plotted: threading.Event | None = None) -> None:
+        """Margins of the design of job ``seq``, in the analysis thread (so that a new
+        change is simulated at once, not after the slower analysis).
+
+        With ``plotted``, the analysis starts at once and its first step is drawn only
+        after that event (the plots of the same change serialised): the page never shows
+        the margins of a design whose response it does not show yet.
+        """
         if self._worker.stale(seq):
             return
         name = self.design.controller
+
+        def after_plots() -> bool:
+            """Wait for the plots of job ``seq``; False when a newer change overtook it."""
+            deadline = time.perf_counter() + 10.0  # a lost plot update must not stop this
+            while plotted is not None and not plotted.wait(0.02):
+                if self._worker.stale(seq):
+                    return False
+                if time.perf_counter() > deadline:
+                    break
+            return not self._worker.stale(seq)
 
         def job(_: int) -> None:
             # the chosen model's margins first, then the complete analysis; a newer change
             # stops it between the steps
             for an in Design.analyse_stages(scn, name):
-                if self._worker.stale(seq):
+                if not after_plots():
                     return
                 self.analysis = an
                 self.analysis_s["margins" if an.pending else "analysis"] = an.cpu_s

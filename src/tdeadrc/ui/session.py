@@ -36,8 +36,11 @@ from ..scenario.load import load_scenario
 from ..sim.timeresp import Result, simulate
 from .knobs import Knob, knobs
 
-#: one computation at a time per process, whichever tab or thread asks: the linear algebra
-#: libraries under the analysis are not safe to enter from two threads at once
+#: one analysis, batch or optimisation at a time per process, whichever tab or thread asks
+#: (they share the processor's two cores badly and some of them set process-wide state,
+#: such as the optimiser's warning filters).  The simulation of a shown design
+#: (:meth:`Design.evaluate`) does not take it: it runs beside an analysis, whose numbers it
+#: leaves bit for bit as they are (tests/test_ui_worker.py runs the two together)
 COMPUTE_LOCK = threading.RLock()
 
 
@@ -180,13 +183,16 @@ class Design:
 
     # ---- computing ---------------------------------------------------------------------
     def evaluate(self, scn: Scenario, controller: str | None = None) -> Evaluation:
-        """Simulate one controller of ``scn`` (recorded)."""
+        """Simulate one controller of ``scn`` (recorded).
+
+        Without :data:`COMPUTE_LOCK`: the page simulates a change while the analysis of the
+        same change computes its margins (the compiled loop runs without the interpreter
+        lock), so the plots do not wait for the margins nor the margins for the plots.
+        """
         name = controller or self.controller
-        with COMPUTE_LOCK:
-            t0, c0 = time.perf_counter(), time.thread_time()
-            res = simulate(scn, name, record=True)
-            return Evaluation(scn, name, res, time.perf_counter() - t0,
-                              time.thread_time() - c0)
+        t0, c0 = time.perf_counter(), time.thread_time()
+        res = simulate(scn, name, record=True)
+        return Evaluation(scn, name, res, time.perf_counter() - t0, time.thread_time() - c0)
 
     @staticmethod
     def analyse(scn: Scenario, controller: str, n: int = 600) -> Analysis:
