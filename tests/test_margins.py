@@ -327,3 +327,54 @@ def test_lockstep_bounded_minima_are_scipys_bit_for_bit():
                 ref = minimize_scalar(lambda v: float(f(v)), bounds=(lo, hi), method="bounded",
                                       options={"xatol": tol, "maxiter": maxiter})
                 assert x == ref.x and fx == ref.fun, (lo, hi, maxiter)
+
+
+def test_pooled_bisection_is_plain_bisection_bit_for_bit():
+    # the margins' root search pools the brackets of two functions into one evaluation per
+    # step and fetches the next step's two candidate midpoints ahead; the roots must be
+    # those of plain bisection on each bracket alone, written out here
+    from tdeadrc.analysis.nyquist import _bisect_shared
+
+    tau = 0.37
+
+    def fun(w):
+        w = np.asarray(w, float)
+        return 3.0 * np.exp(-1j * w * tau) / (1j * w + 1.0) ** 2
+
+    def logmag(v):
+        return np.log(np.abs(v))
+
+    def negarg(v):
+        return np.angle(-v)
+
+    def plain(g, lo, hi):
+        g_lo = g(fun([lo]))[0]
+        for _ in range(80):
+            mid = 0.5 * (lo + hi)
+            if not (lo < mid < hi):
+                break
+            g_mid = g(fun([mid]))[0]
+            if g_mid == 0.0:
+                lo = hi = mid
+            elif np.sign(g_mid) == np.sign(g_lo):
+                lo, g_lo = mid, g_mid
+            else:
+                hi = mid
+        return 0.5 * (lo + hi)
+
+    w = np.geomspace(0.01, 200.0, 900)
+    L = fun(w)
+    sets = []
+    for g in (logmag, negarg):
+        v = g(L)
+        i = np.flatnonzero((np.sign(v[1:]) != np.sign(v[:-1]))
+                           & (np.abs(np.diff(v)) < 3.0))  # not the phase wrap of ±π
+        sets.append((g, w[i], w[i + 1], v[i]))
+    assert sets[0][1].size == 1 and sets[1][1].size >= 10   # one gain, many phase crossings
+    got = _bisect_shared(fun, sets)
+    for (g, lo, hi, _), roots in zip(sets, got):
+        want = np.array([plain(g, a, b) for a, b in zip(lo, hi)])
+        assert np.array_equal(roots, want)
+    # an empty set and no sets at all
+    assert [r.size for r in _bisect_shared(fun, [(logmag, w[:0], w[:0], w[:0])])] == [0]
+    assert _bisect_shared(fun, []) == []

@@ -164,30 +164,55 @@ def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
     the array; NumPy may take other instructions for arrays above 256 kB, which can move
     a last bit, and only the signs of the values steer the bisection).  Returns the
     roots per set.
+
+    The call that evaluates a midpoint also evaluates the two midpoints the next
+    iteration can ask for, ``(lo + mid)/2`` and ``(mid + hi)/2`` (the same expressions
+    the next iteration computes, so the same numbers): every other iteration then needs
+    no call.  On the dozen or so brackets of a typical loop a call costs mostly its fixed
+    overhead, so halving the calls saves far more than the unused third point costs.
     """
-    state = [[np.array(lo, float), np.array(hi, float), np.array(glo, float), g]
-             for g, lo, hi, glo in sets]
+    # all brackets in one array (set by set), so that each step is a few array operations
+    # whatever the number of sets; only g is applied set by set
+    lo = np.concatenate([np.asarray(x[1], float).reshape(-1) for x in sets] + [np.zeros(0)])
+    hi = np.concatenate([np.asarray(x[2], float).reshape(-1) for x in sets] + [np.zeros(0)])
+    g_lo = np.concatenate([np.asarray(x[3], float).reshape(-1) for x in sets]
+                          + [np.zeros(0)])
+    sizes = [np.asarray(x[1]).size for x in sets]
+    which = np.repeat(np.arange(len(sets)), sizes)
+    members = [(x[0], which == i) for i, x in enumerate(sets) if sizes[i]]
+    # the response at each bracket's next midpoint where the previous call fetched it
+    ahead = np.zeros(lo.shape, complex)
+    have = np.zeros(lo.shape, bool)
     for _ in range(max_iter):
-        mids = [0.5 * (lo + hi) for lo, hi, _, _ in state]
-        opens = [(m > lo) & (m < hi) for m, (lo, hi, _, _) in zip(mids, state)]
-        if not any(o.any() for o in opens):
+        mid = 0.5 * (lo + hi)
+        open_ = (mid > lo) & (mid < hi)
+        if not open_.any():
             break
-        Lm = fun(np.concatenate([m[o] for m, o in zip(mids, opens)]))
-        start = 0
-        for st, mid, open_ in zip(state, mids, opens):
-            k = int(open_.sum())
-            if not k:
-                continue
-            lo, hi, g_lo, g = st
-            g_mid = np.zeros(mid.shape)
-            g_mid[open_] = g(Lm[start:start + k])
-            start += k
-            exact = g_mid == 0.0
-            right = (np.sign(g_mid) == np.sign(g_lo)) & ~exact
-            st[0] = np.where(open_ & (right | exact), mid, lo)
-            st[2] = np.where(open_ & right, g_mid, g_lo)
-            st[1] = np.where(open_ & (~right | exact), mid, hi)
-    return [0.5 * (lo + hi) for lo, hi, _, _ in state]
+        need = open_ & ~have
+        Lmid = np.where(have, ahead, 0.0)
+        k = int(need.sum())
+        if k:
+            got = fun(np.concatenate([mid[need], 0.5 * (lo[need] + mid[need]),
+                                      0.5 * (mid[need] + hi[need])])).reshape(3, k)
+            Lmid[need] = got[0]
+        g_mid = np.zeros(mid.shape)
+        for g, member in members:
+            sel = open_ & member
+            if sel.any():
+                g_mid[sel] = g(Lmid[sel])
+        exact = g_mid == 0.0
+        right = (np.sign(g_mid) == np.sign(g_lo)) & ~exact
+        lo, g_lo, hi = (np.where(open_ & (right | exact), mid, lo),
+                        np.where(open_ & right, g_mid, g_lo),
+                        np.where(open_ & (~right | exact), mid, hi))
+        # the next midpoint is (lo + mid)/2 after a left half, (mid + hi)/2 after a right
+        # one; only the brackets just fetched have it
+        ahead = np.zeros(mid.shape, complex)
+        if k:
+            ahead[need] = np.where(right[need], got[2], got[1])
+        have = need & ~exact
+    roots = 0.5 * (lo + hi)
+    return list(np.split(roots, np.cumsum(sizes)[:-1])) if sets else []
 
 
 def _bounded_minima(f: FrequencyFunction, bounds: list[tuple[float, float]],
