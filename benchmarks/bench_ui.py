@@ -3,9 +3,12 @@
 * change → redraw: a typed value is committed in the page (its ``change`` event) and the
   clock runs, in the page, until the update counter the page redraws with the plots and the
   table has moved (stage 1), until the chosen model's margins are drawn (stage 2, the
-  first step of ``analysis_stages``, after the simulation) and until the complete
-  analysis (paper-style numbers, simulated confirmation) is drawn (stage 3); median and 95th percentile over ``--repeat`` changes
-  for paper-4.4 TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC;
+  first step of ``analysis_stages``, computed beside the simulation and drawn after the
+  plots) and until the complete analysis (paper-style numbers, simulated confirmation) is
+  drawn (stage 3); median and 95th percentile over ``--repeat`` changes for paper-4.4
+  TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC; each stage's wall time is split at
+  the last message the browser received before it showed (server and network, then the
+  browser's own work);
 * rapid moves: ``--burst`` slider moves 10 ms apart; how many redraws they cost and whether
   the last one is what is shown (stale work is dropped, not queued);
 * a robustness band of 50 variants (click to message);

@@ -369,8 +369,14 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         floor = w_lo * 1e-12
         if sdt is not None:
             floor = max(floor, 1e-8 / sdt)  # e^{jω dt} must stay distinguishable from 1
-        while w_lo / 10.0 >= floor and abs(fun(np.array([w_lo]))[0]) < _INDENT_GAIN:
-            w_lo /= 10.0
+        # the lower end is lowered by decades while |L| < _INDENT_GAIN there; every decade
+        # the floor allows is evaluated in one call (a dozen calls of a few points cost
+        # their fixed overhead each) and the first one that is large enough taken
+        ends = [w_lo]
+        while ends[-1] / 10.0 >= floor:
+            ends.append(ends[-1] / 10.0)
+        big = np.abs(fun(np.array(ends[:-1]))) >= _INDENT_GAIN if len(ends) > 1 else []
+        w_lo = ends[int(np.argmax(big))] if np.any(big) else ends[-1]
 
     grid = _initial_grid(w_lo, w_hi, points_per_decade,
                          start_at_zero=(k == 0 and data_range is None))

@@ -3,8 +3,9 @@
 One :class:`Tuner` per browser tab (nothing is shared but the compiled loops).  Work is
 done off the event loop by :class:`~tdeadrc.ui.worker.NewestWorker` threads, so rapid
 slider moves never queue up stale simulations: the time plots and the table are drawn as
-soon as the simulation is done, then the margins in two steps (the chosen model's, then
-the complete analysis), unless a newer change has arrived meanwhile.  Each update reaches
+soon as the simulation is done; the margins, computed beside the simulation, follow in two
+steps (the chosen model's, then the complete analysis), unless a newer change has arrived
+meanwhile.  Each update reaches
 the browser as one message.  The module is long because the page's layout, its event
 handlers and its drawing share one tab's state; the parts without that state live in
 ``session``, ``plots``, ``knobwidget``, ``worker`` and ``actions``.
@@ -239,9 +240,8 @@ class Tuner:
 
         Every change ``fn`` makes to the document goes to the browser as one message (the
         document is held while ``fn`` runs), so the page lays itself out once per update,
-        not once per changed property.  ``then`` runs once that message is serialised: the
-        margins' analysis is started there, so that it does not compete with drawing the
-        time plots for the processor (and the interpreter lock).
+        not once per changed property.  ``then`` runs once that message is serialised (the
+        margins of a change wait for it, so that they never show before its plots).
         """
         doc = self._doc
         if doc is None:
@@ -399,7 +399,12 @@ class Tuner:
         # draws them once the plots of this change are on their way
         plotted = threading.Event()
         self._analyse(seq, scn, plotted)
-        ev = d.evaluate(scn)
+        try:
+            ev = d.evaluate(scn)
+        except BaseException:
+            plotted.failed = True  # no plots to follow: the analysis is not drawn either
+            plotted.set()
+            raise
         if self._worker.stale(seq):
             return
         old = self.current.get(d.controller)
@@ -427,7 +432,7 @@ class Tuner:
                     return False
                 if time.perf_counter() > deadline:
                     break
-            return not self._worker.stale(seq)
+            return not (self._worker.stale(seq) or getattr(plotted, "failed", False))
 
         def job(_: int) -> None:
             # the chosen model's margins first, then the complete analysis; a newer change
