@@ -203,6 +203,8 @@ def main() -> None:
                                  ("CPU simulate", ev.cpu_s),
                                  ("wall simulate", ev.elapsed_s),
                                  ("wall edit received -> plots changed", tuner.last_latency_s),
+                                 ("wall edit received -> margins sent",
+                                  tuner.margins_latency_s or float("nan")),
                                  ("CPU plots: change document", tuner.ui_times["plots"][0]),
                                  ("CPU plots: serialise", tuner.ui_times["plots"][1]),
                                  ("CPU analysis step 1 (margins)", tuner.analysis_s.get(

@@ -90,6 +90,9 @@ class Tuner:
         self.analyses_partial = 0
         self._freq_shown = None
         self.last_latency_s: float | None = None
+        #: from the edit's arrival to the serialised update of the chosen model's margins
+        #: [s], the last one drawn (benchmarks/bench_ui.py)
+        self.margins_latency_s: float | None = None
         #: per kind of update ("plots", "margins"): processor time changing the document
         #: and serialising the changes [s], the last one drawn
         self.ui_times: dict[str, tuple[float, float]] = {}
@@ -398,7 +401,7 @@ class Tuner:
         # on them now, beside the simulation (compiled, without the interpreter lock), and
         # draws them once the plots of this change are on their way
         plotted = threading.Event()
-        self._analyse(seq, scn, plotted)
+        self._analyse(seq, scn, plotted, t0)
         try:
             ev = d.evaluate(scn)
         except BaseException:
@@ -412,13 +415,15 @@ class Tuner:
         self.current[d.controller] = ev
         self._ui(lambda: self._draw(scn, t0), plotted.set, "plots")
 
-    def _analyse(self, seq: int, scn, plotted: threading.Event | None = None) -> None:
+    def _analyse(self, seq: int, scn, plotted: threading.Event | None = None,
+                 t0: float | None = None) -> None:
         """Margins of the design of job ``seq``, in the analysis thread (so that a new
         change is simulated at once, not after the slower analysis).
 
         With ``plotted``, the analysis starts at once and its first step is drawn only
         after that event (the plots of the same change serialised): the page never shows
-        the margins of a design whose response it does not show yet.
+        the margins of a design whose response it does not show yet.  ``t0``: when the
+        edit arrived (:func:`time.perf_counter`), for :attr:`margins_latency_s`.
         """
         if self._worker.stale(seq):
             return
@@ -443,7 +448,13 @@ class Tuner:
                 self.analysis = an
                 self.analysis_s["margins" if an.pending else "analysis"] = an.cpu_s
                 drawn = threading.Event()
-                self._ui(lambda an=an: self._draw_analysis(an), drawn.set,
+
+                def sent(first: bool = bool(an.pending)) -> None:
+                    if first and t0 is not None:
+                        self.margins_latency_s = time.perf_counter() - t0
+                    drawn.set()
+
+                self._ui(lambda an=an: self._draw_analysis(an), sent,
                          "margins" if an.pending else "analysis")
                 if an.pending:  # the next step waits until this one is on its way
                     drawn.wait(timeout=2.0)
