@@ -14,7 +14,7 @@
 * a robustness band of 50 variants (click to message);
 * opening a page with a warm compile cache (navigation to first table, and to margins).
 
-    python benchmarks/bench_ui.py [--repeat 30] [--burst 20]
+    python benchmarks/bench_ui.py [--repeat 30] [--burst 20] [--case NAME] [--after-plots]
 """
 
 from __future__ import annotations
@@ -160,7 +160,14 @@ def main() -> None:
     ap.add_argument("--burst", type=int, default=20)
     ap.add_argument("--case", choices=[c[0] for c in CASES], action="append",
                     help="only these scenarios (default: all)")
+    ap.add_argument("--after-plots", action="store_true",
+                    help="start each change's analysis once its plots are sent, not beside "
+                         "its simulation (tdeadrc.ui.page.ANALYSE_BESIDE_SIMULATION)")
     a = ap.parse_args()
+    if a.after_plots:
+        from tdeadrc.ui import page
+
+        page.ANALYSE_BESIDE_SIMULATION = False
     print("load average (1, 5, 15 min) at the start: %.1f %.1f %.1f" % os.getloadavg())
     srv, url = serve("plant-pendulum", threaded=True, out_dir=".")
     time.sleep(1.0)
@@ -204,7 +211,7 @@ def main() -> None:
                                  ("wall simulate", ev.elapsed_s),
                                  ("wall edit received -> plots changed", tuner.last_latency_s),
                                  ("wall edit received -> margins sent",
-                                  tuner.margins_latency_s or float("nan")),
+                                  getattr(tuner, "margins_latency_s", None) or float("nan")),
                                  ("CPU plots: change document", tuner.ui_times["plots"][0]),
                                  ("CPU plots: serialise", tuner.ui_times["plots"][1]),
                                  ("CPU analysis step 1 (margins)", tuner.analysis_s.get(

@@ -42,6 +42,12 @@ from .worker import NewestWorker as _Worker
 #: the buttons queued behind them and the main view showed seconds later)
 REST_DELAY_MS = 1000
 
+#: a change's analysis starts beside its simulation (True), or once its plots are on their
+#: way (False: the analysis then never competes with the simulation and the plots for the
+#: interpreter lock, and the margins come later by the simulation's and the plots' time);
+#: benchmarks/bench_ui.py --after-plots measures the other order
+ANALYSE_BESIDE_SIMULATION = True
+
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
 
@@ -243,8 +249,10 @@ class Tuner:
 
         Every change ``fn`` makes to the document goes to the browser as one message (the
         document is held while ``fn`` runs), so the page lays itself out once per update,
-        not once per changed property.  ``then`` runs once that message is serialised (the
-        margins of a change wait for it, so that they never show before its plots).
+        not once per changed property.  ``then`` runs once that message is on its way to
+        the browser (the margins of a change wait for it, so that they never show before
+        its plots; the analysis' next step waits for it, so that it does not slow the
+        message down).
         """
         doc = self._doc
         if doc is None:
@@ -263,7 +271,14 @@ class Tuner:
                 self.opened_s.setdefault(f"first {label} sent", time.perf_counter()
                                          - self._t_made)
             if then is not None:
-                then()
+                if self._loop is not None:
+                    # Bokeh writes the update to the browser only after this callback has
+                    # returned; ``then`` (which may wake a thread for its next long step,
+                    # whose hold on the interpreter lock would slow that write tenfold on a
+                    # busy machine) runs once the write has been handed to the socket
+                    self._loop.add_callback(then)
+                else:
+                    then()
 
         def schedule() -> None:
             try:
@@ -401,7 +416,9 @@ class Tuner:
         # on them now, beside the simulation (compiled, without the interpreter lock), and
         # draws them once the plots of this change are on their way
         plotted = threading.Event()
-        self._analyse(seq, scn, plotted, t0)
+        beside = ANALYSE_BESIDE_SIMULATION
+        if beside:
+            self._analyse(seq, scn, plotted, t0)
         try:
             ev = d.evaluate(scn)
         except BaseException:
@@ -413,7 +430,9 @@ class Tuner:
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
-        self._ui(lambda: self._draw(scn, t0), plotted.set, "plots")
+        self._ui(lambda: self._draw(scn, t0),
+                 plotted.set if beside else (lambda: self._analyse(seq, scn, None, t0)),
+                 "plots")
 
     def _analyse(self, seq: int, scn, plotted: threading.Event | None = None,
                  t0: float | None = None) -> None:
