@@ -1,9 +1,12 @@
 """What the tuner's buttons do, each through the package's public functions.
 
-* design knobs: speed = the controller bandwidth ``nlsef.omega_c``; robustness = the
-  observer-to-controller bandwidth ratio ``eso.omega_o / nlsef.omega_c`` (a slower observer
-  relative to the loop tolerates more unmodelled delay; a faster one rejects disturbances
-  sooner) — both plain fields of the scenario, set as the user would set them;
+* design knobs: speed = the controller bandwidth ωc (``nlsef.omega_c``); robustness = the
+  observer-to-controller bandwidth ratio ωo/ωc (``eso.omega_o / nlsef.omega_c``; a slower
+  observer relative to the loop tolerates more unmodelled delay, a faster one rejects
+  disturbances sooner) — plain fields of the scenario, set as the user would set them;
+  gains given without bandwidths (the paper's fhan ``h1, c, r`` and ``β01..β03``) are read
+  as the bandwidths that would derive them and scaled as those would move them
+  (:func:`design_knobs`);
 * a baseline from the plant's FOPDT fit (:mod:`tdeadrc.studies.tuning_rules`, as
   ``tdeadrc fit-fopdt``): SIMC PI, AMIGO PI/PID as a ``PID`` controller, a Smith predictor
   PI on the fitted model, a first-order LADRC with ``b0 = K/T``;
@@ -51,34 +54,118 @@ class ActionError(Exception):
 # ---- design knobs ------------------------------------------------------------------------
 @dataclass
 class DesignKnobs:
+    """The two design knobs of one controller and the fields they move.
+
+    Attributes
+    ----------
+    speed : float or None
+        ωc [rad/s]: ``nlsef.omega_c``, or for gains given without it the bandwidth they
+        correspond to (:func:`design_knobs`); ``None``: no knobs (``why`` says why).
+    ratio : float or None
+        ωo/ωc, observer to controller bandwidth.
+    speed_range, ratio_range : (float, float)
+        Slider ranges.
+    why : str or None
+        One line saying why there are no knobs.
+    feedback, observer : tuple of (path, power)
+        The fields moved by the controller's and the observer's time scale: a bandwidth
+        scaled by ``k`` multiplies each field by ``k**power``.
+    speed_sets, robustness_sets : str
+        The fields each knob sets, in words (shown under it).
+    """
+
     speed: float | None
     ratio: float | None
     speed_range: tuple[float, float] = (1.0, 10.0)
     ratio_range: tuple[float, float] = RATIO_RANGE
     why: str | None = None
+    feedback: tuple[tuple[str, int], ...] = ()
+    observer: tuple[tuple[str, int], ...] = ()
+    speed_sets: str = ""
+    robustness_sets: str = ""
+
+
+def _law_scale(c) -> float:
+    """The control law's scale ``s`` (1 textbook, ``1/b0`` paper; see NLSEF)."""
+    return 1.0 / c.eso.b0 if c.law.kind == "paper" else 1.0
 
 
 def design_knobs(scn, controller: str) -> DesignKnobs:
-    """Speed ``ωc`` and robustness ``ωo/ωc`` of a bandwidth-parametrised ADRC."""
+    """Speed ωc and robustness ωo/ωc of an ADRC, however its gains are given.
+
+    Set by bandwidths, the knobs are ``nlsef.omega_c`` and ``eso.omega_o``.  Gains given
+    without them are read as the bandwidths that would derive them, and a knob move scales
+    them as a bandwidth move would (the package's bandwidth tuning, see
+    :class:`~tdeadrc.scenario.config.NLSEF` and :class:`~tdeadrc.scenario.config.ESO`):
+
+    * fhan: ``ωc = 1/(h1 √s)`` (``s = 1`` textbook law, ``1/b0`` paper law); ωc times
+      ``k`` sets ``h1/k`` and, when ``r`` is given, ``r k²`` (its linear zone
+      ``r h1²`` kept); ``c`` (the damping) is kept;
+    * linear or fal law with ``kp, kd (, kdd)`` of order ``n``: ``ωc = (kp/s)^(1/n)``;
+      ωc times ``k`` multiplies the gain on ``e_i`` by ``k^(n+1-i)``;
+    * ESO with ``β01..β0(n+1)``: ``ωo = β01/(n+1)``; ωo times ``k`` multiplies ``β0i`` by
+      ``k^i``.
+
+    Inside the linear zones (fhan's, fal's) these scalings multiply every closed-loop and
+    observer pole by ``k``: the loop runs ``k`` times faster with the same shape.  The
+    tracking differentiator is left as set (it shapes the reference, not the loop).
+    """
     c = scn.controller(controller)
-    if c.is_pid or c.nlsef.omega_c is None or c.eso.omega_o is None:
-        return DesignKnobs(None, None, why="for ADRC set by bandwidths (nlsef.omega_c and "
-                                           "eso.omega_o); use the fields below")
-    wc, wo = c.nlsef.omega_c, c.eso.omega_o
-    return DesignKnobs(wc, wo / wc, (wc / 10, wc * 10), RATIO_RANGE)
+    if c.is_pid:
+        return DesignKnobs(None, None, why="a PID has no bandwidths to set: tune its gains "
+                                           "below, or add a SIMC/AMIGO baseline")
+    nl, eso, n = c.nlsef, c.eso, c.eso.order
+    s = _law_scale(c)
+    derived = c.derived()
+    if nl.omega_c is not None:
+        wc, feedback, fb_how = nl.omega_c, (("nlsef.omega_c", 1),), "nlsef.omega_c"
+    elif s <= 0.0:
+        return DesignKnobs(None, None, why="the paper law with b0 < 0 has no bandwidth "
+                                           "reading of its gains: tune the fields below")
+    elif nl.kind == "fhan":
+        wc = 1.0 / (nl.h1 * math.sqrt(s))
+        feedback = (("nlsef.h1", -1),) + (() if "nlsef.r" in derived else (("nlsef.r", 2),))
+        fb_how = "nlsef.h1" + ("" if "nlsef.r" in derived else " and nlsef.r")
+    else:
+        gains = (("nlsef.kp", n), ("nlsef.kd", n - 1), ("nlsef.kdd", n - 2))[:n]
+        wc = (nl.kp / s) ** (1.0 / n) if nl.kp > 0 else math.nan
+        feedback = tuple((p, e) for p, e in gains if e > 0)
+        fb_how = ", ".join(p for p, _ in feedback)
+    if eso.omega_o is not None:
+        wo, observer, ob_how = eso.omega_o, (("eso.omega_o", 1),), "eso.omega_o"
+    else:
+        wo = eso.beta01 / (n + 1)
+        observer = tuple((f"eso.beta0{i}", i) for i in range(1, n + 2))
+        ob_how = f"eso.beta01..beta0{n + 1}"
+    if not (math.isfinite(wc) and wc > 0 and math.isfinite(wo) and wo > 0):
+        return DesignKnobs(None, None, why=f"the gains give no positive bandwidth (ωc = "
+                                           f"{wc:.4g}, ωo = {wo:.4g}): tune the fields below")
+    return DesignKnobs(wc, wo / wc, (wc / 10, wc * 10), RATIO_RANGE, None, feedback,
+                       observer, f"{fb_how}, {ob_how}", ob_how)
 
 
 def apply_design_knob(design: Design, kind: str, value: float) -> dict:
-    """The design's values with the speed (``ωc``, keeping ``ωo/ωc``) or the robustness
-    (``ωo/ωc``, keeping ``ωc``) set."""
+    """The design's values with the speed (ωc, keeping ωo/ωc) or the robustness (ωo/ωc,
+    keeping ωc) set, through the fields :func:`design_knobs` names."""
     scn = design.scenario()
     dk = design_knobs(scn, design.controller)
     if dk.speed is None:
         raise ActionError(f"design.{kind}: {dk.why}")
+    ctrl = scn.controller(design.controller)
     wc, ratio = (value, dk.ratio) if kind == "speed" else (dk.speed, value)
-    v = design.with_value("nlsef.omega_c", wc)
-    name = design.controller
-    v[name]["eso.omega_o"] = wc * ratio
+    k_fb, k_ob = wc / dk.speed, wc * ratio / (dk.speed * dk.ratio)
+    v = {k: dict(x) for k, x in design.values.items()}
+    mine = v.setdefault(design.controller, {})
+    moves = [(dk.observer, k_ob, wc * ratio)]
+    if kind == "speed":
+        moves.append((dk.feedback, k_fb, wc))
+    for fields, k, target in moves:
+        for path, power in fields:
+            if power == 1 and path in ("nlsef.omega_c", "eso.omega_o"):
+                mine[path] = float(target)     # the bandwidth itself, not a rounded product
+            else:
+                block, name = path.split(".")
+                mine[path] = float(getattr(getattr(ctrl, block), name) * k ** power)
     return v
 
 
@@ -192,7 +279,9 @@ def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
 
     From the ranges, ``n`` variants on a delay × gain grid: the plant's delays times
     ``1 ± delay_pct/100`` (rounded to whole samples) and its gain times
-    ``1 ± gain_pct/100``.  The gain of an LTI plant is its numerator (or ``B``); that of a
+    ``1 ± gain_pct/100``; the controller is held as designed (a value it derives from a
+    varied plant field, such as the default ``eso.design_delay``, keeps its nominal value).
+    The gain of an LTI plant is its numerator (or ``B``); that of a
     nonlinear plant is the plant-gain factor ``k`` the margin analysis uses
     (:func:`tdeadrc.analysis.confirm.with_plant_gain`: the plant receives ``k`` times the
     applied control, one run-time number, so nothing recompiles per variant).  From the
@@ -248,6 +337,16 @@ def band_variants(design: Design, delay_pct: float, gain_pct: float, n: int,
                                                    for _, k in F]
     for k, c in gains if use_g else []:
         params[k] = [float(c * b) for _, b in F]
+    # the controller stays as designed while the plant varies: a value it derives from a
+    # varied plant field (eso.design_delay follows the plant's delay by default) is held
+    # at its nominal value, as the margin confirmation holds it
+    ctrl = scn.controller(design.controller)
+    varied = {k for k in params if k.startswith("plant.")}
+    for path, (_, sources) in ctrl.derived().items():
+        if varied.intersection(sources):
+            block, _, name = path.rpartition(".")
+            value = getattr(getattr(ctrl, block) if block else ctrl, name)
+            params[path] = [float(value)] * len(F)
     what = []
     if use_d:
         what.append(f"{'+'.join(delays)} × {fd[0]:.3g}…{fd[-1]:.3g}")
@@ -341,8 +440,22 @@ def _cell(v: Any) -> str:
     return html.escape(str(v))
 
 
+def _readable(v: Any) -> str:
+    """A nested entry of the report as words: ``key value, ...`` (``None`` as —)."""
+    if isinstance(v, dict):
+        return ", ".join(f"{k.replace('_', ' ')} {_readable(x)}" for k, x in v.items()
+                         if x is not None)
+    if isinstance(v, (list, tuple)):
+        return "; ".join(_readable(x) for x in v) or "none"
+    return _cell(v)
+
+
 def margins_html(an: Analysis | None) -> str:
-    """What :meth:`ControllerStability.to_dict` reports, as a table and its notes."""
+    """What :meth:`ControllerStability.to_dict` reports: its figures as a table, then the
+    lines ``tdeadrc margins`` prints under them (:func:`tdeadrc.output.margintext.describe`:
+    model, verdict, headline figures and the simulated confirmation), then its notes."""
+    from ..output.margintext import confirmation_line, describe, sweep_line
+
     if an is None:
         return ""
     if an.report is None:
@@ -350,25 +463,20 @@ def margins_html(an: Analysis | None) -> str:
     rep = an.report
     rows = "".join(f"<tr><td>{label}</td><td data-key='{k}'>{_cell(rep.get(k))}</td></tr>"
                    for k, label in _SHOW if k in rep)
-    # further scalar entries (the model used, the verdict) as the analysis names them
-    for k, v in rep.items():
-        if isinstance(v, str) and k not in ("controller", "structure"):
-            rows += f"<tr><td>{html.escape(k)}</td><td data-key='{k}'>{_cell(v)}</td></tr>"
-    subs = ""
-    for k in ("other_model", "hysteresis_small_signal", "simulated", "confirmation",
-              "operating_point"):
+    conf = confirmation_line(rep["confirmation"]) if rep.get("confirmation") else None
+    lines = [(ln, ' class="confirmation"' if ln == conf else "") for ln in describe(rep)]
+    if isinstance(rep.get("simulated"), dict):
+        lines.append((sweep_line(rep["simulated"]), ""))
+    for k in ("hysteresis_small_signal", "operating_point"):
         if isinstance(rep.get(k), dict):
-            d = rep[k]
-            subs += (f"<div><b>{html.escape(k)}</b>: " + ", ".join(
-                f"{html.escape(a)} {_cell(b)}" for a, b in d.items()) + "</div>")
-    notes = "".join(f"<li>{html.escape(str(n))}</li>" for n in rep.get("notes") or [])
-    for k in ("warnings",):
-        notes += "".join(f"<li>{html.escape(str(n))}</li>" for n in rep.get(k) or [])
+            lines.append((f"{k.replace('_', ' ')}: {_readable(rep[k])}", ""))
+    lines += [(f"note: {n}", "") for n in rep.get("notes") or []]
+    items = "".join(f"<li{cls}>{html.escape(str(ln))}</li>" for ln, cls in lines)
     err = f"<div style='color:#c62828'>{html.escape(an.error)}</div>" if an.error else ""
     return (f"<div style='font:12px sans-serif'><b>Margins</b> "
             f"(<code>analysis.stability.analyse</code>, {1e3 * an.elapsed_s:.0f} ms)"
-            f"<table class='metrics' aria-label='margins'>{rows}</table>{subs}"
-            f"<ul>{notes}</ul>{err}</div>")
+            f"<table class='metrics' aria-label='margins'>{rows}</table>"
+            f"<ul aria-label='analysis'>{items}</ul>{err}</div>")
 
 
 __all__ = ["ActionError", "BAND_RANGES", "BASELINES", "Band", "DesignKnobs",
