@@ -3,8 +3,9 @@
 One :class:`Tuner` per browser tab (nothing is shared but the compiled loops).  Work is
 done off the event loop by :class:`~tdeadrc.ui.worker.NewestWorker` threads, so rapid
 slider moves never queue up stale simulations: the time plots and the table are drawn as
-soon as the simulation is done, then the margins in two steps (the chosen model's, then
-the complete analysis), unless a newer change has arrived meanwhile.  Each update reaches
+soon as the simulation is done; the margins, computed beside the simulation, follow in two
+steps (the chosen model's, then the complete analysis), unless a newer change has arrived
+meanwhile.  Each update reaches
 the browser as one message.  The module is long because the page's layout, its event
 handlers and its drawing share one tab's state; the parts without that state live in
 ``session``, ``plots``, ``knobwidget``, ``worker`` and ``actions``.
@@ -40,6 +41,12 @@ from .worker import NewestWorker as _Worker
 #: browser over a second to apply the first results; sent sooner, the frequency plots and
 #: the buttons queued behind them and the main view showed seconds later)
 REST_DELAY_MS = 1000
+
+#: a change's analysis starts beside its simulation (True), or once its plots are on their
+#: way (False: the analysis then never competes with the simulation and the plots for the
+#: interpreter lock, and the margins come later by the simulation's and the plots' time);
+#: benchmarks/bench_ui.py --after-plots measures the other order
+ANALYSE_BESIDE_SIMULATION = True
 
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
@@ -89,6 +96,9 @@ class Tuner:
         self.analyses_partial = 0
         self._freq_shown = None
         self.last_latency_s: float | None = None
+        #: from the edit's arrival to the serialised update of the chosen model's margins
+        #: [s], the last one drawn (benchmarks/bench_ui.py)
+        self.margins_latency_s: float | None = None
         #: per kind of update ("plots", "margins"): processor time changing the document
         #: and serialising the changes [s], the last one drawn
         self.ui_times: dict[str, tuple[float, float]] = {}
@@ -241,9 +251,10 @@ class Tuner:
 
         Every change ``fn`` makes to the document goes to the browser as one message (the
         document is held while ``fn`` runs), so the page lays itself out once per update,
-        not once per changed property.  ``then`` runs once that message is serialised: the
-        margins' analysis is started there, so that it does not compete with drawing the
-        time plots for the processor (and the interpreter lock).
+        not once per changed property.  ``then`` runs once that message is on its way to
+        the browser (the margins of a change wait for it, so that they never show before
+        its plots; the analysis' next step waits for it, so that it does not slow the
+        message down).
         """
         doc = self._doc
         if doc is None:
@@ -262,7 +273,14 @@ class Tuner:
                 self.opened_s.setdefault(f"first {label} sent", time.perf_counter()
                                          - self._t_made)
             if then is not None:
-                then()
+                if self._loop is not None:
+                    # Bokeh writes the update to the browser only after this callback has
+                    # returned; ``then`` (which may wake a thread for its next long step,
+                    # whose hold on the interpreter lock would slow that write tenfold on a
+                    # busy machine) runs once the write has been handed to the socket
+                    self._loop.add_callback(then)
+                else:
+                    then()
 
         def schedule() -> None:
             try:
@@ -398,31 +416,68 @@ class Tuner:
 
     def _evaluate_shown(self, seq: int, scn, t0: float) -> None:
         d = self.design
-        ev = d.evaluate(scn)
+        # the margins do not depend on the simulated response: the analysis thread starts
+        # on them now, beside the simulation (compiled, without the interpreter lock), and
+        # draws them once the plots of this change are on their way
+        plotted = threading.Event()
+        beside = ANALYSE_BESIDE_SIMULATION
+        if beside:
+            self._analyse(seq, scn, plotted, t0)
+        try:
+            ev = d.evaluate(scn)
+        except BaseException:
+            plotted.failed = True  # no plots to follow: the analysis is not drawn either
+            plotted.set()
+            raise
         if self._worker.stale(seq):
             return
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
-        self._ui(lambda: self._draw(scn, t0), lambda: self._analyse(seq, scn), "plots")
+        self._ui(lambda: self._draw(scn, t0),
+                 plotted.set if beside else (lambda: self._analyse(seq, scn, None, t0)),
+                 "plots")
 
-    def _analyse(self, seq: int, scn) -> None:
-        """Margins of the design drawn by job ``seq``, in the analysis thread (so that a new
-        change is simulated at once, not after the slower analysis)."""
+    def _analyse(self, seq: int, scn, plotted: threading.Event | None = None,
+                 t0: float | None = None) -> None:
+        """Margins of the design of job ``seq``, in the analysis thread (so that a new
+        change is simulated at once, not after the slower analysis).
+
+        With ``plotted``, the analysis starts at once and its first step is drawn only
+        after that event (the plots of the same change serialised): the page never shows
+        the margins of a design whose response it does not show yet.  ``t0``: when the
+        edit arrived (:func:`time.perf_counter`), for :attr:`margins_latency_s`.
+        """
         if self._worker.stale(seq):
             return
         name = self.design.controller
+
+        def after_plots() -> bool:
+            """Wait for the plots of job ``seq``; False when a newer change overtook it."""
+            deadline = time.perf_counter() + 10.0  # a lost plot update must not stop this
+            while plotted is not None and not plotted.wait(0.02):
+                if self._worker.stale(seq):
+                    return False
+                if time.perf_counter() > deadline:
+                    break
+            return not (self._worker.stale(seq) or getattr(plotted, "failed", False))
 
         def job(_: int) -> None:
             # the chosen model's margins first, then the complete analysis; a newer change
             # stops it between the steps
             for an in Design.analyse_stages(scn, name):
-                if self._worker.stale(seq):
+                if not after_plots():
                     return
                 self.analysis = an
                 self.analysis_s["margins" if an.pending else "analysis"] = an.cpu_s
                 drawn = threading.Event()
-                self._ui(lambda an=an: self._draw_analysis(an), drawn.set,
+
+                def sent(first: bool = bool(an.pending)) -> None:
+                    if first and t0 is not None:
+                        self.margins_latency_s = time.perf_counter() - t0
+                    drawn.set()
+
+                self._ui(lambda an=an: self._draw_analysis(an), sent,
                          "margins" if an.pending else "analysis")
                 if an.pending:  # the next step waits until this one is on its way
                     drawn.wait(timeout=2.0)
