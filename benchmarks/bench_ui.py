@@ -3,16 +3,20 @@
 * change → redraw: a typed value is committed in the page (its ``change`` event) and the
   clock runs, in the page, until the update counter the page redraws with the plots and the
   table has moved (stage 1), until the chosen model's margins are drawn (stage 2, the
-  first step of ``analysis_stages``, after the simulation) and until the complete
-  analysis (paper-style numbers, simulated confirmation) is drawn (stage 3); median and 95th percentile over ``--repeat`` changes
-  for paper-4.4 TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC;
+  first step of ``analysis_stages``, computed beside the simulation and drawn after the
+  plots) and until the complete analysis (paper-style numbers, simulated confirmation) is
+  drawn (stage 3); median and 95th percentile over ``--repeat`` changes for paper-4.4
+  TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC; each stage's wall time is split at
+  the last message the browser received before it showed (server and network, then the
+  browser's own work);
 * rapid moves: ``--burst`` slider moves 10 ms apart; how many redraws they cost and whether
   the last one is what is shown (stale work is dropped, not queued);
 * a robustness band of 50 variants: click to message, timed in the page, beside the batch's
   own time and the same click driven by Playwright from here;
 * opening a page with a warm compile cache (navigation to first table, and to margins).
 
-    python benchmarks/bench_ui.py [--repeat 30] [--burst 20] [--band-repeat 5]
+    python benchmarks/bench_ui.py [--repeat 30] [--burst 20] [--band-repeat 5] [--case NAME]
+        [--after-plots]
 """
 
 from __future__ import annotations
@@ -91,10 +95,19 @@ async ([label, value]) => {
       const before = window.__msgs.filter(m => m[0] <= now);
       window.__plotmsg = before.length ? [before[before.length - 1][0] - t0, before.reduce((a, m) => a + m[1], 0)] : [NaN, 0];
     }
-    if (t2 === null && count('ui-analyses', 'data-partial') > p0) t2 = now;
-    if (count('ui-analyses', 'data-analyses') > a0) { t3 = now; if (t2 === null) t2 = now; }
+    const margins = () => {
+      // the last message before the margins showed: the margins' update
+      const before = window.__msgs.filter(m => m[0] <= now);
+      window.__marginmsg = before.length ? before[before.length - 1][0] - t0 : NaN;
+    };
+    if (t2 === null && count('ui-analyses', 'data-partial') > p0) { t2 = now; margins(); }
+    if (count('ui-analyses', 'data-analyses') > a0) {
+      t3 = now;
+      if (t2 === null) { t2 = now; margins(); }
+    }
   }
-  return [t1 - t0, t2 - t0, t3 - t0, window.__plotmsg[0], window.__plotmsg[1]];
+  return [t1 - t0, t2 - t0, t3 - t0, window.__plotmsg[0], window.__plotmsg[1],
+          window.__marginmsg];
 }
 """
 
@@ -175,7 +188,14 @@ def main() -> None:
                     help="band clicks timed in the page (paper-4.4)")
     ap.add_argument("--case", choices=[c[0] for c in CASES], action="append",
                     help="only these scenarios (default: all)")
+    ap.add_argument("--after-plots", action="store_true",
+                    help="start each change's analysis once its plots are sent, not beside "
+                         "its simulation (tdeadrc.ui.page.ANALYSE_BESIDE_SIMULATION)")
     a = ap.parse_args()
+    if a.after_plots:
+        from tdeadrc.ui import page
+
+        page.ANALYSE_BESIDE_SIMULATION = False
     print("load average (1, 5, 15 min) at the start: %.1f %.1f %.1f" % os.getloadavg())
     srv, url = serve("plant-pendulum", threaded=True, out_dir=".")
     time.sleep(1.0)
@@ -203,9 +223,11 @@ def main() -> None:
                 for i in range(a.repeat):
                     value = v0 * (0.9 + 0.2 * (i % 7) / 6)
                     c0 = time.process_time()
-                    d1, d2, d3, dm, nbytes = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
+                    d1, d2, d3, dm, nbytes, dg = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
                     for k, v in (("browser wall: change -> last message before plots", dm),
-                                 ("browser wall: that message -> plots shown", d1 - dm)):
+                                 ("browser wall: that message -> plots shown", d1 - dm),
+                                 ("browser wall: change -> last message before margins", dg),
+                                 ("browser wall: that message -> margins shown", d2 - dg)):
                         server.setdefault(k, []).append(v)
                     server.setdefault("kB received up to the plots", []).append(nbytes / 1e3)
                     s1.append(d1)
@@ -216,6 +238,8 @@ def main() -> None:
                                  ("CPU simulate", ev.cpu_s),
                                  ("wall simulate", ev.elapsed_s),
                                  ("wall edit received -> plots changed", tuner.last_latency_s),
+                                 ("wall edit received -> margins sent",
+                                  getattr(tuner, "margins_latency_s", None) or float("nan")),
                                  ("CPU plots: change document", tuner.ui_times["plots"][0]),
                                  ("CPU plots: serialise", tuner.ui_times["plots"][1]),
                                  ("CPU analysis step 1 (margins)", tuner.analysis_s.get(
