@@ -1,8 +1,7 @@
 """Wall time of ``tdeadrc reproduce``: first run (empty compilation cache) and second run.
 
 The first run uses a fresh numba cache folder, as on a new clone; the second reuses it.
-Prints wall and CPU time (user + system of the child, all its threads and processes) of
-each, whether the two ``results.json`` are the same bytes, and the machine's load average.
+Prints wall and CPU time (user + system of the child, all its threads) of each.
 
 The figure cache lives next to the compiled-code cache (:mod:`tdeadrc.output.figcache`),
 so the first run also draws every figure that the second copies.  ``--draw-figures``
@@ -38,39 +37,17 @@ def run(out: str, cache: str, draw: bool = False) -> tuple[float, float]:
     return time.perf_counter() - t0, _cpu() - c0
 
 
-def _load() -> str:
-    try:
-        return "load " + " ".join(f"{x:.1f}" for x in os.getloadavg())
-    except OSError:
-        return "load unknown"
-
-
 def main() -> None:
     draw = "--draw-figures" in sys.argv[1:]
-    load = _load()
     with tempfile.TemporaryDirectory() as tmp:
         cache = os.path.join(tmp, "numba-cache")
         first = run(os.path.join(tmp, "first"), cache, draw)
         second = run(os.path.join(tmp, "second"), cache, draw)
-        same = all(_digest(os.path.join(tmp, run_, "results.json")) ==
-                   _digest(os.path.join(tmp, "first", "results.json"))
-                   for run_ in ("second",))
     # CPU time as well: on a machine shared with other work the wall time says little
     print(f"tdeadrc reproduce: first run {first[0]:.1f} s wall, {first[1]:.1f} s CPU "
           f"(compilation included); second run {second[0]:.1f} s wall, {second[1]:.1f} s CPU; "
           f"ratio {first[0] / second[0]:.2f} wall, {first[1] / second[1]:.2f} CPU"
           + (" (figures drawn in both)" if draw else ""))
-    print(f"results.json {'identical' if same else 'DIFFERS'} in both runs; "
-          f"{load} before, {_load()} after (1, 5, 15 min)")
-    if not same:
-        raise SystemExit(1)
-
-
-def _digest(path: str) -> str:
-    import hashlib
-
-    with open(path, "rb") as f:
-        return hashlib.sha256(f.read()).hexdigest()
 
 
 if __name__ == "__main__":

@@ -115,10 +115,9 @@ def test_warm_up_leaves_the_first_run_nothing_to_compile(tmp_path):
 
 @pytest.mark.slow
 def test_reproduce_worker_warm_up_leaves_the_runs_nothing_to_compile(tmp_path):
-    # what reproduce's worker compiles first (indices, status, the analyses' status check,
-    # Figure 1's hysteresis) and then (the experiments' loops) is what a run of the paper
-    # compiles: a process that runs one afterwards loads all of it from the cache (none
-    # compiled twice)
+    # what reproduce's worker compiles first (indices, status, the analyses' status check)
+    # and then (the experiments' loops) is what a run of the paper compiles: a process
+    # that runs one afterwards loads all of it from the cache (none compiled twice)
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     subprocess.run([sys.executable, "-c", "from tdeadrc.paper.workers import _warm_up\n"
                     "_warm_up(('4.1', '4.4'))"], env=env, check=True, timeout=900)
@@ -128,11 +127,8 @@ def test_reproduce_worker_warm_up_leaves_the_runs_nothing_to_compile(tmp_path):
             from tdeadrc.analysis.delaysweep import convergence
             from tdeadrc.sim import metrics, status
             from tdeadrc.sim.build import compile_run
-            from tdeadrc.blocks import hysteresis
-            from tdeadrc.studies.runner import run_loop_experiment
             fns = {"metric_vector": metrics.metric_vector, "classify_run": status.classify_run,
-                   "classify": status.classify, "duhem": hysteresis._duhem_path}
-            run_loop_experiment(tdeadrc.load_scenario("paper-fig1"))
+                   "classify": status.classify}
             for name in ("paper-4.1", "paper-4.4"):
                 scn = tdeadrc.load_scenario(name)
                 for c in scn.controllers:
@@ -146,5 +142,5 @@ def test_reproduce_worker_warm_up_leaves_the_runs_nothing_to_compile(tmp_path):
             print(json.dumps(out))
         ''')], env=env, check=True, timeout=900, capture_output=True, text=True)
     counts = json.loads(probe.stdout.strip().splitlines()[-1])
-    assert len(counts) == 4 + 8
+    assert len(counts) == 3 + 8
     assert all(miss == 0 and hit >= 1 for miss, hit in counts.values()), counts

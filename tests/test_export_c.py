@@ -144,9 +144,8 @@ def _family(cases: dict[str, dict]):
 
 
 #: every ADRC case in one scenario, and every PID case in another: their runs share their
-#: family's compiled loop (the ADRC cases differ in every block kind, so theirs reads all
-#: of those flags at run time, tdeadrc.sim.build.shared_flags) instead of compiling one
-#: loop per structure, which took over a minute here.
+#: family's compiled loop (the ADRC one is the paper's, compiled by the install's
+#: warm-up) instead of compiling one loop per structure, which took over a minute here.
 #: Either loop gives the numbers of the structure's own loop bit for bit
 #: (tests/test_specialise.py), so the proof below is not weakened by it.
 _FAMILIES: dict[str, object] = {}

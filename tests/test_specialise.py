@@ -374,12 +374,7 @@ def test_a_controller_alone_in_its_family_gets_its_structures_loop():
     alone = compile_run(alone_scn, ctrl)
     assert (shared.level, alone.level) == ("family", "structure")
     assert alone.kernel is loop.restructured(shared.kernel, shared.fp, shared.ip, "structure")
-    assert shared.kernel is loop.restructured(alone.kernel, alone.fp, alone.ip, "family",
-                                              shared=shared.shared)
-    # the paper's four controllers agree on every block kind and limit: the family loop
-    # fixes them too, and what it leaves to run time is whether TDE and the predictor act
-    assert shared.shared == loop.SHARED_FLAGS
-    assert loop.restructured(shared.kernel, shared.fp, shared.ip, "family") is shared.kernel
+    assert shared.kernel is loop.restructured(alone.kernel, alone.fp, alone.ip, "family")
     a = tdeadrc.simulate(scn, "TDE-PESO-ADRC")
     b = tdeadrc.simulate(alone_scn, "TDE-PESO-ADRC")
     assert a.status == b.status == "converged"
@@ -440,35 +435,3 @@ def test_a_batch_takes_the_level_of_its_scenarios_runs():
             one = compile_run(one_scn, one_scn.controller("TDE-ADRC"))
             assert one.level == level and prep.kernel is one.kernel
             assert np.array_equal(y[i], tdeadrc.simulate(one_scn, "TDE-ADRC", False).y)
-
-
-@pytest.mark.slow
-def test_the_family_loop_fixes_only_the_flags_its_controllers_share():
-    """The shared loop of a scenario's ADRC controllers fixes the block kinds they agree
-    on (loop.SHARED_FLAGS) and reads the others at run time: the paper's scenarios, with
-    or without the predictor and TDE beside each other, all run one loop; a scenario whose
-    controllers differ in a block's kind still runs one loop, which reads that flag at run
-    time, and gives what the controller's own structure loop gives, bit for bit."""
-    from tdeadrc.studies.runner import only_controllers
-
-    kernels = {compile_run(s, c).kernel
-               for s in (tdeadrc.load_scenario(n) for n in ("paper-4.1", "paper-4.4", "paper-4.6"))
-               for c in s.controllers}
-    assert len(kernels) == 1
-    raw = tdeadrc.load_scenario("paper-4.1", ["simulation.t_final=2.0"]).model_dump()
-    raw["controllers"][1]["nlsef"] = {"kind": "linear", "kp": 25.0, "kd": 8.0}
-    mixed = tdeadrc.load_scenario(raw)
-    runs = [compile_run(mixed, c) for c in mixed.controllers]
-    assert len({r.kernel for r in runs}) == 1
-    assert {r.shared for r in runs} == {tuple(n for n in loop.SHARED_FLAGS
-                                              if n != "nlsef_kind")}
-    own = dict(loop._ORIGIN[runs[1].kernel][1])
-    assert "_controller_step_nlsef_kind" not in own and own["_controller_step_td_kind"] == 0
-    name = mixed.controllers[1].name
-    alone = only_controllers(mixed, [name])
-    assert compile_run(alone, alone.controller(name)).level == "structure"
-    a, b = tdeadrc.simulate(mixed, name), tdeadrc.simulate(alone, name)
-    assert a.status == b.status
-    for k in a.signals:
-        assert np.array_equal(a.signals[k], b.signals[k]), k
-    assert a.metrics == b.metrics

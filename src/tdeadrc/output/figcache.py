@@ -188,72 +188,48 @@ def _prune(folder: Path) -> None:
 def cached_figure(fn: Callable[..., Path]) -> Callable[..., Path]:
     """Decorator for a function that draws a figure into its ``path`` argument and returns
     the path: an identical call (see the module docstring) copies the file kept from the
-    first instead of drawing again.  The result is the same file either way.
-
-    The decorated function has two attributes: ``uncached`` (the function itself, always
-    drawing) and ``copy_kept`` (same arguments: only the copy, returning the path, or None
-    when there is nothing kept to copy), for callers that draw elsewhere what is not kept
-    (:mod:`tdeadrc.paper.drawing`)."""
+    first instead of drawing again.  The result is the same file either way."""
     sig = inspect.signature(fn)
     if "path" not in sig.parameters:
         raise TypeError(f"{fn.__qualname__}: a cached figure function needs a 'path' "
                         "parameter")
 
-    def _kept(args, kwargs) -> tuple[Path | None, Path]:
-        """(the kept file of this call or None when the cache is off or the call cannot
-        be keyed, the output path)."""
+    @functools.wraps(fn)
+    def wrapper(*args, **kwargs) -> Path:
+        folder = cache_dir()
+        if folder is None:
+            return fn(*args, **kwargs)
         bound = sig.bind(*args, **kwargs)
         bound.apply_defaults()
         arguments = dict(bound.arguments)
         path = Path(arguments.pop("path"))
-        folder = cache_dir()
-        if folder is None:
-            return None, path
         try:
             key = digest((f"{fn.__module__}.{fn.__qualname__}", path.suffix, arguments,
                           _environment()))
         except Unhashable:
-            return None, path
-        return folder / f"{key}{path.suffix}", path
-
-    def _copy(kept: Path | None, path: Path) -> bool:
-        if kept is None:
-            return False
+            return fn(*args, **kwargs)
+        kept = folder / f"{key}{path.suffix}"
         try:
             data = kept.read_bytes()
         except OSError:
-            return False
-        atomic_write(path, lambda f: f.write(data), binary=True)
-        try:
-            os.utime(kept)          # recently used: pruned last
-        except OSError:
-            pass
-        return True
-
-    @functools.wraps(fn)
-    def wrapper(*args, **kwargs) -> Path:
-        kept, path = _kept(args, kwargs)
-        if kept is None:
-            return fn(*args, **kwargs)
-        if _copy(kept, path):
+            data = None
+        if data is not None:
+            atomic_write(path, lambda f: f.write(data), binary=True)
+            try:
+                os.utime(kept)          # recently used: pruned last
+            except OSError:
+                pass
             return path
         out = fn(*args, **kwargs)
         try:
             drawn = Path(out).read_bytes()
             atomic_write(kept, lambda f: f.write(drawn), binary=True)
-            _prune(kept.parent)
+            _prune(folder)
         except OSError:
             pass                        # a full disk costs the next run a drawing, no more
         return out
 
-    def copy_kept(*args, **kwargs) -> Path | None:
-        """Only the copy: the output path when a figure kept from an identical call was
-        copied there, None when it would have to be drawn (then nothing is written)."""
-        kept, path = _kept(args, kwargs)
-        return path if _copy(kept, path) else None
-
     wrapper.uncached = fn               # type: ignore[attr-defined]
-    wrapper.copy_kept = copy_kept       # type: ignore[attr-defined]
     return wrapper
 
 

@@ -32,7 +32,6 @@ from ..scenario.config import ConfigError
 from ..scenario.load import load_scenario
 from ..sim.metrics import improvement
 from ..studies.runner import run_cases, run_loop_experiment
-from . import drawing
 from . import tables as paper
 from .workers import Progress, run_part, start_parts, stop_workers
 
@@ -312,10 +311,8 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
         No progress display.
     jobs : int, optional
         Processes to use: the last ``jobs − 1`` report parts of :data:`REPORT_EXTENSIONS`
-        run in worker processes beside the experiments, and the figures that the figure
-        cache does not hold are drawn in one more (:mod:`tdeadrc.paper.drawing`).
-        Default: the number of CPUs (at most 3); ``1`` runs everything in this process.
-        The output is the same either way.
+        run in worker processes beside the experiments.  Default: the number of CPUs (at
+        most 3); ``1`` runs everything in this process.  The output is the same either way.
     """
     out = Path(out)
     if jobs is None:
@@ -325,36 +322,36 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
     out.mkdir(parents=True, exist_ok=True)
     progress = Progress(quiet)
     pool, futures = start_parts(REPORT_EXTENSIONS, TABLE_EXPERIMENTS, out, quiet, jobs)
-    drawer = None
     try:
-        drawer = drawing.Drawer(out, processes=1 if jobs > 1 else 0)
-        drawing._ACTIVE.append(drawer)
-        summary = _reproduce(out, quiet, progress, futures, drawer)
+        summary = _reproduce(out, quiet, progress, futures)
     except BaseException:
         # an error or an interrupt: do not wait for the workers' parts (minutes)
-        if drawer is not None:
-            drawer.stop()
         if pool:
             stop_workers(pool, out)
         raise
-    finally:
-        if drawer is not None:
-            drawing._ACTIVE.remove(drawer)
     if pool:
         pool.shutdown()
     return summary
 
 
-def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, Any],
-               drawer: drawing.Drawer) -> dict[str, Any]:
-    """The body of :func:`reproduce`, with the workers' parts already started; figures
-    go through ``drawer``."""
+def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, Any]
+               ) -> dict[str, Any]:
+    """The body of :func:`reproduce`, with the workers' parts already started."""
     records: list[dict] = []
     pi_records: list[dict] = []
     tables_md: list[str] = []
     figures_written: list[Path] = []
     all_entries: list[Entry] = []
     results_by_exp: dict[str, dict] = {}
+
+    # Figure 1
+    spec = load_scenario("paper-fig1")
+    progress("Figure 1: hysteresis loop")
+    loop_res = run_loop_experiment(spec)
+    figures_written.append(figures.hysteresis_loop(
+        loop_res.v, loop_res.w, out / "fig01_hysteresis_loop.png",
+        "Fig. 1: Duhem hysteresis\nγ = 1, α = 1.16, β = 0.35, v = 3 sin(2.5 t)"))
+    loop_summary = loop_res.summary()
 
     # Sections 4.1-4.4
     for exp in TABLE_EXPERIMENTS:
@@ -370,12 +367,11 @@ def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, An
         number = paper.TABLE_OF_EXPERIMENT[exp]
         tables_md.append(_write_table(out, number, scn.description, entries, pi_rows))
         for stem, names, zoom in RESPONSE_FIGURES[exp]:
-            figures_written.append(drawer.draw(
-                figures.responses, {n: results[n] for n in names}, names, out / f"{stem}.png",
+            figures_written.append(figures.responses(
+                results, names, out / f"{stem}.png",
                 f"Fig. {stem[3:].lstrip('0')} (Section {exp}): {names[0]} vs {names[1]}", zoom))
-        figures_written.append(drawer.draw(
-            figures.responses, {n: results[n] for n in CONTROLLERS}, CONTROLLERS,
-            out / f"{CONTROL_FIGURES[exp]}.png",
+        figures_written.append(figures.responses(
+            results, CONTROLLERS, out / f"{CONTROL_FIGURES[exp]}.png",
             f"Fig. {CONTROL_FIGURES[exp][3:]} (Section {exp}): controller output",
             (19.5, 23.0) if exp in ("4.3", "4.4") else None, channel="u",
             ylabel="controller output u"))
@@ -403,28 +399,18 @@ def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, An
                    [[e.tau_s, e.metric, e.value, e.paper, e.rel_diff, e.agreement, e.status]
                     for e in entries])
         tables_md.append(md)
-        figures_written.append(drawer.draw(
-            figures.delay_sweep, by_tau, out / f"{stem}.png",
+        figures_written.append(figures.delay_sweep(
+            by_tau, out / f"{stem}.png",
             f"Fig. {stem[3:]}: {ctrl} for several plant delays (Section 4.6 conditions)"))
     write_json(out / "results.json", records)
     write_json(out / "improvements.json", pi_records)
-
-    # Figure 1, after the closed loops: its hysteresis step is compiled meanwhile by the
-    # worker (tdeadrc.paper.workers), while this process compiles the loop they share
-    spec = load_scenario("paper-fig1")
-    progress("Figure 1: hysteresis loop")
-    loop_res = run_loop_experiment(spec)
-    figures_written.append(drawer.draw(
-        figures.hysteresis_loop, loop_res.v, loop_res.w, out / "fig01_hysteresis_loop.png",
-        "Fig. 1: Duhem hysteresis\nγ = 1, α = 1.16, β = 0.35, v = 3 sin(2.5 t)"))
-    loop_summary = loop_res.summary()
 
     overview = [(f"T{paper.TABLE_OF_EXPERIMENT[e.experiment]} {e.controller} {e.metric}",
                  e.value, e.paper if isinstance(e.paper, float) else None)
                 for e in all_entries if e.experiment in ("4.1", "4.2", "4.3")
                 and isinstance(e.paper, float)]
-    figures_written.append(drawer.draw(
-        figures.comparison_bars, overview, out / "overview_tables1-3.png",
+    figures_written.append(figures.comparison_bars(
+        overview, out / "overview_tables1-3.png",
         "Tables 1–3: ours vs the paper (green ≤ 5 %, orange ≤ 20 %, red beyond)"))
 
     # analysis sections contributed by other modules
@@ -436,7 +422,6 @@ def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, An
         records += part.records
         write_json(out / "results.json", records)
 
-    drawer.wait()
     report = _report(all_entries, delay_entries, results_by_exp, tables_md, loop_summary,
                      parts, progress.elapsed)
     write_text(out / "report.md", report)

@@ -13,7 +13,6 @@ from ..output.files import save_figure
 from ..sim.batch import BatchResult
 from ..sim.status import DIVERGED, OSCILLATING
 from ..studies.sweep import STUDIES, SweepResult, sweep
-from .drawing import draw
 
 
 def _fmt(v: float | None) -> str:
@@ -56,7 +55,7 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
     scn = load_scenario("study-tde-sensitivity")
     res = sweep(scn, progress=progress)
     files.append(res.to_csv(sub / f"{scn.name}.csv"))
-    files.append(draw(_sweep_figure, res, "itae", {"x": "eta", "y": "L"},
+    files.append(_sweep_figure(res, "itae", {"x": "eta", "y": "L"},
                                sub / f"{scn.name}-itae.png"))
     md.append(f"### TDE sensitivity: η and L ({scn.name})\n\n{scn.description.strip()}\n")
     md.append(f"![ITAE over (η, L)](sweeps/{scn.name}-itae.png)\n")
@@ -94,7 +93,7 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
     files.append(res.to_csv(sub / f"{scn.name}.csv"))
     for metric in ("itae", "overshoot"):
         if metric in res.metric_names:
-            files.append(draw(_sweep_figure, res, metric, {}, sub / f"{scn.name}-{metric}.png"))
+            files.append(_sweep_figure(res, metric, {}, sub / f"{scn.name}-{metric}.png"))
     md.append(f"### Plant-delay robustness ({scn.name})\n\n{scn.description.strip()}\n")
     md.append(f"![ITAE against τs](sweeps/{scn.name}-itae.png)\n")
     rows = []

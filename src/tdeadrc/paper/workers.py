@@ -82,10 +82,10 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
     """In a worker, first: compile what the ``paper-<experiment>`` runs need besides their
     loops, then their closed loops, while this process's parent compiles its first loop.
 
-    The functions every run calls after its loop (indices, status), the analyses'
-    status check and Figure 1's hysteresis model are compiled here first, each on the
-    argument types the runs give it, so that the parent, busy with the loop meanwhile,
-    later loads them from the cache instead of compiling them a second time.  The loops follow, in the reverse of the order the
+    The functions every run calls after its loop (indices, status) and the analyses'
+    status check are compiled here first, each on the argument types the runs give it, so
+    that the parent, busy with the loop meanwhile, later loads them from the cache instead
+    of compiling them a second time.  The loops follow, in the reverse of the order the
     experiments need them, through :func:`tdeadrc._jit.compile_once`: a loop is compiled by
     one process and loaded from the cache by the other (the paper's ADRC structures share
     one loop, :func:`tdeadrc.sim.build.loop_predictor_states`; this process then waits for
@@ -95,7 +95,6 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
     import numpy as np
 
     from .._jit import compile_once
-    from ..blocks.hysteresis import duhem_response
     from ..sim import loop
     from ..sim import status as st
     from ..sim.build import compile_run
@@ -110,9 +109,6 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
         d = scn.status   # as tdeadrc.analysis.delaysweep.convergence calls it
         st.classify(y, y.shape[0], run.n_steps, run.dt, 1.0, d.tail_fraction, d.decay_rate,
                     d.growth_rate, d.swing, d.band, d.rest_level)
-        # Figure 1's hysteresis loop, which the parent draws after the closed loops
-        h = load_scenario("paper-fig1").hysteresis
-        duhem_response(np.zeros(2), h.gamma, h.alpha, h.beta, 0.0, h.method)
     except Exception:   # noqa: BLE001 (see the docstring)
         pass
     seen = set()

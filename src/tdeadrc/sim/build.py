@@ -67,7 +67,6 @@ class CompiledRun:
     kernel: Callable = loop.run_loop  # the closed loop specialised for this plant
     noise: np.ndarray | None = None   # (N,) the measurement-noise part of d_out, if any
     level: str = loop.SPECIALISE      # how far `kernel` is specialised (specialisation)
-    shared: tuple[str, ...] = ()      # flags a family loop fixes as well (shared_flags)
     loop_states: int = 0              # predictor states the loop is compiled for, when
     #                                   more than `predictor` has (loop_predictor_states)
 
@@ -442,52 +441,6 @@ def metric_settings(scn: Scenario) -> np.ndarray:
     return s
 
 
-def pack_kinds(ctrl: Controller, fp: np.ndarray, ip: np.ndarray) -> None:
-    """Pack into ``fp``, ``ip`` the settings that choose the kind of each block of ``ctrl``
-    and its limits: what the flags of :data:`tdeadrc.sim.loop.SHARED_FLAGS` (and
-    ``peso``) are read from, together with ``fp[F_TS]`` (packed by :func:`_compile`)."""
-    ip[loop.I_TD] = td_mod.HAN if ctrl.td.kind == "han" else td_mod.NONE
-    ip[loop.I_NLSEF] = {"fhan": nlsef_mod.FHAN, "linear": nlsef_mod.LINEAR,
-                        "fal": nlsef_mod.FAL}[ctrl.nlsef.kind]
-    ip[loop.I_LAW] = nlsef_mod.LAW_PAPER if ctrl.law.kind == "paper" else nlsef_mod.LAW_TEXTBOOK
-    ip[loop.I_ESO_IN] = eso_mod.INPUT_UA if ctrl.eso.input == "u_A" else eso_mod.INPUT_APPLIED
-    ip[loop.I_PESO] = int(ctrl.uses_predictor)
-    ip[loop.I_ESPO_IN] = (espo_mod.INPUT_APPLIED if ctrl.uses_predictor and
-                          ctrl.espo.input == "applied" else espo_mod.INPUT_UP)
-    ip[loop.I_YDD] = (tde_mod.YDD_ESO if ctrl.uses_tde and ctrl.tde.ydd == "eso" else
-                      tde_mod.YDD_MEASURED)
-    ip[loop.I_SAT] = int(ctrl.saturation.enabled)
-    ip[loop.I_AW] = int(ctrl.saturation.observers == "applied")
-    fp[loop.F_RATE] = math.inf if ctrl.saturation.rate_max is None else ctrl.saturation.rate_max
-
-
-def shared_flags(scn: Scenario, ctrl: Controller) -> tuple[str, ...]:
-    """The flags of :data:`tdeadrc.sim.loop.SHARED_FLAGS` that every ADRC controller of
-    ``scn`` has with the same value: what the ``"family"`` loop of ``ctrl``'s runs fixes
-    besides :data:`tdeadrc.sim.loop.FAMILY_FLAGS` (:func:`specialisation`).  The loop is
-    shared by the scenario's ADRC controllers all the same (it reads the flags they
-    disagree on at run time) and compiles about a quarter faster; the numbers are the
-    same bit for bit.  Empty for a PID controller and when a controller's settings
-    cannot be packed (its own run reports why).
-    """
-    if ctrl.is_pid:
-        return ()
-    values: dict[str, set] = {}
-    try:
-        for c in scn.controllers:
-            if c.is_pid:
-                continue
-            fp = np.zeros(loop.NF)
-            ip = np.zeros(loop.NI, dtype=np.int64)
-            fp[loop.F_TS] = sample_time(scn, c)[0]
-            pack_kinds(c, fp, ip)
-            for name, v in loop.controller_flag_values(fp, ip, loop.SHARED_FLAGS).items():
-                values.setdefault(name, set()).add(v)
-    except (CompileError, ArithmeticError, ValueError, KeyError):
-        return ()
-    return tuple(n for n in loop.SHARED_FLAGS if len(values.get(n, ())) == 1)
-
-
 def specialisation(scn: Scenario, ctrl: Controller) -> str:
     """How far the loop of ``ctrl``'s runs on ``scn`` is specialised: a level of
     :data:`tdeadrc.sim.loop.SPECIALISE_LEVELS`.
@@ -625,6 +578,7 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
     fp[loop.F_GAMMA], fp[loop.F_ALPHA], fp[loop.F_BETA] = hy.gamma, hy.alpha, hy.beta
     fp[loop.F_UMIN] = ctrl.saturation.u_min
     fp[loop.F_UMAX] = ctrl.saturation.u_max
+    fp[loop.F_RATE] = math.inf if ctrl.saturation.rate_max is None else ctrl.saturation.rate_max
     fp[loop.F_DEXP] = eq.exp_cos_gain
     fp[loop.F_DU] = eq.control_gain
 
@@ -632,7 +586,14 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
                                              rnd, step_name(ns))
     ip[loop.I_N] = N
     ip[loop.I_ND] = nd
-    pack_kinds(ctrl, fp, ip)
+    ip[loop.I_TD] = td_mod.HAN if ctrl.td.kind == "han" else td_mod.NONE
+    ip[loop.I_NLSEF] = {"fhan": nlsef_mod.FHAN, "linear": nlsef_mod.LINEAR,
+                        "fal": nlsef_mod.FAL}[ctrl.nlsef.kind]
+    ip[loop.I_LAW] = nlsef_mod.LAW_PAPER if ctrl.law.kind == "paper" else nlsef_mod.LAW_TEXTBOOK
+    ip[loop.I_ESO_IN] = eso_mod.INPUT_UA if ctrl.eso.input == "u_A" else eso_mod.INPUT_APPLIED
+    ip[loop.I_PESO] = int(ctrl.uses_predictor)
+    ip[loop.I_ESPO_IN] = (espo_mod.INPUT_APPLIED if ctrl.uses_predictor and
+                          ctrl.espo.input == "applied" else espo_mod.INPUT_UP)
     ip[loop.I_NP] = nd
     if ctrl.uses_tde:
         nL = delay_samples(ctrl.tde.L, ts, "tde.L", rnd, step_name(ns))
@@ -641,10 +602,14 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
                                "recursive and needs L >= one step")
         ip[loop.I_NL] = nL
         ip[loop.I_TDE] = tde_mod.PAPER if ctrl.tde.kind == "paper" else tde_mod.CLASSICAL
+    ip[loop.I_YDD] = (tde_mod.YDD_ESO if ctrl.uses_tde and ctrl.tde.ydd == "eso" else
+                      tde_mod.YDD_MEASURED)
     ip[loop.I_HYST] = (loop.H_OFF if not hy.enabled else
                        {"series": loop.H_SERIES, "additive": loop.H_ADDITIVE,
                         "state": loop.H_STATE}[hy.placement])
     ip[loop.I_HMETH] = hyst_mod.EXACT if hy.method == "exact" else hyst_mod.EULER
+    ip[loop.I_SAT] = int(ctrl.saturation.enabled)
+    ip[loop.I_AW] = int(ctrl.saturation.observers == "applied")
     ip[loop.I_DSTATE] = int(eq.enabled)
     # unused unless the disturbance is on (then state_index < order, checked above); capped
     # so that any index the configuration accepts fits the int64 vector
@@ -703,8 +668,7 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
     level = specialisation(scn, ctrl)
     shared_m = loop_predictor_states(scn, ctrl, level)
     counts = loop.dims(x0, pred.Phi) if shared_m is None else (int(x0.shape[0]), shared_m)
-    shared = shared_flags(scn, ctrl) if level == "family" else ()
-    kernel = loop.loop_for(module, loop.structure(fp, ip, level, shared), counts)
+    kernel = loop.loop_for(module, loop.structure(fp, ip, level), counts)
     run = CompiledRun(
         fp=fp, ip=ip, plant=sched, predictor=pred, ref=ref,
         d_in=d_in, d_out=d_out, dt=dt,
@@ -715,7 +679,7 @@ def _compile(scn: Scenario, ctrl: Controller) -> tuple[CompiledRun, bool]:
                                                    st.decay_rate, st.growth_rate, st.swing,
                                                    st.band, st.rest_level,
                                                    track=tracks_error(scn)),
-        seg_P=seg_P, x0=x0, kernel=kernel, noise=noise, level=level, shared=shared,
+        seg_P=seg_P, x0=x0, kernel=kernel, noise=noise, level=level,
         loop_states=shared_m or 0,
     )
     return run, quiet

@@ -19,11 +19,6 @@ One step ``k`` (``t = k dt``), in this order (SPEC §11):
 
 The loop allocates its state and ring buffers once, before the first step; the steps
 themselves allocate nothing.
-
-The module is long because the loop's template (one function of some 230 lines, the
-order above) and the code that specialises it (:func:`structure`, :func:`loop_for` and
-the loops derived from one another) share the names of the template's flags and the table
-of the loops made so far; split apart, each half would reach into the other's internals.
 """
 
 from __future__ import annotations
@@ -296,19 +291,6 @@ def _plain(v):
 #: (11.8 s → 7.5 s of compilation for the paper's ADRC loop).
 FAMILY_FLAGS = ("order", "zoh", "init_out", "profile")
 
-#: controller flags a ``"family"`` loop also fixes when every ADRC controller of the
-#: scenario has the same value (:func:`tdeadrc.sim.build.shared_flags`): the kind of each
-#: block (TD, NLSEF, control law, the ESO's and the predictor's input, the TDE's ÿ) and the
-#: limits.  A scenario that mixes kinds (fhan and linear ADRC, say) keeps one loop that
-#: reads the flags they disagree on at run time.  Whether the predictor and the TDE act
-#: (``peso``, ``tde_kind``) stays a run-time flag even when the controllers agree: those are
-#: what a comparison of ADRC variants switches on and off, so the scenarios of one study
-#: (the paper's four controllers in 4.1-4.4, its two TDE controllers in 4.6) keep sharing
-#: one compiled loop.  Fixing them cuts the compilation of the paper's loop by about a
-#: quarter (see ``benchmarks/bench_compile.py``).
-SHARED_FLAGS = ("td_kind", "nlsef_kind", "law", "eso_in_kind", "espo_in_kind", "ydd_kind",
-                "sat", "aw", "rate_on")
-
 #: the two levels of specialisation.  ``"family"``: the controller family (ADRC or PID)
 #: and, for ADRC, :data:`FAMILY_FLAGS`; one loop serves all of the paper's twelve ADRC
 #: structures.  ``"structure"``: every flag of :data:`LOOP_FLAGS`, :data:`ADRC_FLAGS` and
@@ -333,14 +315,11 @@ SPECIALISE_LEVELS = ("family", "structure")
 STRUCTURE_STEPS = 20_000_000
 
 
-def structure(fp: np.ndarray, ip: np.ndarray, level: str | None = None,
-              shared: tuple[str, ...] = ()) -> tuple[tuple[str, object], ...]:
+def structure(fp: np.ndarray, ip: np.ndarray, level: str | None = None
+              ) -> tuple[tuple[str, object], ...]:
     """The structure of a run as ``(local name, value)`` pairs (see :data:`LOOP_FLAGS`).
 
-    ``level`` is one of :data:`SPECIALISE_LEVELS` (default :data:`SPECIALISE`).
-    ``shared``: names of :data:`SHARED_FLAGS` that the ``"family"`` level fixes as well
-    (those the scenario's ADRC controllers agree on, :func:`tdeadrc.sim.build.shared_flags`;
-    ignored at the ``"structure"`` level, which fixes them all).  The
+    ``level`` is one of :data:`SPECIALISE_LEVELS` (default :data:`SPECIALISE`).  The
     controller's flags are taken from the very tuples :func:`controller_settings` and
     :func:`pid_settings` build (run as plain Python here), matched by position to the
     names :func:`controller_step` and :func:`pid_step` unpack them into; only the family
@@ -353,30 +332,25 @@ def structure(fp: np.ndarray, ip: np.ndarray, level: str | None = None,
     # a batch asks for the structure of every set: the flags read ``ip`` and, of ``fp``,
     # only whether the rate limit per sample is finite (a test checks that no other
     # entry of fp changes them)
-    shared = tuple(shared) if level == "family" else ()
-    unknown = set(shared) - set(SHARED_FLAGS)
-    if unknown:
-        raise ValueError(f"shared = {sorted(unknown)!r}: not among {', '.join(SHARED_FLAGS)}")
-    key = (level, ip.tobytes(), bool(fp[F_RATE] * fp[F_TS] < math.inf), shared)
+    key = (level, ip.tobytes(), bool(fp[F_RATE] * fp[F_TS] < math.inf))
     hit = _STRUCTURES.get(key)
     if hit is None:
         if len(_STRUCTURES) >= 512:
             _STRUCTURES.clear()
-        hit = _STRUCTURES[key] = _structure(fp, ip, level, shared)
+        hit = _STRUCTURES[key] = _structure(fp, ip, level)
     return hit
 
 
 _STRUCTURES: dict[tuple, tuple] = {}
 
 
-def _structure(fp: np.ndarray, ip: np.ndarray, level: str, shared: tuple[str, ...] = ()
-               ) -> tuple[tuple[str, object], ...]:
+def _structure(fp: np.ndarray, ip: np.ndarray, level: str) -> tuple[tuple[str, object], ...]:
     adrc = bool(ip[I_PID] == ADRC)
     if level == "family":
         out = [("adrc", adrc)]
         if adrc:
             out += _controller_flags(controller_step, controller_settings, fp, ip,
-                                     FAMILY_FLAGS + tuple(shared))
+                                     FAMILY_FLAGS)
         return tuple(out)
     hyst = int(ip[I_HYST])
     out = [("adrc", adrc), ("hyst", hyst), ("dstate", bool(ip[I_DSTATE] != 0))]
@@ -387,14 +361,6 @@ def _structure(fp: np.ndarray, ip: np.ndarray, level: str, shared: tuple[str, ..
     else:
         out += _controller_flags(pid_step, pid_settings, fp, ip, PID_FLAGS)
     return tuple(out)
-
-
-def controller_flag_values(fp: np.ndarray, ip: np.ndarray, names: tuple[str, ...]
-                           ) -> dict[str, object]:
-    """``{name: value}`` of the ADRC controller flags ``names`` (as :data:`ADRC_FLAGS`
-    names them) of the settings ``(fp, ip)``, read as the loop reads them."""
-    return {n[len(_flag_name(controller_step, "")):]: v for n, v in
-            _controller_flags(controller_step, controller_settings, fp, ip, tuple(names))}
 
 
 def _controller_flags(fn, settings, fp: np.ndarray, ip: np.ndarray,
@@ -515,31 +481,15 @@ class PlantLoop:
 
 
 def restructured(kernel: "Callable", fp: np.ndarray, ip: np.ndarray,
-                 level: str | None = None, spliced_plant: bool = False,
-                 shared: tuple[str, ...] | None = None) -> "Callable":
+                 level: str | None = None, spliced_plant: bool = False) -> "Callable":
     """The loop of :func:`loop_for` for the same plant (and state counts) as ``kernel``,
     specialised for the structure of the settings ``(fp, ip)`` at ``level`` (see
     :func:`structure`; ``kernel`` itself when that is its structure), with a nonlinear
-    plant's step spliced in when ``spliced_plant``.  At the ``"family"`` level the flags
-    of :data:`SHARED_FLAGS` that are fixed are ``shared``, by default those ``kernel``
-    fixes (none when it is not a family loop): the same specialisation, for these
-    settings' values."""
+    plant's step spliced in when ``spliced_plant``."""
     if kernel not in _ORIGIN:
         return kernel
-    plant, own, counts = _ORIGIN[kernel]
-    if shared is None:
-        shared = shared_of(own)
-    return loop_for(plant, structure(fp, ip, level, shared), counts, spliced_plant)
-
-
-def shared_of(structure: tuple | None) -> tuple[str, ...]:
-    """The names of :data:`SHARED_FLAGS` that a ``"family"``-level ``structure`` fixes
-    (none for a structure of the other level, or None)."""
-    if not structure or any(n == "hyst" for n, _ in structure):
-        return ()
-    prefix = _flag_name(controller_step, "")
-    names = {n[len(prefix):] for n, _ in structure if n.startswith(prefix)}
-    return tuple(n for n in SHARED_FLAGS if n in names)
+    plant, _, counts = _ORIGIN[kernel]
+    return loop_for(plant, structure(fp, ip, level), counts, spliced_plant)
 
 
 def general_loop(kernel: "Callable") -> "Callable":
