@@ -61,6 +61,7 @@ def textbook_ladrc(rate_max=None, observers_limited=True, n=int(round(T / DT)) +
     return ys, us, uss
 
 
+@pytest.mark.slow
 def test_limited_signal_fed_to_the_eso_matches_textbook_loop():
     res = tdeadrc.simulate(_scenario())
     y, u, us = textbook_ladrc()
@@ -81,6 +82,7 @@ def test_command_fed_observers_wind_up_as_before():
     assert abs(res.y[-1] - R) > 1.0         # the windup the default now avoids
 
 
+@pytest.mark.slow
 def test_rate_limit():
     rate = 50.0
     res = tdeadrc.simulate(_scenario(rate_max=rate))

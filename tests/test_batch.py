@@ -186,6 +186,7 @@ def test_fast_path_covers_every_fast_field():
     assert tested == set(FAST_FIELDS)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("ctrl", ["TDE-PESO-ADRC", "TDE-LADRC", "FSP-PID", "O3"])
 def test_fast_path_equals_slow_path(ctrl):
     scn = _fast_scenario()

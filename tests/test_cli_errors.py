@@ -194,6 +194,7 @@ def _kill_all(p: subprocess.Popen, kids) -> None:
         p.wait()
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("how", ["SIGTERM", "Ctrl-C"])
 def test_reproduce_interrupted_ends_everything(tmp_path, how):
     out, log = tmp_path / "r", tmp_path / "stderr.txt"

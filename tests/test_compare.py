@@ -95,6 +95,7 @@ def test_compare_refuses_bad_input(capsys):
     assert "no controllers" in capsys.readouterr().err
 
 
+@pytest.mark.slow
 def test_motor_position_converges_and_compares(capsys):
     scn = tdeadrc.load_scenario("motor-position")
     rows, results = compare(scn)

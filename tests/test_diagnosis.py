@@ -134,6 +134,7 @@ def test_undefined_input_without_input_delay_uses_the_steps_own_input():
     assert res.diverged_at == 0.0
 
 
+@pytest.mark.slow
 def test_python_function_plant_blamed():
     def f(t, x, u, p):
         return np.array([x[1], -p[0] / p[1] * np.sin(x[0]) + u / (p[2] * p[1] ** 2)

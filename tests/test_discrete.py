@@ -272,6 +272,7 @@ def test_default_mode_matches_the_implementation():
 
 
 # ---- initial states and reset -------------------------------------------------------------------
+@pytest.mark.slow
 def test_lti_plant_initial_state_and_eso_initialised_from_the_output():
     plant = {"A": [[0.0, 1.0], [-1.0, -2.0]], "B": [0.0, 1.0], "C": [1.0, 0.0],
              "x0": [0.4, -0.1]}

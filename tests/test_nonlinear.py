@@ -79,6 +79,7 @@ def _paper_plant_as_expressions(scn_name, overrides=()):
     ("paper-4.1", []), ("paper-4.4", []),
     # hysteresis entering the second state equation: the RK4 stages carry Ed·w
     ("paper-4.2", ['hysteresis.placement="state"'])])
+@pytest.mark.slow
 def test_paper_plant_as_expressions_matches_exact_zoh(name, overrides):
     scn, nl = _paper_plant_as_expressions(name, overrides)
     if name == "paper-4.4":

@@ -116,6 +116,7 @@ def test_exact_model_approaches_designed_response():
     assert 1.7 < errs[0] / errs[1] < 2.3 and 1.7 < errs[1] / errs[2] < 2.3
 
 
+@pytest.mark.slow
 def test_first_order_nonlinear_adrc_di_converges():
     # K/(T s + 1): y' = −y/T + (K/T) u, so b0 = K/T; a step load at t = 15 s is rejected
     K, T = 2.0, 5.0
@@ -214,6 +215,7 @@ def test_tde_ladrc_linear_model_uses_the_nth_derivative(n):
     np.testing.assert_allclose(Cy, (1.0 + DL) * G + eta * DL * s**n, rtol=1e-11)
 
 
+@pytest.mark.slow
 def test_batch_and_realtime_equal_single_runs_at_orders_1_and_3():
     ctrls = [_ladrc3(1.0, 8.0, 1.0),
              {"name": "c", "structure": "TDE-PESO-ADRC",

@@ -101,6 +101,7 @@ def test_back_calculation_is_bumpless_and_beats_no_anti_windup():
     assert sat.any() and aw.signals["u"][sat].max() < 1.2 + 1.0
 
 
+@pytest.mark.slow
 def test_nominal_smith_is_the_delay_free_loop_shifted():
     dt, theta = 0.01, 0.8
     n = int(round(theta / dt))

@@ -5,6 +5,7 @@ gains, delays, a batch over parameters) compiles anything at all."""
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import tdeadrc
 from tdeadrc.scenario.config import validate_scenario
@@ -84,6 +85,7 @@ def test_plant_loop_same_floats_as_the_open_loop_step():
     assert np.array_equal(y_ol, y_cl)
 
 
+@pytest.mark.slow
 def test_a_large_batch_splices_the_plant_and_gives_the_same_floats(monkeypatch):
     # past loop.STRUCTURE_STEPS steps a batch takes the loop with the plant's step spliced
     # in (no indirect calls); its numbers are those of the shared loop bit for bit

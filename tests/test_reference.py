@@ -134,6 +134,7 @@ def test_step_reference_samples_unchanged():
 
 # ---- derivatives from the profile -------------------------------------------------------
 
+@pytest.mark.slow
 def test_feedforward_improves_ramp_tracking():
     base = _ladrc(kind="ramp", slope=0.5, t_start=0.5, t_end=2.5)
     td = tdeadrc.simulate(tdeadrc.load_scenario(base))

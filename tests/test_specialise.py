@@ -206,6 +206,7 @@ def test_a_spliced_module_is_found_again_by_what_it_is_made_from():
     assert find_generated("_blocks_keyed", "0" * 16) is None
 
 
+@pytest.mark.slow
 def test_a_large_batch_of_one_structure_runs_the_fully_specialised_loop(monkeypatch):
     """Past loop.STRUCTURE_STEPS steps in all, a batch of one structure takes the loop
     with every flag fixed, and gives what the family loop of single runs gives."""

@@ -162,6 +162,7 @@ tde = { eta = 0.001, L = 0.001 }
 """
 
 
+@pytest.mark.slow
 def test_readme_custom_scenario_reports_the_swinging_loop(tmp_path):
     f = tmp_path / "third-order.toml"
     f.write_text(README_SCENARIO)
