@@ -52,10 +52,19 @@ window.WebSocket = class extends __WS {
     });
   }
 };
+// the root each id was last found in is looked in first: the clock polls every animation
+// frame, and a walk through every shadow root each time took the page's own main thread
+// (over 100 ms per change on a busy machine, delaying the messages it measures)
+window.__roots = {};
 window.__deep = (id) => {
+  const known = window.__roots[id];
+  if (known && known.host && known.host.isConnected) {
+    const hit = known.getElementById(id);
+    if (hit) return hit;
+  }
   const walk = (root) => {
     const hit = root.getElementById ? root.getElementById(id) : root.querySelector('#' + id);
-    if (hit) return hit;
+    if (hit) { window.__roots[id] = root; return hit; }
     for (const el of root.querySelectorAll('*')) {
       if (el.shadowRoot) { const f = walk(el.shadowRoot); if (f) return f; }
     }

@@ -25,6 +25,7 @@ from ui_browser import cli as cli_in_process
 from ui_browser import browser, out_dir, page  # noqa: F401  (fixtures)
 from ui_browser import open_page as _open_page
 from ui_browser import serve_tuner
+from ui_browser import settle as _settle
 
 WAIT_MS = 180_000  # a cold compile of a loop on a busy 2-core machine
 
@@ -47,15 +48,11 @@ def wait_updates(pg, n: int) -> None:
         "data-updates", str(n), timeout=WAIT_MS)
 
 
-def settle(pg, quiet_ms: int = 1500) -> int:
-    """Wait until the page has drawn its last update (none for ``quiet_ms``)."""
-    n, since = updates(pg), time.monotonic()
-    while time.monotonic() - since < quiet_ms / 1000:
-        pg.wait_for_timeout(100)
-        m = updates(pg)
-        if m != n:
-            n, since = m, time.monotonic()
-    return n
+def settle(pg) -> int:
+    """Wait until the page has drawn all the work asked of it (:func:`ui_browser.settle`);
+    the number of updates drawn."""
+    _settle(pg, WAIT_MS)
+    return updates(pg)
 
 
 def wait_more(pg, n: int) -> None:
@@ -157,6 +154,53 @@ def test_dragging_a_slider_changes_the_design(server, page):
     cli = run_cli(line)
     itae = [r for r in cli["runs"] if r["controller"] == "LADRC"][0]["metrics"]["itae"]
     assert math.isclose(metric(page, "LADRC", "itae"), itae, rel_tol=0, abs_tol=1e-9)
+
+
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
+def test_the_page_says_when_nothing_is_pending(server, page):
+    import panel as pn
+
+    from tdeadrc.ui.session import Design
+
+    open_page(page, server)
+    settle(page)
+    tuner = pn.state.cache["tuners"][-1]
+    idle = "() => window.tdeadrcIdle()"
+    prog = page.locator("#ui-progress")
+    assert page.evaluate(idle) and prog.get_attribute("data-idle") == "1"
+    # the first results and their complete analysis are drawn before the page says idle
+    assert page.locator("#ui-analyses").get_attribute("data-complete") == "1"
+    a = int(page.locator("#ui-analyses").get_attribute("data-analyses"))
+    # an edit is pending from the moment the browser sends it, through its simulation
+    # and its two analysis steps, until all of them are drawn
+    box = text_box(page, "nlsef.omega_c")
+    box.fill("4.5")
+    box.press("Enter")
+    assert not page.evaluate(idle)
+    settle(page)
+    assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
+    assert page.locator("#ui-analyses").get_attribute("data-complete") == "1"
+    assert not tuner._open and tuner.progress.finished == tuner.progress.requests
+    assert "controllers.LADRC.nlsef.omega_c=4.5" in repro_line(page)
+    # what is drawn is the complete analysis of the design now shown, as the CLI has it
+    def numbers(report):  # all but the wall times its parts took
+        def strip(v):
+            if isinstance(v, dict):
+                return {k: strip(x) for k, x in v.items() if k != "seconds"}
+            return [strip(x) for x in v] if isinstance(v, list) else v
+
+        return json.dumps(strip(report), sort_keys=True, default=str)
+
+    want = Design.analyse(tuner.design.scenario(), "LADRC").report
+    assert numbers(tuner.analysis.report) == numbers(want) and not tuner.analysis.pending
+    # the complete analysis started once the browser had painted the margins before it
+    assert tuner.progress.painted == tuner.progress.ack >= 1
+    # a refused value is a request too: answered (its error shown) before idle again
+    box.fill("-1")
+    box.press("Enter")
+    settle(page)
+    sync_api.expect(box).to_have_attribute("aria-invalid", "true")
+    assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
 
 
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops

@@ -28,6 +28,7 @@ from ui_browser import browser, out_dir, page  # noqa: F401  (fixtures)
 from ui_browser import cli as _cli
 from ui_browser import open_page as _open_page
 from ui_browser import serve_tuner
+from ui_browser import settle as _settle
 
 WAIT_MS = 240_000  # a cold compile and a confirmed margin search on a busy 2-core machine
 
@@ -56,16 +57,9 @@ def wait_counter(pg, ident: str, above: int) -> None:
         pg.wait_for_timeout(100)
 
 
-def settle(pg, quiet_ms: int = 1500) -> None:
-    """Until neither the plots nor the margins have been redrawn for ``quiet_ms``."""
-    def state():
-        return counter(pg, "ui-updates"), counter(pg, "ui-analyses")
-
-    s, since = state(), time.monotonic()
-    while time.monotonic() - since < quiet_ms / 1000:
-        pg.wait_for_timeout(100)
-        if state() != s:
-            s, since = state(), time.monotonic()
+def settle(pg) -> None:
+    """Until the page has drawn all the work asked of it (:func:`ui_browser.settle`)."""
+    _settle(pg, WAIT_MS)
 
 
 def set_field(pg, label: str, value) -> None:

@@ -83,6 +83,14 @@ def open_page(pg, url: str, query: str = "", wait_ms: int = 240_000) -> None:
     pg.locator("#ui-updates").wait_for(timeout=wait_ms)
 
 
+def settle(pg, wait_ms: int = 240_000) -> None:
+    """Wait until the page has drawn all the work asked of it: every request the server
+    received (changes, picks, buttons) and every knob edit the browser sent
+    (``window.tdeadrcIdle()``, :mod:`tdeadrc.ui.progress`); no quiet-spell guess."""
+    pg.wait_for_function("() => window.tdeadrcIdle !== undefined && window.tdeadrcIdle()",
+                         timeout=wait_ms, polling=50)
+
+
 def metric(pg, controller: str, key: str) -> float | None:
     """The full-precision value behind a table cell (``None``: undefined, shown as —)."""
     cell = pg.locator(f'tr[data-controller="{controller}"] td[data-key="{key}"]').first

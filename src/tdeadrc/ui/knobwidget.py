@@ -20,7 +20,8 @@ class KnobWidget(JSComponent):
 
     path = param.String(doc="field path, the accessible name of the text box")
     shown = param.String(doc="value in force, as shown (server to browser)")
-    edit = param.String(doc="'<sequence>|<text>': what the user typed or dragged")
+    edit = param.String(doc="'<number>|<text>': what the user typed or dragged, numbered "
+                        "across the page's edits (tdeadrc.ui.progress)")
     error = param.String(doc="why the last typed value was refused ('' when it was not)")
     note = param.String(doc="how a derived value follows from others")
     start = param.Number(1.0)
@@ -59,7 +60,6 @@ class KnobWidget(JSComponent):
       note.className = 'knob-note';
       box.append(head, range, err, note);
       el.append(box);
-      let seq = 0;
       const lg = (v) => Math.log10(v);
       function toValue(p) {
         const f = p / 1000;
@@ -73,7 +73,12 @@ class KnobWidget(JSComponent):
         if (!isFinite(f)) f = 0.5;
         return Math.round(1000 * Math.min(1, Math.max(0, f)));
       }
-      function send(t) { seq += 1; model.edit = seq + '|' + t; }
+      // each edit is numbered across the page's knobs, so that the page can tell whether
+      // the newest one sent has reached the server (tdeadrc.ui.progress)
+      function send(t) {
+        window.tdeadrcEditsSent = (window.tdeadrcEditsSent || 0) + 1;
+        model.edit = window.tdeadrcEditsSent + '|' + t;
+      }
       function show() {
         text.value = model.shown;
         const v = parseFloat(model.shown);

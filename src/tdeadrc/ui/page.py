@@ -33,6 +33,7 @@ from .knobs import Knob, parse_number
 from .knobwidget import KnobWidget
 from .optimiser import OptimiserControls
 from .plots import PAGE_CSS, FrequencyPlots, TimePlots
+from .progress import Progress
 from .session import Analysis, Design, Evaluation, format_metric, metric_keys
 from .worker import NewestWorker as _Worker
 
@@ -47,6 +48,11 @@ REST_DELAY_MS = 1000
 #: interpreter lock, and the margins come later by the simulation's and the plots' time);
 #: benchmarks/bench_ui.py --after-plots measures the other order
 ANALYSE_BESIDE_SIMULATION = True
+
+#: the complete analysis (paper-style numbers, simulated confirmation) waits at most this
+#: long for the browser to say it has painted the chosen model's margins [s] (a tab in
+#: the background paints nothing)
+PAINT_WAIT_S = 2.0
 
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
@@ -110,6 +116,16 @@ class Tuner:
         self.opened_s: dict[str, float] = {}
         self._worker = _Worker()
         self._analysis_worker = _Worker()
+        #: what the browser is told is pending (tdeadrc.ui.progress): requests received,
+        #: those not yet drawn, the newest knob edit received
+        self.progress = Progress(visible=True, width=0, height=0, margin=0)
+        self._requests = 0
+        self._open: set[int] = set()
+        self._edits = 0
+        self._count_lock = threading.Lock()
+        #: the margins update waiting for the browser to paint it: (number, event)
+        self._paint: tuple[int, threading.Event] | None = None
+        self.progress.param.watch(self._on_painted, "painted")
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
         self._build()
@@ -123,7 +139,7 @@ class Tuner:
                    f"scenario {d.base.name!r} is an open-loop hysteresis experiment: it has "
                    "no controller to tune (try `tdeadrc run` on it)")
             self.layout = pn.Column(
-                pn.pane.Markdown("## tdeadrc tuner"),
+                pn.pane.Markdown("## tdeadrc tuner"), self.progress,
                 pn.pane.HTML(f'<div class="load-error" role="alert">{html.escape(why)}</div>',
                              name="load error"), sizing_mode="stretch_width")
             return
@@ -195,7 +211,7 @@ class Tuner:
             pn.pane.Bokeh(self.times.u, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.d, sizing_mode="stretch_width"),
             pn.pane.Markdown("**Metrics** (one row per controller; columns as `tdeadrc run "
-                             "--json`)"), self.table, sizing_mode="stretch_width")
+                             "--json`)"), self.table, self.progress, sizing_mode="stretch_width")
         self.layout = pn.Row(sidebar, self.main, sizing_mode="stretch_width")
         self._set_knobs(scn)
         self.opened_s["page made"] = time.perf_counter() - self._t_made
@@ -206,7 +222,9 @@ class Tuner:
         if not self._started:
             self._started = True
             self.opened_s["shown (first results asked)"] = time.perf_counter() - self._t_made
-            self._worker.submit(self._job_initial)
+            gen = self._begin()
+            self._worker.submit(lambda seq: self._job_initial(seq, gen),
+                                dropped=lambda: self._end(gen))
 
     def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS) -> None:
         """Run ``fn`` on the event loop ``ms`` after now (at once outside a server)."""
@@ -317,6 +335,47 @@ class Tuner:
                 self._start()
         return self.layout
 
+    # ---- what is pending (tdeadrc.ui.progress) -----------------------------------------
+    def _begin(self) -> int:
+        """Count a request (any thread); its work ends with :meth:`_end` of the number."""
+        with self._count_lock:
+            self._requests += 1
+            gen = self._requests
+            self._open.add(gen)
+        self._publish()
+        return gen
+
+    def _end(self, gen: int) -> None:
+        """The work of request ``gen`` is drawn, dropped or failed (any thread, once)."""
+        with self._count_lock:
+            self._open.discard(gen)
+        self._publish()
+
+    def _edit_seen(self, edit: str) -> None:
+        """Note the number of a knob edit received (``'<number>|<text>'``)."""
+        head = edit.split("|", 1)[0] if "|" in edit else ""
+        if head.isdigit():
+            with self._count_lock:
+                self._edits = max(self._edits, int(head))
+            self._publish()
+
+    def _publish(self) -> None:
+        """Tell the browser the counts as they are when the update is made (so an update
+        never says more is drawn than the updates sent before it drew)."""
+        def show() -> None:
+            with self._count_lock:
+                done = self._requests if not self._open else min(self._open) - 1
+                values = dict(requests=self._requests, edits=self._edits,
+                              finished=max(self.progress.finished, done))
+            self.progress.param.update(**values)
+
+        self._ui(show)
+
+    def _on_painted(self, event) -> None:
+        wait = self._paint
+        if wait is not None and event.new >= wait[0]:
+            wait[1].set()
+
     # ---- knobs -------------------------------------------------------------------------
     def _set_knobs(self, scn) -> None:
         """(Re)build the knob widgets of the shown controller from ``scn``."""
@@ -361,6 +420,12 @@ class Tuner:
                                shown=repr(val))
 
     def _on_edit(self, path: str, edit: str) -> None:
+        try:
+            self._apply_edit(path, edit)
+        finally:  # counted once its request (if any) is: never idle in between
+            self._edit_seen(edit)
+
+    def _apply_edit(self, path: str, edit: str) -> None:
         text = edit.split("|", 1)[1] if "|" in edit else edit
         w = self.widgets[path]
         try:
@@ -375,6 +440,12 @@ class Tuner:
         self._submit_values(self.design.with_value(path, v), w, time.perf_counter())
 
     def _on_design_knob(self, kind: str, edit: str) -> None:
+        try:
+            self._apply_design_knob(kind, edit)
+        finally:
+            self._edit_seen(edit)
+
+    def _apply_design_knob(self, kind: str, edit: str) -> None:
         text = edit.split("|", 1)[1] if "|" in edit else edit
         w = self.speed if kind == "speed" else self.robust
         try:
@@ -392,29 +463,41 @@ class Tuner:
         self._submit_values(values, w, time.perf_counter())
 
     def _submit_values(self, values, widget, t0: float) -> None:
+        gen = self._begin()
+
         def job(seq: int) -> None:
             try:
                 scn = self.design.try_values(values)
             except USER_ERRORS as e:
                 msg = _message(e)
                 self._ui(lambda: setattr(widget, "error", msg + " (the design is unchanged)"))
+                self._end(gen)
                 return
-            self._evaluate_shown(seq, scn, t0)
+            except BaseException:
+                self._end(gen)
+                raise
+            self._evaluate_shown(seq, scn, t0, gen)
 
-        self._worker.submit(job)
+        self._worker.submit(job, dropped=lambda: self._end(gen))
 
     # ---- jobs (worker thread) ----------------------------------------------------------
-    def _job_initial(self, seq: int) -> None:
+    def _job_initial(self, seq: int, gen: int) -> None:
         d = self.design
-        scn = d.scenario()
-        t0 = time.perf_counter()
-        for name in d.names:
-            self.current[name] = d.evaluate(scn, name)
+        try:
+            scn = d.scenario()
+            t0 = time.perf_counter()
+            for name in d.names:
+                self.current[name] = d.evaluate(scn, name)
+        except BaseException:
+            self._end(gen)
+            raise
         self.opened_s["first results computed"] = time.perf_counter() - self._t_made
         self._ui(lambda: self._draw(scn, t0), lambda: self._later(
-            lambda: (self._show_rest(), self._analyse(seq, scn))), "plots")
+            lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen))), "plots")
 
-    def _evaluate_shown(self, seq: int, scn, t0: float) -> None:
+    def _evaluate_shown(self, seq: int, scn, t0: float, gen: int) -> None:
+        """Simulate and draw the shown controller of ``scn``; request ``gen`` ends with
+        its analysis (or here, when no analysis is started)."""
         d = self.design
         # the margins do not depend on the simulated response: the analysis thread starts
         # on them now, beside the simulation (compiled, without the interpreter lock), and
@@ -422,34 +505,43 @@ class Tuner:
         plotted = threading.Event()
         beside = ANALYSE_BESIDE_SIMULATION
         if beside:
-            self._analyse(seq, scn, plotted, t0)
+            self._analyse(seq, scn, plotted, t0, gen)
         try:
             ev = d.evaluate(scn)
         except BaseException:
             plotted.failed = True  # no plots to follow: the analysis is not drawn either
             plotted.set()
+            if not beside:
+                self._end(gen)
             raise
         if self._worker.stale(seq):
+            if not beside:
+                self._end(gen)
             return
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
         self._ui(lambda: self._draw(scn, t0),
-                 plotted.set if beside else (lambda: self._analyse(seq, scn, None, t0)),
+                 plotted.set if beside else (lambda: self._analyse(seq, scn, None, t0, gen)),
                  "plots")
 
     def _analyse(self, seq: int, scn, plotted: threading.Event | None = None,
-                 t0: float | None = None) -> None:
+                 t0: float | None = None, gen: int | None = None) -> None:
         """Margins of the design of job ``seq``, in the analysis thread (so that a new
         change is simulated at once, not after the slower analysis).
 
         With ``plotted``, the analysis starts at once and its first step is drawn only
         after that event (the plots of the same change serialised): the page never shows
         the margins of a design whose response it does not show yet.  ``t0``: when the
-        edit arrived (:func:`time.perf_counter`), for :attr:`margins_latency_s`.
+        edit arrived (:func:`time.perf_counter`), for :attr:`margins_latency_s`.  ``gen``:
+        the request (:meth:`_begin`) that ends with this analysis, however it ends.
         """
+        def end() -> None:
+            if gen is not None:
+                self._end(gen)
+
         if self._worker.stale(seq):
-            return
+            return end()
         name = self.design.controller
 
         def after_plots() -> bool:
@@ -462,27 +554,57 @@ class Tuner:
                     break
             return not (self._worker.stale(seq) or getattr(plotted, "failed", False))
 
+        def painted(k: int, ev: threading.Event) -> bool:
+            """Wait for the browser to paint update ``k``; False when overtaken."""
+            deadline = time.perf_counter() + PAINT_WAIT_S
+            while not ev.wait(0.02):
+                if self._worker.stale(seq):
+                    return False
+                if time.perf_counter() > deadline:
+                    break
+            return not self._worker.stale(seq)
+
         def job(_: int) -> None:
+            try:
+                steps(Design.analyse_stages(scn, name))
+            finally:
+                end()
+
+        def steps(stages) -> None:
             # the chosen model's margins first, then the complete analysis; a newer change
             # stops it between the steps
-            for an in Design.analyse_stages(scn, name):
+            for an in stages:
                 if not after_plots():
                     return
                 self.analysis = an
                 self.analysis_s["margins" if an.pending else "analysis"] = an.cpu_s
                 drawn = threading.Event()
+                paint = None
+                if an.pending and self._loop is not None:
+                    # the browser says when it has painted these margins: the complete
+                    # analysis (hundreds of milliseconds of processor) starts after that,
+                    # not while the browser draws them on the same two cores
+                    with self._count_lock:
+                        k = self.progress.ack + 1
+                        paint = self._paint = (k, threading.Event())
 
                 def sent(first: bool = bool(an.pending)) -> None:
                     if first and t0 is not None:
                         self.margins_latency_s = time.perf_counter() - t0
                     drawn.set()
 
-                self._ui(lambda an=an: self._draw_analysis(an), sent,
-                         "margins" if an.pending else "analysis")
+                def draw(an=an, paint=paint) -> None:
+                    self._draw_analysis(an)
+                    if paint is not None:
+                        self.progress.ack = paint[0]
+
+                self._ui(draw, sent, "margins" if an.pending else "analysis")
                 if an.pending:  # the next step waits until this one is on its way
                     drawn.wait(timeout=2.0)
+                    if paint is not None and not painted(*paint):
+                        return
 
-        self._analysis_worker.submit(job)
+        self._analysis_worker.submit(job, dropped=end)
 
     # ---- drawing (event loop) ----------------------------------------------------------
     def _draw(self, scn, t0: float) -> None:
@@ -561,14 +683,20 @@ class Tuner:
         self.title.object = self._title_html()
         t0 = time.perf_counter()
 
+        gen = self._begin()
+
         def job(seq: int) -> None:
-            scn = d.scenario()
-            sources = actions.band_sources(d)  # the variant grid may be per controller
+            try:
+                scn = d.scenario()
+                sources = actions.band_sources(d)  # the variant grid may be per controller
+            except BaseException:
+                self._end(gen)
+                raise
             self._ui(lambda: (self._set_knobs(scn),
                               setattr(self.band_from, "options", sources)))
-            self._evaluate_shown(seq, scn, t0)
+            self._evaluate_shown(seq, scn, t0, gen)
 
-        self._worker.submit(job)
+        self._worker.submit(job, dropped=lambda: self._end(gen))
 
     # ---- actions -----------------------------------------------------------------------
     def _say(self, text: str, ok: bool = True) -> None:
@@ -577,17 +705,24 @@ class Tuner:
         self._ui(lambda: setattr(self.action_msg, "object", msg))
 
     def _submit_action(self, fn: Callable[[], str]) -> None:
+        gen = self._begin()
+
         def job(seq: int) -> None:
             try:
                 self._say(fn())
             except USER_ERRORS as e:
                 self._say(_message(e), ok=False)
+            finally:
+                self._end(gen)
+
+        def dropped() -> None:
+            self._say("not run: the design changed before it started; press the button "
+                      "again", ok=False)
+            self._end(gen)
 
         self._say("working…")
         # a design change made before the action started replaces it: say so
-        self._worker.submit(job, dropped=lambda: self._say(
-            "not run: the design changed before it started; press the button again",
-            ok=False))
+        self._worker.submit(job, dropped=dropped)
 
     def _do_baseline(self) -> str:
         d = self.design
