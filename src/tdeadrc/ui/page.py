@@ -123,6 +123,9 @@ class Tuner:
         self._open: set[int] = set()
         self._edits = 0
         self._count_lock = threading.Lock()
+        self._publishing = False   # an update of the counts waits for the event loop
+        #: set once the first results and their analysis are drawn (or dropped)
+        self._first_done = threading.Event()
         #: the margins update waiting for the browser to paint it: (number, event)
         self._paint: tuple[int, threading.Event] | None = None
         self.progress.param.watch(self._on_painted, "painted")
@@ -361,14 +364,20 @@ class Tuner:
 
     def _publish(self) -> None:
         """Tell the browser the counts as they are when the update is made (so an update
-        never says more is drawn than the updates sent before it drew)."""
+        never says more is drawn than the updates sent before it drew); one update while
+        several changes of the counts wait for the event loop."""
         def show() -> None:
             with self._count_lock:
+                self._publishing = False
                 done = self._requests if not self._open else min(self._open) - 1
                 values = dict(requests=self._requests, edits=self._edits,
                               finished=max(self.progress.finished, done))
             self.progress.param.update(**values)
 
+        with self._count_lock:
+            if self._publishing:
+                return
+            self._publishing = True
         self._ui(show)
 
     def _on_painted(self, event) -> None:
