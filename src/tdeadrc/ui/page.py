@@ -352,7 +352,19 @@ class Tuner:
         """The work of request ``gen`` is drawn, dropped or failed (any thread, once)."""
         with self._count_lock:
             self._open.discard(gen)
+        if gen == 1:
+            self._first_done.set()
         self._publish()
+
+    def wait_first_results(self, timeout: float) -> bool:
+        """Wait until the page's first results and their analysis are drawn."""
+        return self._first_done.wait(timeout)
+
+    def made_ahead(self) -> None:
+        """This tuner was made before its tab asked for it (:mod:`tdeadrc.ui.server`):
+        its clock starts now."""
+        self._t_made = time.perf_counter()
+        self.opened_s = {"page made (ahead of the tab)": 0.0}
 
     def _edit_seen(self, edit: str) -> None:
         """Note the number of a knob edit received (``'<number>|<text>'``)."""
