@@ -181,6 +181,11 @@ def open_page(ctx, url: str):
     t1 = time.perf_counter()
     pg.locator("#ui-analyses").wait_for(state="attached", timeout=300_000)
     t2 = time.perf_counter()
+    # the changes start once the page has drawn all it was asked (the first results'
+    # complete analysis too); a page without that signal gets a quiet second instead
+    pg.wait_for_function("() => window.tdeadrcIdle === undefined || window.tdeadrcIdle()",
+                         timeout=300_000, polling=50)
+    pg.wait_for_timeout(1000 if pg.evaluate("() => window.tdeadrcIdle === undefined") else 0)
     nav = pg.evaluate("""() => { const n = performance.getEntriesByType('navigation')[0];
         return [n.responseStart, n.responseEnd, n.domContentLoadedEventEnd, n.loadEventEnd]; }""")
     pg.open_breakdown = (f"first byte of the page (the server built the document) "

@@ -180,7 +180,7 @@ def test_the_page_says_when_nothing_is_pending(server, page):
     settle(page)
     assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
     assert page.locator("#ui-analyses").get_attribute("data-complete") == "1"
-    assert not tuner._open and tuner.progress.finished == tuner.progress.requests
+    assert not tuner.pending.open and tuner.progress.finished == tuner.progress.requests
     assert "controllers.LADRC.nlsef.omega_c=4.5" in repro_line(page)
     # what is drawn is the complete analysis of the design now shown, as the CLI has it
     def numbers(report):  # all but the wall times its parts took

@@ -173,7 +173,7 @@ def test_a_tab_takes_the_tuner_made_ahead_for_its_shipped_address(tmp_path):
     spares = _Spares(tmp_path, None)
     first = spares.take("dc-motor", "LADRC")        # none made yet: made for this tab
     assert "page made" in first.opened_s
-    first._end(first._begin())                       # its first results drawn
+    first.pending.end(first.pending.begin())                       # its first results drawn
     deadline = time.monotonic() + 60
     while ("dc-motor", "LADRC") not in spares._made:  # the next one, made in a thread
         assert time.monotonic() < deadline, "no tuner made ahead"
@@ -185,7 +185,7 @@ def test_a_tab_takes_the_tuner_made_ahead_for_its_shipped_address(tmp_path):
     assert second.opened_s == {"page made (ahead of the tab)": 0.0}
     # a page of its own, not yet shown: nothing computed, nothing of the first tab's
     assert second.design.values == {} and second.design.controller == "LADRC"
-    assert second.current == {} and second.updates == 0 and second._requests == 0
+    assert second.current == {} and second.updates == 0 and second.pending.requests == 0
     # a file (which may change before its tab asks) is read when the tab asks, not before
     missing = str(tmp_path / "missing.toml")
     t = spares.take(missing, None)

@@ -97,7 +97,7 @@ class OptimiserControls:
         self.run_btn.disabled = True
         self.stop_btn.disabled = False
         settings = (self.generations.value, self.popsize.value, self.seed.value)
-        gen = t._begin()  # pending until the search has ended (tdeadrc.ui.progress)
+        gen = t.pending.begin()  # pending until the search has ended (tdeadrc.ui.progress)
 
         def progress(p) -> None:
             t._say(f"optimiser: generation {p.generation}, {p.nfev} runs, best "
@@ -122,7 +122,7 @@ class OptimiserControls:
             finally:
                 t._ui(lambda: (setattr(self.run_btn, "disabled", False),
                                setattr(self.stop_btn, "disabled", True)))
-                t._end(gen)
+                t.pending.end(gen)
 
         t._say("optimiser: starting…")
         self._thread = threading.Thread(target=run, name="tdeadrc-ui-tune", daemon=True)

@@ -8,7 +8,7 @@ steps (the chosen model's, then the complete analysis), unless a newer change ha
 meanwhile.  Each update reaches
 the browser as one message.  The module is long because the page's layout, its event
 handlers and its drawing share one tab's state; the parts without that state live in
-``session``, ``plots``, ``knobwidget``, ``worker`` and ``actions``.
+``session``, ``plots``, ``knobwidget``, ``worker``, ``progress`` and ``actions``.
 
 No analysis or simulation is done here: :class:`tdeadrc.ui.session.Design` calls the
 package's public functions, and :mod:`tdeadrc.ui.actions` the baseline rules, the batch,
@@ -33,7 +33,7 @@ from .knobs import Knob, parse_number
 from .knobwidget import KnobWidget
 from .optimiser import OptimiserControls
 from .plots import PAGE_CSS, FrequencyPlots, TimePlots
-from .progress import Progress
+from .progress import Pending, Progress
 from .session import Analysis, Design, Evaluation, format_metric, metric_keys
 from .worker import NewestWorker as _Worker
 
@@ -119,16 +119,7 @@ class Tuner:
         #: what the browser is told is pending (tdeadrc.ui.progress): requests received,
         #: those not yet drawn, the newest knob edit received
         self.progress = Progress(visible=True, width=0, height=0, margin=0)
-        self._requests = 0
-        self._open: set[int] = set()
-        self._edits = 0
-        self._count_lock = threading.Lock()
-        self._publishing = False   # an update of the counts waits for the event loop
-        #: set once the first results and their analysis are drawn (or dropped)
-        self._first_done = threading.Event()
-        #: the margins update waiting for the browser to paint it: (number, event)
-        self._paint: tuple[int, threading.Event] | None = None
-        self.progress.param.watch(self._on_painted, "painted")
+        self.pending = Pending(self.progress, self._ui)
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
         self._build()
@@ -225,9 +216,9 @@ class Tuner:
         if not self._started:
             self._started = True
             self.opened_s["shown (first results asked)"] = time.perf_counter() - self._t_made
-            gen = self._begin()
+            gen = self.pending.begin()
             self._worker.submit(lambda seq: self._job_initial(seq, gen),
-                                dropped=lambda: self._end(gen))
+                                dropped=lambda: self.pending.end(gen))
 
     def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS) -> None:
         """Run ``fn`` on the event loop ``ms`` after now (at once outside a server)."""
@@ -339,63 +330,15 @@ class Tuner:
         return self.layout
 
     # ---- what is pending (tdeadrc.ui.progress) -----------------------------------------
-    def _begin(self) -> int:
-        """Count a request (any thread); its work ends with :meth:`_end` of the number."""
-        with self._count_lock:
-            self._requests += 1
-            gen = self._requests
-            self._open.add(gen)
-        self._publish()
-        return gen
-
-    def _end(self, gen: int) -> None:
-        """The work of request ``gen`` is drawn, dropped or failed (any thread, once)."""
-        with self._count_lock:
-            self._open.discard(gen)
-        if gen == 1:
-            self._first_done.set()
-        self._publish()
-
     def wait_first_results(self, timeout: float) -> bool:
         """Wait until the page's first results and their analysis are drawn."""
-        return self._first_done.wait(timeout)
+        return self.pending.first_done.wait(timeout)
 
     def made_ahead(self) -> None:
         """This tuner was made before its tab asked for it (:mod:`tdeadrc.ui.server`):
         its clock starts now."""
         self._t_made = time.perf_counter()
         self.opened_s = {"page made (ahead of the tab)": 0.0}
-
-    def _edit_seen(self, edit: str) -> None:
-        """Note the number of a knob edit received (``'<number>|<text>'``)."""
-        head = edit.split("|", 1)[0] if "|" in edit else ""
-        if head.isdigit():
-            with self._count_lock:
-                self._edits = max(self._edits, int(head))
-            self._publish()
-
-    def _publish(self) -> None:
-        """Tell the browser the counts as they are when the update is made (so an update
-        never says more is drawn than the updates sent before it drew); one update while
-        several changes of the counts wait for the event loop."""
-        def show() -> None:
-            with self._count_lock:
-                self._publishing = False
-                done = self._requests if not self._open else min(self._open) - 1
-                values = dict(requests=self._requests, edits=self._edits,
-                              finished=max(self.progress.finished, done))
-            self.progress.param.update(**values)
-
-        with self._count_lock:
-            if self._publishing:
-                return
-            self._publishing = True
-        self._ui(show)
-
-    def _on_painted(self, event) -> None:
-        wait = self._paint
-        if wait is not None and event.new >= wait[0]:
-            wait[1].set()
 
     # ---- knobs -------------------------------------------------------------------------
     def _set_knobs(self, scn) -> None:
@@ -444,7 +387,7 @@ class Tuner:
         try:
             self._apply_edit(path, edit)
         finally:  # counted once its request (if any) is: never idle in between
-            self._edit_seen(edit)
+            self.pending.edit_seen(edit)
 
     def _apply_edit(self, path: str, edit: str) -> None:
         text = edit.split("|", 1)[1] if "|" in edit else edit
@@ -464,7 +407,7 @@ class Tuner:
         try:
             self._apply_design_knob(kind, edit)
         finally:
-            self._edit_seen(edit)
+            self.pending.edit_seen(edit)
 
     def _apply_design_knob(self, kind: str, edit: str) -> None:
         text = edit.split("|", 1)[1] if "|" in edit else edit
@@ -484,7 +427,7 @@ class Tuner:
         self._submit_values(values, w, time.perf_counter())
 
     def _submit_values(self, values, widget, t0: float) -> None:
-        gen = self._begin()
+        gen = self.pending.begin()
 
         def job(seq: int) -> None:
             try:
@@ -492,14 +435,14 @@ class Tuner:
             except USER_ERRORS as e:
                 msg = _message(e)
                 self._ui(lambda: setattr(widget, "error", msg + " (the design is unchanged)"))
-                self._end(gen)
+                self.pending.end(gen)
                 return
             except BaseException:
-                self._end(gen)
+                self.pending.end(gen)
                 raise
             self._evaluate_shown(seq, scn, t0, gen)
 
-        self._worker.submit(job, dropped=lambda: self._end(gen))
+        self._worker.submit(job, dropped=lambda: self.pending.end(gen))
 
     # ---- jobs (worker thread) ----------------------------------------------------------
     def _job_initial(self, seq: int, gen: int) -> None:
@@ -510,7 +453,7 @@ class Tuner:
             for name in d.names:
                 self.current[name] = d.evaluate(scn, name)
         except BaseException:
-            self._end(gen)
+            self.pending.end(gen)
             raise
         self.opened_s["first results computed"] = time.perf_counter() - self._t_made
         self._ui(lambda: self._draw(scn, t0), lambda: self._later(
@@ -533,11 +476,11 @@ class Tuner:
             plotted.failed = True  # no plots to follow: the analysis is not drawn either
             plotted.set()
             if not beside:
-                self._end(gen)
+                self.pending.end(gen)
             raise
         if self._worker.stale(seq):
             if not beside:
-                self._end(gen)
+                self.pending.end(gen)
             return
         old = self.current.get(d.controller)
         self.previous = old
@@ -555,11 +498,11 @@ class Tuner:
         after that event (the plots of the same change serialised): the page never shows
         the margins of a design whose response it does not show yet.  ``t0``: when the
         edit arrived (:func:`time.perf_counter`), for :attr:`margins_latency_s`.  ``gen``:
-        the request (:meth:`_begin`) that ends with this analysis, however it ends.
+        the request (:meth:`Pending.begin`) that ends with this analysis, however it ends.
         """
         def end() -> None:
             if gen is not None:
-                self._end(gen)
+                self.pending.end(gen)
 
         if self._worker.stale(seq):
             return end()
@@ -605,9 +548,7 @@ class Tuner:
                     # the browser says when it has painted these margins: the complete
                     # analysis (hundreds of milliseconds of processor) starts after that,
                     # not while the browser draws them on the same two cores
-                    with self._count_lock:
-                        k = self.progress.ack + 1
-                        paint = self._paint = (k, threading.Event())
+                    paint = self.pending.ask_paint()
 
                 def sent(first: bool = bool(an.pending)) -> None:
                     if first and t0 is not None:
@@ -704,20 +645,20 @@ class Tuner:
         self.title.object = self._title_html()
         t0 = time.perf_counter()
 
-        gen = self._begin()
+        gen = self.pending.begin()
 
         def job(seq: int) -> None:
             try:
                 scn = d.scenario()
                 sources = actions.band_sources(d)  # the variant grid may be per controller
             except BaseException:
-                self._end(gen)
+                self.pending.end(gen)
                 raise
             self._ui(lambda: (self._set_knobs(scn),
                               setattr(self.band_from, "options", sources)))
             self._evaluate_shown(seq, scn, t0, gen)
 
-        self._worker.submit(job, dropped=lambda: self._end(gen))
+        self._worker.submit(job, dropped=lambda: self.pending.end(gen))
 
     # ---- actions -----------------------------------------------------------------------
     def _say(self, text: str, ok: bool = True) -> None:
@@ -726,7 +667,7 @@ class Tuner:
         self._ui(lambda: setattr(self.action_msg, "object", msg))
 
     def _submit_action(self, fn: Callable[[], str]) -> None:
-        gen = self._begin()
+        gen = self.pending.begin()
 
         def job(seq: int) -> None:
             try:
@@ -734,12 +675,12 @@ class Tuner:
             except USER_ERRORS as e:
                 self._say(_message(e), ok=False)
             finally:
-                self._end(gen)
+                self.pending.end(gen)
 
         def dropped() -> None:
             self._say("not run: the design changed before it started; press the button "
                       "again", ok=False)
-            self._end(gen)
+            self.pending.end(gen)
 
         self._say("working…")
         # a design change made before the action started replaces it: say so

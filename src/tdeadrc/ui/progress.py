@@ -21,6 +21,9 @@ Display and bookkeeping only: no figure is computed here.
 
 from __future__ import annotations
 
+import threading
+from typing import Callable
+
 import param
 from panel.custom import JSComponent
 
@@ -67,4 +70,89 @@ class Progress(JSComponent):
     """
 
 
-__all__ = ["Progress"]
+class Pending:
+    """The counts a :class:`Progress` shows, kept for one page from any thread.
+
+    A request (:meth:`begin`) is pending until :meth:`end` of its number, called once
+    however its work ends (drawn, dropped for a newer one, failed).  ``finished`` is the
+    newest number below which nothing is pending.
+
+    Parameters
+    ----------
+    marker : Progress
+        The page's element.
+    on_page : callable
+        Runs a function on the page's event loop (after the updates already asked for).
+    """
+
+    def __init__(self, marker: Progress, on_page: Callable[[Callable[[], None]], None]
+                 ) -> None:
+        self.marker, self._on_page = marker, on_page
+        self.requests = 0
+        self.open: set[int] = set()
+        self.edits = 0
+        self._lock = threading.Lock()
+        self._publishing = False   # an update of the counts waits for the event loop
+        #: set once the page's first request (its first results and their analysis) ends
+        self.first_done = threading.Event()
+        #: the update waiting for the browser to paint it: (number, event)
+        self._paint: tuple[int, threading.Event] | None = None
+        marker.param.watch(self._on_painted, "painted")
+
+    def begin(self) -> int:
+        """Count a request; its work ends with :meth:`end` of the number returned."""
+        with self._lock:
+            self.requests += 1
+            gen = self.requests
+            self.open.add(gen)
+        self._publish()
+        return gen
+
+    def end(self, gen: int) -> None:
+        """The work of request ``gen`` is drawn, dropped or failed (once)."""
+        with self._lock:
+            self.open.discard(gen)
+        if gen == 1:
+            self.first_done.set()
+        self._publish()
+
+    def edit_seen(self, edit: str) -> None:
+        """Note the number of a knob edit received (``'<number>|<text>'``)."""
+        head = edit.split("|", 1)[0] if "|" in edit else ""
+        if head.isdigit():
+            with self._lock:
+                self.edits = max(self.edits, int(head))
+            self._publish()
+
+    def ask_paint(self) -> tuple[int, threading.Event]:
+        """A number for the next update to carry in :attr:`Progress.ack` (set it in that
+        update) and the event set once the browser has painted it."""
+        with self._lock:
+            self._paint = (self.marker.ack + 1, threading.Event())
+            return self._paint
+
+    def _on_painted(self, event) -> None:
+        wait = self._paint
+        if wait is not None and event.new >= wait[0]:
+            wait[1].set()
+
+    def _publish(self) -> None:
+        """Tell the browser the counts as they are when the update is made (so an update
+        never says more is drawn than the updates sent before it drew); one update while
+        several changes of the counts wait for the event loop."""
+        def show() -> None:
+            with self._lock:
+                self._publishing = False
+                done = self.requests if not self.open else min(self.open) - 1
+                values = dict(requests=self.requests, edits=self.edits,
+                              finished=max(self.marker.finished, done))
+            self.marker.param.update(**values)
+
+        with self._lock:
+            if self._publishing:
+                return
+            self._publishing = True
+        self._on_page(show)
+
+
+__all__ = ["Pending", "Progress"]
