@@ -33,7 +33,7 @@ from ..scenario.load import load_scenario
 from ..sim.metrics import improvement
 from ..studies.runner import run_cases, run_loop_experiment
 from . import tables as paper
-from .workers import Progress, run_part, start_parts, stop_workers
+from .workers import Progress, first_loop, run_part, start_parts, stop_workers
 
 #: "module:function" of report parts added by analysis modules (see tdeadrc.output.tables)
 REPORT_EXTENSIONS: tuple[str, ...] = ("tdeadrc.paper.studies:report_part",
@@ -343,6 +343,11 @@ def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, An
     figures_written: list[Path] = []
     all_entries: list[Entry] = []
     results_by_exp: dict[str, dict] = {}
+
+    if futures:
+        # the loop first: with an empty cache it is the long wait, and a worker compiles
+        # Figure 1's hysteresis meanwhile (tdeadrc.paper.workers)
+        first_loop(TABLE_EXPERIMENTS[0])
 
     # Figure 1
     spec = load_scenario("paper-fig1")

@@ -80,12 +80,13 @@ def _init(parent: int, out: Path) -> None:
 
 def _warm_up(experiments: tuple[str, ...]) -> None:
     """In a worker, first: compile what the ``paper-<experiment>`` runs need besides their
-    loops, then their closed loops, while this process's parent compiles its first loop.
+    loops, then their closed loops, while this process's parent compiles its first loop
+    (:func:`first_loop`).
 
-    The functions every run calls after its loop (indices, status) and the analyses'
-    status check are compiled here first, each on the argument types the runs give it, so
-    that the parent, busy with the loop meanwhile, later loads them from the cache instead
-    of compiling them a second time.  The loops follow, in the reverse of the order the
+    Figure 1's hysteresis path, the functions every run calls after its loop (indices,
+    status) and the analyses' status check are compiled here first, each on the argument
+    types the runs give it, so that the parent, busy with the loop meanwhile, later loads
+    them from the cache instead of compiling them a second time.  The loops follow, in the reverse of the order the
     experiments need them, through :func:`tdeadrc._jit.compile_once`: a loop is compiled by
     one process and loaded from the cache by the other (the paper's ADRC structures share
     one loop, :func:`tdeadrc.sim.build.loop_predictor_states`; this process then waits for
@@ -95,12 +96,16 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
     import numpy as np
 
     from .._jit import compile_once
+    from ..blocks.hysteresis import duhem_response
     from ..sim import loop
     from ..sim import status as st
     from ..sim.build import compile_run
     from ..sim.timeresp import metrics_from_output
 
     try:
+        # Figure 1's hysteresis path, which the parent draws once its first loop is ready
+        h = load_scenario("paper-fig1").hysteresis
+        duhem_response(np.zeros(2), h.gamma, h.alpha, h.beta, 0.0, h.method)
         scn = load_scenario(f"paper-{experiments[0]}")
         run = compile_run(scn, scn.controllers[0])
         y = np.zeros(run.n_steps)
@@ -121,6 +126,33 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
                     seen.add(run.kernel)
                     compile_once(run.kernel, (*run.kernel_args(), np.zeros(run.n_steps),
                                               np.zeros((0, loop.NREC)), np.zeros(loop.NEFF)))
+    except Exception:   # noqa: BLE001 (see the docstring)
+        pass
+
+
+def first_loop(experiment: str) -> None:
+    """Compile (or load) the closed loop of the first controller of ``paper-<experiment>``,
+    under :func:`tdeadrc._jit.compile_lock`: what the calling process of ``reproduce`` does
+    before anything else.
+
+    The loop is the longest compilation of a run from an empty cache and everything after
+    Figure 1 waits for it, so it starts at once; Figure 1's hysteresis path and the
+    functions around the loop compile meanwhile in the worker (:func:`_warm_up`), which
+    then loads this loop from the cache.  With the cache filled it costs a load (some
+    milliseconds).  Best effort, as :func:`_warm_up`: an error shows again, reported,
+    where the experiment runs.
+    """
+    import numpy as np
+
+    from .._jit import compile_once
+    from ..sim import loop
+    from ..sim.build import compile_run
+
+    try:
+        scn = load_scenario(f"paper-{experiment}")
+        run = compile_run(scn, scn.controllers[0])
+        compile_once(run.kernel, (*run.kernel_args(), np.zeros(run.n_steps),
+                                  np.zeros((0, loop.NREC)), np.zeros(loop.NEFF)))
     except Exception:   # noqa: BLE001 (see the docstring)
         pass
 
@@ -202,4 +234,4 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, old)
 
 
-__all__ = ["Progress", "run_part", "start_parts", "stop_workers"]
+__all__ = ["Progress", "first_loop", "run_part", "start_parts", "stop_workers"]

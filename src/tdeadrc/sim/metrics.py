@@ -21,10 +21,11 @@ def _window(n: int, dt: float, t0: float, t1: float) -> tuple[int, int]:
     return k0, k1
 
 
-@jit
+@jit_loop
 def _integrals(y: np.ndarray, ref: np.ndarray, dt: float, t0: float,
                t1: float) -> tuple[float, float, float]:
-    # composite trapezoid rule for ITAE, IAE and ISE in one pass over the window
+    # composite trapezoid rule for ITAE, IAE and ISE in one pass over the window; called,
+    # not inlined (metric_vector calls it twice: one compiled copy compiles quicker)
     k0, k1 = _window(y.shape[0], dt, t0, t1)
     if k1 <= k0:
         return 0.0, 0.0, 0.0

@@ -1,9 +1,10 @@
 """Status of a closed-loop run: converged, oscillating or diverged (the one classifier).
 
-Every run, single or in a batch, gets one status from :func:`classify`, compiled with the
-project's :data:`tdeadrc._jit.jit`, so the batch kernel classifies each set with the same
-machine code as a single run (and keeps only the verdict, not the output, when it is asked
-to keep no trajectories).  :func:`tdeadrc.analysis.stability.convergence` is the same
+Every run, single or in a batch, gets one status from :func:`classify`, compiled once with
+the project's :data:`tdeadrc._jit.jit_loop` (not inlined: :func:`classify_run` and the
+analyses call that one cached copy, which halves its compilation), so the batch kernel
+classifies each set with the same machine code as a single run (and keeps only the
+verdict, not the output, when it is asked to keep no trajectories).  :func:`tdeadrc.analysis.stability.convergence` is the same
 function with its thresholds exposed.
 
 The verdict looks at the end of the run.  Its last ``tail_fraction`` (default half) is split
@@ -128,7 +129,7 @@ def envelope(y: np.ndarray, n: int, dt: float, tail_fraction: float
     return a1, a2, swing, T - tm, k2
 
 
-@jit
+@jit_loop
 def classify(y: np.ndarray, n_done: int, n_total: int, dt: float, scale: float,
              tail_fraction: float, decay_rate: float, growth_rate: float, swing_tol: float,
              band: float, rest_level: float) -> tuple[int, int, float, float, float]:
