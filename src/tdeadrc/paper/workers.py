@@ -83,8 +83,9 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
     loops, then their closed loops, while this process's parent compiles its first loop
     (:func:`first_loop`).
 
-    Figure 1's hysteresis path, the functions every run calls after its loop (indices,
-    status) and the analyses' status check are compiled here first, each on the argument
+    The cold path of ``fhan`` that the paper's loops call, Figure 1's hysteresis path, the
+    functions every run calls after its loop (indices, status) and the analyses' status
+    check are compiled here first, each on the argument
     types the runs give it, so that the parent, busy with the loop meanwhile, later loads
     them from the cache instead of compiling them a second time.  The loops follow, in the reverse of the order the
     experiments need them, through :func:`tdeadrc._jit.compile_once`: a loop is compiled by
@@ -96,6 +97,7 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
     import numpy as np
 
     from .._jit import compile_once
+    from ..blocks.han import _fhan_extreme
     from ..blocks.hysteresis import duhem_response
     from ..sim import loop
     from ..sim import status as st
@@ -103,7 +105,10 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
     from ..sim.timeresp import metrics_from_output
 
     try:
-        # Figure 1's hysteresis path, which the parent draws once its first loop is ready
+        # first what the parent's loop calls (not inlined; reached while the parent types
+        # the loop, which then loads it from the cache), then Figure 1's hysteresis path,
+        # which the parent draws once that loop is ready
+        _fhan_extreme(1.0, 0.0, 1.0, 1.0)
         h = load_scenario("paper-fig1").hysteresis
         duhem_response(np.zeros(2), h.gamma, h.alpha, h.beta, 0.0, h.method)
         scn = load_scenario(f"paper-{experiments[0]}")
