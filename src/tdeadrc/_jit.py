@@ -186,24 +186,31 @@ def _import_generated(mod_name: str, path: Path) -> ModuleType:
 
 
 @contextlib.contextmanager
-def compile_lock(name: str) -> Iterator[None]:
+def compile_lock(name: str, wait: bool = True) -> Iterator[bool]:
     """Hold the machine-wide lock of compiling ``name`` (a lock file beside the generated
     modules), waiting for another process that holds it: processes that need one loop at
     once compile it once, the others then load it from the cache.  Where there are no
     file locks (not POSIX) it locks nothing.
+
+    Yields whether this process holds the lock: always ``True`` with ``wait``; without,
+    ``False`` at once when another process holds it (nothing is then locked).
     """
     if fcntl is None:
-        yield
+        yield True
         return
     with open(generated_dir() / f".{name}.lock", "a+b") as f:
-        fcntl.flock(f.fileno(), fcntl.LOCK_EX)
         try:
-            yield
+            fcntl.flock(f.fileno(), fcntl.LOCK_EX | (0 if wait else fcntl.LOCK_NB))
+        except BlockingIOError:
+            yield False
+            return
+        try:
+            yield True
         finally:
             fcntl.flock(f.fileno(), fcntl.LOCK_UN)
 
 
-def compile_once(fn, args: tuple) -> bool:
+def compile_once(fn, args: tuple, wait: bool = True) -> bool:
     """Compile (or load from the cache) the cached compiled function ``fn`` for the types
     of ``args`` under :func:`compile_lock`, unless it has a compiled version already.
 
@@ -211,6 +218,9 @@ def compile_once(fn, args: tuple) -> bool:
     compilation (seconds).  Returns whether ``fn`` has a compiled version now.
     ``fn`` may also be a compiled function bound to its first arguments (an object with
     ``dispatcher`` and ``bound_args``, :class:`tdeadrc.sim.loop.PlantLoop`).
+    Without ``wait``, a function another process is compiling at that moment is left to
+    it (``False``): this process loads it from the cache when it needs it, and meanwhile
+    does other work instead of waiting.
     """
     if hasattr(fn, "bound_args"):
         fn, args = fn.dispatcher, (*fn.bound_args, *args)
@@ -219,7 +229,9 @@ def compile_once(fn, args: tuple) -> bool:
     if type(fn._cache).__name__ == "NullCache":    # not cached: nothing to share
         return False
     sig = tuple(numba.typeof(a) for a in args)
-    with compile_lock(f"{fn.py_func.__module__}.{fn.py_func.__qualname__}"):
+    with compile_lock(f"{fn.py_func.__module__}.{fn.py_func.__qualname__}", wait) as held:
+        if not held:
+            return False
         fn.compile(sig)
     return True
 

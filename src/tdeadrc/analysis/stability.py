@@ -24,6 +24,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any, Iterator
@@ -334,13 +335,8 @@ def analysis_stages(scn: Scenario, controller: str | Controller, *, mode: str = 
         ss = LinearLoop(scn, ctrl, used, g_ss).margins(at)
     sweep = None
     if simulate_sweep:
-        pred = None
-        for ref in (m, ss):
-            if (ref is not None and ref.closed_loop_stable
-                    and math.isfinite(ref.delay_margin_s)):
-                pred = ref.delay_margin_s
-                break
-        sweep = simulated_delay_margin(scn, ctrl, predicted_s=pred, **(sweep_kwargs or {}))
+        sweep = simulated_delay_margin(scn, ctrl, predicted_s=sweep_prediction(m, ss),
+                                       **(sweep_kwargs or {}))
     warns: list[str] = []
     sim = op = None
     undecided = m.closed_loop_stable is None and (other is None
@@ -368,6 +364,28 @@ def analysis_stages(scn: Scenario, controller: str | Controller, *, mode: str = 
     yield ControllerStability(ctrl.name, ctrl.structure, m, ps, other, actuator_gain, ss,
                               sweep, paper, used, reason, sim, op, nonlinear, warns,
                               time.perf_counter() - t0, ll)
+
+
+def sweep_prediction(margins: Margins, small_signal: Margins | None = None) -> float | None:
+    """The delay margin [s] the simulated sweep of :func:`analyse` is compared with: that of
+    ``margins`` (the chosen model), or where that loop is unstable the small-signal one;
+    ``None`` when neither is a finite margin of a stable loop."""
+    for ref in (margins, small_signal):
+        if ref is not None and ref.closed_loop_stable and math.isfinite(ref.delay_margin_s):
+            return ref.delay_margin_s
+    return None
+
+
+def with_sweep(scn: Scenario, ctrl: Controller, a: ControllerStability,
+               **sweep_kwargs) -> ControllerStability:
+    """``a``, an :func:`analyse` of ``ctrl`` on ``scn`` without ``simulate_sweep``, with
+    the simulated sweep added (``sweep_kwargs`` as there): what ``analyse(...,
+    simulate_sweep=True)`` returns, for a caller that runs every linear analysis first and
+    the simulations after them."""
+    sweep = simulated_delay_margin(scn, ctrl, predicted_s=sweep_prediction(a.margins,
+                                                                          a.small_signal),
+                                   **sweep_kwargs)
+    return dataclasses.replace(a, sweep=sweep)
 
 
 def _other(scn: Scenario, ctrl: Controller, mode: str, gain: float, at: str

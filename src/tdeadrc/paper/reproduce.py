@@ -33,7 +33,7 @@ from ..scenario.load import load_scenario
 from ..sim.metrics import improvement
 from ..studies.runner import run_cases, run_loop_experiment
 from . import tables as paper
-from .workers import Progress, first_loop, run_part, start_parts, stop_workers
+from .workers import Parts, Progress, first_loop, start_parts, stop_workers
 
 #: "module:function" of report parts added by analysis modules (see tdeadrc.output.tables)
 REPORT_EXTENSIONS: tuple[str, ...] = ("tdeadrc.paper.studies:report_part",
@@ -311,8 +311,10 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
         No progress display.
     jobs : int, optional
         Processes to use: the last ``jobs − 1`` report parts of :data:`REPORT_EXTENSIONS`
-        run in worker processes beside the experiments.  Default: the number of CPUs (at
-        most 3); ``1`` runs everything in this process.  The output is the same either way.
+        run in worker processes beside the experiments, and a worker done before this
+        process gets to the others takes them (:class:`~tdeadrc.paper.workers.Parts`).
+        Default: the number of CPUs (at most 3); ``1`` runs everything in this process.
+        The output is the same either way.
     """
     out = Path(out)
     if jobs is None:
@@ -321,9 +323,9 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
         raise ConfigError(f"jobs = {jobs!r}: must be a whole number >= 1")
     out.mkdir(parents=True, exist_ok=True)
     progress = Progress(quiet)
-    pool, futures = start_parts(REPORT_EXTENSIONS, TABLE_EXPERIMENTS, out, quiet, jobs)
+    pool, parts = start_parts(REPORT_EXTENSIONS, TABLE_EXPERIMENTS, out, quiet, jobs)
     try:
-        summary = _reproduce(out, quiet, progress, futures)
+        summary = _reproduce(out, quiet, progress, parts)
     except BaseException:
         # an error or an interrupt: do not wait for the workers' parts (minutes)
         if pool:
@@ -334,7 +336,7 @@ def reproduce(out: Path, quiet: bool = False, jobs: int | None = None) -> dict[s
     return summary
 
 
-def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, Any]
+def _reproduce(out: Path, quiet: bool, progress: Progress, report_parts: Parts
                ) -> dict[str, Any]:
     """The body of :func:`reproduce`, with the workers' parts already started."""
     records: list[dict] = []
@@ -344,7 +346,7 @@ def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, An
     all_entries: list[Entry] = []
     results_by_exp: dict[str, dict] = {}
 
-    if futures:
+    if report_parts:
         # the loop first: with an empty cache it is the long wait, and a worker compiles
         # Figure 1's hysteresis meanwhile (tdeadrc.paper.workers)
         first_loop(TABLE_EXPERIMENTS[0])
@@ -421,8 +423,7 @@ def _reproduce(out: Path, quiet: bool, progress: Progress, futures: dict[int, An
     # analysis sections contributed by other modules
     parts: list[ReportPart] = []
     for i, ext in enumerate(REPORT_EXTENSIONS):
-        part = futures[i].result() if i in futures else run_part(
-            ext, out, quiet, progress.t0)
+        part = report_parts.result(i, ext, out, quiet, progress.t0)
         parts.append(part)
         records += part.records
         write_json(out / "results.json", records)

@@ -10,7 +10,7 @@ from typing import Any, Callable
 from ..analysis.freqresp import LinearLoop, hysteresis_small_signal_gain
 from ..analysis.margins import Margins
 from ..analysis.plots import stability_figure
-from ..analysis.stability import SUMMARY_KEYS, ControllerStability, analyse
+from ..analysis.stability import SUMMARY_KEYS, ControllerStability, analyse, with_sweep
 from .tables import PAPER_MARGINS
 
 _FIGURES = {"TDE-ADRC": "fig16_tde_adrc_stability.png",
@@ -66,6 +66,22 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
           "the nonlinear simulation no longer converges (envelope of |dy/dt| not decaying "
           "over the last 20 s of a 40 s run).", ""]
     summary: dict[str, list[tuple[str, ControllerStability]]] = {}
+    # every linear analysis and its figure first, the simulated sweeps after them: from an
+    # empty cache this part starts while the closed loop is still being compiled, and the
+    # linear work needs none (tdeadrc.paper.workers)
+    linear: dict[tuple[str, str], ControllerStability] = {}
+    for sname in ("paper-4.1", "paper-4.2"):
+        scn = load_scenario(sname)
+        for ctrl in scn.controllers:
+            progress(f"4.7: {sname} {ctrl.name} margins")
+            a = linear[sname, ctrl.name] = analyse(
+                scn, ctrl, mode="continuous", confirm=False,
+                paper=PAPER_MARGINS.get(ctrl.structure) if sname == "paper-4.1" else None)
+            if sname == "paper-4.1" and ctrl.structure in _FIGURES:
+                files.append(stability_figure(
+                    LinearLoop(scn, ctrl), a.margins, out_dir / _FIGURES[ctrl.structure],
+                    f"{ctrl.name} (Section 4.1): loop broken at the plant input, exact delays",
+                    a.paper))
     for sname in ("paper-4.1", "paper-4.2"):
         scn = load_scenario(sname)
         rows = []
@@ -74,8 +90,7 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
         g_ss = hysteresis_small_signal_gain(scn)
         for ctrl in scn.controllers:
             progress(f"4.7: {sname} {ctrl.name}")
-            a = analyse(scn, ctrl, mode="continuous", simulate_sweep=True, confirm=False,
-                        paper=PAPER_MARGINS.get(ctrl.structure) if sname == "paper-4.1" else None)
+            a = with_sweep(scn, ctrl, linear[sname, ctrl.name])
             summary[sname].append((ctrl.name, a))
             m, ps, d = a.margins, a.paper_style, a.discrete
             paper = a.paper if sname == "paper-4.1" else None
@@ -120,12 +135,6 @@ def report_part(out_dir: Path, progress: Callable[[str], None]):
                             "paper": paper.get("delay_margin_s") if paper else None,
                             "status": sw.nominal.status if sw else None,
                             "converged": sw.nominal.converging if sw else None})
-            if sname == "paper-4.1" and ctrl.structure in _FIGURES:
-                ll = LinearLoop(scn, ctrl)
-                files.append(stability_figure(
-                    ll, m, out_dir / _FIGURES[ctrl.structure],
-                    f"{ctrl.name} (Section 4.1): loop broken at the plant input, exact delays",
-                    paper))
         head = ["controller", "Gm dB @ rad/s", "Pm deg @ rad/s", "DM s", "N / P → verdict",
                 "DM s (discrete)"]
         if hyst:

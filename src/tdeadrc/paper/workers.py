@@ -3,7 +3,9 @@
 :func:`start_parts` starts the last report parts in worker processes (forked on Linux)
 while the calling process runs the paper's experiments; a worker first compiles what the
 experiments need besides the loop the calling process starts with, and their other loops
-(:func:`_warm_up`), so that a new machine compiles them side by side, each once.  The workers leave Ctrl-C to their parent, die with it, and
+(:func:`_warm_up`), so that a new machine compiles them side by side, each once; a
+worker done early takes the calling process's last parts (:class:`Parts`).  The workers
+leave Ctrl-C to their parent, die with it, and
 :func:`stop_workers` ends them at once after an error or an interrupt, removing the
 temporary files they were writing.  :class:`Progress` is the progress line every part
 prints.
@@ -50,7 +52,55 @@ def run_part(ext: str, out: Path, quiet: bool, t0: float | None = None) -> Repor
     return getattr(importlib.import_module(mod), fn)(out, Progress(quiet, t0))
 
 
-def _init(parent: int, out: Path) -> None:
+class Parts:
+    """The report parts of one ``reproduce`` as :func:`start_parts` shared them out:
+    :meth:`result` gives part ``i``, run in a worker or in this process.
+
+    A part this process was to run is also offered to the workers, after their own: the
+    first process to claim it (one shared flag per part, set under its lock) runs it, so
+    a worker that is done early takes this process's last parts instead of idling (from
+    an empty cache this process's experiments also draw every figure), and where this
+    process gets there first (a filled cache) nothing changes.  Either way the part's
+    result is the same: parts are independent of each other and of who runs them.
+    """
+
+    def __init__(self, futures: dict[int, Any] | None = None,
+                 offered: dict[int, Any] | None = None, claims=None) -> None:
+        self.futures = futures or {}      # parts the workers run
+        self.offered = offered or {}      # parts of this process also offered to them
+        self.claims = claims
+
+    def __bool__(self) -> bool:
+        return bool(self.futures)
+
+    def result(self, i: int, ext: str, out: Path, quiet: bool, t0: float) -> ReportPart:
+        """Part ``i`` (``ext``, see :func:`run_part`): a worker's result, or run here."""
+        if i in self.futures:
+            return self.futures[i].result()
+        if i in self.offered and not _claim(self.claims, i):
+            return self.offered[i].result()      # a worker claimed it first
+        return run_part(ext, out, quiet, t0)
+
+
+_CLAIMS = None     # in a worker: the claim flags of the parts (Parts)
+
+
+def _claim(claims, i: int) -> bool:
+    """Claim part ``i``: whether this process is the first to."""
+    with claims.get_lock():
+        if claims[i]:
+            return False
+        claims[i] = 1
+        return True
+
+
+def _run_unclaimed(i: int, ext: str, out: Path, quiet: bool, t0: float) -> ReportPart | None:
+    """In a worker: run offered part ``i`` unless the parent (or another worker) has
+    claimed it (``None`` then)."""
+    return run_part(ext, out, quiet, t0) if _claim(_CLAIMS, i) else None
+
+
+def _init(parent: int, out: Path, claims=None) -> None:
     """Set up a worker process: it leaves Ctrl-C to the parent and dies with it.
 
     Ctrl-C reaches every process of the terminal's group; the parent then ends the
@@ -60,6 +110,8 @@ def _init(parent: int, out: Path) -> None:
     this worker and of the dead parent, and exits, so no orphan keeps computing and
     writing.  The compiled kernels release the GIL, so the watchdog runs during them too.
     """
+    global _CLAIMS
+    _CLAIMS = claims
     signal.signal(signal.SIGINT, signal.SIG_IGN)
     # a forked worker inherits the command line's SIGTERM handler and its wake-up pipe:
     # the parent's terminate() must simply end it, and its signals are not the parent's
@@ -85,13 +137,16 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
 
     The cold path of ``fhan`` that the paper's loops call, Figure 1's hysteresis path, the
     functions every run calls after its loop (indices, status) and the analyses' status
-    check are compiled here first, each on the argument
-    types the runs give it, so that the parent, busy with the loop meanwhile, later loads
-    them from the cache instead of compiling them a second time.  The loops follow, in the reverse of the order the
+    check are compiled here first, each on the argument types the runs give it, so that
+    the parent, busy with the loop meanwhile, later loads them from the cache instead of
+    compiling them a second time.  The loops follow, in the reverse of the order the
     experiments need them, through :func:`tdeadrc._jit.compile_once`: a loop is compiled by
-    one process and loaded from the cache by the other (the paper's ADRC structures share
-    one loop, :func:`tdeadrc.sim.build.loop_predictor_states`; this process then waits for
-    the parent's copy).  Best effort: an error here shows again, reported, where the
+    one process and loaded from the cache by the other.  A loop the parent is compiling
+    at that moment is left to it (the paper's ADRC structures share one loop,
+    :func:`tdeadrc.sim.build.loop_predictor_states`, the parent's first): this process
+    goes on with its report part, whose linear analyses need no loop
+    (:mod:`tdeadrc.paper.section47`), and loads the loop from the cache when its
+    simulations start.  Best effort: an error here shows again, reported, where the
     experiments run.
     """
     import numpy as np
@@ -130,7 +185,8 @@ def _warm_up(experiments: tuple[str, ...]) -> None:
                 if run.kernel not in seen:
                     seen.add(run.kernel)
                     compile_once(run.kernel, (*run.kernel_args(), np.zeros(run.n_steps),
-                                              np.zeros((0, loop.NREC)), np.zeros(loop.NEFF)))
+                                              np.zeros((0, loop.NREC)), np.zeros(loop.NEFF)),
+                                 wait=False)
     except Exception:   # noqa: BLE001 (see the docstring)
         pass
 
@@ -186,13 +242,14 @@ def stop_workers(pool, out: Path, grace_s: float = 2.0) -> None:
 
 
 def start_parts(parts: tuple[str, ...], experiments: tuple[str, ...], out: Path, quiet: bool,
-                jobs: int) -> tuple[Any, dict[int, Any]]:
+                jobs: int) -> tuple[Any, Parts]:
     """Start report parts (``"module:function"``, see :func:`run_part`) in worker
-    processes; returns the pool (None for none) and ``{index in parts: future}``.
+    processes; returns the pool (None for none) and the :class:`Parts`.
 
     The parts are independent of the paper's experiments and of each other, so with
     ``jobs > 1`` the last ``jobs − 1`` of them run in workers while this process runs the
-    experiments and then the remaining parts.  On Linux the workers are forked, before
+    experiments and then the remaining parts, which are also offered to the workers
+    (the last first) for when one is done before this process gets to them.  On Linux the workers are forked, before
     this process has run anything: they start at once with the modules already imported
     (a spawned worker spends a second importing NumPy, SciPy, numba and matplotlib again)
     and no thread of this process holds anything a fork could leave in a bad state
@@ -202,7 +259,7 @@ def start_parts(parts: tuple[str, ...], experiments: tuple[str, ...], out: Path,
     """
     n = min(jobs - 1, len(parts))
     if n <= 0:
-        return None, {}
+        return None, Parts()
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
@@ -211,18 +268,20 @@ def start_parts(parts: tuple[str, ...], experiments: tuple[str, ...], out: Path,
     first = len(parts) - n
     # the workers are started by the submits; an ignored SIGINT is inherited and kept by
     # Python, so a Ctrl-C while a worker is still importing cannot give it a traceback
+    ctx = multiprocessing.get_context("fork" if sys.platform.startswith("linux") else "spawn")
+    claims = ctx.Array("b", len(parts))     # zeros: no part claimed yet
     with _sigint_ignored():
-        pool = ProcessPoolExecutor(max_workers=n,
-                                   mp_context=multiprocessing.get_context(
-                                       "fork" if sys.platform.startswith("linux") else "spawn"),
-                                   initializer=_init, initargs=(os.getpid(), out))
+        pool = ProcessPoolExecutor(max_workers=n, mp_context=ctx, initializer=_init,
+                                   initargs=(os.getpid(), out, claims))
         pool.submit(_warm_up, experiments)
         futures = {i: pool.submit(run_part, parts[i], out, quiet, t0)
                    for i in range(first, len(parts))}
+        offered = {i: pool.submit(_run_unclaimed, i, parts[i], out, quiet, t0)
+                   for i in reversed(range(first))}
     # OpenBLAS shuts its threads down for a fork and starts them again afterwards with
     # its default count: keep it to one thread here too
     single_blas_thread()
-    return pool, futures
+    return pool, Parts(futures, offered, claims)
 
 
 @contextlib.contextmanager
@@ -239,4 +298,4 @@ def _sigint_ignored():
         signal.signal(signal.SIGINT, old)
 
 
-__all__ = ["Progress", "first_loop", "run_part", "start_parts", "stop_workers"]
+__all__ = ["Parts", "Progress", "first_loop", "run_part", "start_parts", "stop_workers"]
