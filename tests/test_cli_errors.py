@@ -256,16 +256,19 @@ from pathlib import Path
 import tdeadrc.output.figures as figures
 from tdeadrc.paper.reproduce import reproduce
 
+t_fail = []
+
 def fail(*a, **k):
+    t_fail.append(time.monotonic())
     raise OSError(28, "No space left on device")
 
 figures.hysteresis_loop = fail
-t0 = time.monotonic()
 try:
     reproduce(Path(sys.argv[1]), quiet=True, jobs=2)
 except OSError:
     import multiprocessing
-    print(round(time.monotonic() - t0, 2), len(multiprocessing.active_children()))
+    # from the failure on: the first loop's compilation (an empty cache) comes before it
+    print(round(time.monotonic() - t_fail[0], 2), len(multiprocessing.active_children()))
 """
 
 
