@@ -3,11 +3,26 @@
 from __future__ import annotations
 
 import functools
+import os
 from pathlib import Path
 
 import pytest
 
-import tdeadrc
+# Every run of the suite takes its family's shared loop (tdeadrc.sim.build.forced_level):
+# the tests build hundreds of one-controller scenarios, which would otherwise compile a
+# loop of their own structure each (half the suite's time went to that).  Both levels
+# give the same numbers bit for bit (tests/test_specialise.py checks it); the tests
+# marked ``auto_loop_level`` check the automatic choice and run without it.  Set here,
+# before anything compiles, so that the CLI's subprocesses inherit it.
+os.environ["TDEADRC_LOOP_LEVEL"] = "family"
+
+import tdeadrc  # noqa: E402
+
+
+@pytest.fixture(autouse=True)
+def _auto_loop_level(request, monkeypatch):
+    if request.node.get_closest_marker("auto_loop_level") is not None:
+        monkeypatch.delenv("TDEADRC_LOOP_LEVEL")
 
 
 @functools.lru_cache(maxsize=None)

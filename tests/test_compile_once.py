@@ -14,6 +14,9 @@ import pytest
 
 from tdeadrc import _jit
 
+# these tests check the level each run chooses itself (see tests/conftest.py)
+pytestmark = pytest.mark.auto_loop_level
+
 _MODULE = '''
 import numba
 
@@ -33,6 +36,7 @@ sys.path.insert(0, sys.argv[1])
 import numpy as np
 from tdeadrc import _jit
 import nbmod
+
 go = os.path.join(sys.argv[1], "go")
 while not os.path.exists(go):
     time.sleep(0.005)

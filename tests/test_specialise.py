@@ -19,6 +19,9 @@ from tdeadrc.sim import loop
 from tdeadrc.sim.build import compile_run
 from tdeadrc.sim.codegen import specialise
 
+# these tests check the level each run chooses itself (see tests/conftest.py)
+pytestmark = pytest.mark.auto_loop_level
+
 KIND_A = 1
 
 
@@ -391,6 +394,42 @@ def test_a_controller_alone_in_its_family_gets_its_structures_loop():
     pid_only = only_controllers(mixed, ["SP-PI", "LADRC-1"])
     assert {c.name: compile_run(pid_only, c).level for c in pid_only.controllers} == {
         "SP-PI": "structure", "LADRC-1": "structure"}
+
+
+def test_the_loop_level_set_in_the_environment_applies_to_every_run(monkeypatch, capsys):
+    """TDEADRC_LOOP_LEVEL imposes one level: a controller alone in its family then runs the
+    family loop (what the rest of the suite does), a shared one its structure's, and the
+    numbers stay the same bit for bit; a value it does not know is refused naming it."""
+    from tdeadrc.cli import main as cli_main
+    from tdeadrc.scenario.config import ConfigError
+    from tdeadrc.studies.runner import only_controllers
+
+    scn = tdeadrc.load_scenario("paper-4.4")
+    alone_scn = only_controllers(scn, ["TDE-PESO-ADRC"])
+    ctrl = scn.controller("TDE-PESO-ADRC")
+    auto = compile_run(alone_scn, ctrl)
+    ref = tdeadrc.simulate(alone_scn, "TDE-PESO-ADRC")
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "family")
+    forced = compile_run(alone_scn, ctrl)
+    assert (auto.level, forced.level) == ("structure", "family")
+    assert forced.kernel is compile_run(scn, ctrl).kernel
+    got = tdeadrc.simulate(alone_scn, "TDE-PESO-ADRC")
+    assert got.status == ref.status == "converged"
+    for k in ref.signals:
+        assert np.array_equal(got.signals[k], ref.signals[k]), k
+    assert got.metrics == ref.metrics
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "Structure")
+    assert compile_run(scn, ctrl).level == "structure"
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "auto")
+    assert compile_run(scn, ctrl).level == "family"
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "fast")
+    with pytest.raises(ConfigError, match="TDEADRC_LOOP_LEVEL = 'fast': must be one of "
+                                          "family, structure or auto"):
+        compile_run(scn, ctrl)
+    assert cli_main.main(["run", "paper-4.4", "--controller", "TDE-PESO-ADRC"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["tdeadrc run: error: TDEADRC_LOOP_LEVEL = 'fast': must be one of "
+                   "family, structure or auto"]
 
 
 def test_common_loop_of_structures_within_one_family_is_the_family_loop():

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import os
 from contextlib import nullcontext
 from dataclasses import dataclass
 from typing import Callable
@@ -32,7 +33,7 @@ from ..blocks.disturbance import signal_samples
 from ..blocks.espo import PredictorMatrices
 from ..blocks.smith import model_matrices
 from ..plants.lti import LTIPlant, PlantSchedule, PlantSegment, RecentCache, discretize_segment
-from ..scenario.config import PID, Controller, Scenario, Simulation
+from ..scenario.config import PID, ConfigError, Controller, Scenario, Simulation
 from . import controller as ctrl_mod
 from . import metrics as metrics_mod
 from . import loop
@@ -441,6 +442,34 @@ def metric_settings(scn: Scenario) -> np.ndarray:
     return s
 
 
+#: environment variable choosing the loop level of every run: ``family`` or ``structure``
+#: (unset or ``auto``: :func:`specialisation`'s own choice)
+LOOP_LEVEL_ENV = "TDEADRC_LOOP_LEVEL"
+
+
+def forced_level() -> str | None:
+    """The loop level :data:`LOOP_LEVEL_ENV` imposes on every run (``None``: none).
+
+    ``family`` makes every run take its family's shared loop: one compilation then
+    serves every structure of a family, for about 6 % more time per step, which suits
+    work that tries many one-controller structures once each (the test suite sets it).
+    The numbers are the same bit for bit at every level.
+
+    Raises
+    ------
+    ConfigError
+        A value other than ``family``, ``structure`` or ``auto``.
+    """
+    raw = os.environ.get(LOOP_LEVEL_ENV, "")
+    text = raw.strip().lower()
+    if text in ("", "auto"):
+        return None
+    if text not in loop.SPECIALISE_LEVELS:
+        raise ConfigError(f"{LOOP_LEVEL_ENV} = {raw!r}: must be one of "
+                          f"{', '.join(loop.SPECIALISE_LEVELS)} or auto")
+    return text
+
+
 def specialisation(scn: Scenario, ctrl: Controller) -> str:
     """How far the loop of ``ctrl``'s runs on ``scn`` is specialised: a level of
     :data:`tdeadrc.sim.loop.SPECIALISE_LEVELS`.
@@ -452,7 +481,11 @@ def specialisation(scn: Scenario, ctrl: Controller) -> str:
     (:data:`tdeadrc.sim.loop.SPECIALISE`) when the scenario holds other controllers of the
     same family: they then share one loop, compiled once, instead of one each.  The
     numbers are the same bit for bit at either level; only the time differs.
+    :data:`LOOP_LEVEL_ENV` overrides the choice (:func:`forced_level`).
     """
+    forced = forced_level()
+    if forced is not None:
+        return forced
     shared = any(c.name != ctrl.name and c.is_pid == ctrl.is_pid for c in scn.controllers)
     return loop.SPECIALISE if shared else "structure"
 
