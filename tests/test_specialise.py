@@ -400,7 +400,7 @@ def test_the_loop_level_set_in_the_environment_applies_to_every_run(monkeypatch,
     """TDEADRC_LOOP_LEVEL imposes one level: a controller alone in its family then runs the
     family loop (what the rest of the suite does), a shared one its structure's, and the
     numbers stay the same bit for bit; a value it does not know is refused naming it."""
-    from tdeadrc.cli import main as cli_main
+    from tdeadrc.cli.main import main as cli
     from tdeadrc.scenario.config import ConfigError
     from tdeadrc.studies.runner import only_controllers
 
@@ -426,7 +426,7 @@ def test_the_loop_level_set_in_the_environment_applies_to_every_run(monkeypatch,
     with pytest.raises(ConfigError, match="TDEADRC_LOOP_LEVEL = 'fast': must be one of "
                                           "family, structure or auto"):
         compile_run(scn, ctrl)
-    assert cli_main.main(["run", "paper-4.4", "--controller", "TDE-PESO-ADRC"]) == 2
+    assert cli(["run", "paper-4.4", "--controller", "TDE-PESO-ADRC"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert err == ["tdeadrc run: error: TDEADRC_LOOP_LEVEL = 'fast': must be one of "
                    "family, structure or auto"]
