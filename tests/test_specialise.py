@@ -309,6 +309,8 @@ def test_the_paper_runs_share_one_loop():
     assert len(kernels) == 1 and own == {(2, 1), (2, 3)}
 
 
+# slow: compiles the loop of a structure alone
+@pytest.mark.slow
 def test_a_run_given_inert_predictor_zeros_is_bit_identical():
     """A controller without a predictor (or Smith model) beside one that has one runs its
     family's loop with zero predictor arrays of that size: the same numbers, bit for bit,
@@ -452,6 +454,8 @@ def _settings(scenario: str, controller: str):
     return run.fp, run.ip
 
 
+# slow: compiles the loop of a structure alone
+@pytest.mark.slow
 def test_a_batch_takes_the_level_of_its_scenarios_runs():
     """The sets of a one-controller scenario run its structure's loop, also when the fast
     path turns a flag on (a finite rate limit where the base run has none), and give what
