@@ -129,6 +129,8 @@ def test_cli_bad_input(capsys, argv, needle):
     assert needle in err and len(lines) == 1 and "Traceback" not in err
 
 
+# slow: Section 4.7's part of the report end to end (analyses, sweeps, figures)
+@pytest.mark.slow
 def test_report_part(tmp_path):
     from tdeadrc.paper.section47 import report_part
 

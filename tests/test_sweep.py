@@ -148,6 +148,8 @@ def test_sweep_cli_bad_input(grid, msg, tmp_path, capsys):
     assert not (tmp_path / "s").exists()
 
 
+# slow: the sweep's part of the report end to end
+@pytest.mark.slow
 def test_report_part(tmp_path):
     msgs = []
     part = report_part(tmp_path, msgs.append)

@@ -258,6 +258,8 @@ def test_tune_cli_needs_a_controller(capsys):
     assert "--controller" in capsys.readouterr().err
 
 
+# slow: the shipped example end to end, in a process of its own
+@pytest.mark.slow
 def test_tune_example_runs(tmp_path):
     import subprocess
     import sys

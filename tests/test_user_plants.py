@@ -93,6 +93,8 @@ def test_readme_example_converges():
         _converged(res, max_overshoot=5.0)
 
 
+# slow: the shipped example end to end, in a process of its own
+@pytest.mark.slow
 def test_custom_plant_example_converges(tmp_path):
     proc = subprocess.run([sys.executable, str(ROOT / "examples" / "custom_plant_ladrc.py")],
                           cwd=tmp_path, capture_output=True, text=True, timeout=300)
