@@ -19,6 +19,9 @@ from tdeadrc.sim import loop
 from tdeadrc.sim.build import compile_run
 from tdeadrc.sim.codegen import specialise
 
+# these tests check the level each run chooses itself (see tests/conftest.py)
+pytestmark = pytest.mark.auto_loop_level
+
 KIND_A = 1
 
 
@@ -306,6 +309,8 @@ def test_the_paper_runs_share_one_loop():
     assert len(kernels) == 1 and own == {(2, 1), (2, 3)}
 
 
+# slow: compiles the loop of a structure alone
+@pytest.mark.slow
 def test_a_run_given_inert_predictor_zeros_is_bit_identical():
     """A controller without a predictor (or Smith model) beside one that has one runs its
     family's loop with zero predictor arrays of that size: the same numbers, bit for bit,
@@ -393,6 +398,42 @@ def test_a_controller_alone_in_its_family_gets_its_structures_loop():
         "SP-PI": "structure", "LADRC-1": "structure"}
 
 
+def test_the_loop_level_set_in_the_environment_applies_to_every_run(monkeypatch, capsys):
+    """TDEADRC_LOOP_LEVEL imposes one level: a controller alone in its family then runs the
+    family loop (what the rest of the suite does), a shared one its structure's, and the
+    numbers stay the same bit for bit; a value it does not know is refused naming it."""
+    from tdeadrc.cli.main import main as cli
+    from tdeadrc.scenario.config import ConfigError
+    from tdeadrc.studies.runner import only_controllers
+
+    scn = tdeadrc.load_scenario("paper-4.4")
+    alone_scn = only_controllers(scn, ["TDE-PESO-ADRC"])
+    ctrl = scn.controller("TDE-PESO-ADRC")
+    auto = compile_run(alone_scn, ctrl)
+    ref = tdeadrc.simulate(alone_scn, "TDE-PESO-ADRC")
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "family")
+    forced = compile_run(alone_scn, ctrl)
+    assert (auto.level, forced.level) == ("structure", "family")
+    assert forced.kernel is compile_run(scn, ctrl).kernel
+    got = tdeadrc.simulate(alone_scn, "TDE-PESO-ADRC")
+    assert got.status == ref.status == "converged"
+    for k in ref.signals:
+        assert np.array_equal(got.signals[k], ref.signals[k]), k
+    assert got.metrics == ref.metrics
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "Structure")
+    assert compile_run(scn, ctrl).level == "structure"
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "auto")
+    assert compile_run(scn, ctrl).level == "family"
+    monkeypatch.setenv("TDEADRC_LOOP_LEVEL", "fast")
+    with pytest.raises(ConfigError, match="TDEADRC_LOOP_LEVEL = 'fast': must be one of "
+                                          "family, structure or auto"):
+        compile_run(scn, ctrl)
+    assert cli(["run", "paper-4.4", "--controller", "TDE-PESO-ADRC"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert err == ["tdeadrc run: error: TDEADRC_LOOP_LEVEL = 'fast': must be one of "
+                   "family, structure or auto"]
+
+
 def test_common_loop_of_structures_within_one_family_is_the_family_loop():
     s = dict(loop.structure(*_settings("paper-4.4", "TDE-PESO-ADRC"), "structure"))
     other = {**s, "_controller_step_peso": False}
@@ -413,6 +454,8 @@ def _settings(scenario: str, controller: str):
     return run.fp, run.ip
 
 
+# slow: compiles the loop of a structure alone
+@pytest.mark.slow
 def test_a_batch_takes_the_level_of_its_scenarios_runs():
     """The sets of a one-controller scenario run its structure's loop, also when the fast
     path turns a flag on (a finite rate limit where the base run has none), and give what
