@@ -97,6 +97,8 @@ def test_sampled_controller_is_not_the_fast_one():
     assert np.max(np.abs(fast.y - slow.y)) < 0.1
 
 
+# slow: compiles the family loop of the ZOH observer, which no shipped scenario has
+@pytest.mark.slow
 def test_batch_equals_single_runs_with_a_sample_time():
     scn = _scn([_ladrc(ts=0.01, disc="zoh", design_delay=0.05)])
     params = {"eso.b0": [1.0, 1.3], "plant.output_delay": [0.05, 0.06]}

@@ -141,9 +141,11 @@ def test_parameter_switch_keeps_state_and_changes_dynamics():
 
 def test_non_finite_state_ends_the_run_as_diverged():
     # dx/dt = x^2 escapes to infinity at t = 1/x0 = 0.5 s, long before y is large in
-    # double precision steps; the run must stop, never return NaN
-    plant = {"kind": "nonlinear", "states": ["x"], "x0": [2.0], "f": ["x^2 + 0*u"],
-             "y": "x", "output_delay": 0.0}
+    # double precision steps; the run must stop, never return NaN.  The constant second
+    # state gives the plant the pendulum's state count, so the run takes the loop the
+    # install compiled for the shipped pendulum instead of one of its own
+    plant = {"kind": "nonlinear", "states": ["x", "v"], "x0": [2.0, 0.0],
+             "f": ["x^2 + 0*u", "0*v"], "y": "x", "output_delay": 0.0}
     scn = pendulum_scenario(plant, t_final=2.0,
                             simulation={"dt": 0.001, "t_final": 2.0,
                                         "divergence_bound": 1e300})

@@ -64,6 +64,8 @@ def _textbook3(K, h, wc, wo, b0, ref):
     return y, u_out
 
 
+# slow: compiles the third-order family loop, which no shipped scenario has
+@pytest.mark.slow
 @pytest.mark.parametrize("K,b0", [(1.0, 1.0), (-2.0, -1.5)])
 def test_third_order_ladrc_matches_textbook(K, b0):
     h, wc, wo = 0.01, 1.2, 12.0
