@@ -164,36 +164,6 @@ def test_a_pid_says_in_one_line_why_it_has_no_design_knobs():
     assert "nlsef.h1" in fhan.speed.note and "eso.beta01" in fhan.robust.note
 
 
-def test_a_tab_takes_the_tuner_made_ahead_for_its_shipped_address(tmp_path):
-    import time
-
-    pytest.importorskip("panel")
-    from tdeadrc.ui.server import _Spares
-
-    spares = _Spares(tmp_path, None)
-    first = spares.take("dc-motor", "LADRC")        # none made yet: made for this tab
-    assert "page made" in first.opened_s
-    first.pending.end(first.pending.begin())                       # its first results drawn
-    deadline = time.monotonic() + 60
-    while ("dc-motor", "LADRC") not in spares._made:  # the next one, made in a thread
-        assert time.monotonic() < deadline, "no tuner made ahead"
-        time.sleep(0.05)
-    ahead = spares._made[("dc-motor", "LADRC")]
-    first.design.values = {"LADRC": {"nlsef.omega_c": 3.0}}   # the first tab's change
-    second = spares.take("dc-motor", "LADRC")
-    assert second is ahead and second is not first
-    assert second.opened_s == {"page made (ahead of the tab)": 0.0}
-    # a page of its own, not yet shown: nothing computed, nothing of the first tab's
-    assert second.design.values == {} and second.design.controller == "LADRC"
-    assert second.current == {} and second.updates == 0 and second.pending.requests == 0
-    # a file (which may change before its tab asks) is read when the tab asks, not before
-    missing = str(tmp_path / "missing.toml")
-    t = spares.take(missing, None)
-    assert t.load_error and "missing.toml" in t.load_error
-    time.sleep(0.2)
-    assert all(key[0] != missing for key in spares._made)
-
-
 @pytest.mark.slow  # compiles loops of its own
 def test_simc_baseline_is_the_closed_form_of_the_fit():
     # 1/(10 s + 1) e^{-2 s}: SIMC with τc = θ gives kp = T/(K (τc + θ)) = 2.5, ki = kp/T

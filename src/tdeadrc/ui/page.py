@@ -329,17 +329,6 @@ class Tuner:
                 self._start()
         return self.layout
 
-    # ---- what is pending (tdeadrc.ui.progress) -----------------------------------------
-    def wait_first_results(self, timeout: float) -> bool:
-        """Wait until the page's first results and their analysis are drawn."""
-        return self.pending.first_done.wait(timeout)
-
-    def made_ahead(self) -> None:
-        """This tuner was made before its tab asked for it (:mod:`tdeadrc.ui.server`):
-        its clock starts now."""
-        self._t_made = time.perf_counter()
-        self.opened_s = {"page made (ahead of the tab)": 0.0}
-
     # ---- knobs -------------------------------------------------------------------------
     def _set_knobs(self, scn) -> None:
         """(Re)build the knob widgets of the shown controller from ``scn``."""

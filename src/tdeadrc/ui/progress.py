@@ -93,8 +93,6 @@ class Pending:
         self.edits = 0
         self._lock = threading.Lock()
         self._publishing = False   # an update of the counts waits for the event loop
-        #: set once the page's first request (its first results and their analysis) ends
-        self.first_done = threading.Event()
         #: the update waiting for the browser to paint it: (number, event)
         self._paint: tuple[int, threading.Event] | None = None
         marker.param.watch(self._on_painted, "painted")
@@ -112,8 +110,6 @@ class Pending:
         """The work of request ``gen`` is drawn, dropped or failed (once)."""
         with self._lock:
             self.open.discard(gen)
-        if gen == 1:
-            self.first_done.set()
         self._publish()
 
     def edit_seen(self, edit: str) -> None:

@@ -3,15 +3,12 @@
 Binds to ``127.0.0.1`` unless another host is given; ``port = 0`` picks a free port.  Each
 browser tab gets its own :class:`~tdeadrc.ui.page.Tuner`; a tab may name another shipped
 scenario in its address (``?scenario=paper-4.4``), never a file (a page must not read files
-the command line did not name).  For a shipped scenario the next tab's tuner is made ahead,
-once the last tab has drawn its first results (:class:`_Spares`), so that a new tab does
-not wait for it.
+the command line did not name).
 """
 
 from __future__ import annotations
 
 import socket
-import threading
 from pathlib import Path
 from typing import Any, Callable
 
@@ -28,64 +25,9 @@ def free_port(host: str = "127.0.0.1") -> int:
         return int(s.getsockname()[1])
 
 
-class _Spares:
-    """One tuner made ahead per page address, so that a new tab gets one at once.
-
-    Making a tuner (its scenario, its knobs and its empty figures) is half of what the
-    server does before the browser receives the first byte of a page; a tab takes the one
-    made for its address (scenario and controller) and the next is made in a thread of
-    its own once that tab has drawn its first results (so that it does not compete with
-    them).  A made tuner is a page not yet shown: it has computed nothing.
-    """
-
-    def __init__(self, out_dir: Path, error_line) -> None:
-        self.out_dir, self.error_line = out_dir, error_line
-        self._made: dict[tuple, Tuner] = {}
-        self._lock = threading.Lock()
-
-    def make(self, src: Any, ctrl: str | None) -> Tuner:
-        try:
-            return Tuner(src, self.out_dir, ctrl, self.error_line)
-        except KeyError as e:  # an unknown controller named in the address
-            t = Tuner(src, self.out_dir, None, self.error_line)
-            t.load_error = str(e)
-            return t
-
-    def take(self, src: Any, ctrl: str | None) -> Tuner:
-        """The tuner made ahead for this address (or a new one); the next is made later."""
-        # shipped scenarios only: a file may change between the making and the tab
-        key = (src, ctrl) if isinstance(src, str) and src in shipped_names() else None
-        with self._lock:
-            t = self._made.pop(key, None) if key is not None else None
-        if t is None:
-            t = self.make(src, ctrl)
-        else:
-            t.made_ahead()
-        if key is not None:
-            self.ahead(key, after=t)
-        return t
-
-    def ahead(self, key: tuple, after: Tuner | None = None) -> None:
-        """Make the next tuner for ``key`` in a thread, once ``after`` is idle."""
-        def run() -> None:
-            if after is not None:
-                after.wait_first_results(timeout=60.0)
-            try:
-                t = self.make(*key)
-            except Exception:  # noqa: BLE001  (the tab that asks shows the error itself)
-                return
-            with self._lock:
-                self._made.setdefault(key, t)
-
-        threading.Thread(target=run, name="tdeadrc-ui-ahead", daemon=True).start()
-
-
 def app(source: Any, out_dir: Path, controller: str | None = None,
         error_line: Callable[[BaseException], str] | None = None):
     """The function Panel calls for each new tab."""
-    spares = _Spares(out_dir, error_line)
-    if isinstance(source, str) and source in shipped_names():
-        spares.ahead((source, controller))
 
     def page():
         src, ctrl = source, controller
@@ -97,7 +39,11 @@ def app(source: Any, out_dir: Path, controller: str | None = None,
         ctrl_arg = pn.state.session_args.get("controller") if pn.state.session_args else None
         if ctrl_arg:
             ctrl = ctrl_arg[0].decode("utf-8", "replace")
-        t = spares.take(src, ctrl)
+        try:
+            t = Tuner(src, out_dir, ctrl, error_line)
+        except KeyError as e:  # an unknown controller named in the address
+            t = Tuner(src, out_dir, None, error_line)
+            t.load_error = str(e)
         pn.state.cache.setdefault("tuners", []).append(t)
         return t.panel()
 
