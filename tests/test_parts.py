@@ -4,6 +4,7 @@ process claims it first, and gives the same result either way."""
 
 from __future__ import annotations
 
+import contextlib
 import os
 import sys
 import textwrap
@@ -46,12 +47,22 @@ def part_module(tmp_path, monkeypatch):
     return tmp_path
 
 
+@contextlib.contextmanager
+def _shared(out, names):
+    """The parts ``names`` shared with one worker; the pool is shut down afterwards (and
+    a part waiting for its release let go)."""
+    pool, parts = workers.start_parts(names, (), out, True, jobs=2)
+    try:
+        yield parts
+    finally:
+        (out / "release").write_text("")
+        pool.shutdown()
+
+
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers are forked on Linux")
 def test_a_worker_done_early_takes_the_callers_part(part_module):
     out = part_module
-    pool, parts = workers.start_parts(("fake_parts:offered", "fake_parts:quick"), (), out,
-                                      True, jobs=2)
-    try:
+    with _shared(out, ("fake_parts:offered", "fake_parts:quick")) as parts:
         # the caller gets to its part only once the worker has started it
         t_end = time.monotonic() + 120
         while not (out / "offered-started").exists():
@@ -61,25 +72,18 @@ def test_a_worker_done_early_takes_the_callers_part(part_module):
         assert got["pid"] != os.getpid()                # run by the worker, once
         assert got["value"] == sum(i * i for i in range(1000))
         assert parts.result(1, "fake_parts:quick", out, True, 0.0)["pid"] != os.getpid()
-    finally:
-        pool.shutdown()
 
 
 @pytest.mark.skipif(not sys.platform.startswith("linux"), reason="workers are forked on Linux")
 def test_the_caller_runs_its_part_when_it_gets_there_first(part_module):
     out = part_module
-    pool, parts = workers.start_parts(("fake_parts:offered", "fake_parts:held"), (), out,
-                                      True, jobs=2)
-    try:
+    with _shared(out, ("fake_parts:offered", "fake_parts:held")) as parts:
         got = parts.result(0, "fake_parts:offered", out, True, 0.0)
         assert got["pid"] == os.getpid()
         (out / "release").write_text("")
         assert parts.result(1, "fake_parts:held", out, True, 0.0)["pid"] != os.getpid()
         # the worker found the part claimed and left it
         assert parts.offered[0].result(timeout=120) is None
-    finally:
-        (out / "release").write_text("")
-        pool.shutdown()
 
 
 def test_one_process_runs_every_part_itself(part_module):
