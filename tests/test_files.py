@@ -176,3 +176,51 @@ def test_colliding_labels_are_refused_before_any_run():
     scn = load_scenario(_sweep_scenario([0.001], names=("adrc", "ADRC")))
     with pytest.raises(ConfigError, match="letter case"):
         case_labels(scn)
+
+
+def _zlib_levels(png: bytes) -> set[int]:
+    """FLEVEL (RFC 1950: 0 fastest, 1 fast, 2 default, 3 best) of the PNG's image data."""
+    import struct
+    import zlib
+
+    assert png[:8] == b"\x89PNG\r\n\x1a\n"
+    pos, data = 8, b""
+    while pos < len(png):
+        (n,), kind = struct.unpack(">I", png[pos:pos + 4]), png[pos + 4:pos + 8]
+        if kind == b"IDAT":
+            data += png[pos + 8:pos + 8 + n]
+        pos += 12 + n
+    zlib.decompress(data)                 # one whole zlib stream
+    return {data[1] >> 6}
+
+
+def test_saved_png_is_the_drawing_at_a_faster_zlib_level(tmp_path):
+    """save_figure writes the pixels matplotlib's own savefig writes (decoded by PIL), at
+    zlib level PNG_COMPRESS_LEVEL (FLEVEL 1) instead of the writer's default (FLEVEL 2);
+    a caller's pil_kwargs still win."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import numpy as np
+    from PIL import Image
+
+    from tdeadrc.output.files import PNG_COMPRESS_LEVEL, save_figure
+
+    assert 2 <= PNG_COMPRESS_LEVEL <= 5
+    fig, ax = plt.subplots(figsize=(3, 2))
+    ax.plot(np.sin(np.linspace(0, 9, 500)), label="sin")
+    ax.set_title("t")
+    ax.legend()
+    try:
+        ours = save_figure(fig, tmp_path / "ours.png", dpi=80)
+        fig.savefig(tmp_path / "ref.png", dpi=80)
+        best = save_figure(fig, tmp_path / "best.png", dpi=80,
+                           pil_kwargs={"compress_level": 9})
+    finally:
+        plt.close(fig)
+    ref = tmp_path / "ref.png"
+    assert np.array_equal(np.asarray(Image.open(ours)), np.asarray(Image.open(ref)))
+    assert _zlib_levels(ours.read_bytes()) == {1}
+    assert _zlib_levels(ref.read_bytes()) == {2}
+    assert _zlib_levels(best.read_bytes()) == {3}

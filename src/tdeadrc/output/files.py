@@ -225,8 +225,21 @@ def write_json(path: str | os.PathLike, obj: Any) -> Path:
     return write_text(path, json.dumps(obj, indent=2, allow_nan=False) + "\n")
 
 
+#: zlib level of the PNG files :func:`save_figure` writes.  The default of the PNG writer
+#: (6) spends about 40 ms on one of the reproduction's figures; 3 writes the same pixels
+#: in 60 % of that time for some 7 % more bytes (1: 13 % more, no faster; measured on the
+#: two dozen figures of ``tdeadrc reproduce``).
+PNG_COMPRESS_LEVEL = 3
+
+
 def save_figure(fig, path: str | os.PathLike, **kwargs) -> Path:
-    """Atomically save a matplotlib figure (format from the suffix)."""
+    """Atomically save a matplotlib figure (format from the suffix).
+
+    A PNG is compressed at :data:`PNG_COMPRESS_LEVEL` unless ``pil_kwargs`` says otherwise.
+    """
     path = Path(path)
     fmt = path.suffix.lstrip(".") or "png"
+    if fmt == "png":
+        kwargs["pil_kwargs"] = {"compress_level": PNG_COMPRESS_LEVEL,
+                                **(kwargs.get("pil_kwargs") or {})}
     return atomic_write(path, lambda f: fig.savefig(f, format=fmt, **kwargs), binary=True)

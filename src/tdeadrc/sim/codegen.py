@@ -19,8 +19,9 @@ machine code is the same statements either way.  A block that cannot be spliced 
 
 Two rewrites specialise the spliced loop further: :func:`specialise` fixes structural flags
 and drops the branches they rule out, :func:`fix_shapes` fixes the lengths of the state
-arrays so that the loops over them are unrolled.  The module is long because the three
-rewrites work on one syntax tree and rely on the same invariants (a name assigned once,
+arrays so that the loops over them are unrolled.  A last one, :func:`branchless_signs`,
+only saves compilation: each spliced signum becomes one branch-free statement of the same
+value.  The module is long because the rewrites work on one syntax tree and rely on the same invariants (a name assigned once,
 parameters renamed at the call); split apart, each would repeat the others' checks.
 
 There is still one implementation of every block: the loop and
@@ -342,6 +343,74 @@ class _Fold(ast.NodeTransformer):
         return self.generic_visit(node)
 
 
+def _const(node: ast.AST) -> float | None:
+    """The float of ``c`` or ``-c`` (a float literal), else None."""
+    if isinstance(node, ast.UnaryOp) and isinstance(node.op, ast.USub):
+        v = _const(node.operand)
+        return None if v is None else -v
+    if isinstance(node, ast.Constant) and type(node.value) is float:
+        return node.value
+    return None
+
+
+def _compare_zero(test: ast.AST, op: type) -> str | None:
+    """``x`` of the test ``x > 0.0`` (``op`` ``ast.Gt``) or ``x < 0.0``, a name."""
+    if (isinstance(test, ast.Compare) and len(test.ops) == 1 and type(test.ops[0]) is op
+            and isinstance(test.left, ast.Name) and _const(test.comparators[0]) == 0.0):
+        return test.left.id
+    return None
+
+
+def _only_assign(stmts: list[ast.stmt], value: float) -> str | None:
+    """The target of ``stmts`` when they are one ``name = value``."""
+    if (len(stmts) == 1 and isinstance(stmts[0], ast.Assign) and len(stmts[0].targets) == 1
+            and isinstance(stmts[0].targets[0], ast.Name)):
+        v = _const(stmts[0].value)
+        if v is not None and v == value and (v != 0.0 or str(v) == "0.0"):
+            return stmts[0].targets[0].id
+    return None
+
+
+class _SignSelect(_StatementRewriter):
+    """Every spliced signum (:func:`tdeadrc.blocks.han.sign`: ``if x > 0.0: s = 1.0``
+    ``elif x < 0.0: s = -1.0`` ``else: s = 0.0``) becomes the one statement
+    ``s = (x > 0.0) * 1.0 - (x < 0.0) * 1.0``.
+
+    The same float in every case (``1.0``, ``-1.0``, and ``0.0`` for a zero of either
+    sign and for NaN, where both tests are false), and no branch: the loop spliced with
+    thirty of them has some 150 basic blocks fewer, which numba's SSA, typing and
+    lowering passes go through one by one (a sixth of a loop's compilation); LLVM made
+    selects of the branches anyway.
+    """
+
+    def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
+        if not (isinstance(s, ast.If) and len(s.orelse) == 1
+                and isinstance(s.orelse[0], ast.If)):
+            return [s]
+        inner = s.orelse[0]
+        x = _compare_zero(s.test, ast.Gt)
+        target = _only_assign(s.body, 1.0)
+        if (x is None or target is None or _compare_zero(inner.test, ast.Lt) != x
+                or x == target or _only_assign(inner.body, -1.0) != target
+                or _only_assign(inner.orelse, 0.0) != target):
+            return [s]
+
+        def test(op: ast.cmpop) -> ast.expr:
+            return ast.BinOp(left=ast.Compare(left=ast.Name(id=x, ctx=ast.Load()), ops=[op],
+                                              comparators=[ast.Constant(0.0)]),
+                             op=ast.Mult(), right=ast.Constant(1.0))
+
+        value = ast.BinOp(left=test(ast.Gt()), op=ast.Sub(), right=test(ast.Lt()))
+        return [ast.copy_location(ast.Assign(targets=[ast.Name(id=target, ctx=ast.Store())],
+                                             value=value), s)]
+
+
+def branchless_signs(fn: ast.FunctionDef) -> ast.FunctionDef:
+    """``fn`` with every spliced signum made one branch-free statement (:class:`_SignSelect`);
+    the same floats."""
+    return _SignSelect().visit(fn)
+
+
 def specialise(fn: ast.FunctionDef, constants: Mapping[str, object],
                module_constants: Mapping[str, object]) -> ast.FunctionDef:
     """Fix locals of ``fn`` to constants and drop the branches that become dead.
@@ -565,6 +634,7 @@ def splice(template: Callable, callees: dict[str, Callable], name: str,
     spliced = splice_blocks(spliced, used)
     if shapes:
         spliced = fix_shapes(spliced, shapes)
+    spliced = branchless_signs(spliced)
     spliced.args.args[:0] = [ast.arg(arg=a) for a in leading]
     names = {n.id for n in ast.walk(spliced) if isinstance(n, ast.Name)}
     used = {k: v for k, v in used.items() if k in names}
@@ -599,4 +669,4 @@ def _splice_key(template: Callable, callees: dict[str, Callable], name: str,
     return h.hexdigest()[:16]
 
 
-__all__ = ["fix_shapes", "specialise", "splice", "splice_blocks", "unpacked_names"]
+__all__ = ["branchless_signs", "fix_shapes", "specialise", "splice", "splice_blocks", "unpacked_names"]
