@@ -128,7 +128,8 @@ from tdeadrc.sim.codegen import splice                           # noqa: E402
 
 def _blocks_template(e: float, a: float, x2: float, buf: np.ndarray, k: int, lag: int):
     # calls as statements, inside expressions, in an if test, with expression arguments,
-    # and one under a conditional expression (must stay a call)
+    # one in a conditional expression that is assigned (spliced into an if statement) and
+    # one in a conditional expression inside another expression (must stay a call)
     ring_write(buf, k, e)
     f = fal_scaled(e, a, 0.1, 0.1 ** (1.0 - a))
     g = 2.0 * fhan(e, x2, 10.0, 0.01) + sign(x2 - e) * fal_scaled(x2, 0.5, 0.2, 0.2 ** 0.5)
@@ -136,6 +137,7 @@ def _blocks_template(e: float, a: float, x2: float, buf: np.ndarray, k: int, lag
         g += 1.0
     h = duhem_step(0, e, x2, e + x2, 0.5, 1.0, 0.3)
     w = ring_read(buf, k, lag) if lag > 0 else -1.0
+    w += 0.5 * (ring_read(buf, k, lag + 1) if lag > 1 else 0.0)
     return f, g, h, w
 
 
@@ -147,12 +149,15 @@ def _call_names(fn) -> set[str]:
 
 def test_blocks_are_spliced_at_source_level_and_compute_the_same_floats():
     """Every call of a block becomes its statements (multiple returns folded into one
-    exit, nested calls hoisted), except the one under ``a if c else b``; the spliced
+    exit, nested calls hoisted, an assigned ``a if c else b`` turned into an ``if``),
+    except the one under ``a if c else b`` inside another expression; the spliced
     function returns what the blocks called one by one (plain Python) return."""
     spliced = splice(_blocks_template, {}, "_blocks_spliced", "tdeadrc._jit:jit_nocache")
     names = _call_names(spliced)
     assert not names & {"fal_scaled", "fhan", "sign", "duhem_step", "ring_write"}
-    assert "ring_read" in names          # the conditional one
+    src = inspect.getsource(spliced.py_func)
+    assert src.count("ring_read(") == 1   # the conditional one inside an expression
+    assert "if lag > 0:" in src           # the assigned one, spliced
     rng = np.random.default_rng(7)
     for _ in range(300):
         e, x2 = rng.normal(scale=rng.choice([0.05, 1.0, 30.0]), size=2)

@@ -156,7 +156,8 @@ class _Hoist(_StatementRewriter):
     own, ``_hN = callee(args)`` just before it, so that :class:`_Splicer` can splice
     them.  Calls under a conditional expression (``a if c else b``, ``and``/``or``), in a
     ``while`` test or a comprehension stay where they are: hoisting would evaluate them
-    when the original does not."""
+    when the original does not; but an assignment of a conditional expression,
+    ``t = a if c else f(x)``, becomes an ``if`` statement whose branches assign ``t``."""
 
     def __init__(self, names: set[str]) -> None:
         self.names = names
@@ -180,8 +181,26 @@ class _Hoist(_StatementRewriter):
             return ast.Name(id=tmp, ctx=ast.Load())
         return node
 
+    def _calls(self, node: ast.AST) -> bool:
+        return any(isinstance(n, ast.Call) and isinstance(n.func, ast.Name)
+                   and n.func.id in self.names for n in ast.walk(node))
+
     def rewrite(self, s: ast.stmt) -> list[ast.stmt]:
         pre: list[ast.stmt] = []
+        if (isinstance(s, ast.Assign) and len(s.targets) == 1
+                and isinstance(s.targets[0], ast.Name) and isinstance(s.value, ast.IfExp)
+                and not self._calls(s.value.test)
+                and (self._calls(s.value.body) or self._calls(s.value.orelse))):
+            # ``t = a if c else f(x)`` evaluates what ``if c: t = a`` ``else: t = f(x)``
+            # does, in the same order; as statements, the call is spliced like any other
+            # (left in the expression, numba would inline it at its IR level)
+            tgt = s.targets[0].id
+            return [ast.copy_location(ast.If(
+                test=s.value.test,
+                body=self.rewrite(ast.Assign(targets=[ast.Name(id=tgt, ctx=ast.Store())],
+                                             value=s.value.body)),
+                orelse=self.rewrite(ast.Assign(targets=[ast.Name(id=tgt, ctx=ast.Store())],
+                                               value=s.value.orelse))), s)]
         if isinstance(s, (ast.Assign, ast.Expr)) and isinstance(s.value, ast.Call):
             # the call itself is spliced in place; only its arguments are hoisted
             s.value.args = [self._hoistable(a, pre) for a in s.value.args]

@@ -1,5 +1,7 @@
-"""The branch-free signum of the generated loops (tdeadrc.sim.codegen.branchless_signs):
-the same float as the signum it replaces, for every input, and nothing else rewritten."""
+"""Rewrites of the generated loops that only save compilation: the branch-free signum
+(tdeadrc.sim.codegen.branchless_signs) gives the float of the signum it replaces for every
+input, and a block called in a conditional expression is spliced like any other call
+(tdeadrc.sim.codegen.splice_blocks), with the same values."""
 
 from __future__ import annotations
 
@@ -11,7 +13,8 @@ import numba
 import numpy as np
 import pytest
 
-from tdeadrc.sim.codegen import branchless_signs
+from tdeadrc.blocks.delay import ring_read
+from tdeadrc.sim.codegen import branchless_signs, splice_blocks
 
 # zeros of both signs, NaN, infinities, the smallest subnormal, ordinary values
 VALUES = np.array([0.0, -0.0, math.nan, -math.nan, math.inf, -math.inf, 5e-324, -5e-324,
@@ -99,3 +102,40 @@ def test_generated_loop_keeps_no_signum_branch():
     loop = next(n for n in src.body if isinstance(n, ast.FunctionDef))
     assert ast.unparse(branchless_signs(loop)) == ast.unparse(loop)
     assert ast.unparse(loop).count("* 1.0 - (") >= 20
+
+
+def _conditional_read(buf, k, lag, direct, other):
+    # the shape of the controller's ESO input: a value, or a ring buffer's sample
+    x = other if direct else ring_read(buf, k, lag)
+    return x
+
+
+def _read(buf, k, lag):
+    """A ring buffer's sample of step k - lag (zero before the start), written out here."""
+    return 0.0 if k - lag < 0 else buf[(k - lag) % buf.shape[0]]
+
+
+@pytest.mark.parametrize("jit", [False, True], ids=["python", "numba"])
+def test_block_in_a_conditional_expression_is_spliced(jit):
+    import inspect
+
+    tree = ast.parse(textwrap.dedent(inspect.getsource(_conditional_read))).body[0]
+    used = {"ring_read": ring_read}
+    tree = ast.fix_missing_locations(splice_blocks(tree, used))
+    calls = [n for n in ast.walk(tree) if isinstance(n, ast.Call)]
+    assert not calls, ast.unparse(tree)
+    assert any(isinstance(n, ast.If) for n in tree.body)
+    tree.name = "f"
+    f = _compile(tree, jit)
+    buf = np.arange(8.0) * 1.5 - 3.0
+    for k in range(12):
+        for lag in (0, 1, 3, 5):
+            for direct in (False, True):
+                want = -7.0 if direct else _read(buf, k, lag)
+                assert f(buf, k, lag, direct, -7.0) == want
+
+
+def test_conditional_expression_without_a_block_is_left_alone():
+    src = "def f(a, c):\n    t = a if c else abs(a)\n    return t\n"
+    tree = ast.parse(src).body[0]
+    assert ast.unparse(splice_blocks(tree, {})) == ast.unparse(ast.parse(src).body[0])
