@@ -1,7 +1,9 @@
 """Wall time of ``tdeadrc reproduce``: first run (empty compilation cache) and second run.
 
 The first run uses a fresh numba cache folder, as on a new clone; the second reuses it.
-Prints wall and CPU time (user + system of the child, all its threads) of each.
+Prints wall and CPU time (user + system of the child, all its threads) of each, and the
+machine's load average before and after: on a machine shared with other work the wall
+time says little, the CPU time more.
 
 The figure cache lives next to the compiled-code cache (:mod:`tdeadrc.output.figcache`),
 so the first run also draws every figure that the second copies.  ``--draw-figures``
@@ -45,7 +47,15 @@ def run(out: str, cache: str, draw: bool = False) -> tuple[float, float]:
     return _timed(["-m", "tdeadrc.cli", "reproduce", "--quiet", "--out", out], cache, draw)
 
 
+def _load() -> str:
+    try:
+        return "/".join(f"{x:.2f}" for x in os.getloadavg())
+    except OSError:     # not available on this system
+        return "?"
+
+
 def main() -> None:
+    load0 = _load()
     draw = "--draw-figures" in sys.argv[1:]
     install = "--after-install" in sys.argv[1:]
     with tempfile.TemporaryDirectory() as tmp:
@@ -61,7 +71,8 @@ def main() -> None:
           + ("(after the install step); " if install else "(compilation included); ")
           + f"second run {second[0]:.1f} s wall, {second[1]:.1f} s CPU; "
           f"ratio {first[0] / second[0]:.2f} wall, {first[1] / second[1]:.2f} CPU"
-          + (" (figures drawn in both)" if draw else ""))
+          + (" (figures drawn in both)" if draw else "")
+          + f"; load average (1/5/15 min) {load0} before, {_load()} after")
 
 
 if __name__ == "__main__":
