@@ -225,18 +225,24 @@ class LinearLoop(LinearModel):
 
     # ---- margins ------------------------------------------------------------------------
     def margins(self, at: str = "input", omega_min: float = 1e-6,
-                omega_max: float | None = None) -> Margins:
+                omega_max: float | None = None, fast: bool = True) -> Margins:
         """All margins and the Nyquist verdict of :meth:`loop` (see :func:`allmargin`).
 
         The range ends at the simulator's Nyquist frequency ``π/dt`` by default: the sampled
         controller does not act above it, so crossings there are not reported (the Nyquist
-        count still looks beyond it in continuous mode).
+        count still looks beyond it in continuous mode).  ``fast`` passes the plant delay
+        to :func:`allmargin` (its ``delay``), which then leaves out the points that only
+        follow that delay's phase turn where ``|L|`` is small; ``False`` refines the grid
+        everywhere (the same numbers, to a few units in the last place).
         """
         P, k = self.open_loop_poles()
         w_hi = self._omega_max() if omega_max is None else omega_max
+        # the plant's delay is a factor of the loop: the grid need not follow its turn
+        # where |L| is small (allmargin's delay; the numbers are those without it)
         m = allmargin(lambda w: self.loop(w, at), omega_min=omega_min, omega_max=w_hi,
                       dt=self.dt if self.mode == "discrete" else None,
-                      open_loop_unstable_poles=P, poles_at_origin=k)
+                      open_loop_unstable_poles=P, poles_at_origin=k,
+                      delay=self._tau_plant if fast else None)
         m.notes = list(self.notes) + m.notes
         return m
 

@@ -57,10 +57,11 @@ from typing import Any
 
 import numpy as np
 
-from .nyquist import (BOUNDARY_TOL, FrequencyFunction, MarginError, _bisect_shared,
-                      _bounded_minima, _initial_grid, boundary_classes, loaded_control,
-                      lti_pole_counts, nyquist_winding, refine_grid, response_function,
-                      winding_turns)
+from .nyquist import (BOUNDARY_TOL, LAZY_GAIN, FrequencyFunction, MarginError,
+                      _initial_grid, boundary_classes, lazy_phase_brackets, loaded_control,
+                      lti_pole_counts, nyquist_winding, refine_grid, refine_intervals,
+                      refine_lazy, response_function, winding_turns)
+from .searches import _bisect_shared, _bounded_minima, _brentq_lockstep
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]
@@ -263,7 +264,8 @@ def _int(v: int | None) -> int | None:
 def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | None = None,
               dt: float | None = None, open_loop_unstable_poles: int | None = None,
               poles_at_origin: int | None = None, points_per_decade: int = 60,
-              max_phase_step: float = 0.15, tail_check: bool = True) -> Margins:
+              max_phase_step: float = 0.15, tail_check: bool = True,
+              delay: float | None = None) -> Margins:
     """Every gain and phase crossover, the delay margin and the Nyquist verdict of ``loop``.
 
     Parameters
@@ -296,6 +298,16 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     tail_check : bool
         Look sparsely beyond ``omega_max`` (continuous time) to bound ``|L|`` there (not
         possible for frequency data, whose last point stands for the tail).
+    delay : float, optional
+        A pure delay ``τ`` [s] of the loop, ``L(ω) = e^{−jωτ} R(ω)`` (a whole number of
+        samples for a sampled loop), for speed only: where ``|L| < 0.5`` and the delay alone
+        turns the phase, the grid need not follow that turn (:func:`~tdeadrc.analysis.
+        nyquist.refine_lazy`); the phase crossovers there are bracketed from the delay's
+        known rate and located by Brent's method to a few units in the last place, and
+        every reported number is that of the full refinement (``delay = None``) to about
+        ``1e-15`` relative — bit for bit for the gain crossovers, the stability margin and
+        the gain margin closest to 0 dB, for which the grid is refined in full where they
+        lie.  A wrong ``τ`` costs points, not accuracy.
 
     Returns
     -------
@@ -382,11 +394,55 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
                          start_at_zero=(k == 0 and data_range is None))
     if sdt is not None and data_range is None:
         grid[-1] = math.pi / sdt if omega_max is None else w_hi
-    w, L = refine_grid(fun, grid, max_phase_step)
+    tau = float(delay) if delay is not None and data_range is None else 0.0
+    if not (math.isfinite(tau) and tau >= 0.0):
+        raise MarginError(f"margins: delay = {delay!r} s must be a finite number >= 0")
+    if tau > 0.0:
+        w, L, lazy = refine_lazy(fun, grid, tau, max_phase_step)
+    else:
+        w, L = refine_grid(fun, grid, max_phase_step)
+        lazy = np.zeros(max(w.size - 1, 0), bool)
     if not np.all(np.isfinite(L)):
         bad = w[~np.isfinite(L)]
         raise MarginError(f"margins: the loop response is not finite at {bad[:3].tolist()} "
                           "rad/s (a pole on the imaginary axis?)")
+
+    def expand(idx: np.ndarray) -> None:
+        """Refine the lazy intervals ``idx`` in full (the points refine_grid has there)."""
+        nonlocal w, L, lazy
+        wn, Ln = refine_intervals(fun, w, idx, max_phase_step)
+        keep = lazy.copy()
+        keep[idx] = False
+        still = w[:-1][keep] + 1j * w[1:][keep]
+        w = np.concatenate([w, wn])
+        L = np.concatenate([L, Ln])
+        order = np.argsort(w, kind="stable")
+        w, L = w[order], L[order]
+        lazy = np.isin(w[:-1] + 1j * w[1:], still)
+
+    if lazy.any():
+        # min |1 + L| is searched around every grid point within 5 % of the grid's least
+        # value (_stability_margin): a lazy interval where |1 + L| may come that low
+        # (|L| there is below 1.25 times its larger end: four samples within
+        # max_log_step) is refined in full, so that those points and their neighbours are
+        # the full refinement's
+        for _ in range(50):
+            dist = np.abs(1.0 + L)
+            i = np.flatnonzero(lazy)
+            top = np.maximum(np.abs(L[i]), np.abs(L[i + 1]))
+            need = i[1.0 - 1.25 * top <= 1.05 * dist.min()]
+            if need.size == 0:
+                break
+            expand(need)
+        # lazy intervals whose crossings of the negative real axis do not bracket as the
+        # delay predicts are refined in full
+        for _ in range(50):
+            zb = lazy_phase_brackets(fun, w, L, lazy, tau)
+            if zb[5].size == 0:
+                break
+            expand(zb[5])
+    else:
+        zb = None
 
     notes: list[str] = []
     # The crossovers are located by bisection on the exact response; the gain and the
@@ -413,17 +469,7 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     def negarg(v: np.ndarray) -> np.ndarray:
         return np.angle(-v)
 
-    im = L.imag
-    cand = np.flatnonzero((np.sign(im[1:]) != np.sign(im[:-1])) &
-                          ((L.real[1:] < 0) | (L.real[:-1] < 0)))
-    cand = cand[w[cand] != 0.0]
-    wp = []
-    pb = np.zeros(0, dtype=np.int64)
-    if cand.size:
-        a, b = negarg(L[cand]), negarg(L[cand + 1])
-        wp.extend(w[cand][a == 0.0].tolist())
-        ok = (a != 0.0) & (np.sign(a) != np.sign(b)) & (np.abs(a - b) < math.pi)
-        pb = cand[ok]
+    wp, pb = _phase_brackets(w, L, ~lazy)
     roots = _bisect_shared(fun, [(logmag, w[gb], w[gb + 1], lm[gb]),
                                  (negarg, w[pb], w[pb + 1], negarg(L[pb]))])
     wc.extend(roots[0].tolist())
@@ -431,18 +477,36 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     wc = np.unique(np.array([x for x in wc if x > 0.0], float))
     if w[0] == 0.0 and L[0].real < 0.0 and abs(L[0].imag) <= 1e-12 * abs(L[0]):
         wp.append(0.0)  # a static loop gain below -1 is a crossing at DC (allmargin counts it)
-    wp = np.unique(np.array(wp, float))
-    Lcp = fun(np.concatenate([wc, wp])) if wc.size + wp.size else np.zeros(0, complex)
-    Lc, Lp = Lcp[:wc.size], Lcp[wc.size:]
-    pm = np.remainder(np.angle(Lc, deg=True), 360.0) - 180.0
-    dm = np.remainder(pm, 360.0) * (math.pi / 180.0) / wc if wc.size else np.zeros(0)
-    keep = Lp.real <= 0.0
-    wp, Lp = wp[keep], Lp[keep]
-    with np.errstate(divide="ignore"):
-        gm = -20.0 * np.log10(np.abs(Lp))
+    # the crossings inside lazy intervals, by Brent's method from the predicted brackets
+    zroots = np.zeros(0)
+    zfrom = np.zeros(0, np.int64)
+    if zb is not None and zb[0].size:
+        zroots = _brentq_lockstep(lambda x: negarg(fun(x)), *zb[:4])
+        zfrom = zb[4]
+    wp_all = np.unique(np.array(wp + zroots.tolist(), float))
+    wc, pm, dm, wp_k, Lp, gm = _crossover_margins(fun, wc, wp_all)
+    if zroots.size and gm.size and np.isfinite(gm).any():
+        # the gain margin closest to 0 dB as the full refinement gives it, bit for bit:
+        # refine its lazy interval in full and bisect its bracket there
+        fin = np.flatnonzero(np.isfinite(gm))
+        best = wp_k[fin[np.argmin(np.abs(gm[fin]))]]
+        hit = zfrom[zroots == best]
+        if hit.size:
+            j = int(hit[0])
+            ws, Ls = refine_intervals(fun, w, np.array([j]), max_phase_step)
+            ws = np.concatenate([[w[j]], ws, [w[j + 1]]])
+            Ls = np.concatenate([[L[j]], Ls, [L[j + 1]]])
+            sub_wp, sub_pb = _phase_brackets(ws, Ls, np.ones(ws.size - 1, bool))
+            sub = _bisect_shared(fun, [(negarg, ws[sub_pb], ws[sub_pb + 1],
+                                        negarg(Ls[sub_pb]))])[0]
+            zroots = np.concatenate([zroots[zfrom != j], sub_wp, sub])
+            wp_all = np.unique(np.array(wp + zroots.tolist(), float))
+            wc, pm, dm, wp_k, Lp, gm = _crossover_margins(fun, wc, wp_all)
+    wp = wp_k
     with np.errstate(all="ignore"):
         jumps = np.abs(np.angle(L[1:] / L[:-1]))
-    if np.any(jumps > 0.5 * math.pi):
+    jumps = jumps[~lazy]  # across a lazy interval the delay turns the phase, as known
+    if jumps.size and np.any(jumps > 0.5 * math.pi):
         notes.append(f"the phase of L still jumps by up to {math.degrees(jumps.max()):.0f} "
                      "deg between grid points (point budget reached): phase crossovers where "
                      "|L| < 1e-3 may be missing")
@@ -494,6 +558,39 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     if m.closed_loop_stable is False and wc.size:
         notes.append("closed loop unstable: no delay margin")
     return m
+
+
+def _phase_brackets(w: np.ndarray, L: np.ndarray, where: np.ndarray
+                    ) -> tuple[list[float], np.ndarray]:
+    """Phase crossovers on the grid intervals marked ``where``: the grid points where
+    ``L`` is real and negative, and the intervals over which ``∠(−L)`` changes sign
+    (``L`` crossing the negative real axis, within half a turn), to bisect."""
+    im = L.imag
+    cand = np.flatnonzero((np.sign(im[1:]) != np.sign(im[:-1])) &
+                          ((L.real[1:] < 0) | (L.real[:-1] < 0)) & where)
+    cand = cand[w[cand] != 0.0]
+    wp: list[float] = []
+    pb = np.zeros(0, dtype=np.int64)
+    if cand.size:
+        a, b = np.angle(-L[cand]), np.angle(-L[cand + 1])
+        wp.extend(w[cand][a == 0.0].tolist())
+        ok = (a != 0.0) & (np.sign(a) != np.sign(b)) & (np.abs(a - b) < math.pi)
+        pb = cand[ok]
+    return wp, pb
+
+
+def _crossover_margins(fun: FrequencyFunction, wc: np.ndarray, wp: np.ndarray) -> tuple:
+    """``(wc, pm, dm, wp, L(wp), gm)``: the margins at the gain crossovers ``wc`` and at
+    the phase crossovers ``wp`` (those where ``Re L ≤ 0`` kept), from one evaluation."""
+    Lcp = fun(np.concatenate([wc, wp])) if wc.size + wp.size else np.zeros(0, complex)
+    Lc, Lp = Lcp[:wc.size], Lcp[wc.size:]
+    pm = np.remainder(np.angle(Lc, deg=True), 360.0) - 180.0
+    dm = np.remainder(pm, 360.0) * (math.pi / 180.0) / wc if wc.size else np.zeros(0)
+    keep = Lp.real <= 0.0
+    wp, Lp = wp[keep], Lp[keep]
+    with np.errstate(divide="ignore"):
+        gm = -20.0 * np.log10(np.abs(Lp))
+    return wc, pm, dm, wp, Lp, gm
 
 
 def _stability_margin(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray

@@ -16,13 +16,13 @@ from typing import Any, Callable
 import numpy as np
 
 from ..errors import InputError
+# the searches lived here; imported back for the modules and tests that use them from here
+from .searches import FrequencyFunction, _bisect_shared, _bounded_minima, _brent_bounded  # noqa: F401
+
 
 class MarginError(InputError):
     """The loop or the requested frequency range cannot be analysed as given."""
 
-
-#: a frequency response ``ω [rad/s] -> L(jω)`` evaluated on a 1-D array
-FrequencyFunction = Callable[[np.ndarray], np.ndarray]
 
 #: a root closer than this to the stability boundary counts as *on* it (relative to
 #: ``max(1, max|root|)`` in continuous time, absolute in ``z``); see :func:`boundary_classes`
@@ -148,174 +148,6 @@ def _initial_grid(omega_min: float, omega_max: float, ppd: int, start_at_zero: b
     return w
 
 
-def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
-                   ) -> list[np.ndarray]:
-    """Roots in every bracket of several functions of one response, by bisection, with
-    pooled evaluations of the response.
-
-    Each set ``(g, lo, hi, g_lo)`` holds brackets ``[lo_i, hi_i]`` over which
-    ``g(fun(ω))`` changes sign, ``g_lo`` being ``g(fun(lo))`` (the caller has it from its
-    grid).  Every iteration halves every bracket still open (a midpoint strictly inside
-    it), keeping the half whose ends differ in sign, until each is within a few ulps; the
-    cost is a few dozen calls of ``fun`` whatever the number of brackets (a scalar root
-    finder per crossing needed thousands).  One call serves the midpoints of every set,
-    which gives the same numbers as a call per set because ``fun`` evaluates each
-    frequency on its own (its value at a point does not depend on the other points of
-    the array; NumPy may take other instructions for arrays above 256 kB, which can move
-    a last bit, and only the signs of the values steer the bisection).  Returns the
-    roots per set.
-
-    The call that evaluates a midpoint also evaluates the two midpoints the next
-    iteration can ask for, ``(lo + mid)/2`` and ``(mid + hi)/2`` (the same expressions
-    the next iteration computes, so the same numbers): every other iteration then needs
-    no call.  On the dozen or so brackets of a typical loop a call costs mostly its fixed
-    overhead, so halving the calls saves far more than the unused third point costs.
-    """
-    # all brackets in one array (set by set), so that each step is a few array operations
-    # whatever the number of sets; only g is applied set by set
-    lo = np.concatenate([np.asarray(x[1], float).reshape(-1) for x in sets] + [np.zeros(0)])
-    hi = np.concatenate([np.asarray(x[2], float).reshape(-1) for x in sets] + [np.zeros(0)])
-    g_lo = np.concatenate([np.asarray(x[3], float).reshape(-1) for x in sets]
-                          + [np.zeros(0)])
-    sizes = [np.asarray(x[1]).size for x in sets]
-    which = np.repeat(np.arange(len(sets)), sizes)
-    members = [(x[0], which == i) for i, x in enumerate(sets) if sizes[i]]
-    # the response at each bracket's next midpoint where the previous call fetched it
-    ahead = np.zeros(lo.shape, complex)
-    have = np.zeros(lo.shape, bool)
-    for _ in range(max_iter):
-        mid = 0.5 * (lo + hi)
-        open_ = (mid > lo) & (mid < hi)
-        if not open_.any():
-            break
-        need = open_ & ~have
-        Lmid = np.where(have, ahead, 0.0)
-        k = int(need.sum())
-        if k:
-            got = fun(np.concatenate([mid[need], 0.5 * (lo[need] + mid[need]),
-                                      0.5 * (mid[need] + hi[need])])).reshape(3, k)
-            Lmid[need] = got[0]
-        g_mid = np.zeros(mid.shape)
-        for g, member in members:
-            sel = open_ & member
-            if sel.any():
-                g_mid[sel] = g(Lmid[sel])
-        exact = g_mid == 0.0
-        right = (np.sign(g_mid) == np.sign(g_lo)) & ~exact
-        lo, g_lo, hi = (np.where(open_ & (right | exact), mid, lo),
-                        np.where(open_ & right, g_mid, g_lo),
-                        np.where(open_ & (~right | exact), mid, hi))
-        # the next midpoint is (lo + mid)/2 after a left half, (mid + hi)/2 after a right
-        # one; only the brackets just fetched have it
-        ahead = np.zeros(mid.shape, complex)
-        if k:
-            ahead[need] = np.where(right[need], got[2], got[1])
-        have = need & ~exact
-    roots = 0.5 * (lo + hi)
-    return list(np.split(roots, np.cumsum(sizes)[:-1])) if sets else []
-
-
-def _bounded_minima(f: FrequencyFunction, bounds: list[tuple[float, float]],
-                    xatol: list[float], maxiter: int) -> list[tuple[float, float]]:
-    """``(x, f(x))`` at the minimum of ``f`` in each interval, all searched together.
-
-    Each search is :func:`_brent_bounded`, SciPy's bounded Brent method step for step;
-    the searches advance in lockstep, so ``f`` (vectorised, evaluating each point on its
-    own) is called once per step for every search still running rather than once per
-    point (reproduce's 4.7 analyses: 257 calls instead of 1090).
-    """
-    gens = [_brent_bounded(lo, hi, tol, maxiter) for (lo, hi), tol in zip(bounds, xatol)]
-    xs = [next(g) for g in gens]
-    out: list = [None] * len(gens)
-    active = list(range(len(gens)))
-    while active:
-        vals = f(np.array([xs[i] for i in active], float))
-        running = []
-        for i, v in zip(active, vals):
-            try:
-                xs[i] = gens[i].send(float(v))
-                running.append(i)
-            except StopIteration as stop:
-                out[i] = stop.value
-        active = running
-    return out
-
-
-def _brent_bounded(x1: float, x2: float, xatol: float, maxiter: int):
-    """Bounded Brent minimisation of a scalar function on ``[x1, x2]``, as a generator.
-
-    The arithmetic of SciPy's ``optimize._optimize._minimize_scalar_bounded`` (golden
-    section steps, parabolic steps when acceptable, the same stopping tolerance), written
-    as a coroutine: it yields each ``x`` to evaluate, is sent ``f(x)`` and returns
-    ``(x_min, f(x_min))``.  Tests check it against ``minimize_scalar`` bit for bit.
-    """
-    sqrt_eps = np.sqrt(2.2e-16)
-    golden_mean = 0.5 * (3.0 - np.sqrt(5.0))
-    a, b = x1, x2
-    fulc = a + golden_mean * (b - a)
-    nfc, xf = fulc, fulc
-    rat = e = 0.0
-    x = xf
-    fx = yield x
-    num = 1
-    ffulc = fnfc = fx
-    xm = 0.5 * (a + b)
-    tol1 = sqrt_eps * np.abs(xf) + xatol / 3.0
-    tol2 = 2.0 * tol1
-    while np.abs(xf - xm) > (tol2 - 0.5 * (b - a)):
-        golden = True
-        if np.abs(e) > tol1:        # try a parabola through the three best points
-            golden = False
-            r = (xf - nfc) * (fx - ffulc)
-            q = (xf - fulc) * (fx - fnfc)
-            p = (xf - fulc) * q - (xf - nfc) * r
-            q = 2.0 * (q - r)
-            if q > 0.0:
-                p = -p
-            q = np.abs(q)
-            r = e
-            e = rat
-            if (np.abs(p) < np.abs(0.5 * q * r)) and (p > q * (a - xf)) and (p < q * (b - xf)):
-                rat = (p + 0.0) / q
-                x = xf + rat
-                if ((x - a) < tol2) or ((b - x) < tol2):
-                    si = np.sign(xm - xf) + ((xm - xf) == 0)
-                    rat = tol1 * si
-            else:
-                golden = True
-        if golden:                  # golden-section step into the larger part
-            e = a - xf if xf >= xm else b - xf
-            rat = golden_mean * e
-        si = np.sign(rat) + (rat == 0)
-        x = xf + si * np.maximum(np.abs(rat), tol1)
-        fu = yield x
-        num += 1
-        if fu <= fx:
-            if x >= xf:
-                a = xf
-            else:
-                b = xf
-            fulc, ffulc = nfc, fnfc
-            nfc, fnfc = xf, fx
-            xf, fx = x, fu
-        else:
-            if x < xf:
-                a = x
-            else:
-                b = x
-            if (fu <= fnfc) or (nfc == xf):
-                fulc, ffulc = nfc, fnfc
-                nfc, fnfc = x, fu
-            elif (fu <= ffulc) or (fulc == xf) or (fulc == nfc):
-                fulc, ffulc = x, fu
-        xm = 0.5 * (a + b)
-        tol1 = sqrt_eps * np.abs(xf) + xatol / 3.0
-        tol2 = 2.0 * tol1
-        if num >= maxiter:
-            break
-    return xf, fx
-
-
 def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float = 0.15,
                 max_log_step: float = 0.1, max_points: int = 400_000,
                 extra: Callable[[np.ndarray], np.ndarray] | None = None
@@ -337,16 +169,98 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
     probed again: the same points would give the same values and the same verdict (``fun``
     and ``extra`` evaluate each frequency on its own).
 
+    Each interval is thus refined by a rule that looks at that interval alone, so the
+    points inside one interval of ``omega`` do not depend on the rest of the grid (short of
+    the budget); :func:`refine_lazy` relies on it.
+
     Returns
     -------
     (omega, L) : refined grid [rad/s] and the response on it.
     """
+    w, L, _ = _refine(fun, omega, max_phase_step, max_log_step, max_points, extra, 0.0,
+                      LAZY_GAIN)
+    return w, L
+
+
+def refine_intervals(fun: FrequencyFunction, omega: np.ndarray, idx: np.ndarray,
+                     max_phase_step: float = 0.15, max_log_step: float = 0.1
+                     ) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`refine_grid` on each interval ``[omega[i], omega[i+1]]``, ``i`` in ``idx``, on
+    its own: the points :func:`refine_grid` puts inside them (sorted) and the response
+    there.  One refinement serves all of them; the gaps between them are left alone."""
+    idx = np.asarray(idx, np.int64)
+    if idx.size == 0:
+        return np.zeros(0), np.zeros(0, complex)
+    ends = np.unique(np.concatenate([omega[idx], omega[idx + 1]]))
+    pairs = ends[:-1] + 1j * ends[1:]
+    skip = pairs[~np.isin(pairs, omega[idx] + 1j * omega[idx + 1])]
+    w, L, _ = _refine(fun, ends, max_phase_step, max_log_step, 400_000, None, 0.0,
+                      LAZY_GAIN, skip)
+    inside = ~np.isin(w, ends)
+    return w[inside], L[inside]
+
+
+#: :func:`refine_lazy` leaves an interval unexpanded only where ``|L|`` is below this at
+#: both ends and at both probes: ``1 + L`` then stays in the disc of radius ``≈ 0.55``
+#: about 1, in the right half plane, so its winding there is its principal step
+LAZY_GAIN = 0.5
+
+
+def refine_lazy(fun: FrequencyFunction, omega: np.ndarray, delay: float,
+                max_phase_step: float = 0.15, max_log_step: float = 0.1,
+                max_points: int = 400_000, lazy_gain: float = LAZY_GAIN
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`refine_grid` where it matters, with the fast turn of a pure delay left out.
+
+    For a loop ``L(ω) = e^{−jωτ} R(ω)`` (``τ = delay`` [s], ``R`` the rest) the delay turns
+    ``∠L`` by ``ωτ``, which :func:`refine_grid` follows step by step, however small ``|L|``
+    is.  Here an interval of the refinement is left whole (*lazy*) when
+
+    * ``|L| < lazy_gain`` at both ends and ``|Δ ln|L|| ≤ max_log_step``,
+    * the phase of ``R = L e^{jωτ}`` changes by at most ``max_phase_step`` across it, and
+    * the delay alone turns the phase by at least ``4·max_phase_step`` across it (so that
+      ``∠L`` falls monotonically through it, at about the rate ``τ``),
+
+    and these hold again on the three pieces its two probes (the fractions
+    :func:`refine_grid` probes at) cut it into, the phase steps of ``R`` adding up.  Any
+    other interval is refined exactly as :func:`refine_grid` refines it, so the points of
+    the returned grid are points of :func:`refine_grid`'s grid and each lazy interval is an
+    interval of that refinement left unexpanded: ``refine_grid(fun, [lo, hi])`` on it gives
+    the points :func:`refine_grid` would have put there.
+
+    Across a lazy interval the winding of ``1 + L`` is its principal step (``|L| < 1``);
+    ``∠L`` changes by ``∠(R_hi/R_lo) − (hi − lo)τ`` exactly, which tells where it crosses
+    the negative real axis (:func:`lazy_phase_brackets`).  ``delay`` only saves points: the
+    checks above hold or fail on the values whatever ``τ`` is (with a wrong ``τ`` nothing is
+    left lazy); ``delay = 0`` is :func:`refine_grid`.
+
+    Returns
+    -------
+    (omega, L, lazy) : the grid [rad/s], the response on it, and for each interval
+    ``[omega[i], omega[i+1]]`` whether it is lazy.
+    """
+    return _refine(fun, omega, max_phase_step, max_log_step, max_points, None,
+                   float(delay), float(lazy_gain))
+
+
+def _refine(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float,
+            max_log_step: float, max_points: int, extra, delay: float, lazy_gain: float,
+            skip: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The refinement of :func:`refine_grid` and :func:`refine_lazy` (``delay > 0``);
+    intervals in ``skip`` (as ``lo + 1j·hi``) are neither split nor probed."""
     w = np.asarray(omega, float)
     L = fun(w)
     small_gain = None
     # intervals found smooth by a probe pass, as lo + 1j·hi, and the small_gain they were
     # judged with
     smooth, smooth_gain = np.zeros(0, complex), None
+    lazy_on = delay > 0.0 and math.isfinite(delay) and extra is None
+    # lazy intervals whose probes agreed, and intervals whose probes refused it (refined
+    # from then on as refine_grid does)
+    skip = np.zeros(0, complex) if skip is None else np.asarray(skip, complex)
+    verified, refused = skip.copy(), np.zeros(0, complex)
+    min_turn = 4.0 * max_phase_step
+    fracs = (0.381966011250105, 0.707106781186548)
 
     def steep(v: np.ndarray, ww: np.ndarray) -> np.ndarray:
         bad = _steep(v, max_phase_step, max_log_step, small_gain)
@@ -354,13 +268,27 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
             bad |= _phase_steep(extra(ww), max_phase_step)
         return bad
 
+    def lazy_mask(pairs: np.ndarray) -> np.ndarray:
+        ok = np.zeros(pairs.size, bool)
+        if lazy_on:
+            ok, _ = _lazy_ok(w[:-1], w[1:], L[:-1], L[1:], delay, lazy_gain,
+                             max_phase_step, max_log_step)
+            ok &= (w[1:] - w[:-1]) * delay >= min_turn
+            if refused.size:
+                ok &= ~np.isin(pairs, refused)
+        if skip.size:
+            ok |= np.isin(pairs, skip)
+        return ok
+
     for _ in range(80):
-        bad = steep(L, w)
+        pairs = w[:-1] + 1j * w[1:]
+        lz = lazy_mask(pairs)
+        bad = steep(L, w) & ~lz
         if w.size + bad.sum() > max_points and small_gain is None:
             # over budget: stop following the phase of a loop too small to matter for
             # 1 + L (a delay turns it without end), keep everything else
             small_gain = 1e-3
-            bad = steep(L, w)
+            bad = steep(L, w) & ~lz
         if bad.any():
             if w.size + bad.sum() > max_points:
                 break
@@ -369,23 +297,47 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
         else:
             if w.size >= max_points:
                 break
-            pairs = w[:-1] + 1j * w[1:]
             todo = (np.ones(pairs.size, bool) if smooth_gain != small_gain or not smooth.size
                     else ~np.isin(pairs, smooth))
-            lo, hi = w[:-1][todo], w[1:][todo]
-            q = _fractions(lo, hi, (0.381966011250105, 0.707106781186548))
+            todo &= ~lz
+            check = lz & ~np.isin(pairs, verified) if verified.size else lz
+            probe = todo | check
+            lo, hi = w[:-1][probe], w[1:][probe]
+            q = _fractions(lo, hi, fracs)
             n = lo.size
             Lq = fun(q)
             # each interval as the path lo -> q1 -> q2 -> hi, one row per interval; the step
             # from a row's end to the next row's start is zero
-            seq = np.stack([L[:-1][todo], Lq[:n], Lq[n:], L[1:][todo]], axis=1).reshape(-1)
+            seq = np.stack([L[:-1][probe], Lq[:n], Lq[n:], L[1:][probe]], axis=1).reshape(-1)
             wseq = np.stack([lo, q[:n], q[n:], hi], axis=1).reshape(-1)
             hid = np.append(steep(seq, wseq), False).reshape(n, 4)[:, :3].any(axis=1)
+            again = False
+            still_lazy = lz
+            if check.any():
+                chk = check[probe]
+                good = _lazy_pieces_ok(wseq.reshape(n, 4)[chk], seq.reshape(n, 4)[chk],
+                                       delay, lazy_gain, max_phase_step, max_log_step)
+                ok = np.zeros(n, bool)
+                ok[chk] = good
+                no = chk & ~ok
+                verified = np.concatenate([verified, pairs[probe][ok]])
+                refused = np.concatenate([refused, pairs[probe][no]])
+                # a refused interval that refine_grid would split is split in the next
+                # round; one it finds smooth is judged by these probes now, as refine_grid's
+                # probe pass would judge it
+                whole = steep(L, w)[probe]
+                again = bool((no & whole).any())
+                hid &= ~chk | (no & ~whole)
+                gone = np.zeros(pairs.size, bool)
+                gone[probe] = no
+                still_lazy = lz & ~gone
             hidden = np.zeros(pairs.size, bool)
-            hidden[todo] = hid
-            smooth, smooth_gain = pairs[~hidden], small_gain
-            if not hidden.any() or w.size + 2 * hidden.sum() > max_points:
+            hidden[probe] = hid
+            smooth, smooth_gain = pairs[~hidden & ~still_lazy], small_gain
+            if (not hidden.any() and not again) or w.size + 2 * hidden.sum() > max_points:
                 break
+            if not hidden.any():
+                continue
             keep = np.concatenate([hid, hid])
             w = np.concatenate([w, q[keep]])
             L = np.concatenate([L, Lq[keep]])
@@ -397,7 +349,98 @@ def refine_grid(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float
         L = np.concatenate([L, Lm])
         order = np.argsort(w, kind="stable")
         w, L = w[order], L[order]
-    return w, L
+    pairs = w[:-1] + 1j * w[1:]
+    lazy = lazy_mask(pairs)
+    if lazy.any():
+        lazy &= np.isin(pairs, verified)
+    return w, L, lazy
+
+
+def _lazy_ok(wa: np.ndarray, wb: np.ndarray, La: np.ndarray, Lb: np.ndarray, delay: float,
+             gain: float, phase_step: float, log_step: float
+             ) -> tuple[np.ndarray, np.ndarray]:
+    """Intervals where ``|L| < gain`` at both ends, ``|Δ ln|L|| ≤ log_step`` and the phase of
+    ``L e^{jωτ}`` steps by at most ``phase_step``; and that step [rad]."""
+    with np.errstate(all="ignore"):
+        aa, ab = np.abs(La), np.abs(Lb)
+        r = np.angle(Lb / La * np.exp(1j * (wb - wa) * delay))
+        ok = ((aa < gain) & (ab < gain) & (np.abs(np.log(ab) - np.log(aa)) <= log_step)
+              & (np.abs(r) <= phase_step) & np.isfinite(r))
+    return ok, r
+
+
+def _lazy_pieces_ok(ww: np.ndarray, vv: np.ndarray, delay: float, gain: float,
+                    phase_step: float, log_step: float) -> np.ndarray:
+    """Rows ``(lo, q1, q2, hi)``: every piece passes :func:`_lazy_ok` and the pieces' steps
+    of ``∠(L e^{jωτ})`` add up to the whole interval's (no turn hidden between them)."""
+    ok = np.ones(ww.shape[0], bool)
+    total = np.zeros(ww.shape[0])
+    for i in range(3):
+        o, r = _lazy_ok(ww[:, i], ww[:, i + 1], vv[:, i], vv[:, i + 1], delay, gain,
+                        phase_step, log_step)
+        ok &= o
+        total += np.where(o, r, 0.0)
+    _, whole = _lazy_ok(ww[:, 0], ww[:, 3], vv[:, 0], vv[:, 3], delay, gain, phase_step,
+                        log_step)
+    return ok & (np.abs(total - whole) <= 1e-6)
+
+
+def lazy_phase_brackets(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray,
+                        lazy: np.ndarray, delay: float, width: float = 0.5
+                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
+                                   np.ndarray]:
+    """Brackets of the crossings of the negative real axis inside the lazy intervals of
+    :func:`refine_lazy`.
+
+    Across a lazy interval ``[a, b]``, ``∠L`` falls from ``∠L(a)`` by
+    ``(b − a)τ − ∠(R_b/R_a)`` (``R = L e^{jωτ}``), nearly linearly in ``ω`` (the step of
+    ``∠R`` is at most ``max_phase_step``, the delay's at least four times that): each odd
+    multiple ``θ`` of ``π`` it passes is bracketed by the frequencies where the linear
+    phase is ``θ ± width`` [rad], and the bracket is checked on the response (``∠(−L)``
+    positive at its lower end, negative at its upper one, within a quarter turn).
+
+    Returns
+    -------
+    (lo, hi, g_lo, g_hi, interval) : checked brackets, ``∠(−L)`` at their ends, and the
+    index of the lazy interval of each; then ``failed``, the lazy intervals where a
+    bracket did not check (to be refined in full), as a sixth element.
+    """
+    idx = np.flatnonzero(lazy)
+    a, b = w[idx], w[idx + 1]
+    La, Lb = L[idx], L[idx + 1]
+    with np.errstate(all="ignore"):
+        fall = (b - a) * delay - np.angle(Lb / La * np.exp(1j * (b - a) * delay))
+    phi = np.angle(La)
+    # odd multiples of π in [φ_a − fall, φ_a): θ = π (2k + 1)
+    k_hi = np.floor((phi / math.pi - 1.0) / 2.0)           # largest k with θ ≤ φ_a
+    k_lo = np.ceil(((phi - fall) / math.pi - 1.0) / 2.0)
+    ks = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64)
+    rows = np.repeat(np.arange(idx.size), ks)
+    if rows.size == 0:
+        e = np.zeros(0)
+        return e, e, e, e, np.zeros(0, np.int64), np.zeros(0, np.int64)
+    first = np.repeat(np.cumsum(ks) - ks, ks)
+    k = k_hi[rows] - (np.arange(rows.size) - first)
+    theta = math.pi * (2.0 * k + 1.0)
+    f_lo = np.clip((phi[rows] - theta - width) / fall[rows], 0.0, 1.0)
+    f_hi = np.clip((phi[rows] - theta + width) / fall[rows], 0.0, 1.0)
+    span = (b - a)[rows]
+    lo = np.where(f_lo > 0.0, a[rows] + f_lo * span, a[rows])
+    hi = np.where(f_hi < 1.0, a[rows] + f_hi * span, b[rows])
+    inner = np.concatenate([lo[f_lo > 0.0], hi[f_hi < 1.0]])
+    got = fun(inner) if inner.size else np.zeros(0, complex)
+    L_lo = La[rows].copy()
+    L_hi = Lb[rows].copy()
+    n_lo = int(np.sum(f_lo > 0.0))
+    L_lo[f_lo > 0.0] = got[:n_lo]
+    L_hi[f_hi < 1.0] = got[n_lo:]
+    g_lo, g_hi = np.angle(-L_lo), np.angle(-L_hi)
+    ok = (g_lo >= 0.0) & (g_hi <= 0.0) & (g_lo < 0.5 * math.pi) & (g_hi > -0.5 * math.pi)
+    # the crossing at θ = φ_a exactly (L(a) real and negative) is the grid point a
+    ok &= lo < hi
+    failed = np.unique(idx[rows[~ok]])
+    good = ok & ~np.isin(idx[rows], failed)
+    return lo[good], hi[good], g_lo[good], g_hi[good], idx[rows[good]], failed
 
 
 def _fractions(lo: np.ndarray, hi: np.ndarray, fracs: tuple[float, ...]) -> np.ndarray:
