@@ -178,7 +178,7 @@ class LinearLoop(LinearModel):
     def _boundary_point(self) -> float:
         return 0.0
 
-    def open_loop_poles(self) -> tuple[int, int]:
+    def open_loop_poles(self, dense: bool = False) -> tuple[int, int]:
         """``(P, k)``: unstable poles of ``L`` and poles at ``s = 0`` (``z = 1``).
 
         Plant: its eigenvalues (``A`` or ``A_d``), classified against the stability boundary
@@ -186,7 +186,9 @@ class LinearLoop(LinearModel):
         Controller: zeros of ``det M`` in the right half plane (outside the unit circle), by
         the argument principle along the same contour the Nyquist count uses; a zero of
         ``det M`` at ``s = 0`` (integral action, e.g. the textbook law) is detected from the
-        singular values of ``M(0)``.
+        singular values of ``M(0)``.  ``dense``: count the controller's zeros on the grid
+        the margins use (60 points a decade, steps of 0.15 rad), as a check of the coarser
+        default (:meth:`_controller_unstable`).
         """
         sampled = self.mode != "continuous"
         ev = np.linalg.eigvals(self._Ad if sampled else self._plant.A)
@@ -201,18 +203,28 @@ class LinearLoop(LinearModel):
         M0, _, _ = self._system(np.array([0.0]))
         sv = np.linalg.svd(M0[0], compute_uv=False)
         kc = int(np.sum(sv <= _SINGULAR * sv.max()))
-        Pc = self._controller_unstable(kc)
+        Pc = self._controller_unstable(kc, *((60, 0.15, 0.1) if dense else ()))
         return Pp + Pc, kp_ + kc
 
-    def _controller_unstable(self, k0: int) -> int:
+    def _controller_unstable(self, k0: int, points_per_decade: int = 20,
+                             max_phase_step: float = 0.5, max_log_step: float = 0.3) -> int:
+        """Zeros of ``det M`` in the unstable region, by the argument principle.
+
+        Only the winding of ``det M`` is used, an integer: its principal phase steps add up
+        to it while each true step stays below π, so the grid is refined to steps of
+        ``max_phase_step`` (a sixth of that bound) and ``max_log_step`` in ``ln|det M|``,
+        probes included (:func:`~tdeadrc.analysis.nyquist.refine_grid`), rather than to the
+        finer steps the margins need.
+        """
         hi = self._omega_max() if self.mode == "discrete" else 1e3 * self._omega_max()
         lo = 1e-7
-        grid = np.geomspace(lo, hi, int(60 * math.log10(hi / lo)) + 1)
+        grid = np.geomspace(lo, hi, int(points_per_decade * math.log10(hi / lo)) + 1)
         if self.mode == "discrete":
             grid[-1] = math.pi / self.dt
         if k0 == 0:
             grid = np.concatenate([[0.0], grid])
-        w, f = refine_grid(lambda x: self.controller_determinant(x), grid, 0.15)
+        w, f = refine_grid(lambda x: self.controller_determinant(x), grid, max_phase_step,
+                           max_log_step)
         turns = 2.0 * winding_turns(f) + 0.5 * k0
         n = -turns
         if abs(n - round(n)) > 0.05:
@@ -232,10 +244,12 @@ class LinearLoop(LinearModel):
         controller does not act above it, so crossings there are not reported (the Nyquist
         count still looks beyond it in continuous mode).  ``fast`` passes the plant delay
         to :func:`allmargin` (its ``delay``), which then leaves out the points that only
-        follow that delay's phase turn where ``|L|`` is small; ``False`` refines the grid
-        everywhere (the same numbers, to a few units in the last place).
+        follow that delay's phase turn where ``|L|`` is small, and counts the controller's
+        unstable poles on a coarser grid (:meth:`_controller_unstable`); ``False`` refines
+        everywhere as the margins' own grid is refined (the same numbers, to a few units in
+        the last place, and the same counts): the reference the fast path is tested against.
         """
-        P, k = self.open_loop_poles()
+        P, k = self.open_loop_poles(dense=not fast)
         w_hi = self._omega_max() if omega_max is None else omega_max
         # the plant's delay is a factor of the loop: the grid need not follow its turn
         # where |L| is small (allmargin's delay; the numbers are those without it)
