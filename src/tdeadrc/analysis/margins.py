@@ -61,7 +61,7 @@ from .nyquist import (BOUNDARY_TOL, LAZY_GAIN, FrequencyFunction, MarginError,
                       _initial_grid, boundary_classes, lazy_phase_brackets, loaded_control,
                       lti_pole_counts, nyquist_winding, refine_grid, refine_intervals,
                       refine_lazy, response_function, winding_turns)
-from .searches import _bisect_shared, _bounded_minima, _brentq_lockstep
+from .searches import _bisect_replayed, _bounded_minima, _brentq_lockstep
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]
@@ -470,19 +470,34 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         return np.angle(-v)
 
     wp, pb = _phase_brackets(w, L, ~lazy)
-    roots = _bisect_shared(fun, [(logmag, w[gb], w[gb + 1], lm[gb]),
-                                 (negarg, w[pb], w[pb + 1], negarg(L[pb]))])
+    # Brent's method on every bracket, in lockstep: the crossings inside lazy intervals
+    # (from their predicted brackets) are those roots; the other brackets are then bisected,
+    # the bisection's path replayed from Brent's root (_bisect_replayed: the same roots
+    # as bisecting from scratch, bit for bit, from fewer calls)
+    if zb is None or zb[0].size == 0:
+        e = np.zeros(0)
+        zb = (e, e, e, e, np.zeros(0, np.int64))
+    ng, npb = gb.size, pb.size
+    b_lo = np.concatenate([w[gb], w[pb], zb[0]])
+    b_hi = np.concatenate([w[gb + 1], w[pb + 1], zb[1]])
+    b_glo = np.concatenate([lm[gb], negarg(L[pb]), zb[2]])
+    b_ghi = np.concatenate([lm[gb + 1], negarg(L[pb + 1]), zb[3]])
+
+    def g_of(x: np.ndarray, i: np.ndarray) -> np.ndarray:
+        v = fun(x)
+        return np.where(i < ng, logmag(v), negarg(v))
+
+    near = _brentq_lockstep(g_of, b_lo, b_hi, b_glo, b_ghi)
+    p_ = slice(ng, ng + npb)
+    roots = _bisect_replayed(fun, [(logmag, b_lo[:ng], b_hi[:ng], b_glo[:ng], near[:ng]),
+                                   (negarg, b_lo[p_], b_hi[p_], b_glo[p_], near[p_])])
     wc.extend(roots[0].tolist())
     wp.extend(roots[1].tolist())
     wc = np.unique(np.array([x for x in wc if x > 0.0], float))
     if w[0] == 0.0 and L[0].real < 0.0 and abs(L[0].imag) <= 1e-12 * abs(L[0]):
         wp.append(0.0)  # a static loop gain below -1 is a crossing at DC (allmargin counts it)
-    # the crossings inside lazy intervals, by Brent's method from the predicted brackets
-    zroots = np.zeros(0)
-    zfrom = np.zeros(0, np.int64)
-    if zb is not None and zb[0].size:
-        zroots = _brentq_lockstep(lambda x: negarg(fun(x)), *zb[:4])
-        zfrom = zb[4]
+    zroots = near[ng + npb:]
+    zfrom = zb[4]
     wp_all = np.unique(np.array(wp + zroots.tolist(), float))
     wc, pm, dm, wp_k, Lp, gm = _crossover_margins(fun, wc, wp_all)
     if zroots.size and gm.size and np.isfinite(gm).any():
@@ -497,8 +512,9 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
             ws = np.concatenate([[w[j]], ws, [w[j + 1]]])
             Ls = np.concatenate([[L[j]], Ls, [L[j + 1]]])
             sub_wp, sub_pb = _phase_brackets(ws, Ls, np.ones(ws.size - 1, bool))
-            sub = _bisect_shared(fun, [(negarg, ws[sub_pb], ws[sub_pb + 1],
-                                        negarg(Ls[sub_pb]))])[0]
+            # the root Brent found is close to these brackets' roots
+            sub = _bisect_replayed(fun, [(negarg, ws[sub_pb], ws[sub_pb + 1],
+                                          negarg(Ls[sub_pb]), np.full(sub_pb.size, best))])[0]
             zroots = np.concatenate([zroots[zfrom != j], sub_wp, sub])
             wp_all = np.unique(np.array(wp + zroots.tolist(), float))
             wc, pm, dm, wp_k, Lp, gm = _crossover_margins(fun, wc, wp_all)

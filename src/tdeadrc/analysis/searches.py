@@ -186,7 +186,8 @@ def _brent_bounded(x1: float, x2: float, xatol: float, maxiter: int):
     return xf, fx
 
 
-def _brentq_lockstep(g: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: np.ndarray,
+def _brentq_lockstep(g: Callable[[np.ndarray, np.ndarray], np.ndarray], lo: np.ndarray,
+                     hi: np.ndarray,
                      g_lo: np.ndarray, g_hi: np.ndarray, xtol: float = 0.0,
                      rtol: float = 4 * 2.220446049250313e-16, maxiter: int = 100
                      ) -> np.ndarray:
@@ -196,8 +197,8 @@ def _brentq_lockstep(g: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: 
     ``zeroin``: inverse quadratic interpolation, secant and bisection steps, the bracket
     kept), stopping when the bracket is below ``xtol + rtol·|x|`` (SciPy's smallest ``rtol``,
     ``4 eps``, by default: the root is within a few units in the last place of a sign
-    change of ``g``); ``g`` (vectorised, each point on its own) is called once per step for
-    every search still open.  ``g_lo``, ``g_hi`` are ``g`` at the bracket ends (of opposite
+    change of ``g``); ``g(x, i)`` (vectorised, each point on its own; ``i`` the brackets the
+    points ``x`` belong to) is called once per step for every search still open.  ``g_lo``, ``g_hi`` are ``g`` at the bracket ends (of opposite
     signs or zero), which the caller has.  Tests check each search against ``brentq``.
     """
     gens = [_brentq(float(a), float(b), float(fa), float(fb), xtol, rtol, maxiter)
@@ -211,7 +212,7 @@ def _brentq_lockstep(g: Callable[[np.ndarray], np.ndarray], lo: np.ndarray, hi: 
             out[i] = stop.value
     while xs:
         idx = list(xs)
-        vals = g(np.array([xs[i] for i in idx], float))
+        vals = g(np.array([xs[i] for i in idx], float), np.array(idx, np.int64))
         for i, v in zip(idx, vals):
             try:
                 xs[i] = gens[i].send(float(v))
@@ -264,3 +265,135 @@ def _brentq(xa: float, xb: float, fa: float, fb: float, xtol: float, rtol: float
             xcur += delta if sbis > 0 else -delta
         fcur = yield xcur
     return xcur
+
+
+def _bisect_replayed(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80,
+                     depth: int = 5, rel: float = 1e-13) -> list[np.ndarray]:
+    """The roots :func:`_bisect_shared` finds, bit for bit, from fewer calls of ``fun``,
+    given a close root in each bracket.
+
+    Each set ``(g, lo, hi, g_lo, near)`` is one of :func:`_bisect_shared`'s with ``near``, a
+    root of ``g(fun(ω))`` close to which each bracket's lies (Brent's, say).  Bisection's
+    path is fixed by the signs of ``g`` at its midpoints.  Where a midpoint is farther than
+    ``rel·|near|`` from ``near`` its sign is the side it lies on (for a simple root); the
+    path is followed on that prediction (the same floating-point midpoints
+    ``0.5 (lo + hi)``) until the bracket is that narrow, then ``g`` is evaluated on every
+    midpoint the next ``depth`` steps can reach, one call for all brackets of all sets,
+    until each bracket closes.  The predicted signs are evaluated in the first of those
+    calls and checked: a bracket where one is wrong (another root in it) is bisected by
+    :func:`_bisect_shared` from scratch.  So the result is :func:`_bisect_shared`'s always;
+    the premise only decides how many calls it takes.
+    """
+    gs = [x[0] for x in sets]
+    lo = [np.asarray(x[1], float).reshape(-1) for x in sets]
+    hi = [np.asarray(x[2], float).reshape(-1) for x in sets]
+    g_lo = [np.asarray(x[3], float).reshape(-1) for x in sets]
+    near = [np.asarray(x[4], float).reshape(-1) for x in sets]
+    # every bracket as (set, index); its state [lo, hi, halvings done, closed]
+    keys = [(k, i) for k in range(len(sets)) for i in range(lo[k].size)]
+    state = {}
+    predicted: list[tuple[tuple[int, int], float, bool]] = []
+    for key in keys:
+        k, i = key
+        a, b, r = float(lo[k][i]), float(hi[k][i]), float(near[k][i])
+        tol = rel * abs(r)
+        it = 0
+        closed = False
+        while it < max_iter:
+            mid = 0.5 * (a + b)
+            if not (a < mid < b):
+                closed = True
+                break
+            if mid < r - tol:
+                predicted.append((key, mid, True))
+                a = mid
+            elif mid > r + tol:
+                predicted.append((key, mid, False))
+                b = mid
+            else:
+                break
+            it += 1
+        state[key] = [a, b, it, closed or it >= max_iter]
+    side = {key: np.sign(g_lo[key[0]][key[1]]) for key in keys}
+    fallback: set = set()
+    first = True
+    while keys:
+        open_ = [key for key in keys if not state[key][3] and key not in fallback]
+        if not open_ and not first:
+            break
+        trees = {}
+        pts: list[float] = []
+        owner: list[int] = []
+        for key in open_:
+            a, b = state[key][0], state[key][1]
+            level = [(a, b)]
+            nodes = []
+            for _ in range(depth):
+                nxt = []
+                for x, y in level:
+                    m = 0.5 * (x + y)
+                    nodes.append(m)
+                    nxt += [(x, m), (m, y)]
+                level = nxt
+            trees[key] = len(pts)
+            pts += nodes
+            owner += [key[0]] * len(nodes)
+        base = len(pts)
+        if first:
+            pts += [m for _, m, _ in predicted]
+            owner += [key[0] for key, _, _ in predicted]
+        if not pts:
+            break
+        v_all = fun(np.array(pts, float))
+        own = np.array(owner)
+        vals = np.zeros(len(pts))
+        for k, g in enumerate(gs):
+            sel = own == k
+            if sel.any():
+                vals[sel] = g(v_all[sel])
+        if first:
+            for j, (key, m, right) in enumerate(predicted):
+                v = vals[base + j]
+                if v == 0.0 or (np.sign(v) == side[key]) != right:
+                    fallback.add(key)
+            first = False
+        for key in open_:
+            if key in fallback:
+                continue
+            start = trees[key]
+            a, b, it, _ = state[key]
+            node = 0                # breadth-first index in this call's tree
+            for _ in range(depth):
+                if it >= max_iter:
+                    state[key][3] = True
+                    break
+                m = 0.5 * (a + b)
+                if not (a < m < b):
+                    state[key][3] = True
+                    break
+                v = vals[start + node]
+                it += 1
+                if v == 0.0:
+                    a = b = m
+                    state[key][3] = True
+                    break
+                if np.sign(v) == side[key]:
+                    a, node = m, 2 * node + 2
+                else:
+                    b, node = m, 2 * node + 1
+            state[key][0], state[key][1], state[key][2] = a, b, it
+            if it >= max_iter:
+                state[key][3] = True
+    out = [np.array([0.5 * (state[(k, i)][0] + state[(k, i)][1])
+                     for i in range(lo[k].size)], float) for k in range(len(sets))]
+    if fallback:
+        redo = []
+        for k in range(len(sets)):
+            idx = np.array(sorted(i for kk, i in fallback if kk == k), np.int64)
+            redo.append((gs[k], lo[k][idx], hi[k][idx], g_lo[k][idx]))
+        again = _bisect_shared(fun, redo, max_iter)
+        for k in range(len(sets)):
+            idx = np.array(sorted(i for kk, i in fallback if kk == k), np.int64)
+            if idx.size:
+                out[k][idx] = again[k]
+    return out
