@@ -5,7 +5,7 @@ Usage: ``python benchmarks/bench_margins.py [--repeat N] [--tuner-only]``.
 First, the margins the tuner computes on every change (the first step of
 :func:`tdeadrc.analysis.stability.analysis_stages`: the model choice and the chosen model's
 margins, for paper-4.4 TDE-PESO-ADRC and plant-pendulum LADRC), as processor time of the
-calling thread, median and best of ``--repeat`` (at least 15), with the fast margins (the
+process (OpenBLAS limited to one thread, as the tuner's server runs it), median and best of ``--repeat`` (at least 15), with the fast margins (the
 default) and with the dense reference (``LinearLoop.margins(fast=False)``, the computation
 before the fast path) in the same run, alternating, and the frequency points each
 evaluates; then each model's ``LinearLoop.margins`` alone.  The numbers depend on the load
@@ -67,9 +67,9 @@ def _cpu_ms(fn, repeat: int, dense: bool) -> list[float]:
     out = []
     for _ in range(repeat):
         with _dense() if dense else contextlib.nullcontext():
-            c0 = time.thread_time()
+            c0 = time.process_time()
             fn()
-            out.append(1e3 * (time.thread_time() - c0))
+            out.append(1e3 * (time.process_time() - c0))
     return out
 
 
@@ -77,7 +77,9 @@ def tuner_margins(repeat: int) -> None:
     """The tuner's first analysis step and each model's margins, fast against dense."""
     from tdeadrc.analysis.freqresp import LinearLoop
     from tdeadrc.analysis.stability import analysis_stages
+    from tdeadrc.sim.executor import single_blas_thread
 
+    single_blas_thread()    # as the tuner's server and every CLI command run
     repeat = max(repeat, 15)
     print(f"tuner margins (processor ms, median / best of {repeat}; load average "
           f"{os.getloadavg()[0]:.2f} on {os.cpu_count()} cores)")
