@@ -217,9 +217,7 @@ def refine_lazy(fun: FrequencyFunction, omega: np.ndarray, delay: float,
     is.  Here an interval of the refinement is left whole (*lazy*) when
 
     * ``|L| < lazy_gain`` at both ends and ``|Δ ln|L|| ≤ max_log_step``,
-    * the phase of ``R = L e^{jωτ}`` changes by at most ``max_phase_step`` across it, and
-    * the delay alone turns the phase by at least ``4·max_phase_step`` across it (so that
-      ``∠L`` falls monotonically through it, at about the rate ``τ``),
+    * the phase of ``R = L e^{jωτ}`` changes by at most ``max_phase_step`` across it,
 
     and these hold again on the three pieces its two probes (the fractions
     :func:`refine_grid` probes at) cut it into, the phase steps of ``R`` adding up.  Any
@@ -247,113 +245,160 @@ def _refine(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float,
             max_log_step: float, max_points: int, extra, delay: float, lazy_gain: float,
             skip: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The refinement of :func:`refine_grid` and :func:`refine_lazy` (``delay > 0``);
-    intervals in ``skip`` (as ``lo + 1j·hi``) are neither split nor probed."""
+    intervals in ``skip`` (as ``lo + 1j·hi``) are neither split nor probed.
+
+    Rounds: every interval found steep is split at its (geometric) midpoint; when none
+    is, a probe pass.  An interval's verdict depends on its two ends only, so each one is
+    judged once, when it appears (``settled``), and the per-interval flags follow the
+    intervals through the insertions: a round costs in proportion to the intervals it
+    creates, not to the grid.
+    """
     w = np.asarray(omega, float)
     L = fun(w)
+    n0 = max(w.size - 1, 0)
     small_gain = None
-    # intervals found smooth by a probe pass, as lo + 1j·hi, and the small_gain they were
-    # judged with
-    smooth, smooth_gain = np.zeros(0, complex), None
+    smooth_gain = None
     lazy_on = delay > 0.0 and math.isfinite(delay) and extra is None
-    # lazy intervals whose probes agreed, and intervals whose probes refused it (refined
-    # from then on as refine_grid does)
-    skip = np.zeros(0, complex) if skip is None else np.asarray(skip, complex)
-    verified, refused = skip.copy(), np.zeros(0, complex)
-    min_turn = 4.0 * max_phase_step
     fracs = (0.381966011250105, 0.707106781186548)
+    # per interval [w[i], w[i+1]]: judged (not steep, or lazy); lazy; found smooth by a
+    # probe pass that is still whole; a lazy one whose probes agreed; one refused lazy
+    skipped = np.zeros(n0, bool)
+    if skip is not None and np.size(skip) and n0:
+        skipped = np.isin(w[:-1] + 1j * w[1:], np.asarray(skip, complex))
+    settled = skipped.copy()
+    lazy = skipped.copy()
+    smooth = np.zeros(n0, bool)
+    verified = skipped.copy()
+    refused = np.zeros(n0, bool)
 
-    def steep(v: np.ndarray, ww: np.ndarray) -> np.ndarray:
-        bad = _steep(v, max_phase_step, max_log_step, small_gain)
+    def steep(i: np.ndarray) -> np.ndarray:
+        """The intervals ``i`` that refine_grid's criteria split."""
+        if i.size == 0:
+            return np.zeros(0, bool)
+        a, b = L[i], L[i + 1]
+        bad = _steep_pairs(a, b, max_phase_step, max_log_step, small_gain)
         if extra is not None:
-            bad |= _phase_steep(extra(ww), max_phase_step)
+            ex = np.asarray(extra(np.concatenate([w[i], w[i + 1]])))
+            ex = ex.reshape(2, i.size, -1) if ex.ndim > 1 else ex.reshape(2, i.size, 1)
+            with np.errstate(all="ignore"):
+                d = np.abs(np.angle(ex[1] / ex[0]))
+            bad |= (np.where(np.isfinite(d), d, np.pi) > max_phase_step).any(axis=1)
         return bad
 
-    def lazy_mask(pairs: np.ndarray) -> np.ndarray:
-        ok = np.zeros(pairs.size, bool)
-        if lazy_on:
-            ok, _ = _lazy_ok(w[:-1], w[1:], L[:-1], L[1:], delay, lazy_gain,
-                             max_phase_step, max_log_step)
-            ok &= (w[1:] - w[:-1]) * delay >= min_turn
-            if refused.size:
-                ok &= ~np.isin(pairs, refused)
-        if skip.size:
-            ok |= np.isin(pairs, skip)
-        return ok
+    def lazy_ok(i: np.ndarray) -> np.ndarray:
+        if not lazy_on:
+            return np.zeros(i.size, bool)
+        ok, _ = _lazy_ok(w[i], w[i + 1], L[i], L[i + 1], delay, lazy_gain, max_phase_step,
+                         max_log_step)
+        return ok & ~refused[i]
+
+    def insert(at: np.ndarray, pts: np.ndarray, vals: np.ndarray, per: int) -> None:
+        """``per`` new points inside each interval ``at`` (ascending); its pieces are new
+        intervals, judged in the next round."""
+        nonlocal w, L, settled, lazy, smooth, verified, refused, skipped
+        pos = np.repeat(at + 1, per)
+        w = np.insert(w, pos, pts)
+        L = np.insert(L, pos, vals)
+        flags = []
+        for f in (settled, lazy, smooth, verified, refused, skipped):
+            f[at] = False
+            flags.append(np.insert(f, pos, False))
+        settled, lazy, smooth, verified, refused, skipped = flags
 
     for _ in range(80):
-        pairs = w[:-1] + 1j * w[1:]
-        lz = lazy_mask(pairs)
-        bad = steep(L, w) & ~lz
+        u = np.flatnonzero(~settled)
+        lz = lazy_ok(u)
+        bad = steep(u) & ~lz
         if w.size + bad.sum() > max_points and small_gain is None:
             # over budget: stop following the phase of a loop too small to matter for
-            # 1 + L (a delay turns it without end), keep everything else
+            # 1 + L (a delay turns it without end), keep everything else; every interval
+            # is judged again
             small_gain = 1e-3
-            bad = steep(L, w) & ~lz
+            settled = skipped.copy()
+            u = np.flatnonzero(~settled)
+            lz = lazy_ok(u)
+            bad = steep(u) & ~lz
+        lazy[u] = lz
+        settled[u[~bad]] = True
         if bad.any():
             if w.size + bad.sum() > max_points:
                 break
-            lo, hi = w[:-1][bad], w[1:][bad]
+            split = u[bad]
+            lo, hi = w[split], w[split + 1]
             new = np.where(lo > 0, np.sqrt(lo * hi), 0.5 * (lo + hi))
-        else:
-            if w.size >= max_points:
-                break
-            todo = (np.ones(pairs.size, bool) if smooth_gain != small_gain or not smooth.size
-                    else ~np.isin(pairs, smooth))
-            todo &= ~lz
-            check = lz & ~np.isin(pairs, verified) if verified.size else lz
-            probe = todo | check
-            lo, hi = w[:-1][probe], w[1:][probe]
-            q = _fractions(lo, hi, fracs)
-            n = lo.size
-            Lq = fun(q)
-            # each interval as the path lo -> q1 -> q2 -> hi, one row per interval; the step
-            # from a row's end to the next row's start is zero
-            seq = np.stack([L[:-1][probe], Lq[:n], Lq[n:], L[1:][probe]], axis=1).reshape(-1)
-            wseq = np.stack([lo, q[:n], q[n:], hi], axis=1).reshape(-1)
-            hid = np.append(steep(seq, wseq), False).reshape(n, 4)[:, :3].any(axis=1)
-            again = False
-            still_lazy = lz
-            if check.any():
-                chk = check[probe]
-                good = _lazy_pieces_ok(wseq.reshape(n, 4)[chk], seq.reshape(n, 4)[chk],
-                                       delay, lazy_gain, max_phase_step, max_log_step)
-                ok = np.zeros(n, bool)
-                ok[chk] = good
-                no = chk & ~ok
-                verified = np.concatenate([verified, pairs[probe][ok]])
-                refused = np.concatenate([refused, pairs[probe][no]])
-                # a refused interval that refine_grid would split is split in the next
-                # round; one it finds smooth is judged by these probes now, as refine_grid's
-                # probe pass would judge it
-                whole = steep(L, w)[probe]
-                again = bool((no & whole).any())
-                hid &= ~chk | (no & ~whole)
-                gone = np.zeros(pairs.size, bool)
-                gone[probe] = no
-                still_lazy = lz & ~gone
-            hidden = np.zeros(pairs.size, bool)
-            hidden[probe] = hid
-            smooth, smooth_gain = pairs[~hidden & ~still_lazy], small_gain
-            if (not hidden.any() and not again) or w.size + 2 * hidden.sum() > max_points:
-                break
-            if not hidden.any():
-                continue
-            keep = np.concatenate([hid, hid])
-            w = np.concatenate([w, q[keep]])
-            L = np.concatenate([L, Lq[keep]])
-            order = np.argsort(w, kind="stable")
-            w, L = w[order], L[order]
+            insert(split, new, fun(new), 1)
             continue
-        Lm = fun(new)
-        w = np.concatenate([w, new])
-        L = np.concatenate([L, Lm])
-        order = np.argsort(w, kind="stable")
-        w, L = w[order], L[order]
-    pairs = w[:-1] + 1j * w[1:]
-    lazy = lazy_mask(pairs)
-    if lazy.any():
-        lazy &= np.isin(pairs, verified)
-    return w, L, lazy
+        if w.size >= max_points:
+            break
+        if smooth_gain != small_gain:
+            smooth[:] = False
+        todo = ~smooth & ~lazy
+        check = lazy & ~verified
+        probe = np.flatnonzero(todo | check)
+        lo, hi = w[probe], w[probe + 1]
+        q = _fractions(lo, hi, fracs)
+        n = lo.size
+        Lq = fun(q)
+        # each interval as the path lo -> q1 -> q2 -> hi, one row per interval
+        seq = np.stack([L[probe], Lq[:n], Lq[n:], L[probe + 1]], axis=1)
+        wseq = np.stack([lo, q[:n], q[n:], hi], axis=1)
+        hid = _steep_pairs(seq[:, :-1].reshape(-1), seq[:, 1:].reshape(-1), max_phase_step,
+                           max_log_step, small_gain).reshape(n, 3)
+        if extra is not None:
+            ex = np.asarray(extra(wseq.reshape(-1)))
+            ex = ex.reshape(n, 4, -1) if ex.ndim > 1 else ex.reshape(n, 4, 1)
+            with np.errstate(all="ignore"):
+                d = np.abs(np.angle(ex[:, 1:] / ex[:, :-1]))
+            hid |= (np.where(np.isfinite(d), d, np.pi) > max_phase_step).any(axis=2)
+        hid = hid.any(axis=1)
+        again = False
+        chk = check[probe]
+        if chk.any():
+            good = _lazy_pieces_ok(wseq[chk], seq[chk], delay, lazy_gain, max_phase_step,
+                                   max_log_step)
+            ok = np.zeros(n, bool)
+            ok[chk] = good
+            no = chk & ~ok
+            verified[probe[ok]] = True
+            refused[probe[no]] = True
+            lazy[probe[no]] = False
+            # a refused interval that refine_grid would split is split in the next round;
+            # one it finds smooth is judged by these probes now, as refine_grid's probe
+            # pass would judge it
+            whole = steep(probe[no])
+            settled[probe[no][whole]] = False
+            again = bool(whole.any())
+            hid &= ~chk | no
+            hid[np.flatnonzero(no)[whole]] = False
+        hidden = np.zeros(settled.size, bool)
+        hidden[probe] = hid
+        smooth = ~hidden & ~lazy
+        smooth_gain = small_gain
+        if (not hidden.any() and not again) or w.size + 2 * hidden.sum() > max_points:
+            break
+        if not hidden.any():
+            continue
+        at = np.flatnonzero(hidden)
+        rows = hid.nonzero()[0]
+        pts = np.stack([q[:n][rows], q[n:][rows]], axis=1).reshape(-1)
+        vals = np.stack([Lq[:n][rows], Lq[n:][rows]], axis=1).reshape(-1)
+        insert(at, pts, vals, 2)
+    return w, L, lazy & verified & ~skipped
+
+
+def _steep_pairs(a: np.ndarray, b: np.ndarray, phase_step: float, log_step: float,
+                 small_gain: float | None = None) -> np.ndarray:
+    """Intervals from ``L = a`` to ``L = b`` that :func:`refine_grid` splits."""
+    with np.errstate(all="ignore"):
+        d1 = np.abs(np.angle(b / a))
+        d2 = np.abs(np.angle((1.0 + b) / (1.0 + a)))
+        d3 = np.abs(np.log(np.abs(b)) - np.log(np.abs(a)))
+    bad = (d1 > phase_step) | (d2 > phase_step) | (d3 > log_step)
+    if small_gain is not None:
+        # |L| far below 1 cannot move 1 + L: only its phase crossovers are lost here
+        small = (np.abs(b) < small_gain) & (np.abs(a) < small_gain)
+        bad &= ~small | (d3 > log_step * 50)
+    return bad & np.isfinite(b) & np.isfinite(a) | ~np.isfinite(d2)
 
 
 def _lazy_ok(wa: np.ndarray, wb: np.ndarray, La: np.ndarray, Lb: np.ndarray, delay: float,
@@ -392,12 +437,12 @@ def lazy_phase_brackets(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray,
     """Brackets of the crossings of the negative real axis inside the lazy intervals of
     :func:`refine_lazy`.
 
-    Across a lazy interval ``[a, b]``, ``∠L`` falls from ``∠L(a)`` by
-    ``(b − a)τ − ∠(R_b/R_a)`` (``R = L e^{jωτ}``), nearly linearly in ``ω`` (the step of
-    ``∠R`` is at most ``max_phase_step``, the delay's at least four times that): each odd
-    multiple ``θ`` of ``π`` it passes is bracketed by the frequencies where the linear
-    phase is ``θ ± width`` [rad], and the bracket is checked on the response (``∠(−L)``
-    positive at its lower end, negative at its upper one, within a quarter turn).
+    Across a lazy interval ``[a, b]``, ``∠L`` changes from ``∠L(a)`` by
+    ``∠(R_b/R_a) − (b − a)τ`` (``R = L e^{jωτ}``), nearly linearly in ``ω`` (the delay's
+    part is linear, the step of ``∠R`` at most ``max_phase_step``, on each of the pieces
+    the probes cut it into too): each odd multiple ``θ`` of ``π`` it passes is bracketed by
+    the frequencies where the linear phase is ``θ ± width`` [rad], and the bracket is
+    checked on the response (``∠(−L)`` changes sign across it, within a quarter turn).
 
     Returns
     -------
@@ -411,19 +456,28 @@ def lazy_phase_brackets(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray,
     with np.errstate(all="ignore"):
         fall = (b - a) * delay - np.angle(Lb / La * np.exp(1j * (b - a) * delay))
     phi = np.angle(La)
-    # odd multiples of π in [φ_a − fall, φ_a): θ = π (2k + 1)
-    k_hi = np.floor((phi / math.pi - 1.0) / 2.0)           # largest k with θ ≤ φ_a
-    k_lo = np.ceil(((phi - fall) / math.pi - 1.0) / 2.0)
+    # odd multiples θ = π (2k + 1) of π between φ_a and φ_a − fall (ends included: a
+    # crossing on a grid point is found from both sides, the same root)
+    lo_ph, hi_ph = np.minimum(phi, phi - fall), np.maximum(phi, phi - fall)
+    k_lo = np.ceil((lo_ph / math.pi - 1.0) / 2.0)
+    k_hi = np.floor((hi_ph / math.pi - 1.0) / 2.0)
     ks = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64)
     rows = np.repeat(np.arange(idx.size), ks)
     if rows.size == 0:
         e = np.zeros(0)
         return e, e, e, e, np.zeros(0, np.int64), np.zeros(0, np.int64)
     first = np.repeat(np.cumsum(ks) - ks, ks)
-    k = k_hi[rows] - (np.arange(rows.size) - first)
+    down = fall[rows] >= 0.0               # the phase falls across the interval
+    sgn = np.where(down, 1.0, -1.0)
+    # in order of ω: falling phase meets the larger θ first
+    j = np.arange(rows.size) - first
+    k = np.where(down, k_hi[rows] - j, k_lo[rows] + j)
     theta = math.pi * (2.0 * k + 1.0)
-    f_lo = np.clip((phi[rows] - theta - width) / fall[rows], 0.0, 1.0)
-    f_hi = np.clip((phi[rows] - theta + width) / fall[rows], 0.0, 1.0)
+    fr = np.abs(fall[rows])
+    with np.errstate(all="ignore"):
+        f_lo = np.where(fr > 0, (phi[rows] - theta - sgn * width) / fall[rows], 0.0)
+        f_hi = np.where(fr > 0, (phi[rows] - theta + sgn * width) / fall[rows], 1.0)
+    f_lo, f_hi = np.clip(f_lo, 0.0, 1.0), np.clip(f_hi, 0.0, 1.0)
     span = (b - a)[rows]
     lo = np.where(f_lo > 0.0, a[rows] + f_lo * span, a[rows])
     hi = np.where(f_hi < 1.0, a[rows] + f_hi * span, b[rows])
@@ -435,9 +489,9 @@ def lazy_phase_brackets(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray,
     L_lo[f_lo > 0.0] = got[:n_lo]
     L_hi[f_hi < 1.0] = got[n_lo:]
     g_lo, g_hi = np.angle(-L_lo), np.angle(-L_hi)
-    ok = (g_lo >= 0.0) & (g_hi <= 0.0) & (g_lo < 0.5 * math.pi) & (g_hi > -0.5 * math.pi)
-    # the crossing at θ = φ_a exactly (L(a) real and negative) is the grid point a
-    ok &= lo < hi
+    # ∠(−L) passes 0 downwards (falling phase) or upwards, within a quarter turn
+    ok = ((sgn * g_lo >= 0.0) & (sgn * g_hi <= 0.0) & (np.abs(g_lo) < 0.5 * math.pi)
+          & (np.abs(g_hi) < 0.5 * math.pi) & (lo < hi))
     failed = np.unique(idx[rows[~ok]])
     good = ok & ~np.isin(idx[rows], failed)
     return lo[good], hi[good], g_lo[good], g_hi[good], idx[rows[good]], failed
@@ -465,16 +519,7 @@ def _phase_steep(v: np.ndarray, step: float) -> np.ndarray:
 
 def _steep(L: np.ndarray, phase_step: float, log_step: float,
            small_gain: float | None = None) -> np.ndarray:
-    with np.errstate(all="ignore"):
-        d1 = np.abs(np.angle(L[1:] / L[:-1]))
-        d2 = np.abs(np.angle((1.0 + L[1:]) / (1.0 + L[:-1])))
-        d3 = np.abs(np.diff(np.log(np.abs(L))))
-    bad = (d1 > phase_step) | (d2 > phase_step) | (d3 > log_step)
-    if small_gain is not None:
-        # |L| far below 1 cannot move 1 + L: only its phase crossovers are lost here
-        small = (np.abs(L[1:]) < small_gain) & (np.abs(L[:-1]) < small_gain)
-        bad &= ~small | (d3 > log_step * 50)
-    return bad & np.isfinite(L[1:]) & np.isfinite(L[:-1]) | ~np.isfinite(d2)
+    return _steep_pairs(L[:-1], L[1:], phase_step, log_step, small_gain)
 
 
 def winding_turns(values: np.ndarray) -> float:
