@@ -405,13 +405,22 @@ def _lazy_ok(wa: np.ndarray, wb: np.ndarray, La: np.ndarray, Lb: np.ndarray, del
              gain: float, phase_step: float, log_step: float
              ) -> tuple[np.ndarray, np.ndarray]:
     """Intervals where ``|L| < gain`` at both ends, ``|Δ ln|L|| ≤ log_step`` and the phase of
-    ``L e^{jωτ}`` steps by at most ``phase_step``; and that step [rad]."""
+    ``L e^{jωτ}`` steps by at most ``phase_step``; and that step [rad].
+
+    Where ``|L| < 10⁻³`` at both ends the magnitude may step by fifty times more (as
+    :func:`refine_grid` allows over its budget): it is still far below 1 between them."""
     with np.errstate(all="ignore"):
         aa, ab = np.abs(La), np.abs(Lb)
         r = np.angle(Lb / La * np.exp(1j * (wb - wa) * delay))
-        ok = ((aa < gain) & (ab < gain) & (np.abs(np.log(ab) - np.log(aa)) <= log_step)
+        dlog = np.abs(np.log(ab) - np.log(aa))
+        tiny = (aa < _TINY_GAIN) & (ab < _TINY_GAIN)
+        ok = ((aa < gain) & (ab < gain) & ((dlog <= log_step) | tiny & (dlog <= 50 * log_step))
               & (np.abs(r) <= phase_step) & np.isfinite(r))
     return ok, r
+
+
+#: below this ``|L|`` a lazy interval's magnitude may step by ``50·max_log_step``
+_TINY_GAIN = 1e-3
 
 
 def _lazy_pieces_ok(ww: np.ndarray, vv: np.ndarray, delay: float, gain: float,
