@@ -5,13 +5,13 @@ Usage: ``python benchmarks/bench_margins.py [--repeat N] [--tuner-only]``.
 First, the margins the tuner computes on every change (the first step of
 :func:`tdeadrc.analysis.stability.analysis_stages`: the model choice and the chosen model's
 margins, for paper-4.4 TDE-PESO-ADRC and plant-pendulum LADRC), as processor time of the
-process (OpenBLAS limited to one thread, as the tuner's server runs it), median and best of ``--repeat`` (at least 15), with the fast margins (the
-default) and with the dense reference (``LinearLoop.margins(fast=False)``, the computation
-before the fast path) in the same run, alternating, and the frequency points each
-evaluates; then each model's ``LinearLoop.margins`` alone.  The numbers depend on the load
-of the machine, which is printed (1-minute load average).
+process (OpenBLAS limited to one thread, as the tuner's server runs it), median and best of
+``--repeat`` (at least 15), with the fast margins (the default) and with the dense
+reference (``LinearLoop.margins(fast=False)``) in the same run, alternating, and the
+frequency points each evaluates; then each model's ``LinearLoop.margins`` alone.  The
+numbers depend on the load of the machine, which is printed (1-minute load average).
 
-For each case the scenario's loop is simulated once first (so the compiled loop is loaded
+Then, for each case, the scenario's loop is simulated once first (so the compiled loop is loaded
 or compiled before the clock starts, as it is after ``run`` or inside ``compare``); then
 reported, best of ``--repeat``:
 

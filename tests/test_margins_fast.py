@@ -82,7 +82,8 @@ def _delayed_integrator(K, tau):
 
 @pytest.mark.parametrize("K,tau", [(1.0, 0.1), (0.4, 0.3), (3.0, 0.02)])
 def test_delayed_integrator_phase_crossovers_against_closed_form(K, tau):
-    # L = K e^{-jωτ}/(jω): ∠L = −π/2 − ωτ crosses −π (mod 2π) at ω_k = (π/2 + 2πk)/τ,
+    # L = K e^{-jωτ}/(jω): ∠L = −π/2 − ωτ crosses −π (mod 2π) at
+    # ω_k = (π/2 + 2πk)/τ,
     # where |L| = K/ω_k: every gain margin 20 log10(ω_k/K), most of them where |L| < 0.5
     wmax = 1e3
     fun = _delayed_integrator(K, tau)

@@ -57,11 +57,11 @@ from typing import Any
 
 import numpy as np
 
-from .nyquist import (BOUNDARY_TOL, LAZY_GAIN, FrequencyFunction, MarginError,
-                      _initial_grid, boundary_classes, lazy_phase_brackets, loaded_control,
-                      lti_pole_counts, nyquist_winding, refine_grid, refine_intervals,
-                      refine_lazy, response_function, winding_turns)
-from .searches import _bisect_replayed, _bounded_minima, _brentq_lockstep
+from .crossings import complete_lazy, crossover_margins, phase_brackets, stability_margin
+from .nyquist import (BOUNDARY_TOL, MarginError, _initial_grid, boundary_classes,
+                      loaded_control, lti_pole_counts, nyquist_winding, refine_grid,
+                      refine_intervals, refine_lazy, response_function, winding_turns)
+from .searches import _bisect_replayed, _brentq_lockstep
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]
@@ -407,42 +407,9 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         raise MarginError(f"margins: the loop response is not finite at {bad[:3].tolist()} "
                           "rad/s (a pole on the imaginary axis?)")
 
-    def expand(idx: np.ndarray) -> None:
-        """Refine the lazy intervals ``idx`` in full (the points refine_grid has there)."""
-        nonlocal w, L, lazy
-        wn, Ln = refine_intervals(fun, w, idx, max_phase_step)
-        keep = lazy.copy()
-        keep[idx] = False
-        still = w[:-1][keep] + 1j * w[1:][keep]
-        w = np.concatenate([w, wn])
-        L = np.concatenate([L, Ln])
-        order = np.argsort(w, kind="stable")
-        w, L = w[order], L[order]
-        lazy = np.isin(w[:-1] + 1j * w[1:], still)
-
+    zb = None
     if lazy.any():
-        # min |1 + L| is searched around every grid point within 5 % of the grid's least
-        # value (_stability_margin): a lazy interval where |1 + L| may come that low
-        # (|L| there is below 1.25 times its larger end: four samples within
-        # max_log_step) is refined in full, so that those points and their neighbours are
-        # the full refinement's
-        for _ in range(50):
-            dist = np.abs(1.0 + L)
-            i = np.flatnonzero(lazy)
-            top = np.maximum(np.abs(L[i]), np.abs(L[i + 1]))
-            need = i[1.0 - 1.25 * top <= 1.05 * dist.min()]
-            if need.size == 0:
-                break
-            expand(need)
-        # lazy intervals whose crossings of the negative real axis do not bracket as the
-        # delay predicts are refined in full
-        for _ in range(50):
-            zb = lazy_phase_brackets(fun, w, L, lazy, tau)
-            if zb[5].size == 0:
-                break
-            expand(zb[5])
-    else:
-        zb = None
+        w, L, lazy, zb = complete_lazy(fun, w, L, lazy, tau, max_phase_step)
 
     notes: list[str] = []
     # The crossovers are located by bisection on the exact response; the gain and the
@@ -469,7 +436,7 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     def negarg(v: np.ndarray) -> np.ndarray:
         return np.angle(-v)
 
-    wp, pb = _phase_brackets(w, L, ~lazy)
+    wp, pb = phase_brackets(w, L, ~lazy)
     # Brent's method on every bracket, in lockstep: the crossings inside lazy intervals
     # (from their predicted brackets) are those roots; the other brackets are then bisected,
     # the bisection's path replayed from Brent's root (_bisect_replayed: the same roots
@@ -499,7 +466,7 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     zroots = near[ng + npb:]
     zfrom = zb[4]
     wp_all = np.unique(np.array(wp + zroots.tolist(), float))
-    wc, pm, dm, wp_k, Lp, gm = _crossover_margins(fun, wc, wp_all)
+    wc, pm, dm, wp_k, Lp, gm = crossover_margins(fun, wc, wp_all)
     if zroots.size and gm.size and np.isfinite(gm).any():
         # the gain margin closest to 0 dB as the full refinement gives it, bit for bit:
         # refine its lazy interval in full and bisect its bracket there
@@ -511,13 +478,13 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
             ws, Ls = refine_intervals(fun, w, np.array([j]), max_phase_step)
             ws = np.concatenate([[w[j]], ws, [w[j + 1]]])
             Ls = np.concatenate([[L[j]], Ls, [L[j + 1]]])
-            sub_wp, sub_pb = _phase_brackets(ws, Ls, np.ones(ws.size - 1, bool))
+            sub_wp, sub_pb = phase_brackets(ws, Ls, np.ones(ws.size - 1, bool))
             # the root Brent found is close to these brackets' roots
             sub = _bisect_replayed(fun, [(negarg, ws[sub_pb], ws[sub_pb + 1],
                                           negarg(Ls[sub_pb]), np.full(sub_pb.size, best))])[0]
             zroots = np.concatenate([zroots[zfrom != j], sub_wp, sub])
             wp_all = np.unique(np.array(wp + zroots.tolist(), float))
-            wc, pm, dm, wp_k, Lp, gm = _crossover_margins(fun, wc, wp_all)
+            wc, pm, dm, wp_k, Lp, gm = crossover_margins(fun, wc, wp_all)
     wp = wp_k
     with np.errstate(all="ignore"):
         jumps = np.abs(np.angle(L[1:] / L[:-1]))
@@ -530,7 +497,7 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     # ---- stability margin ---------------------------------------------------------------
     # a sampled loop's response is symmetric about π/dt, so that end is a true extremum
     symmetric_end = sdt is not None and w[-1] >= math.pi / sdt * (1 - 1e-12)
-    sm, w_sm = _stability_margin(fun, w, L)
+    sm, w_sm = stability_margin(fun, w, L)
     if (w_sm == w[-1] and not symmetric_end) or w_sm == w[0] > 0.0:
         notes.append(f"min |1 + L| is at an end of the range, {w_sm:.4g} rad/s: it has no "
                      "minimum inside the range and may be smaller beyond")
@@ -575,64 +542,3 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         notes.append("closed loop unstable: no delay margin")
     return m
 
-
-def _phase_brackets(w: np.ndarray, L: np.ndarray, where: np.ndarray
-                    ) -> tuple[list[float], np.ndarray]:
-    """Phase crossovers on the grid intervals marked ``where``: the grid points where
-    ``L`` is real and negative, and the intervals over which ``∠(−L)`` changes sign
-    (``L`` crossing the negative real axis, within half a turn), to bisect."""
-    im = L.imag
-    cand = np.flatnonzero((np.sign(im[1:]) != np.sign(im[:-1])) &
-                          ((L.real[1:] < 0) | (L.real[:-1] < 0)) & where)
-    cand = cand[w[cand] != 0.0]
-    wp: list[float] = []
-    pb = np.zeros(0, dtype=np.int64)
-    if cand.size:
-        a, b = np.angle(-L[cand]), np.angle(-L[cand + 1])
-        wp.extend(w[cand][a == 0.0].tolist())
-        ok = (a != 0.0) & (np.sign(a) != np.sign(b)) & (np.abs(a - b) < math.pi)
-        pb = cand[ok]
-    return wp, pb
-
-
-def _crossover_margins(fun: FrequencyFunction, wc: np.ndarray, wp: np.ndarray) -> tuple:
-    """``(wc, pm, dm, wp, L(wp), gm)``: the margins at the gain crossovers ``wc`` and at
-    the phase crossovers ``wp`` (those where ``Re L ≤ 0`` kept), from one evaluation."""
-    Lcp = fun(np.concatenate([wc, wp])) if wc.size + wp.size else np.zeros(0, complex)
-    Lc, Lp = Lcp[:wc.size], Lcp[wc.size:]
-    pm = np.remainder(np.angle(Lc, deg=True), 360.0) - 180.0
-    dm = np.remainder(pm, 360.0) * (math.pi / 180.0) / wc if wc.size else np.zeros(0)
-    keep = Lp.real <= 0.0
-    wp, Lp = wp[keep], Lp[keep]
-    with np.errstate(divide="ignore"):
-        gm = -20.0 * np.log10(np.abs(Lp))
-    return wc, pm, dm, wp, Lp, gm
-
-
-def _stability_margin(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray
-                      ) -> tuple[float, float]:
-    """``(min |1 + L|, ω [rad/s] where)``, every competitive grid minimum refined.
-
-    Each grid point not above its neighbours and within 5 % of the grid minimum (the
-    refined grid resolves ``|1 + L|`` far better than that) is refined by bounded scalar
-    minimisation between its neighbours (SciPy's ``minimize_scalar(method="bounded")``,
-    run for all of them together by :func:`_bounded_minima`); a range end counts with its
-    one neighbour.
-    """
-    dist = np.abs(1.0 + L)
-    n = dist.size
-    best = int(np.argmin(dist))
-    sm, w_sm = float(dist[best]), float(w[best])
-    if n < 3:
-        return sm, w_sm
-    left = np.concatenate([[np.inf], dist[:-1]])
-    right = np.concatenate([dist[1:], [np.inf]])
-    cand = np.flatnonzero((dist <= left) & (dist <= right) & (dist <= 1.05 * sm))
-    bounds = [(float(w[max(i - 1, 0)]), float(w[min(i + 1, n - 1)])) for i in cand]
-    # xatol far below the sqrt(eps)·ω resolution Brent's method stops at anyway
-    found = _bounded_minima(lambda x: np.abs(1.0 + fun(x)), bounds,
-                            [1e-14 * max(hi, 1e-300) for _, hi in bounds], 500)
-    for x, fx in found:
-        if fx < sm:
-            sm, w_sm = float(fx), float(x)
-    return sm, w_sm

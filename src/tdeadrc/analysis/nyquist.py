@@ -17,7 +17,8 @@ import numpy as np
 
 from ..errors import InputError
 # the searches lived here; imported back for the modules and tests that use them from here
-from .searches import FrequencyFunction, _bisect_shared, _bounded_minima, _brent_bounded  # noqa: F401
+from .searches import (FrequencyFunction, _bisect_shared,  # noqa: F401
+                       _bounded_minima, _brent_bounded)
 
 
 class MarginError(InputError):
@@ -228,9 +229,10 @@ def refine_lazy(fun: FrequencyFunction, omega: np.ndarray, delay: float,
 
     Across a lazy interval the winding of ``1 + L`` is its principal step (``|L| < 1``);
     ``∠L`` changes by ``∠(R_hi/R_lo) − (hi − lo)τ`` exactly, which tells where it crosses
-    the negative real axis (:func:`lazy_phase_brackets`).  ``delay`` only saves points: the
-    checks above hold or fail on the values whatever ``τ`` is (with a wrong ``τ`` nothing is
-    left lazy); ``delay = 0`` is :func:`refine_grid`.
+    the negative real axis (:func:`~tdeadrc.analysis.crossings.lazy_phase_brackets`).
+    ``delay`` only saves points: the checks above hold or fail on the values whatever
+    ``τ`` is (with a wrong ``τ`` little is left lazy); ``delay = 0`` is
+    :func:`refine_grid`.
 
     Returns
     -------
@@ -437,73 +439,6 @@ def _lazy_pieces_ok(ww: np.ndarray, vv: np.ndarray, delay: float, gain: float,
     _, whole = _lazy_ok(ww[:, 0], ww[:, 3], vv[:, 0], vv[:, 3], delay, gain, phase_step,
                         log_step)
     return ok & (np.abs(total - whole) <= 1e-6)
-
-
-def lazy_phase_brackets(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray,
-                        lazy: np.ndarray, delay: float, width: float = 0.5
-                        ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray,
-                                   np.ndarray]:
-    """Brackets of the crossings of the negative real axis inside the lazy intervals of
-    :func:`refine_lazy`.
-
-    Across a lazy interval ``[a, b]``, ``∠L`` changes from ``∠L(a)`` by
-    ``∠(R_b/R_a) − (b − a)τ`` (``R = L e^{jωτ}``), nearly linearly in ``ω`` (the delay's
-    part is linear, the step of ``∠R`` at most ``max_phase_step``, on each of the pieces
-    the probes cut it into too): each odd multiple ``θ`` of ``π`` it passes is bracketed by
-    the frequencies where the linear phase is ``θ ± width`` [rad], and the bracket is
-    checked on the response (``∠(−L)`` changes sign across it, within a quarter turn).
-
-    Returns
-    -------
-    (lo, hi, g_lo, g_hi, interval) : checked brackets, ``∠(−L)`` at their ends, and the
-    index of the lazy interval of each; then ``failed``, the lazy intervals where a
-    bracket did not check (to be refined in full), as a sixth element.
-    """
-    idx = np.flatnonzero(lazy)
-    a, b = w[idx], w[idx + 1]
-    La, Lb = L[idx], L[idx + 1]
-    with np.errstate(all="ignore"):
-        fall = (b - a) * delay - np.angle(Lb / La * np.exp(1j * (b - a) * delay))
-    phi = np.angle(La)
-    # odd multiples θ = π (2k + 1) of π between φ_a and φ_a − fall (ends included: a
-    # crossing on a grid point is found from both sides, the same root)
-    lo_ph, hi_ph = np.minimum(phi, phi - fall), np.maximum(phi, phi - fall)
-    k_lo = np.ceil((lo_ph / math.pi - 1.0) / 2.0)
-    k_hi = np.floor((hi_ph / math.pi - 1.0) / 2.0)
-    ks = np.maximum(k_hi - k_lo + 1, 0).astype(np.int64)
-    rows = np.repeat(np.arange(idx.size), ks)
-    if rows.size == 0:
-        e = np.zeros(0)
-        return e, e, e, e, np.zeros(0, np.int64), np.zeros(0, np.int64)
-    first = np.repeat(np.cumsum(ks) - ks, ks)
-    down = fall[rows] >= 0.0               # the phase falls across the interval
-    sgn = np.where(down, 1.0, -1.0)
-    # in order of ω: falling phase meets the larger θ first
-    j = np.arange(rows.size) - first
-    k = np.where(down, k_hi[rows] - j, k_lo[rows] + j)
-    theta = math.pi * (2.0 * k + 1.0)
-    fr = np.abs(fall[rows])
-    with np.errstate(all="ignore"):
-        f_lo = np.where(fr > 0, (phi[rows] - theta - sgn * width) / fall[rows], 0.0)
-        f_hi = np.where(fr > 0, (phi[rows] - theta + sgn * width) / fall[rows], 1.0)
-    f_lo, f_hi = np.clip(f_lo, 0.0, 1.0), np.clip(f_hi, 0.0, 1.0)
-    span = (b - a)[rows]
-    lo = np.where(f_lo > 0.0, a[rows] + f_lo * span, a[rows])
-    hi = np.where(f_hi < 1.0, a[rows] + f_hi * span, b[rows])
-    inner = np.concatenate([lo[f_lo > 0.0], hi[f_hi < 1.0]])
-    got = fun(inner) if inner.size else np.zeros(0, complex)
-    L_lo = La[rows].copy()
-    L_hi = Lb[rows].copy()
-    n_lo = int(np.sum(f_lo > 0.0))
-    L_lo[f_lo > 0.0] = got[:n_lo]
-    L_hi[f_hi < 1.0] = got[n_lo:]
-    g_lo, g_hi = np.angle(-L_lo), np.angle(-L_hi)
-    # ∠(−L) passes 0 downwards (falling phase) or upwards, within a quarter turn
-    ok = ((sgn * g_lo >= 0.0) & (sgn * g_hi <= 0.0) & (np.abs(g_lo) < 0.5 * math.pi)
-          & (np.abs(g_hi) < 0.5 * math.pi) & (lo < hi))
-    failed = np.unique(idx[rows[~ok]])
-    good = ok & ~np.isin(idx[rows], failed)
-    return lo[good], hi[good], g_lo[good], g_hi[good], idx[rows[good]], failed
 
 
 def _fractions(lo: np.ndarray, hi: np.ndarray, fracs: tuple[float, ...]) -> np.ndarray:

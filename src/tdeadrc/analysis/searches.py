@@ -195,11 +195,12 @@ def _brentq_lockstep(g: Callable[[np.ndarray, np.ndarray], np.ndarray], lo: np.n
 
     Each search is :func:`_brentq`, the arithmetic of SciPy's ``brentq`` (Brent's 1973
     ``zeroin``: inverse quadratic interpolation, secant and bisection steps, the bracket
-    kept), stopping when the bracket is below ``xtol + rtol·|x|`` (SciPy's smallest ``rtol``,
-    ``4 eps``, by default: the root is within a few units in the last place of a sign
-    change of ``g``); ``g(x, i)`` (vectorised, each point on its own; ``i`` the brackets the
-    points ``x`` belong to) is called once per step for every search still open.  ``g_lo``, ``g_hi`` are ``g`` at the bracket ends (of opposite
-    signs or zero), which the caller has.  Tests check each search against ``brentq``.
+    kept), stopping when the bracket is below ``xtol + rtol·|x|`` (SciPy's smallest
+    ``rtol``, ``4 eps``, by default: the root is within a few units in the last place of
+    a sign change of ``g``).  ``g(x, i)`` (vectorised, each point on its own; ``i`` the
+    brackets the points ``x`` belong to) is called once per step for every search still
+    open.  ``g_lo``, ``g_hi`` are ``g`` at the bracket ends (of opposite signs or zero),
+    which the caller has.  Tests check each search against ``brentq``.
     """
     gens = [_brentq(float(a), float(b), float(fa), float(fb), xtol, rtol, maxiter)
             for a, b, fa, fb in zip(lo, hi, g_lo, g_hi)]
