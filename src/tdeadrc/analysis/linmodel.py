@@ -349,7 +349,7 @@ class LinearModel:
         n = A.shape[0]
         k = self._constants()
         Mp = p[:, None, None] * k["eye_n"] - A[None, :, :]
-        x = np.linalg.solve(Mp, np.broadcast_to(k["B"], (w.size, n))[..., None])
+        x = np.linalg.solve(Mp, k["B"][:, None])    # B broadcast over the frequencies
         # C x row by row, in blocks of a few thousand numbers: OpenBLAS splits a longer
         # matrix-vector product over threads, whose hand-over cost ~300x the product on
         # a busy machine (3.5 ms instead of 0.01 ms for 4000 frequencies); each row is
@@ -528,7 +528,8 @@ class LinearModel:
         if n != 2:      # the TDE's n-th derivative of y
             s2 = self._derivative(w, n)
         Dd = self._delay(w, b.tau_d)
-        Dp = self._delay(w, b.tau_p)
+        # the predictor's output delay is the ESO's input delay (the same numbers)
+        Dp = Dd if b.tau_p == b.tau_d else self._delay(w, b.tau_p)
         DL = self._delay(w, b.tau_L)
         M, by, br = _frequency_last(N, nw)
         # ESO: (qI − A_o) z − l y_m − e2 b0 Dd u_E = 0 (Euler); the ZOH ESO, divided by
@@ -536,7 +537,7 @@ class LinearModel:
         iuE = iu if b.eso_applied else ia
         if b.zoh_F is None:
             M[:, iz, iz] = q[:, None, None] * k["eye_e"] - b.A_o
-            ly = np.broadcast_to(k["l"], (N, ne))
+            ly = k["l"][None, :]     # the same gains at every frequency
             M[:, ne - 2, iuE] -= b.b0 * Dd
         else:
             h = self.dt
