@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from .nyquist import FrequencyFunction, refine_intervals
-from .searches import _bounded_minima
+from .searches import _drive, _minima_search
 
 
 def complete_lazy(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray, lazy: np.ndarray,
@@ -161,15 +161,22 @@ def crossover_margins(fun: FrequencyFunction, wc: np.ndarray, wp: np.ndarray) ->
 
 
 def stability_margin(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray
-                      ) -> tuple[float, float]:
+                     ) -> tuple[float, float]:
     """``(min |1 + L|, ω [rad/s] where)``, every competitive grid minimum refined.
 
     Each grid point not above its neighbours and within 5 % of the grid minimum (the
     refined grid resolves ``|1 + L|`` far better than that) is refined by bounded scalar
     minimisation between its neighbours (SciPy's ``minimize_scalar(method="bounded")``,
-    run for all of them together by :func:`_bounded_minima`); a range end counts with its
-    one neighbour.
+    run for all of them together by :func:`~tdeadrc.analysis.searches._bounded_minima`);
+    a range end counts with its one neighbour.
     """
+    return _drive(fun, stability_margin_search(w, L))[0]
+
+
+def stability_margin_search(w: np.ndarray, L: np.ndarray):
+    """:func:`stability_margin` as a search of
+    :func:`~tdeadrc.analysis.searches._drive` (run beside other searches of the same
+    response)."""
     dist = np.abs(1.0 + L)
     n = dist.size
     best = int(np.argmin(dist))
@@ -181,8 +188,8 @@ def stability_margin(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray
     cand = np.flatnonzero((dist <= left) & (dist <= right) & (dist <= 1.05 * sm))
     bounds = [(float(w[max(i - 1, 0)]), float(w[min(i + 1, n - 1)])) for i in cand]
     # xatol far below the sqrt(eps)·ω resolution Brent's method stops at anyway
-    found = _bounded_minima(lambda x: np.abs(1.0 + fun(x)), bounds,
-                            [1e-14 * max(hi, 1e-300) for _, hi in bounds], 500)
+    found = yield from _minima_search(lambda v: np.abs(1.0 + v), bounds,
+                                      [1e-14 * max(hi, 1e-300) for _, hi in bounds], 500)
     for x, fx in found:
         if fx < sm:
             sm, w_sm = float(fx), float(x)

@@ -57,11 +57,12 @@ from typing import Any
 
 import numpy as np
 
-from .crossings import complete_lazy, crossover_margins, phase_brackets, stability_margin
+from .crossings import (complete_lazy, crossover_margins, phase_brackets,
+                        stability_margin_search)
 from .nyquist import (BOUNDARY_TOL, MarginError, _initial_grid, boundary_classes,
                       loaded_control, lti_pole_counts, nyquist_winding, refine_grid,
                       refine_intervals, refine_lazy, response_function, winding_turns)
-from .searches import _bisect_replayed, _brentq_lockstep
+from .searches import _bisect_replayed, _brentq_search, _drive, _replay_search
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]
@@ -450,14 +451,17 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     b_glo = np.concatenate([lm[gb], negarg(L[pb]), zb[2]])
     b_ghi = np.concatenate([lm[gb + 1], negarg(L[pb + 1]), zb[3]])
 
-    def g_of(x: np.ndarray, i: np.ndarray) -> np.ndarray:
-        v = fun(x)
-        return np.where(i < ng, logmag(v), negarg(v))
+    def crossings():
+        near = yield from _brentq_search(lambda v, i: np.where(i < ng, logmag(v), negarg(v)),
+                                         b_lo, b_hi, b_glo, b_ghi)
+        p_ = slice(ng, ng + npb)
+        roots = yield from _replay_search([
+            (logmag, b_lo[:ng], b_hi[:ng], b_glo[:ng], near[:ng]),
+            (negarg, b_lo[p_], b_hi[p_], b_glo[p_], near[p_])])
+        return near, roots
 
-    near = _brentq_lockstep(g_of, b_lo, b_hi, b_glo, b_ghi)
-    p_ = slice(ng, ng + npb)
-    roots = _bisect_replayed(fun, [(logmag, b_lo[:ng], b_hi[:ng], b_glo[:ng], near[:ng]),
-                                   (negarg, b_lo[p_], b_hi[p_], b_glo[p_], near[p_])])
+    # the least |1 + L| is searched beside them, one call of the loop a round for both
+    (near, roots), (sm, w_sm) = _drive(fun, crossings(), stability_margin_search(w, L))
     wc.extend(roots[0].tolist())
     wp.extend(roots[1].tolist())
     wc = np.unique(np.array([x for x in wc if x > 0.0], float))
@@ -497,7 +501,6 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     # ---- stability margin ---------------------------------------------------------------
     # a sampled loop's response is symmetric about π/dt, so that end is a true extremum
     symmetric_end = sdt is not None and w[-1] >= math.pi / sdt * (1 - 1e-12)
-    sm, w_sm = stability_margin(fun, w, L)
     if (w_sm == w[-1] and not symmetric_end) or w_sm == w[0] > 0.0:
         notes.append(f"min |1 + L| is at an end of the range, {w_sm:.4g} rad/s: it has no "
                      "minimum inside the range and may be smaller beyond")

@@ -18,6 +18,36 @@ import numpy as np
 FrequencyFunction = Callable[[np.ndarray], np.ndarray]
 
 
+def _drive(fun: FrequencyFunction, *searches) -> list:
+    """Run searches together, one call of ``fun`` per round for all of them.
+
+    A search is a generator that yields the frequencies it needs (a 1-D array, possibly
+    empty), is sent ``fun`` at them and returns its result; each round the requests of
+    every search still running are evaluated in one call (``fun`` evaluates each point on
+    its own, so a search sees the values it would see alone).  Returns the results in
+    the order of the searches.
+    """
+    out: list = [None] * len(searches)
+    asks: dict[int, np.ndarray] = {}
+    for k, search in enumerate(searches):
+        try:
+            asks[k] = np.asarray(next(search), float).reshape(-1)
+        except StopIteration as stop:
+            out[k] = stop.value
+    while asks:
+        keys = list(asks)
+        sizes = [asks[k].size for k in keys]
+        x = np.concatenate([asks[k] for k in keys])
+        vals = fun(x) if x.size else np.zeros(0, complex)
+        for k, part in zip(keys, np.split(vals, np.cumsum(sizes)[:-1])):
+            try:
+                asks[k] = np.asarray(searches[k].send(part), float).reshape(-1)
+            except StopIteration as stop:
+                out[k] = stop.value
+                del asks[k]
+    return out
+
+
 def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
                    ) -> list[np.ndarray]:
     """Roots in every bracket of several functions of one response, by bisection, with
@@ -41,6 +71,11 @@ def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
     no call.  On the dozen or so brackets of a typical loop a call costs mostly its fixed
     overhead, so halving the calls saves far more than the unused third point costs.
     """
+    return _drive(fun, _bisect_search(sets, max_iter))[0]
+
+
+def _bisect_search(sets: list[tuple], max_iter: int = 80):
+    """:func:`_bisect_shared` as a search of :func:`_drive`."""
     # all brackets in one array (set by set), so that each step is a few array operations
     # whatever the number of sets; only g is applied set by set
     lo = np.concatenate([np.asarray(x[1], float).reshape(-1) for x in sets] + [np.zeros(0)])
@@ -62,8 +97,8 @@ def _bisect_shared(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 80
         Lmid = np.where(have, ahead, 0.0)
         k = int(need.sum())
         if k:
-            got = fun(np.concatenate([mid[need], 0.5 * (lo[need] + mid[need]),
-                                      0.5 * (mid[need] + hi[need])])).reshape(3, k)
+            got = (yield np.concatenate([mid[need], 0.5 * (lo[need] + mid[need]),
+                                         0.5 * (mid[need] + hi[need])])).reshape(3, k)
             Lmid[need] = got[0]
         g_mid = np.zeros(mid.shape)
         for g, member in members:
@@ -94,12 +129,19 @@ def _bounded_minima(f: FrequencyFunction, bounds: list[tuple[float, float]],
     own) is called once per step for every search still running rather than once per
     point (reproduce's 4.7 analyses: 257 calls instead of 1090).
     """
+    return _drive(f, _minima_search(lambda v: v, bounds, xatol, maxiter))[0]
+
+
+def _minima_search(f_of: Callable[[np.ndarray], np.ndarray], bounds: list[tuple[float, float]],
+                   xatol: list[float], maxiter: int):
+    """:func:`_bounded_minima` as a search of :func:`_drive`, minimising ``f_of`` of the
+    values it is sent."""
     gens = [_brent_bounded(lo, hi, tol, maxiter) for (lo, hi), tol in zip(bounds, xatol)]
     xs = [next(g) for g in gens]
     out: list = [None] * len(gens)
     active = list(range(len(gens)))
     while active:
-        vals = f(np.array([xs[i] for i in active], float))
+        vals = f_of((yield np.array([xs[i] for i in active], float)))
         running = []
         for i, v in zip(active, vals):
             try:
@@ -202,6 +244,16 @@ def _brentq_lockstep(g: Callable[[np.ndarray, np.ndarray], np.ndarray], lo: np.n
     open.  ``g_lo``, ``g_hi`` are ``g`` at the bracket ends (of opposite signs or zero),
     which the caller has.  Tests check each search against ``brentq``.
     """
+    return _drive(lambda x: x, _brentq_search(g, lo, hi, g_lo, g_hi, xtol, rtol,
+                                              maxiter))[0]
+
+
+def _brentq_search(g: Callable[[np.ndarray, np.ndarray], np.ndarray], lo: np.ndarray,
+                   hi: np.ndarray, g_lo: np.ndarray, g_hi: np.ndarray, xtol: float = 0.0,
+                   rtol: float = 4 * 2.220446049250313e-16, maxiter: int = 100):
+    """:func:`_brentq_lockstep` as a search of :func:`_drive`: ``g(v, i)`` maps the values
+    ``v`` it is sent (at the points of brackets ``i``) to the function whose roots it
+    finds."""
     gens = [_brentq(float(a), float(b), float(fa), float(fb), xtol, rtol, maxiter)
             for a, b, fa, fb in zip(lo, hi, g_lo, g_hi)]
     out = np.zeros(len(gens))
@@ -213,7 +265,7 @@ def _brentq_lockstep(g: Callable[[np.ndarray, np.ndarray], np.ndarray], lo: np.n
             out[i] = stop.value
     while xs:
         idx = list(xs)
-        vals = g(np.array([xs[i] for i in idx], float), np.array(idx, np.int64))
+        vals = g((yield np.array([xs[i] for i in idx], float)), np.array(idx, np.int64))
         for i, v in zip(idx, vals):
             try:
                 xs[i] = gens[i].send(float(v))
@@ -285,6 +337,12 @@ def _bisect_replayed(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 
     :func:`_bisect_shared` from scratch.  So the result is :func:`_bisect_shared`'s always;
     the premise only decides how many calls it takes.
     """
+    return _drive(fun, _replay_search(sets, max_iter, depth, rel))[0]
+
+
+def _replay_search(sets: list[tuple], max_iter: int = 80, depth: int = 5,
+                   rel: float = 1e-13):
+    """:func:`_bisect_replayed` as a search of :func:`_drive`."""
     gs = [x[0] for x in sets]
     lo = [np.asarray(x[1], float).reshape(-1) for x in sets]
     hi = [np.asarray(x[2], float).reshape(-1) for x in sets]
@@ -345,7 +403,7 @@ def _bisect_replayed(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 
             owner += [key[0] for key, _, _ in predicted]
         if not pts:
             break
-        v_all = fun(np.array(pts, float))
+        v_all = yield np.array(pts, float)
         own = np.array(owner)
         vals = np.zeros(len(pts))
         for k, g in enumerate(gs):
@@ -392,7 +450,7 @@ def _bisect_replayed(fun: FrequencyFunction, sets: list[tuple], max_iter: int = 
         for k in range(len(sets)):
             idx = np.array(sorted(i for kk, i in fallback if kk == k), np.int64)
             redo.append((gs[k], lo[k][idx], hi[k][idx], g_lo[k][idx]))
-        again = _bisect_shared(fun, redo, max_iter)
+        again = yield from _bisect_search(redo, max_iter)
         for k in range(len(sets)):
             idx = np.array(sorted(i for kk, i in fallback if kk == k), np.int64)
             if idx.size:
