@@ -24,6 +24,18 @@ The frequency grid is logarithmic and refined adaptively (midpoints are inserted
 so crossings and windings are not missed however fast the delay turns the phase; every
 crossover is then located to machine precision by bisection on the callable.
 
+Given the loop's pure delay ``τ`` (``delay``; :meth:`tdeadrc.analysis.freqresp.LinearLoop.
+margins` passes the plant's), the grid does not follow the phase turn ``ωτ`` where
+``|L| < 0.5`` and ``L e^{jωτ}`` varies slowly (:func:`~tdeadrc.analysis.nyquist.
+refine_lazy`): there ``1 + L`` stays in the right half plane and no gain crossover lies,
+and the crossings of the negative real axis are bracketed from the delay's known rate and
+located by Brent's method.  Everywhere else the grid is the full refinement's, point for
+point, and it is refined in full where a reported number needs it, so the gain and delay
+margins, the stability margin and the summary gain margin are those of the full
+computation bit for bit; the other phase crossovers agree with it to a few units in the
+last place.  For a typical delayed loop this evaluates the loop at a fifth of the
+frequencies.
+
 Conventions next to python-control's ``stability_margins``: it computes the phase margin
 with the same expression, ``(∠L(jω_c) mod 360°) − 180°`` at each gain crossover, so both
 give the same value, in ``[−180°, 180°)`` (``−180°`` when ``L(jω_c) = +1``); its summary
