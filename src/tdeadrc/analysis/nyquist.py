@@ -298,13 +298,23 @@ def _refine(fun: FrequencyFunction, omega: np.ndarray, max_phase_step: float,
         """``per`` new points inside each interval ``at`` (ascending); its pieces are new
         intervals, judged in the next round."""
         nonlocal w, L, settled, lazy, smooth, verified, refused, skipped
-        pos = np.repeat(at + 1, per)
-        w = np.insert(w, pos, pts)
-        L = np.insert(L, pos, vals)
+        # what np.insert(x, repeat(at + 1, per), new) does, with the index work done once
+        # for the eight arrays
+        dest = np.repeat(at + 1, per) + np.arange(at.size * per)
+
+        def put(x: np.ndarray, new) -> np.ndarray:
+            out = np.empty(x.size + dest.size, x.dtype)
+            old = np.ones(out.size, bool)
+            old[dest] = False
+            out[old] = x
+            out[dest] = new
+            return out
+
+        w, L = put(w, pts), put(L, vals)
         flags = []
         for f in (settled, lazy, smooth, verified, refused, skipped):
             f[at] = False
-            flags.append(np.insert(f, pos, False))
+            flags.append(put(f, False))
         settled, lazy, smooth, verified, refused, skipped = flags
 
     for _ in range(80):
