@@ -13,7 +13,7 @@ import math
 import numpy as np
 
 from .nyquist import FrequencyFunction, refine_intervals
-from .searches import _drive, _minima_search
+from .searches import _bisect_replayed, _drive, _minima_search
 
 
 def complete_lazy(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray, lazy: np.ndarray,
@@ -144,6 +144,21 @@ def phase_brackets(w: np.ndarray, L: np.ndarray, where: np.ndarray
         ok = (a != 0.0) & (np.sign(a) != np.sign(b)) & (np.abs(a - b) < math.pi)
         pb = cand[ok]
     return wp, pb
+
+
+def exact_phase_crossovers(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray, j: int,
+                           near: float, max_phase_step: float) -> np.ndarray:
+    """The phase crossovers inside the lazy interval ``j`` as the full refinement finds
+    them: the interval refined in full, its brackets bisected (replayed from ``near``,
+    Brent's root of the one wanted, close to all of them).  Returns their frequencies."""
+    ws, Ls = refine_intervals(fun, w, np.array([j]), max_phase_step)
+    ws = np.concatenate([[w[j]], ws, [w[j + 1]]])
+    Ls = np.concatenate([[L[j]], Ls, [L[j + 1]]])
+    on_grid, pb = phase_brackets(ws, Ls, np.ones(ws.size - 1, bool))
+    negarg = lambda v: np.angle(-v)  # noqa: E731
+    roots = _bisect_replayed(fun, [(negarg, ws[pb], ws[pb + 1], negarg(Ls[pb]),
+                                    np.full(pb.size, near))])[0]
+    return np.concatenate([np.array(on_grid, float), roots])
 
 
 def crossover_margins(fun: FrequencyFunction, wc: np.ndarray, wp: np.ndarray) -> tuple:

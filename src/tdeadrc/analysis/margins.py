@@ -69,12 +69,12 @@ from typing import Any
 
 import numpy as np
 
-from .crossings import (complete_lazy, crossover_margins, phase_brackets,
-                        stability_margin_search)
+from .crossings import (complete_lazy, crossover_margins, exact_phase_crossovers,
+                        phase_brackets, stability_margin_search)
 from .nyquist import (BOUNDARY_TOL, MarginError, _initial_grid, boundary_classes,
                       loaded_control, lti_pole_counts, nyquist_winding, refine_grid,
-                      refine_intervals, refine_lazy, response_function, winding_turns)
-from .searches import _bisect_replayed, _brentq_search, _drive, _replay_search
+                      refine_lazy, response_function, winding_turns)
+from .searches import _brentq_search, _drive, _replay_search
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]
@@ -425,10 +425,6 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         w, L, lazy, zb = complete_lazy(fun, w, L, lazy, tau, max_phase_step)
 
     notes: list[str] = []
-    # The crossovers are located by bisection on the exact response; the gain and the
-    # phase brackets are bisected together (one evaluation of the loop per step for
-    # both, see _bisect_shared), and the values at the grid points are taken from the
-    # grid (the same function at the same points).
     # ---- gain crossovers ----------------------------------------------------------------
     def logmag(v: np.ndarray) -> np.ndarray:
         return np.log(np.abs(v))
@@ -450,10 +446,9 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         return np.angle(-v)
 
     wp, pb = phase_brackets(w, L, ~lazy)
-    # Brent's method on every bracket, in lockstep: the crossings inside lazy intervals
-    # (from their predicted brackets) are those roots; the other brackets are then bisected,
-    # the bisection's path replayed from Brent's root (_bisect_replayed: the same roots
-    # as bisecting from scratch, bit for bit, from fewer calls)
+    # Brent's method on every bracket (the values at the grid points from the grid): the
+    # roots inside lazy intervals; the other brackets are then bisected, the path replayed
+    # from Brent's root (_bisect_replayed: bisection's roots bit for bit, fewer calls)
     if zb is None or zb[0].size == 0:
         e = np.zeros(0)
         zb = (e, e, e, e, np.zeros(0, np.int64))
@@ -484,21 +479,14 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     wp_all = np.unique(np.array(wp + zroots.tolist(), float))
     wc, pm, dm, wp_k, Lp, gm = crossover_margins(fun, wc, wp_all)
     if zroots.size and gm.size and np.isfinite(gm).any():
-        # the gain margin closest to 0 dB as the full refinement gives it, bit for bit:
-        # refine its lazy interval in full and bisect its bracket there
+        # the gain margin closest to 0 dB as the full refinement gives it, bit for bit
         fin = np.flatnonzero(np.isfinite(gm))
         best = wp_k[fin[np.argmin(np.abs(gm[fin]))]]
         hit = zfrom[zroots == best]
         if hit.size:
             j = int(hit[0])
-            ws, Ls = refine_intervals(fun, w, np.array([j]), max_phase_step)
-            ws = np.concatenate([[w[j]], ws, [w[j + 1]]])
-            Ls = np.concatenate([[L[j]], Ls, [L[j + 1]]])
-            sub_wp, sub_pb = phase_brackets(ws, Ls, np.ones(ws.size - 1, bool))
-            # the root Brent found is close to these brackets' roots
-            sub = _bisect_replayed(fun, [(negarg, ws[sub_pb], ws[sub_pb + 1],
-                                          negarg(Ls[sub_pb]), np.full(sub_pb.size, best))])[0]
-            zroots = np.concatenate([zroots[zfrom != j], sub_wp, sub])
+            exact = exact_phase_crossovers(fun, w, L, j, best, max_phase_step)
+            zroots = np.concatenate([zroots[zfrom != j], exact])
             wp_all = np.unique(np.array(wp + zroots.tolist(), float))
             wc, pm, dm, wp_k, Lp, gm = crossover_margins(fun, wc, wp_all)
     wp = wp_k
