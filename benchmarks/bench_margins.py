@@ -26,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import math
 import os
 import statistics
 import time
@@ -94,8 +95,10 @@ def tuner_margins(repeat: int) -> None:
             dense += _cpu_ms(first, 1, True)
         a = first()
         mf, md = statistics.median(fast), statistics.median(dense)
+        p95 = sorted(fast)[min(len(fast) - 1, int(math.ceil(0.95 * len(fast))) - 1)]
         print(f"{sname + ' / ' + ctrl + ' step 1':<34} {mf:>7.1f} / {min(fast):>5.1f} "
-              f"{md:>7.1f} / {min(dense):>5.1f}  {md / mf:>7.1f}x  ({a.mode} model)")
+              f"{md:>7.1f} / {min(dense):>5.1f}  {md / mf:>7.1f}x  ({a.mode} model; fast "
+              f"95th percentile {p95:.1f})")
         for mode in ("continuous", "discrete"):
             ll = LinearLoop(scn, ctrl, mode)
             counted = []
