@@ -242,3 +242,43 @@ def test_controller_pole_count_on_the_coarse_grid_is_the_dense_one(scenario):
         for mode in ("continuous", "discrete"):
             ll = LinearLoop(scn, ctrl, mode)
             assert ll.open_loop_poles() == ll.open_loop_poles(dense=True), (ctrl.name, mode)
+
+
+def test_a_bad_delay_is_refused_naming_it():
+    from tdeadrc.analysis.margins import MarginError
+
+    fun = _delayed_integrator(1.0, 0.1)
+    for bad in (-0.1, float("nan"), float("inf")):
+        with pytest.raises(MarginError, match="delay"):
+            allmargin(fun, open_loop_unstable_poles=0, poles_at_origin=1, delay=bad)
+
+
+def test_searches_run_together_see_what_they_see_alone():
+    from tdeadrc.analysis.crossings import stability_margin, stability_margin_search
+    from tdeadrc.analysis.searches import _drive, _replay_search
+
+    ll = LinearLoop(tdeadrc.load_scenario("plant-pendulum"), "LADRC", "continuous")
+    w = np.geomspace(1e-2, 3e3, 400)
+    w, L = refine_grid(ll.loop, w)
+    negarg = lambda v: np.angle(-v)  # noqa: E731
+    i = np.flatnonzero((np.sign(L.imag[1:]) != np.sign(L.imag[:-1])) & (L.real[1:] < 0))
+    near = [brentq(lambda x: negarg(ll.loop(np.array([x])))[0], w[k], w[k + 1],
+                   rtol=1e-15) for k in i]
+    sets = [(negarg, w[i], w[i + 1], negarg(L[i]), np.array(near))]
+    calls = []
+
+    def counted(x):
+        calls.append(len(x))
+        return ll.loop(x)
+
+    together = _drive(counted, _replay_search(sets), stability_margin_search(w, L))
+    n_together = len(calls)
+    alone = [_bisect_replayed(ll.loop, sets), stability_margin(ll.loop, w, L)]
+    assert [r.tolist() for r in together[0]] == [r.tolist() for r in alone[0]]
+    assert together[1] == alone[1]
+    calls.clear()
+    _bisect_replayed(counted, sets)
+    n_replay = len(calls)
+    calls.clear()
+    stability_margin(counted, w, L)
+    assert n_together == max(n_replay, len(calls))
