@@ -1,13 +1,14 @@
 """Thinning of plotted series (tdeadrc.output.plotting.decimate), against a brute-force
 transcription: slice the x range into equal columns one sample at a time, and collect each
-column's first, last, smallest and largest sample with plain Python loops."""
+column's first, last, smallest and largest sample with plain Python loops.  Minor ticks
+drawn as one line (flat_minor_ticks), against matplotlib drawing its own ticks."""
 
 import math
 
 import numpy as np
 import pytest
 
-from tdeadrc.output.plotting import decimate, fixed_layout
+from tdeadrc.output.plotting import decimate, fixed_layout, flat_minor_ticks
 
 
 def brute_columns(x, y, columns):
@@ -135,3 +136,79 @@ def test_fixed_layout_margins_in_inches():
     assert y0[0, 0] + h[0, 0] == pytest.approx(5.0 - 0.4)
     assert x0[0, 1] - (x0[0, 0] + w[0, 0]) == pytest.approx(0.8)
     assert y0[0, 0] - (y0[1, 0] + h[1, 0]) == pytest.approx(0.5)
+
+
+def _render(build, flatten, which="both"):
+    """RGBA pixels of the figure ``build()`` makes, with or without flat minor ticks."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = build(plt)
+    if flatten is True:
+        flat_minor_ticks(ax, which)
+    elif flatten == "drop":
+        from matplotlib.ticker import NullLocator
+
+        ax.xaxis.set_minor_locator(NullLocator())
+        ax.yaxis.set_minor_locator(NullLocator())
+    fig.canvas.draw()
+    px = np.asarray(fig.canvas.buffer_rgba()).copy()
+    locators = (type(ax.xaxis.get_minor_locator()).__name__,
+                type(ax.yaxis.get_minor_locator()).__name__)
+    lims = (ax.get_xlim(), ax.get_ylim())
+    plt.close(fig)
+    return px, locators, lims
+
+
+def _bode_like(plt):
+    fig, ax = plt.subplots(figsize=(5.0, 3.0), dpi=100)
+    w = np.geomspace(1e-2, 3e3, 500)
+    ax.semilogx(w, -20 * np.log10(np.abs(1j * w + 1.0)), color="C0")
+    ax.grid(True, which="both", alpha=0.3)
+    return fig, ax
+
+
+def _loglog_inout(plt):
+    fig, ax = plt.subplots(figsize=(4.0, 3.0), dpi=100)
+    x = np.geomspace(1e-3, 1e2, 50)
+    ax.loglog(x, 1.0 / (1.0 + x * x), "o-", ms=3)
+    ax.tick_params(which="minor", direction="inout", top=True, right=True, length=5)
+    ax.grid(True, which="minor", color="r", ls=":", lw=0.8)
+    return fig, ax
+
+
+def _linear_minor(plt):
+    fig, ax = plt.subplots(figsize=(4.0, 3.0), dpi=100)
+    ax.plot([0.0, 1.0, 3.0], [2.0, -1.0, 4.0])
+    ax.minorticks_on()
+    ax.grid(True, which="both")
+    return fig, ax
+
+
+@pytest.mark.parametrize("build", [_bode_like, _loglog_inout, _linear_minor])
+def test_flat_minor_ticks_draw_what_matplotlib_draws(build):
+    own, loc_own, lims_own = _render(build, False)
+    flat, loc_flat, lims_flat = _render(build, True)
+    dropped, _, _ = _render(build, "drop")
+    # the figure shows minor ticks at all (else the comparison proves nothing) ...
+    assert (own != dropped).any()
+    # ... and they are the same pixels; the view did not move; matplotlib's are off
+    assert np.array_equal(own, flat)
+    assert lims_flat == lims_own
+    assert loc_own != ("NullLocator", "NullLocator")
+    assert "NullLocator" in loc_flat
+
+
+def test_flat_minor_ticks_leave_labelled_minor_ticks_alone():
+    def narrow(plt):
+        # less than a decade: matplotlib labels the minor ticks of a log axis
+        fig, ax = plt.subplots(figsize=(4.0, 3.0), dpi=100)
+        ax.semilogy([0.0, 1.0], [2.0, 7.0])
+        return fig, ax
+
+    own, _, _ = _render(narrow, False)
+    flat, locators, _ = _render(narrow, True, "y")
+    assert locators[1] == "LogLocator"
+    assert np.array_equal(own, flat)

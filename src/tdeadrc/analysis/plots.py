@@ -28,7 +28,7 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    from ..output.plotting import fixed_layout
+    from ..output.plotting import fixed_layout, flat_minor_ticks
     from ..output.files import save_figure
 
     marks = list(margins.gain_crossovers) + list(margins.phase_crossovers[:1])
@@ -108,6 +108,9 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
     # the title's lines on top, the Bode plots' x labels between them
     fixed_layout(fig, left=0.85, right=0.2, bottom=0.55, top=0.4 + 0.18 * (sub.count("\n") + 1),
                  wspace=0.75, hspace=0.45, ncols=2, nrows=2)
+    # the Bode plots' minor ticks (some forty each) as one line each: cheaper to draw
+    for ax in (am, ap):
+        flat_minor_ticks(ax, "x")
     out = save_figure(fig, path, dpi=120)
     plt.close(fig)
     return out

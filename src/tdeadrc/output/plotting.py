@@ -13,6 +13,11 @@ vertical span as the full series (peaks and overshoots stay), enters and leaves 
 same points, and starts and ends where the series does.
 
 Only plotting uses this; every number written to a table comes from the full series.
+
+A log axis has some eight minor ticks per decade, and matplotlib builds each as an artist
+of its own (two marks, a grid line, two labels) at every drawing; over a few decades that
+is most of the cost of a figure.  :func:`flat_minor_ticks` draws the same unlabelled minor
+marks and grid lines as one line each.
 """
 
 from __future__ import annotations
@@ -100,3 +105,67 @@ def fixed_layout(fig, left: float = 0.8, right: float = 0.2, bottom: float = 0.6
     fig.subplots_adjust(left=left / w, right=1.0 - right / w, bottom=bottom / h,
                         top=1.0 - top / h, wspace=wspace / aw if ncols > 1 else None,
                         hspace=hspace / ah if nrows > 1 else None)
+
+
+def flat_minor_ticks(ax, which: str = "both") -> None:
+    """Draw the unlabelled minor ticks of ``ax`` as one marker line and one grid line.
+
+    Call it when the axes are complete (scales, data, grid): the view limits are frozen
+    at their autoscaled values, the minor locations that matplotlib would draw are taken
+    from the axis (those under a major tick dropped, those outside the view too), and
+    the marks and the grid lines are drawn with the properties of the axis' own minor
+    tick, which is then switched off.  An axis whose minor ticks carry a label (a log
+    axis spanning about a decade or less) is left as it is, as is one without minor
+    ticks.
+
+    Parameters
+    ----------
+    ax : matplotlib.axes.Axes
+    which : {"x", "y", "both"}
+        The axes' axis (or both) to treat.
+    """
+    from matplotlib.lines import Line2D
+    from matplotlib.ticker import NullLocator
+
+    for name in ("x", "y") if which == "both" else (which,):
+        axis = ax.xaxis if name == "x" else ax.yaxis
+        lo, hi = sorted(axis.get_view_interval())
+        locs = np.asarray(axis.get_minorticklocs(), dtype=float)
+        locs = locs[(locs >= lo) & (locs <= hi)]
+        if locs.size == 0:
+            continue
+        fmt = axis.get_minor_formatter()
+        fmt.set_locs(locs)
+        if any(fmt(v, i) for i, v in enumerate(locs)):
+            continue                    # labelled minor ticks: matplotlib draws them
+        # freeze the view first: the new lines must not move it
+        (ax.set_xlim if name == "x" else ax.set_ylim)(axis.get_view_interval())
+        proto = axis.get_minor_ticks(1)[0]
+        zorder = axis.get_zorder()
+        # in the order a tick draws its parts
+        for line, seg in ((proto.gridline, True), (proto.tick1line, False),
+                          (proto.tick2line, False)):
+            if not line.get_visible():
+                continue
+            if seg:
+                # one polyline: a segment across the axes per location, NaN between them
+                a = np.repeat(locs, 3)
+                a[2::3] = np.nan
+                b = np.tile([0.0, 1.0, np.nan], locs.size)
+            else:
+                a = locs
+                b = np.full(locs.size, line.get_ydata()[0] if name == "x"
+                            else line.get_xdata()[0], dtype=float)
+            xy = (a, b) if name == "x" else (b, a)
+            flat = Line2D(*xy)
+            flat.update_from(line)      # colour, width, style, alpha, marker and its size
+            flat.set_data(*xy)
+            flat.set_transform(line.get_transform())
+            flat.set_zorder(zorder)
+            ax.add_artist(flat)
+            # as matplotlib's own: grid lines clipped to the axes, marks outside them
+            if seg:
+                flat.set_clip_path(ax.patch)
+            else:
+                flat.set_clip_on(False)
+        axis.set_minor_locator(NullLocator())
