@@ -322,7 +322,7 @@ class SweepResult:
         import matplotlib.pyplot as plt
         from matplotlib.colors import LogNorm, Normalize
 
-        from ..output.plotting import fixed_layout
+        from ..output.plotting import fixed_layout, flat_minor_ticks
 
         if metric not in self.metric_names:
             raise KeyError(f"no metric {metric!r}; have {list(self.metric_names)}")
@@ -366,6 +366,8 @@ class SweepResult:
             ax.legend(fontsize=8, title="○ : oscillating (value), × : diverged",
                       title_fontsize=8)
             ax.set_title(f"{self.scenario}: {metric} against {x}{note}", fontsize=9)
+            # a log axis' unlabelled minor ticks as one line each: cheaper to draw
+            flat_minor_ticks(ax)
             return fig
         n = len(ctrls)
         fig, axs = plt.subplots(1, n, figsize=(4.4 * n + 0.8, 3.8), squeeze=False)
@@ -402,7 +404,11 @@ class SweepResult:
             ax.set_ylabel(y)
             ax.set_title(f"{c}", fontsize=9)
         if mesh is not None:
-            fig.colorbar(mesh, ax=axs[0].tolist(), label=metric, fraction=0.05, pad=0.03)
+            cbar = fig.colorbar(mesh, ax=axs[0].tolist(), label=metric, fraction=0.05,
+                                pad=0.03)
+            flat_minor_ticks(cbar.ax)
+        for ax in axs[0]:
+            flat_minor_ticks(ax)
         fig.suptitle(f"{self.scenario}: {metric} over ({x}, {y}){note}; colour: converged "
                      "runs only; light grey ○: oscillating, dark grey ×: diverged", fontsize=9)
         return fig
