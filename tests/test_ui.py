@@ -203,6 +203,66 @@ def test_the_page_says_when_nothing_is_pending(server, page):
     assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
 
 
+#: in the page before its scripts: every element Bokeh watches for a change of size, and
+#: every message the page sends to the server, are noted once ``window.__watch`` is set
+WATCH_LAYOUT = """
+window.__resized = []; window.__sent = []; window.__watch = false;
+const __RO = window.ResizeObserver;
+window.ResizeObserver = class extends __RO {
+  constructor(cb) {
+    super((entries, obs) => {
+      if (window.__watch) for (const e of entries) {
+        const el = e.target, host = el.getRootNode && el.getRootNode().host;
+        window.__resized.push(`${el.className} in ${host ? host.className : "document"}`
+          + ` (${el.shadowRoot ? el.shadowRoot.textContent.slice(0, 40) : ""}): `
+          + `${Math.round(e.contentRect.width)}x${Math.round(e.contentRect.height)}`);
+      }
+      cb(entries, obs);
+    });
+  }
+};
+const __send = WebSocket.prototype.send;
+WebSocket.prototype.send = function (data) {
+  if (window.__watch && typeof data === 'string') window.__sent.push(data);
+  return __send.call(this, data);
+};
+"""
+
+#: where each plot's frame (the area inside its axes) is, from Bokeh's own views
+FRAMES = """() => [...Bokeh.index.query(v => v.model.type === 'Figure')].map(v => {
+  const b = v.frame.bbox; return [v.model.title.text, b.left, b.top, b.width, b.height]; })"""
+
+
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
+def test_a_change_redraws_without_laying_out_the_page_again(server, page):
+    """A change of a gain redraws the curves, the table and the margins in place: no
+    element of the page changes size (in the browser a change of size lays the whole page
+    out again, every plot included), no plot's frame moves (its axes keep their size
+    whatever the numbers on them), and the browser sends nothing back but the edit and
+    its answer that the margins are painted (no range the browser fitted to the data)."""
+    page.add_init_script(WATCH_LAYOUT)
+    open_page(page, server)
+    box = text_box(page, "nlsef.omega_c")
+    box.fill("4.4")   # the first change brings the previous design's ghost into the legends
+    box.press("Enter")
+    settle(page)
+    frames = page.evaluate(FRAMES)
+    assert len(frames) == 6 and all(f[3] > 100 and f[4] > 100 for f in frames), frames
+    page.evaluate("() => { window.__watch = true; }")
+    for v in ("3.1", "25", "2.2"):  # ranges, tick labels and margins all change
+        box.fill(v)
+        box.press("Enter")
+        settle(page)
+    page.evaluate("() => new Promise(r => requestAnimationFrame(() => setTimeout(r, 0)))")
+    resized = page.evaluate("() => window.__resized")
+    assert resized == [], "\n".join(resized)
+    assert page.evaluate(FRAMES) == frames
+    sent = page.evaluate("() => window.__sent")
+    attrs = set(re.findall(r'"attr":"(\w+)"', "".join(sent)))
+    assert attrs == {"edit", "painted"}, attrs
+    assert "controllers.LADRC.nlsef.omega_c=2.2" in repro_line(page)
+
+
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_bad_input_is_shown_inline_and_keeps_the_design(server, page):
     open_page(page, server)

@@ -54,6 +54,10 @@ ANALYSE_BESIDE_SIMULATION = True
 #: the background paints nothing)
 PAINT_WAIT_S = 2.0
 
+#: fixed sizes of the elements redrawn on every change [px] (see :meth:`Tuner._build`)
+BADGE_WIDTH = 340
+MARGINS_HEIGHT = 720
+
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
 
@@ -139,8 +143,12 @@ class Tuner:
             return
         scn = d.base
         self.title = pn.pane.HTML(self._title_html(), sizing_mode="stretch_width")
-        self.badge = pn.pane.HTML(self._badge_html("pending", "computing…"))
-        self.info = pn.pane.HTML("", sizing_mode="stretch_width")
+        # the elements redrawn on every change have a size that does not follow their text:
+        # in the browser, an element that changes size lays out the whole document again
+        # (every plot included), which cost more than the update itself
+        self.badge = pn.pane.HTML(self._badge_html("pending", "computing…"),
+                                  width=BADGE_WIDTH, height=30)
+        self.info = pn.pane.HTML("", sizing_mode="stretch_width", height=22)
         self.picker = pn.widgets.Select(label="controller", options=d.names,
                                         value=d.controller, width=300)
         self.picker.param.watch(self._on_pick, "value")
@@ -171,7 +179,8 @@ class Tuner:
         self.save_btn.on_click(lambda e: self._submit_action(self._do_save))
         self.export = pn.widgets.FileDownload(callback=self._do_export, filename="ctrl-c.zip",
                                               label="export C (download)", color="default")
-        self.action_msg = pn.pane.HTML("", sizing_mode="stretch_width")
+        self.action_msg = pn.pane.HTML("", sizing_mode="stretch_width", height=40,
+                                       styles={"overflow-y": "auto"})
         self.repro = pn.widgets.TextAreaInput(label="reproduce this design", value="",
                                               height=110, sizing_mode="stretch_width",
                                               disabled=False)
@@ -179,8 +188,14 @@ class Tuner:
         self.copy_btn.js_on_click(args={"area": self.repro}, code=(
             "const t = area.value.split('\\n')[0]; "
             "if (navigator.clipboard) navigator.clipboard.writeText(t).catch(() => {});"))
-        self.table = pn.pane.HTML("", sizing_mode="stretch_width", name="metrics")
-        self.margins = pn.pane.HTML("", sizing_mode="stretch_width", name="margins")
+        # one line per row (its cells do not wrap, the pane scrolls sideways): the table's
+        # height changes with its rows only, not with the numbers (see the badge above)
+        self.table = pn.pane.HTML("", sizing_mode="stretch_width", name="metrics",
+                                  styles={"overflow-x": "auto"})
+        # fixed height: the pending line of the first step and the complete analysis' lines
+        # would otherwise change its height twice per change (see the badge above)
+        self.margins = pn.pane.HTML("", sizing_mode="stretch_width", name="margins",
+                                    height=MARGINS_HEIGHT, styles={"overflow-y": "auto"})
         self.times = TimePlots(d.names)
         #: the frequency plots, made with the sections below the table (:meth:`_show_rest`)
         self.freq: FrequencyPlots | None = None

@@ -30,6 +30,7 @@ table.metrics { border-collapse: collapse; font: 12px sans-serif; }
 table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
 table.metrics th { background: #f3f3f3; } table.metrics td:first-child { text-align: left; }
 tr.shown td { font-weight: bold; background: #eef5fb; }
+table[aria-label=metrics] th, table[aria-label=metrics] td { white-space: nowrap; }
 .load-error { color: #c62828; font: 14px monospace; white-space: pre-wrap; }
 """
 
@@ -75,6 +76,16 @@ def _figure(title: str, ylabel: str, xlabel: str = "t [s]", **kw):
                y_axis_label=ylabel, tools="pan,wheel_zoom,box_zoom,reset,save",
                toolbar_location="above", **kw)
     f.title.text_font_size = "12px"
+    # tick labels along the vertical axis, as R draws them: the axis' width is then the
+    # labels' height, whatever the numbers; horizontal labels change the axis' width when
+    # the range changes, and the browser then lays out the whole page again (every plot),
+    # which cost more than drawing the new curves
+    f.yaxis.major_label_orientation = "vertical"
+    # the browser fits the automatic ranges to the data and would send each fitted range
+    # back to the server, one message per plot after every update (the server has no use
+    # for them, and handling them delayed the next update)
+    for r in (f.x_range, f.y_range):
+        r.syncable = False
     f.add_layout(Legend(click_policy="hide", label_text_font_size="11px", spacing=0,
                         padding=4, margin=4), "right")
     return f
