@@ -16,7 +16,7 @@
 * opening a page with a warm compile cache (navigation to first table, and to margins).
 
     python benchmarks/bench_ui.py [--repeat 30] [--burst 20] [--band-repeat 5] [--case NAME]
-        [--after-plots]
+        [--after-plots] [--open-repeat N]
 """
 
 from __future__ import annotations
@@ -72,6 +72,27 @@ window.__deep = (id) => {
   };
   return walk(document);
 };
+// when the page first showed its metrics table and its update line, from the start of the
+// navigation [ms], polled every animation frame (Panel shows an HTML pane once its styles
+// have loaded, so the element has to be visible, not only present)
+window.__shown = {};
+(function poll() {
+  const find = (root, sel) => {
+    const hit = root.querySelector(sel);
+    if (hit) return hit;
+    for (const el of root.querySelectorAll('*')) {
+      if (el.shadowRoot) { const f = find(el.shadowRoot, sel); if (f) return f; }
+    }
+    return null;
+  };
+  for (const [key, sel] of [['table', 'table[aria-label=metrics] tbody tr'], ['margins', 'table[aria-label=margins]']]) {
+    if (window.__shown[key] === undefined && document.body) {
+      const hit = find(document, sel);
+      if (hit && hit.checkVisibility({visibilityProperty: true})) window.__shown[key] = performance.now();
+    }
+  }
+  if (window.__shown.margins === undefined) requestAnimationFrame(poll);
+})();
 window.__box = (label) => {
   const walk = (root) => {
     for (const el of root.querySelectorAll('input')) if (el.getAttribute('aria-label') === label) return el;
@@ -187,10 +208,14 @@ def open_page(ctx, url: str):
                          timeout=300_000, polling=50)
     pg.wait_for_timeout(1000 if pg.evaluate("() => window.tdeadrcIdle === undefined") else 0)
     nav = pg.evaluate("""() => { const n = performance.getEntriesByType('navigation')[0];
-        return [n.responseStart, n.responseEnd, n.domContentLoadedEventEnd, n.loadEventEnd]; }""")
+        return [n.responseStart, n.responseEnd, n.domContentLoadedEventEnd, n.loadEventEnd,
+                window.__shown.table, window.__shown.margins]; }""")
     pg.open_breakdown = (f"first byte of the page (the server built the document) "
                          f"{nav[0] / 1e3:.2f} s, page received {nav[1] / 1e3:.2f} s, "
-                         f"scripts parsed {nav[2] / 1e3:.2f} s, load event {nav[3] / 1e3:.2f} s")
+                         f"scripts parsed {nav[2] / 1e3:.2f} s, load event {nav[3] / 1e3:.2f} s, "
+                         f"table shown {nav[4] / 1e3:.2f} s, margins shown {nav[5] / 1e3:.2f} s "
+                         "(from the start of the navigation, in the page)")
+    pg.open_in_page = (nav[4] / 1e3, nav[5] / 1e3)
     return pg, t1 - t0, t2 - t0
 
 
@@ -205,6 +230,11 @@ def main() -> None:
     ap.add_argument("--after-plots", action="store_true",
                     help="start each change's analysis once its plots are sent, not beside "
                          "its simulation (tdeadrc.ui.page.ANALYSE_BESIDE_SIMULATION)")
+    ap.add_argument("--open-repeat", type=int, default=0,
+                    help="only page opens: this many per scenario (warm cache), alternating "
+                         "the first results sent with the page and sent once it is shown "
+                         "(tdeadrc.ui.page.FIRST_RESULTS_WAIT_S)")
+    ap.add_argument("--verbose", action="store_true", help="each page open's timeline")
     a = ap.parse_args()
     if a.after_plots:
         from tdeadrc.ui import page
@@ -224,6 +254,29 @@ def main() -> None:
                 q = f"{url}?scenario={scen}&controller={ctrl}"
                 pg, _, _ = open_page(ctx, q)          # warms the compile cache
                 pg.close()
+                if a.open_repeat:
+                    from tdeadrc.ui import page as page_module
+
+                    wait = page_module.FIRST_RESULTS_WAIT_S
+                    got: dict[str, list] = {}
+                    for i in range(2 * a.open_repeat):
+                        mode = ("with the page", "once shown")[i % 2]
+                        page_module.FIRST_RESULTS_WAIT_S = wait if i % 2 == 0 else 0.0
+                        pg, t_table, t_margins = open_page(ctx, q)
+                        got.setdefault(mode, []).append(pg.open_in_page)
+                        if a.verbose:
+                            made = pn.state.cache["tuners"][-1]
+                            print(f"  {mode}: {pg.open_breakdown}; on the server: " + ", ".join(
+                                f"{k} {v:.2f} s" for k, v in made.opened_s.items()))
+                        pg.close()
+                    page_module.FIRST_RESULTS_WAIT_S = wait
+                    for mode, xs in got.items():
+                        print(f"{scen} / {ctrl}: page open, first results sent {mode}: table "
+                              f"shown median {statistics.median(x[0] for x in xs):.2f} s "
+                              f"(max {max(x[0] for x in xs):.2f}), margins "
+                              f"{statistics.median(x[1] for x in xs):.2f} s, over {len(xs)} "
+                              "opens (in the page, from the start of the navigation)")
+                    continue
                 pg, t_table, t_margins = open_page(ctx, q)
                 print(f"{scen} / {ctrl}: page open (warm cache) {t_table:.2f} s to the "
                       f"table, {t_margins:.2f} s to the margins")

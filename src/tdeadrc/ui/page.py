@@ -43,6 +43,15 @@ from .worker import NewestWorker as _Worker
 #: the buttons queued behind them and the main view showed seconds later)
 REST_DELAY_MS = 1000
 
+#: the page waits at most this long for its first results, simulated while it is made,
+#: to send them with it [s] (a warm compile cache takes a fraction of it; a cold one sends
+#: the page at once and the results once they are computed)
+FIRST_RESULTS_WAIT_S = 2.0
+
+#: the frequency plots, the margins and the buttons are added this long after the browser
+#: has shown a page that came with its first results [ms]
+REST_DELAY_SHOWN_MS = 0
+
 #: a change's analysis starts beside its simulation (True), or once its plots are on their
 #: way (False: the analysis then never competes with the simulation and the plots for the
 #: interpreter lock, and the margins come later by the simulation's and the plots' time);
@@ -126,6 +135,11 @@ class Tuner:
         self.pending = Pending(self.progress, self._ui)
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
+        #: the first results, simulated while the page is made: (scenario, when asked)
+        self._first: tuple[Any, float] | None = None
+        self._first_done = threading.Event()
+        if self.design is not None and self.design.tunable:
+            self._worker.submit(self._job_first)
         self._build()
 
     # ---- layout ------------------------------------------------------------------------
@@ -223,6 +237,15 @@ class Tuner:
                              "--json`)"), self.table, self.progress, sizing_mode="stretch_width")
         self.layout = pn.Row(sidebar, self.main, sizing_mode="stretch_width")
         self._set_knobs(scn)
+        # the first results go out with the page when they are ready in time (a warm
+        # compile cache): the browser then lays the page out once, with its curves and its
+        # table, instead of laying it out empty and again when they arrive; the request
+        # they open ends with their analysis, so the page is not idle before it is drawn
+        self._first_gen = self.pending.begin()
+        self._first_drawn = self._first_done.wait(FIRST_RESULTS_WAIT_S) and \
+            self._first is not None
+        if self._first_drawn:
+            self._draw(*self._first)
         self.opened_s["page made"] = time.perf_counter() - self._t_made
         self._started = False
 
@@ -231,7 +254,12 @@ class Tuner:
         if not self._started:
             self._started = True
             self.opened_s["shown (first results asked)"] = time.perf_counter() - self._t_made
-            gen = self.pending.begin()
+            gen = self._first_gen
+            if self._first_drawn:   # drawn in the page: its analysis follows
+                seq, scn = self._worker.seq, self._first[0]
+                self._later(lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen)),
+                            REST_DELAY_SHOWN_MS)
+                return
             self._worker.submit(lambda seq: self._job_initial(seq, gen),
                                 dropped=lambda: self.pending.end(gen))
 
@@ -449,6 +477,19 @@ class Tuner:
         self._worker.submit(job, dropped=lambda: self.pending.end(gen))
 
     # ---- jobs (worker thread) ----------------------------------------------------------
+    def _job_first(self, seq: int) -> None:
+        """The first results, while the page is made (no document is touched here)."""
+        try:
+            d = self.design
+            scn = d.scenario()
+            t0 = time.perf_counter()
+            current = {name: d.evaluate(scn, name) for name in d.names}
+            self.current.update(current)
+            self._first = (scn, t0)
+            self.opened_s["first results computed"] = time.perf_counter() - self._t_made
+        finally:
+            self._first_done.set()
+
     def _job_initial(self, seq: int, gen: int) -> None:
         d = self.design
         try:
