@@ -135,6 +135,33 @@ def test_typing_a_gain_matches_the_cli_and_does_not_recompile(server, page):
 
 
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
+def test_computed_values_show_six_digits_and_the_design_keeps_every_digit(server, page):
+    """A typed value is shown as typed; a value the page computed (a derived gain, the
+    bandwidth the design knob reads) to six significant digits, every digit in the text
+    box's tooltip; the design, its --set line and its figures use the values themselves."""
+    open_page(page, server)
+    n = updates(page)
+    wc = 1.2345678
+    box = text_box(page, "nlsef.omega_c")
+    box.fill(repr(wc))
+    box.press("Enter")
+    wait_updates(page, n + 1)
+    settle(page)
+    sync_api.expect(box).to_have_value("1.2345678")
+    # the closed forms of the bandwidth parametrisation: kp = ωc², kd = 2ωc
+    for path, v in (("nlsef.kp", wc ** 2), ("nlsef.kd", 2 * wc), ("design.speed", wc)):
+        shown = text_box(page, path)
+        sync_api.expect(shown).to_have_value(f"{v:.6g}")
+        assert float(shown.get_attribute("title")) == v
+    assert f"{wc ** 2:.6g}" == "1.52416" and repr(wc ** 2) != "1.52416"
+    line = repro_line(page)
+    assert "controllers.LADRC.nlsef.omega_c=1.2345678" in line
+    cli = run_cli(line)
+    itae = [r for r in cli["runs"] if r["controller"] == "LADRC"][0]["metrics"]["itae"]
+    assert math.isclose(metric(page, "LADRC", "itae"), itae, rel_tol=0, abs_tol=1e-9)
+
+
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_dragging_a_slider_changes_the_design(server, page):
     open_page(page, server)
     n = updates(page)
@@ -261,6 +288,45 @@ def test_a_change_redraws_without_laying_out_the_page_again(server, page):
     attrs = set(re.findall(r'"attr":"(\w+)"', "".join(sent)))
     assert attrs == {"edit", "painted"}, attrs
     assert "controllers.LADRC.nlsef.omega_c=2.2" in repro_line(page)
+
+
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
+def test_a_failure_of_the_page_is_shown_and_ends_its_request(server, page, capfd):
+    """A failure of the page's own code (not a user's error), in a worker thread or in an
+    update on the event loop: its traceback on the terminal, one line on the page, the
+    request it belonged to ended (the page says idle again), and the page goes on."""
+    import panel as pn
+
+    open_page(page, server)
+    settle(page)
+    tuner = pn.state.cache["tuners"][-1]
+    n = updates(page)
+    box = text_box(page, "nlsef.omega_c")
+    alert = page.locator("#ui-error")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("broken on purpose")
+
+    for where, owner, name, value in (("work", tuner.design, "evaluate", "4.2"),
+                                      ("plots", tuner.times, "show", "4.3")):
+        setattr(owner, name, broken)
+        try:
+            box.fill(value)
+            box.press("Enter")
+            settle(page)   # idle again: the failed request ended
+        finally:
+            delattr(owner, name)   # the class's method again
+        sync_api.expect(alert).to_contain_text(
+            f"error in the page's {where}: RuntimeError: broken on purpose")
+        assert updates(page) == n and not tuner.pending.open
+        err = capfd.readouterr().err
+        assert f"tdeadrc ui: error in the page's {where}: RuntimeError: broken on purpose" \
+            in err and "Traceback (most recent call last)" in err and "in broken" in err
+    box.fill("4.4")
+    box.press("Enter")
+    settle(page)
+    assert updates(page) == n + 1
+    assert "controllers.LADRC.nlsef.omega_c=4.4" in repro_line(page)
 
 
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops

@@ -29,6 +29,7 @@ from ui_browser import cli as _cli
 from ui_browser import open_page as _open_page
 from ui_browser import serve_tuner
 from ui_browser import settle as _settle
+from ui_browser import wait_server_value
 
 WAIT_MS = 240_000  # a cold compile and a confirmed margin search on a busy 2-core machine
 
@@ -66,7 +67,7 @@ def set_field(pg, label: str, value) -> None:
     box = pg.get_by_label(label, exact=True)
     box.fill(str(value))
     box.press("Tab")
-    pg.wait_for_timeout(300)
+    wait_server_value(label, value)
 
 
 def cli(argv: list[str]) -> tuple[int, str, str]:
@@ -154,7 +155,9 @@ def test_a_rejected_design_is_not_applied(server, page, tmp_path):
         rejected.inner_text()
     assert "the simulation contradicts it" in why
     sync_api.expect(page.locator("[data-constraint]")).to_have_text("rejected")
-    page.wait_for_timeout(1000)
+    # the search is a request of the page's until its outcome and any design it applies
+    # are drawn: once nothing is pending, a rejected design would have been drawn already
+    settle(page)
     assert counter(page, "ui-updates") == n
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "ui-rejected-dc-motor.png"), full_page=True)

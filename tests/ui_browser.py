@@ -91,6 +91,28 @@ def settle(pg, wait_ms: int = 240_000) -> None:
                          timeout=wait_ms, polling=50)
 
 
+def server_widget(label: str):
+    """The Panel widget labelled ``label`` of the newest tab's tuner (its own or its
+    optimiser's controls), as the server holds it."""
+    tuner = pn.state.cache["tuners"][-1]
+    for owner in (tuner, tuner.optimiser):
+        for w in vars(owner).values():
+            if isinstance(w, pn.widgets.Widget) and w.name == label:
+                return w
+    raise LookupError(f"no widget labelled {label!r}")
+
+
+def wait_server_value(label: str, value, wait_ms: int = 240_000) -> None:
+    """Wait until the server holds ``value`` in the widget labelled ``label`` (a value typed
+    in the browser reaches the server once the box is left): the signal a button that
+    reads it waits for, instead of a pause."""
+    w = server_widget(label)
+    deadline = time.monotonic() + wait_ms / 1000
+    while w.value != type(w.value)(value):
+        assert time.monotonic() < deadline, f"{label} never reached {value!r} ({w.value!r})"
+        time.sleep(0.02)
+
+
 def metric(pg, controller: str, key: str) -> float | None:
     """The full-precision value behind a table cell (``None``: undefined, shown as —)."""
     cell = pg.locator(f'tr[data-controller="{controller}"] td[data-key="{key}"]').first

@@ -184,6 +184,24 @@ def knobs(scn: Scenario, controller: str | Controller) -> list[Knob]:
     return out
 
 
+#: significant digits a knob shows of a value it computed (a derived gain, a bandwidth the
+#: design knobs set); the design keeps the value itself, and a typed value is shown as typed
+SHOWN_DIGITS = 6
+
+
+def shown(value: float, typed: bool = False) -> str:
+    """``value`` as a knob's text box shows it.
+
+    A typed value (``typed``) or one that :data:`SHOWN_DIGITS` significant digits hold
+    exactly is shown exactly (its ``repr``: ``5.5``, ``11.0``, ``1.2345678``); any other
+    to :data:`SHOWN_DIGITS` significant digits (``1.633519882076`` as ``1.63352``).  Display
+    only: the scenario and the ``--set`` line keep the value itself.
+    """
+    v = float(value)
+    short = f"{v:.{SHOWN_DIGITS}g}"
+    return repr(v) if typed or not math.isfinite(v) or float(short) == v else short
+
+
 def parse_number(text: str) -> float:
     """A typed value as a float; raises ``ValueError`` naming the text."""
     t = str(text).strip()
@@ -196,4 +214,4 @@ def parse_number(text: str) -> float:
     return v
 
 
-__all__ = ["Knob", "blocks_in_force", "knobs", "parse_number"]
+__all__ = ["SHOWN_DIGITS", "Knob", "blocks_in_force", "knobs", "parse_number", "shown"]

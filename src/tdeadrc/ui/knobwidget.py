@@ -20,6 +20,7 @@ class KnobWidget(JSComponent):
 
     path = param.String(doc="field path, the accessible name of the text box")
     shown = param.String(doc="value in force, as shown (server to browser)")
+    exact = param.String(doc="value in force, every digit (the text box's tooltip)")
     edit = param.String(doc="'<number>|<text>': what the user typed or dragged, numbered "
                         "across the page's edits (tdeadrc.ui.progress)")
     error = param.String(doc="why the last typed value was refused ('' when it was not)")
@@ -81,6 +82,7 @@ class KnobWidget(JSComponent):
       }
       function show() {
         text.value = model.shown;
+        text.title = model.exact;
         const v = parseFloat(model.shown);
         if (isFinite(v)) range.value = String(toPos(v));
         err.textContent = model.error;
@@ -96,6 +98,7 @@ class KnobWidget(JSComponent):
       });
       text.addEventListener('change', () => send(text.value));
       model.on('shown', show);
+      model.on('exact', show);
       model.on('error', show);
       model.on('note', show);
       model.on('start', show);

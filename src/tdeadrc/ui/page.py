@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import html
 import io
+import sys
 import threading
 import time
 import traceback
@@ -29,7 +30,7 @@ import panel as pn
 
 from ..scenario.config import ConfigError
 from . import actions
-from .knobs import Knob, parse_number
+from .knobs import Knob, parse_number, shown
 from .knobwidget import KnobWidget
 from .optimiser import OptimiserControls
 from .plots import PAGE_CSS, FrequencyPlots, TimePlots
@@ -127,14 +128,19 @@ class Tuner:
         #: when the page's steps happened, from its making [s] (benchmarks/bench_ui.py)
         self._t_made = time.perf_counter()
         self.opened_s: dict[str, float] = {}
-        self._worker = _Worker()
-        self._analysis_worker = _Worker()
+        #: the failures of the page's own code, as printed on the terminal (:meth:`_report`)
+        self.failures: list[str] = []
+        self._worker = _Worker(on_error=lambda e: self._report("work", e))
+        self._analysis_worker = _Worker(on_error=lambda e: self._report("analysis", e))
         #: what the browser is told is pending (tdeadrc.ui.progress): requests received,
         #: those not yet drawn, the newest knob edit received
         self.progress = Progress(visible=True, width=0, height=0, margin=0)
         self.pending = Pending(self.progress, self._ui)
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
+        #: the value the user last typed (or dragged) into each knob, by path: shown as
+        #: typed while it is in force (the others to a few significant digits)
+        self._typed: dict[str, float] = {}
         #: the first results, simulated while the page is made: (scenario, when asked)
         self._first: tuple[Any, float] | None = None
         self._first_done = threading.Event()
@@ -228,8 +234,11 @@ class Tuner:
             sizing_mode="stretch_width")
         # what the page first shows: the controls, the time plots and the table; the
         # frequency plots, the margins and the actions follow the first results
+        #: a failure of the page's own code (:meth:`_report`), shown until the page is closed
+        self.error_box = pn.pane.HTML("", sizing_mode="stretch_width", visible=False)
         self.main = pn.Column(
-            pn.Row(self.title, self.badge, sizing_mode="stretch_width"), self.info,
+            pn.Row(self.title, self.badge, sizing_mode="stretch_width"), self.error_box,
+            self.info,
             pn.pane.Bokeh(self.times.y, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.u, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.d, sizing_mode="stretch_width"),
@@ -245,7 +254,11 @@ class Tuner:
         self._first_drawn = self._first_done.wait(FIRST_RESULTS_WAIT_S) and \
             self._first is not None
         if self._first_drawn:
-            self._draw(*self._first)
+            try:
+                self._draw(*self._first)
+            except Exception as e:  # noqa: BLE001  (drawn again once shown, and reported)
+                self._report("first results", e, on_page=False)
+                self._first_drawn = False
         self.opened_s["page made"] = time.perf_counter() - self._t_made
         self._started = False
 
@@ -258,17 +271,29 @@ class Tuner:
             if self._first_drawn:   # drawn in the page: its analysis follows
                 seq, scn = self._worker.seq, self._first[0]
                 self._later(lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen)),
-                            REST_DELAY_SHOWN_MS)
+                            REST_DELAY_SHOWN_MS, failed=lambda: self.pending.end(gen))
                 return
             self._worker.submit(lambda seq: self._job_initial(seq, gen),
                                 dropped=lambda: self.pending.end(gen))
 
-    def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS) -> None:
-        """Run ``fn`` on the event loop ``ms`` after now (at once outside a server)."""
+    def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS,
+               failed: Callable[[], None] | None = None) -> None:
+        """Run ``fn`` on the event loop ``ms`` after now (at once outside a server); when
+        it raises, the error is reported (:meth:`_report`) and ``failed`` runs."""
+        def run() -> None:
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001  (the page says so; the server goes on)
+                self._report("update", e)
+                if failed is not None:
+                    failed()
+
         try:
-            self._doc.add_timeout_callback(fn, ms) if self._doc is not None else fn()
-        except Exception:  # noqa: BLE001  (the tab was closed; the notebook shows it)
-            traceback.print_exc()
+            self._doc.add_timeout_callback(run, ms) if self._doc is not None else run()
+        except Exception as e:  # noqa: BLE001  (the tab was closed; the notebook shows it)
+            self._report("update", e, on_page=False)
+            if failed is not None:
+                failed()
 
     def _show_rest(self) -> None:
         """Add the frequency plots, the margins and the actions below the table (once)."""
@@ -301,7 +326,7 @@ class Tuner:
 
     # ---- threads and the document ------------------------------------------------------
     def _ui(self, fn: Callable[[], None], then: Callable[[], None] | None = None,
-            label: str = "") -> None:
+            label: str = "", failed: Callable[[], None] | None = None) -> None:
         """Run ``fn`` on the page's event loop (or at once, outside a server), then ``then``.
 
         Every change ``fn`` makes to the document goes to the browser as one message (the
@@ -310,19 +335,36 @@ class Tuner:
         the browser (the margins of a change wait for it, so that they never show before
         its plots; the analysis' next step waits for it, so that it does not slow the
         message down).
+
+        When ``fn`` raises, or cannot be scheduled on a tab that is still open, the error
+        is printed on the terminal with its traceback and shown on the page
+        (:meth:`_report`), and ``failed`` runs instead of ``then`` (it ends the requests
+        that were waiting for this update, so the page does not stay pending).
         """
         doc = self._doc
         if doc is None:
-            fn()
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001  (the page says so; the server goes on)
+                self._report(label or "update", e, on_page=False)
+                if failed is not None:
+                    failed()
+                return
             if then is not None:
                 then()
             return
 
         def run() -> None:
             t0 = time.thread_time()
-            with pn.io.hold(doc):
-                fn()
-                t1 = time.thread_time()
+            try:
+                with pn.io.hold(doc):
+                    fn()
+                    t1 = time.thread_time()
+            except Exception as e:  # noqa: BLE001  (the page says so; the server goes on)
+                self._report(label or "update", e)
+                if failed is not None:
+                    failed()
+                return
             if label:  # where an update's time goes on the server (benchmarks/bench_ui.py)
                 self.ui_times[label] = (t1 - t0, time.thread_time() - t1)
                 self.opened_s.setdefault(f"first {label} sent", time.perf_counter()
@@ -340,8 +382,13 @@ class Tuner:
         def schedule() -> None:
             try:
                 doc.add_next_tick_callback(run)
-            except Exception:  # noqa: BLE001  (the tab was closed)
-                pass
+            except Exception as e:  # noqa: BLE001
+                ctx = getattr(doc, "session_context", None)
+                if ctx is not None and not getattr(ctx, "destroyed", False):
+                    self._report(label or "update", e, on_page=False)
+                # a closed tab: nobody waits for its updates
+                if failed is not None:
+                    failed()
 
         loop = self._loop
         if loop is None or threading.current_thread() is self._loop_thread:
@@ -350,6 +397,36 @@ class Tuner:
         # two of its callbacks: registered while the loop holds the document for an update,
         # the "callback added" event would be collected by that hold and the callback lost
         loop.add_callback(schedule)
+
+    def _report(self, where: str, e: BaseException, on_page: bool = True) -> None:
+        """A failure of the page's own code (never a user's error): its traceback on the
+        terminal, one line on the page (from any thread; ``on_page=False``: the terminal
+        only, the page cannot be updated)."""
+        line = f"tdeadrc ui: error in the page's {where}: {type(e).__name__}: {_message(e)}"
+        print(line + "\n" + "".join(traceback.format_exception(e)).rstrip(), file=sys.stderr,
+              flush=True)
+        self.failures.append(line)
+        if not on_page or not hasattr(self, "error_box"):
+            return
+        text = (f"{line.removeprefix('tdeadrc ui: ')} (the server goes on; the traceback is "
+                "on its terminal)")
+        box = f'<div role="alert" id="ui-error" class="load-error">{html.escape(text)}</div>'
+
+        def show() -> None:
+            self.error_box.object = box
+            self.error_box.visible = True
+
+        if self._doc is None or self._loop is None or \
+                threading.current_thread() is self._loop_thread:
+            # on the event loop (an update failed there) or outside a server: at once, held
+            # so that it goes out as one message
+            if self._doc is not None:
+                with pn.io.hold(self._doc):
+                    show()
+            else:
+                show()
+        else:
+            self._ui(show)
 
     def panel(self):
         """The page as a Panel object (for ``pn.serve`` or a notebook cell).
@@ -379,7 +456,8 @@ class Tuner:
         self.knob_specs = {k.path: k for k in ks}
         self.widgets = {}
         for k in ks:
-            w = KnobWidget(path=k.path, shown=repr(k.value), start=k.start, end=k.end,
+            w = KnobWidget(path=k.path, shown=self._shown(k.path, k.value),
+                           exact=repr(k.value), start=k.start, end=k.end,
                            log=k.log, readonly=k.derived is not None and k.path in
                            actions.FOLLOWS_BANDWIDTH,
                            note=(f"= {k.derived}" if k.derived else k.description)[:90],
@@ -394,7 +472,7 @@ class Tuner:
         for k in self.design.knobs(scn):
             w = self.widgets.get(k.path)
             if w is not None:
-                w.shown = repr(k.value)
+                w.param.update(shown=self._shown(k.path, k.value), exact=repr(k.value))
                 if w.error:
                     w.error = ""
         self._set_design_knobs(scn)
@@ -413,7 +491,12 @@ class Tuner:
             w.visible = val is not None
             if val is not None:
                 w.param.update(start=rng[0], end=rng[1], readonly=False, note=note,
-                               shown=repr(val))
+                               shown=self._shown(w.path, val), exact=repr(val))
+
+    def _shown(self, path: str, value: float) -> str:
+        """A knob's text: as typed when the user typed this value, else to a few
+        significant digits (:func:`tdeadrc.ui.knobs.shown`)."""
+        return shown(value, typed=self._typed.get(path) == value)
 
     def _on_edit(self, path: str, edit: str) -> None:
         try:
@@ -433,6 +516,7 @@ class Tuner:
         if rule is not None:
             w.error = f"{path} = {rule}; the design is unchanged"
             return
+        self._typed[path] = v
         self._submit_values(self.design.with_value(path, v), w, time.perf_counter())
 
     def _on_design_knob(self, kind: str, edit: str) -> None:
@@ -456,6 +540,7 @@ class Tuner:
         except USER_ERRORS as e:
             w.error = _message(e)
             return
+        self._typed[f"design.{kind}"] = v
         self._submit_values(values, w, time.perf_counter())
 
     def _submit_values(self, values, widget, t0: float) -> None:
@@ -502,7 +587,9 @@ class Tuner:
             raise
         self.opened_s["first results computed"] = time.perf_counter() - self._t_made
         self._ui(lambda: self._draw(scn, t0), lambda: self._later(
-            lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen))), "plots")
+            lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen)),
+            failed=lambda: self.pending.end(gen)), "plots",
+            failed=lambda: self.pending.end(gen))
 
     def _evaluate_shown(self, seq: int, scn, t0: float, gen: int) -> None:
         """Simulate and draw the shown controller of ``scn``; request ``gen`` ends with
@@ -530,9 +617,16 @@ class Tuner:
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
+        def failed() -> None:  # the margins of plots never drawn are not drawn either
+            if beside:
+                plotted.failed = True
+                plotted.set()
+            else:
+                self.pending.end(gen)
+
         self._ui(lambda: self._draw(scn, t0),
                  plotted.set if beside else (lambda: self._analyse(seq, scn, None, t0, gen)),
-                 "plots")
+                 "plots", failed=failed)
 
     def _analyse(self, seq: int, scn, plotted: threading.Event | None = None,
                  t0: float | None = None, gen: int | None = None) -> None:
@@ -605,9 +699,15 @@ class Tuner:
                     if paint is not None:
                         self.progress.ack = paint[0]
 
-                self._ui(draw, sent, "margins" if an.pending else "analysis")
+                def failed() -> None:
+                    drawn.failed = True
+                    drawn.set()
+
+                self._ui(draw, sent, "margins" if an.pending else "analysis", failed=failed)
                 if an.pending:  # the next step waits until this one is on its way
                     drawn.wait(timeout=2.0)
+                    if getattr(drawn, "failed", False):
+                        return
                     if paint is not None and not painted(*paint):
                         return
 
@@ -683,6 +783,7 @@ class Tuner:
     def _on_pick(self, event) -> None:
         d = self.design
         d.controller = event.new
+        self._typed.clear()
         self.previous = None
         self.baseline = None
         self.band = None

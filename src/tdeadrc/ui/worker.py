@@ -16,9 +16,17 @@ from typing import Callable
 
 
 class NewestWorker:
-    """One thread running the newest submitted job; older pending jobs are dropped."""
+    """One thread running the newest submitted job; older pending jobs are dropped.
 
-    def __init__(self) -> None:
+    Parameters
+    ----------
+    on_error : callable, optional
+        Receives the exception a job raised (the thread goes on with the next job); by
+        default its traceback is printed.
+    """
+
+    def __init__(self, on_error: Callable[[BaseException], None] | None = None) -> None:
+        self._on_error = on_error
         self._cv = threading.Condition()
         self._job: tuple[int, Callable[[int], None], Callable[[], None] | None] | None = None
         self.seq = 0
@@ -52,8 +60,14 @@ class NewestWorker:
                 self._job = None
             try:
                 fn(seq)
-            except Exception:  # noqa: BLE001  (the server survives; the page shows it)
-                traceback.print_exc()
+            except Exception as e:  # noqa: BLE001  (the server survives; the page shows it)
+                if self._on_error is None:
+                    traceback.print_exc()
+                else:
+                    try:
+                        self._on_error(e)
+                    except Exception:  # noqa: BLE001  (reporting must not end the thread)
+                        traceback.print_exc()
 
 
 __all__ = ["NewestWorker"]
