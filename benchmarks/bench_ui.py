@@ -72,7 +72,7 @@ window.__deep = (id) => {
   };
   return walk(document);
 };
-// when the page first showed its metrics table and its update line, from the start of the
+// when the page first showed its metrics table, its first knob and its margins, from the start of the
 // navigation [ms], polled every animation frame (Panel shows an HTML pane once its styles
 // have loaded, so the element has to be visible, not only present)
 window.__shown = {};
@@ -85,13 +85,15 @@ window.__shown = {};
     }
     return null;
   };
-  for (const [key, sel] of [['table', 'table[aria-label=metrics] tbody tr'], ['margins', 'table[aria-label=margins]']]) {
+  for (const [key, sel] of [['table', 'table[aria-label=metrics] tbody tr'],
+                            ['controls', 'input.knob-text'],
+                            ['margins', 'table[aria-label=margins]']]) {
     if (window.__shown[key] === undefined && document.body) {
       const hit = find(document, sel);
       if (hit && hit.checkVisibility({visibilityProperty: true})) window.__shown[key] = performance.now();
     }
   }
-  if (window.__shown.margins === undefined) requestAnimationFrame(poll);
+  if (Object.keys(window.__shown).length < 3) requestAnimationFrame(poll);
 })();
 window.__box = (label) => {
   const walk = (root) => {
@@ -209,13 +211,14 @@ def open_page(ctx, url: str):
     pg.wait_for_timeout(1000 if pg.evaluate("() => window.tdeadrcIdle === undefined") else 0)
     nav = pg.evaluate("""() => { const n = performance.getEntriesByType('navigation')[0];
         return [n.responseStart, n.responseEnd, n.domContentLoadedEventEnd, n.loadEventEnd,
-                window.__shown.table, window.__shown.margins]; }""")
+                window.__shown.table, window.__shown.margins, window.__shown.controls]; }""")
     pg.open_breakdown = (f"first byte of the page (the server built the document) "
                          f"{nav[0] / 1e3:.2f} s, page received {nav[1] / 1e3:.2f} s, "
                          f"scripts parsed {nav[2] / 1e3:.2f} s, load event {nav[3] / 1e3:.2f} s, "
-                         f"table shown {nav[4] / 1e3:.2f} s, margins shown {nav[5] / 1e3:.2f} s "
+                         f"table shown {nav[4] / 1e3:.2f} s, field knobs shown "
+                         f"{nav[6] / 1e3:.2f} s, margins shown {nav[5] / 1e3:.2f} s "
                          "(from the start of the navigation, in the page)")
-    pg.open_in_page = (nav[4] / 1e3, nav[5] / 1e3)
+    pg.open_in_page = (nav[4] / 1e3, nav[5] / 1e3, nav[6] / 1e3)
     return pg, t1 - t0, t2 - t0
 
 
@@ -273,7 +276,8 @@ def main() -> None:
                     for mode, xs in got.items():
                         print(f"{scen} / {ctrl}: page open, first results sent {mode}: table "
                               f"shown median {statistics.median(x[0] for x in xs):.2f} s "
-                              f"(max {max(x[0] for x in xs):.2f}), margins "
+                              f"(max {max(x[0] for x in xs):.2f}), field knobs "
+                              f"{statistics.median(x[2] for x in xs):.2f} s, margins "
                               f"{statistics.median(x[1] for x in xs):.2f} s, over {len(xs)} "
                               "opens (in the page, from the start of the navigation)")
                     continue

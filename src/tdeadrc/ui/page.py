@@ -245,7 +245,11 @@ class Tuner:
             pn.pane.Markdown("**Metrics** (one row per controller; columns as `tdeadrc run "
                              "--json`)"), self.table, self.progress, sizing_mode="stretch_width")
         self.layout = pn.Row(sidebar, self.main, sizing_mode="stretch_width")
-        self._set_knobs(scn)
+        # the field knobs (one element each, up to two dozen) are placed in the sidebar
+        # once the page is shown: the page the browser builds first holds the plots and
+        # the table, and the sidebar, of fixed size, takes the knobs without laying the
+        # rest of the page out again
+        self._set_knobs(scn, show=False)
         # the first results go out with the page when they are ready in time (a warm
         # compile cache): the browser then lays the page out once, with its curves and its
         # table, instead of laying it out empty and again when they arrive; the request
@@ -268,6 +272,7 @@ class Tuner:
             self._started = True
             self.opened_s["shown (first results asked)"] = time.perf_counter() - self._t_made
             gen = self._first_gen
+            self._later(self._show_knobs, 0, failed=lambda: self.pending.end(gen))
             if self._first_drawn:   # drawn in the page: its analysis follows
                 seq, scn = self._worker.seq, self._first[0]
                 self._later(lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen)),
@@ -450,8 +455,9 @@ class Tuner:
         return self.layout
 
     # ---- knobs -------------------------------------------------------------------------
-    def _set_knobs(self, scn) -> None:
-        """(Re)build the knob widgets of the shown controller from ``scn``."""
+    def _set_knobs(self, scn, show: bool = True) -> None:
+        """(Re)build the knob widgets of the shown controller from ``scn`` (placed in the
+        sidebar unless ``show`` is false: :meth:`_show_knobs` places them)."""
         ks = self.design.knobs(scn)
         self.knob_specs = {k.path: k for k in ks}
         self.widgets = {}
@@ -464,8 +470,20 @@ class Tuner:
                            sizing_mode="stretch_width")
             w.param.watch(lambda ev, path=k.path: self._on_edit(path, ev.new), "edit")
             self.widgets[k.path] = w
-        self.knob_box.objects = list(self.widgets.values())
+        if show:
+            self.knob_box.objects = list(self.widgets.values())
         self._set_design_knobs(scn)
+
+    def _show_knobs(self) -> None:
+        """Place the field knobs in the sidebar, if they are not there yet (as one
+        update)."""
+        if len(self.knob_box.objects) == len(self.widgets):
+            return
+        if self._doc is None:
+            self.knob_box.objects = list(self.widgets.values())
+            return
+        with pn.io.hold(self._doc):
+            self.knob_box.objects = list(self.widgets.values())
 
     def _refresh_knobs(self, scn) -> None:
         """Show the values in force (derived ones follow the fields they come from)."""
