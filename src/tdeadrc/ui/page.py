@@ -490,7 +490,9 @@ class Tuner:
         for k in self.design.knobs(scn):
             w = self.widgets.get(k.path)
             if w is not None:
-                w.param.update(shown=self._shown(k.path, k.value), exact=repr(k.value))
+                text, exact = self._shown(k.path, k.value), repr(k.value)
+                if w.shown != text or w.exact != exact:   # most do not move with a change
+                    w.param.update(shown=text, exact=exact)
                 if w.error:
                     w.error = ""
         self._set_design_knobs(scn)
