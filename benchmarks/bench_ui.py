@@ -327,6 +327,14 @@ def main() -> None:
                     print(f"  change -> {what}: median {statistics.median(xs):.0f} ms, "
                           f"95th percentile {pct(xs, 0.95):.0f} ms"
                           + (f" ({a.repeat} changes)" if xs is s1 else ""))
+                if a.verbose:
+                    for k in ("browser wall: change -> last message before plots",
+                              "browser wall: that message -> plots shown",
+                              "wall edit received -> plots changed"):
+                        print(f"  {k}, each change [ms]: " + " ".join(
+                            f"{v:.0f}" for v in server[k]))
+                    print("  change -> plots, each change [ms]: " + " ".join(
+                        f"{v:.0f}" for v in s1))
                 print("  breakdown (medians; CPU: processor time of the thread on the server; "
                       "wall: clocks, waits included): " + "; ".join(
                     f"{k} {statistics.median(v):.1f}" + ("" if k.startswith("kB") else " ms")

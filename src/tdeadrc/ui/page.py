@@ -232,8 +232,9 @@ class Tuner:
             pn.Row(self.save_name, self.save_btn, self.export),
             self.action_msg, pn.Row(self.repro, self.copy_btn, sizing_mode="stretch_width"),
             sizing_mode="stretch_width")
-        # what the page first shows: the controls, the time plots and the table; the
-        # frequency plots, the margins and the actions follow the first results
+        # what the page first shows: the design knobs, the time plots and the table (with
+        # the first results when they are ready); the field knobs, the frequency plots, the
+        # margins and the actions follow once the browser has shown it
         #: a failure of the page's own code (:meth:`_report`), shown until the page is closed
         self.error_box = pn.pane.HTML("", sizing_mode="stretch_width", visible=False)
         self.main = pn.Column(
@@ -436,9 +437,11 @@ class Tuner:
     def panel(self):
         """The page as a Panel object (for ``pn.serve`` or a notebook cell).
 
-        In a server the first results are computed once the browser has shown the page
-        (``pn.state.onload``): the document sent first holds the controls, the empty time
-        plots and the table only, and the rest follows the first results.
+        The document sent first holds the design knobs, the time plots and the table, with
+        the first results when they were ready in time (:data:`FIRST_RESULTS_WAIT_S`); in
+        a server the rest (field knobs, frequency plots, margins, actions, and the first
+        results if they were not ready) follows once the browser has shown the page
+        (``pn.state.onload``).
         """
         self._doc = pn.state.curdoc
         self._loop = self._loop_thread = None
