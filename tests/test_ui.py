@@ -474,13 +474,20 @@ def test_paper_44_loads_with_bode_and_nyquist(server, page):
     scn = load_scenario("paper-4.4")
     dk = design_knobs(scn, "TDE-PESO-ADRC")
     h1 = scn.controller("TDE-PESO-ADRC").nlsef.h1
-    sync_api.expect(text_box(page, "design.speed")).to_have_value(repr(dk.speed))
-    sync_api.expect(text_box(page, "design.robustness")).to_have_value(repr(dk.ratio))
+    def six(v: float) -> str:  # a computed value as shown: six significant digits
+        short = f"{v:.6g}"
+        return repr(v) if float(short) == v else short
+
+    for path, v in (("design.speed", dk.speed), ("design.robustness", dk.ratio)):
+        sync_api.expect(text_box(page, path)).to_have_value(six(v))
+        sync_api.expect(text_box(page, path)).to_have_attribute("title", repr(v))
     box = text_box(page, "design.speed")
     box.fill(repr(2 * dk.speed))
     box.press("Tab")
-    sync_api.expect(text_box(page, "nlsef.h1")).to_have_value(repr(h1 / 2), timeout=WAIT_MS)
-    sync_api.expect(text_box(page, "design.robustness")).to_have_value(repr(dk.ratio))
+    sync_api.expect(text_box(page, "nlsef.h1")).to_have_value(six(h1 / 2), timeout=WAIT_MS)
+    sync_api.expect(text_box(page, "nlsef.h1")).to_have_attribute("title", repr(h1 / 2))
+    sync_api.expect(box).to_have_value(repr(2 * dk.speed))   # typed: as typed
+    sync_api.expect(text_box(page, "design.robustness")).to_have_value(six(dk.ratio))
 
 
 # ---- the command ------------------------------------------------------------------------

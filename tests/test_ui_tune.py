@@ -84,7 +84,7 @@ def tune_argv(pg, controller: str, require: list[str], gens: int, pop: int, seed
     sets = shlex.split(line)[6:]          # tdeadrc run SOURCE --json --controller NAME ...
     argv = ["tune", "dc-motor", "--controller", controller] + sets
     for path in ("nlsef.omega_c", "eso.omega_o"):
-        v = float(text_box(pg, path).input_value())
+        v = float(text_box(pg, path).get_attribute("title"))   # every digit of the value
         argv += ["--param", f"{path}={v / 3.0!r}:{v * 3.0!r}"]
     argv += ["--popsize", str(pop), "--maxiter", str(gens), "--seed", str(seed)]
     for r in require:
@@ -207,8 +207,9 @@ def test_from_open_page_to_a_tuned_margin_checked_saved_and_exported_design(
     settle(page)
     best = dict(re.findall(r"^\s+(nlsef\.omega_c|eso\.omega_o)\s+= (\S+)\s", stdout, re.M))
     assert set(best) == {"nlsef.omega_c", "eso.omega_o"}
-    for path, v in best.items():
-        assert text_box(page, path).input_value() == v
+    for path, v in best.items():   # the value itself, shown to six significant digits
+        assert text_box(page, path).get_attribute("title") == v
+        assert float(text_box(page, path).input_value()) == float(f"{float(v):.6g}")
     cli_itae = float(re.search(r"^\s+itae: (\S+) \(", stdout, re.M).group(1))
     assert math.isclose(metric(page, "LADRC", "itae"), cli_itae, rel_tol=0, abs_tol=1e-9)
     # 3. the margins of the tuned design, on the page
