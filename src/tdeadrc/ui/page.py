@@ -141,6 +141,10 @@ class Tuner:
         #: the value the user last typed (or dragged) into each knob, by path: shown as
         #: typed while it is in force (the others to a few significant digits)
         self._typed: dict[str, float] = {}
+        #: the update line's text, and whether the browser has shown the page ("sent",
+        #: "shown"; see _show_knobs)
+        self._info = ""
+        self._page = "sent"
         #: the first results, simulated while the page is made: (scenario, when asked)
         self._first: tuple[Any, float] | None = None
         self._first_done = threading.Event()
@@ -478,15 +482,24 @@ class Tuner:
         self._set_design_knobs(scn)
 
     def _show_knobs(self) -> None:
-        """Place the field knobs in the sidebar, if they are not there yet (as one
-        update)."""
-        if len(self.knob_box.objects) == len(self.widgets):
-            return
+        """Once the page is shown: place the field knobs in the sidebar (as one update),
+        and write the update line and the table once more."""
+        def show() -> None:
+            if len(self.knob_box.objects) != len(self.widgets):
+                self.knob_box.objects = list(self.widgets.values())
+            # the first change of an HTML pane's text after the browser rendered it makes
+            # the browser lay the whole page out (once per pane, measured): made here,
+            # beside the knobs' own layout, it does not fall on the user's first change
+            self._page = "shown"
+            if self._info:
+                self.info.object = f"<div data-page='{self._page}'>{self._info}</div>"
+            if self.updates:   # drawn already (not yet with a cold compile cache)
+                self.table.object = self._table_html()
+
         if self._doc is None:
-            self.knob_box.objects = list(self.widgets.values())
-            return
+            return show()
         with pn.io.hold(self._doc):
-            self.knob_box.objects = list(self.widgets.values())
+            show()
 
     def _refresh_knobs(self, scn) -> None:
         """Show the values in force (derived ones follow the fields they come from)."""
@@ -748,11 +761,12 @@ class Tuner:
         self.repro.value = d.cli_line() + "\n" + d.python_line()
         self.updates += 1
         self.last_latency_s = time.perf_counter() - t0
-        self.info.object = (
+        self._info = (
             f"<span id='ui-updates' data-updates='{self.updates}'>update {self.updates}</span>"
             f" · simulated in {1e3 * ev.elapsed_s:.0f} ms"
             + (" · <b>oscillating or diverging: the numbers describe a response that does "
                "not settle</b>" if not r.converged else ""))
+        self.info.object = f"<div data-page='{self._page}'>{self._info}</div>"
 
     def _table_html(self) -> str:
         d = self.design
@@ -780,7 +794,8 @@ class Tuner:
                 tds.append(f'<td data-key="{k}" data-value="{full}">{format_metric(v)}</td>')
             cls = ' class="shown"' if name == d.controller else ""
             rows.append(f'<tr{cls} data-controller="{html.escape(name)}">{"".join(tds)}</tr>')
-        return (f'<table class="metrics" aria-label="metrics"><thead><tr>{head}</tr></thead>'
+        return (f'<table class="metrics" aria-label="metrics" data-page="{self._page}">'
+                f'<thead><tr>{head}</tr></thead>'
                 f'<tbody>{"".join(rows)}</tbody></table>')
 
     def _draw_analysis(self, an: Analysis) -> None:
