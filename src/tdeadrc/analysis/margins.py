@@ -24,6 +24,18 @@ The frequency grid is logarithmic and refined adaptively (midpoints are inserted
 so crossings and windings are not missed however fast the delay turns the phase; every
 crossover is then located to machine precision by bisection on the callable.
 
+Given the loop's pure delay ``τ`` (``delay``; :meth:`tdeadrc.analysis.freqresp.LinearLoop.
+margins` passes the plant's), the grid does not follow the phase turn ``ωτ`` where
+``|L| < 0.5`` and ``L e^{jωτ}`` varies slowly (:func:`~tdeadrc.analysis.nyquist.
+refine_lazy`): there ``1 + L`` stays in the right half plane and no gain crossover lies,
+and the crossings of the negative real axis are bracketed from the delay's known rate and
+located by Brent's method.  Everywhere else the grid is the full refinement's, point for
+point, and it is refined in full where a reported number needs it, so the gain and delay
+margins, the stability margin and the summary gain margin are those of the full
+computation bit for bit; the other phase crossovers agree with it to a few units in the
+last place.  For a typical delayed loop this evaluates the loop at a fifth of the
+frequencies.
+
 Conventions next to python-control's ``stability_margins``: it computes the phase margin
 with the same expression, ``(∠L(jω_c) mod 360°) − 180°`` at each gain crossover, so both
 give the same value, in ``[−180°, 180°)`` (``−180°`` when ``L(jω_c) = +1``); its summary
@@ -57,10 +69,12 @@ from typing import Any
 
 import numpy as np
 
-from .nyquist import (BOUNDARY_TOL, FrequencyFunction, MarginError, _bisect_shared,
-                      _bounded_minima, _initial_grid, boundary_classes, loaded_control,
-                      lti_pole_counts, nyquist_winding, refine_grid, response_function,
-                      winding_turns)
+from .crossings import (complete_lazy, crossover_margins, exact_phase_crossovers,
+                        phase_brackets, stability_margin_search)
+from .nyquist import (BOUNDARY_TOL, MarginError, _initial_grid, boundary_classes,
+                      loaded_control, lti_pole_counts, nyquist_winding, refine_grid,
+                      refine_lazy, response_function, winding_turns)
+from .searches import _brentq_search, _drive, _replay_search
 
 __all__ = ["BOUNDARY_TOL", "MarginError", "Margins", "allmargin", "boundary_classes",
            "lti_pole_counts", "refine_grid", "winding_turns"]
@@ -263,7 +277,8 @@ def _int(v: int | None) -> int | None:
 def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | None = None,
               dt: float | None = None, open_loop_unstable_poles: int | None = None,
               poles_at_origin: int | None = None, points_per_decade: int = 60,
-              max_phase_step: float = 0.15, tail_check: bool = True) -> Margins:
+              max_phase_step: float = 0.15, tail_check: bool = True,
+              delay: float | None = None) -> Margins:
     """Every gain and phase crossover, the delay margin and the Nyquist verdict of ``loop``.
 
     Parameters
@@ -296,6 +311,16 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     tail_check : bool
         Look sparsely beyond ``omega_max`` (continuous time) to bound ``|L|`` there (not
         possible for frequency data, whose last point stands for the tail).
+    delay : float, optional
+        A pure delay ``τ`` [s] of the loop, ``L(ω) = e^{−jωτ} R(ω)`` (a whole number of
+        samples for a sampled loop), for speed only: where ``|L| < 0.5`` and the delay alone
+        turns the phase, the grid need not follow that turn (:func:`~tdeadrc.analysis.
+        nyquist.refine_lazy`); the phase crossovers there are bracketed from the delay's
+        known rate and located by Brent's method to a few units in the last place, and
+        every reported number is that of the full refinement (``delay = None``) to about
+        ``1e-15`` relative — bit for bit for the gain crossovers, the stability margin and
+        the gain margin closest to 0 dB, for which the grid is refined in full where they
+        lie.  A wrong ``τ`` costs points, not accuracy.
 
     Returns
     -------
@@ -382,17 +407,24 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
                          start_at_zero=(k == 0 and data_range is None))
     if sdt is not None and data_range is None:
         grid[-1] = math.pi / sdt if omega_max is None else w_hi
-    w, L = refine_grid(fun, grid, max_phase_step)
+    tau = float(delay) if delay is not None and data_range is None else 0.0
+    if not (math.isfinite(tau) and tau >= 0.0):
+        raise MarginError(f"margins: delay = {delay!r} s must be a finite number >= 0")
+    if tau > 0.0:
+        w, L, lazy = refine_lazy(fun, grid, tau, max_phase_step)
+    else:
+        w, L = refine_grid(fun, grid, max_phase_step)
+        lazy = np.zeros(max(w.size - 1, 0), bool)
     if not np.all(np.isfinite(L)):
         bad = w[~np.isfinite(L)]
         raise MarginError(f"margins: the loop response is not finite at {bad[:3].tolist()} "
                           "rad/s (a pole on the imaginary axis?)")
 
+    zb = None
+    if lazy.any():
+        w, L, lazy, zb = complete_lazy(fun, w, L, lazy, tau, max_phase_step)
+
     notes: list[str] = []
-    # The crossovers are located by bisection on the exact response; the gain and the
-    # phase brackets are bisected together (one evaluation of the loop per step for
-    # both, see _bisect_shared), and the values at the grid points are taken from the
-    # grid (the same function at the same points).
     # ---- gain crossovers ----------------------------------------------------------------
     def logmag(v: np.ndarray) -> np.ndarray:
         return np.log(np.abs(v))
@@ -413,36 +445,55 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     def negarg(v: np.ndarray) -> np.ndarray:
         return np.angle(-v)
 
-    im = L.imag
-    cand = np.flatnonzero((np.sign(im[1:]) != np.sign(im[:-1])) &
-                          ((L.real[1:] < 0) | (L.real[:-1] < 0)))
-    cand = cand[w[cand] != 0.0]
-    wp = []
-    pb = np.zeros(0, dtype=np.int64)
-    if cand.size:
-        a, b = negarg(L[cand]), negarg(L[cand + 1])
-        wp.extend(w[cand][a == 0.0].tolist())
-        ok = (a != 0.0) & (np.sign(a) != np.sign(b)) & (np.abs(a - b) < math.pi)
-        pb = cand[ok]
-    roots = _bisect_shared(fun, [(logmag, w[gb], w[gb + 1], lm[gb]),
-                                 (negarg, w[pb], w[pb + 1], negarg(L[pb]))])
+    wp, pb = phase_brackets(w, L, ~lazy)
+    # Brent's method on every bracket (the values at the grid points from the grid): the
+    # roots inside lazy intervals; the other brackets are then bisected, the path replayed
+    # from Brent's root (_bisect_replayed: bisection's roots bit for bit, fewer calls)
+    if zb is None or zb[0].size == 0:
+        e = np.zeros(0)
+        zb = (e, e, e, e, np.zeros(0, np.int64))
+    ng, npb = gb.size, pb.size
+    b_lo = np.concatenate([w[gb], w[pb], zb[0]])
+    b_hi = np.concatenate([w[gb + 1], w[pb + 1], zb[1]])
+    b_glo = np.concatenate([lm[gb], negarg(L[pb]), zb[2]])
+    b_ghi = np.concatenate([lm[gb + 1], negarg(L[pb + 1]), zb[3]])
+
+    def crossings():
+        near = yield from _brentq_search(lambda v, i: np.where(i < ng, logmag(v), negarg(v)),
+                                         b_lo, b_hi, b_glo, b_ghi)
+        p_ = slice(ng, ng + npb)
+        roots = yield from _replay_search([
+            (logmag, b_lo[:ng], b_hi[:ng], b_glo[:ng], near[:ng]),
+            (negarg, b_lo[p_], b_hi[p_], b_glo[p_], near[p_])])
+        return near, roots
+
+    # the least |1 + L| is searched beside them, one call of the loop a round for both
+    (near, roots), (sm, w_sm) = _drive(fun, crossings(), stability_margin_search(w, L))
     wc.extend(roots[0].tolist())
     wp.extend(roots[1].tolist())
     wc = np.unique(np.array([x for x in wc if x > 0.0], float))
     if w[0] == 0.0 and L[0].real < 0.0 and abs(L[0].imag) <= 1e-12 * abs(L[0]):
         wp.append(0.0)  # a static loop gain below -1 is a crossing at DC (allmargin counts it)
-    wp = np.unique(np.array(wp, float))
-    Lcp = fun(np.concatenate([wc, wp])) if wc.size + wp.size else np.zeros(0, complex)
-    Lc, Lp = Lcp[:wc.size], Lcp[wc.size:]
-    pm = np.remainder(np.angle(Lc, deg=True), 360.0) - 180.0
-    dm = np.remainder(pm, 360.0) * (math.pi / 180.0) / wc if wc.size else np.zeros(0)
-    keep = Lp.real <= 0.0
-    wp, Lp = wp[keep], Lp[keep]
-    with np.errstate(divide="ignore"):
-        gm = -20.0 * np.log10(np.abs(Lp))
+    zroots = near[ng + npb:]
+    zfrom = zb[4]
+    wp_all = np.unique(np.array(wp + zroots.tolist(), float))
+    wc, pm, dm, wp_k, Lp, gm = crossover_margins(fun, wc, wp_all)
+    if zroots.size and gm.size and np.isfinite(gm).any():
+        # the gain margin closest to 0 dB as the full refinement gives it, bit for bit
+        fin = np.flatnonzero(np.isfinite(gm))
+        best = wp_k[fin[np.argmin(np.abs(gm[fin]))]]
+        hit = zfrom[zroots == best]
+        if hit.size:
+            j = int(hit[0])
+            exact = exact_phase_crossovers(fun, w, L, j, best, max_phase_step)
+            zroots = np.concatenate([zroots[zfrom != j], exact])
+            wp_all = np.unique(np.array(wp + zroots.tolist(), float))
+            wc, pm, dm, wp_k, Lp, gm = crossover_margins(fun, wc, wp_all)
+    wp = wp_k
     with np.errstate(all="ignore"):
         jumps = np.abs(np.angle(L[1:] / L[:-1]))
-    if np.any(jumps > 0.5 * math.pi):
+    jumps = jumps[~lazy]  # across a lazy interval the delay turns the phase, as known
+    if jumps.size and np.any(jumps > 0.5 * math.pi):
         notes.append(f"the phase of L still jumps by up to {math.degrees(jumps.max()):.0f} "
                      "deg between grid points (point budget reached): phase crossovers where "
                      "|L| < 1e-3 may be missing")
@@ -450,7 +501,6 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
     # ---- stability margin ---------------------------------------------------------------
     # a sampled loop's response is symmetric about π/dt, so that end is a true extremum
     symmetric_end = sdt is not None and w[-1] >= math.pi / sdt * (1 - 1e-12)
-    sm, w_sm = _stability_margin(fun, w, L)
     if (w_sm == w[-1] and not symmetric_end) or w_sm == w[0] > 0.0:
         notes.append(f"min |1 + L| is at an end of the range, {w_sm:.4g} rad/s: it has no "
                      "minimum inside the range and may be smaller beyond")
@@ -495,31 +545,3 @@ def allmargin(loop: Any, *, omega_min: float | None = None, omega_max: float | N
         notes.append("closed loop unstable: no delay margin")
     return m
 
-
-def _stability_margin(fun: FrequencyFunction, w: np.ndarray, L: np.ndarray
-                      ) -> tuple[float, float]:
-    """``(min |1 + L|, ω [rad/s] where)``, every competitive grid minimum refined.
-
-    Each grid point not above its neighbours and within 5 % of the grid minimum (the
-    refined grid resolves ``|1 + L|`` far better than that) is refined by bounded scalar
-    minimisation between its neighbours (SciPy's ``minimize_scalar(method="bounded")``,
-    run for all of them together by :func:`_bounded_minima`); a range end counts with its
-    one neighbour.
-    """
-    dist = np.abs(1.0 + L)
-    n = dist.size
-    best = int(np.argmin(dist))
-    sm, w_sm = float(dist[best]), float(w[best])
-    if n < 3:
-        return sm, w_sm
-    left = np.concatenate([[np.inf], dist[:-1]])
-    right = np.concatenate([dist[1:], [np.inf]])
-    cand = np.flatnonzero((dist <= left) & (dist <= right) & (dist <= 1.05 * sm))
-    bounds = [(float(w[max(i - 1, 0)]), float(w[min(i + 1, n - 1)])) for i in cand]
-    # xatol far below the sqrt(eps)·ω resolution Brent's method stops at anyway
-    found = _bounded_minima(lambda x: np.abs(1.0 + fun(x)), bounds,
-                            [1e-14 * max(hi, 1e-300) for _, hi in bounds], 500)
-    for x, fx in found:
-        if fx < sm:
-            sm, w_sm = float(fx), float(x)
-    return sm, w_sm
