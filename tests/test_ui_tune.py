@@ -29,6 +29,7 @@ from ui_browser import cli as _cli
 from ui_browser import open_page as _open_page
 from ui_browser import serve_tuner
 from ui_browser import settle as _settle
+from ui_browser import wait_server_value
 
 WAIT_MS = 240_000  # a cold compile and a confirmed margin search on a busy 2-core machine
 
@@ -66,7 +67,7 @@ def set_field(pg, label: str, value) -> None:
     box = pg.get_by_label(label, exact=True)
     box.fill(str(value))
     box.press("Tab")
-    pg.wait_for_timeout(300)
+    wait_server_value(label, value)
 
 
 def cli(argv: list[str]) -> tuple[int, str, str]:
@@ -83,7 +84,7 @@ def tune_argv(pg, controller: str, require: list[str], gens: int, pop: int, seed
     sets = shlex.split(line)[6:]          # tdeadrc run SOURCE --json --controller NAME ...
     argv = ["tune", "dc-motor", "--controller", controller] + sets
     for path in ("nlsef.omega_c", "eso.omega_o"):
-        v = float(text_box(pg, path).input_value())
+        v = float(text_box(pg, path).get_attribute("title"))   # every digit of the value
         argv += ["--param", f"{path}={v / 3.0!r}:{v * 3.0!r}"]
     argv += ["--popsize", str(pop), "--maxiter", str(gens), "--seed", str(seed)]
     for r in require:
@@ -154,7 +155,9 @@ def test_a_rejected_design_is_not_applied(server, page, tmp_path):
         rejected.inner_text()
     assert "the simulation contradicts it" in why
     sync_api.expect(page.locator("[data-constraint]")).to_have_text("rejected")
-    page.wait_for_timeout(1000)
+    # the search is a request of the page's until its outcome and any design it applies
+    # are drawn: once nothing is pending, a rejected design would have been drawn already
+    settle(page)
     assert counter(page, "ui-updates") == n
     ARTIFACTS.mkdir(exist_ok=True)
     page.screenshot(path=str(ARTIFACTS / "ui-rejected-dc-motor.png"), full_page=True)
@@ -204,8 +207,9 @@ def test_from_open_page_to_a_tuned_margin_checked_saved_and_exported_design(
     settle(page)
     best = dict(re.findall(r"^\s+(nlsef\.omega_c|eso\.omega_o)\s+= (\S+)\s", stdout, re.M))
     assert set(best) == {"nlsef.omega_c", "eso.omega_o"}
-    for path, v in best.items():
-        assert text_box(page, path).input_value() == v
+    for path, v in best.items():   # the value itself, shown to six significant digits
+        assert text_box(page, path).get_attribute("title") == v
+        assert float(text_box(page, path).input_value()) == float(f"{float(v):.6g}")
     cli_itae = float(re.search(r"^\s+itae: (\S+) \(", stdout, re.M).group(1))
     assert math.isclose(metric(page, "LADRC", "itae"), cli_itae, rel_tol=0, abs_tol=1e-9)
     # 3. the margins of the tuned design, on the page
