@@ -135,6 +135,33 @@ def test_typing_a_gain_matches_the_cli_and_does_not_recompile(server, page):
 
 
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
+def test_computed_values_show_six_digits_and_the_design_keeps_every_digit(server, page):
+    """A typed value is shown as typed; a value the page computed (a derived gain, the
+    bandwidth the design knob reads) to six significant digits, every digit in the text
+    box's tooltip; the design, its --set line and its figures use the values themselves."""
+    open_page(page, server)
+    n = updates(page)
+    wc = 1.2345678
+    box = text_box(page, "nlsef.omega_c")
+    box.fill(repr(wc))
+    box.press("Enter")
+    wait_updates(page, n + 1)
+    settle(page)
+    sync_api.expect(box).to_have_value("1.2345678")
+    # the closed forms of the bandwidth parametrisation: kp = ωc², kd = 2ωc
+    for path, v in (("nlsef.kp", wc ** 2), ("nlsef.kd", 2 * wc), ("design.speed", wc)):
+        shown = text_box(page, path)
+        sync_api.expect(shown).to_have_value(f"{v:.6g}")
+        assert float(shown.get_attribute("title")) == v
+    assert f"{wc ** 2:.6g}" == "1.52416" and repr(wc ** 2) != "1.52416"
+    line = repro_line(page)
+    assert "controllers.LADRC.nlsef.omega_c=1.2345678" in line
+    cli = run_cli(line)
+    itae = [r for r in cli["runs"] if r["controller"] == "LADRC"][0]["metrics"]["itae"]
+    assert math.isclose(metric(page, "LADRC", "itae"), itae, rel_tol=0, abs_tol=1e-9)
+
+
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
 def test_dragging_a_slider_changes_the_design(server, page):
     open_page(page, server)
     n = updates(page)
@@ -201,6 +228,105 @@ def test_the_page_says_when_nothing_is_pending(server, page):
     settle(page)
     sync_api.expect(box).to_have_attribute("aria-invalid", "true")
     assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
+
+
+#: in the page before its scripts: every element Bokeh watches for a change of size, and
+#: every message the page sends to the server, are noted once ``window.__watch`` is set
+WATCH_LAYOUT = """
+window.__resized = []; window.__sent = []; window.__watch = false;
+const __RO = window.ResizeObserver;
+window.ResizeObserver = class extends __RO {
+  constructor(cb) {
+    super((entries, obs) => {
+      if (window.__watch) for (const e of entries) {
+        const el = e.target, host = el.getRootNode && el.getRootNode().host;
+        window.__resized.push(`${el.className} in ${host ? host.className : "document"}`
+          + ` (${el.shadowRoot ? el.shadowRoot.textContent.slice(0, 40) : ""}): `
+          + `${Math.round(e.contentRect.width)}x${Math.round(e.contentRect.height)}`);
+      }
+      cb(entries, obs);
+    });
+  }
+};
+const __send = WebSocket.prototype.send;
+WebSocket.prototype.send = function (data) {
+  if (window.__watch && typeof data === 'string') window.__sent.push(data);
+  return __send.call(this, data);
+};
+"""
+
+#: where each plot's frame (the area inside its axes) is, from Bokeh's own views
+FRAMES = """() => [...Bokeh.index.query(v => v.model.type === 'Figure')].map(v => {
+  const b = v.frame.bbox; return [v.model.title.text, b.left, b.top, b.width, b.height]; })"""
+
+
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
+def test_a_change_redraws_without_laying_out_the_page_again(server, page):
+    """A change of a gain redraws the curves, the table and the margins in place: no
+    element of the page changes size (in the browser a change of size lays the whole page
+    out again, every plot included), no plot's frame moves (its axes keep their size
+    whatever the numbers on them), and the browser sends nothing back but the edit and
+    its answer that the margins are painted (no range the browser fitted to the data)."""
+    page.add_init_script(WATCH_LAYOUT)
+    open_page(page, server)
+    box = text_box(page, "nlsef.omega_c")
+    box.fill("4.4")   # the first change brings the previous design's ghost into the legends
+    box.press("Enter")
+    settle(page)
+    frames = page.evaluate(FRAMES)
+    assert len(frames) == 6 and all(f[3] > 100 and f[4] > 100 for f in frames), frames
+    page.evaluate("() => { window.__watch = true; }")
+    for v in ("3.1", "25", "2.2"):  # ranges, tick labels and margins all change
+        box.fill(v)
+        box.press("Enter")
+        settle(page)
+    page.evaluate("() => new Promise(r => requestAnimationFrame(() => setTimeout(r, 0)))")
+    resized = page.evaluate("() => window.__resized")
+    assert resized == [], "\n".join(resized)
+    assert page.evaluate(FRAMES) == frames
+    sent = page.evaluate("() => window.__sent")
+    attrs = set(re.findall(r'"attr":"(\w+)"', "".join(sent)))
+    assert attrs == {"edit", "painted"}, attrs
+    assert "controllers.LADRC.nlsef.omega_c=2.2" in repro_line(page)
+
+
+@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
+def test_a_failure_of_the_page_is_shown_and_ends_its_request(server, page, capfd):
+    """A failure of the page's own code (not a user's error), in a worker thread or in an
+    update on the event loop: its traceback on the terminal, one line on the page, the
+    request it belonged to ended (the page says idle again), and the page goes on."""
+    import panel as pn
+
+    open_page(page, server)
+    settle(page)
+    tuner = pn.state.cache["tuners"][-1]
+    n = updates(page)
+    box = text_box(page, "nlsef.omega_c")
+    alert = page.locator("#ui-error")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("broken on purpose")
+
+    for where, owner, name, value in (("work", tuner.design, "evaluate", "4.2"),
+                                      ("plots", tuner.times, "show", "4.3")):
+        setattr(owner, name, broken)
+        try:
+            box.fill(value)
+            box.press("Enter")
+            settle(page)   # idle again: the failed request ended
+        finally:
+            delattr(owner, name)   # the class's method again
+        sync_api.expect(alert).to_contain_text(
+            f"error in the page's {where}: RuntimeError: broken on purpose")
+        assert updates(page) == n and not tuner.pending.open
+        err = capfd.readouterr().err
+        assert f"tdeadrc ui: error in the page's {where}: RuntimeError: broken on purpose" \
+            in err and "Traceback (most recent call last)" in err and "in broken" in err
+    box.fill("4.4")
+    box.press("Enter")
+    settle(page)
+    assert updates(page) == n + 1
+    assert "controllers.LADRC.nlsef.omega_c=4.4" in repro_line(page)
 
 
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
@@ -348,13 +474,20 @@ def test_paper_44_loads_with_bode_and_nyquist(server, page):
     scn = load_scenario("paper-4.4")
     dk = design_knobs(scn, "TDE-PESO-ADRC")
     h1 = scn.controller("TDE-PESO-ADRC").nlsef.h1
-    sync_api.expect(text_box(page, "design.speed")).to_have_value(repr(dk.speed))
-    sync_api.expect(text_box(page, "design.robustness")).to_have_value(repr(dk.ratio))
+    def six(v: float) -> str:  # a computed value as shown: six significant digits
+        short = f"{v:.6g}"
+        return repr(v) if float(short) == v else short
+
+    for path, v in (("design.speed", dk.speed), ("design.robustness", dk.ratio)):
+        sync_api.expect(text_box(page, path)).to_have_value(six(v))
+        sync_api.expect(text_box(page, path)).to_have_attribute("title", repr(v))
     box = text_box(page, "design.speed")
     box.fill(repr(2 * dk.speed))
     box.press("Tab")
-    sync_api.expect(text_box(page, "nlsef.h1")).to_have_value(repr(h1 / 2), timeout=WAIT_MS)
-    sync_api.expect(text_box(page, "design.robustness")).to_have_value(repr(dk.ratio))
+    sync_api.expect(text_box(page, "nlsef.h1")).to_have_value(six(h1 / 2), timeout=WAIT_MS)
+    sync_api.expect(text_box(page, "nlsef.h1")).to_have_attribute("title", repr(h1 / 2))
+    sync_api.expect(box).to_have_value(repr(2 * dk.speed))   # typed: as typed
+    sync_api.expect(text_box(page, "design.robustness")).to_have_value(six(dk.ratio))
 
 
 # ---- the command ------------------------------------------------------------------------

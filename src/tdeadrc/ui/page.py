@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import html
 import io
+import sys
 import threading
 import time
 import traceback
@@ -29,7 +30,7 @@ import panel as pn
 
 from ..scenario.config import ConfigError
 from . import actions
-from .knobs import Knob, parse_number
+from .knobs import Knob, parse_number, shown
 from .knobwidget import KnobWidget
 from .optimiser import OptimiserControls
 from .plots import PAGE_CSS, FrequencyPlots, TimePlots
@@ -43,6 +44,15 @@ from .worker import NewestWorker as _Worker
 #: the buttons queued behind them and the main view showed seconds later)
 REST_DELAY_MS = 1000
 
+#: the page waits at most this long for its first results, simulated while it is made,
+#: to send them with it [s] (a warm compile cache takes a fraction of it; a cold one sends
+#: the page at once and the results once they are computed)
+FIRST_RESULTS_WAIT_S = 2.0
+
+#: the frequency plots, the margins and the buttons are added this long after the browser
+#: has shown a page that came with its first results [ms]
+REST_DELAY_SHOWN_MS = 0
+
 #: a change's analysis starts beside its simulation (True), or once its plots are on their
 #: way (False: the analysis then never competes with the simulation and the plots for the
 #: interpreter lock, and the margins come later by the simulation's and the plots' time);
@@ -53,6 +63,10 @@ ANALYSE_BESIDE_SIMULATION = True
 #: long for the browser to say it has painted the chosen model's margins [s] (a tab in
 #: the background paints nothing)
 PAINT_WAIT_S = 2.0
+
+#: fixed sizes of the elements redrawn on every change [px] (see :meth:`Tuner._build`)
+BADGE_WIDTH = 340
+MARGINS_HEIGHT = 720
 
 #: errors whose message is meant for the user (shown as they are)
 USER_ERRORS = (ConfigError, ValueError, KeyError, OSError, actions.ActionError)
@@ -114,14 +128,28 @@ class Tuner:
         #: when the page's steps happened, from its making [s] (benchmarks/bench_ui.py)
         self._t_made = time.perf_counter()
         self.opened_s: dict[str, float] = {}
-        self._worker = _Worker()
-        self._analysis_worker = _Worker()
+        #: the failures of the page's own code, as printed on the terminal (:meth:`_report`)
+        self.failures: list[str] = []
+        self._worker = _Worker(on_error=lambda e: self._report("work", e))
+        self._analysis_worker = _Worker(on_error=lambda e: self._report("analysis", e))
         #: what the browser is told is pending (tdeadrc.ui.progress): requests received,
         #: those not yet drawn, the newest knob edit received
         self.progress = Progress(visible=True, width=0, height=0, margin=0)
         self.pending = Pending(self.progress, self._ui)
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
+        #: the value the user last typed (or dragged) into each knob, by path: shown as
+        #: typed while it is in force (the others to a few significant digits)
+        self._typed: dict[str, float] = {}
+        #: the update line's text, and whether the browser has shown the page ("sent",
+        #: "shown"; see _show_knobs)
+        self._info = ""
+        self._page = "sent"
+        #: the first results, simulated while the page is made: (scenario, when asked)
+        self._first: tuple[Any, float] | None = None
+        self._first_done = threading.Event()
+        if self.design is not None and self.design.tunable:
+            self._worker.submit(self._job_first)
         self._build()
 
     # ---- layout ------------------------------------------------------------------------
@@ -139,8 +167,12 @@ class Tuner:
             return
         scn = d.base
         self.title = pn.pane.HTML(self._title_html(), sizing_mode="stretch_width")
-        self.badge = pn.pane.HTML(self._badge_html("pending", "computing…"))
-        self.info = pn.pane.HTML("", sizing_mode="stretch_width")
+        # the elements redrawn on every change have a size that does not follow their text:
+        # in the browser, an element that changes size lays out the whole document again
+        # (every plot included), which cost more than the update itself
+        self.badge = pn.pane.HTML(self._badge_html("pending", "computing…"),
+                                  width=BADGE_WIDTH, height=30)
+        self.info = pn.pane.HTML("", sizing_mode="stretch_width", height=22)
         self.picker = pn.widgets.Select(label="controller", options=d.names,
                                         value=d.controller, width=300)
         self.picker.param.watch(self._on_pick, "value")
@@ -171,7 +203,8 @@ class Tuner:
         self.save_btn.on_click(lambda e: self._submit_action(self._do_save))
         self.export = pn.widgets.FileDownload(callback=self._do_export, filename="ctrl-c.zip",
                                               label="export C (download)", color="default")
-        self.action_msg = pn.pane.HTML("", sizing_mode="stretch_width")
+        self.action_msg = pn.pane.HTML("", sizing_mode="stretch_width", height=40,
+                                       styles={"overflow-y": "auto"})
         self.repro = pn.widgets.TextAreaInput(label="reproduce this design", value="",
                                               height=110, sizing_mode="stretch_width",
                                               disabled=False)
@@ -179,8 +212,14 @@ class Tuner:
         self.copy_btn.js_on_click(args={"area": self.repro}, code=(
             "const t = area.value.split('\\n')[0]; "
             "if (navigator.clipboard) navigator.clipboard.writeText(t).catch(() => {});"))
-        self.table = pn.pane.HTML("", sizing_mode="stretch_width", name="metrics")
-        self.margins = pn.pane.HTML("", sizing_mode="stretch_width", name="margins")
+        # one line per row (its cells do not wrap, the pane scrolls sideways): the table's
+        # height changes with its rows only, not with the numbers (see the badge above)
+        self.table = pn.pane.HTML("", sizing_mode="stretch_width", name="metrics",
+                                  styles={"overflow-x": "auto"})
+        # fixed height: the pending line of the first step and the complete analysis' lines
+        # would otherwise change its height twice per change (see the badge above)
+        self.margins = pn.pane.HTML("", sizing_mode="stretch_width", name="margins",
+                                    height=MARGINS_HEIGHT, styles={"overflow-y": "auto"})
         self.times = TimePlots(d.names)
         #: the frequency plots, made with the sections below the table (:meth:`_show_rest`)
         self.freq: FrequencyPlots | None = None
@@ -197,17 +236,38 @@ class Tuner:
             pn.Row(self.save_name, self.save_btn, self.export),
             self.action_msg, pn.Row(self.repro, self.copy_btn, sizing_mode="stretch_width"),
             sizing_mode="stretch_width")
-        # what the page first shows: the controls, the time plots and the table; the
-        # frequency plots, the margins and the actions follow the first results
+        # what the page first shows: the design knobs, the time plots and the table (with
+        # the first results when they are ready); the field knobs, the frequency plots, the
+        # margins and the actions follow once the browser has shown it
+        #: a failure of the page's own code (:meth:`_report`), shown until the page is closed
+        self.error_box = pn.pane.HTML("", sizing_mode="stretch_width", visible=False)
         self.main = pn.Column(
-            pn.Row(self.title, self.badge, sizing_mode="stretch_width"), self.info,
+            pn.Row(self.title, self.badge, sizing_mode="stretch_width"), self.error_box,
+            self.info,
             pn.pane.Bokeh(self.times.y, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.u, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.d, sizing_mode="stretch_width"),
             pn.pane.Markdown("**Metrics** (one row per controller; columns as `tdeadrc run "
                              "--json`)"), self.table, self.progress, sizing_mode="stretch_width")
         self.layout = pn.Row(sidebar, self.main, sizing_mode="stretch_width")
-        self._set_knobs(scn)
+        # the field knobs (one element each, up to two dozen) are placed in the sidebar
+        # once the page is shown: the page the browser builds first holds the plots and
+        # the table, and the sidebar, of fixed size, takes the knobs without laying the
+        # rest of the page out again
+        self._set_knobs(scn, show=False)
+        # the first results go out with the page when they are ready in time (a warm
+        # compile cache): the browser then lays the page out once, with its curves and its
+        # table, instead of laying it out empty and again when they arrive; the request
+        # they open ends with their analysis, so the page is not idle before it is drawn
+        self._first_gen = self.pending.begin()
+        self._first_drawn = self._first_done.wait(FIRST_RESULTS_WAIT_S) and \
+            self._first is not None
+        if self._first_drawn:
+            try:
+                self._draw(*self._first)
+            except Exception as e:  # noqa: BLE001  (drawn again once shown, and reported)
+                self._report("first results", e, on_page=False)
+                self._first_drawn = False
         self.opened_s["page made"] = time.perf_counter() - self._t_made
         self._started = False
 
@@ -216,16 +276,34 @@ class Tuner:
         if not self._started:
             self._started = True
             self.opened_s["shown (first results asked)"] = time.perf_counter() - self._t_made
-            gen = self.pending.begin()
+            gen = self._first_gen
+            self._later(self._show_knobs, 0, failed=lambda: self.pending.end(gen))
+            if self._first_drawn:   # drawn in the page: its analysis follows
+                seq, scn = self._worker.seq, self._first[0]
+                self._later(lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen)),
+                            REST_DELAY_SHOWN_MS, failed=lambda: self.pending.end(gen))
+                return
             self._worker.submit(lambda seq: self._job_initial(seq, gen),
                                 dropped=lambda: self.pending.end(gen))
 
-    def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS) -> None:
-        """Run ``fn`` on the event loop ``ms`` after now (at once outside a server)."""
+    def _later(self, fn: Callable[[], None], ms: int = REST_DELAY_MS,
+               failed: Callable[[], None] | None = None) -> None:
+        """Run ``fn`` on the event loop ``ms`` after now (at once outside a server); when
+        it raises, the error is reported (:meth:`_report`) and ``failed`` runs."""
+        def run() -> None:
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001  (the page says so; the server goes on)
+                self._report("update", e)
+                if failed is not None:
+                    failed()
+
         try:
-            self._doc.add_timeout_callback(fn, ms) if self._doc is not None else fn()
-        except Exception:  # noqa: BLE001  (the tab was closed; the notebook shows it)
-            traceback.print_exc()
+            self._doc.add_timeout_callback(run, ms) if self._doc is not None else run()
+        except Exception as e:  # noqa: BLE001  (the tab was closed; the notebook shows it)
+            self._report("update", e, on_page=False)
+            if failed is not None:
+                failed()
 
     def _show_rest(self) -> None:
         """Add the frequency plots, the margins and the actions below the table (once)."""
@@ -258,7 +336,7 @@ class Tuner:
 
     # ---- threads and the document ------------------------------------------------------
     def _ui(self, fn: Callable[[], None], then: Callable[[], None] | None = None,
-            label: str = "") -> None:
+            label: str = "", failed: Callable[[], None] | None = None) -> None:
         """Run ``fn`` on the page's event loop (or at once, outside a server), then ``then``.
 
         Every change ``fn`` makes to the document goes to the browser as one message (the
@@ -267,19 +345,36 @@ class Tuner:
         the browser (the margins of a change wait for it, so that they never show before
         its plots; the analysis' next step waits for it, so that it does not slow the
         message down).
+
+        When ``fn`` raises, or cannot be scheduled on a tab that is still open, the error
+        is printed on the terminal with its traceback and shown on the page
+        (:meth:`_report`), and ``failed`` runs instead of ``then`` (it ends the requests
+        that were waiting for this update, so the page does not stay pending).
         """
         doc = self._doc
         if doc is None:
-            fn()
+            try:
+                fn()
+            except Exception as e:  # noqa: BLE001  (the page says so; the server goes on)
+                self._report(label or "update", e, on_page=False)
+                if failed is not None:
+                    failed()
+                return
             if then is not None:
                 then()
             return
 
         def run() -> None:
             t0 = time.thread_time()
-            with pn.io.hold(doc):
-                fn()
-                t1 = time.thread_time()
+            try:
+                with pn.io.hold(doc):
+                    fn()
+                    t1 = time.thread_time()
+            except Exception as e:  # noqa: BLE001  (the page says so; the server goes on)
+                self._report(label or "update", e)
+                if failed is not None:
+                    failed()
+                return
             if label:  # where an update's time goes on the server (benchmarks/bench_ui.py)
                 self.ui_times[label] = (t1 - t0, time.thread_time() - t1)
                 self.opened_s.setdefault(f"first {label} sent", time.perf_counter()
@@ -297,8 +392,13 @@ class Tuner:
         def schedule() -> None:
             try:
                 doc.add_next_tick_callback(run)
-            except Exception:  # noqa: BLE001  (the tab was closed)
-                pass
+            except Exception as e:  # noqa: BLE001
+                ctx = getattr(doc, "session_context", None)
+                if ctx is not None and not getattr(ctx, "destroyed", False):
+                    self._report(label or "update", e, on_page=False)
+                # a closed tab: nobody waits for its updates
+                if failed is not None:
+                    failed()
 
         loop = self._loop
         if loop is None or threading.current_thread() is self._loop_thread:
@@ -308,12 +408,44 @@ class Tuner:
         # the "callback added" event would be collected by that hold and the callback lost
         loop.add_callback(schedule)
 
+    def _report(self, where: str, e: BaseException, on_page: bool = True) -> None:
+        """A failure of the page's own code (never a user's error): its traceback on the
+        terminal, one line on the page (from any thread; ``on_page=False``: the terminal
+        only, the page cannot be updated)."""
+        line = f"tdeadrc ui: error in the page's {where}: {type(e).__name__}: {_message(e)}"
+        print(line + "\n" + "".join(traceback.format_exception(e)).rstrip(), file=sys.stderr,
+              flush=True)
+        self.failures.append(line)
+        if not on_page or not hasattr(self, "error_box"):
+            return
+        text = (f"{line.removeprefix('tdeadrc ui: ')} (the server goes on; the traceback is "
+                "on its terminal)")
+        box = f'<div role="alert" id="ui-error" class="load-error">{html.escape(text)}</div>'
+
+        def show() -> None:
+            self.error_box.object = box
+            self.error_box.visible = True
+
+        if self._doc is None or self._loop is None or \
+                threading.current_thread() is self._loop_thread:
+            # on the event loop (an update failed there) or outside a server: at once, held
+            # so that it goes out as one message
+            if self._doc is not None:
+                with pn.io.hold(self._doc):
+                    show()
+            else:
+                show()
+        else:
+            self._ui(show)
+
     def panel(self):
         """The page as a Panel object (for ``pn.serve`` or a notebook cell).
 
-        In a server the first results are computed once the browser has shown the page
-        (``pn.state.onload``): the document sent first holds the controls, the empty time
-        plots and the table only, and the rest follows the first results.
+        The document sent first holds the design knobs, the time plots and the table, with
+        the first results when they were ready in time (:data:`FIRST_RESULTS_WAIT_S`); in
+        a server the rest (field knobs, frequency plots, margins, actions, and the first
+        results if they were not ready) follows once the browser has shown the page
+        (``pn.state.onload``).
         """
         self._doc = pn.state.curdoc
         self._loop = self._loop_thread = None
@@ -330,28 +462,53 @@ class Tuner:
         return self.layout
 
     # ---- knobs -------------------------------------------------------------------------
-    def _set_knobs(self, scn) -> None:
-        """(Re)build the knob widgets of the shown controller from ``scn``."""
+    def _set_knobs(self, scn, show: bool = True) -> None:
+        """(Re)build the knob widgets of the shown controller from ``scn`` (placed in the
+        sidebar unless ``show`` is false: :meth:`_show_knobs` places them)."""
         ks = self.design.knobs(scn)
         self.knob_specs = {k.path: k for k in ks}
         self.widgets = {}
         for k in ks:
-            w = KnobWidget(path=k.path, shown=repr(k.value), start=k.start, end=k.end,
+            w = KnobWidget(path=k.path, shown=self._shown(k.path, k.value),
+                           exact=repr(k.value), start=k.start, end=k.end,
                            log=k.log, readonly=k.derived is not None and k.path in
                            actions.FOLLOWS_BANDWIDTH,
                            note=(f"= {k.derived}" if k.derived else k.description)[:90],
                            sizing_mode="stretch_width")
             w.param.watch(lambda ev, path=k.path: self._on_edit(path, ev.new), "edit")
             self.widgets[k.path] = w
-        self.knob_box.objects = list(self.widgets.values())
+        if show:
+            self.knob_box.objects = list(self.widgets.values())
         self._set_design_knobs(scn)
+
+    def _show_knobs(self) -> None:
+        """Once the page is shown: place the field knobs in the sidebar (as one update),
+        and write the update line and the table once more."""
+        def show() -> None:
+            if len(self.knob_box.objects) != len(self.widgets):
+                self.knob_box.objects = list(self.widgets.values())
+            # the first change of an HTML pane's text after the browser rendered it makes
+            # the browser lay the whole page out (once per pane, measured): made here,
+            # beside the knobs' own layout, it does not fall on the user's first change
+            self._page = "shown"
+            if self._info:
+                self.info.object = f"<div data-page='{self._page}'>{self._info}</div>"
+            if self.updates:   # drawn already (not yet with a cold compile cache)
+                self.table.object = self._table_html()
+
+        if self._doc is None:
+            return show()
+        with pn.io.hold(self._doc):
+            show()
 
     def _refresh_knobs(self, scn) -> None:
         """Show the values in force (derived ones follow the fields they come from)."""
         for k in self.design.knobs(scn):
             w = self.widgets.get(k.path)
             if w is not None:
-                w.shown = repr(k.value)
+                text, exact = self._shown(k.path, k.value), repr(k.value)
+                if w.shown != text or w.exact != exact:   # most do not move with a change
+                    w.param.update(shown=text, exact=exact)
                 if w.error:
                     w.error = ""
         self._set_design_knobs(scn)
@@ -370,7 +527,12 @@ class Tuner:
             w.visible = val is not None
             if val is not None:
                 w.param.update(start=rng[0], end=rng[1], readonly=False, note=note,
-                               shown=repr(val))
+                               shown=self._shown(w.path, val), exact=repr(val))
+
+    def _shown(self, path: str, value: float) -> str:
+        """A knob's text: as typed when the user typed this value, else to a few
+        significant digits (:func:`tdeadrc.ui.knobs.shown`)."""
+        return shown(value, typed=self._typed.get(path) == value)
 
     def _on_edit(self, path: str, edit: str) -> None:
         try:
@@ -390,6 +552,7 @@ class Tuner:
         if rule is not None:
             w.error = f"{path} = {rule}; the design is unchanged"
             return
+        self._typed[path] = v
         self._submit_values(self.design.with_value(path, v), w, time.perf_counter())
 
     def _on_design_knob(self, kind: str, edit: str) -> None:
@@ -413,6 +576,7 @@ class Tuner:
         except USER_ERRORS as e:
             w.error = _message(e)
             return
+        self._typed[f"design.{kind}"] = v
         self._submit_values(values, w, time.perf_counter())
 
     def _submit_values(self, values, widget, t0: float) -> None:
@@ -434,6 +598,19 @@ class Tuner:
         self._worker.submit(job, dropped=lambda: self.pending.end(gen))
 
     # ---- jobs (worker thread) ----------------------------------------------------------
+    def _job_first(self, seq: int) -> None:
+        """The first results, while the page is made (no document is touched here)."""
+        try:
+            d = self.design
+            scn = d.scenario()
+            t0 = time.perf_counter()
+            current = {name: d.evaluate(scn, name) for name in d.names}
+            self.current.update(current)
+            self._first = (scn, t0)
+            self.opened_s["first results computed"] = time.perf_counter() - self._t_made
+        finally:
+            self._first_done.set()
+
     def _job_initial(self, seq: int, gen: int) -> None:
         d = self.design
         try:
@@ -446,7 +623,9 @@ class Tuner:
             raise
         self.opened_s["first results computed"] = time.perf_counter() - self._t_made
         self._ui(lambda: self._draw(scn, t0), lambda: self._later(
-            lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen))), "plots")
+            lambda: (self._show_rest(), self._analyse(seq, scn, gen=gen)),
+            failed=lambda: self.pending.end(gen)), "plots",
+            failed=lambda: self.pending.end(gen))
 
     def _evaluate_shown(self, seq: int, scn, t0: float, gen: int) -> None:
         """Simulate and draw the shown controller of ``scn``; request ``gen`` ends with
@@ -474,9 +653,16 @@ class Tuner:
         old = self.current.get(d.controller)
         self.previous = old
         self.current[d.controller] = ev
+        def failed() -> None:  # the margins of plots never drawn are not drawn either
+            if beside:
+                plotted.failed = True
+                plotted.set()
+            else:
+                self.pending.end(gen)
+
         self._ui(lambda: self._draw(scn, t0),
                  plotted.set if beside else (lambda: self._analyse(seq, scn, None, t0, gen)),
-                 "plots")
+                 "plots", failed=failed)
 
     def _analyse(self, seq: int, scn, plotted: threading.Event | None = None,
                  t0: float | None = None, gen: int | None = None) -> None:
@@ -549,9 +735,15 @@ class Tuner:
                     if paint is not None:
                         self.progress.ack = paint[0]
 
-                self._ui(draw, sent, "margins" if an.pending else "analysis")
+                def failed() -> None:
+                    drawn.failed = True
+                    drawn.set()
+
+                self._ui(draw, sent, "margins" if an.pending else "analysis", failed=failed)
                 if an.pending:  # the next step waits until this one is on its way
                     drawn.wait(timeout=2.0)
+                    if getattr(drawn, "failed", False):
+                        return
                     if paint is not None and not painted(*paint):
                         return
 
@@ -569,11 +761,12 @@ class Tuner:
         self.repro.value = d.cli_line() + "\n" + d.python_line()
         self.updates += 1
         self.last_latency_s = time.perf_counter() - t0
-        self.info.object = (
+        self._info = (
             f"<span id='ui-updates' data-updates='{self.updates}'>update {self.updates}</span>"
             f" · simulated in {1e3 * ev.elapsed_s:.0f} ms"
             + (" · <b>oscillating or diverging: the numbers describe a response that does "
                "not settle</b>" if not r.converged else ""))
+        self.info.object = f"<div data-page='{self._page}'>{self._info}</div>"
 
     def _table_html(self) -> str:
         d = self.design
@@ -601,7 +794,8 @@ class Tuner:
                 tds.append(f'<td data-key="{k}" data-value="{full}">{format_metric(v)}</td>')
             cls = ' class="shown"' if name == d.controller else ""
             rows.append(f'<tr{cls} data-controller="{html.escape(name)}">{"".join(tds)}</tr>')
-        return (f'<table class="metrics" aria-label="metrics"><thead><tr>{head}</tr></thead>'
+        return (f'<table class="metrics" aria-label="metrics" data-page="{self._page}">'
+                f'<thead><tr>{head}</tr></thead>'
                 f'<tbody>{"".join(rows)}</tbody></table>')
 
     def _draw_analysis(self, an: Analysis) -> None:
@@ -627,6 +821,7 @@ class Tuner:
     def _on_pick(self, event) -> None:
         d = self.design
         d.controller = event.new
+        self._typed.clear()
         self.previous = None
         self.baseline = None
         self.band = None
