@@ -180,3 +180,44 @@ def test_cli_margins_out_refused_before_computing(tmp_path, capsys):
     assert cli.main(["margins", "paper-4.1", "--out", str(afile)]) == 2
     err = capsys.readouterr().err.strip()
     assert "--out" in err and len(err.splitlines()) == 1
+
+
+def _png_pixels(path):
+    from PIL import Image
+    import numpy as np
+
+    return np.asarray(Image.open(path).convert("RGBA"))
+
+
+@pytest.mark.parametrize("ctrl", ["TDE-ADRC", "PESO-ADRC"])
+def test_stability_figure_minor_ticks_are_matplotlibs(paper_scenario, ctrl, tmp_path,
+                                                      monkeypatch):
+    """The figure with its minor ticks drawn flat is, pixel for pixel, the one matplotlib
+    draws with a tick artist per minor tick."""
+    import numpy as np
+
+    import tdeadrc.output.plotting as plotting
+    from tdeadrc.analysis.plots import stability_figure
+    from tdeadrc.analysis.stability import analyse
+
+    scn = paper_scenario("paper-4.1")
+    c = next(k for k in scn.controllers if k.name == ctrl)
+    a = analyse(scn, c, mode="continuous", confirm=False, paper=PAPER_MARGINS.get(c.structure))
+    draw = stability_figure.uncached
+    flattened = []
+    real = plotting.flat_minor_ticks
+
+    def spy(ax, which="both"):
+        real(ax, which)
+        flattened.append(type(ax.xaxis.get_minor_locator()).__name__)
+
+    monkeypatch.setattr(plotting, "flat_minor_ticks", spy)
+    flat = _png_pixels(draw(LinearLoop(scn, c), a.margins, tmp_path / "flat.png", ctrl,
+                            a.paper))
+    # both Bode plots had their minor ticks flattened
+    assert flattened == ["NullLocator", "NullLocator"]
+    monkeypatch.setattr(plotting, "flat_minor_ticks", lambda ax, which="both": None)
+    own = _png_pixels(draw(LinearLoop(scn, c), a.margins, tmp_path / "own.png", ctrl,
+                           a.paper))
+    assert own.shape == flat.shape == (624, 1320, 4)
+    assert np.array_equal(own, flat)

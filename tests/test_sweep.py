@@ -128,6 +128,39 @@ def test_plots_and_outputs(paper_scenario, tmp_path):
         assert f.stat().st_size > 0
 
 
+def _pixels(fig):
+    fig.canvas.draw()
+    return np.asarray(fig.canvas.buffer_rgba()).astype(int)
+
+
+def test_plots_minor_ticks_are_matplotlibs(paper_scenario, monkeypatch):
+    """Log axes' minor ticks drawn flat (output.plotting.flat_minor_ticks) against
+    matplotlib's tick artists: a heatmap is the same pixels; a line plot differs at most by
+    one level of 255 (where a translucent major grid line crosses a minor one, now drawn
+    in the other order)."""
+    import matplotlib.pyplot as plt
+
+    import tdeadrc.output.plotting as plotting
+
+    scn = paper_scenario("paper-4.1")
+    res = sweep(scn, {"eta": "1e-4:1:5:log", "L": [0.001, 0.002]}, controllers=["TDE-ADRC"])
+    figs = {"heat": lambda: res.plot("itae", x="eta", y="L"),
+            "line": lambda: res.plot("itae", x="eta")}
+    flat = {}
+    for k, f in figs.items():
+        fig = f()
+        # the log axis (eta, four decades) had its minor ticks flattened
+        assert type(fig.axes[0].xaxis.get_minor_locator()).__name__ == "NullLocator"
+        flat[k] = _pixels(fig)
+    plt.close("all")
+    monkeypatch.setattr(plotting, "flat_minor_ticks", lambda ax, which="both": None)
+    own = {k: _pixels(f()) for k, f in figs.items()}
+    plt.close("all")
+    assert np.array_equal(own["heat"], flat["heat"])
+    assert own["line"].shape == flat["line"].shape
+    assert np.abs(own["line"] - flat["line"]).max() <= 1
+
+
 def test_sweep_cli(tmp_path, capsys):
     out = tmp_path / "s"
     rc = main(["sweep", "paper-4.1", "--controller", "TDE-ADRC", "--grid", "eta=1e-3:1e-1:3:log",

@@ -108,7 +108,8 @@ def fixed_layout(fig, left: float = 0.8, right: float = 0.2, bottom: float = 0.6
 
 
 def flat_minor_ticks(ax, which: str = "both") -> None:
-    """Draw the unlabelled minor ticks of ``ax`` as one marker line and one grid line.
+    """Draw the unlabelled minor ticks of ``ax`` (or of every axes of a figure) as one
+    marker line and one grid line.
 
     Call it when the axes are complete (scales, data, grid): the view limits are frozen
     at their autoscaled values, the minor locations that matplotlib would draw are taken
@@ -120,13 +121,19 @@ def flat_minor_ticks(ax, which: str = "both") -> None:
 
     Parameters
     ----------
-    ax : matplotlib.axes.Axes
+    ax : matplotlib.axes.Axes or matplotlib.figure.Figure
+        The axes, or a figure whose axes (colour bars included) are all treated.
     which : {"x", "y", "both"}
         The axes' axis (or both) to treat.
     """
+    from matplotlib.figure import FigureBase
     from matplotlib.lines import Line2D
     from matplotlib.ticker import NullLocator
 
+    if isinstance(ax, FigureBase):
+        for a in ax.axes:
+            flat_minor_ticks(a, which)
+        return
     for name in ("x", "y") if which == "both" else (which,):
         axis = ax.xaxis if name == "x" else ax.yaxis
         lo, hi = sorted(axis.get_view_interval())

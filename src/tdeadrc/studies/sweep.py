@@ -320,7 +320,7 @@ class SweepResult:
 
         matplotlib.use("Agg", force=False)
         import matplotlib.pyplot as plt
-        from matplotlib.colors import LogNorm, Normalize
+        from matplotlib.colors import ListedColormap, LogNorm, Normalize
 
         from ..output.plotting import fixed_layout, flat_minor_ticks
 
@@ -366,8 +366,7 @@ class SweepResult:
             ax.legend(fontsize=8, title="○ : oscillating (value), × : diverged",
                       title_fontsize=8)
             ax.set_title(f"{self.scenario}: {metric} against {x}{note}", fontsize=9)
-            # a log axis' unlabelled minor ticks as one line each: cheaper to draw
-            flat_minor_ticks(ax)
+            flat_minor_ticks(fig)       # a log axis' minor ticks: one line, cheaper to draw
             return fig
         n = len(ctrls)
         fig, axs = plt.subplots(1, n, figsize=(4.4 * n + 0.8, 3.8), squeeze=False)
@@ -382,8 +381,6 @@ class SweepResult:
         else:
             norm = Normalize(0, 1)
         mesh = None
-        from matplotlib.colors import ListedColormap
-
         for ax, c, (xs, ys, vals, st) in zip(axs[0], ctrls, grids):
             ex, ey = _edges(xs, ax_by[x].log), _edges(ys, ax_by[y].log)
             # non-converged cells: their own greys under the colour map, and a marker
@@ -404,11 +401,8 @@ class SweepResult:
             ax.set_ylabel(y)
             ax.set_title(f"{c}", fontsize=9)
         if mesh is not None:
-            cbar = fig.colorbar(mesh, ax=axs[0].tolist(), label=metric, fraction=0.05,
-                                pad=0.03)
-            flat_minor_ticks(cbar.ax)
-        for ax in axs[0]:
-            flat_minor_ticks(ax)
+            fig.colorbar(mesh, ax=axs[0].tolist(), label=metric, fraction=0.05, pad=0.03)
+        flat_minor_ticks(fig)           # the panels' and a log colour bar's (see above)
         fig.suptitle(f"{self.scenario}: {metric} over ({x}, {y}){note}; colour: converged "
                      "runs only; light grey ○: oscillating, dark grey ×: diverged", fontsize=9)
         return fig
