@@ -221,3 +221,40 @@ def test_stability_figure_minor_ticks_are_matplotlibs(paper_scenario, ctrl, tmp_
                            a.paper))
     assert own.shape == flat.shape == (624, 1320, 4)
     assert np.array_equal(own, flat)
+
+
+@pytest.mark.parametrize("ctrl", ["TDE-ADRC", "PESO-ADRC"])
+def test_stability_figure_margin_labels_stay_inside_their_plot(paper_scenario, ctrl, tmp_path,
+                                                               monkeypatch):
+    """Every margin label is drawn inside the Bode plot it annotates (PESO-ADRC's phase
+    crossover lies near the right end of its axis, and its label once ran into the Nyquist
+    plot's tick labels; the phase margin's label once crossed the top of its plot)."""
+    import tdeadrc.output.files as files
+    from tdeadrc.analysis.plots import stability_figure
+    from tdeadrc.analysis.stability import analyse
+
+    scn = paper_scenario("paper-4.1")
+    c = next(k for k in scn.controllers if k.name == ctrl)
+    a = analyse(scn, c, mode="continuous", confirm=False, paper=PAPER_MARGINS.get(c.structure))
+    figs = []
+    real = files.save_figure
+
+    def keep(fig, path, *args, **kw):
+        figs.append(fig)
+        return real(fig, path, *args, **kw)
+
+    monkeypatch.setattr(files, "save_figure", keep)
+    stability_figure.uncached(LinearLoop(scn, c), a.margins, tmp_path / "f.png", ctrl, a.paper)
+    (fig,) = figs
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    canvas = FigureCanvasAgg(fig)
+    canvas.draw()
+    renderer = canvas.get_renderer()
+    labels = [(ax, t) for ax in fig.axes for t in ax.texts
+              if t.get_text().startswith(("Gm ", "Pm "))]
+    assert any(t.get_text().startswith("Gm ") for _, t in labels)
+    for ax, t in labels:
+        box, frame = t.get_window_extent(renderer), ax.get_window_extent(renderer)
+        assert frame.x0 <= box.x0 and box.x1 <= frame.x1, (t.get_text(), box, frame)
+        assert frame.y0 <= box.y0 and box.y1 <= frame.y1, (t.get_text(), box, frame)

@@ -15,6 +15,14 @@ _COLORS = {"ADRC-DI": "#1f77b4", "TDE-ADRC": "#d62728", "PESO-ADRC": "#2ca02c",
            "TDE-PESO-ADRC": "#9467bd"}
 
 
+def _label_side(x: float, w: np.ndarray) -> tuple[int, str]:
+    """Offset [points] and alignment of a margin label at frequency ``x`` on the log axis
+    spanning ``w``: to the right of its mark in the left part of the axis, to the left in
+    the right part, so that a label near the right end stays inside its plot."""
+    frac = math.log(x / w[0]) / math.log(w[-1] / w[0])
+    return (6, "left") if frac < 0.6 else (-6, "right")
+
+
 @cached_figure
 def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
                      paper: dict[str, float] | None = None) -> Path:
@@ -64,14 +72,22 @@ def stability_figure(loop: LinearLoop, margins: Margins, path: Path, title: str,
             pc = np.interp(np.log(wc), np.log(w), ph)
             ap.plot([wc, wc], [pc - pm, pc], color="k", lw=2.0)
             dm_txt = "no DM (closed loop unstable)" if unstable else f"DM {dm:.3g} s"
+            dx, ha = _label_side(wc, w)
+            # below its mark when the mark is near the top of the axis, so it stays inside
+            y0, y1 = ap.get_ylim()
+            dy, va = ((-8 - 26 * i, "top") if (pc - y0) > 0.7 * (y1 - y0)
+                      else (6 - 26 * i, "baseline"))
             ap.annotate(f"Pm {pm:.1f}° @ {wc:.3g} rad/s\n{dm_txt}", (wc, pc),
-                        textcoords="offset points", xytext=(6, 6 - 26 * i), fontsize=8)
+                        textcoords="offset points", xytext=(dx, dy), ha=ha, va=va,
+                        fontsize=8)
     for i, (wp, gm) in enumerate(zip(margins.phase_crossovers[:2],
                                      margins.gain_margins_db[:2])):
         if w[0] <= wp <= w[-1] and math.isfinite(gm):
             am.plot([wp, wp], [0.0, -gm], color="k", lw=2.0)
+            dx, ha = _label_side(wp, w)
             am.annotate(f"Gm {gm:.2f} dB @ {wp:.3g} rad/s", (wp, -gm),
-                        textcoords="offset points", xytext=(6, -12 - 12 * i), fontsize=8)
+                        textcoords="offset points", xytext=(dx, -12 - 12 * i), ha=ha,
+                        fontsize=8)
     am.set_ylabel("|L| [dB]")
     am.legend(fontsize=8, loc="lower left")
     ap.set_ylabel("∠L [deg]")
