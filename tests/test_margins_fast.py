@@ -1,4 +1,4 @@
-"""The fast margins (the plant delay's turn not followed where |L| is small, the pole count on
+"""The fast margins (the plant delay's turn not followed where ``|L|`` is small, the pole count on
 a coarser grid, bisection replayed from Brent's root) against the dense computation and
 against outside references: closed forms of delayed integrators, python-control's
 ``stability_margins`` on a sampled loop whose delay is a power of ``z``, SciPy's ``brentq``."""
