@@ -229,13 +229,16 @@ def stop_workers(pool, out: Path, grace_s: float = 2.0) -> None:
     procs = list((getattr(pool, "_processes", None) or {}).values())
     pool.shutdown(wait=False, cancel_futures=True)
     for p in procs:
-        if p.is_alive():
-            p.terminate()
+        p.terminate()   # a process already gone is not signalled
+    # the pool's own thread may reap a worker at the same time as this one (it joins the
+    # workers of a broken pool), and a join that loses that race returns early with the
+    # exit code not yet set: wait on the exit code itself, not on join's return
     deadline = time.monotonic() + grace_s
     for p in procs:
-        p.join(max(0.0, deadline - time.monotonic()))
+        while p.exitcode is None and time.monotonic() < deadline:
+            p.join(min(0.05, max(0.0, deadline - time.monotonic())))
     for p in procs:
-        if p.is_alive():
+        if p.exitcode is None:
             p.kill()
             p.join(1.0)
     remove_tmp_files(out, [p.pid for p in procs if p.pid is not None])
