@@ -116,14 +116,3 @@ def pytest_terminal_summary(terminalreporter):
         tr.write_line("none")
     for d, nid in over:
         tr.write_line(f"{d:6.2f}s {nid}")
-
-
-#: the suite's longest modules, run first: ``--dist loadscope`` keeps a module on one
-#: worker, so a long one handed out last would decide alone when the suite ends
-LONGEST_FIRST = ("test_ui.py", "test_compile_once.py", "test_ui_tune.py", "test_specialise.py",
-                 "test_cli_errors.py")
-
-
-def pytest_collection_modifyitems(config, items):
-    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
-    items.sort(key=lambda item: rank.get(item.path.name, len(LONGEST_FIRST)))  # stable
