@@ -216,7 +216,9 @@ def test_reproduce_interrupted_ends_everything(tmp_path, how):
             print(log.read_text()[-20000:])
             raise
         took = time.monotonic() - t0
-        time.sleep(1.0)
+        t_end = time.monotonic() + 1.0   # every worker gone within a second of the parent
+        while _alive(kids) and time.monotonic() < t_end:
+            time.sleep(0.05)
         alive = _alive(kids)
     finally:
         _kill_all(p, kids)

@@ -37,6 +37,7 @@ import numpy as np
 from tdeadrc import _jit
 import nbmod
 
+print("ready", flush=True)
 go = os.path.join(sys.argv[1], "go")
 while not os.path.exists(go):
     time.sleep(0.005)
@@ -53,7 +54,8 @@ def test_two_processes_starting_together_compile_once(tmp_path):
     env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
     procs = [subprocess.Popen([sys.executable, str(worker), str(tmp_path)], env=env,
                               stdout=subprocess.PIPE, text=True) for _ in range(2)]
-    time.sleep(1.5)                      # both imported and waiting
+    for p in procs:                      # both imported and waiting
+        assert p.stdout.readline().strip() == "ready"
     (tmp_path / "go").write_text("")
     outs = [json.loads(p.communicate(timeout=120)[0]) for p in procs]
     assert all(p.returncode == 0 for p in procs)
