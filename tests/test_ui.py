@@ -112,7 +112,13 @@ def test_main_view_lists_every_field_and_metric_keys(server, page):
 
 
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
-def test_typing_a_gain_matches_the_cli_and_does_not_recompile(server, page):
+def test_typing_a_gain_matches_the_cli_and_computed_values_keep_every_digit(server, page):
+    """A gain typed in a fresh page: the page's figures are the CLI's for the line it offers,
+    and nothing compiles (gains are run-time arrays).  Then, on the same page: a typed value
+    is shown as typed; a value the page computed (a derived gain, the bandwidth the design
+    knob reads) to six significant digits, every digit in the text box's tooltip; the
+    design, its --set line and its figures use the values themselves.  (One test, one page:
+    the second part needs nothing of a fresh page, and a page costs seconds to open.)"""
     open_page(page, server)
     n = updates(page)
     before = compiled_signatures()
@@ -129,15 +135,8 @@ def test_typing_a_gain_matches_the_cli_and_does_not_recompile(server, page):
     # derived gains follow the bandwidth they come from: kp = ωc², kd = 2ωc
     sync_api.expect(text_box(page, "nlsef.kp")).to_have_value(repr(5.5 ** 2))
     sync_api.expect(text_box(page, "nlsef.kd")).to_have_value(repr(2 * 5.5))
-
-
-@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
-def test_computed_values_show_six_digits_and_the_design_keeps_every_digit(server, page):
-    """A typed value is shown as typed; a value the page computed (a derived gain, the
-    bandwidth the design knob reads) to six significant digits, every digit in the text
-    box's tooltip; the design, its --set line and its figures use the values themselves."""
-    open_page(page, server)
-    n = updates(page)
+    # computed values: six digits shown, every digit kept
+    n = settle(page)
     wc = 1.2345678
     box = text_box(page, "nlsef.omega_c")
     box.fill(repr(wc))

@@ -104,7 +104,11 @@ def run_optimiser(pg, require: str, gens: int, pop: int, seed: int) -> None:
 
 # ---- constraints ------------------------------------------------------------------------
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
-def test_a_bad_constraint_is_refused_inline_with_the_cli_message(server, page, tmp_path):
+def test_a_bad_constraint_is_refused_and_a_rejected_design_is_not_applied(server, page,
+                                                                         tmp_path):
+    """A constraint with an unknown index is refused in the page with the CLI's own
+    message, and the optimiser does not start; a search whose best candidate the
+    simulation contradicts leaves the design on the page unchanged."""
     open_page(page, server)
     box = page.get_by_label("optimiser constraints", exact=True)
     box.fill("gain_margin_db >= 6\novershot <= 0.2")
@@ -125,11 +129,8 @@ def test_a_bad_constraint_is_refused_inline_with_the_cli_message(server, page, t
     box.fill("gain_margin_db >= 6")
     box.press("Tab")
     sync_api.expect(err).to_have_count(0)
-
-
-@pytest.mark.slow
-def test_a_rejected_design_is_not_applied(server, page, tmp_path):
-    open_page(page, server)
+    # a rejected design is not applied (on the same page: the refused constraint left the
+    # design as it was, and a page costs seconds to open)
     settle(page)
     n = counter(page, "ui-updates")
     box = text_box(page, "nlsef.omega_c")
