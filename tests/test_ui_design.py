@@ -226,7 +226,16 @@ def test_margins_section_says_what_tdeadrc_margins_prints(capsys):
     rep = analyse(tdeadrc.load_scenario("dc-motor"), "LADRC", confirm=True,
                   simulate_sweep=True).to_dict()
     page = actions.margins_html(Analysis(rep, None))
-    items = [html_mod.unescape(t) for t in re.findall(r"<li[^>]*>(.*?)</li>", page)]
+    # a long list of crossings is folded: its line is the complete list under the fold
+    folded = re.findall(r'<li class="crossings" data-kind="([a-z ]+)">[^<]*<details>'
+                        r"<summary>all (\d+) \1</summary><ol>(.*?)</ol></details></li>", page)
+    phase = rep["crossings"]["phase_crossovers"]
+    assert len(phase) > actions.FOLD_OVER and ("phase crossings", str(len(phase))) in [
+        f[:2] for f in folded]
+    items = [f"{kind}: " + "; ".join(map(html_mod.unescape, re.findall(r"<li>(.*?)</li>", ol)))
+             for kind, _, ol in folded]
+    page = re.sub(r'<li class="crossings".*?</details></li>', "", page)
+    items += [html_mod.unescape(t) for t in re.findall(r"<li[^>]*>(.*?)</li>", page)]
     conf = [html_mod.unescape(t) for t in
             re.findall(r'<li class="confirmation">(.*?)</li>', page)]
     assert len(conf) == 1 and conf[0].startswith("simulation (10 s runs, nominal converged)")

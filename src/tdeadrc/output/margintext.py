@@ -40,19 +40,35 @@ def describe(d: dict) -> list[str]:
     if c:
         lines.append(confirmation_line(c))
     cr = d["crossings"]
-    if len(cr["gain_crossovers"]) > 1 or len(cr["phase_crossovers"]) > 1:
-        lines.append("gain crossings: " + "; ".join(
-            f"{x['omega_rad_s']:.4g} rad/s Pm {_s(x['phase_margin_deg'], 'deg')} DM "
-            f"{_s(x['delay_margin_s'], 's')}" + (f" (limits {', '.join(x['limits'])})"
-                                                 if x["limits"] else "")
-            for x in cr["gain_crossovers"]))
-        lines.append("phase crossings: " + "; ".join(
-            f"{x['omega_rad_s']:.4g} rad/s Gm {_s(x['gain_margin_db'], 'dB')}"
-            + (f" (limits {', '.join(x['limits'])})" if x["limits"] else "")
-            for x in cr["phase_crossovers"]))
+    lines += [f"{kind}: " + "; ".join(texts) for kind, texts, _ in crossing_lists(d)]
     lines += [f"note: {n}" for n in cr["notes"]]
     lines += [f"warning: {w}" for w in d["warnings"]]
     return lines
+
+
+def crossing_lists(d: dict) -> list[tuple[str, list[str], list[bool]]]:
+    """Every crossing of the loop when it crosses more than once (``to_dict()["crossings"]``):
+    ``(kind, texts, sets_margin)`` for the gain crossings and then the phase crossings, one
+    text per crossing (its frequency and the margin it gives) and whether it sets one of the
+    headline margins (it names what it limits); empty when each kind has at most one."""
+    cr = d["crossings"]
+    if len(cr["gain_crossovers"]) <= 1 and len(cr["phase_crossovers"]) <= 1:
+        return []
+
+    def limits(x: dict) -> str:
+        return f" (limits {', '.join(x['limits'])})" if x["limits"] else ""
+
+    gain, phase = cr["gain_crossovers"], cr["phase_crossovers"]
+    return [
+        ("gain crossings",
+         [f"{x['omega_rad_s']:.4g} rad/s Pm {_s(x['phase_margin_deg'], 'deg')} DM "
+          f"{_s(x['delay_margin_s'], 's')}" + limits(x) for x in gain],
+         [bool(x["limits"]) for x in gain]),
+        ("phase crossings",
+         [f"{x['omega_rad_s']:.4g} rad/s Gm {_s(x['gain_margin_db'], 'dB')}" + limits(x)
+          for x in phase],
+         [bool(x["limits"]) for x in phase]),
+    ]
 
 
 def confirmation_line(c: dict) -> str:
@@ -84,4 +100,4 @@ def sweep_line(sim: dict) -> str:
             f"{_s(sim['extra_delay_at_loss_s'], 's')}")
 
 
-__all__ = ["confirmation_line", "describe", "sweep_line", "value_text"]
+__all__ = ["confirmation_line", "crossing_lists", "describe", "sweep_line", "value_text"]

@@ -451,11 +451,38 @@ def _readable(v: Any) -> str:
     return _cell(v)
 
 
+#: a list of crossings longer than this is folded: its first ones and those that set a
+#: margin are shown, the whole list under a <details> the reader opens (a loop with a delay
+#: crosses -180° once per turn of its phase, dozens of times over the frequencies swept)
+FOLD_OVER = 6
+#: how many of a folded list's first crossings are shown (the lowest frequencies, where a
+#: margin is usually set), besides those that set a margin
+SHOWN_FIRST = 3
+
+
+def _folded(kind: str, texts: list[str], sets_margin: list[bool]) -> str:
+    """One line of crossings, folded: ``kind: first; ...; the margin-setting ones …`` and
+    every crossing in a collapsed ``<details>`` (summary ``all N kind``)."""
+    shown, last = [], -1
+    for i, t in enumerate(texts):
+        if i < SHOWN_FIRST or sets_margin[i]:
+            shown.append(("… " if i > last + 1 else "") + html.escape(t))
+            last = i
+    more = " …" if last < len(texts) - 1 else ""
+    every = "".join(f"<li>{html.escape(t)}</li>" for t in texts)
+    return (f'<li class="crossings" data-kind="{kind}">{kind}: {"; ".join(shown)}{more}'
+            f"<details><summary>all {len(texts)} {kind}</summary><ol>{every}</ol></details>"
+            "</li>")
+
+
 def margins_html(an: Analysis | None) -> str:
     """What :meth:`ControllerStability.to_dict` reports: its figures as a table, then the
     lines ``tdeadrc margins`` prints under them (:func:`tdeadrc.output.margintext.describe`:
-    model, verdict, headline figures and the simulated confirmation), then its notes."""
-    from ..output.margintext import confirmation_line, describe, sweep_line
+    model, verdict, headline figures and the simulated confirmation), then its notes.
+
+    A line of more than :data:`FOLD_OVER` crossings is folded (:func:`_folded`): nothing is
+    left out of the page, the complete list is one click away."""
+    from ..output.margintext import confirmation_line, crossing_lists, describe, sweep_line
 
     if an is None:
         return ""
@@ -472,7 +499,10 @@ def margins_html(an: Analysis | None) -> str:
         if isinstance(rep.get(k), dict):
             lines.append((f"{k.replace('_', ' ')}: {_readable(rep[k])}", ""))
     lines += [(f"note: {n}", "") for n in rep.get("notes") or []]
-    items = "".join(f"<li{cls}>{html.escape(str(ln))}</li>" for ln, cls in lines)
+    folded = {f"{kind}: " + "; ".join(texts): _folded(kind, texts, sets)
+              for kind, texts, sets in crossing_lists(rep) if len(texts) > FOLD_OVER}
+    items = "".join(folded.get(ln) or f"<li{cls}>{html.escape(str(ln))}</li>"
+                    for ln, cls in lines)
     err = f"<div style='color:#c62828'>{html.escape(an.error)}</div>" if an.error else ""
     return (f"<div style='font:12px sans-serif'><b>Margins</b> "
             f"(<code>analysis.stability.analyse</code>, {1e3 * an.elapsed_s:.0f} ms)"

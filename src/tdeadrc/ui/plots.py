@@ -19,7 +19,8 @@ BUCKETS = 1000
 OTHERS = ("#E69F00", "#009E73", "#CC79A7", "#56B4E9", "#D55E00", "#F0E442")
 MAIN = "#0072B2"
 
-#: the page's own styles (badge, tables, load error)
+#: the page's own styles (badge, tables, folded lists, load error); the metrics table keeps
+#: its controller column in sight while its pane scrolls sideways (one line per row)
 PAGE_CSS = """
 .badge { display: inline-block; padding: 3px 10px; border-radius: 10px; color: white;
          font: bold 13px sans-serif; }
@@ -30,7 +31,16 @@ table.metrics { border-collapse: collapse; font: 12px sans-serif; }
 table.metrics th, table.metrics td { border: 1px solid #ccc; padding: 2px 6px; text-align: right; }
 table.metrics th { background: #f3f3f3; } table.metrics td:first-child { text-align: left; }
 tr.shown td { font-weight: bold; background: #eef5fb; }
-table[aria-label=metrics] th, table[aria-label=metrics] td { white-space: nowrap; }
+table[aria-label=metrics] { border-collapse: separate; border-spacing: 0; }
+table[aria-label=metrics] th, table[aria-label=metrics] td { white-space: nowrap;
+  padding: 2px 4px; border-width: 0 1px 1px 0; }
+table[aria-label=metrics] thead th { border-top-width: 1px; }
+table[aria-label=metrics] tr > :first-child { position: sticky; left: 0; z-index: 1;
+  border-left-width: 1px; background: #fff; box-shadow: 2px 0 2px -1px rgba(0,0,0,.25); }
+table[aria-label=metrics] thead th:first-child { background: #f3f3f3; text-align: left; }
+table[aria-label=metrics] tr.shown td:first-child { background: #eef5fb; }
+li.crossings summary { cursor: pointer; color: #0b5394; }
+li.crossings ol { columns: 2; column-gap: 3em; margin: 2px 0; padding-left: 3em; }
 .load-error { color: #c62828; font: 14px monospace; white-space: pre-wrap; }
 """
 
