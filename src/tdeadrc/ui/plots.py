@@ -91,6 +91,9 @@ def _figure(title: str, ylabel: str, xlabel: str = "t [s]", **kw):
     # the range changes, and the browser then lays out the whole page again (every plot),
     # which cost more than drawing the new curves
     f.yaxis.major_label_orientation = "vertical"
+    # set end to end along an axis of some 130 px, six to eight labels such as "-120" ran
+    # into each other: four are asked for (Bokeh rounds to a step of 1, 2 or 5)
+    f.yaxis.ticker.desired_num_ticks = 4
     # the browser fits the automatic ranges to the data and would send each fitted range
     # back to the server, one message per plot after every update (the server has no use
     # for them, and handling them delayed the next update)
