@@ -259,3 +259,49 @@ def test_band_holds_the_controller_as_designed():
         itaes.append(tdeadrc.simulate(scn, "LADRC").metrics["itae"])
     assert len(set(params["plant.input_delay"])) == 3
     assert b.worst["itae"] == max(itaes)
+
+
+def test_an_action_message_said_earlier_never_replaces_a_newer_one():
+    # "working…" is said on the event loop when a button is pressed and shown once the
+    # loop gets to it; a job quicker than that says its answer first: the answer stays
+    pytest.importorskip("panel")
+    from tdeadrc.ui.page import Tuner
+
+    t = Tuner("fopdt-benchmark", controller="LADRC-1")
+    waiting = []
+    t._ui = lambda fn, *args, **kwargs: waiting.append(fn)   # the loop, not yet run
+    t._say("working…")
+    t._say("band of 4 variants")
+    for fn in reversed(waiting):      # the answer's update runs first
+        fn()
+    assert "band of 4 variants" in t.action_msg.object
+    waiting.clear()
+    t._say("working…")                # the next press: in order, both are shown in turn
+    waiting.pop(0)()
+    assert "working…" in t.action_msg.object
+
+
+def test_an_action_that_fails_in_the_page_ends_its_message_and_request(capfd):
+    # not a user's error but a failure of the page's own code: the message says so
+    # instead of staying "working…", the request ends, the traceback is on the terminal
+    import time
+
+    pytest.importorskip("panel")
+    from tdeadrc.ui.page import Tuner
+
+    t = Tuner("fopdt-benchmark", controller="LADRC-1")
+
+    def broken() -> str:
+        raise RuntimeError("broken on purpose")
+
+    before = set(t.pending.open)    # outside a server the first results' request stays
+    t._submit_action(broken)
+    deadline = time.monotonic() + 120   # after the first results, which may compile
+    while (t.pending.open != before or not t.failures) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert t.pending.open == before
+    assert "failed: RuntimeError: broken on purpose" in t.action_msg.object
+    assert "working" not in t.action_msg.object
+    assert t.failures == ["tdeadrc ui: error in the page's work: RuntimeError: broken on "
+                          "purpose"]
+    assert "Traceback (most recent call last)" in capfd.readouterr().err

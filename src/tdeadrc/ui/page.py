@@ -203,6 +203,9 @@ class Tuner:
         self.save_btn.on_click(lambda e: self._submit_action(self._do_save))
         self.export = pn.widgets.FileDownload(callback=self._do_export, filename="ctrl-c.zip",
                                               label="export C (download)", color="default")
+        # the actions' messages in the order said (:meth:`_say`)
+        self._said_lock = threading.Lock()
+        self._said = self._said_shown = 0
         self.action_msg = pn.pane.HTML("", sizing_mode="stretch_width", height=40,
                                        styles={"overflow-y": "auto"})
         self.repro = pn.widgets.TextAreaInput(label="reproduce this design", value="",
@@ -846,9 +849,27 @@ class Tuner:
 
     # ---- actions -----------------------------------------------------------------------
     def _say(self, text: str, ok: bool = True) -> None:
+        """Show ``text`` as the actions' message (from any thread).
+
+        The messages are numbered in the order they are said, and one that reaches the
+        page after a newer one is not shown: "working…", said in a button's callback on
+        the event loop, waits there for the callback's own handling to finish and can be
+        overtaken by a fast job's answer, which must not be replaced by it.
+        """
         colour = "#2e7d32" if ok else "#c62828"
         msg = f'<div role="status" id="action-msg" style="color:{colour}">{html.escape(text)}</div>'
-        self._ui(lambda: setattr(self.action_msg, "object", msg))
+        with self._said_lock:
+            self._said += 1
+            n = self._said
+
+        def show() -> None:
+            with self._said_lock:
+                if n < self._said_shown:
+                    return
+                self._said_shown = n
+            self.action_msg.object = msg
+
+        self._ui(show)
 
     def _submit_action(self, fn: Callable[[], str]) -> None:
         gen = self.pending.begin()
@@ -858,6 +879,11 @@ class Tuner:
                 self._say(fn())
             except USER_ERRORS as e:
                 self._say(_message(e), ok=False)
+            except Exception as e:
+                # a failure of the page's own code: the message ends too (the worker
+                # reports the traceback on the terminal and the error line on the page)
+                self._say(f"failed: {type(e).__name__}: {_message(e)}", ok=False)
+                raise
             finally:
                 self.pending.end(gen)
 
