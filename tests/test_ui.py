@@ -521,13 +521,28 @@ def test_cli_bad_scenario_is_one_line_on_the_terminal_and_the_page(tmp_path, bro
         proc.wait(timeout=30)
 
 
+def expect_message(msg, text: str) -> None:
+    """Wait for the actions' message to say ``text``; when it does not, the failure says
+    what the server holds for that message (a lost update shows as the server's newer
+    text), its open requests and the page's own failures."""
+    import panel as pn
+
+    try:
+        sync_api.expect(msg).to_contain_text(text, timeout=WAIT_MS)
+    except AssertionError as e:
+        t = pn.state.cache["tuners"][-1]
+        raise AssertionError(f"{e}\non the server: message {t.action_msg.object!r}, "
+                             f"open requests {sorted(t.pending.open)}, failures "
+                             f"{t.failures}") from None
+
+
 @pytest.mark.slow
 def test_baseline_band_and_optimiser_buttons(server, page):
     open_page(page, server, "?scenario=fopdt-benchmark&controller=LADRC-1")
     msg = page.locator("#action-msg")
     # baseline: a row of its own, its ITAE that of tdeadrc.simulate on the rule's gains
     page.get_by_role("button", name="add baseline").click()
-    sync_api.expect(msg).to_contain_text("SIMC PI from FOPDT fit", timeout=WAIT_MS)
+    expect_message(msg, "SIMC PI from FOPDT fit")
     from tdeadrc.ui import actions
     from tdeadrc.ui.session import Design
 
@@ -538,7 +553,7 @@ def test_baseline_band_and_optimiser_buttons(server, page):
     page.get_by_label("band: variants").press("Tab")
     page.wait_for_timeout(300)
     page.get_by_role("button", name="robustness band").click()
-    sync_api.expect(msg).to_contain_text("band of 4 variants", timeout=WAIT_MS)
+    expect_message(msg, "band of 4 variants")
     band = actions.band(Design("fopdt-benchmark", "LADRC-1"), 20.0, 20.0, 4)
     assert metric(page, "worst of 4 variants", "itae") == band.worst["itae"]
     # optimiser: two generations, then the design is the best point found
@@ -547,7 +562,7 @@ def test_baseline_band_and_optimiser_buttons(server, page):
     page.get_by_label("optimiser generations").press("Tab")
     page.wait_for_timeout(300)
     page.get_by_role("button", name="run optimiser").click()
-    sync_api.expect(msg).to_contain_text("ITAE", timeout=WAIT_MS)
+    expect_message(msg, "ITAE")
     wait_more(page, n)
     text = msg.inner_text()
     best = float(re.search(r"ITAE ([0-9.e+-]+)", text).group(1))
