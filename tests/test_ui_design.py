@@ -226,7 +226,16 @@ def test_margins_section_says_what_tdeadrc_margins_prints(capsys):
     rep = analyse(tdeadrc.load_scenario("dc-motor"), "LADRC", confirm=True,
                   simulate_sweep=True).to_dict()
     page = actions.margins_html(Analysis(rep, None))
-    items = [html_mod.unescape(t) for t in re.findall(r"<li[^>]*>(.*?)</li>", page)]
+    # a long list of crossings is folded: its line is the complete list under the fold
+    folded = re.findall(r'<li class="crossings" data-kind="([a-z ]+)">[^<]*<details>'
+                        r"<summary>all (\d+) \1</summary><ol>(.*?)</ol></details></li>", page)
+    phase = rep["crossings"]["phase_crossovers"]
+    assert len(phase) > actions.FOLD_OVER and ("phase crossings", str(len(phase))) in [
+        f[:2] for f in folded]
+    items = [f"{kind}: " + "; ".join(map(html_mod.unescape, re.findall(r"<li>(.*?)</li>", ol)))
+             for kind, _, ol in folded]
+    page = re.sub(r'<li class="crossings".*?</details></li>', "", page)
+    items += [html_mod.unescape(t) for t in re.findall(r"<li[^>]*>(.*?)</li>", page)]
     conf = [html_mod.unescape(t) for t in
             re.findall(r'<li class="confirmation">(.*?)</li>', page)]
     assert len(conf) == 1 and conf[0].startswith("simulation (10 s runs, nominal converged)")
@@ -259,3 +268,49 @@ def test_band_holds_the_controller_as_designed():
         itaes.append(tdeadrc.simulate(scn, "LADRC").metrics["itae"])
     assert len(set(params["plant.input_delay"])) == 3
     assert b.worst["itae"] == max(itaes)
+
+
+def test_an_action_message_said_earlier_never_replaces_a_newer_one():
+    # "working…" is said on the event loop when a button is pressed and shown once the
+    # loop gets to it; a job quicker than that says its answer first: the answer stays
+    pytest.importorskip("panel")
+    from tdeadrc.ui.page import Tuner
+
+    t = Tuner("fopdt-benchmark", controller="LADRC-1")
+    waiting = []
+    t._ui = lambda fn, *args, **kwargs: waiting.append(fn)   # the loop, not yet run
+    t._say("working…")
+    t._say("band of 4 variants")
+    for fn in reversed(waiting):      # the answer's update runs first
+        fn()
+    assert "band of 4 variants" in t.action_msg.object
+    waiting.clear()
+    t._say("working…")                # the next press: in order, both are shown in turn
+    waiting.pop(0)()
+    assert "working…" in t.action_msg.object
+
+
+def test_an_action_that_fails_in_the_page_ends_its_message_and_request(capfd):
+    # not a user's error but a failure of the page's own code: the message says so
+    # instead of staying "working…", the request ends, the traceback is on the terminal
+    import time
+
+    pytest.importorskip("panel")
+    from tdeadrc.ui.page import Tuner
+
+    t = Tuner("fopdt-benchmark", controller="LADRC-1")
+
+    def broken() -> str:
+        raise RuntimeError("broken on purpose")
+
+    before = set(t.pending.open)    # outside a server the first results' request stays
+    t._submit_action(broken)
+    deadline = time.monotonic() + 120   # after the first results, which may compile
+    while (t.pending.open != before or not t.failures) and time.monotonic() < deadline:
+        time.sleep(0.01)
+    assert t.pending.open == before
+    assert "failed: RuntimeError: broken on purpose" in t.action_msg.object
+    assert "working" not in t.action_msg.object
+    assert t.failures == ["tdeadrc ui: error in the page's work: RuntimeError: broken on "
+                          "purpose"]
+    assert "Traceback (most recent call last)" in capfd.readouterr().err
