@@ -1,5 +1,6 @@
 """One compilation per machine: processes that need the same cached function at once
-compile it once between them (tdeadrc._jit.compile_lock, compile_once)."""
+compile it once between them (tdeadrc._jit.compile_lock, compile_once).  That the warm-ups
+leave nothing to compile is checked in test_warmup.py and test_warmup_workers.py."""
 
 from __future__ import annotations
 
@@ -94,59 +95,3 @@ def test_compile_once_leaves_uncached_and_compiled_functions_alone():
     assert metric_vector.overloads
     # already compiled: it returns before looking at the arguments
     assert _jit.compile_once(metric_vector, (object(),)) is True
-
-
-@pytest.mark.slow
-def test_warm_up_leaves_the_first_run_nothing_to_compile(tmp_path):
-    # the setup command's warm-up (tdeadrc.paper.warmup) in one process; a later process
-    # running the same scenario loads every loop from the cache and compiles none
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    subprocess.run([sys.executable, "-c", "from tdeadrc.paper.warmup import warm_up\n"
-                    "warm_up(['fopdt'])"], env=env, check=True, timeout=900)
-    probe = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent('''
-            import json, tdeadrc
-            scn = tdeadrc.load_scenario("fopdt")
-            kernels = set()
-            from tdeadrc.sim.build import compile_run
-            for c in scn.controllers:
-                tdeadrc.simulate(scn, c.name, record=False)
-                kernels.add(compile_run(scn, c).kernel)
-            print(json.dumps([[sum(k.stats.cache_misses.values()),
-                               sum(k.stats.cache_hits.values())] for k in kernels]))
-        ''')], env=env, check=True, timeout=900, capture_output=True, text=True)
-    counts = json.loads(probe.stdout.strip().splitlines()[-1])
-    assert counts and all(miss == 0 and hit >= 1 for miss, hit in counts)
-
-
-@pytest.mark.slow
-def test_reproduce_worker_warm_up_leaves_the_runs_nothing_to_compile(tmp_path):
-    # what reproduce's worker compiles first (indices, status, the analyses' status check)
-    # and then (the experiments' loops) is what a run of the paper compiles: a process
-    # that runs one afterwards loads all of it from the cache (none compiled twice)
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    subprocess.run([sys.executable, "-c", "from tdeadrc.paper.workers import _warm_up\n"
-                    "_warm_up(('4.1', '4.4'))"], env=env, check=True, timeout=900)
-    probe = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent('''
-            import json, tdeadrc
-            from tdeadrc.analysis.delaysweep import convergence
-            from tdeadrc.sim import metrics, status
-            from tdeadrc.sim.build import compile_run
-            fns = {"metric_vector": metrics.metric_vector, "classify_run": status.classify_run,
-                   "classify": status.classify}
-            for name in ("paper-4.1", "paper-4.4"):
-                scn = tdeadrc.load_scenario(name)
-                for c in scn.controllers:
-                    res = tdeadrc.simulate(scn, c.name, record=False)
-                    fns[name + " " + c.name] = compile_run(scn, c).kernel
-            convergence(res)
-            out = {}
-            for k, f in fns.items():
-                d = getattr(f, "dispatcher", f)    # a nonlinear plant's PlantLoop
-                out[k] = [sum(d.stats.cache_misses.values()), sum(d.stats.cache_hits.values())]
-            print(json.dumps(out))
-        ''')], env=env, check=True, timeout=900, capture_output=True, text=True)
-    counts = json.loads(probe.stdout.strip().splitlines()[-1])
-    assert len(counts) == 3 + 8
-    assert all(miss == 0 and hit >= 1 for miss, hit in counts.values()), counts
