@@ -83,7 +83,15 @@ def compiled_signatures() -> int:
 
 # ---- the main view ------------------------------------------------------------------------
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
-def test_main_view_lists_every_field_and_metric_keys(server, page):
+def test_main_view_then_a_typed_gain_matches_the_cli_and_keeps_every_digit(server, page):
+    """The main view of a fresh page: every tunable field, a table with the metric keys of
+    ``run --json`` and the CLI's figures, the badge and the margins.  Then, on the same
+    page, a gain typed: the page's figures are the CLI's for the line it offers, and
+    nothing compiles (gains are run-time arrays); a typed value is shown as typed, a value
+    the page computed (a derived gain, the bandwidth the design knob reads) to six
+    significant digits with every digit in the text box's tooltip, and the design, its
+    --set line and its figures use the values themselves.  (One test, one page: the later
+    parts need nothing of a fresh page, and a page costs seconds to open.)"""
     open_page(page, server)
     from tdeadrc.scenario.load import load_scenario
     from tdeadrc.ui.knobs import knobs
@@ -109,17 +117,8 @@ def test_main_view_lists_every_field_and_metric_keys(server, page):
     ARTIFACTS.mkdir(exist_ok=True)
     page.wait_for_timeout(500)
     page.screenshot(path=str(ARTIFACTS / "ui-main-plant-pendulum.png"), full_page=True)
-
-
-@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
-def test_typing_a_gain_matches_the_cli_and_computed_values_keep_every_digit(server, page):
-    """A gain typed in a fresh page: the page's figures are the CLI's for the line it offers,
-    and nothing compiles (gains are run-time arrays).  Then, on the same page: a typed value
-    is shown as typed; a value the page computed (a derived gain, the bandwidth the design
-    knob reads) to six significant digits, every digit in the text box's tooltip; the
-    design, its --set line and its figures use the values themselves.  (One test, one page:
-    the second part needs nothing of a fresh page, and a page costs seconds to open.)"""
-    open_page(page, server)
+    # a gain typed: the CLI's figures, nothing compiled
+    settle(page)
     n = updates(page)
     before = compiled_signatures()
     box = text_box(page, "nlsef.omega_c")
@@ -287,10 +286,14 @@ def test_a_change_redraws_without_laying_out_the_page_again(server, page):
 
 
 @pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
-def test_a_failure_of_the_page_is_shown_and_ends_its_request(server, page, capfd):
+def test_a_failure_of_the_page_and_bad_input_are_shown_and_keep_the_page_going(server, page,
+                                                                              capfd):
     """A failure of the page's own code (not a user's error), in a worker thread or in an
     update on the event loop: its traceback on the terminal, one line on the page, the
-    request it belonged to ended (the page says idle again), and the page goes on."""
+    request it belonged to ended (the page says idle again), and the page goes on.  Then,
+    on the same page (it needs nothing of a fresh one, and a page costs seconds to open):
+    a value that is no number, not finite or out of its bounds is refused inline, and the
+    design, its figures and its --set line stay as they were."""
     import panel as pn
 
     open_page(page, server)
@@ -323,11 +326,7 @@ def test_a_failure_of_the_page_is_shown_and_ends_its_request(server, page, capfd
     settle(page)
     assert updates(page) == n + 1
     assert "controllers.LADRC.nlsef.omega_c=4.4" in repro_line(page)
-
-
-@pytest.mark.slow  # end to end in a browser: simulates (and compiles) the page's loops
-def test_bad_input_is_shown_inline_and_keeps_the_design(server, page):
-    open_page(page, server)
+    # bad input (a user's error, on the same page): shown inline, the design kept
     n = updates(page)
     itae = metric(page, "LADRC", "itae")
     line = repro_line(page)
