@@ -314,3 +314,30 @@ def test_an_action_that_fails_in_the_page_ends_its_message_and_request(capfd):
     assert t.failures == ["tdeadrc ui: error in the page's work: RuntimeError: broken on "
                           "purpose"]
     assert "Traceback (most recent call last)" in capfd.readouterr().err
+
+
+def test_the_newest_action_message_is_sent_once_more_and_only_while_newest():
+    # the browser was seen to miss an answer the server held: the newest message goes out
+    # a second time a moment later, the same text marked data-sent="2"; a message that a
+    # newer one has replaced meanwhile is not sent again
+    pytest.importorskip("panel")
+    from tdeadrc.ui import page
+
+    t = page.Tuner("fopdt-benchmark", controller="LADRC-1")
+    t._loop = object()      # as in a server: resends are asked for
+    later = []
+    t._ui = lambda fn, *args, **kwargs: fn()
+    t._later = lambda fn, ms=0, failed=None: later.append((ms, fn))
+    t._say("band of 4 variants")
+    first = t.action_msg.object
+    assert [ms for ms, _ in later] == [page.MESSAGE_RESEND_MS]
+    later.pop()[1]()
+    assert t.action_msg.object == first.replace('role="status"', 'role="status" data-sent="2"')
+    assert later == []      # sent twice, not for ever
+    t._say("working…")
+    t._say("saved tuned.toml")
+    stale, newest = later[0][1], later[1][1]
+    stale()                 # the resend of "working…": replaced meanwhile, not sent
+    assert "saved tuned.toml" in t.action_msg.object and "data-sent" not in t.action_msg.object
+    newest()
+    assert "saved tuned.toml" in t.action_msg.object and 'data-sent="2"' in t.action_msg.object

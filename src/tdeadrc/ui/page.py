@@ -64,6 +64,10 @@ ANALYSE_BESIDE_SIMULATION = True
 #: the background paints nothing)
 PAINT_WAIT_S = 2.0
 
+#: the actions' newest message is sent again this long after it was shown [ms] (see
+#: :meth:`Tuner._say`)
+MESSAGE_RESEND_MS = 1000
+
 #: fixed sizes of the elements redrawn on every change [px] (see :meth:`Tuner._build`)
 BADGE_WIDTH = 340
 MARGINS_HEIGHT = 720
@@ -855,6 +859,11 @@ class Tuner:
         page after a newer one is not shown: "working…", said in a button's callback on
         the event loop, waits there for the callback's own handling to finish and can be
         overtaken by a fast job's answer, which must not be replaced by it.
+
+        The newest message is sent once more :data:`MESSAGE_RESEND_MS` later (the same
+        text, marked ``data-sent="2"``): on clean-clone test runs under heavy load the
+        server held an answer that the browser never showed, its "working…" staying on
+        screen; a second, later update of the element shows the answer all the same.
         """
         colour = "#2e7d32" if ok else "#c62828"
         msg = f'<div role="status" id="action-msg" style="color:{colour}">{html.escape(text)}</div>'
@@ -862,12 +871,18 @@ class Tuner:
             self._said += 1
             n = self._said
 
-        def show() -> None:
+        def show(again: bool = False) -> None:
             with self._said_lock:
-                if n < self._said_shown:
-                    return
+                if n < self._said_shown or (again and n != self._said):
+                    return  # a newer message is shown, or on its way
                 self._said_shown = n
+            if again:
+                self.action_msg.object = msg.replace('role="status"',
+                                                     'role="status" data-sent="2"', 1)
+                return
             self.action_msg.object = msg
+            if self._loop is not None:
+                self._later(lambda: self._ui(lambda: show(again=True)), MESSAGE_RESEND_MS)
 
         self._ui(show)
 
