@@ -162,19 +162,39 @@ def test_cli_bad_scenario_is_one_line_on_the_terminal_and_the_page(tmp_path, bro
         proc.wait(timeout=30)
 
 
+#: the texts of the browser's own models that hold the actions' message (what the page's
+#: Bokeh document received, whether or not its element shows it)
+BROWSER_MESSAGE_MODELS = """() => {
+  const out = [];
+  for (const d of (window.Bokeh ? window.Bokeh.documents : [])) {
+    const models = d._all_models ? d._all_models.values() : d.all_models;
+    for (const m of models) {
+      const t = m.text;
+      if (typeof t === 'string' && t.includes('action-msg')) out.push(t);
+    }
+  }
+  return out;
+}"""
+
+
 def expect_message(msg, text: str) -> None:
     """Wait for the actions' message to say ``text``; when it does not, the failure says
     what the server holds for that message (a lost update shows as the server's newer
-    text), its open requests and the page's own failures."""
+    text), what the browser's own model of it holds (received but not shown, or never
+    received), the server's open requests and the page's own failures."""
     import panel as pn
 
     try:
         sync_api.expect(msg).to_contain_text(text, timeout=WAIT_MS)
     except AssertionError as e:
         t = pn.state.cache["tuners"][-1]
+        try:
+            browser = msg.page.evaluate(BROWSER_MESSAGE_MODELS)
+        except Exception as err:  # noqa: BLE001  (the diagnosis must not hide the failure)
+            browser = f"unreadable: {err}"
         raise AssertionError(f"{e}\non the server: message {t.action_msg.object!r}, "
                              f"open requests {sorted(t.pending.open)}, failures "
-                             f"{t.failures}") from None
+                             f"{t.failures}; in the browser's models: {browser!r}") from None
 
 
 @pytest.mark.slow
