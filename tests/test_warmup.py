@@ -9,13 +9,8 @@ the long tests can run on the two test processes at once.
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-import textwrap
-
 import pytest
+from freshcache import warm_then_probe
 
 # these tests check the level each run chooses itself (see tests/conftest.py)
 pytestmark = pytest.mark.auto_loop_level
@@ -25,11 +20,9 @@ pytestmark = pytest.mark.auto_loop_level
 def test_warm_up_leaves_the_first_run_nothing_to_compile(tmp_path):
     # the setup command's warm-up (tdeadrc.paper.warmup) in one process; a later process
     # running the same scenario loads every loop from the cache and compiles none
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    subprocess.run([sys.executable, "-c", "from tdeadrc.paper.warmup import warm_up\n"
-                    "warm_up(['fopdt'])"], env=env, check=True, timeout=900)
-    probe = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent('''
+    counts = warm_then_probe(
+        tmp_path / "cache", "from tdeadrc.paper.warmup import warm_up\nwarm_up(['fopdt'])",
+        '''
             import json, tdeadrc
             scn = tdeadrc.load_scenario("fopdt")
             kernels = set()
@@ -39,6 +32,5 @@ def test_warm_up_leaves_the_first_run_nothing_to_compile(tmp_path):
                 kernels.add(compile_run(scn, c).kernel)
             print(json.dumps([[sum(k.stats.cache_misses.values()),
                                sum(k.stats.cache_hits.values())] for k in kernels]))
-        ''')], env=env, check=True, timeout=900, capture_output=True, text=True)
-    counts = json.loads(probe.stdout.strip().splitlines()[-1])
+        ''')
     assert counts and all(miss == 0 and hit >= 1 for miss, hit in counts)

@@ -10,13 +10,8 @@ two test processes at once.
 
 from __future__ import annotations
 
-import json
-import os
-import subprocess
-import sys
-import textwrap
-
 import pytest
+from freshcache import warm_then_probe
 
 # these tests check the level each run chooses itself (see tests/conftest.py)
 pytestmark = pytest.mark.auto_loop_level
@@ -27,11 +22,9 @@ def test_reproduce_worker_warm_up_leaves_the_runs_nothing_to_compile(tmp_path):
     # what reproduce's worker compiles first (indices, status, the analyses' status check)
     # and then (the experiments' loops) is what a run of the paper compiles: a process
     # that runs one afterwards loads all of it from the cache (none compiled twice)
-    env = dict(os.environ, NUMBA_CACHE_DIR=str(tmp_path / "cache"))
-    subprocess.run([sys.executable, "-c", "from tdeadrc.paper.workers import _warm_up\n"
-                    "_warm_up(('4.1', '4.4'))"], env=env, check=True, timeout=900)
-    probe = subprocess.run(
-        [sys.executable, "-c", textwrap.dedent('''
+    counts = warm_then_probe(
+        tmp_path / "cache", "from tdeadrc.paper.workers import _warm_up\n"
+        "_warm_up(('4.1', '4.4'))", '''
             import json, tdeadrc
             from tdeadrc.analysis.delaysweep import convergence
             from tdeadrc.sim import metrics, status
@@ -49,7 +42,6 @@ def test_reproduce_worker_warm_up_leaves_the_runs_nothing_to_compile(tmp_path):
                 d = getattr(f, "dispatcher", f)    # a nonlinear plant's PlantLoop
                 out[k] = [sum(d.stats.cache_misses.values()), sum(d.stats.cache_hits.values())]
             print(json.dumps(out))
-        ''')], env=env, check=True, timeout=900, capture_output=True, text=True)
-    counts = json.loads(probe.stdout.strip().splitlines()[-1])
+        ''')
     assert len(counts) == 3 + 8
     assert all(miss == 0 and hit >= 1 for miss, hit in counts.values()), counts
