@@ -223,6 +223,31 @@ def test_the_page_says_when_nothing_is_pending(server, page):
     settle(page)
     sync_api.expect(box).to_have_attribute("aria-invalid", "true")
     assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
+    # the counts come numbered and are sent once more a second later: the browser's model
+    # of them gets a newer number; an older one arriving late (made here in the browser's
+    # model, as a reordered update would arrive) changes nothing the page says
+    first = page.evaluate(PROGRESS_COUNTS)
+    page.wait_for_function(f"() => ({PROGRESS_COUNTS})()[0] > {first[0]}", timeout=5000,
+                           polling=50)
+    now = page.evaluate(PROGRESS_COUNTS)
+    assert now[1:] == first[1:]
+    page.evaluate(f"""() => {{ const m = ({PROGRESS_MODEL})();
+                      m.counts = [m.counts[0] - 1, m.counts[1] + 5, m.counts[2], m.counts[3]]; }}""")
+    assert page.evaluate(idle) and prog.get_attribute("data-idle") == "1"
+    assert prog.get_attribute("data-requests") == str(now[1])
+
+
+#: the browser's own model of the page's counts (tdeadrc.ui.progress.Progress.counts)
+PROGRESS_MODEL = """() => {
+  for (const d of window.Bokeh.documents) {
+    for (const m of (d._all_models ? d._all_models.values() : d.all_models)) {
+      const c = m.properties && m.properties.counts ? m.counts : undefined;
+      if (Array.isArray(c) && c.length === 4) return m;
+    }
+  }
+  return null;
+}"""
+PROGRESS_COUNTS = f"() => Array.from(({PROGRESS_MODEL})().counts)"
 
 
 #: in the page before its scripts: every element Bokeh watches for a change of size, and

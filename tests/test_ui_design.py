@@ -341,3 +341,27 @@ def test_the_newest_action_message_is_sent_once_more_and_only_while_newest():
     assert "saved tuned.toml" in t.action_msg.object and "data-sent" not in t.action_msg.object
     newest()
     assert "saved tuned.toml" in t.action_msg.object and 'data-sent="2"' in t.action_msg.object
+
+
+def test_the_pending_counts_are_numbered_and_sent_once_more_while_newest():
+    # each update of the counts the browser is told carries a new number; the newest is
+    # sent once more a second later, and one that newer counts replaced is not
+    pytest.importorskip("panel")
+    from tdeadrc.ui import progress
+
+    marker = progress.Progress()
+    later = []
+    pending = progress.Pending(marker, lambda fn: fn(), lambda fn, ms: later.append((ms, fn)))
+    gen = pending.begin()
+    assert marker.counts == [1, 1, 0, 0]
+    pending.end(gen)
+    assert marker.counts == [2, 1, 1, 0]
+    assert [ms for ms, _ in later] == [progress.RESEND_MS] * 2
+    later[0][1]()                     # the first counts' resend: replaced, not sent
+    assert marker.counts == [2, 1, 1, 0]
+    later[1][1]()                     # the newest: the same counts, a new number
+    assert marker.counts == [3, 1, 1, 0]
+    assert len(later) == 2            # sent twice, not for ever
+    marker.counts = [1, 9, 0, 0]      # what a browser might send back changes nothing sent
+    gen = pending.begin()
+    assert marker.counts == [4, 2, 1, 0]

@@ -139,7 +139,7 @@ class Tuner:
         #: what the browser is told is pending (tdeadrc.ui.progress): requests received,
         #: those not yet drawn, the newest knob edit received
         self.progress = Progress(visible=True, width=0, height=0, margin=0)
-        self.pending = Pending(self.progress, self._ui)
+        self.pending = Pending(self.progress, self._ui, self._later_in_server)
         self.widgets: dict[str, KnobWidget] = {}
         self.knob_specs: dict[str, Knob] = {}
         #: the value the user last typed (or dragged) into each knob, by path: shown as
@@ -311,6 +311,11 @@ class Tuner:
             self._report("update", e, on_page=False)
             if failed is not None:
                 failed()
+
+    def _later_in_server(self, fn: Callable[[], None], ms: int) -> None:
+        """:meth:`_later` in a server; nothing outside one (a notebook has no resends)."""
+        if self._loop is not None:
+            self._later(fn, ms)
 
     def _show_rest(self) -> None:
         """Add the frequency plots, the margins and the actions below the table (once)."""

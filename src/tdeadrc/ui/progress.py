@@ -16,6 +16,12 @@ things between the server and the browser:
   on the screen, so that step does not compete with the browser for the processor while it
   draws them.
 
+The counts travel together, numbered (:attr:`Progress.counts`), and the browser keeps the
+newest number it has seen: an update of them that reaches the page after a newer one (or
+twice) changes nothing.  Each is sent once more a second later while it is the newest, so
+that one the page did not get is made good (on clean-clone test runs under heavy load the
+page was seen to miss an update the server had made).
+
 Display and bookkeeping only: no figure is computed here.
 """
 
@@ -28,12 +34,19 @@ import param
 from panel.custom import JSComponent
 
 
+#: the counts are sent once more this long after they were sent [ms] (see the module
+#: docstring)
+RESEND_MS = 1000
+
+
 class Progress(JSComponent):
     """Pending work and painted updates of one page (see the module docstring)."""
 
     requests = param.Integer(0, doc="requests received by the server")
     finished = param.Integer(0, doc="requests whose work is drawn (all before it too)")
     edits = param.Integer(0, doc="newest knob edit number the server has received")
+    counts = param.List([0, 0, 0, 0], doc="[number, requests, finished, edits]: the counts "
+                        "as the browser shows them, numbered in the order sent")
     ack = param.Integer(0, doc="update the browser is to report once painted")
     painted = param.Integer(0, doc="newest update painted (browser to server)")
 
@@ -45,14 +58,19 @@ class Progress(JSComponent):
       const s = document.createElement('span');
       s.id = 'ui-progress';
       s.style.display = 'none';
-      const idle = () => model.finished >= model.requests &&
-                         model.edits >= (window.tdeadrcEditsSent || 0);
+      // the newest counts received: [number, requests, finished, edits]
+      let c = model.counts.slice();
+      const idle = () => c[2] >= c[1] && c[3] >= (window.tdeadrcEditsSent || 0);
       window.tdeadrcIdle = idle;
       function show() {
-        s.dataset.requests = String(model.requests);
-        s.dataset.finished = String(model.finished);
-        s.dataset.edits = String(model.edits);
+        s.dataset.requests = String(c[1]);
+        s.dataset.finished = String(c[2]);
+        s.dataset.edits = String(c[3]);
         s.dataset.idle = idle() ? '1' : '0';
+      }
+      function take() {
+        const n = model.counts;
+        if (n[0] > c[0]) { c = n.slice(); show(); }
       }
       function painted() {
         const k = model.ack;
@@ -60,9 +78,7 @@ class Progress(JSComponent):
           if (model.painted < k) model.painted = k;
         }, 0));
       }
-      model.on('requests', show);
-      model.on('finished', show);
-      model.on('edits', show);
+      model.on('counts', take);
       model.on('ack', painted);
       el.append(s);
       show();
@@ -83,11 +99,16 @@ class Pending:
         The page's element.
     on_page : callable
         Runs a function on the page's event loop (after the updates already asked for).
+    later : callable, optional
+        ``later(fn, ms)`` runs ``fn`` on the event loop ``ms`` milliseconds from now: the
+        counts are sent once more :data:`RESEND_MS` after they were sent (not without it).
     """
 
-    def __init__(self, marker: Progress, on_page: Callable[[Callable[[], None]], None]
-                 ) -> None:
-        self.marker, self._on_page = marker, on_page
+    def __init__(self, marker: Progress, on_page: Callable[[Callable[[], None]], None],
+                 later: Callable[[Callable[[], None], int], None] | None = None) -> None:
+        self.marker, self._on_page, self._later = marker, on_page, later
+        self._sent = 0   # the number of the counts last sent (Progress.counts), and them
+        self._sent_counts = [0, 0, 0]
         self.requests = 0
         self.open: set[int] = set()
         self.edits = 0
@@ -142,7 +163,22 @@ class Pending:
                 done = self.requests if not self.open else min(self.open) - 1
                 values = dict(requests=self.requests, edits=self.edits,
                               finished=max(self.marker.finished, done))
-            self.marker.param.update(**values)
+                self._sent += 1
+                n = self._sent
+                self._sent_counts = [values["requests"], values["finished"], values["edits"]]
+                counts = [n] + self._sent_counts
+            self.marker.param.update(**values, counts=counts)
+            if self._later is not None:
+                self._later(lambda: self._on_page(lambda: again(n)), RESEND_MS)
+
+        def again(n: int) -> None:
+            # the same counts under a new number, unless newer ones were sent meanwhile
+            with self._lock:
+                if n != self._sent:
+                    return
+                self._sent += 1
+                counts = [self._sent] + self._sent_counts
+            self.marker.counts = counts
 
         with self._lock:
             if self._publishing:
