@@ -321,7 +321,7 @@ def test_the_newest_action_message_is_sent_once_more_and_only_while_newest():
     # a second time a moment later, the same text marked data-sent="2"; a message that a
     # newer one has replaced meanwhile is not sent again
     pytest.importorskip("panel")
-    from tdeadrc.ui import page
+    from tdeadrc.ui import page, progress
 
     t = page.Tuner("fopdt-benchmark", controller="LADRC-1")
     t._loop = object()      # as in a server: resends are asked for
@@ -330,7 +330,7 @@ def test_the_newest_action_message_is_sent_once_more_and_only_while_newest():
     t._later = lambda fn, ms=0, failed=None: later.append((ms, fn))
     t._say("band of 4 variants")
     first = t.action_msg.object
-    assert [ms for ms, _ in later] == [page.MESSAGE_RESEND_MS]
+    assert [ms for ms, _ in later] == [progress.RESEND_MS]
     later.pop()[1]()
     assert t.action_msg.object == first.replace('role="status"', 'role="status" data-sent="2"')
     assert later == []      # sent twice, not for ever

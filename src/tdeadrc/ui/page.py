@@ -34,7 +34,7 @@ from .knobs import Knob, parse_number, shown
 from .knobwidget import KnobWidget
 from .optimiser import OptimiserControls
 from .plots import PAGE_CSS, FrequencyPlots, TimePlots
-from .progress import Pending, Progress
+from .progress import RESEND_MS, Pending, Progress
 from .session import Analysis, Design, Evaluation, format_metric, metric_keys
 from .worker import NewestWorker as _Worker
 
@@ -63,10 +63,6 @@ ANALYSE_BESIDE_SIMULATION = True
 #: long for the browser to say it has painted the chosen model's margins [s] (a tab in
 #: the background paints nothing)
 PAINT_WAIT_S = 2.0
-
-#: the actions' newest message is sent again this long after it was shown [ms] (see
-#: :meth:`Tuner._say`)
-MESSAGE_RESEND_MS = 1000
 
 #: fixed sizes of the elements redrawn on every change [px] (see :meth:`Tuner._build`)
 BADGE_WIDTH = 340
@@ -865,13 +861,18 @@ class Tuner:
         the event loop, waits there for the callback's own handling to finish and can be
         overtaken by a fast job's answer, which must not be replaced by it.
 
-        The newest message is sent once more :data:`MESSAGE_RESEND_MS` later (the same
-        text, marked ``data-sent="2"``): on clean-clone test runs under heavy load the
-        server held an answer that the browser never showed, its "working…" staying on
-        screen; a second, later update of the element shows the answer all the same.
+        The newest message is sent once more :data:`~tdeadrc.ui.progress.RESEND_MS` later
+        (the same text, marked ``data-sent="2"``), as the pending counts are: on clean-clone
+        test runs under heavy load the server held an answer that the browser never showed,
+        its "working…" staying on screen; a second, later update of the element shows the
+        answer all the same.
         """
         colour = "#2e7d32" if ok else "#c62828"
-        msg = f'<div role="status" id="action-msg" style="color:{colour}">{html.escape(text)}</div>'
+
+        def element(sent: str = "") -> str:
+            return (f'<div role="status"{sent} id="action-msg" style="color:{colour}">'
+                    f"{html.escape(text)}</div>")
+
         with self._said_lock:
             self._said += 1
             n = self._said
@@ -881,13 +882,9 @@ class Tuner:
                 if n < self._said_shown or (again and n != self._said):
                     return  # a newer message is shown, or on its way
                 self._said_shown = n
-            if again:
-                self.action_msg.object = msg.replace('role="status"',
-                                                     'role="status" data-sent="2"', 1)
-                return
-            self.action_msg.object = msg
-            if self._loop is not None:
-                self._later(lambda: self._ui(lambda: show(again=True)), MESSAGE_RESEND_MS)
+            self.action_msg.object = element(' data-sent="2"' if again else "")
+            if not again:
+                self._later_in_server(lambda: self._ui(lambda: show(again=True)), RESEND_MS)
 
         self._ui(show)
 
