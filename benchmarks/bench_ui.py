@@ -5,7 +5,12 @@
   table has moved (stage 1), until the chosen model's margins are drawn (stage 2, the
   first step of ``analysis_stages``, computed beside the simulation and drawn after the
   plots) and until the complete analysis (paper-style numbers, simulated confirmation) is
-  drawn (stage 3); median and 95th percentile over ``--repeat`` changes for paper-4.4
+  drawn (stage 3); stages 1 and 2 are timed twice: when the page's document holds the
+  new numbers (the animation frame in which they are first seen, before that frame's
+  painting) and when they are on the screen (a task queued from that frame, which runs
+  once the frame is rendered: Bokeh's canvases painted, style, layout and the hand-over to
+  the compositor); the second is the figure a user sees; median and 95th percentile over
+  ``--repeat`` changes for paper-4.4
   TDE-PESO-ADRC (40 s at 1 ms) and plant-pendulum LADRC; each stage's wall time is split at
   the last message the browser received before it showed (server and network, then the
   browser's own work);
@@ -117,12 +122,17 @@ async ([label, value]) => {
   const t0 = performance.now();
   box.value = String(value);
   box.dispatchEvent(new Event('change'));
-  let t1 = null, t2 = null, t3 = null;
-  while (t3 === null && performance.now() - t0 < 60000) {
+  let t1 = null, t2 = null, t3 = null, p1 = null, p2 = null;
+  // a task queued from an animation frame runs once that frame's rendering is done: the
+  // frame's own callbacks (Bokeh paints its canvases in them), style, layout, paint and
+  // the hand-over to the compositor; its time is when the change is on the screen
+  const painted = (set) => setTimeout(() => set(performance.now()), 0);
+  while ((t3 === null || p1 === null || p2 === null) && performance.now() - t0 < 60000) {
     await new Promise(requestAnimationFrame);
     const now = performance.now();
     if (t1 === null && count('ui-updates', 'data-updates') > u0) {
       t1 = now;
+      painted((t) => { p1 = t; });
       // the last message before the plots showed: the plots' update
       const before = window.__msgs.filter(m => m[0] <= now);
       window.__plotmsg = before.length ? [before[before.length - 1][0] - t0, before.reduce((a, m) => a + m[1], 0)] : [NaN, 0];
@@ -132,14 +142,16 @@ async ([label, value]) => {
       const before = window.__msgs.filter(m => m[0] <= now);
       window.__marginmsg = before.length ? before[before.length - 1][0] - t0 : NaN;
     };
-    if (t2 === null && count('ui-analyses', 'data-partial') > p0) { t2 = now; margins(); }
-    if (count('ui-analyses', 'data-analyses') > a0) {
+    if (t2 === null && count('ui-analyses', 'data-partial') > p0) {
+      t2 = now; margins(); painted((t) => { p2 = t; });
+    }
+    if (t3 === null && count('ui-analyses', 'data-analyses') > a0) {
       t3 = now;
-      if (t2 === null) { t2 = now; margins(); }
+      if (t2 === null) { t2 = now; margins(); painted((t) => { p2 = t; }); }
     }
   }
   return [t1 - t0, t2 - t0, t3 - t0, window.__plotmsg[0], window.__plotmsg[1],
-          window.__marginmsg];
+          window.__marginmsg, p1 - t0, p2 - t0];
 }
 """
 
@@ -288,22 +300,25 @@ def main() -> None:
                 made = pn.state.cache["tuners"][-1]
                 print("  on the server, from the page's making: " + ", ".join(
                     f"{k} {v:.2f} s" for k, v in made.opened_s.items()))
-                s1, s2, s3 = [], [], []
+                s1, s2, s3, s1d, s2d = [], [], [], [], []
                 server: dict[str, list[float]] = {}
                 tuner = pn.state.cache["tuners"][-1]   # the server runs in this process
                 for i in range(a.repeat):
                     value = v0 * (0.9 + 0.2 * (i % 7) / 6)
                     c0 = time.process_time()
-                    d1, d2, d3, dm, nbytes, dg = pg.evaluate(CHANGE, [field, f"{value:.6g}"])
+                    d1, d2, d3, dm, nbytes, dg, q1, q2 = pg.evaluate(
+                        CHANGE, [field, f"{value:.6g}"])
                     for k, v in (("browser wall: change -> last message before plots", dm),
                                  ("browser wall: that message -> plots shown", d1 - dm),
                                  ("browser wall: change -> last message before margins", dg),
                                  ("browser wall: that message -> margins shown", d2 - dg)):
                         server.setdefault(k, []).append(v)
                     server.setdefault("kB received up to the plots", []).append(nbytes / 1e3)
-                    s1.append(d1)
-                    s2.append(d2)
+                    s1.append(q1)
+                    s2.append(q2)
                     s3.append(d3)
+                    s1d.append(d1)
+                    s2d.append(d2)
                     ev = tuner.current[ctrl]
                     for k, v in (("server process CPU, whole change", time.process_time() - c0),
                                  ("CPU simulate", ev.cpu_s),
@@ -321,9 +336,11 @@ def main() -> None:
                                  ("CPU complete: change + serialise",
                                   sum(tuner.ui_times["analysis"]))):
                         server.setdefault(k, []).append(1e3 * v)
-                for what, xs in (("plots and table", s1),
-                                 ("margins of the chosen model", s2),
-                                 ("complete analysis (confirmed)", s3)):
+                for what, xs in (("plots and table painted", s1),
+                                 ("margins of the chosen model painted", s2),
+                                 ("plots and table in the document", s1d),
+                                 ("margins of the chosen model in the document", s2d),
+                                 ("complete analysis (confirmed) in the document", s3)):
                     print(f"  change -> {what}: median {statistics.median(xs):.0f} ms, "
                           f"95th percentile {pct(xs, 0.95):.0f} ms"
                           + (f" ({a.repeat} changes)" if xs is s1 else ""))

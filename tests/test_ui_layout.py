@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-from ui_browser import ARTIFACTS, open_page, serve_tuner, settle, sync_api
+from ui_browser import ARTIFACTS, open_page, serve_tuner, settle, sync_api, text_box
 from ui_browser import browser, out_dir  # noqa: F401  (fixtures)
 
 WAIT_MS = 240_000  # a cold compile of the paper's loops on a busy 2-core machine
@@ -196,3 +196,51 @@ def test_a_list_of_crossings_is_folded_only_when_long_and_loses_nothing():
         # one gain crossing: a line of its own, as printed
         assert "<li>gain crossings: 1 rad/s Pm 40 deg DM 0.5 s (limits phase, delay)</li>" \
             in page
+
+
+
+#: BokehJS's own CSS-variable lookup put back, recording each call and every value it finds
+#: (``on``), or skipped again
+CSS_READS = """(on) => {
+  const V = window.Bokeh.require('core/visuals/visual').VisualProperties;
+  const own = V.prototype.tdeadrcCssValue;
+  if (!on) { V.prototype._get_css_value = function () { return ''; }; return; }
+  window.__cssReads = window.__cssReads || {calls: 0, found: {}};
+  V.prototype._get_css_value = function (name) {
+    const v = own.call(this, name);
+    window.__cssReads.calls += 1;
+    if (v !== '') window.__cssReads.found[this.css_prefix + name] = v;
+    return v;
+  };
+}"""
+
+
+@pytest.mark.slow
+def test_bokehs_css_lookups_are_skipped_and_would_find_nothing(tuner_page):
+    """The page stops BokehJS asking the browser for CSS variables on every paint
+    (:class:`tdeadrc.ui.plots.CanvasStyle`).  That changes nothing painted only while the
+    lookup finds nothing (BokehJS then uses the model's own colour, width, font ...): with
+    BokehJS's lookup put back, two edits repaint every plot and it finds no value for any
+    line, fill or text; skipped again, the next edits do not call it."""
+    pg, _ = tuner_page
+    sync_api.expect(pg.locator("#ui-canvas-style")).to_have_attribute(
+        "data-css-reads", "skipped")
+    path = "nlsef.c"
+
+    def edits() -> None:
+        for v in ("0.7", "0.8"):
+            box = text_box(pg, path)
+            box.fill(v)
+            box.press("Enter")
+            settle(pg, WAIT_MS)
+
+    pg.evaluate(CSS_READS, True)
+    try:
+        edits()
+        reads = pg.evaluate("() => window.__cssReads")
+    finally:
+        pg.evaluate(CSS_READS, False)
+    assert reads["calls"] > 100     # every plot's lines, fills and texts were looked up
+    assert reads["found"] == {}
+    edits()
+    assert pg.evaluate("() => window.__cssReads.calls") == reads["calls"]

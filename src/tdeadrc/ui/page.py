@@ -33,7 +33,7 @@ from . import actions
 from .knobs import Knob, parse_number, shown
 from .knobwidget import KnobWidget
 from .optimiser import OptimiserControls
-from .plots import PAGE_CSS, FrequencyPlots, TimePlots
+from .plots import PAGE_CSS, CanvasStyle, FrequencyPlots, TimePlots
 from .progress import RESEND_MS, Pending, Progress
 from .session import Analysis, Design, Evaluation, format_metric, metric_keys
 from .worker import NewestWorker as _Worker
@@ -251,7 +251,8 @@ class Tuner:
             pn.pane.Bokeh(self.times.u, sizing_mode="stretch_width"),
             pn.pane.Bokeh(self.times.d, sizing_mode="stretch_width"),
             pn.pane.Markdown("**Metrics** (one row per controller; columns as `tdeadrc run "
-                             "--json`)"), self.table, self.progress, sizing_mode="stretch_width")
+                             "--json`)"), self.table, self.progress,
+            CanvasStyle(width=0, height=0, margin=0), sizing_mode="stretch_width")
         self.layout = pn.Row(sidebar, self.main, sizing_mode="stretch_width")
         # the field knobs (one element each, up to two dozen) are placed in the sidebar
         # once the page is shown: the page the browser builds first holds the plots and

@@ -10,6 +10,7 @@ from __future__ import annotations
 import numpy as np
 from bokeh.models import ColumnDataSource, Legend, Range1d, Span
 from bokeh.plotting import figure
+from panel.custom import JSComponent
 
 #: buckets per drawn line, about one per pixel column of a plot (each keeps its minimum
 #: and its maximum, so no peak a pixel can show is lost)
@@ -43,6 +44,44 @@ li.crossings summary { cursor: pointer; color: #0b5394; }
 li.crossings ol { columns: 2; column-gap: 3em; margin: 2px 0; padding-left: 3em; }
 .load-error { color: #c62828; font: 14px monospace; white-space: pre-wrap; }
 """
+
+
+class CanvasStyle(JSComponent):
+    """Invisible element that stops Bokeh looking up CSS variables while it paints.
+
+    BokehJS lets a page restyle a plot's lines, fills and texts with CSS custom properties
+    (``--bk-line-color`` ...): every time it paints one, it asks the browser for the
+    element's computed style and reads some fifteen properties from it.  After a
+    document change each of those reads makes the browser recompute styles first, which
+    in a Chrome profile of this page was a sixth of the main thread's work per change
+    (getPropertyValue alone, about 25 ms per change of paper-4.4).  This page never sets
+    such a property, so the lookup always comes back empty and BokehJS uses the model's
+    own value; with this element on the page the lookup answers empty at once
+    (``VisualProperties._get_css_value``, BokehJS 3), which takes the same path.  A
+    browser test puts the original back and checks that it finds nothing for any plot
+    of the page.  The original stays on the prototype as ``tdeadrcCssValue``; a BokehJS
+    without that method is left as it is (``data-css-reads="kept"``).
+    """
+
+    _esm = """
+    export function render({ el }) {
+      const s = document.createElement('span');
+      s.id = 'ui-canvas-style';
+      s.style.display = 'none';
+      let V = null;
+      try { V = window.Bokeh.require('core/visuals/visual').VisualProperties; } catch (e) { }
+      if (V && typeof V.prototype._get_css_value === 'function') {
+        if (!V.prototype.tdeadrcCssValue) {
+          V.prototype.tdeadrcCssValue = V.prototype._get_css_value;
+          V.prototype._get_css_value = function () { return ''; };
+        }
+        s.dataset.cssReads = 'skipped';
+      } else {
+        s.dataset.cssReads = 'kept';
+      }
+      el.append(s);
+    }
+    """
 
 
 def minmax(t: np.ndarray, v: np.ndarray, buckets: int = BUCKETS) -> dict[str, np.ndarray]:
