@@ -17,7 +17,7 @@ import time
 
 import pytest
 
-from ui_browser import ARTIFACTS, metric, sync_api, text_box
+from ui_browser import ARTIFACTS, metric, sync_api, text_box, type_value
 from ui_browser import cli as cli_in_process
 from ui_browser import browser, out_dir, page  # noqa: F401  (fixtures)
 from ui_browser import open_page as _open_page
@@ -121,9 +121,7 @@ def test_main_view_then_a_typed_gain_matches_the_cli_and_keeps_every_digit(serve
     settle(page)
     n = updates(page)
     before = compiled_signatures()
-    box = text_box(page, "nlsef.omega_c")
-    box.fill("5.5")
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", "5.5")
     wait_updates(page, n + 1)
     assert compiled_signatures() == before   # gains are run-time arrays
     line = repro_line(page)
@@ -137,12 +135,10 @@ def test_main_view_then_a_typed_gain_matches_the_cli_and_keeps_every_digit(serve
     # computed values: six digits shown, every digit kept
     n = settle(page)
     wc = 1.2345678
-    box = text_box(page, "nlsef.omega_c")
-    box.fill(repr(wc))
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", repr(wc))
     wait_updates(page, n + 1)
     settle(page)
-    sync_api.expect(box).to_have_value("1.2345678")
+    sync_api.expect(text_box(page, "nlsef.omega_c")).to_have_value("1.2345678")
     # the closed forms of the bandwidth parametrisation: kp = ωc², kd = 2ωc
     for path, v in (("nlsef.kp", wc ** 2), ("nlsef.kd", 2 * wc), ("design.speed", wc)):
         shown = text_box(page, path)
@@ -195,9 +191,7 @@ def test_the_page_says_when_nothing_is_pending(server, page):
     a = int(page.locator("#ui-analyses").get_attribute("data-analyses"))
     # an edit is pending from the moment the browser sends it, through its simulation
     # and its two analysis steps, until all of them are drawn
-    box = text_box(page, "nlsef.omega_c")
-    box.fill("4.5")
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", "4.5")
     assert not page.evaluate(idle)
     settle(page)
     assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
@@ -218,10 +212,9 @@ def test_the_page_says_when_nothing_is_pending(server, page):
     # the complete analysis started once the browser had painted the margins before it
     assert tuner.progress.painted == tuner.progress.ack >= 1
     # a refused value is a request too: answered (its error shown) before idle again
-    box.fill("-1")
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", "-1")
     settle(page)
-    sync_api.expect(box).to_have_attribute("aria-invalid", "true")
+    sync_api.expect(text_box(page, "nlsef.omega_c")).to_have_attribute("aria-invalid", "true")
     assert int(page.locator("#ui-analyses").get_attribute("data-analyses")) == a + 1
     # the counts come numbered and are sent once more a second later: the browser's model
     # of them gets a newer number; an older one arriving late (made here in the browser's
@@ -289,16 +282,14 @@ def test_a_change_redraws_without_laying_out_the_page_again(server, page):
     its answer that the margins are painted (no range the browser fitted to the data)."""
     page.add_init_script(WATCH_LAYOUT)
     open_page(page, server)
-    box = text_box(page, "nlsef.omega_c")
-    box.fill("4.4")   # the first change brings the previous design's ghost into the legends
-    box.press("Enter")
+    # the first change brings the previous design's ghost into the legends
+    type_value(page, "nlsef.omega_c", "4.4")
     settle(page)
     frames = page.evaluate(FRAMES)
     assert len(frames) == 6 and all(f[3] > 100 and f[4] > 100 for f in frames), frames
     page.evaluate("() => { window.__watch = true; }")
     for v in ("3.1", "25", "2.2"):  # ranges, tick labels and margins all change
-        box.fill(v)
-        box.press("Enter")
+        type_value(page, "nlsef.omega_c", v)
         settle(page)
     page.evaluate("() => new Promise(r => requestAnimationFrame(() => setTimeout(r, 0)))")
     resized = page.evaluate("() => window.__resized")
@@ -325,7 +316,6 @@ def test_a_failure_of_the_page_and_bad_input_are_shown_and_keep_the_page_going(s
     settle(page)
     tuner = pn.state.cache["tuners"][-1]
     n = updates(page)
-    box = text_box(page, "nlsef.omega_c")
     alert = page.locator("#ui-error")
 
     def broken(*args, **kwargs):
@@ -335,8 +325,7 @@ def test_a_failure_of_the_page_and_bad_input_are_shown_and_keep_the_page_going(s
                                       ("plots", tuner.times, "show", "4.3")):
         setattr(owner, name, broken)
         try:
-            box.fill(value)
-            box.press("Enter")
+            type_value(page, "nlsef.omega_c", value)
             settle(page)   # idle again: the failed request ended
         finally:
             delattr(owner, name)   # the class's method again
@@ -346,8 +335,7 @@ def test_a_failure_of_the_page_and_bad_input_are_shown_and_keep_the_page_going(s
         err = capfd.readouterr().err
         assert f"tdeadrc ui: error in the page's {where}: RuntimeError: broken on purpose" \
             in err and "Traceback (most recent call last)" in err and "in broken" in err
-    box.fill("4.4")
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", "4.4")
     settle(page)
     assert updates(page) == n + 1
     assert "controllers.LADRC.nlsef.omega_c=4.4" in repro_line(page)
@@ -358,16 +346,13 @@ def test_a_failure_of_the_page_and_bad_input_are_shown_and_keep_the_page_going(s
     # text, NaN and a value out of the schema's bounds: refused in the page
     for text, why in (("abc", "is not a number"), ("nan", "not a finite number"),
                       ("-3", "must be > 0")):
-        box = text_box(page, "nlsef.omega_c")
-        box.fill(text)
-        box.press("Enter")
+        type_value(page, "nlsef.omega_c", text)
         err = page.get_by_role("alert").filter(has_text="nlsef.omega_c")
         sync_api.expect(err).to_contain_text(why)
-        sync_api.expect(box).to_have_attribute("aria-invalid", "true")
+        sync_api.expect(text_box(page, "nlsef.omega_c")).to_have_attribute("aria-invalid",
+                                                                        "true")
     # eso.b0 has no schema bound, but 0 is refused by the scenario's own validation
-    box = text_box(page, "eso.b0")
-    box.fill("0")
-    box.press("Enter")
+    type_value(page, "eso.b0", "0")
     err = page.get_by_role("alert").filter(has_text="b0")
     sync_api.expect(err).to_contain_text("non-zero", timeout=60_000)
     page.wait_for_timeout(300)
@@ -380,9 +365,7 @@ def test_a_failure_of_the_page_and_bad_input_are_shown_and_keep_the_page_going(s
 def test_a_diverging_design_shows_the_badge(server, page):
     open_page(page, server)
     n = updates(page)
-    box = text_box(page, "eso.b0")
-    box.fill("-20")          # the wrong sign of the input gain: positive feedback
-    box.press("Enter")
+    type_value(page, "eso.b0", "-20")   # the wrong sign of the input gain: positive feedback
     wait_updates(page, n + 1)
     badge = page.locator(".badge")
     sync_api.expect(badge).to_have_attribute("data-status", "diverged")
@@ -403,9 +386,7 @@ def test_two_tabs_are_independent(server, browser):
         open_page(a, server)
         open_page(b, server)
         n = updates(a)
-        box = text_box(a, "nlsef.omega_c")
-        box.fill("3")
-        box.press("Enter")
+        type_value(a, "nlsef.omega_c", "3")
         wait_updates(a, n + 1)
         assert "nlsef.omega_c=3.0" in repro_line(a)
         assert "nlsef.omega_c" not in repro_line(b)

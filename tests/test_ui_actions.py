@@ -22,7 +22,7 @@ import zipfile
 
 import pytest
 
-from ui_browser import ARTIFACTS, metric, sync_api, text_box
+from ui_browser import ARTIFACTS, metric, sync_api, text_box, type_value
 from ui_browser import browser, out_dir, page  # noqa: F401  (fixtures)
 from ui_browser import serve_tuner, wait_server_value
 # the page helpers of the main view's tests, with their waits
@@ -39,9 +39,7 @@ def server(out_dir):  # noqa: F811  (the fixture imported above)
 def test_save_then_run_reproduces_the_page(server, page, out_dir):
     open_page(page, server)
     n = updates(page)
-    box = text_box(page, "nlsef.omega_c")
-    box.fill("4.5")
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", "4.5")
     wait_updates(page, n + 1)
     page.get_by_label("save as (in the output folder)").fill("my-design")
     page.get_by_role("button", name="save tuned.toml").click()

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import pytest
 
-from ui_browser import ARTIFACTS, open_page, serve_tuner, settle, sync_api, text_box
+from ui_browser import ARTIFACTS, open_page, serve_tuner, settle, sync_api, type_value
 from ui_browser import browser, out_dir  # noqa: F401  (fixtures)
 
 WAIT_MS = 240_000  # a cold compile of the paper's loops on a busy 2-core machine
@@ -229,9 +229,7 @@ def test_bokehs_css_lookups_are_skipped_and_would_find_nothing(tuner_page):
 
     def edits() -> None:
         for v in ("0.7", "0.8"):
-            box = text_box(pg, path)
-            box.fill(v)
-            box.press("Enter")
+            type_value(pg, path, v)
             settle(pg, WAIT_MS)
 
     pg.evaluate(CSS_READS, True)

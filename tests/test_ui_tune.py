@@ -23,7 +23,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from ui_browser import ARTIFACTS, metric, sync_api, text_box
+from ui_browser import ARTIFACTS, metric, sync_api, text_box, type_value
 from ui_browser import browser, out_dir, page  # noqa: F401  (fixtures)
 from ui_browser import cli as _cli
 from ui_browser import open_page as _open_page
@@ -133,9 +133,7 @@ def test_a_bad_constraint_is_refused_and_a_rejected_design_is_not_applied(server
     # design as it was, and a page costs seconds to open)
     settle(page)
     n = counter(page, "ui-updates")
-    box = text_box(page, "nlsef.omega_c")
-    box.fill("10")
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", "10")
     wait_counter(page, "ui-updates", n)
     settle(page)
     itae = metric(page, "LADRC", "itae")
@@ -177,9 +175,7 @@ def test_from_open_page_to_a_tuned_margin_checked_saved_and_exported_design(
     settle(page)
     # 1. a knob: a faster loop than the recipe's
     n = counter(page, "ui-updates")
-    box = text_box(page, "nlsef.omega_c")
-    box.fill("15")
-    box.press("Enter")
+    type_value(page, "nlsef.omega_c", "15")
     wait_counter(page, "ui-updates", n)
     settle(page)
     assert "controllers.LADRC.nlsef.omega_c=15.0" in \

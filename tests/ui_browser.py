@@ -125,6 +125,14 @@ def text_box(pg, path: str):
     return pg.get_by_role("textbox", name=path, exact=True)
 
 
+def type_value(pg, path: str, text: str) -> None:
+    """Type ``text`` into a field's box and commit it with Enter, as a user does (the
+    page's ``change`` event; the wait for what follows is the caller's)."""
+    box = text_box(pg, path)
+    box.fill(text)
+    box.press("Enter")
+
+
 def cli(argv: list[str], wait_ms: int = 240_000) -> tuple[int, str, str]:
     """``tdeadrc ARGV`` in this process, while the page's computations are held off (as a
     CLI process of its own would run: the numerical libraries under the analysis are not
