@@ -20,8 +20,12 @@
   own time and the same click driven by Playwright from here;
 * opening a page with a warm compile cache (navigation to first table, and to margins).
 
+* processor time (``--cpu N``): what the server and each browser process spend on one
+  change until its margins are painted, and the floor that puts under the painted time
+  on this machine's cores.
+
     python benchmarks/bench_ui.py [--repeat 30] [--burst 20] [--band-repeat 5] [--case NAME]
-        [--after-plots] [--open-repeat N]
+        [--after-plots] [--open-repeat N] [--cpu N]
 """
 
 from __future__ import annotations
@@ -113,10 +117,11 @@ window.__box = (label) => {
 """
 
 CHANGE = """
-async ([label, value]) => {
+async ([label, value, upto]) => {
   const count = (id, attr) => { const e = window.__deep(id); return e ? +e.getAttribute(attr) : -1; };
   const u0 = count('ui-updates', 'data-updates'), a0 = count('ui-analyses', 'data-analyses');
   const p0 = count('ui-analyses', 'data-partial');
+  window.__a0 = a0;
   const box = window.__box(label);
   window.__msgs = [];
   const t0 = performance.now();
@@ -127,7 +132,9 @@ async ([label, value]) => {
   // frame's own callbacks (Bokeh paints its canvases in them), style, layout, paint and
   // the hand-over to the compositor; its time is when the change is on the screen
   const painted = (set) => setTimeout(() => set(performance.now()), 0);
-  while ((t3 === null || p1 === null || p2 === null) && performance.now() - t0 < 60000) {
+  // upto = 'margins': return once the margins are painted (the complete analysis follows)
+  while (((upto !== 'margins' && t3 === null) || p1 === null || p2 === null)
+         && performance.now() - t0 < 60000) {
     await new Promise(requestAnimationFrame);
     const now = performance.now();
     if (t1 === null && count('ui-updates', 'data-updates') > u0) {
@@ -152,6 +159,15 @@ async ([label, value]) => {
   }
   return [t1 - t0, t2 - t0, t3 - t0, window.__plotmsg[0], window.__plotmsg[1],
           window.__marginmsg, p1 - t0, p2 - t0];
+}
+"""
+
+# after CHANGE with upto = 'margins': wait for that change's complete analysis
+COMPLETE = """
+async () => {
+  const count = () => { const e = window.__deep('ui-analyses'); return e ? +e.getAttribute('data-analyses') : -1; };
+  const t0 = performance.now();
+  while (count() <= window.__a0 && performance.now() - t0 < 60000) await new Promise(r => setTimeout(r, 20));
 }
 """
 
@@ -202,6 +218,95 @@ async () => {
 """
 
 
+_HZ = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+
+def _kind(cmdline: bytes) -> str:
+    """What a process below this one is: the browser's own processes by ``--type``."""
+    if b"--type=renderer" in cmdline:
+        return "renderer"
+    if b"--type=gpu" in cmdline:
+        return "gpu"
+    if b"--type=" in cmdline:
+        return "other browser"
+    return "browser" if b"chrom" in cmdline else "driver"
+
+
+def process_cpu() -> dict[str, float]:
+    """Processor time so far [s] (user + system, all threads) of this process (the
+    tuner's server runs here, beside Playwright's client) and, summed by kind, of the
+    processes started below it: Playwright's driver and the browser's processes, a
+    renderer's main thread (where BokehJS runs, one task after another) apart from its
+    other threads ("renderer": compositor, raster, ...).  Linux ``/proc``; a process that
+    ended in between is not counted."""
+    procs: dict[int, tuple[int, float, bytes]] = {}
+    for d in os.listdir("/proc"):
+        if not d.isdigit():
+            continue
+        try:
+            with open(f"/proc/{d}/stat") as f:
+                fields = f.read().rsplit(")", 1)[1].split()
+            with open(f"/proc/{d}/cmdline", "rb") as f:
+                cmd = f.read()
+        except OSError:
+            continue
+        procs[int(d)] = (int(fields[1]), (int(fields[11]) + int(fields[12])) / _HZ, cmd)
+    kids: dict[int, list[int]] = {}
+    for pid, (ppid, _, _) in procs.items():
+        kids.setdefault(ppid, []).append(pid)
+    me = os.getpid()
+    out = {"server": procs[me][1] if me in procs else time.process_time()}
+    todo = [me]
+    while todo:
+        for c in kids.get(todo.pop(), []):
+            k = _kind(procs[c][2])
+            out[k] = out.get(k, 0.0) + procs[c][1]
+            todo.append(c)
+            if k == "renderer":   # its main thread (the task whose id is the process's)
+                try:
+                    with open(f"/proc/{c}/task/{c}/stat") as f:
+                        t = f.read().rsplit(")", 1)[1].split()
+                    main = (int(t[11]) + int(t[12])) / _HZ
+                    out["renderer main thread"] = out.get("renderer main thread", 0.0) + main
+                    out[k] -= main
+                except OSError:
+                    pass
+    return out
+
+
+def cpu_per_change(pg, field: str, v0: float, n: int) -> str:
+    """``n`` changes, each with the processor time every process used from the change
+    until the margins were painted (the complete analysis, which follows, is waited
+    for before the next change and not counted); a report of the medians.
+
+    On ``os.cpu_count()`` cores no schedule can paint the margins sooner than all that
+    work divided by the cores: the report gives that floor next to the painted times.
+    """
+    rows, painted = [], []
+    for i in range(n):
+        value = v0 * (0.9 + 0.2 * (i % 7) / 6)
+        c0 = process_cpu()
+        r = pg.evaluate(CHANGE, [field, f"{value:.6g}", "margins"])
+        c1 = process_cpu()
+        pg.evaluate(COMPLETE)
+        rows.append({k: 1e3 * (c1[k] - c0.get(k, 0.0)) for k in c1})
+        painted.append((r[6], r[7]))
+    # means: the kernel counts processor time in ticks of 10 ms, a mean over the changes
+    # resolves it, a median of ticks would not
+    mean = {k: sum(r.get(k, 0.0) for r in rows) / n for r in rows for k in r}
+    kinds = sorted(mean, key=lambda k: -mean[k])
+    total = sum(mean.values())
+    cores = os.cpu_count() or 1
+    med = statistics.median
+    return (f"  processor time from a change to its margins painted (mean of {n} changes): "
+            + ", ".join(f"{k} {mean[k]:.0f} ms" for k in kinds)
+            + f"; all {total:.0f} ms, so at least {total / cores:.0f} ms on {cores} cores; "
+            f"painted: plots median {med(p[0] for p in painted):.0f} ms (mean "
+            f"{statistics.mean(p[0] for p in painted):.0f}), margins median "
+            f"{med(p[1] for p in painted):.0f} ms (mean "
+            f"{statistics.mean(p[1] for p in painted):.0f})")
+
+
 def pct(xs, q):
     xs = sorted(xs)
     return xs[min(len(xs) - 1, int(round(q * (len(xs) - 1))))]
@@ -250,6 +355,9 @@ def main() -> None:
                          "the first results sent with the page and sent once it is shown "
                          "(tdeadrc.ui.page.FIRST_RESULTS_WAIT_S)")
     ap.add_argument("--verbose", action="store_true", help="each page open's timeline")
+    ap.add_argument("--cpu", type=int, default=0,
+                    help="only this many changes per scenario, with the processor time of "
+                         "the server and of each browser process up to the margins painted")
     a = ap.parse_args()
     if a.after_plots:
         from tdeadrc.ui import page
@@ -292,6 +400,14 @@ def main() -> None:
                               f"{statistics.median(x[2] for x in xs):.2f} s, margins "
                               f"{statistics.median(x[1] for x in xs):.2f} s, over {len(xs)} "
                               "opens (in the page, from the start of the navigation)")
+                    continue
+                if a.cpu:
+                    pg, _, _ = open_page(ctx, q)
+                    for i in range(3):   # the first changes of a page are not typical
+                        pg.evaluate(CHANGE, [field, f"{v0 * (0.95 + 0.01 * i):.6g}"])
+                    print(f"{scen} / {ctrl}:")
+                    print(cpu_per_change(pg, field, v0, a.cpu))
+                    pg.close()
                     continue
                 pg, t_table, t_margins = open_page(ctx, q)
                 print(f"{scen} / {ctrl}: page open (warm cache) {t_table:.2f} s to the "
@@ -377,9 +493,9 @@ def main() -> None:
                         msg.filter(has_text="working").wait_for(timeout=60_000)
                         msg.filter(has_text="band of").wait_for(timeout=300_000)
                         driven.append(time.perf_counter() - t0)
-                    print(f"  band of 50 variants, click to message in the page: "
+                    print("  band of 50 variants, click to message in the page: "
                           + ", ".join(f"{t:.2f} s" for t in times)
-                          + f" (the first compiles the batch loop if cold); batch "
+                          + " (the first compiles the batch loop if cold); batch "
                           + ", ".join(f"{1e3 * t:.0f}" for t in batch) + " ms; the rest "
                           + "(click to server, variants, envelope, drawing) "
                           + ", ".join(f"{1e3 * t:.0f}" for t in outside) + " ms")
