@@ -104,6 +104,8 @@ window.__shown = {};
   }
   if (Object.keys(window.__shown).length < 3) requestAnimationFrame(poll);
 })();
+// an element's counter attribute (-1 while the element is not there)
+window.__count = (id, attr) => { const e = window.__deep(id); return e ? +e.getAttribute(attr) : -1; };
 window.__box = (label) => {
   const walk = (root) => {
     for (const el of root.querySelectorAll('input')) if (el.getAttribute('aria-label') === label) return el;
@@ -118,7 +120,7 @@ window.__box = (label) => {
 
 CHANGE = """
 async ([label, value, upto]) => {
-  const count = (id, attr) => { const e = window.__deep(id); return e ? +e.getAttribute(attr) : -1; };
+  const count = window.__count;
   const u0 = count('ui-updates', 'data-updates'), a0 = count('ui-analyses', 'data-analyses');
   const p0 = count('ui-analyses', 'data-partial');
   window.__a0 = a0;
@@ -165,15 +167,15 @@ async ([label, value, upto]) => {
 # after CHANGE with upto = 'margins': wait for that change's complete analysis
 COMPLETE = """
 async () => {
-  const count = () => { const e = window.__deep('ui-analyses'); return e ? +e.getAttribute('data-analyses') : -1; };
   const t0 = performance.now();
-  while (count() <= window.__a0 && performance.now() - t0 < 60000) await new Promise(r => setTimeout(r, 20));
+  while (window.__count('ui-analyses', 'data-analyses') <= window.__a0
+         && performance.now() - t0 < 60000) await new Promise(r => setTimeout(r, 20));
 }
 """
 
 BURST = """
 async ([label, n, pause]) => {
-  const count = () => +window.__deep('ui-updates').getAttribute('data-updates');
+  const count = () => window.__count('ui-updates', 'data-updates');
   const u0 = count();
   const range = window.__box(label + ' slider');
   let last = null;
@@ -277,7 +279,7 @@ def process_cpu() -> dict[str, float]:
 def cpu_per_change(pg, field: str, v0: float, n: int) -> str:
     """``n`` changes, each with the processor time every process used from the change
     until the margins were painted (the complete analysis, which follows, is waited
-    for before the next change and not counted); a report of the medians.
+    for before the next change and not counted); a report of the means per change.
 
     On ``os.cpu_count()`` cores no schedule can paint the margins sooner than all that
     work divided by the cores: the report gives that floor next to the painted times.
@@ -293,7 +295,7 @@ def cpu_per_change(pg, field: str, v0: float, n: int) -> str:
         painted.append((r[6], r[7]))
     # means: the kernel counts processor time in ticks of 10 ms, a mean over the changes
     # resolves it, a median of ticks would not
-    mean = {k: sum(r.get(k, 0.0) for r in rows) / n for r in rows for k in r}
+    mean = {k: sum(r.get(k, 0.0) for r in rows) / n for k in {k for r in rows for k in r}}
     kinds = sorted(mean, key=lambda k: -mean[k])
     total = sum(mean.values())
     cores = os.cpu_count() or 1

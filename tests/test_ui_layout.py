@@ -198,7 +198,6 @@ def test_a_list_of_crossings_is_folded_only_when_long_and_loses_nothing():
             in page
 
 
-
 #: BokehJS's own CSS-variable lookup put back, recording each call and every value it finds
 #: (``on``), or skipped again
 CSS_READS = """(on) => {
