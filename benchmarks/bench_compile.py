@@ -21,7 +21,9 @@ Usage::
   serial wait.
 * *params*: after the ``edit`` plant, the same expressions with other parameter values,
   gains and delays in a new process, and the number of closed loops that process
-  compiled (numba's cache misses; loaded loops are hits): must be 0.
+  compiled (numba's cache misses; loaded loops are hits) and of functions of any kind
+  compiled during the ``simulate`` (numba's compile events): both must be 0.  With these
+  numbers TDE-ADRC alone diverges, so its stopped run's diagnosis is in the figure.
 * *reproduce*: ``tdeadrc reproduce`` wall and CPU time with an empty cache, then warm.
 * *warmup*: a new install: the setup command's warm-up (``python -m
   tdeadrc.paper.warmup``) into an empty cache, then the first ``reproduce``.
@@ -51,6 +53,20 @@ import time
 CHILD = r"""
 import json, sys, time
 t0 = time.perf_counter()
+from numba.core import event
+
+
+class Count(event.Listener):
+    # every function numba compiles in this process (a cache load is not a compilation)
+    names = []
+
+    def on_start(self, ev):
+        pass
+
+    def on_end(self, ev):
+        self.names.append(ev.data["dispatcher"].py_func.__qualname__)
+
+
 import tdeadrc
 from tdeadrc.scenario.config import validate_scenario
 d = tdeadrc.load_scenario("plant-pendulum").model_dump()
@@ -84,7 +100,8 @@ def sched():
 s1 = sched()
 t1 = time.perf_counter()
 c1 = time.process_time()
-res = tdeadrc.simulate(scn, "TDE-ADRC", record=False)
+with event.install_listener("numba:compile", Count()):
+    res = tdeadrc.simulate(scn, "TDE-ADRC", record=False)
 t2 = time.perf_counter()
 c2 = time.process_time()
 s2 = sched()
@@ -101,7 +118,8 @@ for name, mod in list(sys.modules.items()):
             misses += sum(fn.stats.cache_misses.values())
             hits += sum(fn.stats.cache_hits.values())
 print(json.dumps({"simulate": t2 - t1, "cpu": c2 - c1, "process": t2 - t0, "loop_misses": misses,
-                  "loop_hits": hits, "runq": runq, "blocked": blocked}))
+                  "loop_hits": hits, "runq": runq, "blocked": blocked,
+                  "functions": len(Count.names), "status": res.status}))
 """
 
 
@@ -132,13 +150,15 @@ def bench_edit(rounds: int, with_params: bool) -> None:
                     print(f"  round {r + 1} {label:6s}: first simulate {res['simulate']:6.2f} s "
                           f"({res['cpu']:5.2f} s CPU{_waits(res)}), "
                           f"process {res['process']:6.2f} s, loops compiled "
-                          f"{res['loop_misses']}, loaded {res['loop_hits']}", flush=True)
+                          f"{res['loop_misses']}, loaded {res['loop_hits']}, functions "
+                          f"compiled {res['functions']}, {res['status']}", flush=True)
         print(f"TDE-ADRC on a new pendulum expression, {what} (medians of {rounds}):")
         for label, rs in rows.items():
             print(f"  {label:6s}: first simulate {_med(rs, 'simulate'):6.2f} s "
                   f"({_med(rs, 'cpu'):5.2f} s CPU{_waits(rs)}), process "
                   f"{_med(rs, 'process'):6.2f} s, loops compiled "
-                  f"{max(x['loop_misses'] for x in rs)} (most in a round)", flush=True)
+                  f"{max(x['loop_misses'] for x in rs)}, functions compiled "
+                  f"{max(x['functions'] for x in rs)} (most in a round)", flush=True)
 
 
 def _med(rows: list[dict], key: str) -> float:

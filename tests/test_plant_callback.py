@@ -13,8 +13,9 @@ from tdeadrc.sim import loop
 from tdeadrc.sim.build import compile_run
 
 
-def _pendulum(extra: str = "", alone: bool = True, **plant) -> tdeadrc.Scenario:
-    d = tdeadrc.load_scenario("plant-pendulum", ["simulation.t_final=0.3"]).model_dump()
+def _pendulum(extra: str = "", alone: bool = True, t_final: float = 0.3, **plant
+              ) -> tdeadrc.Scenario:
+    d = tdeadrc.load_scenario("plant-pendulum", [f"simulation.t_final={t_final}"]).model_dump()
     d["plant"]["f"][1] += extra
     d["plant"].update(plant)
     if alone:
@@ -70,6 +71,35 @@ def test_numbers_never_compile():
     assert (_compilations(loop_fn), len(loop_fn.overloads)) == before
 
 
+def test_a_parameter_that_makes_the_run_diverge_compiles_nothing():
+    # a stopped run is diagnosed by replaying the plant (tdeadrc.sim.diagnosis): through
+    # the compiled functions the loop itself called, so the first divergence of a plant
+    # compiles nothing either (it used to compile the module's array step and output)
+    from numba.core import event
+
+    extra = " + 1e-300*sin(omega)*0.918273"      # this test's own plant module
+    base = _pendulum(extra, t_final=2.0)
+    assert tdeadrc.simulate(base, "TDE-ADRC", record=False).status == "converged"
+    compiled = []
+
+    class Count(event.Listener):
+        def on_start(self, ev):
+            pass
+
+        def on_end(self, ev):
+            compiled.append(ev.data["dispatcher"].py_func.__qualname__)
+
+    # a negative mass turns the input gain's sign: the loop feeds back positively
+    flipped = _pendulum(extra, t_final=2.0, params={"g": 9.81, "l": 0.5, "m": -0.2, "b": 0.05})
+    with event.install_listener("numba:compile", Count()):
+        res = tdeadrc.simulate(flipped, "TDE-ADRC", record=False)
+    # stopped at the divergence bound: the stopped run was diagnosed (a plain divergence)
+    assert res.status == "diverged" and res.diverged_at < 2.0 and res.cause is None
+    assert compiled == []
+    mod = flipped.plant.nonlinear().module()
+    assert not mod._advance.overloads and not mod.plant_h.overloads
+
+
 def test_plant_loop_same_floats_as_the_open_loop_step():
     # the closed loop calls the plant through pointers, the open-loop response through
     # the plant module's array functions: fed the closed loop's recorded plant input,
@@ -83,6 +113,50 @@ def test_plant_loop_same_floats_as_the_open_loop_step():
     y_ol = simulate_open_loop(nl, up, scn.simulation.dt)
     y_cl = np.asarray(res.signals["y"], dtype=float)
     assert np.array_equal(y_ol, y_cl)
+
+
+def test_plant_calls_repeat_the_closed_loop_and_the_textbook_step():
+    # PlantCalls calls the loop's own compiled output and step from Python: replaying
+    # the recorded plant input gives the measured output bit for bit, and one step is
+    # the textbook RK4 of the pendulum (written out here)
+    import math
+
+    from tdeadrc.plants.callback import PlantCalls
+    from tdeadrc.sim.build import compile_run
+
+    scn = _pendulum(input_delay=0.0)
+    res = tdeadrc.simulate(scn, "TDE-ADRC")
+    run = compile_run(scn, scn.controller("TDE-ADRC"))
+    nl = scn.plant.nonlinear()
+    calls = PlantCalls(nl.module(), run.seg_P, run.plant.Ed)
+    dt = scn.simulation.dt
+    up = np.asarray(res.signals["u_p"], dtype=float)
+    y = np.asarray(res.signals["y"], dtype=float)
+    x, xn = np.array(nl.x0, dtype=float), np.zeros(2)
+    u_held = 0.0
+    for k in range(up.shape[0]):
+        assert calls.output(0, x, k * dt, u_held) == y[k]
+        u_held = up[k]
+        assert calls.advance(0, x, u_held, 0.0, xn, k * dt, dt)
+        x = xn.copy()
+
+    g, l, m, b = 9.81, 0.5, 0.2, 0.05
+
+    def f(z, u):
+        return np.array([z[1], -g / l * math.sin(z[0]) - b / (m * l**2) * z[1]
+                         + u / (m * l**2)])
+
+    z, u = np.array([0.3, -1.2]), 0.7
+    k1 = f(z, u)
+    k2 = f(z + 0.5 * dt * k1, u)
+    k3 = f(z + 0.5 * dt * k2, u)
+    k4 = f(z + dt * k3, u)
+    assert calls.advance(0, z, u, 0.0, xn, 0.0, dt)
+    np.testing.assert_allclose(xn, z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4),
+                               rtol=1e-15, atol=1e-15)
+    assert calls.output(0, z, 0.0, u) == 0.3
+    with pytest.raises(IndexError, match="segment 5 of 1"):
+        calls.output(5, z, 0.0, u)
 
 
 @pytest.mark.slow

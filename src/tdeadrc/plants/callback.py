@@ -19,6 +19,12 @@ that order shares the loop in numba's cache.  The floats are the same: the step 
 same text, compiled without fast-math, so an indirect call changes no operation.
 The price is one indirect call per output and per step, a few ns per step.
 
+:class:`PlantCalls` calls the same two machine-code functions from Python (through
+ctypes), for work done after a run that must repeat the loop's plant exactly: the replay
+of a stopped run (:mod:`tdeadrc.sim.diagnosis`).  Being the functions the loop called, they
+give its floats by construction, and nothing is compiled for it: they exist as soon as the
+plant's module is loaded.
+
 :func:`nonlinear_output` and :func:`nonlinear_advance` take the places of
 :func:`tdeadrc.plants.lti.lti_output` and :func:`tdeadrc.plants.lti.lti_advance` in the
 loop template (with their signatures, spliced in the same way); the functions they call,
@@ -28,6 +34,9 @@ loop template (with their signatures, spliced in the same way); the functions th
 
 from __future__ import annotations
 
+import ctypes
+
+import numpy as np
 from llvmlite import ir
 from numba import types
 from numba.core import cgutils
@@ -82,5 +91,83 @@ def nonlinear_advance(Ad, Bd, Ed, P, seg, x, u, w_state, out, t, dt, work):
                             item_pointer(work, 0))
 
 
+_VP, _D = ctypes.c_void_p, ctypes.c_double
+#: the C prototypes of OUTPUT_SIG and ADVANCE_SIG, with the pointers as plain addresses
+_OUTPUT_PROTO = ctypes.CFUNCTYPE(_D, _VP, _VP, _D, _D)
+_ADVANCE_PROTO = ctypes.CFUNCTYPE(ctypes.c_bool, _VP, _VP, _VP, _D, _D, _VP, _D, _D, _VP)
+
+
+class PlantCalls:
+    """A nonlinear plant's compiled ``output`` and ``advance`` (the ``c_output`` and
+    ``c_advance`` of its generated module, the functions the closed loop calls), called
+    from Python on a segment table.
+
+    Parameters
+    ----------
+    module
+        The plant's generated module (:meth:`tdeadrc.plants.nonlinear.NonlinearPlant.module`).
+    P : ndarray (S, n_params + 1)
+        The segments' rows of substeps and parameters (``CompiledRun.seg_P``).
+    Ed : ndarray (S, n)
+        The segments' state-hysteresis columns (``PlantSchedule.Ed``).
+    """
+
+    def __init__(self, module, P: np.ndarray, Ed: np.ndarray):
+        # contiguous float64 copies held here: the functions read them through addresses
+        self._P = np.array(P, dtype=np.float64, order="C")
+        self._Ed = np.array(Ed, dtype=np.float64, order="C")
+        self.n = n = self._Ed.shape[1]
+        self._rows = [(self._P.ctypes.data + s * self._P.strides[0],
+                       self._Ed.ctypes.data + s * self._Ed.strides[0])
+                      for s in range(self._P.shape[0])]
+        # two state buffers a step goes between, and the step's scratch
+        self._buf = np.zeros((2, n))
+        self._work = np.zeros((5, n))
+        self._addr = (self._buf[0].ctypes.data, self._buf[1].ctypes.data,
+                      self._work.ctypes.data)
+        self._output = _OUTPUT_PROTO(module.c_output.address)
+        self._advance = _ADVANCE_PROTO(module.c_advance.address)
+
+    def _row(self, seg: int) -> tuple[int, int]:
+        if not 0 <= seg < len(self._rows):
+            raise IndexError(f"segment {seg} of {len(self._rows)}")
+        return self._rows[seg]
+
+    def output(self, seg: int, x: np.ndarray, t: float, u: float) -> float:
+        """Undelayed output ``h(t, x, u, p)`` of segment ``seg`` at state ``x``, time
+        ``t`` [s] and input ``u``."""
+        self._buf[0] = x
+        return float(self._output(self._row(seg)[0], self._addr[0], float(t), float(u)))
+
+    def advance(self, seg: int, x: np.ndarray, u: float, w_state: float, out: np.ndarray,
+                t: float, dt: float) -> bool:
+        """One step of segment ``seg`` of length ``dt`` [s] from state ``x`` at time ``t``
+        with ``u`` held and the state hysteresis ``w_state``: ``out`` receives
+        ``x(t + dt)``; False when that is not finite (the loop's own test)."""
+        prow, ed = self._row(seg)
+        a, b, w = self._addr
+        self._buf[0] = x
+        ok = bool(self._advance(prow, ed, a, float(u), float(w_state), b, float(t),
+                                float(dt), w))
+        out[:] = self._buf[1]
+        return ok
+
+    def trajectory(self, x0: np.ndarray, segs, held: np.ndarray, w_state: np.ndarray,
+                   dt: float, xs: np.ndarray) -> None:
+        """States at the start of steps ``0 … k`` into ``xs`` (``k + 1`` rows): from
+        ``x0`` at ``t = 0``, step ``j`` in segment ``segs[j]`` with ``held[j]`` held and
+        ``w_state[j]``, each step from where the last ended (``advance`` over and over,
+        without copying the state in and out of every call)."""
+        adv, rows, buf = self._advance, self._rows, self._buf
+        a, b, w = self._addr
+        buf[0] = x0
+        xs[0] = x0
+        for j in range(xs.shape[0] - 1):
+            prow, ed = rows[segs[j]]
+            adv(prow, ed, a, held[j], w_state[j], b, j * dt, dt, w)
+            xs[j + 1] = buf[1 if j % 2 == 0 else 0]
+            a, b = b, a
+
+
 __all__ = ["ADVANCE_SIG", "ADVANCE_TYPE", "FUNCTION_PARAMS", "OUTPUT_SIG", "OUTPUT_TYPE",
-           "item_pointer", "nonlinear_advance", "nonlinear_output"]
+           "PlantCalls", "item_pointer", "nonlinear_advance", "nonlinear_output"]

@@ -12,9 +12,9 @@ How (:func:`diagnose`):
 1. The run is repeated with every channel recorded and its arrays filled with NaN first, so
    that what the loop wrote at the stopping step ``k`` shows (the loop is deterministic:
    the same steps, the same numbers).
-2. A nonlinear plant's state is replayed from ``x0`` with the plant's own compiled step
-   (the generated ``plant_advance`` of :meth:`tdeadrc.plants.nonlinear.NonlinearPlant.module`)
-   and the recorded plant input ``u_p`` (through the input delay), segment by segment.
+2. A nonlinear plant's state is replayed from ``x0`` with the plant's own compiled step,
+   the very function the loop called (:class:`tdeadrc.plants.callback.PlantCalls`), and
+   the recorded plant input ``u_p`` (through the input delay), segment by segment.
    The replayed output is checked against the recorded one before anything is blamed.
 3. At step ``k``:
 
@@ -295,31 +295,31 @@ def _input_of_step(run: "CompiledRun", k: int, seg: int) -> float | None:
 class _Replay:
     """A nonlinear plant's states ``xs[j]`` at the start of steps ``0 … k`` and the input
     ``held[j]`` held over each, replayed with the plant's compiled step from the recorded
-    plant input (``ok``: the replay reproduces the last recorded measurement)."""
+    plant input (``ok``: the replay reproduces the last recorded measurement).
+
+    The step and the output are the machine code the loop itself called
+    (:class:`tdeadrc.plants.callback.PlantCalls`): the replay repeats the loop's floats
+    and compiles nothing, whatever the plant's parameters."""
 
     def __init__(self, scn: "Scenario", run: "CompiledRun", k: int, rec: np.ndarray):
+        from ..plants.callback import PlantCalls
+
         plant = scn.plant.nonlinear()
         self.plant, self.mod, self.run = plant, plant.module(), run
         p = run.plant
+        self.calls = calls = PlantCalls(self.mod, run.seg_P, p.Ed)
         dt = run.dt
         hyst_state = int(run.ip[I_HYST]) == H_STATE
         n = plant.order
         up = rec[:, R_UP]
         self.xs = xs = np.empty((k + 1, n))
         self.held = held = np.zeros(k + 1)
-        x = run.x0.copy()
-        xn = np.zeros(n)
-        work = np.zeros((5, n))
-        xs[0] = x
+        segs = [_segment(p.start, j) for j in range(k)]
         for j in range(k):
-            seg = _segment(p.start, j)
-            lag = int(p.n_in[seg])
+            lag = int(p.n_in[segs[j]])
             held[j] = up[j - lag] if j >= lag else 0.0
-            w_state = rec[j, R_W] if hyst_state else 0.0
-            self.mod._advance(p.Ad, p.Bd, p.Ed, run.seg_P, seg, x, held[j], w_state, xn,
-                              j * dt, dt, work)
-            x[:] = xn
-            xs[j + 1] = x
+        w_state = rec[:k, R_W].copy() if hyst_state else np.zeros(k)
+        calls.trajectory(run.x0, segs, held[:k].tolist(), w_state.tolist(), dt, xs)
         self.ok = bool(np.all(np.isfinite(xs[:k])))
         if self.ok and k > 0:
             j = k - 1
@@ -333,8 +333,7 @@ class _Replay:
 
     def output(self, j: int) -> float:
         seg = _segment(self.run.plant.start, j)
-        return float(self.mod.plant_h(j * self.run.dt, self.xs[j], self.u_before(j),
-                                      self.run.seg_P[seg, 1:]))
+        return self.calls.output(seg, self.xs[j], j * self.run.dt, self.u_before(j))
 
     def state(self, x: np.ndarray) -> dict[str, float]:
         return dict(zip(self.plant.states, map(float, x)))
@@ -371,8 +370,8 @@ def _step_cause(scn: "Scenario", run: "CompiledRun", k: int, rec: np.ndarray, se
     if not rp.ok:
         return None
     w_state = rec[k, R_W] if int(run.ip[I_HYST]) == H_STATE else 0.0
-    hit = _stages(rp.mod, run.seg_P[seg], run.plant.Ed[seg] * w_state, rp.xs[k], u,
-                  k * run.dt, run.dt)
+    hit = _stages(rp.mod, rp.plant.expressions is not None, run.seg_P[seg],
+                  run.plant.Ed[seg] * w_state, rp.xs[k], u, k * run.dt, run.dt)
     if hit is None:
         return None                           # finite stages: the state overflowed
     i, value, stage, t_s, x_s = hit
@@ -424,8 +423,8 @@ def _values(expr, t: float, x: np.ndarray, u: float, p: np.ndarray) -> dict:
     return vals
 
 
-def _stages(mod, prow: np.ndarray, e: np.ndarray, x: np.ndarray, u: float, t: float,
-            dt: float):
+def _stages(mod, scalar: bool, prow: np.ndarray, e: np.ndarray, x: np.ndarray, u: float,
+            t: float, dt: float):
     """The first RK4 stage of the step from ``x`` whose derivative is not finite:
     ``(state index, value, stage, its time, its state)``; ``None`` when all are finite.
     The stages are those of the generated step (:func:`tdeadrc.plants.nonlinear.
@@ -438,8 +437,13 @@ def _stages(mod, prow: np.ndarray, e: np.ndarray, x: np.ndarray, u: float, t: fl
     forced = bool(np.any(e != 0.0))
 
     def f(ts, xs):
-        out = np.zeros(n)
-        mod.plant_f(ts, np.ascontiguousarray(xs), u, p, out)
+        if scalar:
+            # the scalar right-hand side the compiled step calls, already compiled with it
+            out = np.array(mod.plant_fs(float(ts), *map(float, xs), float(u),
+                                        *map(float, p)), dtype=float)
+        else:
+            out = np.zeros(n)
+            mod.plant_f(ts, np.ascontiguousarray(xs), u, p, out)
         return out + e if forced else out
 
     for s in range(nsub):
