@@ -35,6 +35,7 @@ loop template (with their signatures, spliced in the same way); the functions th
 from __future__ import annotations
 
 import ctypes
+from typing import Sequence
 
 import numpy as np
 from llvmlite import ir
@@ -116,7 +117,7 @@ class PlantCalls:
         # contiguous float64 copies held here: the functions read them through addresses
         self._P = np.array(P, dtype=np.float64, order="C")
         self._Ed = np.array(Ed, dtype=np.float64, order="C")
-        self.n = n = self._Ed.shape[1]
+        n = self._Ed.shape[1]
         self._rows = [(self._P.ctypes.data + s * self._P.strides[0],
                        self._Ed.ctypes.data + s * self._Ed.strides[0])
                       for s in range(self._P.shape[0])]
@@ -152,8 +153,8 @@ class PlantCalls:
         out[:] = self._buf[1]
         return ok
 
-    def trajectory(self, x0: np.ndarray, segs, held: np.ndarray, w_state: np.ndarray,
-                   dt: float, xs: np.ndarray) -> None:
+    def trajectory(self, x0: np.ndarray, segs: Sequence[int], held: Sequence[float],
+                   w_state: Sequence[float], dt: float, xs: np.ndarray) -> None:
         """States at the start of steps ``0 … k`` into ``xs`` (``k + 1`` rows): from
         ``x0`` at ``t = 0``, step ``j`` in segment ``segs[j]`` with ``held[j]`` held and
         ``w_state[j]``, each step from where the last ended (``advance`` over and over,
