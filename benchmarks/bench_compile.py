@@ -22,7 +22,8 @@ Usage::
 * *params*: after the ``edit`` plant, the same expressions with other parameter values,
   gains and delays in a new process, and the number of closed loops that process
   compiled (numba's cache misses; loaded loops are hits) and of functions of any kind
-  compiled during the ``simulate`` (numba's compile events): both must be 0.  With these
+  compiled during the ``simulate`` (numba's compile events, and the plant's C-callable
+  step and output when they were not loaded from the cache): both must be 0.  With these
   numbers TDE-ADRC alone diverges, so its stopped run's diagnosis is in the figure.
 * *reproduce*: ``tdeadrc reproduce`` wall and CPU time with an empty cache, then warm.
 * *warmup*: a new install: the setup command's warm-up (``python -m
@@ -117,6 +118,14 @@ for name, mod in list(sys.modules.items()):
         if fn is not None:
             misses += sum(fn.stats.cache_misses.values())
             hits += sum(fn.stats.cache_hits.values())
+# a plant's C-callable step and output (numba cfuncs) send no compile event: one not
+# loaded from the cache was compiled in this process
+for name, mod in list(sys.modules.items()):
+    if name.startswith("_tdeadrc_gen_plant"):
+        for attr in ("c_output", "c_advance"):
+            fn = getattr(mod, attr, None)
+            if fn is not None and fn.cache_hits == 0:
+                Count.names.append(attr)
 print(json.dumps({"simulate": t2 - t1, "cpu": c2 - c1, "process": t2 - t0, "loop_misses": misses,
                   "loop_hits": hits, "runq": runq, "blocked": blocked,
                   "functions": len(Count.names), "status": res.status}))
