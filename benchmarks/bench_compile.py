@@ -118,10 +118,9 @@ for name, mod in list(sys.modules.items()):
         if fn is not None:
             misses += sum(fn.stats.cache_misses.values())
             hits += sum(fn.stats.cache_hits.values())
-# a plant's C-callable step and output (numba cfuncs) send no compile event: one not
-# loaded from the cache was compiled in this process
-for name, mod in list(sys.modules.items()):
-    if name.startswith("_tdeadrc_gen_plant"):
+    elif name.startswith("_tdeadrc_gen_plant"):
+        # a plant's C-callable step and output (numba cfuncs) send no compile event: one
+        # not loaded from the cache was compiled in this process
         for attr in ("c_output", "c_advance"):
             fn = getattr(mod, attr, None)
             if fn is not None and fn.cache_hits == 0:

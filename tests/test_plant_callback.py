@@ -132,13 +132,14 @@ def test_plant_calls_repeat_the_closed_loop_and_the_textbook_step():
     dt = scn.simulation.dt
     up = np.asarray(res.signals["u_p"], dtype=float)
     y = np.asarray(res.signals["y"], dtype=float)
-    x, xn = np.array(nl.x0, dtype=float), np.zeros(2)
-    u_held = 0.0
-    for k in range(up.shape[0]):
-        assert calls.output(0, x, k * dt, u_held) == y[k]
-        u_held = up[k]
-        assert calls.advance(0, x, u_held, 0.0, xn, k * dt, dt)
-        x = xn.copy()
+    N = up.shape[0]
+    xs = np.zeros((N, 2))
+    calls.trajectory(np.array(nl.x0, dtype=float), [0] * (N - 1), up[:N - 1].tolist(),
+                     [0.0] * (N - 1), dt, xs)
+    assert np.all(np.isfinite(xs))
+    for k in range(N):
+        # the output of step k sees the input held over the step before
+        assert calls.output(0, xs[k], k * dt, up[k - 1] if k > 0 else 0.0) == y[k]
 
     g, l, m, b = 9.81, 0.5, 0.2, 0.05
 
@@ -151,8 +152,9 @@ def test_plant_calls_repeat_the_closed_loop_and_the_textbook_step():
     k2 = f(z + 0.5 * dt * k1, u)
     k3 = f(z + 0.5 * dt * k2, u)
     k4 = f(z + dt * k3, u)
-    assert calls.advance(0, z, u, 0.0, xn, 0.0, dt)
-    np.testing.assert_allclose(xn, z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4),
+    step = np.zeros((2, 2))
+    calls.trajectory(z, [0], [u], [0.0], dt, step)
+    np.testing.assert_allclose(step[1], z + dt / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4),
                                rtol=1e-15, atol=1e-15)
     assert calls.output(0, z, 0.0, u) == 0.3
     with pytest.raises(IndexError, match="segment 5 of 1"):

@@ -140,25 +140,12 @@ class PlantCalls:
         self._buf[0] = x
         return float(self._output(self._row(seg)[0], self._addr[0], float(t), float(u)))
 
-    def advance(self, seg: int, x: np.ndarray, u: float, w_state: float, out: np.ndarray,
-                t: float, dt: float) -> bool:
-        """One step of segment ``seg`` of length ``dt`` [s] from state ``x`` at time ``t``
-        with ``u`` held and the state hysteresis ``w_state``: ``out`` receives
-        ``x(t + dt)``; False when that is not finite (the loop's own test)."""
-        prow, ed = self._row(seg)
-        a, b, w = self._addr
-        self._buf[0] = x
-        ok = bool(self._advance(prow, ed, a, float(u), float(w_state), b, float(t),
-                                float(dt), w))
-        out[:] = self._buf[1]
-        return ok
-
     def trajectory(self, x0: np.ndarray, segs: Sequence[int], held: Sequence[float],
                    w_state: Sequence[float], dt: float, xs: np.ndarray) -> None:
         """States at the start of steps ``0 … k`` into ``xs`` (``k + 1`` rows): from
         ``x0`` at ``t = 0``, step ``j`` in segment ``segs[j]`` with ``held[j]`` held and
-        ``w_state[j]``, each step from where the last ended (``advance`` over and over,
-        without copying the state in and out of every call)."""
+        ``w_state[j]`` (the state hysteresis), each step from where the last ended: the
+        loop's own steps, without copying the state in and out of every call."""
         adv, rows, buf = self._advance, self._rows, self._buf
         a, b, w = self._addr
         buf[0] = x0
